@@ -1,0 +1,149 @@
+"""Centralised platoon MPC: the condensed QP of eqs. (12)-(28) over the command changes dU.
+
+Indexing (NOTES item 6): the cost weighs the predicted states X_{k+1..k+N} with Q and the
+changes dU_{k..k+N-1} with q4; the constraints (20)-(22) hold on X_{k+1..k+N}. The spacing
+constraint covers every follower, the first against the leader's predicted positions (NOTES
+item 4). The applied command is U_{k-1} + dU*_{k|k} (NOTES item 5).
+
+OSQP is set up once (P and A are constant); each step updates only q, l and u and warm-starts.
+If the hard-constrained QP is infeasible or fails, a soft QP (spacing and speed rows relaxed by
+slacks with an exact-penalty weight, acceleration rows hard) is solved instead (status ``soft``);
+if that fails too, the previous plan is shifted by one step (status ``fallback``), and with no
+previous plan the previous command is held.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from perl_sumo.config import MPCConfig
+from perl_sumo.model import VehicleModel, condensed_prediction
+
+_OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+
+
+@dataclass(frozen=True)
+class MPCStep:
+    """One MPC solve."""
+
+    u: np.ndarray
+    """Speed command of each follower, U_{k-1} + dU*_{k|k} [m/s], shape ``(I,)``."""
+    status: str
+    """``solved``, ``inaccurate``, ``soft`` or ``fallback``."""
+    solve_time_s: float
+    """Wall time of the vector update and solve [s]."""
+
+
+def spacing_matrix(n: int) -> np.ndarray:
+    """D with (D p)_i = p_{i-1} - p_i for followers i >= 2 and (D p)_1 = -p_1 (leader added)."""
+    return np.eye(n, k=-1) - np.eye(n)
+
+
+class PlatoonMPC:
+    """Condensed centralised MPC for ``n_followers`` vehicles; see the module docstring."""
+
+    def __init__(self, cfg: MPCConfig, dt_s: float, n_followers: int):
+        self.cfg = cfg
+        self.n = n = n_followers
+        self.N = N = cfg.horizon
+        self.model = VehicleModel(dt_s, cfg.model)
+        Phi, lam, Gamma = condensed_prediction(self.model, n, N)
+        qdiag = np.concatenate([np.full(n, cfg.q_position), np.full(n, cfg.q_velocity),
+                                np.full(n, cfg.q_acceleration)])
+        Omega = np.tile(qdiag, N)  # diagonal of blockdiag(Q, ..., Q)
+        H = Gamma.T @ (Omega[:, None] * Gamma) + cfg.q_control_change * np.eye(n * N)
+        self.H = H
+        GO = 2.0 * Gamma.T * Omega  # 2 Gamma' Omega
+        self._q_x, self._q_u, self._q_ref = GO @ Phi, GO @ lam, GO
+        G = np.zeros((3 * n, 3 * n))
+        G[:n, :n] = spacing_matrix(n)
+        G[n:, n:] = np.eye(2 * n)
+        Gbar = np.kron(np.eye(N), G)
+        self._A = Gbar @ Gamma
+        self._c_x, self._c_u = Gbar @ Phi, Gbar @ lam
+        lim = cfg.limits
+        ones = np.ones(n)
+        self._lo = np.tile(np.concatenate([lim.d_min_m * ones, lim.v_min_mps * ones,
+                                           lim.a_min_mps2 * ones]), N)
+        self._hi = np.tile(np.concatenate([lim.d_max_m * ones, lim.v_max_mps * ones,
+                                           lim.a_max_mps2 * ones]), N)
+        self._leader_rows = np.arange(N) * 3 * n  # the first-follower spacing row of each step
+        self._settings = dict(verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
+                              max_iter=cfg.max_iter, polishing=False, warm_starting=True)
+        self._hard = osqp.OSQP()
+        zeros = np.zeros(n * N)
+        self._hard.setup(sp.triu(sp.csc_matrix(2.0 * H), format="csc"), zeros,
+                         sp.csc_matrix(self._A), self._lo.copy(), self._hi.copy(),
+                         **self._settings)
+        self._soft: osqp.OSQP | None = None
+        self.u_prev = np.zeros(n)
+        self._plan: np.ndarray | None = None
+
+    def reset(self, u_prev: np.ndarray) -> None:
+        """Start a run with U_{-1} = ``u_prev`` and no previous plan."""
+        self.u_prev = np.asarray(u_prev, dtype=float).copy()
+        self._plan = None
+
+    def qp_vectors(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, l, u of the QP at state ``x`` (3I,), references ``ref`` (N, 3I) of X_{k+1..k+N},
+        leader positions ``leader_p`` (N,)."""
+        q = self._q_x @ x + self._q_u @ self.u_prev - self._q_ref @ ref.reshape(-1)
+        free = self._c_x @ x + self._c_u @ self.u_prev
+        free[self._leader_rows] += leader_p
+        return q, self._lo - free, self._hi - free
+
+    def step(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray) -> MPCStep:
+        """Solve at measured state ``x`` and return the command; updates U_{k-1}."""
+        t0 = time.perf_counter()
+        q, lo, hi = self.qp_vectors(x, ref, leader_p)
+        self._hard.update(q=q, l=lo, u=hi)
+        res = self._hard.solve()
+        status = "solved" if res.info.status_val == osqp.SolverStatus.OSQP_SOLVED else "inaccurate"
+        dU = res.x if res.info.status_val in _OK and np.all(np.isfinite(res.x)) else None
+        if dU is None:
+            dU = self._solve_soft(q, lo, hi)
+            status = "soft"
+        if dU is None:
+            status = "fallback"
+            dU = (np.concatenate([self._plan[self.n:], np.zeros(self.n)])
+                  if self._plan is not None else np.zeros(self.n * self.N))
+        self._plan = dU
+        u = self.u_prev + dU[:self.n]
+        self.u_prev = u
+        return MPCStep(u=u, status=status, solve_time_s=time.perf_counter() - t0)
+
+    def _solve_soft(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+        """Soft-constrained QP: spacing and speed rows get slacks s >= 0, acceleration is hard."""
+        n, N = self.n, self.N
+        soft_rows = np.concatenate([np.arange(3 * n * j, 3 * n * j + 2 * n) for j in range(N)])
+        hard_rows = np.setdiff1d(np.arange(3 * n * N), soft_rows)
+        ns, nz = soft_rows.size, n * N
+        rho = self.cfg.slack_weight
+        if self._soft is None:
+            A_soft = self._A[soft_rows]
+            I_s = sp.eye(ns)
+            A = sp.vstack([
+                sp.hstack([sp.csc_matrix(A_soft), I_s]),          # A dU + s >= lo
+                sp.hstack([sp.csc_matrix(A_soft), -I_s]),         # A dU - s <= hi
+                sp.hstack([sp.csc_matrix(self._A[hard_rows]), sp.csc_matrix((hard_rows.size, ns))]),
+                sp.hstack([sp.csc_matrix((ns, nz)), I_s]),        # s >= 0
+            ], format="csc")
+            P = sp.block_diag([sp.csc_matrix(2.0 * self.H), 2.0 * rho * sp.eye(ns)], format="csc")
+            self._soft = osqp.OSQP()
+            m = A.shape[0]
+            self._soft.setup(sp.triu(P, format="csc"), np.zeros(nz + ns), A, -np.inf * np.ones(m),
+                             np.inf * np.ones(m), **self._settings)
+        inf = np.full(ns, np.inf)
+        l_all = np.concatenate([lo[soft_rows], -inf, lo[hard_rows], np.zeros(ns)])
+        u_all = np.concatenate([inf, hi[soft_rows], hi[hard_rows], inf])
+        self._soft.update(q=np.concatenate([q, np.full(ns, rho)]), l=l_all, u=u_all)
+        res = self._soft.solve()
+        if res.info.status_val in _OK and np.all(np.isfinite(res.x)):
+            return res.x[:nz]
+        return None

@@ -1,0 +1,46 @@
+"""Point-mass plant: the followers obey eq. (1) with the plant's own tau; the leader its profile."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perl_sumo.config import Dynamics
+from perl_sumo.model import VehicleModel
+from perl_sumo.plants.base import PlatoonState
+from perl_sumo.profiles import Profile
+
+
+class PointMassPlant:
+    """Followers start on their references (spacing ``spacing_m`` behind one another)."""
+
+    def __init__(self, profile: Profile, n_followers: int, spacing_m: float, dt_s: float,
+                 dynamics: Dynamics):
+        self.profile = profile
+        self.n = n_followers
+        self.spacing_m = spacing_m
+        self.model = VehicleModel(dt_s, dynamics)
+        self._k = 0
+        self._state: PlatoonState | None = None
+
+    def _leader(self, t: float) -> np.ndarray:
+        p, v, a = self.profile.state(np.array([t]))
+        return np.array([p[0], v[0], a[0]])
+
+    def reset(self) -> PlatoonState:
+        self._k = 0
+        p, v, a = self.profile.followers(np.array([0.0]), self.n, self.spacing_m)
+        self._state = PlatoonState(0.0, self._leader(0.0), p[0], v[0], a[0])
+        return self._state
+
+    def step(self, u_actuated: np.ndarray) -> PlatoonState:
+        s = self._state
+        if s is None:
+            raise RuntimeError("PointMassPlant.step called before reset")
+        p, v, a = self.model.step(s.p, s.v, s.a, np.asarray(u_actuated, dtype=float))
+        self._k += 1
+        t = self._k * self.model.dt_s
+        self._state = PlatoonState(t, self._leader(t), p, v, a)
+        return self._state
+
+    def close(self) -> None:
+        self._state = None

@@ -1,0 +1,117 @@
+"""One closed-loop run: plant state -> MPC -> residual -> actuation error -> plant, logged per step.
+
+The step log has one row per vehicle (0 = leader, 1..I followers) and time t_0..t_K: the state
+measured at that time, its reference, and the commands computed from it (none at t_K, none for
+the leader).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from perl_sumo.actuation import ActuationError
+from perl_sumo.config import ErrorModel, Scenario
+from perl_sumo.controllers import check_controller
+from perl_sumo.errors import PlantError
+from perl_sumo.metrics import run_metrics
+from perl_sumo.mpc import PlatoonMPC
+from perl_sumo.plants.base import Plant
+from perl_sumo.plants.pointmass import PointMassPlant
+from perl_sumo.profiles import make_profile
+from perl_sumo.residual import make_residual
+
+
+@dataclass
+class RunResult:
+    """What a run leaves: its identity, the step log and the metrics."""
+
+    scenario: str
+    controller: str
+    error: str
+    seed: int
+    status: str
+    """``ok``, or ``aborted: <reason>`` when the plant ended the run early."""
+    steps: pd.DataFrame
+    metrics: dict[str, float]
+
+
+def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
+        error_name: str = "custom", plant: Plant | None = None) -> RunResult:
+    """Run ``scenario`` with ``controller`` under the injected ``error`` for one ``seed``.
+
+    The seed's generator is split into independent streams for the actuation noise and for the
+    learner, so every controller meets the same noise sequence for the same seed. ``plant``
+    defaults to the point-mass plant.
+    """
+    learner_name = check_controller(controller)
+    noise_rng, learner_rng = (np.random.default_rng(s)
+                              for s in np.random.SeedSequence(seed).spawn(2))
+    n, K, dt = scenario.followers, scenario.steps, scenario.dt_s
+    profile = make_profile(scenario.leader, scenario.duration_s + dt * scenario.mpc.horizon,
+                           f"scenarios.{scenario.name}.leader")
+    if plant is None:
+        plant = PointMassPlant(profile, n, scenario.spacing_m, dt, scenario.vehicle)
+    actuator = ActuationError(error, noise_rng)
+    mpc = PlatoonMPC(scenario.mpc, dt, n)
+    residual = make_residual(learner_name, scenario, actuator, learner_rng)
+
+    N = scenario.mpc.horizon
+    t_all = np.arange(K + N + 1) * dt
+    ref_p, ref_v, ref_a = profile.followers(t_all, n, scenario.spacing_m)
+    ref_x = np.hstack([ref_p, ref_v, ref_a])  # (K+N+1, 3I)
+    lead_ref = np.column_stack(profile.state(t_all))  # (K+N+1, 3)
+
+    log = {key: np.full((K + 1, n + 1), np.nan) for key in
+           ("p", "v", "a", "spacing", "u_mpc", "u_cmd", "u_applied")}
+    status_log = np.full(K + 1, "", dtype=object)
+    solve_log = np.full(K + 1, np.nan)
+    status = "ok"
+    state = plant.reset()
+    mpc.reset(state.v + state.a / mpc.model.gain)  # the command that explains a_0
+    k = 0
+    try:
+        while True:
+            log["p"][k] = np.r_[state.leader[0], state.p]
+            log["v"][k] = np.r_[state.leader[1], state.v]
+            log["a"][k] = np.r_[state.leader[2], state.a]
+            log["spacing"][k, 1:] = state.spacing
+            if k == K:
+                break
+            step = mpc.step(state.x, ref_x[k + 1:k + N + 1], lead_ref[k + 1:k + N + 1, 0])
+            u_cmd = residual.command(step.u, state)
+            u_applied = actuator.apply(u_cmd)
+            next_state = plant.step(u_applied)
+            residual.observe(state, step.u, u_cmd, next_state)
+            log["u_mpc"][k, 1:], log["u_cmd"][k, 1:] = step.u, u_cmd
+            log["u_applied"][k, 1:] = u_applied
+            status_log[k], solve_log[k] = step.status, step.solve_time_s
+            state = next_state
+            k += 1
+    except PlantError as exc:
+        status = f"aborted: {exc}"
+    finally:
+        plant.close()
+
+    rows = k + 1
+    t = np.arange(rows) * dt
+    vehicle = np.arange(n + 1)
+    ref_all = {"p_ref_m": np.column_stack([lead_ref[:rows, 0], ref_p[:rows]]),
+               "v_ref_mps": np.column_stack([lead_ref[:rows, 1], ref_v[:rows]]),
+               "a_ref_mps2": np.column_stack([lead_ref[:rows, 2], ref_a[:rows]])}
+    cols = {"p": "p_m", "v": "v_mps", "a": "a_mps2", "spacing": "spacing_m",
+            "u_mpc": "u_mpc_mps", "u_cmd": "u_cmd_mps", "u_applied": "u_applied_mps"}
+    frame = {"time_s": np.repeat(t, n + 1), "vehicle": np.tile(vehicle, rows)}
+    for key, name in cols.items():
+        frame[name] = log[key][:rows].ravel()
+        if key == "a":
+            for ref_name, values in ref_all.items():
+                frame[ref_name] = values.ravel()
+    frame["residual_mps"] = frame["u_cmd_mps"] - frame["u_mpc_mps"]
+    frame["solver_status"] = np.repeat(status_log[:rows], n + 1)
+    frame["solve_time_s"] = np.repeat(solve_log[:rows], n + 1)
+    steps = pd.DataFrame(frame)
+    metrics = run_metrics(steps, scenario.mpc.limits)
+    return RunResult(scenario.name, controller, error_name, seed, status, steps, metrics)

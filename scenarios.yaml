@@ -1,0 +1,51 @@
+# perl-sumo experiment file. Every key, its unit and its default: docs/config.md.
+# Unknown or misspelled keys are refused with a one-line error naming the key.
+
+# The paper's experiments (Section III): I = 4 followers, T = 15 s, dt = 0.1 s, spacing 20 m,
+# d in [15, 30] m (NOTES item 3). Unlisted keys take the defaults of docs/config.md.
+scenarios:
+  paper-s1:
+    description: "Scenario 1: uniform motion at 15 m/s"
+    duration_s: 15.0
+    dt_s: 0.1
+    followers: 4
+    spacing_m: 20.0
+    leader: {profile: constant, speed_mps: 15.0}
+
+  paper-s2:
+    description: "Scenario 2: 15 m/s for 2 s, -2 m/s^2 for 5.5 s, +2 m/s^2 for 5.5 s, constant 2 s"
+    duration_s: 15.0
+    dt_s: 0.1
+    followers: 4
+    spacing_m: 20.0
+    leader:
+      profile: phases
+      speed_mps: 15.0
+      phases: [[2.0, 0.0], [5.5, -2.0], [5.5, 2.0], [2.0, 0.0]]
+
+  # Beyond the paper: a sinusoidal leader, and an MPC whose model lag is mis-calibrated
+  # (plant tau 0.7 s, MPC tau 0.5 s).
+  sinusoid:
+    description: "Leader speed 15 +- 3 m/s with a 10 s period"
+    duration_s: 30.0
+    leader: {profile: sinusoid, speed_mps: 15.0, amplitude_mps: 3.0, period_s: 10.0}
+
+  miscalibrated-s2:
+    description: "Scenario 2 with the plant's lag 0.7 s while the MPC assumes 0.5 s"
+    duration_s: 15.0
+    vehicle: {tau_s: 0.7}
+    leader:
+      profile: phases
+      speed_mps: 15.0
+      phases: [[2.0, 0.0], [5.5, -2.0], [5.5, 2.0], [2.0, 0.0]]
+
+# Built-in errors: none, affine (0.1 + 1.1 u), quadratic (0.1 + u + 0.01 u^2), both with noise
+# std 0.3 m/s. More can be defined here:
+errors:
+  affine-strong: {c0: 0.3, c1: 1.2, c2: 0.0, noise_std_mps: 0.3}
+
+# Table 1: `perl-sumo paper --out DIR`.
+paper:
+  scenarios: [paper-s1, paper-s2]
+  errors: [affine, quadratic]
+  controllers: [mpc, mpc+nn, mpc+q, mpc+oracle]
