@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -306,7 +305,8 @@ class Config:
     def scenario(self, name: str) -> Scenario:
         """The scenario called ``name``; a one-line error lists the valid names."""
         if name not in self.scenarios:
-            raise ConfigError(f"{self.path}: unknown scenario '{name}'{_hint(name, self.scenarios)}")
+            raise ConfigError(f"{self.path}: unknown scenario '{name}'"
+                              f"{_hint(name, self.scenarios)}")
         return self.scenarios[name]
 
     def error(self, name: str) -> ErrorModel:
@@ -349,9 +349,8 @@ def _convert(tp: typing.Any, value: typing.Any, where: str) -> typing.Any:
             return tuple(_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{where}: expected a list of {len(args)} values, got {value!r}")
-        return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
-    if origin is types.UnionType or origin is typing.Union:  # pragma: no cover - unused so far
-        raise ConfigError(f"{where}: union types are not supported")
+        pairs = enumerate(zip(args, value, strict=True))
+        return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in pairs)
     raise TypeError(f"unsupported config type {tp!r} at {where}")  # pragma: no cover
 
 

@@ -5,15 +5,19 @@ last measured speed-tracking error ``e = u_mpc - u_realised`` (the MPC's command
 realised command, see :mod:`perl_sumo.residual.base`), squashed by ``tanh(e / error_scale)``
 into [-1, 1]; its magnitude is described by ``labels`` complementary triangular memberships on
 [0, 1] (one fuzzy rule each; e and -e share their rules, so the adaptation law is odd in e and
-measurement noise cannot bias the learned residual). An action is an adaptation gain ``k`` from ``{0, gain_step, ..., max_gain}``; the residual
-moves by ``k e``, clipped to ``[a_min dt, a_max dt]`` (the speed change the acceleration limits
-allow in one step). Each rule picks a gain (greedy with probability ``greedy_prob``; ties go to
-the smallest gain, so an untrained learner leaves the MPC's command alone); the applied gain is
-the membership-weighted mix. Every gain moves the residual the right way, so exploration is
-safe; what is learned is how strongly to adapt at each error level (strongly for large errors,
-gently where the error is mostly measurement noise). The reward is the error reduction ``|e_k| - |e_{k+1}|``: higher when the
-realised speed comes closer to the commanded one. The rule table is shared by the followers and
-updated every ``update_every_steps`` from the transitions of the run with the fuzzy-Q rule
+measurement noise cannot bias the learned residual).
+
+An action is an adaptation gain ``k`` from ``{0, gain_step, ..., max_gain}``: the residual moves
+by ``k e``, clipped to ``[a_min dt, a_max dt]`` (the speed change the acceleration limits allow
+in one step). Each rule picks a gain (greedy with probability ``greedy_prob``; ties go to the
+smallest gain, so an untrained learner leaves the MPC's command alone); the applied gain is the
+membership-weighted mix. Every gain moves the residual the right way, so exploration is safe;
+what is learned is how strongly to adapt at each error level (strongly for large errors, gently
+where the error is mostly measurement noise).
+
+The reward is the error reduction ``|e_k| - |e_{k+1}|``: higher when the realised speed comes
+closer to the commanded one. The rule table is shared by the followers and updated every
+``update_every_steps`` from the transitions of the run with the fuzzy-Q rule
 
     Q(x, a) = sum_i alpha_i(x) q[i, k_i],   V(x') = sum_i alpha_i(x') max_k q[i, k],
     delta = r + gamma V(x') - Q(x, a),      q[i, k_i] += eta delta alpha_i(x).

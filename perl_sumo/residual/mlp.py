@@ -8,6 +8,8 @@ Inputs and outputs are scaled by the speed limits to about [-1, 1].
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from perl_sumo.config import MLPConfig
@@ -21,7 +23,7 @@ class MLP:
     def __init__(self, hidden: tuple[int, ...], rng: np.random.Generator):
         sizes = (1, *hidden, 1)
         self.params: list[np.ndarray] = []
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+        for fan_in, fan_out in itertools.pairwise(sizes):
             self.params.append(rng.normal(0.0, np.sqrt(2.0 / fan_in), (fan_in, fan_out)))
             self.params.append(np.zeros(fan_out))
         self._m = [np.zeros_like(p) for p in self.params]
@@ -63,7 +65,7 @@ class MLP:
         for _ in range(iterations):
             loss, grads = self.loss_and_grad(x, y)
             self._t += 1
-            for p, g, m, v in zip(self.params, grads, self._m, self._v):
+            for p, g, m, v in zip(self.params, grads, self._m, self._v, strict=True):
                 m *= b1
                 m += (1 - b1) * g
                 v *= b2
