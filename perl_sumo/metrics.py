@@ -34,6 +34,7 @@ def run_metrics(steps: pd.DataFrame, limits: Limits) -> dict[str, float]:
         "spacing_violations": int(np.sum((spacing < limits.d_min_m - tol)
                                          | (spacing > limits.d_max_m + tol))),
         "solver_failures": int((~solved.isin(OK_STATUSES)).sum()),
+        "fallback_steps": int((solved == "fallback").sum()),
         "solve_time_median_s": float(per_step["solve_time_s"].median()),
     }
 

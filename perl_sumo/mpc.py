@@ -64,15 +64,26 @@ class PlatoonMPC:
         G[:n, :n] = spacing_matrix(n)
         G[n:, n:] = np.eye(2 * n)
         Gbar = np.kron(np.eye(N), G)
-        self._A = Gbar @ Gamma
-        self._c_x, self._c_u = Gbar @ Phi, Gbar @ lam
+        A_full = Gbar @ Gamma
+        # Rows no command can influence (spacing and speed at k+1 follow from the measured
+        # state alone) are dropped: they could only make the QP infeasible.
+        keep = np.abs(A_full).max(axis=1) > 1e-12
+        self._A = A_full[keep]
+        self._c_x, self._c_u = (Gbar @ Phi)[keep], (Gbar @ lam)[keep]
         lim = cfg.limits
         ones = np.ones(n)
         self._lo = np.tile(np.concatenate([lim.d_min_m * ones, lim.v_min_mps * ones,
-                                           lim.a_min_mps2 * ones]), N)
+                                           lim.a_min_mps2 * ones]), N)[keep]
         self._hi = np.tile(np.concatenate([lim.d_max_m * ones, lim.v_max_mps * ones,
-                                           lim.a_max_mps2 * ones]), N)
-        self._leader_rows = np.arange(N) * 3 * n  # the first-follower spacing row of each step
+                                           lim.a_max_mps2 * ones]), N)[keep]
+        leader = np.zeros((3 * n * N, N))  # first-follower spacing rows get the leader's p
+        leader[np.arange(N) * 3 * n, np.arange(N)] = 1.0
+        self._c_leader = leader[keep]
+        kind = np.tile(np.repeat(np.array(["spacing", "speed", "accel"]), n), N)[keep]
+        self.row_kind = kind
+        """Which constraint each QP row is: ``spacing``, ``speed`` or ``accel``."""
+        self._soft_rows = np.flatnonzero(kind != "accel")
+        self._hard_rows = np.flatnonzero(kind == "accel")
         self._settings = dict(verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
                               max_iter=cfg.max_iter, polishing=False, warm_starting=True)
         self._hard = osqp.OSQP()
@@ -82,20 +93,19 @@ class PlatoonMPC:
                          **self._settings)
         self._soft: osqp.OSQP | None = None
         self.u_prev = np.zeros(n)
-        self._plan: np.ndarray | None = None
+        self.plan: np.ndarray | None = None
 
     def reset(self, u_prev: np.ndarray) -> None:
         """Start a run with U_{-1} = ``u_prev`` and no previous plan."""
         self.u_prev = np.asarray(u_prev, dtype=float).copy()
-        self._plan = None
+        self.plan = None
 
     def qp_vectors(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, l, u of the QP at state ``x`` (3I,), references ``ref`` (N, 3I) of X_{k+1..k+N},
-        leader positions ``leader_p`` (N,)."""
+        """q, l, u of the QP at state ``x`` (3I,), references ``ref`` (N, 3I) of X_{k+1..k+N}
+        and leader positions ``leader_p`` (N,) at t_{k+1..k+N}."""
         q = self._q_x @ x + self._q_u @ self.u_prev - self._q_ref @ ref.reshape(-1)
-        free = self._c_x @ x + self._c_u @ self.u_prev
-        free[self._leader_rows] += leader_p
+        free = self._c_x @ x + self._c_u @ self.u_prev + self._c_leader @ leader_p
         return q, self._lo - free, self._hi - free
 
     def step(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray) -> MPCStep:
@@ -103,7 +113,7 @@ class PlatoonMPC:
         t0 = time.perf_counter()
         q, lo, hi = self.qp_vectors(x, ref, leader_p)
         self._hard.update(q=q, l=lo, u=hi)
-        res = self._hard.solve()
+        res = self._hard.solve(raise_error=False)
         status = "solved" if res.info.status_val == osqp.SolverStatus.OSQP_SOLVED else "inaccurate"
         dU = res.x if res.info.status_val in _OK and np.all(np.isfinite(res.x)) else None
         if dU is None:
@@ -111,19 +121,17 @@ class PlatoonMPC:
             status = "soft"
         if dU is None:
             status = "fallback"
-            dU = (np.concatenate([self._plan[self.n:], np.zeros(self.n)])
-                  if self._plan is not None else np.zeros(self.n * self.N))
-        self._plan = dU
+            dU = (np.concatenate([self.plan[self.n:], np.zeros(self.n)])
+                  if self.plan is not None else np.zeros(self.n * self.N))
+        self.plan = dU
         u = self.u_prev + dU[:self.n]
         self.u_prev = u
         return MPCStep(u=u, status=status, solve_time_s=time.perf_counter() - t0)
 
     def _solve_soft(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
         """Soft-constrained QP: spacing and speed rows get slacks s >= 0, acceleration is hard."""
-        n, N = self.n, self.N
-        soft_rows = np.concatenate([np.arange(3 * n * j, 3 * n * j + 2 * n) for j in range(N)])
-        hard_rows = np.setdiff1d(np.arange(3 * n * N), soft_rows)
-        ns, nz = soft_rows.size, n * N
+        soft_rows, hard_rows = self._soft_rows, self._hard_rows
+        ns, nz = soft_rows.size, self.n * self.N
         rho = self.cfg.slack_weight
         if self._soft is None:
             A_soft = self._A[soft_rows]
@@ -143,7 +151,7 @@ class PlatoonMPC:
         l_all = np.concatenate([lo[soft_rows], -inf, lo[hard_rows], np.zeros(ns)])
         u_all = np.concatenate([inf, hi[soft_rows], hi[hard_rows], inf])
         self._soft.update(q=np.concatenate([q, np.full(ns, rho)]), l=l_all, u=u_all)
-        res = self._soft.solve()
+        res = self._soft.solve(raise_error=False)
         if res.info.status_val in _OK and np.all(np.isfinite(res.x)):
             return res.x[:nz]
         return None

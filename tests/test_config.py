@@ -1,0 +1,88 @@
+"""The strict loader: shipped file, one-line errors naming file and key, documented keys."""
+
+import dataclasses
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from perl_sumo import ConfigError, config, load_config
+from perl_sumo.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_shipped_file_loads(cfg):
+    assert list(cfg.scenarios)[:2] == ["paper-s1", "paper-s2"]
+    s2 = cfg.scenario("paper-s2")
+    assert s2.steps == 150 and s2.followers == 4 and s2.spacing_m == 20.0
+    assert s2.leader.phases == ((2.0, 0.0), (5.5, -2.0), (5.5, 2.0), (2.0, 0.0))
+    assert s2.mpc.limits.d_min_m == 15.0 and s2.mpc.limits.d_max_m == 30.0
+    assert cfg.error("affine-strong").c1 == 1.2
+
+
+def _load(tmp_path, text):
+    p = tmp_path / "s.yaml"
+    p.write_text(text)
+    return load_config(p)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("scenarios:\n  a:\n    mpc: {horizn: 5}\n",
+     r"s.yaml: scenarios.a.mpc: unknown key 'horizn' \(did you mean 'horizon'\?\)"),
+    ("scenarios:\n  a:\n    dt_s: fast\n", r"scenarios.a.dt_s: expected a number, got 'fast'"),
+    ("scenarios:\n  a:\n    followers: 2.5\n", r"scenarios.a.followers: expected an integer"),
+    ("scenarios:\n  a:\n    vehicle: {tau_s: 0}\n", r"scenarios.a.vehicle: tau_s must be > 0"),
+    ("scenarios:\n  a:\n    mpc: {limits: {d_min_m: 40}}\n", r"d_min_m \(40.0\) must be <"),
+    ("scenarios:\n  a:\n    spacing_m: 50\n", r"spacing_m \(50.0\) must lie within"),
+    ("scenarios:\n  a:\n    leader: {profile: phase}\n", r"profile must be one of"),
+    ("scenarios:\n  a:\n    leader: {profile: constant, phases: [[1, 1]]}\n",
+     r"phases is only used by profile 'phases'"),
+    ("scenario:\n  a: {}\n", r"unknown top-level key 'scenario' \(did you mean 'scenarios'\?\)"),
+    ("errors:\n  affine: {c0: 1}\n", r"errors.affine: 'affine' is a built-in preset"),
+    ("errors:\n  e1: {c3: 1}\n", r"errors.e1: unknown key 'c3'"),
+    ("scenarios:\n  a: {}\npaper: {scenarios: [b]}\n", r"paper.scenarios: unknown scenario 'b'"),
+    ("scenarios:\n  a: {}\npaper: {scenarios: [a], controllers: [mpc+x]}\n",
+     r"paper.controllers: unknown controller 'mpc\+x'"),
+    ("scenarios:\n  a: [1, 2\n", r"s.yaml: malformed YAML at line \d+"),
+])
+def test_bad_input_gives_one_line_errors(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message) as info:
+        _load(tmp_path, text)
+    assert "\n" not in str(info.value)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match=r"nope\.yaml: file not found"):
+        load_config(tmp_path / "nope.yaml")
+
+
+def test_cli_prints_one_line_and_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("scenarios:\n  a:\n    mpc: {horizn: 5}\n")
+    assert main(["paper", "--config", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("perl-sumo: error: ") and "horizn" in err and "\n" not in err
+    assert "Traceback" not in err
+
+
+def _doc_module():
+    spec = importlib.util.spec_from_file_location("make_config_doc",
+                                                  ROOT / "docs" / "make_config_doc.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_docs_are_generated_from_the_config_and_cover_every_key():
+    doc = _doc_module()
+    assert (ROOT / "docs" / "config.md").read_text() == doc.render(), \
+        "docs/config.md is stale: run python docs/make_config_doc.py"
+    classes = [c for c in vars(config).values()
+               if isinstance(c, type) and dataclasses.is_dataclass(c) and c is not config.Config]
+    assert {c for c, _ in doc.SECTIONS} == set(classes)
+    for cls in classes:
+        described = doc._docstrings(cls)
+        for f in dataclasses.fields(cls):
+            if not (cls is config.Scenario and f.name == "name"):
+                assert described.get(f.name), f"{cls.__name__}.{f.name} has no docstring"

@@ -1,0 +1,112 @@
+"""Residual learners: fuzzy memberships, the fuzzy-Q update, the MLP, and what they may read."""
+
+import numpy as np
+import pytest
+
+from perl_sumo import run
+from perl_sumo.config import Dynamics, FuzzyQConfig, MLPConfig
+from perl_sumo.model import VehicleModel
+from perl_sumo.plants import PlatoonState
+from perl_sumo.residual import make_residual
+from perl_sumo.residual.fuzzy_q import action_set, fuzzy_q_update, memberships
+from perl_sumo.residual.mlp import MLP, MLPResidual
+
+
+def test_memberships_sum_to_one_and_are_symmetric():
+    e = np.random.default_rng(0).normal(scale=3.0, size=1000)
+    mu = memberships(e, 7, 1.0)
+    assert mu.shape == (1000, 7)
+    assert mu.min() >= 0.0
+    np.testing.assert_allclose(mu.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(memberships(-e, 7, 1.0), mu)
+    np.testing.assert_allclose(memberships(np.array([0.0]), 7, 1.0)[0], [1, 0, 0, 0, 0, 0, 0])
+    # tanh(atanh(0.25)) = 0.25 lies halfway between the centres 1/6 and 2/6.
+    mid = memberships(np.array([np.arctanh(0.25)]), 7, 1.0)[0]
+    np.testing.assert_allclose(mid, [0, 0.5, 0.5, 0, 0, 0, 0], atol=1e-12)
+
+
+def test_action_set_spans_the_gains():
+    np.testing.assert_allclose(action_set(1.0, 0.1), np.linspace(0, 1, 11))
+
+
+def test_one_fuzzy_q_update_by_hand():
+    q = np.array([[0.0, 1.0, 2.0], [0.5, -1.0, 0.0]])
+    alpha = np.array([0.25, 0.75])
+    chosen = np.array([2, 0])
+    alpha_next = np.array([1.0, 0.0])
+    # Q(x,a) = 0.25*2 + 0.75*0.5 = 0.875; V(x') = 1*max(0,1,2) + 0 = 2
+    # delta = 0.3 + 0.9*2 - 0.875 = 1.225; q[0,2] += 0.5*1.225*0.25, q[1,0] += 0.5*1.225*0.75
+    delta = fuzzy_q_update(q, alpha, chosen, 0.3, alpha_next, eta=0.5, gamma=0.9)
+    assert delta == pytest.approx(1.225)
+    assert q[0, 2] == pytest.approx(2.153125)
+    assert q[1, 0] == pytest.approx(0.959375)
+    assert q[0, 0] == 0.0 and q[0, 1] == 1.0 and q[1, 1] == -1.0 and q[1, 2] == 0.0
+
+
+def test_mlp_identity_after_pretraining():
+    m = MLPResidual(MLPConfig(), VehicleModel(0.1, Dynamics()), 0.0, 40.0, 20,
+                    np.random.default_rng(0))
+    u = np.linspace(0.0, 40.0, 401)
+    assert np.abs(m.predict(u) - u).max() < 0.1  # m/s over the whole speed range
+
+
+def test_mlp_gradient_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    net = MLP((5, 4), rng)
+    x, y = rng.normal(size=12), rng.normal(size=12)
+    _, grads = net.loss_and_grad(x, y)
+    h = 1e-6
+    for p, g in zip(net.params, grads, strict=True):
+        for idx in np.ndindex(p.shape):
+            old = p[idx]
+            p[idx] = old + h
+            up = net.loss_and_grad(x, y)[0]
+            p[idx] = old - h
+            down = net.loss_and_grad(x, y)[0]
+            p[idx] = old
+            assert g[idx] == pytest.approx((up - down) / (2 * h), rel=1e-5, abs=1e-9)
+
+
+class _Poisoned:
+    """Stands in for the injected error: any read of it fails the test."""
+
+    def __getattr__(self, name):
+        raise AssertionError(f"a learner read the injected error ({name})")
+
+
+@pytest.mark.parametrize("name", ["q", "nn", "none"])
+def test_learners_never_read_the_injected_error(cfg, name):
+    s = cfg.scenario("paper-s1")
+    learner = make_residual(name, s, _Poisoned(), np.random.default_rng(0))
+    n = s.followers
+    state = PlatoonState(0.0, np.array([0.0, 15.0, 0.0]), -20.0 * np.arange(1, n + 1),
+                         np.full(n, 15.0), np.zeros(n))
+    for k in range(45):  # through two updates
+        u = learner.command(np.full(n, 15.0), state)
+        nxt = PlatoonState(0.1 * (k + 1), state.leader, state.p + 1.5, state.v,
+                           np.full(n, 2.0))
+        learner.observe(state, np.full(n, 15.0), u, nxt)
+        state = nxt
+
+
+@pytest.mark.parametrize("controller", ["mpc+q", "mpc+nn"])
+def test_learners_reduce_the_tracking_error(cfg, controller):
+    s = cfg.scenario("paper-s1")
+    base = run(s, "mpc", cfg.error("affine"), seed=0).metrics["CAE_p"]
+    learnt = run(s, controller, cfg.error("affine"), seed=0)
+    assert learnt.metrics["CAE_p"] < 0.5 * base
+    # Late in the run the residual approaches the inverse of the error at 15 m/s:
+    # u = (15 - 0.1) / 1.1 = 13.545, i.e. a residual of about -1.45 m/s.
+    late = learnt.steps[(learnt.steps.vehicle >= 1) & (learnt.steps.time_s > 10.0)]
+    assert late["residual_mps"].mean() == pytest.approx(-1.45, abs=0.4)
+
+
+def test_q_learner_leaves_the_command_alone_without_error(cfg):
+    r = run(cfg.scenario("paper-s1"), "mpc+q", cfg.error("none"), seed=0)
+    assert r.metrics["MAE_p"] < 1e-6
+    assert np.nanmax(np.abs(r.steps["residual_mps"])) < 1e-9
+
+
+def test_fuzzy_q_config_refuses_unstable_gains():
+    with pytest.raises(ValueError, match="max_gain"):
+        FuzzyQConfig(max_gain=3.0)

@@ -1,0 +1,125 @@
+"""The condensed MPC against its analytic minimiser, its constraints, and its fallbacks."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from perl_sumo import run
+from perl_sumo.config import Dynamics, Limits, MPCConfig
+from perl_sumo.model import VehicleModel
+from perl_sumo.mpc import PlatoonMPC
+
+N_F = 4
+
+
+def _refs(mpc, v=15.0, spacing=20.0, t0=0.0):
+    """Constant-speed references X*_{k+1..k+N} and the leader's positions."""
+    dt = mpc.model.dt_s
+    t = t0 + dt * np.arange(1, mpc.N + 1)
+    lead = v * t
+    p = lead[:, None] - spacing * np.arange(1, mpc.n + 1)
+    ref = np.hstack([p, np.full((mpc.N, mpc.n), v), np.zeros((mpc.N, mpc.n))])
+    return ref, lead
+
+
+def _rollout(mpc, x, u_prev, dU):
+    """Predicted states X_{k+1..k+N} from the model, as (N, 3I)."""
+    n = mpc.n
+    p, v, a, u = x[:n], x[n:2 * n], x[2 * n:], u_prev.copy()
+    out = []
+    for j in range(mpc.N):
+        u = u + dU[j * n:(j + 1) * n]
+        p, v, a = mpc.model.step(p, v, a, u)
+        out.append(np.concatenate([p, v, a]))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("accel_model", ["lag", "paper"])
+def test_on_reference_without_error_errors_stay_zero(cfg, accel_model):
+    s = cfg.scenario("paper-s1")
+    dyn = Dynamics(accel_model=accel_model)
+    s = dataclasses.replace(s, vehicle=dyn, mpc=dataclasses.replace(s.mpc, model=dyn))
+    m = run(s, "mpc", cfg.error("none")).metrics
+    assert m["MAE_p"] < 1e-6 and m["MAE_v"] < 1e-6
+    assert m["solver_failures"] == 0
+
+
+def test_unconstrained_solution_matches_analytic_minimiser():
+    mpc = PlatoonMPC(MPCConfig(), 0.1, N_F)
+    mpc.reset(np.full(N_F, 15.0))
+    ref, lead = _refs(mpc)
+    # Small offsets from the reference: every constraint stays inactive.
+    x = np.concatenate([np.array([-20.3, -39.8, -60.2, -79.9]),
+                        np.array([15.2, 14.9, 15.1, 14.8]), np.array([0.1, -0.2, 0.0, 0.3])])
+    q, lo, hi = mpc.qp_vectors(x, ref, lead)
+    analytic = -np.linalg.solve(2.0 * mpc.H, q)        # argmin of eq. (23)
+    A = mpc._A
+    assert np.all(A @ analytic > lo + 1e-3) and np.all(A @ analytic < hi - 1e-3)
+    u_prev = mpc.u_prev.copy()
+    step = mpc.step(x, ref, lead)
+    assert step.status == "solved"
+    np.testing.assert_allclose(mpc.plan, analytic, atol=1e-5)
+    np.testing.assert_allclose(step.u, u_prev + analytic[:N_F], atol=1e-5)
+
+
+def test_active_spacing_constraint_holds_over_the_horizon():
+    cfg = MPCConfig(limits=Limits(d_min_m=15.0, d_max_m=30.0))
+    mpc = PlatoonMPC(cfg, 0.1, N_F)
+    mpc.reset(np.full(N_F, 15.0))
+    # The reference asks for 12 m spacing, inside the forbidden zone; the platoon is at 16 m.
+    ref, lead = _refs(mpc, spacing=12.0)
+    x = np.concatenate([-16.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
+    q, lo, _ = mpc.qp_vectors(x, ref, lead)
+    analytic = -np.linalg.solve(2.0 * mpc.H, q)
+    spacing_rows = mpc.row_kind == "spacing"
+    assert np.any((mpc._A @ analytic - lo)[spacing_rows] < -1e-2), "setup: d_min must bind"
+    u0 = mpc.u_prev.copy()
+    step = mpc.step(x, ref, lead)
+    assert step.status == "solved"
+    pred = _rollout(mpc, x, u0, mpc.plan)
+    spacing = np.column_stack([lead, pred[:, :N_F - 1]]) - pred[:, :N_F]
+    assert spacing[1:].min() >= 15.0 - 1e-4  # rows k+2.. are the ones a command can reach
+    assert spacing[1:].min() < 15.0 + 1e-2  # and it is active
+    assert np.all(pred[:, 2 * N_F:] >= cfg.limits.a_min_mps2 - 1e-5)
+
+
+def test_infeasible_qp_falls_back_to_soft_constraints():
+    mpc = PlatoonMPC(MPCConfig(), 0.1, N_F)
+    mpc.reset(np.full(N_F, 25.0))
+    ref, lead = _refs(mpc)
+    # 15.5 m behind the leader and 10 m/s faster: no braking within a_min avoids d_min.
+    x = np.concatenate([np.array([-15.5, -35.5, -55.5, -75.5]), np.full(N_F, 25.0),
+                        np.zeros(N_F)])
+    u0 = mpc.u_prev.copy()
+    step = mpc.step(x, ref, lead)
+    assert step.status == "soft"
+    assert np.all(np.isfinite(step.u))
+    pred = _rollout(mpc, x, u0, mpc.plan)
+    assert pred[:, 2 * N_F:].min() >= -5.0 - 1e-4  # acceleration limits stay hard
+    assert pred[1, 2 * N_F] == pytest.approx(-5.0, abs=1e-3)  # it brakes as hard as allowed
+
+
+def test_failed_solves_shift_the_last_plan_and_are_counted(cfg):
+    mpc = PlatoonMPC(MPCConfig(max_iter=1), 0.1, N_F)
+    mpc.reset(np.full(N_F, 15.0))
+    ref, lead = _refs(mpc)
+    x = np.concatenate([np.array([-20.3, -39.8, -60.2, -79.9]), np.full(N_F, 15.0),
+                        np.zeros(N_F)])
+    step = mpc.step(x, ref, lead)
+    assert step.status == "fallback"
+    np.testing.assert_allclose(step.u, 15.0)  # no previous plan: the command is held
+    s = cfg.scenario("paper-s1")
+    s = dataclasses.replace(s, mpc=dataclasses.replace(s.mpc, max_iter=1))
+    result = run(s, "mpc", cfg.error("affine"))
+    m = result.metrics
+    assert result.status == "ok" and result.steps["time_s"].max() == pytest.approx(15.0)
+    assert m["fallback_steps"] == m["solver_failures"] > 0.9 * s.steps
+
+
+def test_mpc_model_may_differ_from_plant(cfg):
+    s = cfg.scenario("miscalibrated-s2")
+    assert s.vehicle.tau_s == 0.7 and s.mpc.model.tau_s == 0.5
+    assert VehicleModel(s.dt_s, s.mpc.model).gain == pytest.approx(2.0)
+    m = run(s, "mpc", cfg.error("none")).metrics
+    assert m["MAE_p"] > 1e-3  # the mis-calibrated model leaves a tracking error
