@@ -15,9 +15,12 @@ membership-weighted mix. Every gain moves the residual the right way, so explora
 what is learned is how strongly to adapt at each error level (strongly for large errors, gently
 where the error is mostly measurement noise).
 
-The reward is the error reduction ``|e_k| - |e_{k+1}|``: higher when the realised speed comes
-closer to the commanded one. The rule table is shared by the followers and updated every
-``update_every_steps`` from the transitions of the run with the fuzzy-Q rule
+The reward is ``-|e_{k+1}|``: higher when the realised speed is closer to the commanded one, so
+Q is minus the discounted cumulative speed error. As rewards are negative and the table starts
+at zero, an untried gain looks better than a tried one: each label tries its gains from the
+smallest up (safe, systematic exploration) besides the random ones. The rule table is shared by
+the followers and updated every ``update_every_steps`` from the transitions of the run with the
+fuzzy-Q rule
 
     Q(x, a) = sum_i alpha_i(x) q[i, k_i],   V(x') = sum_i alpha_i(x') max_k q[i, k],
     delta = r + gamma V(x') - Q(x, a),      q[i, k_i] += eta delta alpha_i(x).
@@ -105,7 +108,7 @@ class FuzzyQResidual:
             return
         realised = self.model.realised_command(state.v, next_state.a)
         error = np.asarray(u_mpc, dtype=float) - realised
-        reward = np.abs(self.error) - np.abs(error)
+        reward = -np.abs(error)
         alpha, chosen = self._pending
         self._batch.append((alpha, chosen, reward, self._alpha(error)))
         self.error = error
