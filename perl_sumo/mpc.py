@@ -7,9 +7,10 @@ item 4). The applied command is U_{k-1} + dU*_{k|k} (NOTES item 5).
 
 OSQP is set up once (P and A are constant); each step updates only q, l and u and warm-starts.
 If the hard-constrained QP is infeasible or fails, a soft QP (spacing and speed rows relaxed by
-slacks with an exact-penalty weight, acceleration rows hard) is solved instead (status ``soft``);
-if that fails too, the previous plan is shifted by one step (status ``fallback``), and with no
-previous plan the previous command is held.
+slacks with an exact-penalty weight, acceleration rows hard, tolerance 1e-4; an unconverged
+iterate is accepted if it keeps the acceleration limits) is solved instead (status ``soft``);
+if that fails too, or the data are not finite, the previous plan is shifted by one step (status
+``fallback``), and with no previous plan the previous command is held.
 """
 
 from __future__ import annotations
@@ -112,15 +113,19 @@ class PlatoonMPC:
         """Solve at measured state ``x`` and return the command; updates U_{k-1}."""
         t0 = time.perf_counter()
         q, lo, hi = self.qp_vectors(x, ref, leader_p)
-        self._hard.update(q=q, l=lo, u=hi)
-        res = self._hard.solve(raise_error=False)
-        status = "solved" if res.info.status_val == osqp.SolverStatus.OSQP_SOLVED else "inaccurate"
-        dU = res.x if res.info.status_val in _OK and np.all(np.isfinite(res.x)) else None
+        dU, status = None, "fallback"
+        if np.all(np.isfinite(q)) and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)):
+            self._hard.update(q=q, l=lo, u=hi)
+            res = self._hard.solve(raise_error=False)
+            if res.info.status_val in _OK and np.all(np.isfinite(res.x)):
+                dU = res.x
+                ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+                status = "solved" if ok else "inaccurate"
+            else:
+                dU = self._solve_soft(q, lo, hi)
+                status = "soft"
         if dU is None:
-            dU = self._solve_soft(q, lo, hi)
-            status = "soft"
-        if dU is None:
-            status = "fallback"
+            status = "fallback"  # non-finite data, or both QPs failed
             dU = (np.concatenate([self.plan[self.n:], np.zeros(self.n)])
                   if self.plan is not None else np.zeros(self.n * self.N))
         self.plan = dU
@@ -145,13 +150,24 @@ class PlatoonMPC:
             P = sp.block_diag([sp.csc_matrix(2.0 * self.H), 2.0 * rho * sp.eye(ns)], format="csc")
             self._soft = osqp.OSQP()
             m = A.shape[0]
+            # The fallback needs the hard acceleration rows met, not 1e-6 optimality.
+            settings = {**self._settings, "eps_abs": max(self.cfg.eps_abs, 1e-4),
+                        "eps_rel": max(self.cfg.eps_rel, 1e-4)}
             self._soft.setup(sp.triu(P, format="csc"), np.zeros(nz + ns), A, -np.inf * np.ones(m),
-                             np.inf * np.ones(m), **self._settings)
+                             np.inf * np.ones(m), **settings)
         inf = np.full(ns, np.inf)
         l_all = np.concatenate([lo[soft_rows], -inf, lo[hard_rows], np.zeros(ns)])
         u_all = np.concatenate([inf, hi[soft_rows], hi[hard_rows], inf])
         self._soft.update(q=np.concatenate([q, np.full(ns, rho)]), l=l_all, u=u_all)
         res = self._soft.solve(raise_error=False)
-        if res.info.status_val in _OK and np.all(np.isfinite(res.x)):
-            return res.x[:nz]
+        if res.x is None or not np.all(np.isfinite(res.x)):
+            return None
+        dU = res.x[:nz]
+        if res.info.status_val in _OK:
+            return dU
+        # An unconverged iterate is still usable if it keeps the acceleration limits.
+        a = self._A[hard_rows] @ dU
+        tol = 1e-3
+        if np.all(a >= lo[hard_rows] - tol) and np.all(a <= hi[hard_rows] + tol):
+            return dU
         return None

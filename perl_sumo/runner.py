@@ -69,10 +69,10 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     status_log = np.full(K + 1, "", dtype=object)
     solve_log = np.full(K + 1, np.nan)
     status = "ok"
-    state = plant.reset()
-    mpc.reset(state.v + state.a / mpc.model.gain)  # the command that explains a_0
     k = 0
     try:
+        state = plant.reset()
+        mpc.reset(state.v + state.a / mpc.model.gain)  # the command that explains a_0
         while True:
             log["p"][k] = np.r_[state.leader[0], state.p]
             log["v"][k] = np.r_[state.leader[1], state.v]

@@ -1,10 +1,15 @@
-"""Point-mass plant: the followers obey eq. (1) with the plant's own tau; the leader its profile."""
+"""Point-mass plant: the followers obey eq. (1) with the plant's own tau; the leader its profile.
+
+Point masses can pass through one another, so a follower whose front reaches its predecessor's
+(spacing <= 0) ends the run with a :class:`PlantError` ("collision"), as does a non-finite state.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from perl_sumo.config import Dynamics
+from perl_sumo.errors import PlantError
 from perl_sumo.model import VehicleModel
 from perl_sumo.plants.base import PlatoonState
 from perl_sumo.profiles import Profile
@@ -39,8 +44,16 @@ class PointMassPlant:
         p, v, a = self.model.step(s.p, s.v, s.a, np.asarray(u_actuated, dtype=float))
         self._k += 1
         t = self._k * self.model.dt_s
-        self._state = PlatoonState(t, self._leader(t), p, v, a)
-        return self._state
+        state = PlatoonState(t, self._leader(t), p, v, a)
+        if not np.all(np.isfinite(state.x)):
+            raise PlantError(f"the platoon's state diverged (non-finite) at t={t:.1f} s")
+        spacing = state.spacing
+        if np.any(spacing <= 0.0):
+            i = int(np.argmin(spacing))
+            raise PlantError(f"collision: follower {i + 1} reached its predecessor "
+                             f"(spacing {spacing[i]:.2f} m) at t={t:.1f} s")
+        self._state = state
+        return state
 
     def close(self) -> None:
         self._state = None

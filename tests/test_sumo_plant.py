@@ -1,0 +1,247 @@
+"""The SUMO plant: same trajectories as the point-mass plant, clean aborts, one SUMO at a time."""
+
+import gzip
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("libsumo")
+pytest.importorskip("sumolib")
+
+from perl_sumo.bridge import SumoBackend
+from perl_sumo.config import ERROR_PRESETS, Dynamics, LeaderConfig, load_config
+from perl_sumo.errors import PlantError
+from perl_sumo.model import VehicleModel
+from perl_sumo.plants.pointmass import PointMassPlant
+from perl_sumo.plants.sumo import SumoPlant
+from perl_sumo.profiles import make_profile
+from perl_sumo.runner import run
+
+pytestmark = pytest.mark.sumo
+
+ROOT = Path(__file__).resolve().parents[1]
+STRAIGHT = ROOT / "sumo_scenarios" / "straight" / "straight.sumocfg"
+N, SPACING, DT, STEPS = 4, 20.0, 0.1, 150
+
+# Tolerances of SUMO vs point mass, open loop (measured: p 1.8e-13 m, v and a identical).
+# SUMO keeps the commanded speed as the double we send, so v (and a = g (u - v)) agree to the
+# last bit; its ballistic update p += (v + (v_next - v) / 2) dt rounds differently from
+# p + v dt + a dt^2 / 2, a few ulp of |p| <= 300 m (~6e-14 m) per step, accumulated over 150
+# steps. The bounds leave a factor ~500 of margin.
+P_TOL_M = 1e-10
+V_TOL_MPS = 1e-12
+A_TOL_MPS2 = 1e-11
+# Closed loop (measured: p 3e-11 m, v 1e-10 m/s): the MPC is solved by OSQP to eps 1e-6, and the
+# 1e-13 m differences in the measured state move its iterates; an extra or missing iteration
+# moves u by up to ~1e-6 m/s, so the bound is that, not the open-loop rounding.
+CLOSED_LOOP_TOL = 1e-6
+
+
+@pytest.fixture(scope="module")
+def s2_profile():
+    cfg = LeaderConfig(profile="phases", speed_mps=15,
+                       phases=((2, 0), (5.5, -2), (5.5, 2), (2, 0)))
+    return make_profile(cfg, 16.0)
+
+
+@pytest.fixture
+def plant(s2_profile):
+    """A SUMO plant on the straight road, always closed afterwards."""
+    plants = []
+
+    def make(sumocfg=STRAIGHT, dynamics=None, **options):
+        p = SumoPlant(sumocfg, s2_profile, N, SPACING, DT, dynamics or Dynamics(), **options)
+        plants.append(p)
+        return p
+
+    yield make
+    for p in plants:
+        p.close()
+
+
+def _commands(profile, t):
+    """Open-loop commands: the leader's speed plus a different sinusoid per follower [m/s]."""
+    return profile.state(np.array([t]))[1][0] + 1.5 * np.sin(0.7 * t + np.arange(N))
+
+
+def _assert_same(a, b):
+    assert a.time_s == pytest.approx(b.time_s, abs=1e-12)
+    np.testing.assert_allclose(a.p, b.p, rtol=0, atol=P_TOL_M)
+    np.testing.assert_allclose(a.v, b.v, rtol=0, atol=V_TOL_MPS)
+    np.testing.assert_allclose(a.a, b.a, rtol=0, atol=A_TOL_MPS2)
+    np.testing.assert_allclose(a.leader, b.leader, rtol=0, atol=P_TOL_M)
+
+
+def test_open_loop_matches_point_mass(plant, s2_profile, tmp_path):
+    sumo = plant(fcd_output=tmp_path / "fcd.xml", fcd_gzip=True,
+                 collision_output=tmp_path / "collisions.xml")
+    ref = PointMassPlant(s2_profile, N, SPACING, DT, Dynamics())
+    _assert_same(sumo.reset(), ref.reset())
+    for k in range(STEPS):
+        u = _commands(s2_profile, k * DT)
+        _assert_same(sumo.step(u), ref.step(u))
+    assert sumo.timing["steps"] == STEPS
+    assert (sumo.collisions, sumo.emergency_brakes, sumo.emergency_stops) == (0, 0, 0)
+    sumo.close()
+    with gzip.open(tmp_path / "fcd.xml.gz", "rt") as f:
+        fcd = f.read()
+    assert '<timestep time="0.00">' in fcd and 'acceleration="' in fcd
+    assert f'<timestep time="{STEPS * DT:.2f}">' in fcd  # SUMO's outputs carry the plant time
+    assert (tmp_path / "collisions.xml").is_file()
+
+
+def test_closed_loop_run_matches_point_mass():
+    scenario = load_config(ROOT / "scenarios.yaml").scenario("paper-s2")
+    plant = SumoPlant.from_scenario(scenario, STRAIGHT)
+    sumo = run(scenario, "mpc", ERROR_PRESETS["affine"], seed=0, plant=plant)
+    ref = run(scenario, "mpc", ERROR_PRESETS["affine"], seed=0)
+    assert not plant.backend.running  # the runner closed it
+    assert sumo.status == ref.status == "ok"
+    assert len(sumo.steps) == len(ref.steps) == (scenario.steps + 1) * (scenario.followers + 1)
+    for col in ("p_m", "v_mps"):
+        np.testing.assert_allclose(sumo.steps[col], ref.steps[col], rtol=0, atol=CLOSED_LOOP_TOL)
+    assert plant.collisions == 0
+
+
+def test_commands_are_not_clipped(plant):
+    """Speed mode 96: no cap by speed limit (36 m/s), maxSpeed (55.6), accel (3), decel (9)."""
+    fast = Dynamics(tau_s=0.1)  # g = 10 1/s: big accelerations from modest command steps
+    sumo = plant(dynamics=fast)
+    model = VehicleModel(DT, fast)  # the point-mass equations (the point-mass plant itself
+    s = sumo.reset()                # would stop the run: the followers overtake the leader)
+    p, v, a = s.p, s.v, s.a
+    # v: 15 -> 15 -> 70 (+550 m/s^2) -> 125 -> 125 -> 100 (-250 m/s^2)
+    for u in (70.0, 70.0, 70.0, 100.0, 100.0):
+        s = sumo.step(np.full(N, u))
+        p, v, a = model.step(p, v, a, np.full(N, u))
+        np.testing.assert_allclose(s.v, v, rtol=0, atol=V_TOL_MPS)
+        np.testing.assert_allclose(s.p, p, rtol=0, atol=P_TOL_M)
+    np.testing.assert_array_equal(s.v, 100.0)
+    assert sumo.emergency_brakes == N  # the last step, -250 m/s^2 < -emergencyDecel (9)
+
+
+def test_negative_speed_is_clipped_to_zero(plant):
+    sumo = plant(dynamics=Dynamics(tau_s=0.1))
+    s = sumo.reset()
+    s = sumo.step(s.v)  # a_0 = 0: v stays 15, a_1 = 10 (u - v)
+    s = sumo.step(np.full(N, -20.0))  # a_2 = -350 m/s^2 for the next step
+    p_before = s.p.copy()
+    s = sumo.step(np.full(N, 0.0))  # v_3 = 15 - 35 < 0: commanded 0
+    np.testing.assert_array_equal(s.v, 0.0)
+    np.testing.assert_allclose(s.p - p_before, 15.0 * DT / 2, atol=1e-9)  # ballistic stop
+
+
+def test_collision_is_counted(plant):
+    sumo = plant(dynamics=Dynamics(tau_s=0.1))
+    s = sumo.reset()
+    for _ in range(8):  # f1 at 45 m/s closes the 15 m gap to the leader in < 0.5 s
+        s = sumo.step(np.r_[60.0, s.v[1:]])
+    assert sumo.collisions >= 1
+    _, collider, victim = sumo.collision_events[0]
+    assert {collider, victim} == {"f1", "leader"}
+
+
+def test_extra_args_replace_ours_and_teleport_ends_the_run(plant):
+    sumo = plant(dynamics=Dynamics(tau_s=0.1), extra_args=("--collision.action", "teleport"))
+    assert sumo.sumo_args().count("--collision.action") == 1
+    s = sumo.reset()
+    with pytest.raises(PlantError, match=r"vehicle 'f1' left the simulation"):
+        for _ in range(8):  # f1 runs into the leader and is teleported away
+            s = sumo.step(np.r_[60.0, s.v[1:]])
+
+
+class _Remover(SumoPlant):
+    """Removes ``f2`` from SUMO before step ``at`` (as an incident or another tool could)."""
+
+    at = 30
+
+    def step(self, u):
+        if self._k == self.at:
+            self.backend.api.vehicle.remove("f2")
+        return super().step(u)
+
+
+def test_removed_vehicle_raises_plant_error(plant, s2_profile):
+    sumo = plant()
+    s = sumo.reset()
+    for k in range(5):
+        s = sumo.step(_commands(s2_profile, k * DT))
+    sumo.backend.api.vehicle.remove("f2")
+    with pytest.raises(PlantError, match=r"vehicle 'f2' left the simulation at t=0\.50 s"):
+        sumo.step(s.v)
+
+
+def test_removed_vehicle_aborts_run():
+    scenario = load_config(ROOT / "scenarios.yaml").scenario("paper-s2")
+    plant = _Remover.from_scenario(scenario, STRAIGHT)
+    result = run(scenario, "mpc", ERROR_PRESETS["affine"], seed=0, plant=plant)
+    assert result.status.startswith("aborted")
+    assert "'f2'" in result.status
+    assert not plant.backend.running
+    rows = (_Remover.at + 1) * (scenario.followers + 1)  # t_0 .. t_30 were measured
+    assert len(result.steps) == rows
+    assert result.steps["time_s"].max() == pytest.approx(_Remover.at * scenario.dt_s)
+    assert result.steps["p_m"].notna().all()
+
+
+def test_arrival_at_road_end_raises_plant_error(plant):
+    sumo = plant(leader_depart_pos_m=2990.0)  # 10 m before the end of the 3000 m road
+    s = sumo.reset()
+    with pytest.raises(PlantError, match=r"vehicle 'leader' left the simulation"):
+        for _ in range(20):
+            s = sumo.step(s.v)
+
+
+def test_bad_config_gives_one_line_plant_error(plant, tmp_path):
+    with pytest.raises(PlantError, match=r"nope\.sumocfg") as err:
+        plant(tmp_path / "nope.sumocfg").reset()
+    assert "\n" not in str(err.value)
+    not_a_cfg = STRAIGHT.with_name("straight.rou.xml")  # exists, but SUMO refuses it
+    with pytest.raises(PlantError, match="SUMO did not start") as err:
+        plant(not_a_cfg).reset()
+    assert "\n" not in str(err.value)
+    with pytest.raises(PlantError, match="Invalid route 'nowhere'") as err:
+        plant(route_id="nowhere").reset()
+    assert "\n" not in str(err.value)
+    assert plant().reset().p[0] == -SPACING  # libsumo is usable again after every failure
+
+
+def test_platoon_that_cannot_be_inserted_raises_plant_error(s2_profile):
+    plant = SumoPlant(STRAIGHT, s2_profile, N, 3.0, DT, Dynamics())  # 3 m apart, 5 m long
+    with pytest.raises(PlantError, match=r"SUMO did not insert vehicle 'f1'"):
+        plant.reset()
+    assert not plant.backend.running
+
+
+def test_one_libsumo_simulation_at_a_time(plant):
+    first, second = plant(), plant()
+    first.reset()
+    with pytest.raises(PlantError, match="another libsumo simulation"):
+        second.reset()
+    assert first.backend.running and not second.backend.running
+    first.step(first._state.v)  # the first one is undisturbed
+    first.close()
+    first.close()  # idempotent
+    assert second.reset().time_s == 0.0
+    second.close()
+    assert first.reset().time_s == 0.0  # a plant can be reset again after close
+
+
+def test_traci_backend_matches_libsumo(plant, s2_profile, monkeypatch):
+    """The gui path (TraCI over a socket), run with the plain ``sumo`` binary (no display)."""
+    import sumolib
+
+    monkeypatch.setattr(SumoBackend, "binary", lambda self: sumolib.checkBinary("sumo"))
+    via_traci, via_libsumo = plant(gui=True), plant()
+    a = via_traci.reset()
+    states = [a]
+    for k in range(20):
+        states.append(via_traci.step(_commands(s2_profile, k * DT)))
+    via_traci.close()
+    b = via_libsumo.reset()
+    for k, a in enumerate(states):
+        if k:
+            b = via_libsumo.step(_commands(s2_profile, (k - 1) * DT))
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.leader, b.leader)
