@@ -23,6 +23,7 @@ SECTIONS = [  # (class, where it sits in scenarios.yaml)
     (config.ResidualConfig, "scenarios.<name>.residual"),
     (config.FuzzyQConfig, "scenarios.<name>.residual.q"),
     (config.MLPConfig, "scenarios.<name>.residual.nn"),
+    (config.SumoScenario, "scenarios.<name>.sumo"),
     (config.ErrorModel, "errors.<name>"),
     (config.PaperExperiment, "paper"),
 ]
@@ -68,6 +69,8 @@ def _default(f: dataclasses.Field) -> str:
         value = f.default
         if isinstance(value, tuple):
             return "[" + ", ".join(map(str, value)) + "]" if value else "[]"
+        if value is None:
+            return "none (not set)"
         return f'"{value}"' if isinstance(value, str) else str(value)
     if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
         return "(see its section)"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -182,7 +183,9 @@ class LeaderConfig:
     """The leader's reference profile."""
 
     profile: str = "constant"
-    """``constant``, ``phases`` or ``sinusoid``."""
+    """``constant``, ``phases`` or ``sinusoid`` (scripted), or ``sumo``: the leader drives freely
+    under SUMO's car-following and the references follow its measured trajectory (needs a
+    ``sumo`` block)."""
     speed_mps: float = 15.0
     """Initial (and for ``constant`` the only) speed [m/s]."""
     phases: tuple[tuple[float, float], ...] = ()
@@ -193,8 +196,8 @@ class LeaderConfig:
     """For ``sinusoid``: period [s]."""
 
     def __post_init__(self) -> None:
-        if self.profile not in ("constant", "phases", "sinusoid"):
-            raise ValueError(f"profile must be one of constant, phases, sinusoid; "
+        if self.profile not in ("constant", "phases", "sinusoid", "sumo"):
+            raise ValueError(f"profile must be one of constant, phases, sinusoid, sumo; "
                              f"got '{self.profile}'")
         if self.speed_mps < 0:
             raise ValueError(f"speed_mps must be >= 0, got {self.speed_mps}")
@@ -208,6 +211,41 @@ class LeaderConfig:
             raise ValueError("amplitude_mps is only used by profile 'sinusoid'")
         if self.period_s <= 0:
             raise ValueError(f"period_s must be > 0, got {self.period_s}")
+
+
+@dataclass(frozen=True)
+class SumoScenario:
+    """Where and how the platoon runs in SUMO. Paths are relative to the YAML file's folder."""
+
+    sumocfg: str = ""
+    """The SUMO configuration (network, routes, background traffic) [path]."""
+    route: str = "platoon_route"
+    """Route the inserted platoon drives (defined in the configuration's route files)."""
+    vtype: str = "cav"
+    """Vehicle type of the inserted platoon vehicles."""
+    leader: str = ""
+    """Id of a vehicle of the route files to take over as leader; empty: insert ``leader``."""
+    followers: tuple[str, ...] = ()
+    """Ids of vehicles of the route files to take over as followers, front to back; empty:
+    insert ``f1``..``fI`` (or use ``follower_prefix``)."""
+    follower_prefix: str = ""
+    """Take over as followers the vehicles whose id starts with this, in departure order."""
+    depart_s: float = 0.0
+    """Simulation time at which the platoon is inserted or taken over [s]."""
+    depart_pos_m: float = -1.0
+    """Leader's insertion position on the route's first edge [m]; -1: I x spacing + 10."""
+    fcd_gzip: bool = False
+    """Write the FCD output gzipped."""
+
+    def __post_init__(self) -> None:
+        if not self.sumocfg:
+            raise ValueError("sumocfg is required in a sumo block")
+        if self.depart_s < 0:
+            raise ValueError(f"depart_s must be >= 0, got {self.depart_s}")
+        if self.followers and self.follower_prefix:
+            raise ValueError("give followers or follower_prefix, not both")
+        if (self.followers or self.follower_prefix) and not self.leader:
+            raise ValueError("taking over followers needs a leader id as well")
 
 
 @dataclass(frozen=True)
@@ -234,6 +272,8 @@ class Scenario:
     """The centralised MPC."""
     residual: ResidualConfig = field(default_factory=ResidualConfig)
     """The online residual learners."""
+    sumo: SumoScenario | None = None
+    """The SUMO network and traffic; without it the scenario runs on the point-mass plant only."""
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0:
@@ -242,6 +282,11 @@ class Scenario:
             raise ValueError(f"duration_s ({self.duration_s}) must be >= dt_s ({self.dt_s})")
         if self.followers < 1:
             raise ValueError(f"followers must be >= 1, got {self.followers}")
+        if self.leader.profile == "sumo" and self.sumo is None:
+            raise ValueError("leader profile 'sumo' needs a sumo block")
+        if self.sumo and self.sumo.followers and len(self.sumo.followers) != self.followers:
+            raise ValueError(f"sumo.followers lists {len(self.sumo.followers)} vehicles but "
+                             f"followers is {self.followers}")
         lim = self.mpc.limits
         if not lim.d_min_m <= self.spacing_m <= lim.d_max_m:
             raise ValueError(f"spacing_m ({self.spacing_m}) must lie within "
@@ -327,8 +372,15 @@ def _hint(name: str, valid: typing.Iterable[str]) -> str:
 def _convert(tp: typing.Any, value: typing.Any, where: str) -> typing.Any:
     """Convert a YAML value to the annotated type ``tp`` or raise ConfigError."""
     origin = typing.get_origin(tp)
+    if origin is types.UnionType:  # X | None
+        inner = [a for a in typing.get_args(tp) if a is not type(None)]
+        return None if value is None else _convert(inner[0], value, where)
     if dataclasses.is_dataclass(tp):
         return build(tp, value, where)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {value!r}")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -22,6 +22,10 @@ class PlatoonState:
     """Follower speeds [m/s], shape ``(I,)``."""
     a: np.ndarray
     """Follower accelerations, the value applied over the coming step [m/s^2], shape ``(I,)``."""
+    ahead: np.ndarray | None = field(default=None, compare=False)
+    """Vehicles that are not the platoon predecessor but directly ahead of a follower in its lane
+    (cut-ins): shape ``(I, 3)`` rows [p front m, v m/s, a m/s^2] in the platoon's coordinate, NaN
+    rows where the predecessor is the platoon vehicle; ``None`` when the plant has no traffic."""
 
     @property
     def x(self) -> np.ndarray:
