@@ -48,7 +48,7 @@ def spacing_matrix(n: int) -> np.ndarray:
 class PlatoonMPC:
     """Condensed centralised MPC for ``n_followers`` vehicles; see the module docstring."""
 
-    def __init__(self, cfg: MPCConfig, dt_s: float, n_followers: int):
+    def __init__(self, cfg: MPCConfig, dt_s: float, n_followers: int, cutin_rows: bool = False):
         self.cfg = cfg
         self.n = n = n_followers
         self.N = N = cfg.horizon
@@ -61,9 +61,13 @@ class PlatoonMPC:
         self.H = H
         GO = 2.0 * Gamma.T * Omega  # 2 Gamma' Omega
         self._q_x, self._q_u, self._q_ref = GO @ Phi, GO @ lam, GO
-        G = np.zeros((3 * n, 3 * n))
+        kinds = ["spacing", "speed", "accel"] + (["cutin"] if cutin_rows else [])
+        m = len(kinds) * n  # constraint rows per horizon step
+        G = np.zeros((m, 3 * n))
         G[:n, :n] = spacing_matrix(n)
-        G[n:, n:] = np.eye(2 * n)
+        G[n:3 * n, n:] = np.eye(2 * n)
+        if cutin_rows:  # -p_i, offset by the cut-in vehicle's predicted front position
+            G[3 * n:, :n] = -np.eye(n)
         Gbar = np.kron(np.eye(N), G)
         A_full = Gbar @ Gamma
         # Rows no command can influence (spacing and speed at k+1 follow from the measured
@@ -73,16 +77,23 @@ class PlatoonMPC:
         self._c_x, self._c_u = (Gbar @ Phi)[keep], (Gbar @ lam)[keep]
         lim = cfg.limits
         ones = np.ones(n)
-        self._lo = np.tile(np.concatenate([lim.d_min_m * ones, lim.v_min_mps * ones,
-                                           lim.a_min_mps2 * ones]), N)[keep]
-        self._hi = np.tile(np.concatenate([lim.d_max_m * ones, lim.v_max_mps * ones,
-                                           lim.a_max_mps2 * ones]), N)[keep]
-        leader = np.zeros((3 * n * N, N))  # first-follower spacing rows get the leader's p
-        leader[np.arange(N) * 3 * n, np.arange(N)] = 1.0
+        lo = [lim.d_min_m * ones, lim.v_min_mps * ones, lim.a_min_mps2 * ones]
+        hi = [lim.d_max_m * ones, lim.v_max_mps * ones, lim.a_max_mps2 * ones]
+        if cutin_rows:  # inactive until a vehicle cuts in
+            lo.append(-np.inf * ones)
+            hi.append(np.inf * ones)
+        self._lo = np.tile(np.concatenate(lo), N)[keep]
+        self._hi = np.tile(np.concatenate(hi), N)[keep]
+        leader = np.zeros((m * N, N))  # first-follower spacing rows get the leader's p
+        leader[np.arange(N) * m, np.arange(N)] = 1.0
         self._c_leader = leader[keep]
-        kind = np.tile(np.repeat(np.array(["spacing", "speed", "accel"]), n), N)[keep]
+        kind = np.tile(np.repeat(np.array(kinds), n), N)[keep]
         self.row_kind = kind
-        """Which constraint each QP row is: ``spacing``, ``speed`` or ``accel``."""
+        """Which constraint each QP row is: ``spacing``, ``speed``, ``accel`` or ``cutin``."""
+        self._row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
+        self._row_step = np.repeat(np.arange(N), m)[keep]
+        self._cutin = np.flatnonzero(kind == "cutin")
+        self._cutin_spacing = np.flatnonzero(kind == "spacing")
         self._soft_rows = np.flatnonzero(kind != "accel")
         self._hard_rows = np.flatnonzero(kind == "accel")
         self._settings = dict(verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
@@ -101,20 +112,38 @@ class PlatoonMPC:
         self.u_prev = np.asarray(u_prev, dtype=float).copy()
         self.plan = None
 
-    def qp_vectors(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray
+    def qp_vectors(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray,
+                   ahead_p: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, l, u of the QP at state ``x`` (3I,), references ``ref`` (N, 3I) of X_{k+1..k+N}
-        and leader positions ``leader_p`` (N,) at t_{k+1..k+N}."""
+        and leader positions ``leader_p`` (N,) at t_{k+1..k+N}.
+
+        ``ahead_p`` (N, I), NaN where none: predicted front positions of vehicles that cut in
+        ahead of a follower (needs ``cutin_rows``). Such a vehicle becomes the follower's
+        predecessor in the spacing constraint: d_min to it holds, and d_max to the platoon
+        predecessor is lifted while it is there.
+        """
         q = self._q_x @ x + self._q_u @ self.u_prev - self._q_ref @ ref.reshape(-1)
         free = self._c_x @ x + self._c_u @ self.u_prev + self._c_leader @ leader_p
-        return q, self._lo - free, self._hi - free
+        lo, hi = self._lo - free, self._hi - free
+        if ahead_p is not None and self._cutin.size:
+            rows = self._cutin
+            p_ahead = ahead_p[self._row_step[rows], self._row_follower[rows]]
+            present = np.isfinite(p_ahead)
+            lo[rows] = np.where(present, self.cfg.limits.d_min_m - p_ahead - free[rows], -np.inf)
+            cut = np.isfinite(ahead_p).any(axis=0)  # followers with a cut-in this step
+            lifted = self._cutin_spacing[cut[self._row_follower[self._cutin_spacing]]]
+            hi[lifted] = np.inf
+        return q, lo, hi
 
-    def step(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray) -> MPCStep:
+    def step(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray,
+             ahead_p: np.ndarray | None = None) -> MPCStep:
         """Solve at measured state ``x`` and return the command; updates U_{k-1}."""
         t0 = time.perf_counter()
-        q, lo, hi = self.qp_vectors(x, ref, leader_p)
+        q, lo, hi = self.qp_vectors(x, ref, leader_p, ahead_p)
         dU, status = None, "fallback"
-        if np.all(np.isfinite(q)) and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)):
+        if np.all(np.isfinite(q)) and not np.any(np.isnan(lo)) and not np.any(np.isnan(hi)) \
+                and np.all(np.isfinite(x)):
             self._hard.update(q=q, l=lo, u=hi)
             res = self._hard.solve(raise_error=False)
             if res.info.status_val in _OK and np.all(np.isfinite(res.x)):

@@ -15,12 +15,13 @@ import pandas as pd
 from perl_sumo.actuation import ActuationError
 from perl_sumo.config import ErrorModel, Scenario
 from perl_sumo.controllers import check_controller
-from perl_sumo.errors import PlantError
+from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.metrics import run_metrics
 from perl_sumo.mpc import PlatoonMPC
 from perl_sumo.plants.base import Plant
 from perl_sumo.plants.pointmass import PointMassPlant
 from perl_sumo.profiles import make_profile
+from perl_sumo.reference import MeasuredLeaderReference, ProfileReference, predict_ahead
 from perl_sumo.residual import make_residual
 
 
@@ -49,23 +50,25 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     learner_name = check_controller(controller)
     noise_rng, learner_rng = (np.random.default_rng(s)
                               for s in np.random.SeedSequence(seed).spawn(2))
-    n, K, dt = scenario.followers, scenario.steps, scenario.dt_s
-    profile = make_profile(scenario.leader, scenario.duration_s + dt * scenario.mpc.horizon,
-                           f"scenarios.{scenario.name}.leader")
-    if plant is None:
-        plant = PointMassPlant(profile, n, scenario.spacing_m, dt, scenario.vehicle)
+    n, K, dt, N = scenario.followers, scenario.steps, scenario.dt_s, scenario.mpc.horizon
+    reference: ProfileReference | MeasuredLeaderReference
+    if scenario.leader.profile == "sumo":
+        if plant is None:
+            raise ConfigError(f"scenarios.{scenario.name}.leader: profile 'sumo' (a free "
+                              f"leader) needs the SUMO plant")
+        reference = MeasuredLeaderReference(n, scenario.spacing_m, dt, N)
+    else:
+        profile = make_profile(scenario.leader, scenario.duration_s + dt * N,
+                               f"scenarios.{scenario.name}.leader")
+        reference = ProfileReference(profile, n, scenario.spacing_m, dt, N, K)
+        if plant is None:
+            plant = PointMassPlant(profile, n, scenario.spacing_m, dt, scenario.vehicle)
     actuator = ActuationError(error, noise_rng)
-    mpc = PlatoonMPC(scenario.mpc, dt, n)
+    mpc = PlatoonMPC(scenario.mpc, dt, n, cutin_rows=getattr(plant, "has_traffic", False))
     residual = make_residual(learner_name, scenario, actuator, learner_rng)
 
-    N = scenario.mpc.horizon
-    t_all = np.arange(K + N + 1) * dt
-    ref_p, ref_v, ref_a = profile.followers(t_all, n, scenario.spacing_m)
-    ref_x = np.hstack([ref_p, ref_v, ref_a])  # (K+N+1, 3I)
-    lead_ref = np.column_stack(profile.state(t_all))  # (K+N+1, 3)
-
     log = {key: np.full((K + 1, n + 1), np.nan) for key in
-           ("p", "v", "a", "spacing", "u_mpc", "u_cmd", "u_applied")}
+           ("p", "v", "a", "spacing", "u_mpc", "u_cmd", "u_applied", "p_ref", "v_ref", "a_ref")}
     status_log = np.full(K + 1, "", dtype=object)
     solve_log = np.full(K + 1, np.nan)
     status = "ok"
@@ -78,9 +81,13 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
             log["v"][k] = np.r_[state.leader[1], state.v]
             log["a"][k] = np.r_[state.leader[2], state.a]
             log["spacing"][k, 1:] = state.spacing
+            lead_now, x_now = reference.now(k, state)
+            for j, key in enumerate(("p_ref", "v_ref", "a_ref")):
+                log[key][k] = np.r_[lead_now[j], x_now[j * n:(j + 1) * n]]
             if k == K:
                 break
-            step = mpc.step(state.x, ref_x[k + 1:k + N + 1], lead_ref[k + 1:k + N + 1, 0])
+            ref_h, lead_h = reference.horizon(k, state)
+            step = mpc.step(state.x, ref_h, lead_h, predict_ahead(state, dt, N))
             u_cmd = residual.command(step.u, state)
             u_applied = actuator.apply(u_cmd)
             next_state = plant.step(u_applied)
@@ -97,18 +104,12 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
 
     rows = k + 1
     t = np.arange(rows) * dt
-    vehicle = np.arange(n + 1)
-    ref_all = {"p_ref_m": np.column_stack([lead_ref[:rows, 0], ref_p[:rows]]),
-               "v_ref_mps": np.column_stack([lead_ref[:rows, 1], ref_v[:rows]]),
-               "a_ref_mps2": np.column_stack([lead_ref[:rows, 2], ref_a[:rows]])}
-    cols = {"p": "p_m", "v": "v_mps", "a": "a_mps2", "spacing": "spacing_m",
-            "u_mpc": "u_mpc_mps", "u_cmd": "u_cmd_mps", "u_applied": "u_applied_mps"}
-    frame = {"time_s": np.repeat(t, n + 1), "vehicle": np.tile(vehicle, rows)}
+    cols = {"p_ref": "p_ref_m", "v_ref": "v_ref_mps", "a_ref": "a_ref_mps2", "p": "p_m",
+            "v": "v_mps", "a": "a_mps2", "spacing": "spacing_m", "u_mpc": "u_mpc_mps",
+            "u_cmd": "u_cmd_mps", "u_applied": "u_applied_mps"}
+    frame = {"time_s": np.repeat(t, n + 1), "vehicle": np.tile(np.arange(n + 1), rows)}
     for key, name in cols.items():
         frame[name] = log[key][:rows].ravel()
-        if key == "a":
-            for ref_name, values in ref_all.items():
-                frame[ref_name] = values.ravel()
     frame["residual_mps"] = frame["u_cmd_mps"] - frame["u_mpc_mps"]
     frame["solver_status"] = np.repeat(status_log[:rows], n + 1)
     frame["solve_time_s"] = np.repeat(solve_log[:rows], n + 1)

@@ -129,3 +129,29 @@ def test_mpc_model_may_differ_from_plant(cfg):
     assert VehicleModel(s.dt_s, s.mpc.model).gain == pytest.approx(2.0)
     m = run(s, "mpc", cfg.error("none")).metrics
     assert m["MAE_p"] > 1e-3  # the mis-calibrated model leaves a tracking error
+
+
+def test_cut_in_vehicle_becomes_the_predecessor_in_the_spacing_constraint():
+    mpc = PlatoonMPC(MPCConfig(), 0.1, N_F, cutin_rows=True)
+    mpc.reset(np.full(N_F, 15.0))
+    ref, lead = _refs(mpc)
+    x = np.concatenate([-20.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
+    free = mpc.step(x, ref, lead)
+    mpc.reset(np.full(N_F, 15.0))
+    none = np.full((mpc.N, N_F), np.nan)
+    np.testing.assert_allclose(mpc.step(x, ref, lead, none).u, free.u, atol=1e-6)
+    # A car cuts in 18 m ahead of follower 2 (2 m behind follower 1) driving 13 m/s.
+    mpc.reset(np.full(N_F, 15.0))
+    ahead = none.copy()
+    t = mpc.model.dt_s * np.arange(1, mpc.N + 1)
+    ahead[:, 1] = x[1] + 18.0 + 13.0 * t
+    u0 = mpc.u_prev.copy()
+    step = mpc.step(x, ref, lead, ahead)
+    assert step.status == "solved"
+    pred = _rollout(mpc, x, u0, mpc.plan)
+    gap = ahead[:, 1] - pred[:, 1]
+    assert gap[1:].min() >= 15.0 - 1e-4      # d_min to the intruder over the horizon
+    assert gap[1:].min() < 15.05              # and binds
+    assert step.u[1] < free.u[1] - 0.3        # follower 2 brakes for it
+    spacing_to_f1 = pred[:, 0] - pred[:, 1]
+    assert spacing_to_f1.max() > 20.0         # the d_max to follower 1 no longer binds
