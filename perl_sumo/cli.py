@@ -1,4 +1,5 @@
-"""Command line: ``perl-sumo paper`` (Table 1 and figures). Errors print one line, no traceback."""
+"""Command line: ``perl-sumo paper`` (Table 1 and figures) and ``perl-sumo run`` (one run, in
+SUMO or on the point-mass plant). Errors print one line, no traceback."""
 
 from __future__ import annotations
 
@@ -29,6 +30,21 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    from perl_sumo.controllers import check_controller
+    from perl_sumo.single import run_one
+
+    cfg = load_config(args.config)
+    check_controller(args.controller, "--controller")
+    result, summary = run_one(cfg, args.scenario, args.controller, args.error, args.seed,
+                              args.out, plant=args.plant, gui=args.gui)
+    m = result.metrics
+    print(f"{result.status}: CAE_p {m['CAE_p']:.1f} m, CAE_v {m['CAE_v']:.1f} m/s, "
+          f"min spacing {m['min_spacing_m']:.2f} m, solver failures {m['solver_failures']}; "
+          f"wrote {summary} and the step log beside it")
+    return 0 if result.status == "ok" else 1
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="perl-sumo", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -39,6 +55,18 @@ def parser() -> argparse.ArgumentParser:
     paper.add_argument("--seeds", type=int, nargs="+", default=[0], metavar="SEED",
                        help="seeds to run; mean and std are reported over them (default: 0)")
     paper.set_defaults(func=_paper)
+    one = sub.add_parser("run", help="one scenario x controller x error x seed")
+    one.add_argument("config", type=Path, help="experiment file, e.g. scenarios.yaml")
+    one.add_argument("--scenario", required=True)
+    one.add_argument("--controller", default="mpc+q",
+                     help="mpc, mpc+q, mpc+nn or mpc+oracle (default: mpc+q)")
+    one.add_argument("--error", default="affine", help="error name (default: affine)")
+    one.add_argument("--seed", type=int, default=0)
+    one.add_argument("--out", type=Path, required=True, help="output directory")
+    one.add_argument("--plant", choices=("sumo", "pointmass"), default=None,
+                     help="default: sumo when the scenario has a sumo block, else pointmass")
+    one.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (TraCI)")
+    one.set_defaults(func=_run)
     return p
 
 

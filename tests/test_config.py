@@ -45,6 +45,19 @@ def _load(tmp_path, text):
     ("scenarios:\n  a: {}\npaper: {scenarios: [a], controllers: [mpc+x]}\n",
      r"paper.controllers: unknown controller 'mpc\+x'"),
     ("scenarios:\n  a: [1, 2\n", r"s.yaml: malformed YAML at line \d+"),
+    ("scenarios:\n  a:\n    sumo: {route: r}\n", r"scenarios.a.sumo: sumocfg is required"),
+    ("scenarios:\n  a:\n    sumo: {sumocfg: c, sumocfg_file: d}\n",
+     r"scenarios.a.sumo: unknown key 'sumocfg_file' \(did you mean 'sumocfg'\?\)"),
+    ("scenarios:\n  a:\n    sumo: {sumocfg: c, fcd_gzip: yes please}\n",
+     r"scenarios.a.sumo.fcd_gzip: expected true or false"),
+    ("scenarios:\n  a:\n    sumo: {sumocfg: c, depart_s: -1}\n", r"depart_s must be >= 0"),
+    ("scenarios:\n  a:\n    sumo: {sumocfg: c, followers: [x, y]}\n",
+     r"taking over followers needs a leader id"),
+    ("scenarios:\n  a:\n    sumo: {sumocfg: c, leader: L, followers: [x, y], "
+     "follower_prefix: f}\n", r"give followers or follower_prefix, not both"),
+    ("scenarios:\n  a:\n    followers: 3\n    sumo: {sumocfg: c, leader: L, followers: [x]}\n",
+     r"sumo.followers lists 1 vehicles but followers is 3"),
+    ("scenarios:\n  a:\n    leader: {profile: sumo}\n", r"leader profile 'sumo' needs a sumo"),
 ])
 def test_bad_input_gives_one_line_errors(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message) as info:
