@@ -18,7 +18,8 @@ def _paper(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     t0 = time.perf_counter()
-    runs = run_paper(cfg, args.out, args.seeds, progress=lambda msg: print(msg, flush=True))
+    runs = run_paper(cfg, args.out, args.seeds, progress=lambda msg: print(msg, flush=True),
+                     plant=args.plant)
     failed = runs[runs["status"] != "ok"]
     print(f"wrote {args.out}/table1.md, table1.csv, runs.csv, fig4_time_space.png, "
           f"fig5_velocity_error.png and {len(runs) - len(failed)} step logs in "
@@ -54,6 +55,9 @@ def parser() -> argparse.ArgumentParser:
     paper.add_argument("--out", type=Path, required=True, help="output directory")
     paper.add_argument("--seeds", type=int, nargs="+", default=[0], metavar="SEED",
                        help="seeds to run; mean and std are reported over them (default: 0)")
+    paper.add_argument("--plant", choices=("pointmass", "sumo"), default="pointmass",
+                       help="pointmass (the paper's setting, default) or sumo (the scenarios' "
+                            "SUMO networks)")
     paper.set_defaults(func=_paper)
     one = sub.add_parser("run", help="one scenario x controller x error x seed")
     one.add_argument("config", type=Path, help="experiment file, e.g. scenarios.yaml")

@@ -58,12 +58,17 @@ def run_name(scenario: str, error: str, controller: str, seed: int) -> str:
 
 
 def run_paper(cfg: Config, out: Path, seeds: Sequence[int],
-              progress: Callable[[str], None] = log.info) -> pd.DataFrame:
+              progress: Callable[[str], None] = log.info, plant: str = "pointmass"
+              ) -> pd.DataFrame:
     """Run the paper matrix of ``cfg`` for ``seeds``; write logs, table and figures to ``out``.
 
-    Returns the per-run metrics (one row per run). A run that raises is recorded with status
-    ``failed: <message>`` and the others go on.
+    ``plant`` is ``pointmass`` (the paper's setting) or ``sumo`` (each scenario's SUMO network,
+    with SUMO's FCD and collision output beside each step log). Returns the per-run metrics
+    (one row per run). A run that raises is recorded with status ``failed: <message>`` and the
+    others go on.
     """
+    from perl_sumo.single import choose_plant, sumo_plant
+
     out = Path(out)
     exp = cfg.paper
     records, logs = [], {}
@@ -76,7 +81,13 @@ def run_paper(cfg: Config, out: Path, seeds: Sequence[int],
                     done += 1
                     name = run_name(scen, err, ctrl, seed)
                     try:
-                        result = run(cfg.scenario(scen), ctrl, cfg.error(err), seed, err)
+                        scenario = cfg.scenario(scen)
+                        the_plant = None
+                        if choose_plant(scenario, plant) == "sumo":
+                            the_plant = sumo_plant(scenario, Path(cfg.path).parent,
+                                                   out / "runs" / name, seed)
+                        result = run(scenario, ctrl, cfg.error(err), seed, err,
+                                     plant=the_plant)
                     except PerlSumoError as exc:
                         records.append(dict(scenario=scen, error=err, controller=ctrl, seed=seed,
                                             status=f"failed: {exc}"))
