@@ -84,7 +84,7 @@ def run_paper(cfg: Config, out: Path, seeds: Sequence[int],
                         scenario = cfg.scenario(scen)
                         the_plant = None
                         if choose_plant(scenario, plant) == "sumo":
-                            the_plant = sumo_plant(scenario, Path(cfg.path).parent,
+                            the_plant = sumo_plant(scenario, Path(cfg.path),
                                                    out / "runs" / name, seed)
                         result = run(scenario, ctrl, cfg.error(err), seed, err,
                                      plant=the_plant)

@@ -35,16 +35,19 @@ def choose_plant(scenario: Scenario, plant: str | None) -> str:
     return plant
 
 
-def sumo_plant(scenario: Scenario, base_dir: Path, out_stem: Path, seed: int,
+def sumo_plant(scenario: Scenario, config_path: Path, out_stem: Path, seed: int,
                gui: bool = False) -> Plant:
-    """The SUMO plant of ``scenario``, its files validated first, writing FCD and collisions
-    next to ``out_stem``."""
+    """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
+    validated first, writing FCD and collisions next to ``out_stem``."""
     from perl_sumo.plants.sumo import SumoPlant
     from perl_sumo.sumo_check import check_sumo_scenario
 
     assert scenario.sumo is not None
-    where = f"scenarios.{scenario.name}.sumo"
-    check_sumo_scenario(scenario.sumo, base_dir, scenario.followers, where)
+    base_dir = Path(config_path).parent
+    room = scenario.followers * scenario.spacing_m + 10.0  # the plant's default insertion point
+    length = room if scenario.sumo.depart_pos_m < 0 else scenario.sumo.depart_pos_m
+    check_sumo_scenario(scenario.sumo, base_dir, scenario.followers,
+                        f"{config_path}: scenarios.{scenario.name}.sumo", platoon_length_m=length)
     fcd = out_stem.with_name(out_stem.name + ".fcd.xml" + (".gz" if scenario.sumo.fcd_gzip
                                                             else ""))
     return SumoPlant.from_scenario(scenario, base_dir, fcd_output=fcd,
@@ -64,7 +67,7 @@ def run_one(cfg: Config, scenario_name: str, controller: str, error_name: str, s
     out.mkdir(parents=True, exist_ok=True)
     stem = out / run_name(scenario_name, error_name, controller, seed)
     t0 = time.perf_counter()
-    the_plant = (sumo_plant(scenario, Path(cfg.path).parent, stem, seed, gui)
+    the_plant = (sumo_plant(scenario, Path(cfg.path), stem, seed, gui)
                  if kind == "sumo" else None)
     result = run(scenario, controller, error, seed, error_name, plant=the_plant)
     wall = time.perf_counter() - t0
