@@ -93,6 +93,20 @@ class SumoBackend:
         self.tc = libsumo.constants
         _libsumo_owner = self
 
+    def subscribe_vehicle(self, vid: str, var_ids: Sequence[int],
+                          leader_dist: float | None = None) -> None:
+        """Subscribe to ``var_ids`` of vehicle ``vid`` (replacing its earlier subscription).
+
+        With ``leader_dist``, ``var_ids`` holds ``VAR_LEADER`` and this is its look-ahead [m]
+        (libsumo takes the number, TraCI a typed ``("d", value)`` pair).
+        """
+        params = {}
+        if leader_dist is not None:
+            value = float(leader_dist)
+            params = {self.tc.VAR_LEADER: ("d", value) if self.gui else value}
+        never = self.tc.INVALID_DOUBLE_VALUE  # begin/end: the whole simulation
+        self.api.vehicle.subscribe(vid, list(var_ids), never, never, params)
+
     def step(self) -> None:
         """Advance the simulation by one step length."""
         self.api.simulationStep()

@@ -234,6 +234,8 @@ class SumoScenario:
     """Simulation time at which the platoon is inserted or taken over [s]."""
     depart_pos_m: float = -1.0
     """Leader's insertion position on the route's first edge [m]; -1: I x spacing + 10."""
+    depart_lane: int = 0
+    """Lane index of the route's first edge the platoon is inserted on (0 = rightmost)."""
     fcd_gzip: bool = False
     """Write the FCD output gzipped."""
 
@@ -242,6 +244,8 @@ class SumoScenario:
             raise ValueError("sumocfg is required in a sumo block")
         if self.depart_s < 0:
             raise ValueError(f"depart_s must be >= 0, got {self.depart_s}")
+        if self.depart_lane < 0:
+            raise ValueError(f"depart_lane must be >= 0, got {self.depart_lane}")
         if self.followers and self.follower_prefix:
             raise ValueError("give followers or follower_prefix, not both")
         if (self.followers or self.follower_prefix) and not self.leader:

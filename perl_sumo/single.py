@@ -47,7 +47,8 @@ def sumo_plant(scenario: Scenario, config_path: Path, out_stem: Path, seed: int,
     room = scenario.followers * scenario.spacing_m + 10.0  # the plant's default insertion point
     length = room if scenario.sumo.depart_pos_m < 0 else scenario.sumo.depart_pos_m
     check_sumo_scenario(scenario.sumo, base_dir, scenario.followers,
-                        f"{config_path}: scenarios.{scenario.name}.sumo", platoon_length_m=length)
+                        f"{config_path}: scenarios.{scenario.name}.sumo", platoon_length_m=length,
+                        depart_lane=scenario.sumo.depart_lane)
     fcd = out_stem.with_name(out_stem.name + ".fcd.xml" + (".gz" if scenario.sumo.fcd_gzip
                                                             else ""))
     return SumoPlant.from_scenario(scenario, base_dir, fcd_output=fcd,

@@ -93,7 +93,7 @@ def test_open_loop_matches_point_mass(plant, s2_profile, tmp_path):
 
 def test_closed_loop_run_matches_point_mass():
     scenario = load_config(ROOT / "scenarios.yaml").scenario("paper-s2")
-    plant = SumoPlant.from_scenario(scenario, STRAIGHT)
+    plant = SumoPlant.from_scenario(scenario, sumocfg=STRAIGHT)
     sumo = run(scenario, "mpc", ERROR_PRESETS["affine"], seed=0, plant=plant)
     ref = run(scenario, "mpc", ERROR_PRESETS["affine"], seed=0)
     assert not plant.backend.running  # the runner closed it
@@ -132,14 +132,20 @@ def test_negative_speed_is_clipped_to_zero(plant):
     np.testing.assert_allclose(s.p - p_before, 15.0 * DT / 2, atol=1e-9)  # ballistic stop
 
 
-def test_collision_is_counted(plant):
-    sumo = plant(dynamics=Dynamics(tau_s=0.1))
+def test_collision_is_counted(plant, tmp_path):
+    sumo = plant(dynamics=Dynamics(tau_s=0.1), collision_output=tmp_path / "collisions.xml")
     s = sumo.reset()
     for _ in range(8):  # f1 at 45 m/s closes the 15 m gap to the leader in < 0.5 s
         s = sumo.step(np.r_[60.0, s.v[1:]])
-    assert sumo.collisions >= 1
+    for _ in range(20):  # f1 drives on through the leader: still one contact
+        s = sumo.step(s.v)
+    assert sumo.collisions == 1
     _, collider, victim = sumo.collision_events[0]
     assert {collider, victim} == {"f1", "leader"}
+    sumo.close()
+    # SUMO's collision output lists a contiguous contact once too (getCollisions: every step)
+    listed = (tmp_path / "collisions.xml").read_text().count("<collision ")
+    assert listed == sumo.collisions
 
 
 def test_extra_args_replace_ours_and_teleport_ends_the_run(plant):
@@ -174,7 +180,7 @@ def test_removed_vehicle_raises_plant_error(plant, s2_profile):
 
 def test_removed_vehicle_aborts_run():
     scenario = load_config(ROOT / "scenarios.yaml").scenario("paper-s2")
-    plant = _Remover.from_scenario(scenario, STRAIGHT)
+    plant = _Remover.from_scenario(scenario, sumocfg=STRAIGHT)
     result = run(scenario, "mpc", ERROR_PRESETS["affine"], seed=0, plant=plant)
     assert result.status.startswith("aborted")
     assert "'f2'" in result.status
@@ -188,7 +194,7 @@ def test_removed_vehicle_aborts_run():
 def test_arrival_at_road_end_raises_plant_error(plant):
     sumo = plant(leader_depart_pos_m=2990.0)  # 10 m before the end of the 3000 m road
     s = sumo.reset()
-    with pytest.raises(PlantError, match=r"vehicle 'leader' left the simulation"):
+    with pytest.raises(PlantError, match=r"'leader' left the simulation at .* \(arrived at"):
         for _ in range(20):
             s = sumo.step(s.v)
 
@@ -201,7 +207,7 @@ def test_bad_config_gives_one_line_plant_error(plant, tmp_path):
     with pytest.raises(PlantError, match="SUMO did not start") as err:
         plant(not_a_cfg).reset()
     assert "\n" not in str(err.value)
-    with pytest.raises(PlantError, match="Invalid route 'nowhere'") as err:
+    with pytest.raises(PlantError, match="nowhere") as err:
         plant(route_id="nowhere").reset()
     assert "\n" not in str(err.value)
     assert plant().reset().p[0] == -SPACING  # libsumo is usable again after every failure
