@@ -11,6 +11,7 @@ scenarios:
     followers: 4
     spacing_m: 20.0
     leader: {profile: constant, speed_mps: 15.0}
+    sumo: {sumocfg: sumo_scenarios/straight/straight.sumocfg}   # used by --plant sumo
 
   paper-s2:
     description: "Scenario 2: 15 m/s for 2 s, -2 m/s^2 for 5.5 s, +2 m/s^2 for 5.5 s, constant 2 s"
@@ -22,6 +23,21 @@ scenarios:
       profile: phases
       speed_mps: 15.0
       phases: [[2.0, 0.0], [5.5, -2.0], [5.5, 2.0], [2.0, 0.0]]
+    sumo: {sumocfg: sumo_scenarios/straight/straight.sumocfg}
+
+  # A motorway corridor in SUMO traffic: 3 lanes, on-ramp merge, off-ramp, speed-limit change,
+  # cars and trucks. The leader drives freely under SUMO's car-following; the platoon is
+  # inserted after 60 s of traffic on the rightmost lane, where ramp traffic merges and cuts in.
+  corridor:
+    description: "4 km motorway with background traffic; free leader; cut-ins from the on-ramp"
+    duration_s: 100.0
+    followers: 4
+    spacing_m: 20.0
+    leader: {profile: sumo}
+    sumo:
+      sumocfg: sumo_scenarios/corridor/corridor.sumocfg
+      depart_s: 60.0
+      depart_lane: 0
 
   # Beyond the paper: a sinusoidal leader, and an MPC whose model lag is mis-calibrated
   # (plant tau 0.7 s, MPC tau 0.5 s).

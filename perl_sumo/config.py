@@ -54,6 +54,9 @@ class Limits:
     """Minimum acceleration (strongest braking) [m/s^2]."""
     a_max_mps2: float = 3.0
     """Maximum acceleration [m/s^2]."""
+    a_emergency_mps2: float = -9.0
+    """Strongest braking the fallback (soft) QP may use when the hard QP is infeasible, i.e.
+    when a spacing or speed limit is at stake (SUMO's passenger emergencyDecel) [m/s^2]."""
 
     def __post_init__(self) -> None:
         for lo, hi in (("d_min_m", "d_max_m"), ("v_min_mps", "v_max_mps"),
@@ -62,6 +65,9 @@ class Limits:
                 raise ValueError(f"{lo} ({getattr(self, lo)}) must be < {hi} ({getattr(self, hi)})")
         if self.a_min_mps2 >= 0 or self.a_max_mps2 <= 0:
             raise ValueError("a_min_mps2 must be < 0 < a_max_mps2")
+        if self.a_emergency_mps2 > self.a_min_mps2:
+            raise ValueError(f"a_emergency_mps2 ({self.a_emergency_mps2}) must be <= a_min_mps2 "
+                             f"({self.a_min_mps2})")
         if self.d_min_m <= 0 or self.v_min_mps < 0:
             raise ValueError("d_min_m must be > 0 and v_min_mps >= 0")
 
@@ -84,7 +90,7 @@ class MPCConfig:
     """The MPC's own (possibly mis-calibrated) model of the vehicles."""
     limits: Limits = field(default_factory=Limits)
     """Constraints (20)-(22)."""
-    slack_weight: float = 1.0e4
+    slack_weight: float = 1.0e3
     """Weight of the slack in the soft-constrained fallback QP (linear and quadratic) [-]."""
     eps_abs: float = 1.0e-6
     """OSQP absolute tolerance."""

@@ -7,8 +7,9 @@ item 4). The applied command is U_{k-1} + dU*_{k|k} (NOTES item 5).
 
 OSQP is set up once (P and A are constant); each step updates only q, l and u and warm-starts.
 If the hard-constrained QP is infeasible or fails, a soft QP (spacing and speed rows relaxed by
-slacks with an exact-penalty weight, acceleration rows hard, tolerance 1e-4; an unconverged
-iterate is accepted if it keeps the acceleration limits) is solved instead (status ``soft``);
+slacks with an exact-penalty weight; acceleration rows hard, braking allowed down to the
+emergency deceleration ``a_emergency_mps2``; tolerance 1e-4; an unconverged iterate is accepted
+if it keeps those limits) is solved instead (status ``soft``);
 if that fails too, or the data are not finite, the previous plan is shifted by one step (status
 ``fallback``), and with no previous plan the previous command is held.
 """
@@ -185,7 +186,9 @@ class PlatoonMPC:
             self._soft.setup(sp.triu(P, format="csc"), np.zeros(nz + ns), A, -np.inf * np.ones(m),
                              np.inf * np.ones(m), **settings)
         inf = np.full(ns, np.inf)
-        l_all = np.concatenate([lo[soft_rows], -inf, lo[hard_rows], np.zeros(ns)])
+        lim = self.cfg.limits
+        lo_accel = lo[hard_rows] + (lim.a_emergency_mps2 - lim.a_min_mps2)  # emergency braking
+        l_all = np.concatenate([lo[soft_rows], -inf, lo_accel, np.zeros(ns)])
         u_all = np.concatenate([inf, hi[soft_rows], hi[hard_rows], inf])
         self._soft.update(q=np.concatenate([q, np.full(ns, rho)]), l=l_all, u=u_all)
         res = self._soft.solve(raise_error=False)
@@ -197,6 +200,6 @@ class PlatoonMPC:
         # An unconverged iterate is still usable if it keeps the acceleration limits.
         a = self._A[hard_rows] @ dU
         tol = 1e-3
-        if np.all(a >= lo[hard_rows] - tol) and np.all(a <= hi[hard_rows] + tol):
+        if np.all(a >= lo_accel - tol) and np.all(a <= hi[hard_rows] + tol):
             return dU
         return None

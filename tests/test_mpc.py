@@ -96,8 +96,9 @@ def test_infeasible_qp_falls_back_to_soft_constraints():
     assert step.status == "soft"
     assert np.all(np.isfinite(step.u))
     pred = _rollout(mpc, x, u0, mpc.plan)
-    assert pred[:, 2 * N_F:].min() >= -5.0 - 2e-3  # acceleration limits stay hard (to 1e-3)
-    assert pred[1, 2 * N_F] == pytest.approx(-5.0, abs=1e-3)  # it brakes as hard as allowed
+    # Acceleration limits stay hard (to 1e-3), braking allowed down to a_emergency (-9).
+    assert pred[:, 2 * N_F:].min() >= -9.0 - 2e-3
+    assert pred[1, 2 * N_F] == pytest.approx(-9.0, abs=1e-3)  # it brakes as hard as allowed
 
 
 def test_failed_solves_shift_the_last_plan_and_are_counted(cfg):
