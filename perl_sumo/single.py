@@ -43,6 +43,7 @@ def sumo_plant(scenario: Scenario, config_path: Path, out_stem: Path, seed: int,
     from perl_sumo.sumo_check import check_sumo_scenario
 
     assert scenario.sumo is not None
+    out_stem.parent.mkdir(parents=True, exist_ok=True)
     base_dir = Path(config_path).parent
     room = scenario.followers * scenario.spacing_m + 10.0  # the plant's default insertion point
     length = room if scenario.sumo.depart_pos_m < 0 else scenario.sumo.depart_pos_m

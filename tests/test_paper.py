@@ -50,3 +50,18 @@ def test_controllers_meet_the_same_noise(cfg):
     noise_o = o["u_applied_mps"] - (0.1 + 1.1 * o["u_cmd_mps"])
     pd.testing.assert_series_equal(noise_m, noise_o, atol=1e-9)
     assert noise_m.std() == pytest.approx(0.3, rel=0.15)
+
+
+@pytest.mark.sumo
+def test_paper_on_the_sumo_straight_road_matches_the_point_mass_plant(tmp_path):
+    for plant in ("pointmass", "sumo"):
+        assert main(["paper", "--out", str(tmp_path / plant), "--seeds", "0",
+                     "--plant", plant]) == 0
+    a = pd.read_csv(tmp_path / "pointmass" / "table1.csv")
+    b = pd.read_csv(tmp_path / "sumo" / "table1.csv")
+    assert len(a) == len(b) == 128
+    rows = ~a["row"].str.startswith("Gap")
+    # The plants agree to ~1e-10 m per step; the MPC (tolerance 1e-6) amplifies that a little.
+    pd.testing.assert_series_equal(a["mean"][rows], b["mean"][rows], rtol=1e-6)
+    fcd = sorted((tmp_path / "sumo" / "runs").glob("*.fcd.xml"))
+    assert len(fcd) == 16 and all(f.stat().st_size > 1000 for f in fcd)
