@@ -236,6 +236,8 @@ class SumoScenario:
     insert ``f1``..``fI`` (or use ``follower_prefix``)."""
     follower_prefix: str = ""
     """Take over as followers the vehicles whose id starts with this, in departure order."""
+    follower_vtype: str = ""
+    """Take over as followers the vehicles of this vType, in departure order."""
     depart_s: float = 0.0
     """Simulation time at which the platoon is inserted or taken over [s]."""
     depart_pos_m: float = -1.0
@@ -252,9 +254,9 @@ class SumoScenario:
             raise ValueError(f"depart_s must be >= 0, got {self.depart_s}")
         if self.depart_lane < 0:
             raise ValueError(f"depart_lane must be >= 0, got {self.depart_lane}")
-        if self.followers and self.follower_prefix:
-            raise ValueError("give followers or follower_prefix, not both")
-        if (self.followers or self.follower_prefix) and not self.leader:
+        if sum(map(bool, (self.followers, self.follower_prefix, self.follower_vtype))) > 1:
+            raise ValueError("give one of followers, follower_prefix, follower_vtype")
+        if (self.followers or self.follower_prefix or self.follower_vtype) and not self.leader:
             raise ValueError("taking over followers needs a leader id as well")
 
 

@@ -54,7 +54,7 @@ def _load(tmp_path, text):
     ("scenarios:\n  a:\n    sumo: {sumocfg: c, followers: [x, y]}\n",
      r"taking over followers needs a leader id"),
     ("scenarios:\n  a:\n    sumo: {sumocfg: c, leader: L, followers: [x, y], "
-     "follower_prefix: f}\n", r"give followers or follower_prefix, not both"),
+     "follower_prefix: f}\n", r"give one of followers, follower_prefix, follower_vtype"),
     ("scenarios:\n  a:\n    followers: 3\n    sumo: {sumocfg: c, leader: L, followers: [x]}\n",
      r"sumo.followers lists 1 vehicles but followers is 3"),
     ("scenarios:\n  a:\n    leader: {profile: sumo}\n", r"leader profile 'sumo' needs a sumo"),
