@@ -22,13 +22,14 @@ every edge of the route.
 
 Take-over mode (``leader`` set): the leader and every follower are vehicles or trips of the
 files, or ``F.N`` made by ``<flow id="F">`` (SUMO names flow vehicles ``F.0``, ``F.1``, ...);
-with ``follower_prefix``, the followers are the first ``n_followers`` such vehicles, in departure
-order, whose id starts with the prefix and that depart behind the leader (at or after it) and by
-``depart_s``; there must be enough of them. Each platoon vehicle must depart: not before the
-configuration's ``begin`` (SUMO discards it), before its ``end``, and not after ``depart_s`` (it
-must be on the road when it is taken over). Its route's edges exist, allow its vType's vClass
-and are connected (a trip's ``from``/``via``/``to`` edges must be joined by a path for that
-vClass).
+with ``follower_prefix`` (``follower_vtype``), the followers are the first ``n_followers`` such
+vehicles, in departure order, whose id starts with the prefix (whose ``type`` is that vType, which
+must be defined and not be a ``<vTypeDistribution>``: SUMO gives each of its vehicles one of its
+members) and that depart behind the leader (at or after it) and by ``depart_s``; there must be
+enough of them. Each platoon vehicle must depart: not before the configuration's ``begin`` (SUMO
+discards it), before its ``end``, and not after ``depart_s`` (it must be on the road when it is
+taken over). Its route's edges exist, allow its vType's vClass and are connected (a trip's
+``from``/``via``/``to`` edges must be joined by a path for that vClass).
 
 Flow vehicles (checked against SUMO 1.28)
 -----------------------------------------
@@ -44,12 +45,13 @@ a vehicle later when its lane is occupied.
 Assumption for random flows (``probability``, or ``period="exp(rate)"``): when and how many
 vehicles they make is not known before the run. Every index below ``number`` (any index
 without ``number``) is accepted, and the flow's ``begin`` (the earliest possible departure) is
-what the ``begin``/``end``/``depart_s`` checks use. To choose prefix matches, vehicle ``k`` is
-placed at its expected time ``begin + (k + 1) / rate``.
+what the ``begin``/``end``/``depart_s`` checks use. To choose prefix or vType matches, vehicle
+``k`` is placed at its expected time ``begin + (k + 1) / rate``.
 
 Not checked: ``<include>`` elements, TAZ-, junction- and position-based trips (``fromTaz``,
 ``fromJunction``, ``fromXY``...), the order of vehicles on the road, and whether the route files
-are sorted by departure (SUMO ignores out-of-order entries that are loaded too late).
+are sorted by departure (SUMO ignores out-of-order entries that are loaded too late), and, for
+``follower_vtype``, vehicles typed by a ``<vTypeDistribution>`` (their vType is drawn at random).
 """
 
 from __future__ import annotations
@@ -112,8 +114,9 @@ class SumoFiles:
     leader: str = ""
     """Take-over mode: the leader's id; empty in insertion mode."""
     followers: tuple[str, ...] = ()
-    """Take-over mode: the followers' ids front to back (``follower_prefix`` resolved to the
-    first ``n_followers`` matches in departure order); empty in insertion mode."""
+    """Take-over mode: the followers' ids front to back (``follower_prefix`` or
+    ``follower_vtype`` resolved to the first ``n_followers`` matches in departure order); empty in
+    insertion mode."""
 
 
 # ---------------------------------------------------------------------------------- demand model
@@ -168,6 +171,8 @@ class _Demand:
         default_factory=lambda: {k: (v,) for k, v in DEFAULT_VTYPES.items()})
     """vType (or distribution) id -> vClasses of its members."""
     user_vtypes: set[str] = field(default_factory=set)
+    distributions: set[str] = field(default_factory=set)
+    """vTypeDistribution ids."""
     routes: dict[str, tuple[tuple[str, ...], ...]] = field(default_factory=dict)
     """Route (or distribution) id -> edge lists of its members."""
     vehicles: dict[str, _Vehicle] = field(default_factory=dict)
@@ -328,6 +333,7 @@ def _read_demand(path: Path, demand: _Demand, key: str) -> None:
                 classes.extend(demand.vtypes.get(ref, ()))
             demand.vtypes[elem.get("id", "")] = tuple(dict.fromkeys(classes))
             demand.user_vtypes.add(elem.get("id", ""))
+            demand.distributions.add(elem.get("id", ""))
         elif tag == "route":
             demand.routes[elem.get("id", "")] = (tuple(_split(elem.get("edges", ""))),)
         elif tag == "routeDistribution":
@@ -476,10 +482,11 @@ def _check_takeover(sumo: SumoScenario, demand: _Demand, files: SumoFiles, n_fol
     t0 = 0.0 if files.begin_s is None else files.begin_s
     leader = _platoon_vehicle(sumo.leader, demand, files, f"{where}.leader")
     platoon, keys = [leader], ["leader"]
-    if sumo.follower_prefix:
-        followers = _prefix_followers(sumo, demand, files, n_followers, leader, where)
+    if sumo.follower_prefix or sumo.follower_vtype:
+        key = "follower_vtype" if sumo.follower_vtype else "follower_prefix"
+        followers = _matching_followers(sumo, demand, files, n_followers, leader, where)
         platoon += followers
-        keys += ["follower_prefix"] * len(followers)
+        keys += [key] * len(followers)
     else:
         for i, vid in enumerate(sumo.followers):
             platoon.append(_platoon_vehicle(vid, demand, files, f"{where}.followers[{i}]"))
@@ -553,27 +560,40 @@ def _due_before(span: float, period: float) -> int:
     return math.ceil(span / period - _EPS)
 
 
-def _prefix_followers(sumo: SumoScenario, demand: _Demand, files: SumoFiles, n: int,
-                      leader: _Platoon, where: str) -> list[_Platoon]:
-    """The first ``n`` vehicles, in departure order, whose id starts with the prefix and that
-    depart behind the leader (at or after its departure) and by ``depart_s``.
+def _matching_followers(sumo: SumoScenario, demand: _Demand, files: SumoFiles, n: int,
+                        leader: _Platoon, where: str) -> list[_Platoon]:
+    """The first ``n`` vehicles, in departure order, whose id starts with ``follower_prefix``
+    (whose type is ``follower_vtype``) and that depart behind the leader (at or after its
+    departure) and by ``depart_s``.
 
     A random flow's vehicle ``k`` is assumed to depart at its expected time
     ``begin + (k + 1) / rate`` for this choice.
     """
-    prefix = sumo.follower_prefix
+    prefix, vtype = sumo.follower_prefix, sumo.follower_vtype  # one of them is empty
+    key = f"{where}.follower_vtype" if vtype else f"{where}.follower_prefix"
+    if vtype:
+        if vtype not in demand.vtypes:
+            raise ConfigError(f"{key}: vType '{vtype}' is not defined in "
+                              f"{demand.names()}{_hint(vtype, demand.user_vtypes)}")
+        if vtype in demand.distributions:
+            raise ConfigError(f"{key}: '{vtype}' is a vTypeDistribution: SUMO gives each of its "
+                              f"vehicles one of its member vTypes; name a vType")
+
+    def typed(src: _Vehicle | _Flow) -> bool:
+        return not vtype or src.type == vtype
+
     t0 = 0.0 if files.begin_s is None else files.begin_s
     lo = t0 if leader.depart is None else max(leader.depart, t0)
     hi = sumo.depart_s
     found: list[tuple[float, int, _Platoon]] = []
     for veh in demand.vehicles.values():
-        if veh.id.startswith(prefix) and veh.id != leader.id:
+        if veh.id.startswith(prefix) and typed(veh) and veh.id != leader.id:
             depart = t0 if veh.depart == -math.inf else veh.depart
             if depart is not None and lo <= depart <= hi:
                 found.append((depart, len(found), _Platoon(veh.id, depart, veh)))
-    for flow in demand.flows.values():
+    for flow in filter(typed, demand.flows.values()):
         taken = 0
-        for index in _matching_indices(flow.id, prefix):
+        for index in _matching_indices(flow.id, prefix):  # prefix "": every index
             depart, _ = _flow_vehicle(flow, index, t0, files.end_s)
             order = depart
             if flow.random and depart is not None:
@@ -588,10 +608,12 @@ def _prefix_followers(sumo: SumoScenario, demand: _Demand, files: SumoFiles, n: 
                 taken += 1
     found.sort(key=lambda x: (x[0], x[1]))
     if len(found) < n:
-        raise ConfigError(f"{where}.follower_prefix: {len(found)} vehicle"
-                          f"{'s' if len(found) != 1 else ''} other than the leader start with "
-                          f"'{prefix}' and depart between the leader ({_s(lo)} s) and depart_s "
-                          f"({_s(hi)} s); need {n} followers")
+        one = len(found) == 1
+        match = (f"{'has' if one else 'have'} vType '{vtype}'" if vtype else
+                 f"start{'s' if one else ''} with '{prefix}'")
+        raise ConfigError(f"{key}: {len(found)} vehicle{'' if one else 's'} other than the leader "
+                          f"{match} and depart{'s' if one else ''} between the leader ({_s(lo)} s) "
+                          f"and depart_s ({_s(hi)} s); need {n} followers")
     return [p for _, _, p in found[:n]]
 
 

@@ -92,6 +92,18 @@ def test_user_corridor_passes(uc):
     assert files.followers == ("rnd.0",)
 
 
+def test_user_corridor_takeover_by_vtype(uc):
+    files = check(SumoScenario(sumocfg="uc.sumocfg", leader="lead", follower_vtype="cav",
+                               depart_s=10.0), uc, 4, W)
+    assert files.followers == ("fl.0", "p1", "p2", "t1")  # not the coach c1 (1.5 s)
+    files = check(SumoScenario(sumocfg="uc.sumocfg", leader="p2", follower_vtype="cav",
+                               depart_s=35.0), uc, 4, W)  # flow vehicles, in departure order
+    assert files.followers == ("t1", "fl.1", "rnd.0", "fl.2")
+    files = check(SumoScenario(sumocfg="uc.sumocfg", leader="lead", follower_vtype="coach",
+                               depart_s=10.0), uc, 1, W)
+    assert files.followers == ("c1",)
+
+
 # ---------------------------------------------------------------------------------- files
 
 def test_missing_sumocfg(tmp_path):
@@ -219,8 +231,8 @@ def test_unknown_leader(uc):
 def test_unknown_follower(uc):
     assert _bad(uc, leader="lead", followers=("p1", "zz9"), n=2, depart_s=5.0) == (
         f"{W}.followers[1]: vehicle 'zz9' is not defined in uc.rou.xml, uc_bad.rou.xml (no "
-        f"<vehicle>, <trip> or <flow> makes it) (defined: bus_rider, fl.N, late, lead, p1, p2, "
-        f"rnd.N, stranded, t1)")
+        f"<vehicle>, <trip> or <flow> makes it) (defined: bus_rider, c1, fl.N, late, lead, p1, "
+        f"p2, rnd.N, stranded, t1)")
 
 
 def test_flow_vehicle_never_made(uc):
@@ -259,6 +271,29 @@ def test_too_few_prefix_matches(uc):
     assert _bad(uc, leader="lead", follower_prefix="p", n=3, depart_s=10.0) == (
         f"{W}.follower_prefix: 2 vehicles other than the leader start with 'p' and depart "
         f"between the leader (0 s) and depart_s (10 s); need 3 followers")
+
+
+def test_too_few_vtype_matches(uc):
+    assert _bad(uc, leader="lead", follower_vtype="coach", n=2, depart_s=10.0) == (
+        f"{W}.follower_vtype: 1 vehicle other than the leader has vType 'coach' and departs "
+        f"between the leader (0 s) and depart_s (10 s); need 2 followers")
+    assert _bad(uc, leader="c1", follower_vtype="coach", n=1, depart_s=10.0) == (
+        f"{W}.follower_vtype: 0 vehicles other than the leader have vType 'coach' and depart "
+        f"between the leader (1.5 s) and depart_s (10 s); need 1 followers")
+
+
+def test_unknown_follower_vtype(uc, tmp_path):
+    assert _bad(uc, leader="lead", follower_vtype="caw", n=2, depart_s=10.0) == (
+        f"{W}.follower_vtype: vType 'caw' is not defined in uc.rou.xml, uc_bad.rou.xml (did you "
+        f"mean 'cav'?)")
+    (tmp_path / "mix.rou.xml").write_text(
+        '<routes><vTypeDistribution id="mix"><vType id="m1"/></vTypeDistribution></routes>')
+    cfg = _cfg(tmp_path, f'<net-file value="{uc / "uc.net.xml"}"/>'
+                         f'<route-files value="{uc / "uc.rou.xml"},mix.rou.xml"/>')
+    with pytest.raises(ConfigError) as info:
+        check(SumoScenario(sumocfg=str(cfg), leader="lead", follower_vtype="mix"), uc, 1, W)
+    assert str(info.value) == (f"{W}.follower_vtype: 'mix' is a vTypeDistribution: SUMO gives "
+                               f"each of its vehicles one of its member vTypes; name a vType")
 
 
 def test_followers_route_disallows_the_vclass(uc):

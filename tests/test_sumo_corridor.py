@@ -233,6 +233,33 @@ def test_take_over_by_prefix(tmp_path):
         assert s.leader[2] == api.vehicle.getAcceleration("lead") > 0  # speeding up to 36 m/s
 
 
+def test_take_over_by_vtype(tmp_path):
+    # v0 (car) leads; v1, v3, v4, v5 (cav) one every 2 s; v2 (car) in between; v6 (cav) too late
+    types = "car cav car cav cav cav cav".split()
+    departs = [0, 2, 3, 4, 6, 8, 10]
+    cfg = _straight_cfg(tmp_path, "".join(_vehicles([(f"v{j}", t)], vtype=vt) for j, (t, vt)
+                                          in enumerate(zip(departs, types, strict=True))))
+    scenario = load_config(ROOT / "scenarios.yaml").scenario("paper-s1")
+    scenario = dataclasses.replace(scenario, sumo=SumoScenario(
+        sumocfg=cfg.name, leader="v0", follower_vtype="cav", depart_s=1.0))
+    plant = SumoPlant.from_scenario(scenario, tmp_path)
+    assert plant.options.follower_vtype == "cav"
+    with plant:
+        s = plant.reset()
+        api = plant.backend.api
+        assert plant.ids == ["v0", "v1", "v3", "v4", "v5"]
+        assert plant.t0_sumo_s == pytest.approx(8.0)  # v5 departed in the step at 8.0
+        lanepos = [api.vehicle.getLanePosition(vid) for vid in plant.ids]
+        np.testing.assert_allclose(s.p, np.array(lanepos[1:]) - lanepos[0], atol=1e-9)
+        assert s.ahead[1, 0] == pytest.approx(  # v2 (a car) drives between v1 and v3
+            s.p[1] + api.vehicle.getLanePosition("v2") - lanepos[2])
+        assert [api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids] == [True] * (N + 1)
+    with pytest.raises(ValueError, match=r"^give one of follower_ids, follower_prefix, "
+                                         r"follower_vtype$"):
+        SumoPlant(cfg, None, N, SPACING, DT, Dynamics(), leader_id="v0", follower_prefix="v",
+                  follower_vtype="cav")
+
+
 def test_take_over_errors(tmp_path):
     cfg = _straight_cfg(tmp_path, _vehicles([("lead", 0), ("a", 2), ("b", 4)]))
     profile = make_profile(LeaderConfig(), 10.0)
@@ -257,6 +284,11 @@ def test_take_over_errors(tmp_path):
     cfg = _straight_cfg(tmp_path, _vehicles([("lead", 0), ("q1", 2), ("b", 4)]))
     with pytest.raises(PlantError, match=r"waiting for 1 more vehicle\(s\) with id prefix 'q'"):
         plant(follower_prefix="q").reset()
+    cfg = _straight_cfg(tmp_path, _vehicles([("lead", 0)]) + _vehicles([("q1", 2)], vtype="cav")
+                        + _vehicles([("b", 4)]))
+    with pytest.raises(PlantError, match=r"waiting for 1 more vehicle\(s\) of vType 'cav' to "
+                                         r"depart"):
+        plant(follower_vtype="cav").reset()
 
 
 def test_depart_time_and_lane_room(tmp_path):

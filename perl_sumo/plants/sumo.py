@@ -40,13 +40,13 @@ Design points (checked against SUMO 1.28 by ``tests/test_sumo_plant.py`` and
   (:attr:`SumoPlant.insert_retries`); with no other vehicle on the edge a refusal is final.
   Waiting ends with :class:`~perl_sumo.errors.PlantError` after ``wait_timeout_s``.
 * Take-over (``leader_id`` set): instead of inserting, the plant waits (from ``depart_s``) until
-  the leader and the followers (``follower_ids``, or the first I vehicles whose id starts with
-  ``follower_prefix`` in departure order) are all driving, and takes them over: followers get
-  speed mode 96, everyone lane-change mode 0, and the initial positions are leader 0 and each
-  follower minus its front-to-front distance along its route to the leader
-  (``vehicle.getDrivingDistance``). Each vehicle's predecessor must be on the lane it will follow
-  without changing lanes (its best lane continuation). The followers' initial ``a`` is SUMO's
-  measured acceleration.
+  the leader and the followers (``follower_ids``, or the first I vehicles, in departure order,
+  whose id starts with ``follower_prefix`` or whose ``vehicle.getTypeID`` is ``follower_vtype``)
+  are all driving, and takes them over: followers get speed mode 96, everyone lane-change mode
+  0, and the initial positions are leader 0 and each follower minus its front-to-front distance
+  along its route to the leader (``vehicle.getDrivingDistance``). Each vehicle's predecessor
+  must be on the lane it will follow without changing lanes (its best lane continuation). The
+  followers' initial ``a`` is SUMO's measured acceleration.
 * Position: ``p`` is the odometer (``vehicle.getDistance``, the distance driven along the route)
   plus a per-vehicle offset fixed at ``t_0`` (inserted: leader 0, follower ``i`` at
   ``-i spacing``), so it is the same coordinate on any route, across edges and junctions.
@@ -120,6 +120,9 @@ class SumoOptions:
     follower_prefix: str = ""
     """With ``leader_id``: take over the first I vehicles whose id starts with this, in
     departure order."""
+    follower_vtype: str = ""
+    """With ``leader_id``: take over the first I vehicles of this vType (``getTypeID``, read as
+    they depart), in departure order."""
     wait_timeout_s: float = 3600.0
     """Longest SUMO time to wait after ``depart_s`` for room to insert or for the vehicles to
     take over [s]."""
@@ -167,7 +170,8 @@ class SumoPlant:
     Attributes
     ----------
     ids
-        SUMO ids of the platoon, leader first (known after ``reset`` with ``follower_prefix``).
+        SUMO ids of the platoon, leader first (known after ``reset`` with ``follower_prefix``
+        or ``follower_vtype``).
     t0_sumo_s
         SUMO time of the state at ``t_0`` (the time stamp of that state in SUMO's outputs).
     collisions
@@ -211,10 +215,14 @@ class SumoPlant:
         if o.follower_ids and len(o.follower_ids) != n_followers:
             raise ValueError(f"follower_ids lists {len(o.follower_ids)} vehicles for "
                              f"{n_followers} followers")
-        if (o.follower_ids or o.follower_prefix) and not o.leader_id:
-            raise ValueError("follower_ids / follower_prefix need a leader_id")
-        if o.leader_id and not (o.follower_ids or o.follower_prefix):
-            raise ValueError("a taken-over leader needs follower_ids or follower_prefix")
+        given = sum(map(bool, (o.follower_ids, o.follower_prefix, o.follower_vtype)))
+        if given > 1:
+            raise ValueError("give one of follower_ids, follower_prefix, follower_vtype")
+        if given and not o.leader_id:
+            raise ValueError("follower_ids / follower_prefix / follower_vtype need a leader_id")
+        if o.leader_id and not given:
+            raise ValueError("a taken-over leader needs follower_ids, follower_prefix or "
+                             "follower_vtype")
         self.ids = self._given_ids()
         self.p0 = -spacing_m * np.arange(n_followers + 1)
         """Position offsets (leader first) [m]: ``p = odometer + p0``; set again at ``reset``."""
@@ -268,7 +276,8 @@ class SumoPlant:
                           leader_depart_pos_m=None if block.depart_pos_m < 0
                           else block.depart_pos_m, leader_id=block.leader,
                           follower_ids=tuple(block.followers),
-                          follower_prefix=block.follower_prefix, fcd_gzip=block.fcd_gzip)
+                          follower_prefix=block.follower_prefix,
+                          follower_vtype=block.follower_vtype, fcd_gzip=block.fcd_gzip)
         base = dataclasses.replace(options or SumoOptions(), **fields)
         profile = None
         if scenario.leader.profile != "sumo":
@@ -284,7 +293,7 @@ class SumoPlant:
         o = self.options
         if not o.leader_id:
             return [LEADER_ID] + [f"f{i}" for i in range(1, self.n + 1)]
-        return [o.leader_id, *o.follower_ids]  # the prefix's followers are found at reset
+        return [o.leader_id, *o.follower_ids]  # prefix or vType followers: found at reset
 
     def _reset_counters(self) -> None:
         self.collisions = 0
@@ -297,6 +306,8 @@ class SumoPlant:
         self._contacts: set[tuple[str, str]] = set()
         self._intrusions: set[tuple[str, str]] = set()
         self._departed: list[str] = []
+        self._types: dict[str, str] = {}
+        """With ``follower_vtype``: the vType of each departed vehicle."""
         self.insert_retries = 0
 
     def sumo_args(self) -> list[str]:
@@ -359,9 +370,18 @@ class SumoPlant:
     # ------------------------------------------------------------------ placing the platoon
 
     def _advance(self) -> None:
-        """One SUMO step before ``t_0``, remembering the departures (in order)."""
+        """One SUMO step before ``t_0``, remembering the departures (in order) and, with
+        ``follower_vtype``, their vTypes."""
+        api = self.backend.api
         self.backend.step()
-        self._departed += self.backend.api.simulation.getDepartedIDList()
+        departed = api.simulation.getDepartedIDList()
+        self._departed += departed
+        if self.options.follower_vtype:
+            for vid in departed:
+                try:
+                    self._types[vid] = api.vehicle.getTypeID(vid)
+                except self.backend.errors:
+                    pass  # arrived in the step it departed: never a follower
 
     def _run_until(self, t_s: float) -> None:
         while self.backend.api.simulation.getTime() < t_s - _EPS_S:
@@ -478,10 +498,11 @@ class SumoPlant:
                                      f"take-over at SUMO time {api.simulation.getTime():.1f} s")
             if len(wanted) == self.n + 1 and not missing and not self._on_junction(wanted):
                 break
+            match = (f"of vType '{o.follower_vtype}'" if o.follower_vtype else
+                     f"with id prefix '{o.follower_prefix}'")
             what = (f"vehicle '{missing[0]}' to depart" if missing else
-                    f"{self.n - len(wanted) + 1} more vehicle(s) with id prefix "
-                    f"'{o.follower_prefix}' to depart" if len(wanted) <= self.n else
-                    "the platoon to leave a junction")
+                    f"{self.n - len(wanted) + 1} more vehicle(s) {match} to depart"
+                    if len(wanted) <= self.n else "the platoon to leave a junction")
             self._waiting(what)
         self.ids = wanted
         road, pos = api.vehicle.getRoadID(wanted[0]), api.vehicle.getLanePosition(wanted[0])
@@ -513,8 +534,9 @@ class SumoPlant:
         o = self.options
         if o.follower_ids:
             return [o.leader_id, *o.follower_ids]
-        found = [vid for vid in self._departed
-                 if vid.startswith(o.follower_prefix) and vid != o.leader_id]
+        found = [vid for vid in self._departed  # follower_prefix "" with a vType
+                 if vid.startswith(o.follower_prefix) and vid != o.leader_id
+                 and (not o.follower_vtype or self._types.get(vid) == o.follower_vtype)]
         return [o.leader_id, *found[:self.n]]
 
     def _on_junction(self, ids: list[str]) -> bool:
