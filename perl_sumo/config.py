@@ -357,7 +357,8 @@ class Config:
     path: str
     scenarios: dict[str, Scenario]
     errors: dict[str, ErrorModel]
-    paper: PaperExperiment
+    paper: PaperExperiment | None
+    """The Table 1 matrix; ``None`` when the file has no ``paper`` section."""
 
     def scenario(self, name: str) -> Scenario:
         """The scenario called ``name``; a one-line error lists the valid names."""
@@ -491,6 +492,8 @@ def load_config(path: str | Path) -> Config:
     scenarios = {str(name): build(Scenario, body, f"{label}: scenarios.{name}", name=str(name))
                  for name, body in raw_scen.items()}
 
+    if "paper" not in raw:
+        return Config(path=label, scenarios=scenarios, errors=errors, paper=None)
     paper = build(PaperExperiment, raw.get("paper"), f"{label}: paper")
     cfg = Config(path=label, scenarios=scenarios, errors=errors, paper=paper)
     for name in paper.scenarios:

@@ -16,7 +16,7 @@ import pandas as pd
 from perl_sumo import figures, io
 from perl_sumo.config import Config
 from perl_sumo.controllers import LABELS
-from perl_sumo.errors import PerlSumoError
+from perl_sumo.errors import ConfigError, PerlSumoError
 from perl_sumo.metrics import METRICS, gap
 from perl_sumo.runner import run
 
@@ -71,6 +71,8 @@ def run_paper(cfg: Config, out: Path, seeds: Sequence[int],
 
     out = Path(out)
     exp = cfg.paper
+    if exp is None:
+        raise ConfigError(f"{cfg.path}: no 'paper' section (the Table 1 matrix) in the file")
     records, logs = [], {}
     total = len(exp.scenarios) * len(exp.errors) * len(exp.controllers) * len(seeds)
     done = 0

@@ -1,0 +1,68 @@
+"""`perl-sumo run` end to end: outputs, SUMO's files, and a vehicle that leaves mid-run."""
+
+import gzip
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from perl_sumo.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+STRAIGHT = ROOT / "sumo_scenarios" / "straight" / "straight.sumocfg"
+
+
+def _yaml(tmp_path, sumo_extra=""):
+    p = tmp_path / "s.yaml"
+    p.write_text(f"""scenarios:
+  s2:
+    duration_s: 15.0
+    leader: {{profile: phases, speed_mps: 15.0, phases: [[2, 0], [5.5, -2], [5.5, 2], [2, 0]]}}
+    sumo: {{sumocfg: {STRAIGHT}, fcd_gzip: true{sumo_extra}}}
+""")
+    return p
+
+
+@pytest.mark.sumo
+def test_run_writes_fcd_steps_and_summary(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(_yaml(tmp_path)), "--scenario", "s2", "--controller", "mpc+q",
+                 "--error", "affine", "--out", str(out)]) == 0
+    stem = out / "s2__affine__mpc-q__seed0"
+    summary = pd.read_csv(f"{stem}.summary.csv")
+    assert len(summary) == 1 and summary["status"][0] == "ok"
+    assert summary["plant"][0] == "sumo" and summary["collisions"][0] == 0
+    for col in ("CAE_p", "CAE_v", "MAE_p", "MAE_v", "min_spacing_m", "solver_failures"):
+        assert summary[col].notna().all()
+    steps = pd.read_csv(f"{stem}.steps.csv")
+    assert steps["time_s"].max() == pytest.approx(15.0)
+    with gzip.open(f"{stem}.fcd.xml.gz", "rt") as f:
+        fcd = f.read()
+    for vid in ("leader", "f1", "f2", "f3", "f4"):
+        assert f'id="{vid}"' in fcd
+    assert "acceleration=" in fcd
+    assert "ok: CAE_p" in capsys.readouterr().out
+
+
+@pytest.mark.sumo
+def test_vehicle_leaving_mid_run_keeps_the_outputs(tmp_path, capsys):
+    # Inserted 60 m before the end of the 3 km road: the leader arrives after about 4 s.
+    out = tmp_path / "out"
+    code = main(["run", str(_yaml(tmp_path, ", depart_pos_m: 2940")), "--scenario", "s2",
+                 "--controller", "mpc", "--out", str(out)])
+    assert code == 1
+    stem = out / "s2__affine__mpc__seed0"
+    summary = pd.read_csv(f"{stem}.summary.csv")
+    assert summary["status"][0].startswith("aborted: vehicle 'leader' left the simulation")
+    steps = pd.read_csv(f"{stem}.steps.csv")
+    assert 2.0 < steps["time_s"].max() < 6.0  # the rows up to the departure are kept
+    assert Path(f"{stem}.fcd.xml.gz").stat().st_size > 1000
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_missing_sumocfg_is_one_line(tmp_path, capsys):
+    p = tmp_path / "s.yaml"
+    p.write_text("scenarios:\n  a:\n    sumo: {sumocfg: nowhere.sumocfg}\n")
+    assert main(["run", str(p), "--scenario", "a", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("perl-sumo: error: ") and "nowhere.sumocfg" in err and "\n" not in err
