@@ -60,6 +60,16 @@ scenarios:
 errors:
   affine-strong: {c0: 0.3, c1: 1.2, c2: 0.0, noise_std_mps: 0.3}
 
+# Batches: `perl-sumo batch scenarios.yaml --experiment NAME --jobs 2`.
+experiments:
+  tau-sweep:
+    scenarios: [paper-s2]
+    controllers: [mpc, mpc+q, mpc+nn]
+    errors: [affine]
+    seeds: [0, 1, 2]
+    sweep: [["vehicle.tau_s", [0.5, 0.7]]]
+    plant: pointmass
+
 # Table 1: `perl-sumo paper --out DIR`.
 paper:
   scenarios: [paper-s1, paper-s2]

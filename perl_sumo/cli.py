@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from perl_sumo.config import load_config
-from perl_sumo.errors import PerlSumoError
+from perl_sumo.errors import ConfigError, PerlSumoError
 
 
 def _paper(args: argparse.Namespace) -> int:
@@ -46,6 +46,24 @@ def _run(args: argparse.Namespace) -> int:
     return 0 if result.status == "ok" else 1
 
 
+def _batch(args: argparse.Namespace) -> int:
+    from perl_sumo.batch import run_batch
+
+    cfg = load_config(args.config)
+    name = args.experiment
+    if name is None:
+        if len(cfg.experiments) != 1:
+            raise ConfigError(f"{args.config}: name the experiment with --experiment "
+                              f"(defined: {', '.join(cfg.experiments) or 'none'})")
+        name = next(iter(cfg.experiments))
+    out = args.out or Path("results") / name
+    summary = run_batch(cfg, name, out, jobs=args.jobs, retry_failed=args.retry_failed)
+    failed = summary[summary["status"].str.startswith("failed")]
+    print(f"{len(summary)} runs ({len(failed)} failed); wrote {out}/summary.csv, summary.md "
+          f"and runs/")
+    return 1 if len(failed) else 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="perl-sumo", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -71,6 +89,13 @@ def parser() -> argparse.ArgumentParser:
                      help="default: sumo when the scenario has a sumo block, else pointmass")
     one.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (TraCI)")
     one.set_defaults(func=_run)
+    bat = sub.add_parser("batch", help="an experiment matrix, resumable, one process per run")
+    bat.add_argument("config", type=Path, help="experiment file, e.g. scenarios.yaml")
+    bat.add_argument("--experiment", default=None, help="experiment name (default: the only one)")
+    bat.add_argument("--jobs", type=int, default=1, help="parallel processes (default: 1)")
+    bat.add_argument("--out", type=Path, default=None, help="default: results/<experiment>")
+    bat.add_argument("--retry-failed", action="store_true", help="rerun only the failed runs")
+    bat.set_defaults(func=_batch)
     return p
 
 

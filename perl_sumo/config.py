@@ -343,6 +343,36 @@ class PaperExperiment:
     """Controllers, see ``perl_sumo.controllers.CONTROLLERS``."""
 
 
+@dataclass(frozen=True)
+class Experiment:
+    """A batch: scenarios x controllers x errors x seeds, optionally x a parameter sweep."""
+
+    scenarios: tuple[str, ...] = ()
+    """Scenario names."""
+    controllers: tuple[str, ...] = ("mpc", "mpc+q")
+    """Controller names."""
+    errors: tuple[str, ...] = ("affine",)
+    """Error names."""
+    seeds: tuple[int, ...] = (0,)
+    """Seeds."""
+    sweep: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    """Parameter sweep: list of [dotted key of the scenario, [values...]], e.g.
+    [["vehicle.tau_s", [0.5, 0.7]], ["mpc.horizon", [10, 20]]]; every combination is run."""
+    plant: str = ""
+    """``sumo`` or ``pointmass``; empty: SUMO where the scenario has a sumo block."""
+
+    def __post_init__(self) -> None:
+        if not self.scenarios:
+            raise ValueError("an experiment needs at least one scenario")
+        if not (self.controllers and self.errors and self.seeds):
+            raise ValueError("controllers, errors and seeds must not be empty")
+        if self.plant not in ("", "sumo", "pointmass"):
+            raise ValueError(f"plant must be sumo or pointmass, got '{self.plant}'")
+        for key, values in self.sweep:
+            if not values:
+                raise ValueError(f"sweep of '{key}' has no values")
+
+
 ERROR_PRESETS: dict[str, ErrorModel] = {
     "none": ErrorModel(),
     "affine": ErrorModel(c0=0.1, c1=1.1, c2=0.0, noise_std_mps=0.3),
@@ -359,6 +389,8 @@ class Config:
     errors: dict[str, ErrorModel]
     paper: PaperExperiment | None
     """The Table 1 matrix; ``None`` when the file has no ``paper`` section."""
+    experiments: dict[str, Experiment] = field(default_factory=dict)
+    """Batches for ``perl-sumo batch``."""
 
     def scenario(self, name: str) -> Scenario:
         """The scenario called ``name``; a one-line error lists the valid names."""
@@ -380,6 +412,44 @@ def _hint(name: str, valid: typing.Iterable[str]) -> str:
     if close:
         return f" (did you mean '{close[0]}'?)"
     return f" (valid: {', '.join(valid)})"
+
+
+def _check_names(names: typing.Iterable[str], valid: typing.Mapping[str, typing.Any], where: str,
+                 what: str) -> None:
+    for name in names:
+        if name not in valid:
+            raise ConfigError(f"{where}: unknown {what} '{name}'{_hint(name, valid)}")
+
+
+def resolve_sweep(scenario: Scenario, key: str, where: str,
+                  value: typing.Any = None) -> Scenario:
+    """``scenario`` with the dotted ``key`` (e.g. ``mpc.horizon``) set to ``value``.
+
+    With ``value=None`` only checks that the key exists; raises ConfigError naming it.
+    """
+    parts = key.split(".")
+    objs: list[typing.Any] = [scenario]
+    for part in parts:
+        obj = objs[-1]
+        if not dataclasses.is_dataclass(obj) or part not in {f.name for f in
+                                                             dataclasses.fields(obj)}:
+            names = [f.name for f in dataclasses.fields(obj)] if dataclasses.is_dataclass(obj) \
+                else []
+            raise ConfigError(f"{where}: '{key}' is not a scenario parameter"
+                              f"{_hint(part, names) if names else ''}")
+        objs.append(getattr(obj, part))
+    if value is None:
+        return scenario
+    hint = typing.get_type_hints(type(objs[-2]))[parts[-1]]
+    if hint is int and isinstance(value, float) and value.is_integer():
+        value = int(value)  # sweep values are read as numbers
+    new = _convert(hint, value, f"{where}.{key}")
+    for obj, part in zip(reversed(objs[:-1]), reversed(parts), strict=True):
+        try:
+            new = dataclasses.replace(obj, **{part: new})
+        except ValueError as exc:
+            raise ConfigError(f"{where}: {key} = {value}: {exc}") from None
+    return new
 
 
 def _convert(tp: typing.Any, value: typing.Any, where: str) -> typing.Any:
@@ -444,7 +514,7 @@ def build(cls: type[T], data: typing.Any, where: str, **fixed: typing.Any) -> T:
         raise ConfigError(f"{where}: {exc}") from None
 
 
-_TOP_KEYS = ("errors", "scenarios", "paper")
+_TOP_KEYS = ("errors", "scenarios", "paper", "experiments")
 
 
 def load_config(path: str | Path) -> Config:
@@ -492,10 +562,29 @@ def load_config(path: str | Path) -> Config:
     scenarios = {str(name): build(Scenario, body, f"{label}: scenarios.{name}", name=str(name))
                  for name, body in raw_scen.items()}
 
+    from perl_sumo.controllers import check_controller  # late import: controllers needs config
+
+    raw_exp = raw.get("experiments") or {}
+    if not isinstance(raw_exp, dict):
+        raise ConfigError(f"{label}: experiments: expected a mapping of name -> experiment")
+    experiments = {}
+    for name, body in raw_exp.items():
+        where = f"{label}: experiments.{name}"
+        exp = build(Experiment, body, where)
+        _check_names(exp.scenarios, scenarios, f"{where}.scenarios", "scenario")
+        _check_names(exp.errors, errors, f"{where}.errors", "error")
+        for ctrl in exp.controllers:
+            check_controller(ctrl, f"{where}.controllers")
+        for key, _ in exp.sweep:
+            for scen in exp.scenarios:
+                resolve_sweep(scenarios[scen], key, f"{where}.sweep")
+        experiments[str(name)] = exp
     if "paper" not in raw:
-        return Config(path=label, scenarios=scenarios, errors=errors, paper=None)
+        return Config(path=label, scenarios=scenarios, errors=errors, paper=None,
+                      experiments=experiments)
     paper = build(PaperExperiment, raw.get("paper"), f"{label}: paper")
-    cfg = Config(path=label, scenarios=scenarios, errors=errors, paper=paper)
+    cfg = Config(path=label, scenarios=scenarios, errors=errors, paper=paper,
+                 experiments=experiments)
     for name in paper.scenarios:
         if name not in scenarios:
             raise ConfigError(f"{label}: paper.scenarios: unknown scenario '{name}'"
@@ -503,8 +592,6 @@ def load_config(path: str | Path) -> Config:
     for name in paper.errors:
         if name not in errors:
             raise ConfigError(f"{label}: paper.errors: unknown error '{name}'{_hint(name, errors)}")
-    from perl_sumo.controllers import check_controller  # late import: controllers needs config
-
     for name in paper.controllers:
         check_controller(name, f"{label}: paper.controllers")
     return cfg

@@ -1,0 +1,237 @@
+"""Batches: an experiment's matrix, each run in its own process, resumable and loss-free.
+
+Each run is identified by a hash of its resolved configuration (scenario with the sweep applied,
+controller, error model, seed, plant). It is run in a fresh process (libsumo allows one
+simulation per process) inside ``runs/.<run_id>.partial/``, which is renamed to
+``runs/<run_id>/`` only when the run has ended, so a failed or killed run never leaves a
+half-written result and never touches another run. A rerun skips finished runs; a failed run is
+recorded (``record.json`` with its error) and is rerun only with ``retry_failed``.
+
+Per run: ``record.json`` (resolved config, seed, versions, status, wall time, metrics),
+``steps.parquet`` (the step log) and, in SUMO, ``fcd.xml[.gz]`` and ``collisions.xml``.
+For the batch: ``summary.csv`` and ``summary.md``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import hashlib
+import itertools
+import json
+import multiprocessing
+import shutil
+import time
+import traceback
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+import pandas as pd
+
+from perl_sumo import io
+from perl_sumo.config import Config, ErrorModel, Experiment, Scenario, resolve_sweep
+from perl_sumo.errors import ConfigError
+
+RECORD = "record.json"
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a batch, fully resolved."""
+
+    experiment: str
+    scenario: Scenario
+    controller: str
+    error_name: str
+    error: ErrorModel
+    seed: int
+    plant: str
+    params: tuple[tuple[str, float], ...]
+    """The sweep values of this run (empty without a sweep)."""
+    config_path: str
+
+    @property
+    def resolved(self) -> dict:
+        """Everything that determines the run's numbers (what the hash covers)."""
+        return {"scenario": dataclasses.asdict(self.scenario), "controller": self.controller,
+                "error": dataclasses.asdict(self.error), "seed": self.seed, "plant": self.plant}
+
+    @property
+    def run_id(self) -> str:
+        digest = hashlib.sha256(json.dumps(self.resolved, sort_keys=True,
+                                           default=str).encode()).hexdigest()[:10]
+        label = "__".join([self.scenario.name, self.error_name,
+                           self.controller.replace("+", "-").replace(":", "-"),
+                           f"seed{self.seed}"])
+        return f"{label}__{digest}"
+
+
+def expand(cfg: Config, name: str) -> list[RunSpec]:
+    """The runs of experiment ``name``, in a stable order."""
+    from perl_sumo.single import choose_plant
+
+    if name not in cfg.experiments:
+        valid = ", ".join(cfg.experiments) or "none defined"
+        raise ConfigError(f"{cfg.path}: unknown experiment '{name}' (valid: {valid})")
+    exp: Experiment = cfg.experiments[name]
+    keys = [k for k, _ in exp.sweep]
+    combos = list(itertools.product(*[v for _, v in exp.sweep])) or [()]
+    specs = []
+    for scen_name in exp.scenarios:
+        base = cfg.scenario(scen_name)
+        for combo in combos:
+            scenario = base
+            for key, value in zip(keys, combo, strict=True):
+                scenario = resolve_sweep(scenario, key, f"{cfg.path}: experiments.{name}.sweep",
+                                         value)
+            plant = choose_plant(scenario, exp.plant or None)
+            for err in exp.errors:
+                for ctrl in exp.controllers:
+                    for seed in exp.seeds:
+                        specs.append(RunSpec(name, scenario, ctrl, err, cfg.error(err), seed,
+                                             plant, tuple(zip(keys, combo, strict=True)),
+                                             cfg.path))
+    return specs
+
+
+def _versions() -> dict[str, str]:
+    out = {}
+    for pkg in ("perl-sumo", "eclipse-sumo", "libsumo", "numpy", "osqp"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def execute(spec: RunSpec, runs_dir: Path) -> dict:
+    """Run ``spec`` into ``runs_dir/.<id>.partial`` and move it to ``runs_dir/<id>`` when done.
+
+    Runs in a worker process. Returns the record; an exception is recorded as ``failed``.
+    """
+    from perl_sumo.runner import run
+    from perl_sumo.single import sumo_plant
+
+    final = runs_dir / spec.run_id
+    partial = runs_dir / f".{spec.run_id}.partial"
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    record = {"run_id": spec.run_id, "experiment": spec.experiment,
+              "scenario": spec.scenario.name, "controller": spec.controller,
+              "error": spec.error_name, "seed": spec.seed, "plant": spec.plant,
+              "params": dict(spec.params), "config": spec.resolved,
+              "versions": _versions(), "status": "failed", "message": "", "metrics": {}}
+    t0 = time.perf_counter()
+    try:
+        plant = None
+        if spec.plant == "sumo":
+            plant = sumo_plant(spec.scenario, Path(spec.config_path), partial / "run", spec.seed)
+        result = run(spec.scenario, spec.controller, spec.error, spec.seed, spec.error_name,
+                     plant=plant)
+        io.atomic_write(partial / "steps.parquet",
+                        lambda tmp: result.steps.to_parquet(tmp, index=False))
+        record["status"] = result.status
+        record["metrics"] = result.metrics | {
+            k: getattr(plant, k) for k in ("collisions", "emergency_brakes", "cutins")
+            if plant is not None and hasattr(plant, k)}
+    except Exception as exc:  # recorded, and the batch goes on
+        record["status"] = f"failed: {type(exc).__name__}: {exc}".splitlines()[0]
+        record["message"] = traceback.format_exc()
+    record["wall_time_s"] = time.perf_counter() - t0
+    for old, new in (("run.fcd.xml", "fcd.xml"), ("run.fcd.xml.gz", "fcd.xml.gz"),
+                     ("run.collisions.xml", "collisions.xml")):
+        if (partial / old).exists():
+            (partial / old).rename(partial / new)
+    io.write_text(partial / RECORD, json.dumps(record, indent=1, default=str))
+    shutil.rmtree(final, ignore_errors=True)
+    partial.rename(final)
+    return record
+
+
+def _done(runs_dir: Path, spec: RunSpec, retry_failed: bool) -> bool:
+    path = runs_dir / spec.run_id / RECORD
+    if not path.exists():
+        return False
+    status = json.loads(path.read_text()).get("status", "")
+    return not (retry_failed and status.startswith("failed"))
+
+
+def run_batch(cfg: Config, experiment: str, out: Path, jobs: int = 1,
+              retry_failed: bool = False, progress: bool = True) -> pd.DataFrame:
+    """Run every unfinished run of ``experiment`` into ``out`` with ``jobs`` processes; write
+    ``summary.csv`` and ``summary.md``; return the summary (one row per run of the matrix)."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    for stale in runs_dir.glob(".*.partial"):  # left by a killed batch
+        shutil.rmtree(stale, ignore_errors=True)
+    specs = expand(cfg, experiment)
+    todo = [s for s in specs if not _done(runs_dir, s, retry_failed)]
+    bar = tqdm(total=len(todo), desc=experiment, unit="run", disable=not progress)
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
+                                max_tasks_per_child=1) as pool:
+        futures = {pool.submit(execute, s, runs_dir): s for s in todo}
+        for fut in cf.as_completed(futures):
+            spec = futures[fut]
+            try:
+                rec = fut.result()
+            except Exception as exc:  # the worker process itself died
+                rec = _failed_record(runs_dir, spec, exc)
+            bar.set_postfix_str(f"{spec.controller} seed {spec.seed}: {rec['status'][:30]}")
+            bar.update()
+    bar.close()
+    summary = summarize(runs_dir, [s.run_id for s in specs])
+    io.write_csv(out / "summary.csv", summary)
+    io.write_text(out / "summary.md", summary_markdown(summary, experiment))
+    return summary
+
+
+def _failed_record(runs_dir: Path, spec: RunSpec, exc: BaseException) -> dict:
+    record = {"run_id": spec.run_id, "experiment": spec.experiment,
+              "scenario": spec.scenario.name, "controller": spec.controller,
+              "error": spec.error_name, "seed": spec.seed, "plant": spec.plant,
+              "params": dict(spec.params), "config": spec.resolved, "versions": _versions(),
+              "status": f"failed: worker died: {exc}".splitlines()[0], "message": repr(exc),
+              "metrics": {}, "wall_time_s": float("nan")}
+    final = runs_dir / spec.run_id
+    final.mkdir(parents=True, exist_ok=True)
+    io.write_text(final / RECORD, json.dumps(record, indent=1, default=str))
+    shutil.rmtree(runs_dir / f".{spec.run_id}.partial", ignore_errors=True)
+    return record
+
+
+def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
+    """One row per recorded run (identity, params, status, metrics, wall time)."""
+    ids = run_ids if run_ids is not None else sorted(
+        p.name for p in runs_dir.iterdir() if (p / RECORD).exists())
+    rows = []
+    for rid in ids:
+        path = runs_dir / rid / RECORD
+        if not path.exists():
+            continue
+        rec = json.loads(path.read_text())
+        rows.append({"run_id": rid, "experiment": rec["experiment"],
+                     "scenario": rec["scenario"], "controller": rec["controller"],
+                     "error": rec["error"], "seed": rec["seed"], "plant": rec["plant"],
+                     **{f"param:{k}": v for k, v in rec["params"].items()},
+                     "status": rec["status"], **rec["metrics"],
+                     "wall_time_s": rec["wall_time_s"]})
+    return pd.DataFrame(rows)
+
+
+def summary_markdown(summary: pd.DataFrame, experiment: str) -> str:
+    """The summary as a Markdown table (one row per run)."""
+    cols = [c for c in ("scenario", "error", "controller", "seed", "status", "CAE_p", "CAE_v",
+                        "MAE_p", "MAE_v", "min_spacing_m", "collisions", "cutins",
+                        "solver_failures", "wall_time_s") if c in summary.columns]
+    cols[4:4] = [c for c in summary.columns if c.startswith("param:")]
+    lines = [f"# Batch `{experiment}`: {len(summary)} runs", "",
+             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, r in summary.iterrows():
+        cells = [f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

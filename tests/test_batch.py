@@ -1,0 +1,110 @@
+"""Batches: parallel, resumable, loss-free; a failed run is recorded and retried alone."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from perl_sumo import load_config
+from perl_sumo.batch import expand, run_batch
+
+ROOT = Path(__file__).resolve().parents[1]
+STRAIGHT = ROOT / "sumo_scenarios" / "straight"
+
+
+def _yaml(tmp_path, body):
+    p = tmp_path / "b.yaml"
+    p.write_text("scenarios:\n  short:\n    duration_s: 3.0\n"
+                 "    sumo: {sumocfg: road/straight.sumocfg}\n" + body)
+    return p
+
+
+def _mtimes(out):
+    return {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("*") if p.is_file()}
+
+
+def test_two_runs_in_parallel_then_nothing_to_do(tmp_path):
+    cfg = load_config(_yaml(tmp_path, "experiments:\n  e:\n    scenarios: [short]\n"
+                            "    controllers: [mpc, mpc+q]\n    plant: pointmass\n"))
+    out = tmp_path / "out"
+    summary = run_batch(cfg, "e", out, jobs=2, progress=False)
+    assert len(summary) == 2 and (summary["status"] == "ok").all()
+    for rid in summary["run_id"]:
+        rec = json.loads((out / "runs" / rid / "record.json").read_text())
+        assert rec["config"]["seed"] == 0 and rec["versions"]["eclipse-sumo"]
+        steps = pd.read_parquet(out / "runs" / rid / "steps.parquet")
+        assert rec["metrics"]["CAE_p"] == pytest.approx(
+            (steps[steps.vehicle >= 1].p_m - steps[steps.vehicle >= 1].p_ref_m).abs().sum())
+    assert (out / "summary.csv").exists() and "| short |" in (out / "summary.md").read_text()
+    before = _mtimes(out)
+    again = run_batch(cfg, "e", out, jobs=2, progress=False)
+    assert _mtimes(out) == before  # no run was simulated again
+    pd.testing.assert_frame_equal(again, summary)
+
+
+def test_failed_run_is_recorded_and_retried_alone(tmp_path):
+    # The SUMO network folder is missing at first: the sumo run fails, the point-mass one not.
+    cfg_path = _yaml(tmp_path, "experiments:\n  e:\n    scenarios: [short]\n"
+                     "    controllers: [mpc]\n    seeds: [0, 1]\n"
+                     "    sweep: [[\"vehicle.tau_s\", [0.5]]]\n")
+    cfg = load_config(cfg_path)
+    out = tmp_path / "out"
+    summary = run_batch(cfg, "e", out, jobs=1, progress=False)
+    assert summary["status"].str.startswith("failed: ConfigError").all()
+    rec = json.loads((out / "runs" / summary["run_id"][0] / "record.json").read_text())
+    assert "road/straight.sumocfg" in rec["status"] and "Traceback" in rec["message"]
+    # A second experiment in the same folder that succeeds is untouched by the retry.
+    cfg2 = load_config(_yaml(tmp_path, "experiments:\n  e:\n    scenarios: [short]\n"
+                             "    controllers: [mpc]\n    seeds: [0, 1]\n"
+                             "    sweep: [[\"vehicle.tau_s\", [0.5]]]\n"
+                             "  p:\n    scenarios: [short]\n    plant: pointmass\n"))
+    ok = run_batch(cfg2, "p", out, progress=False)
+    ok_times = {p: t for p, t in _mtimes(out).items() if ok["run_id"][0] in str(p)}
+    assert run_batch(cfg2, "e", out, progress=False)["status"].str.startswith("failed").all()
+    shutil.copytree(STRAIGHT, tmp_path / "road")
+    retried = run_batch(cfg2, "e", out, retry_failed=True, progress=False)
+    assert (retried["status"] == "ok").all()
+    assert {p: t for p, t in _mtimes(out).items() if ok["run_id"][0] in str(p)} == ok_times
+    assert (out / "runs" / retried["run_id"][0] / "fcd.xml").stat().st_size > 1000
+
+
+def test_sweep_and_hash_identify_runs(tmp_path):
+    cfg = load_config(_yaml(tmp_path, "experiments:\n  e:\n    scenarios: [short]\n"
+                            "    controllers: [mpc]\n    seeds: [0, 1]\n"
+                            "    sweep: [[\"vehicle.tau_s\", [0.5, 0.7]], "
+                            "[\"mpc.horizon\", [10]]]\n    plant: pointmass\n"))
+    specs = expand(cfg, "e")
+    assert len(specs) == 4 and len({s.run_id for s in specs}) == 4
+    assert {s.scenario.vehicle.tau_s for s in specs} == {0.5, 0.7}
+    assert {s.scenario.mpc.horizon for s in specs} == {10}
+    assert [s.run_id for s in expand(cfg, "e")] == [s.run_id for s in specs]  # stable
+
+
+def test_killed_batch_resumes_without_corrupt_files(tmp_path):
+    cfg = _yaml(tmp_path, "experiments:\n  e:\n    scenarios: [short]\n"
+                "    controllers: [mpc, mpc+q, mpc+nn]\n    seeds: [0, 1]\n"
+                "    plant: pointmass\n")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "perl_sumo.cli", "batch", str(cfg), "--out", str(out)]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while time.time() < deadline and not list((out / "runs").glob("*/record.json")):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the batch and its worker, mid-run
+    proc.wait()
+    done_before = len(list((out / "runs").glob("*/record.json")))
+    assert 1 <= done_before < 6
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    records = list((out / "runs").glob("*/record.json"))
+    assert len(records) == 6 and not list((out / "runs").glob(".*.partial"))
+    for rec in records:
+        assert json.loads(rec.read_text())["status"] == "ok"
+        assert len(pd.read_parquet(rec.parent / "steps.parquet")) == 31 * 5
