@@ -62,6 +62,12 @@ errors:
 
 # Batches: `perl-sumo batch scenarios.yaml --experiment NAME --jobs 2`.
 experiments:
+  corridor-perl:
+    scenarios: [corridor]
+    controllers: [mpc, mpc+q, mpc+nn]
+    errors: [none, affine, quadratic]
+    seeds: [0, 1, 2, 3, 4]
+
   tau-sweep:
     scenarios: [paper-s2]
     controllers: [mpc, mpc+q, mpc+nn]

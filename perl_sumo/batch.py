@@ -32,6 +32,7 @@ import pandas as pd
 from perl_sumo import io
 from perl_sumo.config import Config, ErrorModel, Experiment, Scenario, resolve_sweep
 from perl_sumo.errors import ConfigError
+from perl_sumo.safety import extended_metrics
 
 RECORD = "record.json"
 
@@ -132,7 +133,7 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
         io.atomic_write(partial / "steps.parquet",
                         lambda tmp: result.steps.to_parquet(tmp, index=False))
         record["status"] = result.status
-        record["metrics"] = result.metrics | {
+        record["metrics"] = result.metrics | extended_metrics(result.steps, spec.scenario.dt_s) | {
             k: getattr(plant, k) for k in ("collisions", "emergency_brakes", "cutins")
             if plant is not None and hasattr(plant, k)}
     except Exception as exc:  # recorded, and the batch goes on

@@ -64,6 +64,12 @@ def _batch(args: argparse.Namespace) -> int:
     return 1 if len(failed) else 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    from perl_sumo.report import report_main
+
+    return report_main(args.dir)
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="perl-sumo", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -96,6 +102,9 @@ def parser() -> argparse.ArgumentParser:
     bat.add_argument("--out", type=Path, default=None, help="default: results/<experiment>")
     bat.add_argument("--retry-failed", action="store_true", help="rerun only the failed runs")
     bat.set_defaults(func=_batch)
+    rep = sub.add_parser("report", help="re-read a batch's saved runs; tables and figures")
+    rep.add_argument("dir", type=Path, help="a batch output directory")
+    rep.set_defaults(func=_report)
     return p
 
 

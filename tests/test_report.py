@@ -1,0 +1,205 @@
+"""perl-sumo report: re-reads a batch's saved runs (never simulates); writes tables, figures."""
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import perl_sumo
+from perl_sumo import io, paper, safety
+from perl_sumo.errors import ConfigError
+from perl_sumo.metrics import gap
+from perl_sumo.report import report_main, write_report
+from perl_sumo.runner import run
+
+REPORT_FILES = ("summary.csv", "summary.md", "table1.md", "table1.csv", "controllers.md",
+                "controllers.csv")
+FIGURES = ("paper-s1__affine__time_space.png", "paper-s1__affine__errors.png",
+           "paper-s1__affine__string_stability.png")
+
+
+def write_run(batch: Path, run_id: str, steps: pd.DataFrame | None, **record) -> dict:
+    record = {"run_id": run_id, "experiment": "test", "scenario": "paper-s1", "error": "affine",
+              "params": {}, "message": "", "versions": {"perl_sumo": perl_sumo.__version__},
+              "wall_time_s": 0.5, "metrics": {}, **record}
+    run_dir = batch / "runs" / run_id
+    if steps is not None:
+        io.atomic_write(run_dir / "steps.parquet", lambda tmp: steps.to_parquet(tmp, index=False))
+    io.write_text(run_dir / "record.json", json.dumps(record, indent=1))
+    return record
+
+
+@pytest.fixture(scope="module")
+def batch(cfg, tmp_path_factory):
+    """paper-s1 x {mpc, mpc+q} x affine x seeds {0, 1}, plus a failed run with no step log."""
+    root = tmp_path_factory.mktemp("batch")
+    scenario, error = cfg.scenario("paper-s1"), cfg.error("affine")
+    records = {}
+    for ctrl in ("mpc", "mpc+q"):
+        for seed in (0, 1):
+            t0 = time.perf_counter()
+            result = run(scenario, ctrl, error, seed, "affine")
+            run_id = f"{ctrl.replace('+', '-')}-s{seed}"
+            records[run_id] = write_run(root, run_id, result.steps, controller=ctrl, seed=seed,
+                                        status=result.status, metrics=result.metrics,
+                                        wall_time_s=time.perf_counter() - t0)
+    records["broken"] = write_run(root, "broken", None, controller="mpc+nn", seed=0,
+                                  status="failed: learner diverged | at step 3",
+                                  message="Traceback (most recent call last): ...")
+    written = write_report(root)
+    return root, records, written
+
+
+def copy_batch(src: Path, dst: Path) -> Path:
+    shutil.copytree(src / "runs", dst / "runs")
+    return dst
+
+
+def edit_record(batch: Path, run_dir: str, **changes) -> None:
+    path = batch / "runs" / run_dir / "record.json"
+    record = json.loads(path.read_text())
+    record.update(changes)
+    path.write_text(json.dumps(record))
+
+
+def test_writes_every_file(batch):
+    root, _, written = batch
+    out = root / "report"
+    expected = {out / f for f in REPORT_FILES} | {out / "figures" / f for f in FIGURES}
+    assert set(written) == expected
+    assert all(p.stat().st_size > 0 for p in expected)
+    assert not list(out.rglob(".*"))  # no temporary file left behind
+
+
+def test_summary_has_one_row_per_run_with_the_records_metrics(batch):
+    root, records, _ = batch
+    summary = pd.read_csv(root / "report" / "summary.csv", keep_default_na=False,
+                          na_values=[""])
+    assert sorted(summary["run_id"]) == sorted(records)
+    rows = summary.set_index("run_id")
+    for run_id, record in records.items():
+        row = rows.loc[run_id]
+        assert (row["controller"], row["seed"], row["status"]) == (
+            record["controller"], record["seed"], record["status"])
+        for key, value in record["metrics"].items():
+            assert row[key] == pytest.approx(value, rel=1e-9), (run_id, key)
+        if record["status"] == "ok":  # the extended metrics, recomputed from the step log
+            steps = pd.read_parquet(root / "runs" / run_id / "steps.parquet")
+            for key, value in safety.extended_metrics(steps, 0.1).items():
+                assert row[key] == pytest.approx(value, rel=1e-9), (run_id, key)
+    # sorted by test, controller (paper order), seed
+    assert list(summary["controller"]) == ["mpc", "mpc", "mpc+nn", "mpc+q", "mpc+q"]
+    md = (root / "report" / "summary.md").read_text()
+    assert md.count("\n| ") == len(records) + 1  # header + one line per run
+
+
+def test_failed_run_is_reported_without_breaking_the_report(batch):
+    root, _, _ = batch
+    summary = pd.read_csv(root / "report" / "summary.csv").set_index("run_id")
+    broken = summary.loc["broken"]
+    assert broken["status"] == "failed: learner diverged | at step 3"
+    assert broken["step_log"] == "missing" and np.isnan(broken["CAE_p"])
+    table1 = (root / "report" / "table1.md").read_text()
+    assert "- broken (paper-s1 / affine, mpc+nn, seed 0): failed: learner diverged \\| at" \
+        in table1
+    assert "M+N" not in table1.split("Runs left out")[0]  # no column for a controller never ok
+    controllers = pd.read_csv(root / "report" / "controllers.csv").set_index("controller")
+    assert controllers.loc["mpc+nn", ["runs", "ok", "failed"]].tolist() == [1, 0, 1]
+    assert controllers.loc["mpc", ["runs", "ok", "collisions_log"]].tolist() == [2, 2, 0]
+
+
+def test_second_report_regenerates_the_same_summary(batch, tmp_path):
+    root, _, _ = batch
+    first = {f: (root / "report" / f).read_bytes() for f in REPORT_FILES}
+    write_report(root, figures=False)
+    assert {f: (root / "report" / f).read_bytes() for f in REPORT_FILES} == first
+    # and from a copy of the saved runs alone (nothing but runs/ is read)
+    copy = copy_batch(root, tmp_path / root.name)  # same name: the titles name the directory
+    write_report(copy, figures=False)
+    assert {f: (copy / "report" / f).read_bytes() for f in REPORT_FILES} == first
+
+
+def test_table1_matches_the_paper_module(batch):
+    """With M+Q present, the Table 1 statistics are those of perl_sumo.paper.table1."""
+    root, records, _ = batch
+    ours = pd.read_csv(root / "report" / "table1.csv")
+    runs = pd.DataFrame([{k: r[k] for k in ("scenario", "error", "controller", "seed",
+                                            "status")} | r["metrics"] for r in records.values()])
+    theirs = paper.table1(runs)
+    merged = ours.merge(theirs, on=["scenario", "error", "controller", "row"])
+    assert len(merged) == len(theirs) == 16 and (ours["reference"] == "mpc+q").all()
+    assert np.allclose(merged["mean_x"], merged["mean_y"], rtol=1e-9)
+    assert np.allclose(merged["std_x"], merged["std_y"], rtol=1e-9)
+    md = (root / "report" / "table1.md").read_text()
+    for row in paper.ROWS:
+        assert f"| {row} |" in md
+    assert "paper-s1 / affine: M |" in md and "paper-s1 / affine: M+Q |" in md
+
+
+def test_gap_falls_back_to_the_first_controller(batch, tmp_path):
+    root, records, _ = batch
+    copy = copy_batch(root, tmp_path / "nomq")
+    for seed in (0, 1):  # mpc+q's runs now play a SUMO baseline: no M+Q in the matrix
+        edit_record(copy, f"mpc-q-s{seed}", controller="sumo:idm")
+    write_report(copy, figures=False)
+    table = pd.read_csv(copy / "report" / "table1.csv")
+    assert (table["reference"] == "mpc").all()
+    row = table[(table["controller"] == "sumo:idm") & (table["row"] == "GapCAE_p")].iloc[0]
+    expected = np.mean([gap(records[f"mpc-q-s{s}"]["metrics"]["CAE_p"],
+                            records[f"mpc-s{s}"]["metrics"]["CAE_p"]) for s in (0, 1)])
+    assert row["mean"] == pytest.approx(expected)
+    assert "paper-s1 / affine: sumo:idm" in (copy / "report" / "table1.md").read_text()
+
+
+def test_swept_parameters_label_the_tests(batch, tmp_path):
+    root, _, _ = batch
+    copy = copy_batch(root, tmp_path / "sweep")
+    for seed in (0, 1):
+        edit_record(copy, f"mpc-s{seed}", params={"mpc": {"horizon": 10}, "plant": "pm"})
+        edit_record(copy, f"mpc-q-s{seed}", params={"mpc": {"horizon": 20}, "plant": "pm"})
+        shutil.copytree(copy / "runs" / f"mpc-s{seed}", copy / "runs" / f"mpc-h20-s{seed}")
+        edit_record(copy, f"mpc-h20-s{seed}", run_id=f"mpc-h20-s{seed}",
+                    params={"mpc": {"horizon": 20}, "plant": "pm"})
+    written = write_report(copy)
+    summary = pd.read_csv(copy / "report" / "summary.csv", keep_default_na=False)
+    labels = dict(zip(summary["run_id"], summary["params"], strict=True))
+    assert labels["mpc-s0"] == "mpc.horizon=10" and labels["mpc-h20-s1"] == "mpc.horizon=20"
+    # the swept key labels every run that has it (M+Q joins M's horizon-20 test); "plant" is
+    # the same everywhere and labels nothing
+    assert labels["mpc-q-s0"] == "mpc.horizon=20"
+    md = (copy / "report" / "table1.md").read_text()
+    assert "paper-s1 / affine [mpc.horizon=10]: M |" in md
+    assert "paper-s1 / affine [mpc.horizon=20]: M | paper-s1 / affine [mpc.horizon=20]: M+Q |" \
+        in md
+    table = pd.read_csv(copy / "report" / "table1.csv", keep_default_na=False)
+    refs = table.groupby("params")["reference"].unique().to_dict()
+    assert {k: list(v) for k, v in refs.items()} == {"mpc.horizon=10": ["mpc"],
+                                                     "mpc.horizon=20": ["mpc+q"]}
+    names = {p.name for p in written if p.suffix == ".png"}
+    assert "paper-s1__affine__mpc.horizon=20__string_stability.png" in names
+
+
+def test_unreadable_step_log_does_not_stop_the_report(batch, tmp_path):
+    root, records, _ = batch
+    copy = copy_batch(root, tmp_path / "damaged")
+    (copy / "runs" / "mpc-s1" / "steps.parquet").write_bytes(b"not parquet")
+    write_report(copy, figures=False)
+    row = pd.read_csv(copy / "report" / "summary.csv").set_index("run_id").loc["mpc-s1"]
+    assert row["step_log"].startswith("unreadable:")
+    assert row["CAE_p"] == pytest.approx(records["mpc-s1"]["metrics"]["CAE_p"])  # the record's
+    assert np.isnan(row["min_ttc_s"])
+
+
+def test_report_main(batch, tmp_path, capsys):
+    root, _, _ = batch
+    with pytest.raises(ConfigError, match="no saved runs"):
+        report_main(tmp_path)
+    with pytest.raises(ConfigError, match="no saved runs"):
+        report_main(tmp_path / "missing")
+    copy = copy_batch(root, tmp_path / "main")
+    assert report_main(str(copy)) == 0
+    assert "3 figures" in capsys.readouterr().out
