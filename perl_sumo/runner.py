@@ -1,5 +1,8 @@
 """One closed-loop run: plant state -> MPC -> residual -> actuation error -> plant, logged per step.
 
+A run ends early (status ``aborted: ...``, the log kept up to that step) when the plant raises
+:class:`PlantError` or a follower's speed exceeds 3 x ``v_max`` (the platoon diverged).
+
 The step log has one row per vehicle (0 = leader, 1..I followers) and time t_0..t_K: the state
 measured at that time, its reference, and the commands computed from it (none at t_K, none for
 the leader).
@@ -73,6 +76,7 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     solve_log = np.full(K + 1, np.nan)
     status = "ok"
     k = 0
+    speed_bound = 3.0 * scenario.mpc.limits.v_max_mps
     try:
         state = plant.reset()
         mpc.reset(state.v + state.a / mpc.model.gain)  # the command that explains a_0
@@ -97,6 +101,11 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
             status_log[k], solve_log[k] = step.status, step.solve_time_s
             state = next_state
             k += 1
+            fastest = float(np.max(state.v))
+            if not fastest <= speed_bound:  # also catches NaN
+                i = int(np.nanargmax(state.v)) + 1 if np.isfinite(fastest) else 1
+                raise PlantError(f"the platoon diverged: follower {i} at {fastest:.0f} m/s "
+                                 f"(> 3 x v_max) at t={state.time_s:.1f} s")
     except PlantError as exc:
         status = f"aborted: {exc}"
     finally:

@@ -156,3 +156,12 @@ def test_cut_in_vehicle_becomes_the_predecessor_in_the_spacing_constraint():
     assert step.u[1] < free.u[1] - 0.3        # follower 2 brakes for it
     spacing_to_f1 = pred[:, 0] - pred[:, 1]
     assert spacing_to_f1.max() > 20.0         # the d_max to follower 1 no longer binds
+
+
+def test_a_diverging_platoon_ends_the_run_cleanly(cfg):
+    # A speed command gain of 2.5: no bounded command keeps the platoon on its reference.
+    from perl_sumo.config import ErrorModel
+
+    r = run(cfg.scenario("paper-s1"), "mpc", ErrorModel(c0=0.0, c1=2.5))
+    assert r.status.startswith("aborted: ")
+    assert r.steps["time_s"].max() < 15.0 and len(r.steps) % 5 == 0
