@@ -70,18 +70,33 @@ Design points (checked against SUMO 1.28 by ``tests/test_sumo_plant.py`` and
   off the closed form. A taken-over scripted leader jumps to the profile's speed at ``t_1``.
 * A platoon vehicle that leaves the simulation (removed, arrived at the end of its route,
   teleported) ends the run with :class:`~perl_sumo.errors.PlantError`.
+* Car-following baselines (``follower_model``, :mod:`perl_sumo.baselines`): at ``reset`` an
+  additional file defining vType ``perl_<model>`` (a copy of ``vtype``'s attributes from the
+  configuration's route/additional files, with the model and ``follower_model_params``) is
+  written to a temporary folder and passed with ``--additional-files`` after the
+  configuration's own additional files (or appended to an ``--additional-files`` of
+  ``extra_args``). Inserted followers are added as ``vtype`` (so the insertion check uses its
+  tau trick above) and switched to ``perl_<model>`` with ``vehicle.setType`` right after the
+  insertion step, before they move; taken-over followers are switched at the take-over. The
+  leader keeps its vType. *Intercepted* followers stay speed-commanded and
+  :meth:`SumoPlant.follow_speeds` gives the model's speeds; *native* followers keep SUMO's
+  speed mode (and with it SUMO's cooperative speed adjustments for merging vehicles), ``step``
+  ignores their commands and their ``a`` is SUMO's measured acceleration.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 import time
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from perl_sumo import baselines
 from perl_sumo.bridge import SumoBackend
 from perl_sumo.config import Dynamics, Scenario
 from perl_sumo.errors import PlantError
@@ -140,6 +155,30 @@ class SumoOptions:
     """Run ``sumo-gui`` through TraCI instead of libsumo."""
     extra_args: tuple[str, ...] = ()
     """More SUMO command-line arguments, appended last."""
+    follower_model: str | None = None
+    """Give the followers this SUMO car-following model (a ``carFollowModel`` id or a
+    :data:`perl_sumo.baselines.MODELS` name, e.g. ``IDM``, ``sumo:cacc``): they drive with
+    vType ``perl_<model>``, a copy of ``vtype`` (as defined in the configuration's files) with
+    that model and ``follower_model_params``. ``None``: the followers keep ``vtype``."""
+    follower_model_params: Mapping[str, str] | tuple[tuple[str, str], ...] = ()
+    """vType attributes of ``perl_<model>`` on top of the copy (``tau``, gains; see
+    :func:`perl_sumo.baselines.default_params`); stored as ``(key, value)`` string pairs."""
+    follower_native: bool | None = None
+    """With ``follower_model``: ``True`` lets SUMO drive the followers with the model (not
+    speed-commanded: no actuation error or lag, ``step`` ignores the commands); ``False`` keeps
+    them speed-commanded (see :meth:`SumoPlant.follow_speeds`); ``None``: native unless the
+    model is in :data:`perl_sumo.baselines.INTERCEPTED`."""
+
+    def __post_init__(self) -> None:
+        params = self.follower_model_params
+        pairs = params.items() if isinstance(params, Mapping) else params
+        object.__setattr__(self, "follower_model_params",
+                           tuple((str(k), str(v)) for k, v in pairs))
+        if self.follower_model is not None:
+            object.__setattr__(self, "follower_model", baselines.sumo_model(
+                self.follower_model, "SumoOptions.follower_model"))
+        elif self.follower_model_params or self.follower_native:
+            raise ValueError("follower_model_params / follower_native need a follower_model")
 
 
 class SumoPlant:
@@ -197,8 +236,8 @@ class SumoPlant:
         insert in SUMO's outputs for that one time step.
     timing
         Accumulated wall time [s] of ``sumo_step``, ``read`` (subscription results, checks,
-        counters, cut-ins) and ``write`` (speed commands), the number of ``steps``, and
-        ``reset`` (starting SUMO and running it to ``t_0``).
+        counters, cut-ins), ``write`` (speed commands) and ``follow`` (:meth:`follow_speeds`),
+        the number of ``steps``, and ``reset`` (starting SUMO and running it to ``t_0``).
     """
 
     def __init__(self, sumocfg: Path | str, profile: Profile | None, n_followers: int,
@@ -234,6 +273,10 @@ class SumoPlant:
                              f"for {n_followers} followers {spacing_m} m apart behind the leader")
         self.backend = SumoBackend(gui=o.gui)
         self._traffic: bool | None = None
+        self._vtype_dir: tempfile.TemporaryDirectory | None = None
+        self.vtype_file: Path | None = None
+        """The additional file defining the followers' baseline vType (written at ``reset``
+        into a temporary folder removed at ``close``), or ``None`` without ``follower_model``."""
         self.t0_sumo_s = float("nan")
         self._k = 0
         self._state: PlatoonState | None = None
@@ -246,6 +289,22 @@ class SumoPlant:
         if self._traffic is None:
             self._traffic = bool(self.options.leader_id) or _defines_traffic(self.sumocfg)
         return self._traffic
+
+    @property
+    def follower_vtype_id(self) -> str:
+        """The followers' vType: ``perl_<model>`` with ``follower_model``, else ``vtype``."""
+        model = self.options.follower_model
+        return self.options.vtype if model is None else baselines.vtype_id(model)
+
+    @property
+    def native_followers(self) -> bool:
+        """Whether SUMO drives the followers with their car-following model (not commanded)."""
+        o = self.options
+        if o.follower_model is None:
+            return False
+        if o.follower_native is None:
+            return o.follower_model not in baselines.INTERCEPTED
+        return o.follower_native
 
     @property
     def free_leader(self) -> bool:
@@ -302,7 +361,8 @@ class SumoPlant:
         self.cutin_events: list[tuple[float, str, str]] = []
         self.emergency_brakes = 0
         self.emergency_stops = 0
-        self.timing = {"sumo_step": 0.0, "read": 0.0, "write": 0.0, "steps": 0, "reset": 0.0}
+        self.timing = {"sumo_step": 0.0, "read": 0.0, "write": 0.0, "steps": 0, "reset": 0.0,
+                       "follow": 0.0}
         self._contacts: set[tuple[str, str]] = set()
         self._intrusions: set[tuple[str, str]] = set()
         self._departed: list[str] = []
@@ -321,8 +381,15 @@ class SumoPlant:
             ours += [("--fcd-output", str(self.fcd_path)), ("--fcd-output.acceleration", "true")]
         if o.collision_output is not None:
             ours.append(("--collision-output", str(o.collision_output)))
-        given = {a.split("=")[0] for a in o.extra_args if a.startswith("-")}
-        return [a for pair in ours if pair[0] not in given for a in pair] + list(o.extra_args)
+        extra = list(o.extra_args)
+        if self.vtype_file is not None:
+            extra, merged = _append_additional(extra, str(self.vtype_file))
+            if not merged:  # the configuration's own additional files, then ours
+                files = baselines.config_inputs(self.sumocfg, ("additional-files",))
+                ours.append(("--additional-files",
+                             ",".join([*map(str, files), str(self.vtype_file)])))
+        given = {a.split("=")[0] for a in extra if a.startswith("-")}
+        return [a for pair in ours if pair[0] not in given for a in pair] + extra
 
     @property
     def fcd_path(self) -> Path | None:
@@ -340,6 +407,7 @@ class SumoPlant:
         self._reset_counters()
         self.ids = self._given_ids()
         start = time.perf_counter()
+        self._write_follower_vtype()
         self.backend.start(self.sumo_args())
         try:
             self._run_until(self.options.depart_s)
@@ -354,6 +422,23 @@ class SumoPlant:
         """Close SUMO (safe to call more than once)."""
         self._state = None
         self.backend.close()
+        if self._vtype_dir is not None:
+            self._vtype_dir.cleanup()
+            self._vtype_dir = None
+            self.vtype_file = None
+
+    def _write_follower_vtype(self) -> None:
+        """Write the additional file with the followers' baseline vType (``follower_model``):
+        a copy of ``vtype``'s attributes from the configuration's route/additional files."""
+        o = self.options
+        if o.follower_model is None:
+            return
+        base = baselines.read_vtype(self.sumocfg, o.vtype) or {}
+        text = baselines.vtype_xml(self.follower_vtype_id, base, o.follower_model,
+                                   dict(o.follower_model_params))
+        self._vtype_dir = tempfile.TemporaryDirectory(prefix="perl_sumo_vtype_")
+        self.vtype_file = Path(self._vtype_dir.name) / f"{self.follower_vtype_id}.add.xml"
+        self.vtype_file.write_text(text)
 
     def __enter__(self) -> SumoPlant:
         return self
@@ -441,8 +526,10 @@ class SumoPlant:
         self._subscribe()
         p, v, a_measured = self._read(0.0)
         a_leader = a_measured[0] if self.free_leader else leader0[2]
-        # the followers' a_0 is the leader's, as in the point-mass plant (on their references)
-        return self._start(p, v, a_leader, np.full(self.n, a_leader))
+        # the followers' a_0 is the leader's, as in the point-mass plant (on their references);
+        # native followers' is SUMO's
+        a0 = a_measured[1:] if self.native_followers else np.full(self.n, a_leader)
+        return self._start(p, v, a_leader, a0)
 
     def _add_platoon(self, front: float, v0: float, tau: float) -> list[str]:
         """Add the platoon (leader at ``front``), run the insertion step; the ids SUMO refused."""
@@ -453,11 +540,19 @@ class SumoPlant:
                 api.vehicle.add(vid, o.route_id, typeID=o.vtype, depart="now",
                                 departLane=str(o.depart_lane), departPos=repr(float(front + p0)),
                                 departSpeed=repr(float(v0)))
-                if j or not self.free_leader:
+                if (j or not self.free_leader) and not (j and self.native_followers):
                     api.vehicle.setSpeedMode(vid, SPEED_MODE)
                 api.vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE)
             self._advance()
             api.vehicletype.setTau(o.vtype, tau)
+            if o.follower_model is not None:
+                # inserted as `vtype` (whose tau the insertion check used), then switched: the
+                # baseline vType's own tau is never touched (CACC's setTau also resets its
+                # tauCACCToACC)
+                present = set(api.vehicle.getIDList())
+                for vid in self.ids[1:]:
+                    if vid in present:
+                        api.vehicle.setType(vid, self.follower_vtype_id)
         except self.backend.errors as exc:
             raise PlantError(f"cannot add the platoon in SUMO ({self.sumocfg}): "
                              f"{_one_line(exc)}") from None
@@ -520,9 +615,11 @@ class SumoPlant:
                                  f"(distance to the leader {d:.1f} m)")
             gaps.append(d)
         for j, vid in enumerate(wanted):
-            if j or not self.free_leader:
+            if (j or not self.free_leader) and not (j and self.native_followers):
                 api.vehicle.setSpeedMode(vid, SPEED_MODE)
             api.vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE)
+            if j and self.options.follower_model is not None:
+                api.vehicle.setType(vid, self.follower_vtype_id)
         self.p0 = np.zeros(self.n + 1)
         self._subscribe()
         odometer, v, a = self._read(0.0)
@@ -585,6 +682,9 @@ class SumoPlant:
     def step(self, u_actuated: np.ndarray) -> PlatoonState:
         """Apply the followers' actuated speed commands [m/s] for one step; return the new state.
 
+        With :attr:`native_followers` the commands are ignored: SUMO moves the followers with
+        their car-following model, and their ``a`` is SUMO's measured acceleration.
+
         Raises
         ------
         PlantError
@@ -594,11 +694,15 @@ class SumoPlant:
         if s is None:
             raise RuntimeError("SumoPlant.step called before reset")
         api, clock = self.backend.api, time.perf_counter
-        _, v_next, a_next = self.model.step(s.p, s.v, s.a, np.asarray(u_actuated, dtype=float))
-        v_next = np.maximum(v_next, 0.0)  # SUMO does not reverse
+        native = self.native_followers
         t_next = (self._k + 1) * self.model.dt_s
         scripted = None if self.free_leader else self._leader(t_next)
-        commands = zip(self.ids[1:], v_next.tolist(), strict=True)
+        commands: list[tuple[str, float]] = []
+        if not native:
+            _, v_next, a_next = self.model.step(s.p, s.v, s.a,
+                                                np.asarray(u_actuated, dtype=float))
+            v_next = np.maximum(v_next, 0.0)  # SUMO does not reverse
+            commands = list(zip(self.ids[1:], v_next.tolist(), strict=True))
         if scripted is not None:
             commands = [(self.ids[0], max(float(scripted[1]), 0.0)), *commands]
         t0 = clock()
@@ -621,9 +725,57 @@ class SumoPlant:
         tm["steps"] += 1
         self._k += 1
         a_leader = a[0] if scripted is None else scripted[2]
+        if native:
+            a_next = a[1:]
         self._state = PlatoonState(t_next, np.array([p[0], v[0], a_leader]), p[1:], v[1:],
                                    a_next, ahead)
         return self._state
+
+    def follow_speeds(self, state: PlatoonState | None = None) -> np.ndarray | None:
+        """The speed [m/s] each follower's SUMO car-following model chooses now, shape (I,);
+        ``None`` with :attr:`native_followers` (SUMO applies it itself).
+
+        For follower ``i`` with speed ``state.v[i]`` (``state``: the current state, the
+        default; the gaps are always the current step's) and the vehicle directly ahead of it
+        in SUMO (its predecessor or a cut-in, from the step's ``VAR_LEADER`` subscription):
+        ``vehicle.getFollowSpeed(follower, v, gap, v_ahead, apparentDecel_ahead, id_ahead)``,
+        with no vehicle within ``lookahead_m`` a free road (gap 1e6 m). Then SUMO's
+        ``moveHelper`` bounds: at most ``min(lane speed limit x speedFactor, maxSpeed,
+        v + accel dt)``, at least ``v - emergencyDecel dt`` (and 0). The model is the
+        followers' vType's (``follower_model``, else ``vtype``'s own). This is the speed the
+        model wants at the next step; :func:`perl_sumo.baselines.speed_command` makes it a
+        command for the lagged vehicle. Stateful models (ACC/CACC control-mode hysteresis)
+        update their state on the first call in a time step, as SUMO's own call would; call
+        it at most once per step.
+        """
+        if self._state is None:
+            raise RuntimeError("SumoPlant.follow_speeds called before reset")
+        if self.native_followers:
+            return None
+        start = time.perf_counter()
+        s = self._state if state is None else state
+        api, dt, var = self.backend.api, self.model.dt_s, self._vars[4]
+        out = np.empty(self.n)
+        try:
+            for i in range(self.n):
+                vid, v = self.ids[i + 1], max(float(s.v[i]), 0.0)
+                leader = self._results[i + 1].get(var)
+                if leader and leader[0]:
+                    lid, gap = leader
+                    speed = api.vehicle.getFollowSpeed(vid, v, gap, api.vehicle.getSpeed(lid),
+                                                       api.vehicle.getApparentDecel(lid), lid)
+                else:
+                    speed = api.vehicle.getFollowSpeed(vid, v, _FREE_GAP_M,
+                                                       api.vehicle.getAllowedSpeed(vid),
+                                                       api.vehicle.getDecel(vid), "")
+                v_max = min(api.vehicle.getAllowedSpeed(vid), api.vehicle.getMaxSpeed(vid),
+                            v + api.vehicle.getAccel(vid) * dt)
+                v_min = min(v - api.vehicle.getEmergencyDecel(vid) * dt, v_max)
+                out[i] = max(min(speed, v_max), v_min, 0.0)
+        except self.backend.errors as exc:
+            raise self._lost(exc, s.time_s) from None
+        self.timing["follow"] += time.perf_counter() - start
+        return out
 
     def _read(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions, speeds and SUMO's accelerations (leader first); raise if one is gone."""
@@ -698,6 +850,9 @@ class SumoPlant:
         return PlantError(f"SUMO refused a command at t={t:.2f} s: {_one_line(exc)}")
 
 
+_FREE_GAP_M = 1.0e6
+"""Gap given to ``getFollowSpeed`` when no vehicle is ahead within the look-ahead [m]."""
+
 _TRAFFIC_TAGS = {"vehicle", "flow", "trip", "person", "personFlow", "container",
                  "containerFlow"}
 
@@ -719,6 +874,20 @@ def _defines_traffic(sumocfg: Path) -> bool:
     except (OSError, ET.ParseError):
         return True
     return False
+
+
+def _append_additional(args: list[str], path: str) -> tuple[list[str], bool]:
+    """Append ``path`` to an ``--additional-files`` / ``-a`` option in ``args``; whether
+    there was one."""
+    out = list(args)
+    for j, arg in enumerate(out):
+        if arg in ("-a", "--additional-files") and j + 1 < len(out):
+            out[j + 1] = f"{out[j + 1]},{path}"
+            return out, True
+        if arg.startswith("--additional-files="):
+            out[j] = f"{arg},{path}"
+            return out, True
+    return out, False
 
 
 def _one_line(exc: BaseException) -> str:
