@@ -51,12 +51,17 @@ class RunSpec:
     params: tuple[tuple[str, float], ...]
     """The sweep values of this run (empty without a sweep)."""
     config_path: str
+    baseline_params: tuple[tuple[str, str, float], ...] = ()
+    """vType overrides for SUMO baselines (see ``Experiment.baseline_params``)."""
 
     @property
     def resolved(self) -> dict:
         """Everything that determines the run's numbers (what the hash covers)."""
-        return {"scenario": dataclasses.asdict(self.scenario), "controller": self.controller,
-                "error": dataclasses.asdict(self.error), "seed": self.seed, "plant": self.plant}
+        out = {"scenario": dataclasses.asdict(self.scenario), "controller": self.controller,
+               "error": dataclasses.asdict(self.error), "seed": self.seed, "plant": self.plant}
+        if self.controller.startswith("sumo:"):
+            out["baseline_params"] = [list(t) for t in self.baseline_params]
+        return out
 
     @property
     def run_id(self) -> str:
@@ -92,7 +97,7 @@ def expand(cfg: Config, name: str) -> list[RunSpec]:
                     for seed in exp.seeds:
                         specs.append(RunSpec(name, scenario, ctrl, err, cfg.error(err), seed,
                                              plant, tuple(zip(keys, combo, strict=True)),
-                                             cfg.path))
+                                             cfg.path, exp.baseline_params))
     return specs
 
 
@@ -127,7 +132,8 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
     try:
         plant = None
         if spec.plant == "sumo":
-            plant = sumo_plant(spec.scenario, Path(spec.config_path), partial / "run", spec.seed)
+            plant = sumo_plant(spec.scenario, Path(spec.config_path), partial / "run", spec.seed,
+                               controller=spec.controller, baseline_params=spec.baseline_params)
         result = run(spec.scenario, spec.controller, spec.error, spec.seed, spec.error_name,
                      plant=plant)
         io.atomic_write(partial / "steps.parquet",

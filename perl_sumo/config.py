@@ -193,7 +193,8 @@ class LeaderConfig:
     under SUMO's car-following and the references follow its measured trajectory (needs a
     ``sumo`` block)."""
     speed_mps: float = 15.0
-    """Initial (and for ``constant`` the only) speed [m/s]."""
+    """Initial (and for ``constant`` the only) speed [m/s]; for ``sumo`` (free leader) the
+    speed at which the SUMO car-following baselines' parameters are matched to the spacing."""
     phases: tuple[tuple[float, float], ...] = ()
     """For ``phases``: list of [duration_s, acceleration_mps2]; constant speed after the last."""
     amplitude_mps: float = 0.0
@@ -360,6 +361,10 @@ class Experiment:
     [["vehicle.tau_s", [0.5, 0.7]], ["mpc.horizon", [10, 20]]]; every combination is run."""
     plant: str = ""
     """``sumo`` or ``pointmass``; empty: SUMO where the scenario has a sumo block."""
+    baseline_params: tuple[tuple[str, str, float], ...] = ()
+    """vType parameters of the SUMO car-following baselines: [model, attribute, value] triples,
+    e.g. [["idm", "delta", 4], ["krauss", "tau", 1.0]]; replace the defaults matched to the
+    reference spacing."""
 
     def __post_init__(self) -> None:
         if not self.scenarios:

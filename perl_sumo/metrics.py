@@ -23,7 +23,7 @@ def run_metrics(steps: pd.DataFrame, limits: Limits) -> dict[str, float]:
     spacing = f["spacing_m"].to_numpy()
     per_step = steps[steps["vehicle"] == 1]
     status = per_step["solver_status"]
-    solved = status[status != ""]
+    solved = status[status.fillna("") != ""]
     tol = 1e-9
     return {
         "CAE_p": float(ep.sum()),
@@ -35,7 +35,8 @@ def run_metrics(steps: pd.DataFrame, limits: Limits) -> dict[str, float]:
                                          | (spacing > limits.d_max_m + tol))),
         "solver_failures": int((~solved.isin(OK_STATUSES)).sum()),
         "fallback_steps": int((solved == "fallback").sum()),
-        "solve_time_median_s": float(per_step["solve_time_s"].median()),
+        "solve_time_median_s": float(per_step["solve_time_s"].median())
+        if per_step["solve_time_s"].notna().any() else float("nan"),
     }
 
 

@@ -54,7 +54,7 @@ REFERENCE = "mpc+q"
 
 def run_name(scenario: str, error: str, controller: str, seed: int) -> str:
     """File stem of one run's outputs."""
-    return f"{scenario}__{error}__{controller.replace('+', '-')}__seed{seed}"
+    return f"{scenario}__{error}__{controller.replace('+', '-').replace(':', '-')}__seed{seed}"
 
 
 def run_paper(cfg: Config, out: Path, seeds: Sequence[int],
@@ -87,7 +87,8 @@ def run_paper(cfg: Config, out: Path, seeds: Sequence[int],
                         the_plant = None
                         if choose_plant(scenario, plant) == "sumo":
                             the_plant = sumo_plant(scenario, Path(cfg.path),
-                                                   out / "runs" / name, seed)
+                                                   out / "runs" / name, seed,
+                                                   controller=ctrl)
                         result = run(scenario, ctrl, cfg.error(err), seed, err,
                                      plant=the_plant)
                     except PerlSumoError as exc:

@@ -16,11 +16,12 @@ import numpy as np
 import pandas as pd
 
 from perl_sumo.actuation import ActuationError
+from perl_sumo.baselines import is_baseline, speed_command
 from perl_sumo.config import ErrorModel, Scenario
 from perl_sumo.controllers import check_controller
 from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.metrics import run_metrics
-from perl_sumo.mpc import PlatoonMPC
+from perl_sumo.mpc import MPCStep, PlatoonMPC
 from perl_sumo.plants.base import Plant
 from perl_sumo.plants.pointmass import PointMassPlant
 from perl_sumo.profiles import make_profile
@@ -67,7 +68,12 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
         if plant is None:
             plant = PointMassPlant(profile, n, scenario.spacing_m, dt, scenario.vehicle)
     actuator = ActuationError(error, noise_rng)
+    baseline = is_baseline(controller)
+    if baseline and not hasattr(plant, "follow_speeds"):
+        raise ConfigError(f"controller '{controller}' (SUMO's car-following) needs the SUMO "
+                          f"plant: give the scenario a sumo block")
     mpc = PlatoonMPC(scenario.mpc, dt, n, cutin_rows=getattr(plant, "has_traffic", False))
+    model_gain = mpc.model.gain
     residual = make_residual(learner_name, scenario, actuator, learner_rng)
 
     log = {key: np.full((K + 1, n + 1), np.nan) for key in
@@ -90,8 +96,14 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
                 log[key][k] = np.r_[lead_now[j], x_now[j * n:(j + 1) * n]]
             if k == K:
                 break
-            ref_h, lead_h = reference.horizon(k, state)
-            step = mpc.step(state.x, ref_h, lead_h, predict_ahead(state, dt, N))
+            if baseline:  # SUMO's model chooses the speed; the MPC is not used
+                follow = plant.follow_speeds(state)  # type: ignore[union-attr]
+                u = state.v.copy() if follow is None else speed_command(follow, state.v, dt,
+                                                                         model_gain)
+                step = MPCStep(u=u, status="", solve_time_s=np.nan)
+            else:
+                ref_h, lead_h = reference.horizon(k, state)
+                step = mpc.step(state.x, ref_h, lead_h, predict_ahead(state, dt, N))
             u_cmd = residual.command(step.u, state)
             u_applied = actuator.apply(u_cmd)
             next_state = plant.step(u_applied)
@@ -124,4 +136,6 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     frame["solve_time_s"] = np.repeat(solve_log[:rows], n + 1)
     steps = pd.DataFrame(frame)
     metrics = run_metrics(steps, scenario.mpc.limits)
+    # 0 where SUMO drove the followers itself (a native baseline): no error, no lag applied.
+    metrics["error_applied"] = float(not getattr(plant, "native_followers", False))
     return RunResult(scenario.name, controller, error_name, seed, status, steps, metrics)

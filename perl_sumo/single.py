@@ -35,10 +35,34 @@ def choose_plant(scenario: Scenario, plant: str | None) -> str:
     return plant
 
 
+BASELINE_SPEED_FACTOR = 1.2
+"""Desired speed of SUMO baseline followers relative to the reference speed, so that they can
+close a gap behind a leader that drives at its own desired speed."""
+
+
+def baseline_options(scenario: Scenario, controller: str,
+                     overrides: tuple[tuple[str, str, float], ...] = ()) -> dict:
+    """SumoPlant options for controller ``sumo:<model>``: its vType parameters are set so its
+    equilibrium spacing at the leader's ``speed_mps`` is ``spacing_m``; ``overrides`` are
+    ``(model, vType attribute, value)`` triples (model names as in ``sumo:<model>``)."""
+    from perl_sumo.baselines import default_params, sumo_model
+
+    model = sumo_model(controller)
+    speed = scenario.leader.speed_mps
+    given: dict[str, str | float] = {"speedFactor": BASELINE_SPEED_FACTOR}
+    given |= {key: value for name, key, value in overrides if sumo_model(name) == model}
+    params = default_params(model, scenario.spacing_m, speed,
+                            desired_speed_mps=BASELINE_SPEED_FACTOR * speed, overrides=given)
+    return {"follower_model": model, "follower_model_params": tuple(sorted(params.items()))}
+
+
 def sumo_plant(scenario: Scenario, config_path: Path, out_stem: Path, seed: int,
-               gui: bool = False) -> Plant:
+               gui: bool = False, controller: str = "mpc",
+               baseline_params: tuple[tuple[str, str, float], ...] = ()) -> Plant:
     """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
-    validated first, writing FCD and collisions next to ``out_stem``."""
+    validated first, writing FCD and collisions next to ``out_stem``; for a ``sumo:<model>``
+    controller, its followers get that car-following model (:func:`baseline_options`)."""
+    from perl_sumo.baselines import is_baseline
     from perl_sumo.plants.sumo import SumoPlant
     from perl_sumo.sumo_check import check_sumo_scenario
 
@@ -52,10 +76,12 @@ def sumo_plant(scenario: Scenario, config_path: Path, out_stem: Path, seed: int,
                         depart_lane=scenario.sumo.depart_lane)
     fcd = out_stem.with_name(out_stem.name + ".fcd.xml" + (".gz" if scenario.sumo.fcd_gzip
                                                             else ""))
+    extra = baseline_options(scenario, controller, baseline_params) \
+        if is_baseline(controller) else {}
     return SumoPlant.from_scenario(scenario, base_dir, fcd_output=fcd,
                                    collision_output=out_stem.with_name(out_stem.name +
                                                                        ".collisions.xml"),
-                                   seed=seed, gui=gui)
+                                   seed=seed, gui=gui, **extra)
 
 
 def run_one(cfg: Config, scenario_name: str, controller: str, error_name: str, seed: int,
@@ -69,7 +95,7 @@ def run_one(cfg: Config, scenario_name: str, controller: str, error_name: str, s
     out.mkdir(parents=True, exist_ok=True)
     stem = out / run_name(scenario_name, error_name, controller, seed)
     t0 = time.perf_counter()
-    the_plant = (sumo_plant(scenario, Path(cfg.path), stem, seed, gui)
+    the_plant = (sumo_plant(scenario, Path(cfg.path), stem, seed, gui, controller)
                  if kind == "sumo" else None)
     result = run(scenario, controller, error, seed, error_name, plant=the_plant)
     wall = time.perf_counter() - t0

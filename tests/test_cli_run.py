@@ -66,3 +66,30 @@ def test_missing_sumocfg_is_one_line(tmp_path, capsys):
     assert main(["run", str(p), "--scenario", "a", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("perl-sumo: error: ") and "nowhere.sumocfg" in err and "\n" not in err
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("controller, applied", [("sumo:idm", 1.0), ("sumo:eidm", 0.0)])
+def test_sumo_baselines_run_and_say_whether_the_error_applied(tmp_path, controller, applied):
+    out = tmp_path / "out"
+    assert main(["run", str(_yaml(tmp_path)), "--scenario", "s2", "--controller", controller,
+                 "--error", "affine", "--out", str(out)]) == 0
+    name = controller.replace(":", "-")
+    summary = pd.read_csv(out / f"s2__affine__{name}__seed0.summary.csv")
+    assert summary["status"][0] == "ok" and summary["error_applied"][0] == applied
+    assert summary["solver_failures"][0] == 0
+    steps = pd.read_csv(out / f"s2__affine__{name}__seed0.steps.csv")
+    f = steps[steps.vehicle >= 1]
+    if applied:  # the actuation error stands between the model's command and the vehicle
+        noise = f["u_applied_mps"] - (0.1 + 1.1 * f["u_cmd_mps"])
+        assert noise.dropna().std() == pytest.approx(0.3, rel=0.2)
+
+
+def test_sumo_baseline_needs_the_sumo_plant(tmp_path, capsys):
+    assert main(["run", str(ROOT / "scenarios.yaml"), "--scenario", "sinusoid",
+                 "--controller", "sumo:krauss", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "needs the SUMO plant" in err and "\n" not in err.strip()
+    assert main(["run", str(ROOT / "scenarios.yaml"), "--scenario", "sinusoid",
+                 "--controller", "sumo:nonsense", "--out", str(tmp_path)]) == 2
+    assert "unknown SUMO car-following model 'nonsense'" in capsys.readouterr().err
