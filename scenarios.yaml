@@ -33,7 +33,7 @@ scenarios:
     duration_s: 100.0
     followers: 4
     spacing_m: 20.0
-    leader: {profile: sumo}
+    leader: {profile: sumo, speed_mps: 33.33}   # the speed the SUMO baselines are matched at
     sumo:
       sumocfg: sumo_scenarios/corridor/corridor.sumocfg
       depart_s: 60.0
@@ -62,6 +62,13 @@ errors:
 
 # Batches: `perl-sumo batch scenarios.yaml --experiment NAME --jobs 2`.
 experiments:
+  # PERL against SUMO's built-in car-following on the corridor (results/compare/).
+  compare:
+    scenarios: [corridor]
+    controllers: [mpc, mpc+q, mpc+nn, sumo:krauss, sumo:idm, sumo:acc, sumo:cacc]
+    errors: [none, affine, quadratic]   # the paper's two errors, and none as a reference
+    seeds: [0, 1, 2, 3, 4]
+
   corridor-perl:
     scenarios: [corridor]
     controllers: [mpc, mpc+q, mpc+nn]
