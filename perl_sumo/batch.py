@@ -117,17 +117,13 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
     Runs in a worker process. Returns the record; an exception is recorded as ``failed``.
     """
     from perl_sumo.runner import run
-    from perl_sumo.single import sumo_plant
+    from perl_sumo.single import plant_counts, sumo_plant
 
     final = runs_dir / spec.run_id
     partial = runs_dir / f".{spec.run_id}.partial"
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
-    record = {"run_id": spec.run_id, "experiment": spec.experiment,
-              "scenario": spec.scenario.name, "controller": spec.controller,
-              "error": spec.error_name, "seed": spec.seed, "plant": spec.plant,
-              "params": dict(spec.params), "config": spec.resolved,
-              "versions": _versions(), "status": "failed", "message": "", "metrics": {}}
+    record = _base_record(spec)
     t0 = time.perf_counter()
     try:
         plant = None
@@ -139,9 +135,8 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
         io.atomic_write(partial / "steps.parquet",
                         lambda tmp: result.steps.to_parquet(tmp, index=False))
         record["status"] = result.status
-        record["metrics"] = result.metrics | extended_metrics(result.steps, spec.scenario.dt_s) | {
-            k: getattr(plant, k) for k in ("collisions", "emergency_brakes", "cutins")
-            if plant is not None and hasattr(plant, k)}
+        record["metrics"] = (result.metrics | extended_metrics(result.steps, spec.scenario.dt_s)
+                             | plant_counts(plant))
     except Exception as exc:  # recorded, and the batch goes on
         record["status"] = f"failed: {type(exc).__name__}: {exc}".splitlines()[0]
         record["message"] = traceback.format_exc()
@@ -197,13 +192,17 @@ def run_batch(cfg: Config, experiment: str, out: Path, jobs: int = 1,
     return summary
 
 
+def _base_record(spec: RunSpec) -> dict:
+    return {"run_id": spec.run_id, "experiment": spec.experiment,
+            "scenario": spec.scenario.name, "controller": spec.controller,
+            "error": spec.error_name, "seed": spec.seed, "plant": spec.plant,
+            "params": dict(spec.params), "config": spec.resolved, "versions": _versions(),
+            "status": "failed", "message": "", "metrics": {}, "wall_time_s": float("nan")}
+
+
 def _failed_record(runs_dir: Path, spec: RunSpec, exc: BaseException) -> dict:
-    record = {"run_id": spec.run_id, "experiment": spec.experiment,
-              "scenario": spec.scenario.name, "controller": spec.controller,
-              "error": spec.error_name, "seed": spec.seed, "plant": spec.plant,
-              "params": dict(spec.params), "config": spec.resolved, "versions": _versions(),
-              "status": f"failed: worker died: {exc}".splitlines()[0], "message": repr(exc),
-              "metrics": {}, "wall_time_s": float("nan")}
+    record = _base_record(spec) | {"status": f"failed: worker died: {exc}".splitlines()[0],
+                                   "message": repr(exc)}
     final = runs_dir / spec.run_id
     final.mkdir(parents=True, exist_ok=True)
     io.write_text(final / RECORD, json.dumps(record, indent=1, default=str))

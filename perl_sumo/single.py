@@ -23,6 +23,14 @@ from perl_sumo.runner import RunResult, run
 PLANTS = ("sumo", "pointmass")
 
 
+PLANT_COUNTS = ("collisions", "emergency_brakes", "cutins")
+
+
+def plant_counts(plant: Plant | None) -> dict[str, int]:
+    """The SUMO plant's safety counts of the run (none for the point-mass plant)."""
+    return {k: getattr(plant, k) for k in PLANT_COUNTS if hasattr(plant, k)}
+
+
 def choose_plant(scenario: Scenario, plant: str | None) -> str:
     """``sumo`` by default when the scenario has a network, else ``pointmass``."""
     if plant is None:
@@ -101,9 +109,8 @@ def run_one(cfg: Config, scenario_name: str, controller: str, error_name: str, s
     wall = time.perf_counter() - t0
     io.write_csv(stem.with_name(stem.name + ".steps.csv"), result.steps)
     row = dict(scenario=scenario_name, controller=controller, error=error_name, seed=seed,
-               plant=kind, status=result.status, **result.metrics,
-               **{k: getattr(the_plant, k) for k in ("collisions", "emergency_brakes", "cutins")
-                  if hasattr(the_plant, k)}, wall_time_s=wall)
+               plant=kind, status=result.status, **result.metrics, **plant_counts(the_plant),
+               wall_time_s=wall)
     summary = stem.with_name(stem.name + ".summary.csv")
     io.write_csv(summary, pd.DataFrame([row]))
     return result, summary
