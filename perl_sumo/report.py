@@ -362,6 +362,12 @@ def controllers_frame(summary: pd.DataFrame) -> pd.DataFrame:
             row["runs_with_collision"] = int((g["collisions_log"].fillna(0) > 0).sum())
         if "solver_failures" in g:
             row["solver_failures"] = int(g["solver_failures"].fillna(0).sum())
+        if "collisions" in g:  # SUMO's own count
+            row["collisions_sumo"] = int(g["collisions"].fillna(0).sum())
+        if "error_applied" in g:  # 0 where SUMO drove the followers itself (no error, no lag)
+            applied = g["error_applied"].dropna()
+            row["actuation_error"] = ("applied" if (applied == 1).all() else
+                                      "not applied" if (applied == 0).all() else "mixed")
         for c in metric_cols:
             values = ok[c].to_numpy(float)
             values = values[~np.isnan(values)]
@@ -377,8 +383,11 @@ def controllers_markdown(frame: pd.DataFrame, batch_dir: Path) -> str:
              "Over all tests. aborted: the plant ended the run early (e.g. a collision or a "
              "vehicle leaving); failed: the run raised. collisions_log: (follower, episode) "
              "pairs with a bumper gap <= 0 in the step log (runs ended by a collision abort "
-             "before it is logged: see aborted). solver_failures: steps whose solver status is "
-             "not solved/inaccurate.", ""]
+             "before it is logged: see aborted). collisions_sumo: SUMO's collision count. "
+             "solver_failures: steps whose solver status is not solved/inaccurate. "
+             "actuation_error: whether the injected error and lag stood between the "
+             "controller's command and the vehicle (SUMO models driven natively: not applied).",
+             ""]
     lines += _md_table(frame[counts])
     if means:
         lines += ["", "Mean over each controller's ok runs (all tests pooled; compare within a "
