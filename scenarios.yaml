@@ -65,7 +65,9 @@ experiments:
   # PERL against SUMO's built-in car-following on the corridor (results/compare/).
   compare:
     scenarios: [corridor]
-    controllers: [mpc, mpc+q, mpc+nn, sumo:krauss, sumo:idm, sumo:acc, sumo:cacc]
+    # sumo:<model> runs through the injected error and lag; :native is SUMO's model as it is.
+    controllers: [mpc, mpc+q, mpc+nn, sumo:krauss, sumo:idm, sumo:acc, sumo:cacc,
+                  sumo:krauss:native, sumo:idm:native, sumo:acc:native, sumo:cacc:native]
     errors: [none, affine, quadratic]   # the paper's two errors, and none as a reference
     seeds: [0, 1, 2, 3, 4]
 

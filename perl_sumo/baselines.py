@@ -113,10 +113,22 @@ W99_CC2 = 8.0
 """SUMO's default W99 ``cc2`` (width of the following band) [m]."""
 
 
+NATIVE = ":native"
+"""Controller suffix (``sumo:krauss:native``): SUMO drives the followers with the model itself,
+without the injected error and the actuator lag (the model as SUMO users know it)."""
+
+
+def is_native(controller: str) -> bool:
+    """Whether ``controller`` asks for a natively driven SUMO model."""
+    return controller.startswith(PREFIX) and controller.endswith(NATIVE)
+
+
 def sumo_model(name: str, where: str = "controller") -> str:
-    """The SUMO ``carFollowModel`` id of ``name``: a controller ``sumo:<model>``, a suffix
-    (``krauss``) or a SUMO id in any case (``KraussPS``); a one-line ConfigError otherwise."""
+    """The SUMO ``carFollowModel`` id of ``name``: a controller ``sumo:<model>[:native]``, a
+    suffix (``krauss``) or a SUMO id in any case (``KraussPS``); a one-line ConfigError
+    otherwise."""
     key = name[len(PREFIX):] if name.startswith(PREFIX) else name
+    key = key.removesuffix(NATIVE)
     model = MODELS.get(key.lower())
     if model is None:
         valid = ", ".join(PREFIX + m for m in dict.fromkeys(MODELS))

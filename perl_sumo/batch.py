@@ -135,6 +135,9 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
         io.atomic_write(partial / "steps.parquet",
                         lambda tmp: result.steps.to_parquet(tmp, index=False))
         record["status"] = result.status
+        if plant is not None and getattr(plant.options, "follower_model", None):
+            record["baseline_vtype"] = {"carFollowModel": plant.options.follower_model,
+                                        **dict(plant.options.follower_model_params)}
         record["metrics"] = (result.metrics | extended_metrics(result.steps, spec.scenario.dt_s)
                              | plant_counts(plant))
     except Exception as exc:  # recorded, and the batch goes on

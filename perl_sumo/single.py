@@ -52,8 +52,9 @@ def baseline_options(scenario: Scenario, controller: str,
                      overrides: tuple[tuple[str, str, float], ...] = ()) -> dict:
     """SumoPlant options for controller ``sumo:<model>``: its vType parameters are set so its
     equilibrium spacing at the leader's ``speed_mps`` is ``spacing_m``; ``overrides`` are
-    ``(model, vType attribute, value)`` triples (model names as in ``sumo:<model>``)."""
-    from perl_sumo.baselines import default_params, sumo_model
+    ``(model, vType attribute, value)`` triples (model names as in ``sumo:<model>``). A
+    ``:native`` suffix lets SUMO drive the followers (no injected error, no lag)."""
+    from perl_sumo.baselines import default_params, is_native, sumo_model
 
     model = sumo_model(controller)
     speed = scenario.leader.speed_mps
@@ -61,7 +62,8 @@ def baseline_options(scenario: Scenario, controller: str,
     given |= {key: value for name, key, value in overrides if sumo_model(name) == model}
     params = default_params(model, scenario.spacing_m, speed,
                             desired_speed_mps=BASELINE_SPEED_FACTOR * speed, overrides=given)
-    return {"follower_model": model, "follower_model_params": tuple(sorted(params.items()))}
+    return {"follower_model": model, "follower_model_params": tuple(sorted(params.items())),
+            "follower_native": True if is_native(controller) else None}
 
 
 def sumo_plant(scenario: Scenario, config_path: Path, out_stem: Path, seed: int,

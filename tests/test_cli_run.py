@@ -69,7 +69,8 @@ def test_missing_sumocfg_is_one_line(tmp_path, capsys):
 
 
 @pytest.mark.sumo
-@pytest.mark.parametrize("controller, applied", [("sumo:idm", 1.0), ("sumo:eidm", 0.0)])
+@pytest.mark.parametrize("controller, applied", [("sumo:idm", 1.0), ("sumo:eidm", 0.0),
+                                                 ("sumo:krauss:native", 0.0)])
 def test_sumo_baselines_run_and_say_whether_the_error_applied(tmp_path, controller, applied):
     out = tmp_path / "out"
     assert main(["run", str(_yaml(tmp_path)), "--scenario", "s2", "--controller", controller,
