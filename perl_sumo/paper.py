@@ -17,7 +17,7 @@ from perl_sumo import figures, io
 from perl_sumo.config import Config
 from perl_sumo.controllers import LABELS
 from perl_sumo.errors import ConfigError, PerlSumoError
-from perl_sumo.metrics import METRICS, gap
+from perl_sumo.metrics import METRICS
 from perl_sumo.runner import run
 
 log = logging.getLogger(__name__)
@@ -113,29 +113,26 @@ def run_paper(cfg: Config, out: Path, seeds: Sequence[int],
 
 
 def table1(runs: pd.DataFrame) -> pd.DataFrame:
-    """Tidy Table 1: one row per (scenario, error, controller, row) with mean, std, paper."""
-    ok = runs[runs["status"] == "ok"]
-    rows = []
-    for (scen, err), test in ok.groupby(["scenario", "error"], sort=False):
-        ref = test[test["controller"] == REFERENCE].set_index("seed")
-        paper = PAPER_TABLE1.get((scen, err), {})
-        paper_gap = PAPER_GAPS.get((scen, err), {})
-        for ctrl, group in test.groupby("controller", sort=False):
-            g = group.set_index("seed")
-            for j, metric in enumerate(METRICS):
-                values = g[metric]
-                gaps = pd.Series([gap(values[s], ref[metric][s]) if s in ref.index else np.nan
-                                  for s in g.index])
-                paper_value = paper[ctrl][j] if ctrl in paper else np.nan
-                paper_gap_value = (0.0 if ctrl == REFERENCE and paper else
-                                   paper_gap[ctrl][j] if ctrl in paper_gap else np.nan)
-                for row, vals, pv in ((metric, values, paper_value),
-                                      (f"Gap{metric}", gaps, paper_gap_value)):
-                    rows.append(dict(scenario=scen, error=err, controller=ctrl, row=row,
-                                     mean=float(np.mean(vals)),
-                                     std=float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
-                                     n_seeds=len(vals), paper=pv))
-    return pd.DataFrame(rows)
+    """Tidy Table 1: one row per (scenario, error, controller, row) with mean, std, n_seeds and
+    the paper's value (NaN where the paper has none). The statistics are those of
+    :func:`perl_sumo.report.table1_any` with M+Q as the Gap reference."""
+    from perl_sumo.report import table1_any  # the report module builds on this one
+
+    table = table1_any(runs.assign(params="")).drop(columns=["params", "reference"])
+
+    def paper_value(r: pd.Series) -> float:
+        metric = r["row"].removeprefix("Gap")
+        j = METRICS.index(metric)
+        if r["row"].startswith("Gap"):
+            if r["controller"] == REFERENCE and (r["scenario"], r["error"]) in PAPER_TABLE1:
+                return 0.0
+            values = PAPER_GAPS.get((r["scenario"], r["error"]), {}).get(r["controller"])
+        else:
+            values = PAPER_TABLE1.get((r["scenario"], r["error"]), {}).get(r["controller"])
+        return values[j] if values else np.nan
+
+    table["paper"] = table.apply(paper_value, axis=1) if len(table) else []
+    return table
 
 
 def _cell(mean: float, std: float, n: int, paper: float, is_gap: bool) -> str:

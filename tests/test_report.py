@@ -123,17 +123,26 @@ def test_second_report_regenerates_the_same_summary(batch, tmp_path):
     assert {f: (copy / "report" / f).read_bytes() for f in REPORT_FILES} == first
 
 
-def test_table1_matches_the_paper_module(batch):
-    """With M+Q present, the Table 1 statistics are those of perl_sumo.paper.table1."""
-    root, records, _ = batch
+def test_table1_statistics_by_hand():
+    # Two seeds of M and M+Q on one test; CAE_p 400, 600 (M) and 100, 60 (M+Q).
+    rows = [dict(scenario="s", error="e", controller=c, seed=k, status="ok", CAE_p=p,
+                 CAE_v=1.0, MAE_p=1.0, MAE_v=1.0)
+            for c, k, p in (("mpc", 0, 400.0), ("mpc", 1, 600.0), ("mpc+q", 0, 100.0),
+                            ("mpc+q", 1, 60.0))]
+    t = paper.table1(pd.DataFrame(rows)).set_index(["controller", "row"])
+    assert t.loc[("mpc", "CAE_p"), "mean"] == pytest.approx(500.0)
+    assert t.loc[("mpc", "CAE_p"), "std"] == pytest.approx(141.421356, rel=1e-6)  # sample std
+    # Gap per seed: (400-100)/400 = 75 %, (600-60)/600 = 90 % -> mean 82.5, std 10.6066
+    assert t.loc[("mpc", "GapCAE_p"), "mean"] == pytest.approx(82.5)
+    assert t.loc[("mpc", "GapCAE_p"), "std"] == pytest.approx(10.6066017, rel=1e-6)
+    assert t.loc[("mpc+q", "GapCAE_p"), "mean"] == 0.0
+    assert np.isnan(t.loc[("mpc", "CAE_p"), "paper"])  # the paper has no test "s"
+
+
+def test_table1_layout_of_the_report(batch):
+    root, _, _ = batch
     ours = pd.read_csv(root / "report" / "table1.csv")
-    runs = pd.DataFrame([{k: r[k] for k in ("scenario", "error", "controller", "seed",
-                                            "status")} | r["metrics"] for r in records.values()])
-    theirs = paper.table1(runs)
-    merged = ours.merge(theirs, on=["scenario", "error", "controller", "row"])
-    assert len(merged) == len(theirs) == 16 and (ours["reference"] == "mpc+q").all()
-    assert np.allclose(merged["mean_x"], merged["mean_y"], rtol=1e-9)
-    assert np.allclose(merged["std_x"], merged["std_y"], rtol=1e-9)
+    assert len(ours) == 16 and (ours["reference"] == "mpc+q").all()
     md = (root / "report" / "table1.md").read_text()
     for row in paper.ROWS:
         assert f"| {row} |" in md
