@@ -21,6 +21,7 @@ from perl_sumo.config import ErrorModel, Scenario
 from perl_sumo.controllers import check_controller
 from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.metrics import run_metrics
+from perl_sumo.model import VehicleModel
 from perl_sumo.mpc import MPCStep, PlatoonMPC
 from perl_sumo.plants.base import Plant
 from perl_sumo.plants.pointmass import PointMassPlant
@@ -72,8 +73,11 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     if baseline and not hasattr(plant, "follow_speeds"):
         raise ConfigError(f"controller '{controller}' (SUMO's car-following) needs the SUMO "
                           f"plant: give the scenario a sumo block")
-    mpc = PlatoonMPC(scenario.mpc, dt, n, cutin_rows=getattr(plant, "has_traffic", False))
-    model_gain = mpc.model.gain
+    # The controller's lag model (g in a+ = g (u - v)), also used to turn a SUMO model's speed
+    # into a command; a baseline needs no MPC.
+    model_gain = VehicleModel(dt, scenario.mpc.model).gain
+    mpc = None if baseline else PlatoonMPC(scenario.mpc, dt, n,
+                                           cutin_rows=getattr(plant, "has_traffic", False))
     residual = make_residual(learner_name, scenario, actuator, learner_rng)
 
     log = {key: np.full((K + 1, n + 1), np.nan) for key in
@@ -85,7 +89,8 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     speed_bound = 3.0 * scenario.mpc.limits.v_max_mps
     try:
         state = plant.reset()
-        mpc.reset(state.v + state.a / mpc.model.gain)  # the command that explains a_0
+        if mpc is not None:
+            mpc.reset(state.v + state.a / model_gain)  # the command that explains a_0
         while True:
             log["p"][k] = np.r_[state.leader[0], state.p]
             log["v"][k] = np.r_[state.leader[1], state.v]
@@ -96,7 +101,7 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
                 log[key][k] = np.r_[lead_now[j], x_now[j * n:(j + 1) * n]]
             if k == K:
                 break
-            if baseline:  # SUMO's model chooses the speed; the MPC is not used
+            if mpc is None:  # a baseline: SUMO's model chooses the speed
                 follow = plant.follow_speeds(state)  # type: ignore[union-attr]
                 u = state.v.copy() if follow is None else speed_command(follow, state.v, dt,
                                                                          model_gain)
