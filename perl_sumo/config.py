@@ -98,6 +98,16 @@ class MPCConfig:
     """OSQP relative tolerance."""
     max_iter: int = 10000
     """OSQP iteration limit per solve."""
+    check_termination: int = 5
+    """OSQP checks convergence every this many iterations (its default 25 wastes iterations on
+    a warm-started QP; every iteration costs one more residual evaluation) [-]."""
+    shortcut: bool = True
+    """Try the unconstrained minimiser first: if it meets every constraint it is the QP's exact
+    solution and OSQP is not called (most steps in free flow); else OSQP solves the QP."""
+    formulation: str = "auto"
+    """QP formulation: ``condensed`` (eqs. 12-28, states eliminated), ``sparse`` (states kept,
+    dynamics as equality rows) or ``auto`` (chosen by problem size, see ``perl_sumo.mpc``). Both
+    give the same commands."""
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -111,6 +121,11 @@ class MPCConfig:
         if not (self.slack_weight > 0 and self.eps_abs > 0 and self.eps_rel >= 0
                 and self.max_iter > 0):
             raise ValueError("slack_weight, eps_abs, max_iter must be > 0 and eps_rel >= 0")
+        if self.check_termination < 1:
+            raise ValueError(f"check_termination must be >= 1, got {self.check_termination}")
+        if self.formulation not in ("auto", "condensed", "sparse"):
+            raise ValueError(f"formulation must be auto, condensed or sparse, "
+                             f"got '{self.formulation}'")
 
 
 @dataclass(frozen=True)

@@ -1,17 +1,31 @@
-"""Centralised platoon MPC: the condensed QP of eqs. (12)-(28) over the command changes dU.
+"""Centralised platoon MPC: the QP of eqs. (12)-(28) over the command changes dU, solved by OSQP.
 
 Indexing (NOTES item 6): the cost weighs the predicted states X_{k+1..k+N} with Q and the
 changes dU_{k..k+N-1} with q4; the constraints (20)-(22) hold on X_{k+1..k+N}. The spacing
 constraint covers every follower, the first against the leader's predicted positions (NOTES
-item 4). The applied command is U_{k-1} + dU*_{k|k} (NOTES item 5).
+item 4). The applied command is U_{k-1} + dU*_{k|k} (NOTES item 5). Rows no command can reach
+(spacing and speed at k+1 follow from the measured state alone) are left out: they could only
+make the QP infeasible.
 
-OSQP is set up once (P and A are constant); each step updates only q, l and u and warm-starts.
-If the hard-constrained QP is infeasible or fails, a soft QP (spacing and speed rows relaxed by
-slacks with an exact-penalty weight; acceleration rows hard, braking allowed down to the
-emergency deceleration ``a_emergency_mps2``; tolerance 1e-4; an unconverged iterate is accepted
-if it keeps those limits) is solved instead (status ``soft``);
-if that fails too, or the data are not finite, the previous plan is shifted by one step (status
-``fallback``), and with no previous plan the previous command is held.
+Two formulations of the same QP (same minimiser, same commands; ``mpc.formulation``):
+
+* ``condensed``: the paper's eqs. (12)-(28), the states eliminated (variables dU, I N of them).
+  The vehicles' predictions are decoupled, so Gamma = Gamma_1 (x) E_I and the data are built
+  from the single-vehicle prediction; its Hessian and constraint rows still couple all N steps,
+  so the cost per solve grows like I N^2.
+* ``sparse``: the states kept as variables with the dynamics as equality rows (variables dU and
+  z_k = [X_k, U_{k-1}], 5 I N of them); every row touches one or two steps, so the cost grows
+  like I N.
+
+``auto`` picks by the size of the problem (measured by ``benchmarks/run.py``; see
+:func:`choose_formulation`). OSQP is set up once (P and A are constant); each step updates only
+q, l and u and warm-starts. If the hard-constrained QP is infeasible or fails, a soft QP
+(spacing, speed and cut-in rows relaxed by slacks with an exact-penalty weight; acceleration and
+dynamics rows hard, braking allowed down to the emergency deceleration ``a_emergency_mps2``;
+tolerance 1e-4; an unconverged iterate is accepted if its predicted accelerations keep those
+limits) is solved instead (status ``soft``); if that fails too, or the data are not finite, the
+previous plan is shifted by one step (status ``fallback``), and with no previous plan the
+previous command is held.
 """
 
 from __future__ import annotations
@@ -26,7 +40,10 @@ import scipy.sparse as sp
 from perl_sumo.config import MPCConfig
 from perl_sumo.model import VehicleModel, condensed_prediction
 
-_OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+_OK = (_SOLVED, int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+INF = 1e30
+"""OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent."""
 
 
 @dataclass(frozen=True)
@@ -38,7 +55,11 @@ class MPCStep:
     status: str
     """``solved``, ``inaccurate``, ``soft`` or ``fallback``."""
     solve_time_s: float
-    """Wall time of the vector update and solve [s]."""
+    """Wall time of the whole step: QP vectors, update, solve, command [s]."""
+    qp_time_s: float = float("nan")
+    """OSQP's own reported time of the step's update and solve(s) [s]."""
+    iterations: int = 0
+    """OSQP iterations of the step (hard and soft QP together)."""
 
 
 def spacing_matrix(n: int) -> np.ndarray:
@@ -46,72 +67,204 @@ def spacing_matrix(n: int) -> np.ndarray:
     return np.eye(n, k=-1) - np.eye(n)
 
 
-class PlatoonMPC:
-    """Condensed centralised MPC for ``n_followers`` vehicles; see the module docstring."""
+def choose_formulation(n_followers: int, horizon: int) -> str:
+    """``auto``'s choice: the condensed QP for short horizons, the sparse one beyond.
 
-    def __init__(self, cfg: MPCConfig, dt_s: float, n_followers: int, cutin_rows: bool = False):
+    The condensed QP has I N variables and nnz ~ I N^2; the sparse one 5 I N variables and
+    nnz ~ I N. Measured by ``benchmarks/run.py`` (OSQP 1.1, 2 cores), the condensed one is
+    faster up to N = 10 and the sparse one from N = 20 on, for every I in 4..64.
+    """
+    return "condensed" if horizon <= 10 else "sparse"
+
+
+class PlatoonMPC:
+    """Centralised MPC for ``n_followers`` vehicles; see the module docstring."""
+
+    KINDS = ("spacing", "speed", "accel", "cutin")
+
+    def __init__(self, cfg: MPCConfig, dt_s: float, n_followers: int, cutin_rows: bool = False,
+                 formulation: str | None = None):
         self.cfg = cfg
         self.n = n = n_followers
         self.N = N = cfg.horizon
         self.model = VehicleModel(dt_s, cfg.model)
-        Phi, lam, Gamma = condensed_prediction(self.model, n, N)
-        qdiag = np.concatenate([np.full(n, cfg.q_position), np.full(n, cfg.q_velocity),
-                                np.full(n, cfg.q_acceleration)])
-        Omega = np.tile(qdiag, N)  # diagonal of blockdiag(Q, ..., Q)
-        H = Gamma.T @ (Omega[:, None] * Gamma) + cfg.q_control_change * np.eye(n * N)
-        self.H = H
-        GO = 2.0 * Gamma.T * Omega  # 2 Gamma' Omega
-        self._q_x, self._q_u, self._q_ref = GO @ Phi, GO @ lam, GO
-        kinds = ["spacing", "speed", "accel"] + (["cutin"] if cutin_rows else [])
-        m = len(kinds) * n  # constraint rows per horizon step
-        G = np.zeros((m, 3 * n))
-        G[:n, :n] = spacing_matrix(n)
-        G[n:3 * n, n:] = np.eye(2 * n)
-        if cutin_rows:  # -p_i, offset by the cut-in vehicle's predicted front position
-            G[3 * n:, :n] = -np.eye(n)
-        Gbar = np.kron(np.eye(N), G)
-        A_full = Gbar @ Gamma
-        # Rows no command can influence (spacing and speed at k+1 follow from the measured
-        # state alone) are dropped: they could only make the QP infeasible.
-        keep = np.abs(A_full).max(axis=1) > 1e-12
-        self._A = A_full[keep]
-        self._c_x, self._c_u = (Gbar @ Phi)[keep], (Gbar @ lam)[keep]
+        form = formulation or cfg.formulation
+        self.formulation = choose_formulation(n, N) if form == "auto" else form
+        Phi1, lam1, Gamma1 = condensed_prediction(self.model, 1, N)  # rows (step, p/v/a)
+        self._Phi1, self._lam1, self._Gamma1 = Phi1, lam1, Gamma1
+        self._w1 = np.tile([cfg.q_position, cfg.q_velocity, cfg.q_acceleration], N)
+        G1w = Gamma1.T * self._w1  # Gamma_1' Omega_1
+        self.H1 = G1w @ Gamma1 + cfg.q_control_change * np.eye(N)
+        """Per-vehicle condensed Hessian: H = H_1 (x) E_I."""
+        self._W1 = 2.0 * G1w  # q = (2 Gamma_1' Omega_1 (F - R)) per vehicle
+        self._M1 = -np.linalg.solve(2.0 * self.H1, self._W1)  # unconstrained dU per (F - R)
+        self._L1 = Gamma1 @ self._M1  # and its predicted states
+        kinds = self.KINDS if cutin_rows else self.KINDS[:3]
+        self._n_kinds = len(kinds)
+        state_of = {"spacing": 0, "speed": 1, "accel": 2, "cutin": 0}
+        # A row at step n is kept if its state there depends on some dU.
+        reach = np.abs(Gamma1).max(axis=1).reshape(N, 3) > 1e-12
+        keep = np.repeat(reach[:, [state_of[k] for k in kinds]], n, axis=1).ravel()
+        self._keep = keep
+        self._keep_idx = np.flatnonzero(keep)
+        self._buf = np.empty((N, len(kinds), n))
+        m = len(kinds) * n
+        kind = np.tile(np.repeat(np.array(kinds), n), N)[keep]
+        self.row_kind = kind
+        """Which inequality each QP row is: ``spacing``, ``speed``, ``accel`` or ``cutin``."""
+        self._row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
+        self._row_step = np.repeat(np.arange(N), m)[keep]
         lim = cfg.limits
         ones = np.ones(n)
         lo = [lim.d_min_m * ones, lim.v_min_mps * ones, lim.a_min_mps2 * ones]
         hi = [lim.d_max_m * ones, lim.v_max_mps * ones, lim.a_max_mps2 * ones]
         if cutin_rows:  # inactive until a vehicle cuts in
-            lo.append(-np.inf * ones)
-            hi.append(np.inf * ones)
+            lo.append(-INF * ones)
+            hi.append(INF * ones)
         self._lo = np.tile(np.concatenate(lo), N)[keep]
         self._hi = np.tile(np.concatenate(hi), N)[keep]
-        leader = np.zeros((m * N, N))  # first-follower spacing rows get the leader's p
-        leader[np.arange(N) * m, np.arange(N)] = 1.0
-        self._c_leader = leader[keep]
-        kind = np.tile(np.repeat(np.array(kinds), n), N)[keep]
-        self.row_kind = kind
-        """Which constraint each QP row is: ``spacing``, ``speed``, ``accel`` or ``cutin``."""
-        self._row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
-        self._row_step = np.repeat(np.arange(N), m)[keep]
+        self._lead_rows = np.flatnonzero((kind == "spacing") & (self._row_follower == 0))
+        self._lead_steps = self._row_step[self._lead_rows]
         self._cutin = np.flatnonzero(kind == "cutin")
         self._cutin_spacing = np.flatnonzero(kind == "spacing")
-        self._soft_rows = np.flatnonzero(kind != "accel")
-        self._hard_rows = np.flatnonzero(kind == "accel")
+        # The QP's constraint matrix over its variables: first n_eq dynamics rows (sparse only),
+        # then the inequality rows above.
+        G = sp.lil_matrix((m, 3 * n))
+        G[:n, :n] = spacing_matrix(n)
+        G[n:3 * n, n:] = sp.eye(2 * n)
+        if cutin_rows:  # -p_i, offset by the cut-in vehicle's predicted front position
+            G[3 * n:, :n] = -sp.eye(n)
+        self._G = G.tocsr()
+        if self.formulation == "condensed":
+            P, A = self._condensed()
+        elif self.formulation == "sparse":
+            P, A = self._sparse()
+        else:
+            raise ValueError(f"mpc.formulation must be auto, condensed or sparse, got '{form}'")
+        self.P, self.A = P, A
+        """OSQP's P (upper triangle) and A of the hard QP."""
+        ineq = self.n_eq + np.arange(kind.size)
+        self._soft_rows = ineq[kind != "accel"]
+        self._hard_rows = np.concatenate([np.arange(self.n_eq), ineq[kind == "accel"]])
+        self._accel_rows = ineq[kind == "accel"]
         self._settings = dict(verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
-                              max_iter=cfg.max_iter, polishing=False, warm_starting=True)
+                              max_iter=cfg.max_iter, polishing=False, warm_starting=True,
+                              check_termination=cfg.check_termination)
         self._hard = osqp.OSQP()
-        zeros = np.zeros(n * N)
-        self._hard.setup(sp.triu(sp.csc_matrix(2.0 * H), format="csc"), zeros,
-                         sp.csc_matrix(self._A), self._lo.copy(), self._hi.copy(),
+        self._hard.setup(P, np.zeros(P.shape[0]), A, *self._bounds(np.zeros(self.n_eq),
+                                                                    self._lo, self._hi),
                          **self._settings)
+        self._solver = getattr(self._hard, "_solver", None)  # osqp's C object: no per-call copies
         self._soft: osqp.OSQP | None = None
+        self._stale = False
         self.u_prev = np.zeros(n)
         self.plan: np.ndarray | None = None
+
+    # --- the two formulations --------------------------------------------------------------
+
+    def _condensed(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+        n, N = self.n, self.N
+        eye = sp.identity(n, format="csr")
+        P = sp.kron(2.0 * self.H1, eye, format="csc")
+        Gbar = sp.kron(sp.identity(N), self._G, format="csr")
+        A = (Gbar @ sp.kron(self._Gamma1, eye, format="csc")).tocsr()[self._keep]
+        A.data[np.abs(A.data) < 1e-14] = 0.0
+        A.eliminate_zeros()
+        self.n_eq = 0
+        self._zeros_eq = np.zeros(0)
+        return sp.triu(P, format="csc"), A.tocsc()
+
+    def _sparse(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+        n, N = self.n, self.N
+        nu, nx = n * N, 4 * n * N  # dU, then z_k = [p, v, a, U_{k-1}] for k = 1..N
+        A1, B1 = self.model.A, self.model.B
+        Az1 = np.zeros((4, 4))
+        Az1[:3, :3], Az1[:3, 3], Az1[3, 3] = A1, B1, 1.0
+        self._Az1 = Az1
+        Bz1 = np.r_[B1, 1.0][:, None]
+        eye = sp.identity(n, format="csr")
+        # z_k - Az z_{k-1} - Bz dU_{k-1} = 0 (k >= 2); = Az z_0 for k = 1.
+        A_eq = sp.hstack([-sp.kron(sp.identity(N), sp.kron(Bz1, eye)),
+                          sp.identity(nx) - sp.kron(sp.eye(N, k=-1), sp.kron(Az1, eye))])
+        Gz = sp.hstack([self._G, sp.csr_matrix((self._G.shape[0], n))])
+        A_in = sp.hstack([sp.csr_matrix((N * Gz.shape[0], nu)),
+                          sp.kron(sp.identity(N), Gz)]).tocsr()[self._keep]
+        w = np.tile(np.repeat(np.r_[self._w1[:3], 0.0], n), N)
+        P = sp.diags(np.r_[np.full(nu, 2.0 * self.cfg.q_control_change), 2.0 * w], format="csc")
+        self.n_eq = nx
+        self._zeros_eq = np.zeros(nx)
+        self._x_slots = nu + (4 * n * np.arange(N)[:, None] + np.arange(3 * n)).ravel()
+        self._q_ref = -2.0 * np.tile(np.repeat(self._w1[:3], n), N)
+        self._q0 = np.zeros(nu + nx)
+        return P, sp.vstack([A_eq, A_in], format="csc")
+
+    @property
+    def H(self) -> np.ndarray:
+        """Hessian of the condensed QP in dU (eq. 23 as 1/2 dU' 2H dU + q' dU), dense."""
+        if self.formulation != "condensed":
+            raise AttributeError("H exists for the condensed formulation only")
+        return np.kron(self.H1, np.eye(self.n))
+
+    # --- per step ---------------------------------------------------------------------------
+
+    @staticmethod
+    def _bounds(eq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.concatenate([eq, lo]), np.concatenate([eq, hi])
 
     def reset(self, u_prev: np.ndarray) -> None:
         """Start a run with U_{-1} = ``u_prev`` and no previous plan."""
         self.u_prev = np.asarray(u_prev, dtype=float).copy()
         self.plan = None
+        self._stale = False
+
+    def _bounds_at(self, leader_p: np.ndarray, ahead_p: np.ndarray | None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on the inequality rows' expressions (spacing without the leader's term, v, a,
+        -p of the predicted states): the limits, the leader's predicted positions moved in,
+        and the cut-in rows set from ``ahead_p``."""
+        lead = leader_p[self._lead_steps]
+        lo, hi = self._lo.copy(), self._hi.copy()
+        lo[self._lead_rows] -= lead
+        hi[self._lead_rows] -= lead
+        if ahead_p is not None and self._cutin.size:
+            rows = self._cutin
+            p_ahead = ahead_p[self._row_step[rows], self._row_follower[rows]]
+            lo[rows] = np.where(np.isfinite(p_ahead), self.cfg.limits.d_min_m - p_ahead, -INF)
+            cut = np.isfinite(ahead_p).any(axis=0)  # followers with a cut-in this step
+            lifted = self._cutin_spacing[cut[self._row_follower[self._cutin_spacing]]]
+            hi[lifted] = INF
+        return lo, hi
+
+    def _rows(self, X: np.ndarray) -> np.ndarray:
+        """The inequality rows' expressions of predicted states X (N, 3, I), in row order."""
+        b = self._buf
+        p = X[:, 0]
+        np.negative(p, out=b[:, 0])
+        b[:, 0, 1:] += p[:, :-1]
+        b[:, 1:3] = X[:, 1:3]
+        if self._n_kinds == 4:
+            np.negative(p, out=b[:, 3])
+        return b.reshape(-1).take(self._keep_idx)
+
+    def _free(self, x: np.ndarray) -> np.ndarray:
+        """The free response F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
+        n = self.n
+        return (self._Phi1 @ x.reshape(3, n) + self._lam1 * self.u_prev).reshape(self.N, 3, n)
+
+    def _vectors(self, x: np.ndarray, ref: np.ndarray, F: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, l, u of this formulation's QP, from the bounds of :meth:`_bounds_at`."""
+        n, N = self.n, self.N
+        if self.n_eq == 0:  # condensed: the rows' free part moves into the bounds
+            free = self._rows(F)
+            q = (self._W1 @ (F - ref.reshape(N, 3, n)).reshape(3 * N, n)).ravel()
+            return q, lo - free, hi - free
+        # sparse: X_k enters the first dynamics rows, the reference q
+        q = self._q0.copy()
+        q[self._x_slots] = self._q_ref * ref.ravel()
+        eq = self._zeros_eq.copy()
+        eq[:4 * n] = (self._Az1 @ np.vstack([x.reshape(3, n), self.u_prev])).ravel()
+        return (q, *self._bounds(eq, lo, hi))
 
     def qp_vectors(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray,
                    ahead_p: np.ndarray | None = None
@@ -124,82 +277,133 @@ class PlatoonMPC:
         predecessor in the spacing constraint: d_min to it holds, and d_max to the platoon
         predecessor is lifted while it is there.
         """
-        q = self._q_x @ x + self._q_u @ self.u_prev - self._q_ref @ ref.reshape(-1)
-        free = self._c_x @ x + self._c_u @ self.u_prev + self._c_leader @ leader_p
-        lo, hi = self._lo - free, self._hi - free
-        if ahead_p is not None and self._cutin.size:
-            rows = self._cutin
-            p_ahead = ahead_p[self._row_step[rows], self._row_follower[rows]]
-            present = np.isfinite(p_ahead)
-            lo[rows] = np.where(present, self.cfg.limits.d_min_m - p_ahead - free[rows], -np.inf)
-            cut = np.isfinite(ahead_p).any(axis=0)  # followers with a cut-in this step
-            lifted = self._cutin_spacing[cut[self._row_follower[self._cutin_spacing]]]
-            hi[lifted] = np.inf
-        return q, lo, hi
+        return self._vectors(x, ref, self._free(x), *self._bounds_at(leader_p, ahead_p))
+
+    def unconstrained(self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                      ) -> np.ndarray | None:
+        """The unconstrained minimiser dU = -(2H)^-1 q if its predicted states meet every
+        inequality row (then it is the QP's exact solution: the KKT conditions hold with zero
+        multipliers), else None. H = H_1 (x) E_I, so this costs O(I N^2)."""
+        n, N = self.n, self.N
+        E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
+        r = self._rows((self._L1 @ E).reshape(N, 3, n) + F)
+        if (r >= lo).all() and (r <= hi).all():
+            return (self._M1 @ E).ravel()
+        return None
+
+    def _solve(self, prob: osqp.OSQP, solver, q, lo, hi) -> tuple[np.ndarray | None, int, float,
+                                                                  int]:
+        """Update and solve; (x, status, OSQP's update + solve time, iterations)."""
+        if solver is not None:
+            solver.update_data_vec(q=q, l=lo, u=hi)
+            solver.solve()
+            info = solver.info
+            x = solver.solution.x
+        else:  # osqp's public interface (copies, checks)
+            prob.update(q=q, l=lo, u=hi)
+            res = prob.solve(raise_error=False)
+            info, x = res.info, res.x
+        ok = x is not None and np.isfinite(x.sum())
+        return (x if ok else None), int(info.status_val), info.update_time + info.solve_time, \
+            int(info.iter)
 
     def step(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray,
              ahead_p: np.ndarray | None = None) -> MPCStep:
         """Solve at measured state ``x`` and return the command; updates U_{k-1}."""
         t0 = time.perf_counter()
-        q, lo, hi = self.qp_vectors(x, ref, leader_p, ahead_p)
-        dU, status = None, "fallback"
-        if np.all(np.isfinite(q)) and not np.any(np.isnan(lo)) and not np.any(np.isnan(hi)) \
-                and np.all(np.isfinite(x)):
-            self._hard.update(q=q, l=lo, u=hi)
-            res = self._hard.solve(raise_error=False)
-            if res.info.status_val in _OK and np.all(np.isfinite(res.x)):
-                dU = res.x
-                ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-                status = "solved" if ok else "inaccurate"
+        n = self.n
+        dU, status, qp_time, iters = None, "fallback", 0.0, 0
+        if np.isfinite(x.sum() + ref.sum() + leader_p.sum() + self.u_prev.sum()):
+            F = self._free(x)
+            lo, hi = self._bounds_at(leader_p, ahead_p)
+            if self.cfg.shortcut:
+                dU = self.unconstrained(F, ref, lo, hi)
+            if dU is not None:
+                status = "solved"
+                self._stale = True
             else:
-                dU = self._solve_soft(q, lo, hi)
-                status = "soft"
+                q, l_all, u_all = self._vectors(x, ref, F, lo, hi)
+                if self._stale and self.plan is not None:  # OSQP skipped: warm-start it
+                    self._warm_start(x)
+                w, code, qp_time, iters = self._solve(self._hard, self._solver, q, l_all, u_all)
+                self._stale = False
+                if w is not None and code in _OK:
+                    dU = w[:n * self.N]
+                    status = "solved" if code == _SOLVED else "inaccurate"
+                else:
+                    dU, t_soft, it_soft = self._solve_soft(x, q, l_all, u_all)
+                    qp_time, iters, status = qp_time + t_soft, iters + it_soft, "soft"
         if dU is None:
             status = "fallback"  # non-finite data, or both QPs failed
-            dU = (np.concatenate([self.plan[self.n:], np.zeros(self.n)])
-                  if self.plan is not None else np.zeros(self.n * self.N))
+            dU = (np.concatenate([self.plan[n:], np.zeros(n)])
+                  if self.plan is not None else np.zeros(n * self.N))
         self.plan = dU
-        u = self.u_prev + dU[:self.n]
+        u = self.u_prev + dU[:n]
         self.u_prev = u
-        return MPCStep(u=u, status=status, solve_time_s=time.perf_counter() - t0)
+        return MPCStep(u, status, time.perf_counter() - t0, qp_time, iters)
 
-    def _solve_soft(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
-        """Soft-constrained QP: spacing and speed rows get slacks s >= 0, acceleration is hard."""
+    def _warm_start(self, x: np.ndarray) -> None:
+        """Warm-start OSQP from the last (unconstrained) plan, shifted, with zero multipliers."""
+        n, N = self.n, self.N
+        w = np.concatenate([self.plan[n:], np.zeros(n)])
+        if self.n_eq:  # the states that plan predicts, as z_k = [X_k, U_{k-1}]
+            X = self._free(x) + (self._Gamma1 @ w.reshape(N, n)).reshape(N, 3, n)
+            U = self.u_prev + np.cumsum(w.reshape(N, n), axis=0)
+            w = np.concatenate([w, np.concatenate([X, U[:, None]], axis=1).ravel()])
+        self._hard.warm_start(x=w, y=np.zeros(self.A.shape[0]))
+
+    def predicted_accelerations(self, x: np.ndarray, dU: np.ndarray) -> np.ndarray:
+        """a_{k+1..k+N} (N, I) under the plan ``dU`` from state ``x``, through the MPC's model."""
+        n = self.n
+        p, v, a, u = x[:n], x[n:2 * n], x[2 * n:], self.u_prev.copy()
+        out = []
+        for j in range(self.N):
+            u = u + dU[j * n:(j + 1) * n]
+            p, v, a = self.model.step(p, v, a, u)
+            out.append(a)
+        return np.array(out)
+
+    def _solve_soft(self, x: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                    ) -> tuple[np.ndarray | None, float, int]:
+        """Soft-constrained QP: spacing, speed and cut-in rows get slacks s >= 0; acceleration
+        (and dynamics) rows are hard. Returns (dU or None, OSQP time, iterations)."""
         soft_rows, hard_rows = self._soft_rows, self._hard_rows
-        ns, nz = soft_rows.size, self.n * self.N
+        ns, nw = soft_rows.size, self.P.shape[0]
         rho = self.cfg.slack_weight
         if self._soft is None:
-            A_soft = self._A[soft_rows]
-            I_s = sp.eye(ns)
+            A = self.A.tocsr()
+            I_s = sp.identity(ns, format="csr")
             A = sp.vstack([
-                sp.hstack([sp.csc_matrix(A_soft), I_s]),          # A dU + s >= lo
-                sp.hstack([sp.csc_matrix(A_soft), -I_s]),         # A dU - s <= hi
-                sp.hstack([sp.csc_matrix(self._A[hard_rows]), sp.csc_matrix((hard_rows.size, ns))]),
-                sp.hstack([sp.csc_matrix((ns, nz)), I_s]),        # s >= 0
+                sp.hstack([A[soft_rows], I_s]),                           # A w + s >= lo
+                sp.hstack([A[soft_rows], -I_s]),                          # A w - s <= hi
+                sp.hstack([A[hard_rows], sp.csr_matrix((hard_rows.size, ns))]),
+                sp.hstack([sp.csr_matrix((ns, nw)), I_s]),                # s >= 0
             ], format="csc")
-            P = sp.block_diag([sp.csc_matrix(2.0 * self.H), 2.0 * rho * sp.eye(ns)], format="csc")
+            P = sp.block_diag([self.P, 2.0 * rho * sp.identity(ns)], format="csc")
             self._soft = osqp.OSQP()
             m = A.shape[0]
             # The fallback needs the hard acceleration rows met, not 1e-6 optimality.
             settings = {**self._settings, "eps_abs": max(self.cfg.eps_abs, 1e-4),
                         "eps_rel": max(self.cfg.eps_rel, 1e-4)}
-            self._soft.setup(sp.triu(P, format="csc"), np.zeros(nz + ns), A, -np.inf * np.ones(m),
-                             np.inf * np.ones(m), **settings)
-        inf = np.full(ns, np.inf)
+            self._soft.setup(P, np.zeros(nw + ns), A, np.full(m, -INF), np.full(m, INF),
+                             **settings)
+        inf = np.full(ns, INF)
         lim = self.cfg.limits
-        lo_accel = lo[hard_rows] + (lim.a_emergency_mps2 - lim.a_min_mps2)  # emergency braking
-        l_all = np.concatenate([lo[soft_rows], -inf, lo_accel, np.zeros(ns)])
+        lo_hard = lo[hard_rows].copy()
+        is_accel = np.isin(hard_rows, self._accel_rows)
+        lo_hard[is_accel] += lim.a_emergency_mps2 - lim.a_min_mps2  # emergency braking
+        l_all = np.concatenate([lo[soft_rows], -inf, lo_hard, np.zeros(ns)])
         u_all = np.concatenate([inf, hi[soft_rows], hi[hard_rows], inf])
-        self._soft.update(q=np.concatenate([q, np.full(ns, rho)]), l=l_all, u=u_all)
-        res = self._soft.solve(raise_error=False)
-        if res.x is None or not np.all(np.isfinite(res.x)):
-            return None
-        dU = res.x[:nz]
-        if res.info.status_val in _OK:
-            return dU
-        # An unconverged iterate is still usable if it keeps the acceleration limits.
-        a = self._A[hard_rows] @ dU
+        w, code, t, iters = self._solve(self._soft, getattr(self._soft, "_solver", None),
+                                        np.concatenate([q, np.full(ns, rho)]), l_all, u_all)
+        if w is None:
+            return None, t, iters
+        dU = w[:self.n * self.N]
+        if code in _OK:
+            return dU, t, iters
+        # An unconverged iterate is still usable if its accelerations keep the hard limits.
+        a = self.predicted_accelerations(x, dU)
         tol = 1e-3
-        if np.all(a >= lo_accel - tol) and np.all(a <= hi[hard_rows] + tol):
-            return dU
-        return None
+        if a.min() >= lim.a_emergency_mps2 - tol and a.max() <= lim.a_max_mps2 + tol:
+            return dU, t, iters
+        return None, t, iters

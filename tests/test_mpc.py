@@ -1,4 +1,5 @@
-"""The condensed MPC against its analytic minimiser, its constraints, and its fallbacks."""
+"""The MPC (condensed and sparse QP, with and without the unconstrained shortcut) against its
+analytic minimiser, its constraints, its fallbacks, and one another."""
 
 import dataclasses
 
@@ -45,8 +46,18 @@ def test_on_reference_without_error_errors_stay_zero(cfg, accel_model):
     assert m["solver_failures"] == 0
 
 
-def test_unconstrained_solution_matches_analytic_minimiser():
-    mpc = PlatoonMPC(MPCConfig(), 0.1, N_F)
+FORMS = [("condensed", False), ("condensed", True), ("sparse", False), ("sparse", True)]
+
+
+def _mpc(form=("condensed", False), cutin_rows=False, **cfg):
+    formulation, shortcut = form
+    return PlatoonMPC(MPCConfig(formulation=formulation, shortcut=shortcut, **cfg), 0.1, N_F,
+                      cutin_rows=cutin_rows)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_unconstrained_solution_matches_analytic_minimiser(form):
+    mpc = _mpc()  # the condensed QP's data give the analytic minimiser
     mpc.reset(np.full(N_F, 15.0))
     ref, lead = _refs(mpc)
     # Small offsets from the reference: every constraint stays inactive.
@@ -54,18 +65,23 @@ def test_unconstrained_solution_matches_analytic_minimiser():
                         np.array([15.2, 14.9, 15.1, 14.8]), np.array([0.1, -0.2, 0.0, 0.3])])
     q, lo, hi = mpc.qp_vectors(x, ref, lead)
     analytic = -np.linalg.solve(2.0 * mpc.H, q)        # argmin of eq. (23)
-    A = mpc._A
+    A = mpc.A
     assert np.all(A @ analytic > lo + 1e-3) and np.all(A @ analytic < hi - 1e-3)
+    mpc = _mpc(form)
+    mpc.reset(np.full(N_F, 15.0))
     u_prev = mpc.u_prev.copy()
     step = mpc.step(x, ref, lead)
     assert step.status == "solved"
-    np.testing.assert_allclose(mpc.plan, analytic, atol=1e-5)
-    np.testing.assert_allclose(step.u, u_prev + analytic[:N_F], atol=1e-5)
+    assert (step.iterations == 0) == form[1]  # the shortcut skips OSQP here, exactly
+    tol = 1e-10 if form[1] else 1e-5
+    np.testing.assert_allclose(mpc.plan, analytic, atol=tol)
+    np.testing.assert_allclose(step.u, u_prev + analytic[:N_F], atol=tol)
 
 
-def test_active_spacing_constraint_holds_over_the_horizon():
-    cfg = MPCConfig(limits=Limits(d_min_m=15.0, d_max_m=30.0))
-    mpc = PlatoonMPC(cfg, 0.1, N_F)
+@pytest.mark.parametrize("form", FORMS)
+def test_active_spacing_constraint_holds_over_the_horizon(form):
+    limits = Limits(d_min_m=15.0, d_max_m=30.0)
+    mpc = _mpc(limits=limits)
     mpc.reset(np.full(N_F, 15.0))
     # The reference asks for 12 m spacing, inside the forbidden zone; the platoon is at 16 m.
     ref, lead = _refs(mpc, spacing=12.0)
@@ -73,19 +89,22 @@ def test_active_spacing_constraint_holds_over_the_horizon():
     q, lo, _ = mpc.qp_vectors(x, ref, lead)
     analytic = -np.linalg.solve(2.0 * mpc.H, q)
     spacing_rows = mpc.row_kind == "spacing"
-    assert np.any((mpc._A @ analytic - lo)[spacing_rows] < -1e-2), "setup: d_min must bind"
+    assert np.any((mpc.A @ analytic - lo)[spacing_rows] < -1e-2), "setup: d_min must bind"
+    mpc = _mpc(form, limits=limits)
+    mpc.reset(np.full(N_F, 15.0))
     u0 = mpc.u_prev.copy()
     step = mpc.step(x, ref, lead)
-    assert step.status == "solved"
+    assert step.status == "solved" and step.iterations > 0  # the shortcut must not apply
     pred = _rollout(mpc, x, u0, mpc.plan)
     spacing = np.column_stack([lead, pred[:, :N_F - 1]]) - pred[:, :N_F]
     assert spacing[1:].min() >= 15.0 - 1e-4  # rows k+2.. are the ones a command can reach
     assert spacing[1:].min() < 15.0 + 1e-2  # and it is active
-    assert np.all(pred[:, 2 * N_F:] >= cfg.limits.a_min_mps2 - 1e-5)
+    assert np.all(pred[:, 2 * N_F:] >= limits.a_min_mps2 - 1e-5)
 
 
-def test_infeasible_qp_falls_back_to_soft_constraints():
-    mpc = PlatoonMPC(MPCConfig(), 0.1, N_F)
+@pytest.mark.parametrize("form", FORMS)
+def test_infeasible_qp_falls_back_to_soft_constraints(form):
+    mpc = _mpc(form)
     mpc.reset(np.full(N_F, 25.0))
     ref, lead = _refs(mpc)
     # 15.5 m behind the leader and 10 m/s faster: no braking within a_min avoids d_min.
@@ -116,9 +135,11 @@ def test_failed_solves_shift_the_last_plan_and_are_counted(cfg):
     after = mpc.step(bad, ref, lead)
     assert after.status == "fallback"
     np.testing.assert_allclose(after.u, good.u + plan[N_F:2 * N_F])  # the plan, shifted
-    # A solver that never converges: every step is counted, the run still finishes.
+    # A solver that never converges: every step is counted, the run still finishes (the
+    # shortcut off, or it would solve these unconstrained steps without OSQP).
     s = cfg.scenario("paper-s1")
-    s = dataclasses.replace(s, mpc=dataclasses.replace(s.mpc, max_iter=1))
+    s = dataclasses.replace(s, mpc=dataclasses.replace(s.mpc, max_iter=1, shortcut=False,
+                                                          formulation="condensed"))
     result = run(s, "mpc", cfg.error("affine"))
     assert result.status == "ok" and result.steps["time_s"].max() == pytest.approx(15.0)
     assert result.metrics["solver_failures"] > 0.9 * s.steps
@@ -132,8 +153,9 @@ def test_mpc_model_may_differ_from_plant(cfg):
     assert m["MAE_p"] > 1e-3  # the mis-calibrated model leaves a tracking error
 
 
-def test_cut_in_vehicle_becomes_the_predecessor_in_the_spacing_constraint():
-    mpc = PlatoonMPC(MPCConfig(), 0.1, N_F, cutin_rows=True)
+@pytest.mark.parametrize("form", FORMS)
+def test_cut_in_vehicle_becomes_the_predecessor_in_the_spacing_constraint(form):
+    mpc = _mpc(form, cutin_rows=True)
     mpc.reset(np.full(N_F, 15.0))
     ref, lead = _refs(mpc)
     x = np.concatenate([-20.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
@@ -165,3 +187,26 @@ def test_a_diverging_platoon_ends_the_run_cleanly(cfg):
     r = run(cfg.scenario("paper-s1"), "mpc", ErrorModel(c0=0.0, c1=2.5))
     assert r.status.startswith("aborted: ")
     assert r.steps["time_s"].max() < 15.0 and len(r.steps) % 5 == 0
+
+
+@pytest.mark.parametrize("name, error, controller", [("paper-s2", "affine", "mpc+q"),
+                                                     ("paper-s1", "quadratic", "mpc")])
+def test_formulations_and_shortcut_give_the_same_commands(cfg, name, error, controller):
+    s = cfg.scenario(name)
+    commands = {}
+    for form in FORMS:
+        mpc = dataclasses.replace(s.mpc, formulation=form[0], shortcut=form[1])
+        steps = run(dataclasses.replace(s, mpc=mpc), controller, cfg.error(error), seed=1).steps
+        commands[form] = steps["u_mpc_mps"].to_numpy()
+        assert (steps[steps.vehicle == 1]["solver_status"] == "solved").sum() == s.steps
+    base = commands[FORMS[0]]
+    for form, u in commands.items():  # OSQP's tolerance 1e-6 leaves ~1e-5 m/s
+        assert np.nanmax(np.abs(u - base)) < 1e-4, form
+
+
+def test_auto_formulation_follows_the_measured_rule():
+    from perl_sumo.mpc import choose_formulation
+
+    assert PlatoonMPC(MPCConfig(horizon=5), 0.1, 4).formulation == choose_formulation(4, 5)
+    assert PlatoonMPC(MPCConfig(horizon=40), 0.1, 4).formulation == choose_formulation(4, 40)
+    assert PlatoonMPC(MPCConfig(formulation="sparse", horizon=5), 0.1, 4).formulation == "sparse"
