@@ -157,6 +157,7 @@ class PlatoonMPC:
         self._solver = getattr(self._hard, "_solver", None)  # osqp's C object: no per-call copies
         self._soft: osqp.OSQP | None = None
         self._stale = False
+        self._last_soft = False
         self.u_prev = np.zeros(n)
         self.plan: np.ndarray | None = None
 
@@ -216,6 +217,7 @@ class PlatoonMPC:
         self.u_prev = np.asarray(u_prev, dtype=float).copy()
         self.plan = None
         self._stale = False
+        self._last_soft = False
 
     def _bounds_at(self, leader_p: np.ndarray, ahead_p: np.ndarray | None
                    ) -> tuple[np.ndarray, np.ndarray]:
@@ -325,14 +327,19 @@ class PlatoonMPC:
                 q, l_all, u_all = self._vectors(x, ref, F, lo, hi)
                 if self._stale and self.plan is not None:  # OSQP skipped: warm-start it
                     self._warm_start(x)
-                w, code, qp_time, iters = self._solve(self._hard, self._solver, q, l_all, u_all)
                 self._stale = False
-                if w is not None and code in _OK:
-                    dU = w[:n * self.N]
-                    status = "solved" if code == _SOLVED else "inaccurate"
-                else:
-                    dU, t_soft, it_soft = self._solve_soft(x, q, l_all, u_all)
-                    qp_time, iters, status = qp_time + t_soft, iters + it_soft, "soft"
+                if not self._last_soft:  # else infeasible last step: likely again, go soft
+                    w, code, qp_time, iters = self._solve(self._hard, self._solver, q, l_all,
+                                                          u_all)
+                    if w is not None and code in _OK:
+                        dU = w[:n * self.N]
+                        status = "solved" if code == _SOLVED else "inaccurate"
+                if dU is None:
+                    dU, t_soft, it_soft, meets_hard = self._solve_soft(x, q, l_all, u_all)
+                    qp_time, iters = qp_time + t_soft, iters + it_soft
+                    # a soft solution inside the hard limits is the hard QP's (at 1e-4)
+                    status = "inaccurate" if meets_hard else "soft"
+                self._last_soft = status == "soft"
         if dU is None:
             status = "fallback"  # non-finite data, or both QPs failed
             dU = (np.concatenate([self.plan[n:], np.zeros(n)])
@@ -364,9 +371,11 @@ class PlatoonMPC:
         return np.array(out)
 
     def _solve_soft(self, x: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray
-                    ) -> tuple[np.ndarray | None, float, int]:
+                    ) -> tuple[np.ndarray | None, float, int, bool]:
         """Soft-constrained QP: spacing, speed and cut-in rows get slacks s >= 0; acceleration
-        (and dynamics) rows are hard. Returns (dU or None, OSQP time, iterations)."""
+        (and dynamics) rows are hard. Returns (dU or None, OSQP time, iterations, whether the
+        converged solution meets the hard QP's rows to 1e-4: then it is that QP's solution too,
+        as the objectives agree there and the soft feasible set contains the hard one)."""
         soft_rows, hard_rows = self._soft_rows, self._hard_rows
         ns, nw = soft_rows.size, self.P.shape[0]
         rho = self.cfg.slack_weight
@@ -397,13 +406,14 @@ class PlatoonMPC:
         w, code, t, iters = self._solve(self._soft, getattr(self._soft, "_solver", None),
                                         np.concatenate([q, np.full(ns, rho)]), l_all, u_all)
         if w is None:
-            return None, t, iters
+            return None, t, iters, False
         dU = w[:self.n * self.N]
         if code in _OK:
-            return dU, t, iters
+            r = self.A @ w[:nw]
+            return dU, t, iters, bool(np.all(r >= lo - 1e-4) and np.all(r <= hi + 1e-4))
         # An unconverged iterate is still usable if its accelerations keep the hard limits.
         a = self.predicted_accelerations(x, dU)
         tol = 1e-3
         if a.min() >= lim.a_emergency_mps2 - tol and a.max() <= lim.a_max_mps2 + tol:
-            return dU, t, iters
-        return None, t, iters
+            return dU, t, iters, False
+        return None, t, iters, False

@@ -10,7 +10,8 @@ the leader).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -42,6 +43,11 @@ class RunResult:
     """``ok``, or ``aborted: <reason>`` when the plant ended the run early."""
     steps: pd.DataFrame
     metrics: dict[str, float]
+    timing: dict[str, float] = field(default_factory=dict)
+    """Wall time [s] of the run's parts, summed over its steps: ``reference`` (references and
+    predictions of the leader and cut-ins), ``mpc`` (or the SUMO baseline's speed), ``residual``
+    (command and learning), ``actuation`` (the injected error), ``plant`` (``plant.step``), and
+    ``steps`` (their number)."""
 
 
 def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
@@ -87,6 +93,8 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     status = "ok"
     k = 0
     speed_bound = 3.0 * scenario.mpc.limits.v_max_mps
+    clock = time.perf_counter
+    timing = dict.fromkeys(("reference", "mpc", "residual", "actuation", "plant", "steps"), 0.0)
     try:
         state = plant.reset()
         if mpc is not None:
@@ -101,18 +109,32 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
                 log[key][k] = np.r_[lead_now[j], x_now[j * n:(j + 1) * n]]
             if k == K:
                 break
+            t0 = clock()
             if mpc is None:  # a baseline: SUMO's model chooses the speed
+                t1 = t0
                 follow = plant.follow_speeds(state)  # type: ignore[union-attr]
                 u = state.v.copy() if follow is None else speed_command(follow, state.v, dt,
                                                                          model_gain)
                 step = MPCStep(u=u, status="", solve_time_s=np.nan)
             else:
                 ref_h, lead_h = reference.horizon(k, state)
-                step = mpc.step(state.x, ref_h, lead_h, predict_ahead(state, dt, N))
+                ahead = predict_ahead(state, dt, N)
+                t1 = clock()
+                step = mpc.step(state.x, ref_h, lead_h, ahead)
+            t2 = clock()
             u_cmd = residual.command(step.u, state)
+            t3 = clock()
             u_applied = actuator.apply(u_cmd)
+            t4 = clock()
             next_state = plant.step(u_applied)
+            t5 = clock()
             residual.observe(state, step.u, u_cmd, next_state)
+            t6 = clock()
+            for key, dt_part in (("reference", t1 - t0), ("mpc", t2 - t1),
+                                 ("residual", t3 - t2 + t6 - t5), ("actuation", t4 - t3),
+                                 ("plant", t5 - t4)):
+                timing[key] += dt_part
+            timing["steps"] += 1
             log["u_mpc"][k, 1:], log["u_cmd"][k, 1:] = step.u, u_cmd
             log["u_applied"][k, 1:] = u_applied
             status_log[k], solve_log[k] = step.status, step.solve_time_s
@@ -143,4 +165,4 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     metrics = run_metrics(steps, scenario.mpc.limits)
     # 0 where SUMO drove the followers itself (a native baseline): no error, no lag applied.
     metrics["error_applied"] = float(not getattr(plant, "native_followers", False))
-    return RunResult(scenario.name, controller, error_name, seed, status, steps, metrics)
+    return RunResult(scenario.name, controller, error_name, seed, status, steps, metrics, timing)
