@@ -7,22 +7,29 @@ simulation per process) inside ``runs/.<run_id>.partial/``, which is renamed to
 half-written result and never touches another run. A rerun skips finished runs; a failed run is
 recorded (``record.json`` with its error) and is rerun only with ``retry_failed``.
 
-Per run: ``record.json`` (resolved config, seed, versions, status, wall time, metrics),
-``steps.parquet`` (the step log) and, in SUMO, ``fcd.xml[.gz]`` and ``collisions.xml``.
-For the batch: ``summary.csv`` and ``summary.md``.
+Per run: ``record.json`` (resolved config, seed, versions, status, wall time, peak memory,
+metrics), ``steps.parquet`` (the step log) and, in SUMO, ``fcd.xml[.gz]`` and
+``collisions.xml``. For the batch: ``summary.csv`` and ``summary.md``.
+
+Two executors share :func:`run_into` (one run into a folder): ``local`` (default; a fresh
+spawned process per run) and ``dask`` (:mod:`perl_sumo.batch_dask`; workers run in a temporary
+folder of their own and send the files back, and this process writes them as above).
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import hashlib
 import itertools
 import json
 import multiprocessing
 import shutil
+import sys
 import time
 import traceback
+from collections.abc import Generator
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -111,28 +118,29 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def execute(spec: RunSpec, runs_dir: Path) -> dict:
-    """Run ``spec`` into ``runs_dir/.<id>.partial`` and move it to ``runs_dir/<id>`` when done.
+def run_into(spec: RunSpec, folder: Path) -> dict:
+    """Run ``spec`` with its outputs in ``folder`` (which must exist); return the record.
 
-    Runs in a worker process. Returns the record; an exception is recorded as ``failed``.
+    Writes ``steps.parquet``, SUMO's ``fcd.xml[.gz]`` and ``collisions.xml`` and, last,
+    ``record.json``. An exception inside the run is recorded as ``failed`` (status and
+    traceback), not raised. The SUMO plant is closed whatever happens, so that another run can
+    start in the same process (a dask worker runs many runs in sequence). Shared by both
+    executors: the local one runs it in ``runs/.<id>.partial``, a dask worker in a temporary
+    folder of its own (:mod:`perl_sumo.batch_dask`).
     """
     from perl_sumo.runner import run
     from perl_sumo.single import plant_counts, sumo_plant
 
-    final = runs_dir / spec.run_id
-    partial = runs_dir / f".{spec.run_id}.partial"
-    shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir(parents=True)
     record = _base_record(spec)
     t0 = time.perf_counter()
+    plant = None
     try:
-        plant = None
         if spec.plant == "sumo":
-            plant = sumo_plant(spec.scenario, Path(spec.config_path), partial / "run", spec.seed,
+            plant = sumo_plant(spec.scenario, Path(spec.config_path), folder / "run", spec.seed,
                                controller=spec.controller, baseline_params=spec.baseline_params)
         result = run(spec.scenario, spec.controller, spec.error, spec.seed, spec.error_name,
                      plant=plant)
-        io.atomic_write(partial / "steps.parquet",
+        io.atomic_write(folder / "steps.parquet",
                         lambda tmp: result.steps.to_parquet(tmp, index=False))
         record["status"] = result.status
         if plant is not None and getattr(plant.options, "follower_model", None):
@@ -143,15 +151,70 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
     except Exception as exc:  # recorded, and the batch goes on
         record["status"] = f"failed: {type(exc).__name__}: {exc}".splitlines()[0]
         record["message"] = traceback.format_exc()
+    finally:
+        if plant is not None:  # runner.run closes it too; this covers a failure before that
+            plant.close()
     record["wall_time_s"] = time.perf_counter() - t0
+    record["peak_rss_mb"] = peak_rss_mb()
     for old, new in (("run.fcd.xml", "fcd.xml"), ("run.fcd.xml.gz", "fcd.xml.gz"),
                      ("run.collisions.xml", "collisions.xml")):
-        if (partial / old).exists():
-            (partial / old).rename(partial / new)
-    io.write_text(partial / RECORD, json.dumps(record, indent=1, default=str))
+        if (folder / old).exists():
+            (folder / old).rename(folder / new)
+    io.write_text(folder / RECORD, json.dumps(record, indent=1, default=str))
+    return record
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far [MiB] (``getrusage``'s ``ru_maxrss``);
+    NaN where the ``resource`` module is missing (Windows)."""
+    try:
+        import resource
+    except ImportError:
+        return float("nan")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 1024**2 if sys.platform == "darwin" else peak / 1024  # bytes / KiB
+
+
+def execute(spec: RunSpec, runs_dir: Path) -> dict:
+    """Run ``spec`` into ``runs_dir/.<id>.partial`` and move it to ``runs_dir/<id>`` when done.
+
+    Runs in a worker process of the local executor. Returns the record; an exception is
+    recorded as ``failed``.
+    """
+    partial = _partial(runs_dir, spec)
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    record = run_into(spec, partial)
+    _publish(runs_dir, spec, partial)
+    return record
+
+
+def _partial(runs_dir: Path, spec: RunSpec) -> Path:
+    return runs_dir / f".{spec.run_id}.partial"
+
+
+def _publish(runs_dir: Path, spec: RunSpec, partial: Path) -> None:
+    """Replace ``runs_dir/<id>`` by the finished ``partial`` folder."""
+    final = runs_dir / spec.run_id
     shutil.rmtree(final, ignore_errors=True)
     partial.rename(final)
-    return record
+
+
+def write_run(runs_dir: Path, spec: RunSpec, files: dict[str, bytes]) -> None:
+    """Write a run's ``files`` (relative path -> content, ``record.json`` among them) into
+    ``runs_dir/.<id>.partial`` and rename that to ``runs_dir/<id>``: what :func:`execute` leaves,
+    for runs made elsewhere (a dask worker)."""
+    partial = _partial(runs_dir, spec)
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    root = partial.resolve()
+    for name, data in sorted(files.items(), key=lambda kv: kv[0] == RECORD):  # record last
+        path = (partial / name).resolve()
+        if root not in path.parents:
+            raise ValueError(f"run {spec.run_id}: file '{name}' is outside the run's folder")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
+    _publish(runs_dir, spec, partial)
 
 
 def _done(runs_dir: Path, spec: RunSpec, retry_failed: bool) -> bool:
@@ -162,12 +225,31 @@ def _done(runs_dir: Path, spec: RunSpec, retry_failed: bool) -> bool:
     return not (retry_failed and status.startswith("failed"))
 
 
+EXECUTORS = ("local", "dask")
+
+
 def run_batch(cfg: Config, experiment: str, out: Path, jobs: int = 1,
-              retry_failed: bool = False, progress: bool = True) -> pd.DataFrame:
-    """Run every unfinished run of ``experiment`` into ``out`` with ``jobs`` processes; write
-    ``summary.csv`` and ``summary.md``; return the summary (one row per run of the matrix)."""
+              retry_failed: bool = False, progress: bool = True, executor: str = "local",
+              scheduler: str | None = None) -> pd.DataFrame:
+    """Run every unfinished run of ``experiment`` into ``out``; write ``summary.csv`` and
+    ``summary.md``; return the summary (one row per run of the matrix).
+
+    ``executor="local"`` runs ``jobs`` processes on this machine, a fresh one per run.
+    ``executor="dask"`` runs on a dask.distributed cluster (:mod:`perl_sumo.batch_dask`): the
+    one at ``scheduler`` (``tcp://host:8786``), or a local cluster of ``jobs`` single-threaded
+    worker processes. Either way this process alone writes ``out``, so resuming and
+    ``retry_failed`` behave the same.
+    """
     from tqdm import tqdm
 
+    if executor not in EXECUTORS:
+        raise ConfigError(f"unknown executor '{executor}' (valid: {', '.join(EXECUTORS)})")
+    if scheduler is not None and executor != "dask":
+        raise ConfigError("--scheduler needs --executor dask")
+    if executor == "dask":
+        from perl_sumo.batch_dask import require_distributed
+
+        require_distributed()  # a missing dask fails before anything is touched
     out = Path(out)
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
@@ -176,6 +258,29 @@ def run_batch(cfg: Config, experiment: str, out: Path, jobs: int = 1,
     specs = expand(cfg, experiment)
     todo = [s for s in specs if not _done(runs_dir, s, retry_failed)]
     bar = tqdm(total=len(todo), desc=experiment, unit="run", disable=not progress)
+    results: Generator[tuple[RunSpec, dict], None, None]
+    if not todo:
+        results = (r for r in ())
+    elif executor == "dask":
+        from perl_sumo.batch_dask import run_dask
+
+        results = run_dask(todo, runs_dir, jobs, scheduler)
+    else:
+        results = _run_local(todo, runs_dir, jobs)
+    with contextlib.closing(results), bar:  # a failure or Ctrl-C shuts the workers
+        for spec, rec in results:
+            bar.set_postfix_str(f"{spec.controller} seed {spec.seed}: {rec['status'][:30]}")
+            bar.update()
+    summary = summarize(runs_dir, [s.run_id for s in specs])
+    io.write_csv(out / "summary.csv", summary)
+    io.write_text(out / "summary.md", summary_markdown(summary, experiment))
+    return summary
+
+
+def _run_local(todo: list[RunSpec], runs_dir: Path,
+               jobs: int) -> Generator[tuple[RunSpec, dict], None, None]:
+    """The local executor: ``jobs`` spawned processes, a fresh one per run; yields each run's
+    spec and record as it ends."""
     ctx = multiprocessing.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
                                 max_tasks_per_child=1) as pool:
@@ -186,13 +291,7 @@ def run_batch(cfg: Config, experiment: str, out: Path, jobs: int = 1,
                 rec = fut.result()
             except Exception as exc:  # the worker process itself died
                 rec = _failed_record(runs_dir, spec, exc)
-            bar.set_postfix_str(f"{spec.controller} seed {spec.seed}: {rec['status'][:30]}")
-            bar.update()
-    bar.close()
-    summary = summarize(runs_dir, [s.run_id for s in specs])
-    io.write_csv(out / "summary.csv", summary)
-    io.write_text(out / "summary.md", summary_markdown(summary, experiment))
-    return summary
+            yield spec, rec
 
 
 def _base_record(spec: RunSpec) -> dict:
@@ -200,11 +299,14 @@ def _base_record(spec: RunSpec) -> dict:
             "scenario": spec.scenario.name, "controller": spec.controller,
             "error": spec.error_name, "seed": spec.seed, "plant": spec.plant,
             "params": dict(spec.params), "config": spec.resolved, "versions": _versions(),
-            "status": "failed", "message": "", "metrics": {}, "wall_time_s": float("nan")}
+            "status": "failed", "message": "", "metrics": {}, "wall_time_s": float("nan"),
+            "peak_rss_mb": float("nan")}
 
 
-def _failed_record(runs_dir: Path, spec: RunSpec, exc: BaseException) -> dict:
-    record = _base_record(spec) | {"status": f"failed: worker died: {exc}".splitlines()[0],
+def _failed_record(runs_dir: Path, spec: RunSpec, exc: BaseException,
+                   why: str = "worker died") -> dict:
+    """Record a run whose worker never returned (it died, or the result was lost)."""
+    record = _base_record(spec) | {"status": f"failed: {why}: {exc}".splitlines()[0],
                                    "message": repr(exc)}
     final = runs_dir / spec.run_id
     final.mkdir(parents=True, exist_ok=True)
@@ -214,7 +316,8 @@ def _failed_record(runs_dir: Path, spec: RunSpec, exc: BaseException) -> dict:
 
 
 def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
-    """One row per recorded run (identity, params, status, metrics, wall time)."""
+    """One row per recorded run (identity, params, status, metrics, wall time, peak memory of
+    the process that ran it; NaN in records written before it was recorded)."""
     ids = run_ids if run_ids is not None else sorted(
         p.name for p in runs_dir.iterdir() if (p / RECORD).exists())
     rows = []
@@ -228,7 +331,8 @@ def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
                      "error": rec["error"], "seed": rec["seed"], "plant": rec["plant"],
                      **{f"param:{k}": v for k, v in rec["params"].items()},
                      "status": rec["status"], **rec["metrics"],
-                     "wall_time_s": rec["wall_time_s"]})
+                     "wall_time_s": rec["wall_time_s"],
+                     "peak_rss_mb": rec.get("peak_rss_mb", float("nan"))})
     return pd.DataFrame(rows)
 
 

@@ -57,7 +57,8 @@ def _batch(args: argparse.Namespace) -> int:
                               f"(defined: {', '.join(cfg.experiments) or 'none'})")
         name = next(iter(cfg.experiments))
     out = args.out or Path("results") / name
-    summary = run_batch(cfg, name, out, jobs=args.jobs, retry_failed=args.retry_failed)
+    summary = run_batch(cfg, name, out, jobs=args.jobs, retry_failed=args.retry_failed,
+                        executor=args.executor, scheduler=args.scheduler)
     failed = summary[summary["status"].str.startswith("failed")]
     print(f"{len(summary)} runs ({len(failed)} failed); wrote {out}/summary.csv, summary.md "
           f"and runs/")
@@ -98,9 +99,16 @@ def parser() -> argparse.ArgumentParser:
     bat = sub.add_parser("batch", help="an experiment matrix, resumable, one process per run")
     bat.add_argument("config", type=Path, help="experiment file, e.g. scenarios.yaml")
     bat.add_argument("--experiment", default=None, help="experiment name (default: the only one)")
-    bat.add_argument("--jobs", type=int, default=1, help="parallel processes (default: 1)")
+    bat.add_argument("--jobs", type=int, default=1,
+                     help="parallel processes, or the local dask cluster's workers (default: 1)")
     bat.add_argument("--out", type=Path, default=None, help="default: results/<experiment>")
     bat.add_argument("--retry-failed", action="store_true", help="rerun only the failed runs")
+    bat.add_argument("--executor", choices=("local", "dask"), default="local",
+                     help="local: a fresh process per run on this machine (default); dask: "
+                          "dask.distributed workers (pip install 'perl-sumo[dask]')")
+    bat.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="with --executor dask: the scheduler to use, e.g. tcp://host:8786 "
+                          "(default: a local cluster of --jobs single-threaded workers)")
     bat.set_defaults(func=_batch)
     rep = sub.add_parser("report", help="re-read a batch's saved runs; tables and figures")
     rep.add_argument("dir", type=Path, help="a batch output directory")
