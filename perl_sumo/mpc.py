@@ -37,6 +37,8 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from perl_sumo import active_set
+from perl_sumo.active_set import ActiveSet
 from perl_sumo.config import MPCConfig
 from perl_sumo.model import VehicleModel, condensed_prediction
 
@@ -68,13 +70,15 @@ def spacing_matrix(n: int) -> np.ndarray:
 
 
 def choose_formulation(n_followers: int, horizon: int) -> str:
-    """``auto``'s choice: the condensed QP for short horizons, the sparse one beyond.
+    """``auto``'s choice: the condensed QP unless the horizon is long and the problem large.
 
-    The condensed QP has I N variables and nnz ~ I N^2; the sparse one 5 I N variables and
-    nnz ~ I N. Measured by ``benchmarks/run.py`` (OSQP 1.1, 2 cores), the condensed one is
-    faster up to N = 10 and the sparse one from N = 20 on, for every I in 4..64.
+    Measured by ``benchmarks/run.py`` (OSQP 1.1, paper-s2 with the affine error, every step
+    through OSQP): the condensed QP's median step is faster for every I in 4..64 up to N = 20
+    (I=4, N=20: 255 vs 415 us; I=64, N=20: 3.8 vs 7.0 ms) and it detects an infeasible QP in far
+    fewer iterations (corridor); at N = 40 the sparse one is faster from I = 32 on (I=32:
+    8.4 vs 10.4 ms), its cost growing like I N against the condensed one's I N^2.
     """
-    return "condensed" if horizon <= 10 else "sparse"
+    return "sparse" if horizon > 20 and n_followers * horizon >= 1280 else "condensed"
 
 
 class PlatoonMPC:
@@ -97,7 +101,8 @@ class PlatoonMPC:
         self.H1 = G1w @ Gamma1 + cfg.q_control_change * np.eye(N)
         """Per-vehicle condensed Hessian: H = H_1 (x) E_I."""
         self._W1 = 2.0 * G1w  # q = (2 Gamma_1' Omega_1 (F - R)) per vehicle
-        self._M1 = -np.linalg.solve(2.0 * self.H1, self._W1)  # unconstrained dU per (F - R)
+        self._K2 = np.linalg.inv(2.0 * self.H1)  # (2H)^-1 = K2 (x) E_I
+        self._M1 = -self._K2 @ self._W1  # the unconstrained minimiser per (F - R)
         self._L1 = Gamma1 @ self._M1  # and its predicted states
         kinds = self.KINDS if cutin_rows else self.KINDS[:3]
         self._n_kinds = len(kinds)
@@ -108,10 +113,22 @@ class PlatoonMPC:
         self._keep = keep
         self._keep_idx = np.flatnonzero(keep)
         self._buf = np.empty((N, len(kinds), n))
+        # Row r at step s takes, one step later, the place of its row at step s + 1.
+        row_of = np.full(N * len(kinds) * n, -1)
+        row_of[self._keep_idx] = np.arange(self._keep_idx.size)
+        row_of = row_of.reshape(N, len(kinds) * n)
+        nxt = np.vstack([row_of[1:], np.full((1, len(kinds) * n), -1)])
+        self._shift_src = nxt.reshape(-1)[self._keep_idx]
+        self._shift_dst = np.full(self._keep_idx.size, -1)
+        has_src = self._shift_src >= 0
+        self._shift_dst[self._shift_src[has_src]] = np.flatnonzero(has_src)
+        self._active = ActiveSet.empty()
         m = len(kinds) * n
         kind = np.tile(np.repeat(np.array(kinds), n), N)[keep]
         self.row_kind = kind
         """Which inequality each QP row is: ``spacing``, ``speed``, ``accel`` or ``cutin``."""
+        self._is_soft = kind != "accel"
+        self._accel_in = np.flatnonzero(kind == "accel")
         self._row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
         self._row_step = np.repeat(np.arange(N), m)[keep]
         lim = cfg.limits
@@ -135,6 +152,13 @@ class PlatoonMPC:
         if cutin_rows:  # -p_i, offset by the cut-in vehicle's predicted front position
             G[3 * n:, :n] = -sp.eye(n)
         self._G = G.tocsr()
+        Gbar = sp.kron(sp.identity(N), self._G, format="csr")
+        A = (Gbar @ sp.kron(Gamma1, sp.identity(n), format="csc")).tocsr()[keep]
+        A.data[np.abs(A.data) < 1e-14] = 0.0
+        A.eliminate_zeros()
+        self._A_dU = A
+        """The condensed inequality rows on dU (the condensed QP's A; the shortcut's rows)."""
+        self._A_dense = A.toarray() if A.shape[0] * A.shape[1] <= 400_000 else None
         if self.formulation == "condensed":
             P, A = self._condensed()
         elif self.formulation == "sparse":
@@ -156,7 +180,7 @@ class PlatoonMPC:
                          **self._settings)
         self._solver = getattr(self._hard, "_solver", None)  # osqp's C object: no per-call copies
         self._soft: osqp.OSQP | None = None
-        self._stale = False
+        self._y: np.ndarray | None = None
         self._last_soft = False
         self.u_prev = np.zeros(n)
         self.plan: np.ndarray | None = None
@@ -164,16 +188,12 @@ class PlatoonMPC:
     # --- the two formulations --------------------------------------------------------------
 
     def _condensed(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
-        n, N = self.n, self.N
+        n = self.n
         eye = sp.identity(n, format="csr")
         P = sp.kron(2.0 * self.H1, eye, format="csc")
-        Gbar = sp.kron(sp.identity(N), self._G, format="csr")
-        A = (Gbar @ sp.kron(self._Gamma1, eye, format="csc")).tocsr()[self._keep]
-        A.data[np.abs(A.data) < 1e-14] = 0.0
-        A.eliminate_zeros()
         self.n_eq = 0
         self._zeros_eq = np.zeros(0)
-        return sp.triu(P, format="csc"), A.tocsc()
+        return sp.triu(P, format="csc"), self._A_dU.tocsc()
 
     def _sparse(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
         n, N = self.n, self.N
@@ -216,8 +236,9 @@ class PlatoonMPC:
         """Start a run with U_{-1} = ``u_prev`` and no previous plan."""
         self.u_prev = np.asarray(u_prev, dtype=float).copy()
         self.plan = None
-        self._stale = False
+        self._y = None
         self._last_soft = False
+        self._active = ActiveSet.empty()
 
     def _bounds_at(self, leader_p: np.ndarray, ahead_p: np.ndarray | None
                    ) -> tuple[np.ndarray, np.ndarray]:
@@ -281,17 +302,58 @@ class PlatoonMPC:
         """
         return self._vectors(x, ref, self._free(x), *self._bounds_at(leader_p, ahead_p))
 
-    def unconstrained(self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray
-                      ) -> np.ndarray | None:
-        """The unconstrained minimiser dU = -(2H)^-1 q if its predicted states meet every
-        inequality row (then it is the QP's exact solution: the KKT conditions hold with zero
-        multipliers), else None. H = H_1 (x) E_I, so this costs O(I N^2)."""
+    def _exact(self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               soft: bool = False) -> tuple[np.ndarray, ActiveSet] | None:
+        """The hard (or soft) QP's exact minimiser from the last active set, moved one step,
+        or None; see :mod:`perl_sumo.active_set`."""
         n, N = self.n, self.N
         E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
-        r = self._rows((self._L1 @ E).reshape(N, 3, n) + F)
-        if (r >= lo).all() and (r <= hi).all():
-            return (self._M1 @ E).ravel()
-        return None
+        du_unc = (self._M1 @ E).ravel()
+
+        def rows_of(dU: np.ndarray) -> np.ndarray:
+            return self._rows((self._Gamma1 @ dU.reshape(N, n)).reshape(N, 3, n) + F)
+
+        guess = self._active.moved(self._shift_dst, keep_violated=soft)
+        if not soft and guess.rows.size == 0:  # the common case, kept cheap
+            r = self._rows((self._L1 @ E).reshape(N, 3, n) + F)
+            if (r >= lo).all() and (r <= hi).all():
+                return du_unc, guess
+        if not soft:
+            return active_set.solve(guess, du_unc, rows_of, self._A_rows, self._K2, lo, hi)
+        return active_set.solve(guess, du_unc, rows_of, self._A_rows, self._K2,
+                                self._soft_lo(lo), hi, self._is_soft, self.cfg.slack_weight)
+
+    def _soft_lo(self, lo: np.ndarray) -> np.ndarray:
+        """Lower bounds of the soft QP: braking allowed down to the emergency deceleration."""
+        lim = self.cfg.limits
+        out = lo.copy()
+        out[self._accel_in] += lim.a_emergency_mps2 - lim.a_min_mps2
+        return out
+
+    def _A_rows(self, S: np.ndarray) -> np.ndarray:
+        """Rows S of the condensed constraint matrix (on dU), dense."""
+        if self._A_dense is not None:
+            return self._A_dense[S]
+        return self._A_dU[S].toarray()
+
+    def _active_from(self, dU: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                     soft: bool) -> ActiveSet:
+        """The active set an (OSQP) solution shows: rows at or beyond a bound (to 1e-4)."""
+        n, N = self.n, self.N
+        r = self._rows((self._Gamma1 @ dU.reshape(N, n)).reshape(N, 3, n) + F)
+        if soft:
+            lo = self._soft_lo(lo)
+        up, down = r > hi - 1e-4, r < lo + 1e-4
+        rows = np.flatnonzero(up | down)
+        side = np.where(up[rows], 1, -1)
+        beyond = np.where(side > 0, r[rows] - hi[rows], lo[rows] - r[rows]) > 1e-4
+        return ActiveSet(rows, side, beyond & self._is_soft[rows] if soft else beyond & False)
+
+    def _dual(self) -> np.ndarray:
+        """The hard QP's last multipliers y (OSQP's sign: > 0 at an upper bound)."""
+        if self._solver is not None:
+            return self._solver.solution.y
+        return self._hard.solve(raise_error=False).y  # public API: re-solves warm (rare path)
 
     def _solve(self, prob: osqp.OSQP, solver, q, lo, hi) -> tuple[np.ndarray | None, int, float,
                                                                   int]:
@@ -311,53 +373,80 @@ class PlatoonMPC:
 
     def step(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray,
              ahead_p: np.ndarray | None = None) -> MPCStep:
-        """Solve at measured state ``x`` and return the command; updates U_{k-1}."""
+        """Solve at measured state ``x`` and return the command; updates U_{k-1}.
+
+        Order: the exact shortcut on the hard QP; OSQP on it (skipped right after an
+        infeasible step); the exact shortcut on the soft QP; OSQP on it; the shifted plan.
+        """
         t0 = time.perf_counter()
         n = self.n
         dU, status, qp_time, iters = None, "fallback", 0.0, 0
         if np.isfinite(x.sum() + ref.sum() + leader_p.sum() + self.u_prev.sum()):
             F = self._free(x)
             lo, hi = self._bounds_at(leader_p, ahead_p)
-            if self.cfg.shortcut:
-                dU = self.unconstrained(F, ref, lo, hi)
-            if dU is not None:
-                status = "solved"
-                self._stale = True
+            shortcut = self.cfg.shortcut
+            found = self._exact(F, ref, lo, hi) if shortcut else None
+            if found is not None:
+                (dU, self._active), status = found, "solved"
             else:
                 q, l_all, u_all = self._vectors(x, ref, F, lo, hi)
-                if self._stale and self.plan is not None:  # OSQP skipped: warm-start it
+                if self.plan is not None:
                     self._warm_start(x)
-                self._stale = False
                 if not self._last_soft:  # else infeasible last step: likely again, go soft
                     w, code, qp_time, iters = self._solve(self._hard, self._solver, q, l_all,
                                                           u_all)
                     if w is not None and code in _OK:
                         dU = w[:n * self.N]
                         status = "solved" if code == _SOLVED else "inaccurate"
+                        self._y = self._dual()
+                        self._active = self._active_from(dU, F, lo, hi, soft=False)
                 if dU is None:
-                    dU, t_soft, it_soft, meets_hard = self._solve_soft(x, q, l_all, u_all)
-                    qp_time, iters = qp_time + t_soft, iters + it_soft
-                    # a soft solution inside the hard limits is the hard QP's (at 1e-4)
-                    status = "inaccurate" if meets_hard else "soft"
+                    found = self._exact(F, ref, lo, hi, soft=True) if shortcut else None
+                    if found is not None:
+                        dU, self._active = found
+                        meets_hard = not self._active.violated.any() and bool(
+                            np.all(self._active.rows[self._active.side < 0][:, None]
+                                   != self._accel_in))
+                        status = "solved" if meets_hard else "soft"
+                    else:
+                        dU, t_soft, it_soft, meets_hard = self._solve_soft(x, q, l_all, u_all)
+                        qp_time, iters = qp_time + t_soft, iters + it_soft
+                        # a soft solution inside the hard limits is the hard QP's (at 1e-4)
+                        status = "inaccurate" if meets_hard else "soft"
+                        self._active = (ActiveSet.empty() if dU is None else
+                                        self._active_from(dU, F, lo, hi, soft=True))
                 self._last_soft = status == "soft"
         if dU is None:
             status = "fallback"  # non-finite data, or both QPs failed
             dU = (np.concatenate([self.plan[n:], np.zeros(n)])
                   if self.plan is not None else np.zeros(n * self.N))
+            self._active = ActiveSet.empty()
         self.plan = dU
         u = self.u_prev + dU[:n]
         self.u_prev = u
         return MPCStep(u, status, time.perf_counter() - t0, qp_time, iters)
 
-    def _warm_start(self, x: np.ndarray) -> None:
-        """Warm-start OSQP from the last (unconstrained) plan, shifted, with zero multipliers."""
+    def _warm_point(self, x: np.ndarray) -> np.ndarray:
+        """The last plan shifted by one step (its tail is what this step's QP would choose if
+        nothing had changed), as the hard QP's variables."""
         n, N = self.n, self.N
         w = np.concatenate([self.plan[n:], np.zeros(n)])
         if self.n_eq:  # the states that plan predicts, as z_k = [X_k, U_{k-1}]
             X = self._free(x) + (self._Gamma1 @ w.reshape(N, n)).reshape(N, 3, n)
             U = self.u_prev + np.cumsum(w.reshape(N, n), axis=0)
             w = np.concatenate([w, np.concatenate([X, U[:, None]], axis=1).ravel()])
-        self._hard.warm_start(x=w, y=np.zeros(self.A.shape[0]))
+        return w
+
+    def _warm_start(self, x: np.ndarray) -> None:
+        """Warm-start the hard QP from the shifted plan and the last multipliers, shifted."""
+        n = self.n
+        y = np.zeros(self.A.shape[0])
+        if self._y is not None:  # the last OSQP multipliers; none after the shortcut
+            src = self._shift_src
+            y[self.n_eq:] = np.where(src >= 0, self._y[self.n_eq:][src], 0.0)
+            if self.n_eq:
+                y[:self.n_eq - 4 * n] = self._y[4 * n:self.n_eq]
+        self._hard.warm_start(x=self._warm_point(x), y=y)
 
     def predicted_accelerations(self, x: np.ndarray, dU: np.ndarray) -> np.ndarray:
         """a_{k+1..k+N} (N, I) under the plan ``dU`` from state ``x``, through the MPC's model."""
@@ -381,6 +470,7 @@ class PlatoonMPC:
         rho = self.cfg.slack_weight
         if self._soft is None:
             A = self.A.tocsr()
+            self._A_soft = A[soft_rows]
             I_s = sp.identity(ns, format="csr")
             A = sp.vstack([
                 sp.hstack([A[soft_rows], I_s]),                           # A w + s >= lo
@@ -403,6 +493,11 @@ class PlatoonMPC:
         lo_hard[is_accel] += lim.a_emergency_mps2 - lim.a_min_mps2  # emergency braking
         l_all = np.concatenate([lo[soft_rows], -inf, lo_hard, np.zeros(ns)])
         u_all = np.concatenate([inf, hi[soft_rows], hi[hard_rows], inf])
+        if self.plan is not None:  # from the shifted plan, its slacks, no multipliers
+            w0 = self._warm_point(x)
+            r = self._A_soft @ w0
+            s0 = np.maximum(0.0, np.maximum(lo[soft_rows] - r, r - hi[soft_rows]))
+            self._soft.warm_start(x=np.concatenate([w0, s0]), y=np.zeros(l_all.size))
         w, code, t, iters = self._solve(self._soft, getattr(self._soft, "_solver", None),
                                         np.concatenate([q, np.full(ns, rho)]), l_all, u_all)
         if w is None:

@@ -21,11 +21,13 @@ def constant_acceleration(p: np.ndarray, v: np.ndarray, a: np.ndarray, t: np.nda
     constant acceleration from (p, v, a), halted at zero speed; outputs have shape (N, ...)."""
     p, v, a = (np.asarray(x, dtype=float)[None, ...] for x in (p, v, a))
     t = np.asarray(t, dtype=float).reshape((-1,) + (1,) * (p.ndim - 1))
-    stops = (a < 0) & (v + a * t < 0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        p_stop = p - v * v / (2.0 * a)
-    pos = np.where(stops, p_stop, p + v * t + 0.5 * a * t * t)
-    return pos, np.where(stops, 0.0, v + a * t), np.where(stops, 0.0, a + 0.0 * t)
+    pos, vel, acc = p + v * t + 0.5 * a * t * t, v + a * t, a + 0.0 * t
+    stops = (a < 0) & (vel < 0)
+    if stops.any():
+        p_stop = p - v * v / (2.0 * np.where(a < 0, a, -1.0))
+        pos = np.where(stops, p_stop, pos)
+        vel, acc = np.where(stops, 0.0, vel), np.where(stops, 0.0, acc)
+    return pos, vel, acc
 
 
 class ProfileReference:

@@ -90,6 +90,8 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
            ("p", "v", "a", "spacing", "u_mpc", "u_cmd", "u_applied", "p_ref", "v_ref", "a_ref")}
     status_log = np.full(K + 1, "", dtype=object)
     solve_log = np.full(K + 1, np.nan)
+    qp_log = np.full(K + 1, np.nan)
+    iter_log = np.zeros(K + 1, dtype=int)
     status = "ok"
     k = 0
     speed_bound = 3.0 * scenario.mpc.limits.v_max_mps
@@ -100,13 +102,14 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
         if mpc is not None:
             mpc.reset(state.v + state.a / model_gain)  # the command that explains a_0
         while True:
-            log["p"][k] = np.r_[state.leader[0], state.p]
-            log["v"][k] = np.r_[state.leader[1], state.v]
-            log["a"][k] = np.r_[state.leader[2], state.a]
-            log["spacing"][k, 1:] = state.spacing
             lead_now, x_now = reference.now(k, state)
-            for j, key in enumerate(("p_ref", "v_ref", "a_ref")):
-                log[key][k] = np.r_[lead_now[j], x_now[j * n:(j + 1) * n]]
+            for j, (key, ref_key, now) in enumerate((("p", "p_ref", state.p),
+                                                     ("v", "v_ref", state.v),
+                                                     ("a", "a_ref", state.a))):
+                row, ref_row = log[key][k], log[ref_key][k]
+                row[0], row[1:] = state.leader[j], now
+                ref_row[0], ref_row[1:] = lead_now[j], x_now[j * n:(j + 1) * n]
+            log["spacing"][k, 1:] = state.spacing
             if k == K:
                 break
             t0 = clock()
@@ -138,6 +141,7 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
             log["u_mpc"][k, 1:], log["u_cmd"][k, 1:] = step.u, u_cmd
             log["u_applied"][k, 1:] = u_applied
             status_log[k], solve_log[k] = step.status, step.solve_time_s
+            qp_log[k], iter_log[k] = step.qp_time_s, step.iterations
             state = next_state
             k += 1
             fastest = float(np.max(state.v))
@@ -161,6 +165,8 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     frame["residual_mps"] = frame["u_cmd_mps"] - frame["u_mpc_mps"]
     frame["solver_status"] = np.repeat(status_log[:rows], n + 1)
     frame["solve_time_s"] = np.repeat(solve_log[:rows], n + 1)
+    frame["qp_time_s"] = np.repeat(qp_log[:rows], n + 1)
+    frame["qp_iterations"] = np.repeat(iter_log[:rows], n + 1)
     steps = pd.DataFrame(frame)
     metrics = run_metrics(steps, scenario.mpc.limits)
     # 0 where SUMO drove the followers itself (a native baseline): no error, no lag applied.

@@ -210,3 +210,46 @@ def test_auto_formulation_follows_the_measured_rule():
     assert PlatoonMPC(MPCConfig(horizon=5), 0.1, 4).formulation == choose_formulation(4, 5)
     assert PlatoonMPC(MPCConfig(horizon=40), 0.1, 4).formulation == choose_formulation(4, 40)
     assert PlatoonMPC(MPCConfig(formulation="sparse", horizon=5), 0.1, 4).formulation == "sparse"
+
+
+def test_active_set_shortcut_is_the_exact_minimiser_and_follows_the_active_set():
+    # A car cuts in 18 m ahead of follower 2 at 13 m/s (15 m/s platoon): d_min to it binds.
+    exact = _mpc(("condensed", True), cutin_rows=True)
+    tight = _mpc(("condensed", False), cutin_rows=True, eps_abs=1e-10, eps_rel=1e-10,
+                 max_iter=400_000)
+    for mpc in (exact, tight):
+        mpc.reset(np.full(N_F, 15.0))
+    x = np.concatenate([-20.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
+    dt = exact.model.dt_s
+    shortcut_steps = 0
+    for k in range(6):  # the same QPs for both: the same state and U_{k-1}
+        ref, lead = _refs(exact, t0=dt * k)
+        ahead = np.full((exact.N, N_F), np.nan)
+        ahead[:, 1] = -40.0 + 18.0 + 13.0 * dt * (k + np.arange(1, exact.N + 1))
+        tight.u_prev = exact.u_prev.copy()
+        a = exact.step(x, ref, lead, ahead)
+        b = tight.step(x, ref, lead, ahead)
+        assert a.status == b.status == "solved"
+        assert exact._active.rows.size > 0  # the intruder's rows hold
+        # the minimiser OSQP approaches at 1e-10 (OSQP at 1e-6 is within ~1e-4 of it)
+        np.testing.assert_allclose(a.u, b.u, atol=1e-6 if a.iterations == 0 else 1e-3)
+        shortcut_steps += a.iterations == 0
+        p, v, acc = exact.model.step(x[:N_F], x[N_F:2 * N_F], x[2 * N_F:], a.u)
+        x = np.concatenate([p, v, acc])
+    assert shortcut_steps >= 5  # from the first active set on, no OSQP
+
+
+def test_soft_shortcut_matches_osqp_on_an_infeasible_qp():
+    x = np.concatenate([np.array([-15.5, -35.5, -55.5, -75.5]), np.full(N_F, 25.0),
+                        np.zeros(N_F)])
+    plans = {}
+    for shortcut in (True, False):
+        mpc = _mpc(("condensed", shortcut))
+        mpc.reset(np.full(N_F, 25.0))
+        ref, lead = _refs(mpc)
+        step = mpc.step(x, ref, lead)
+        assert step.status == "soft"
+        plans[shortcut] = mpc.plan
+        if shortcut:
+            assert mpc._active.violated.any()  # rows the penalty lets go
+    np.testing.assert_allclose(plans[True], plans[False], atol=2e-3)  # OSQP's soft QP at 1e-4

@@ -715,7 +715,7 @@ class SumoPlant:
             raise self._lost(exc, s.time_s) from None
         t2 = clock()
         p, v, a = self._read(t_next)
-        self._count(t_next, np.r_[s.leader[1], s.v], v)
+        self._count(t_next, np.concatenate(([s.leader[1]], s.v)), v)
         ahead = self._ahead(t_next, p)
         t3 = clock()
         tm = self.timing

@@ -80,6 +80,9 @@ class FuzzyQResidual:
         self._step_bounds = (a_min_mps2 * model.dt_s, a_max_mps2 * model.dt_s)
         self.q = np.zeros((cfg.labels, self.actions.size))
         self._tie = -1e-9 * self.actions  # ties go to the smallest gain
+        self._greedy = np.argmax(self.q + self._tie, axis=1)  # recomputed after each update
+        self._centres = np.linspace(0.0, 1.0, cfg.labels)
+        self._width = self._centres[1] - self._centres[0]
         self.residual = np.zeros(n_followers)
         self.error = np.zeros(n_followers)
         self._pending: tuple[np.ndarray, np.ndarray] | None = None
@@ -87,18 +90,22 @@ class FuzzyQResidual:
         self._steps = 0
 
     def _alpha(self, error: np.ndarray) -> np.ndarray:
-        return memberships(error, self.cfg.labels, self.cfg.error_scale_mps)
+        """:func:`memberships` with the centres kept."""
+        s = np.abs(np.tanh(error / self.cfg.error_scale_mps))
+        return np.maximum(0.0, 1.0 - np.abs(s[:, None] - self._centres) / self._width)
 
     def command(self, u_mpc: np.ndarray, state: PlatoonState) -> np.ndarray:
         alpha = self._alpha(self.error)  # (I, L)
         n, L = alpha.shape
-        chosen = np.broadcast_to(np.argmax(self.q + self._tie, axis=1), (n, L)).copy()
+        chosen = np.empty((n, L), dtype=np.intp)
+        chosen[:] = self._greedy
         explore = self.rng.random((n, L)) >= self.cfg.greedy_prob
         chosen[explore] = self.rng.integers(0, self.actions.size, size=int(explore.sum()))
-        gain = np.sum(alpha * self.actions[chosen], axis=1)
-        increment = np.clip(gain * self.error, *self._step_bounds)
+        gain = (alpha * self.actions[chosen]).sum(axis=1)
+        lo, hi = self._step_bounds
+        increment = np.minimum(np.maximum(gain * self.error, lo), hi)
         bound = self.cfg.max_residual_mps
-        self.residual = np.clip(self.residual + increment, -bound, bound)
+        self.residual = np.minimum(np.maximum(self.residual + increment, -bound), bound)
         self._pending = (alpha, chosen)
         return np.maximum(np.asarray(u_mpc, dtype=float) + self.residual, 0.0)
 
@@ -118,9 +125,30 @@ class FuzzyQResidual:
             self.update()
 
     def update(self) -> None:
-        """Learn from the transitions collected since the last update, in time order."""
+        """Learn from the transitions collected since the last update, in time order.
+
+        The same rule as :func:`fuzzy_q_update`, on the (at most two) rules each state
+        activates, in Python floats: the table is tiny and the updates are sequential.
+        """
+        eta, gamma = self.cfg.learning_rate, self.cfg.discount
+        q = self.q.tolist()
+        best = [max(row) for row in q]
         for alpha, chosen, reward, alpha_next in self._batch:
-            for i in range(alpha.shape[0]):
-                fuzzy_q_update(self.q, alpha[i], chosen[i], float(reward[i]), alpha_next[i],
-                               self.cfg.learning_rate, self.cfg.discount)
+            for a, c, r, a_next in zip(alpha.tolist(), chosen.tolist(), reward.tolist(),
+                                       alpha_next.tolist(), strict=True):
+                active = [j for j, w in enumerate(a) if w != 0.0]
+                q_sa = 0.0
+                for j in active:
+                    q_sa += a[j] * q[j][c[j]]
+                v_next = 0.0
+                for j, w in enumerate(a_next):
+                    if w != 0.0:
+                        v_next += w * best[j]
+                delta = r + gamma * v_next - q_sa
+                for j in active:
+                    row = q[j]
+                    row[c[j]] += eta * delta * a[j]
+                    best[j] = max(row)
+        self.q = np.array(q)
+        self._greedy = np.argmax(self.q + self._tie, axis=1)
         self._batch.clear()

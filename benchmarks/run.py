@@ -1,0 +1,275 @@
+"""perl-sumo's benchmark suite: MPC solve time, co-simulation step, batch throughput, memory.
+
+Prints each section as a table and writes everything as JSON (``--json``). Every figure is
+measured in this process run on this machine; ratios compare runs of the same run.
+
+* ``mpc``: closed-loop point-mass runs of ``paper-s2`` (affine error, MPC alone) for platoon
+  sizes I and horizons N; per step the MPC's wall time (QP data, solve, command) and OSQP's own
+  reported time (update + solve), for the condensed and the sparse QP through OSQP on every step
+  (``shortcut`` off), and for the default set-up (``auto`` formulation, unconstrained shortcut
+  on). The first 10 steps of each run are warm-up and left out; medians over ``--repeat`` seeds.
+* ``cosim``: time per co-simulation step in SUMO (libsumo) on ``straight/`` (``paper-s2``) and
+  ``corridor/``, split into SUMO's ``simulationStep``, state read, MPC, residual and speed write
+  (plus the rest: references, error, logging), next to the same scenario with every follower
+  driven by SUMO's CACC (``sumo:cacc:native``, SUMO alone), as a ratio.
+* ``batch``: a whole batch of corridor runs with 1 and 2 local workers (and 2 dask workers when
+  dask is installed): runs per minute, and the peak resident memory of the processes that ran
+  them (``peak_rss_mb`` of each run's record).
+
+    python benchmarks/run.py [--sections mpc cosim batch] [--quick] [--repeat 2]
+                             [--json results/bench/bench.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from perl_sumo import load_config, run
+from perl_sumo.mpc import PlatoonMPC
+
+ROOT = Path(__file__).resolve().parents[1]
+WARMUP = 10
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo")
+                   if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    versions = {}
+    for pkg in ("perl-sumo", "osqp", "numpy", "scipy", "libsumo", "eclipse-sumo"):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = "not installed"
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0],
+            "platform": platform.platform(), "versions": versions}
+
+
+def _table(rows: list[dict], cols: list[tuple[str, str, str]]) -> str:
+    """Rows as a fixed-width table; cols are (key, header, format)."""
+    widths = [max(len(h), 8) for _, h, _ in cols]
+    out = ["  ".join(h.rjust(w) for (_, h, _), w in zip(cols, widths, strict=True))]
+    for r in rows:
+        cells = []
+        for (key, _, fmt), w in zip(cols, widths, strict=True):
+            v = r.get(key)
+            cells.append(("-" if v is None or (isinstance(v, float) and np.isnan(v))
+                          else format(v, fmt)).rjust(w))
+        out.append("  ".join(cells))
+    return "\n".join(out)
+
+
+# --- MPC --------------------------------------------------------------------------------------
+
+VARIANTS = {"condensed": ("condensed", False), "sparse": ("sparse", False),
+            "default": ("auto", True)}
+
+
+def mpc_section(cfg, sizes: list[int], horizons: list[int], repeat: int) -> list[dict]:
+    base = cfg.scenario("paper-s2")
+    rows = []
+    for n in sizes:
+        for horizon in horizons:
+            for name, (form, shortcut) in VARIANTS.items():
+                mpc_cfg = dataclasses.replace(base.mpc, horizon=horizon, formulation=form,
+                                              shortcut=shortcut)
+                s = dataclasses.replace(base, followers=n, mpc=mpc_cfg)
+                t0 = time.perf_counter()
+                chosen = PlatoonMPC(mpc_cfg, s.dt_s, n).formulation
+                setup = time.perf_counter() - t0
+                wall, qp, iters = [], [], []
+                for seed in range(repeat):
+                    steps = run(s, "mpc", cfg.error("affine"), seed=seed).steps
+                    f = steps[(steps.vehicle == 1) & (steps.solver_status != "")].iloc[WARMUP:]
+                    wall.append(f.solve_time_s.to_numpy())
+                    qp.append(f.qp_time_s.to_numpy())
+                    iters.append(f.qp_iterations.to_numpy())
+                w, q, it = (np.concatenate(x) for x in (wall, qp, iters))
+                osqp_steps = it > 0
+                row = {"I": n, "N": horizon, "variant": name, "formulation": chosen,
+                       "setup_ms": 1e3 * setup, "steps": int(w.size),
+                       "wall_median_us": 1e6 * float(np.median(w)),
+                       "wall_p95_us": 1e6 * float(np.percentile(w, 95)),
+                       "osqp_share": float(osqp_steps.mean())}
+                if osqp_steps.any():
+                    wq, qq = w[osqp_steps], q[osqp_steps]
+                    row |= {"osqp_wall_median_us": 1e6 * float(np.median(wq)),
+                            "osqp_median_us": 1e6 * float(np.median(qq)),
+                            "wall_over_osqp": float(np.median(wq) / np.median(qq)),
+                            "iterations_median": float(np.median(it[osqp_steps]))}
+                rows.append(row)
+                print(f"  I={n:>2} N={horizon:>2} {name:<9} ({chosen}): wall median "
+                      f"{row['wall_median_us']:.0f} us", file=sys.stderr, flush=True)
+    return rows
+
+
+MPC_COLS = [("I", "I", "d"), ("N", "N", "d"), ("variant", "variant", "s"),
+            ("formulation", "QP", "s"), ("wall_median_us", "step med us", ".1f"),
+            ("wall_p95_us", "step p95 us", ".1f"), ("osqp_share", "OSQP share", ".2f"),
+            ("osqp_wall_median_us", "OSQP-step med us", ".1f"),
+            ("osqp_median_us", "OSQP own med us", ".1f"), ("wall_over_osqp", "wall/OSQP", ".2f"),
+            ("iterations_median", "iters", ".0f"), ("setup_ms", "setup ms", ".1f")]
+
+
+# --- co-simulation ----------------------------------------------------------------------------
+
+def _sumo_run(cfg, name: str, controller: str, error: str, seed: int) -> dict:
+    from perl_sumo.baselines import is_baseline
+    from perl_sumo.plants.sumo import SumoPlant
+    from perl_sumo.single import baseline_options
+
+    scenario = cfg.scenario(name)
+    extra = baseline_options(scenario, controller) if is_baseline(controller) else {}
+    plant = SumoPlant.from_scenario(scenario, ROOT, seed=seed, **extra)
+    t0 = time.perf_counter()
+    result = run(scenario, controller, cfg.error(error), seed, error, plant=plant)
+    wall = time.perf_counter() - t0 - plant.timing["reset"]
+    tm, rt = plant.timing, result.timing
+    k = max(int(rt["steps"]), 1)
+    parts = {"sumo_step": tm["sumo_step"], "read": tm["read"], "write": tm["write"],
+             "mpc": rt["mpc"], "residual": rt["residual"]}
+    parts["other"] = wall - sum(parts.values())
+    row = {f"{key}_us": 1e6 * v / k for key, v in parts.items()}
+    row["total_us"] = 1e6 * wall / k
+    row["control_us"] = row["read_us"] + row["mpc_us"] + row["residual_us"] + row["write_us"]
+    solve = result.steps.loc[result.steps.vehicle == 1, "solve_time_s"].dropna()
+    row["mpc_median_us"] = 1e6 * float(solve.median()) if len(solve) else float("nan")
+    row |= {"scenario": name, "controller": controller, "error": error, "steps": k,
+            "status": result.status}
+    return row
+
+
+def cosim_section(cfg, controller: str, errors: list[str], repeat: int) -> list[dict]:
+    rows = []
+    for name in ("paper-s2", "corridor"):
+        runs: dict[str, list[dict]] = {}
+        for seed in range(repeat):  # alternate the runs, so drifts hit both alike
+            for err in errors:
+                runs.setdefault(err, []).append(_sumo_run(cfg, name, controller, err, seed))
+            runs.setdefault("alone", []).append(_sumo_run(cfg, name, "sumo:cacc:native",
+                                                          "none", seed))
+        alone = statistics.median(r["total_us"] for r in runs["alone"])
+        for group in runs.values():
+            row = {k: (statistics.median(r[k] for r in group) if k.endswith("_us") else v)
+                   for k, v in group[0].items()}
+            row["over_sumo_alone"] = row["total_us"] / alone
+            row["control_over_sumo_step"] = row["control_us"] / row["sumo_step_us"]
+            rows.append(row)
+            print(f"  {name} {row['controller']} {row['error']}: {row['total_us']:.0f} us/step",
+                  file=sys.stderr, flush=True)
+    return rows
+
+
+COSIM_COLS = [("scenario", "scenario", "s"), ("controller", "controller", "s"),
+              ("error", "error", "s"), ("sumo_step_us", "SUMO step", ".0f"),
+              ("read_us", "read", ".0f"), ("mpc_us", "MPC", ".0f"),
+              ("mpc_median_us", "MPC median", ".0f"),
+              ("residual_us", "residual", ".0f"), ("write_us", "write", ".0f"),
+              ("other_us", "other", ".0f"), ("total_us", "total us", ".0f"),
+              ("control_us", "control", ".0f"),
+              ("control_over_sumo_step", "control/SUMO step", ".2f"),
+              ("over_sumo_alone", "x SUMO alone", ".2f")]
+
+
+# --- batch ------------------------------------------------------------------------------------
+
+def batch_section(cfg, runs: int, scenario: str) -> list[dict]:
+    from perl_sumo.batch import run_batch
+    from perl_sumo.config import Experiment
+
+    exp = Experiment(scenarios=(scenario,), controllers=("mpc+q",), errors=("affine",),
+                     seeds=tuple(range(runs)))
+    cfg = dataclasses.replace(cfg, experiments={**cfg.experiments, "bench": exp})
+    setups = [("local", 1), ("local", 2)]
+    try:
+        import distributed  # noqa: F401
+
+        setups.append(("dask", 2))
+    except ImportError:
+        pass
+    rows = []
+    for executor, jobs in setups:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            summary = run_batch(cfg, "bench", Path(tmp), jobs=jobs, progress=False,
+                                executor=executor)
+            wall = time.perf_counter() - t0
+        ok = int(summary.status.eq("ok").sum())
+        rss = summary["peak_rss_mb"].to_numpy(float)
+        rows.append({"executor": executor, "workers": jobs, "runs": len(summary), "ok": ok,
+                     "wall_s": wall, "runs_per_min": 60.0 * len(summary) / wall,
+                     "run_wall_median_s": float(summary.wall_time_s.median()),
+                     "peak_rss_median_mb": float(np.nanmedian(rss)),
+                     "peak_rss_max_mb": float(np.nanmax(rss))})
+        print(f"  {executor} x{jobs}: {rows[-1]['runs_per_min']:.1f} runs/min",
+              file=sys.stderr, flush=True)
+    for r in rows:
+        r["speedup_vs_1"] = r["runs_per_min"] / rows[0]["runs_per_min"]
+    return rows
+
+
+BATCH_COLS = [("executor", "executor", "s"), ("workers", "workers", "d"), ("runs", "runs", "d"),
+              ("ok", "ok", "d"), ("wall_s", "wall s", ".1f"),
+              ("runs_per_min", "runs/min", ".1f"), ("speedup_vs_1", "x 1 worker", ".2f"),
+              ("run_wall_median_s", "run s", ".2f"),
+              ("peak_rss_median_mb", "peak RSS med MB", ".0f"),
+              ("peak_rss_max_mb", "peak RSS max MB", ".0f")]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sections", nargs="+", default=["mpc", "cosim", "batch"],
+                    choices=["mpc", "cosim", "batch"])
+    ap.add_argument("--quick", action="store_true",
+                    help="I in {4, 16, 64}, N in {5, 20}, one seed, 4 batch runs")
+    ap.add_argument("--repeat", type=int, default=2, help="seeds per measurement")
+    ap.add_argument("--sizes", type=int, nargs="+", default=None)
+    ap.add_argument("--horizons", type=int, nargs="+", default=None)
+    ap.add_argument("--controller", default="mpc+q")
+    ap.add_argument("--batch-runs", type=int, default=None)
+    ap.add_argument("--batch-scenario", default="corridor")
+    ap.add_argument("--json", type=Path, default=ROOT / "results" / "bench" / "bench.json")
+    args = ap.parse_args()
+    quick = args.quick
+    sizes = args.sizes or ([4, 16, 64] if quick else [4, 8, 16, 32, 64])
+    horizons = args.horizons or ([5, 20] if quick else [5, 10, 20, 40])
+    repeat = 1 if quick else args.repeat
+    batch_runs = args.batch_runs or (4 if quick else 8)
+    cfg = load_config(ROOT / "scenarios.yaml")
+    out: dict = {"machine": machine(), "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+    m = out["machine"]
+    print(f"# perl-sumo benchmark, {out['date']}\n{m['cpu']}, {m['cores']} cores, Python "
+          f"{m['python']}, " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()))
+    if "mpc" in args.sections:
+        out["mpc"] = mpc_section(cfg, sizes, horizons, repeat)
+        print("\n## MPC step (paper-s2, affine, point-mass) [us]\n" + _table(out["mpc"], MPC_COLS))
+    if "cosim" in args.sections:
+        out["cosim"] = cosim_section(cfg, args.controller, ["none", "affine"], repeat)
+        print("\n## Co-simulation step in SUMO [us per step]\n"
+              + _table(out["cosim"], COSIM_COLS))
+    if "batch" in args.sections:
+        out["batch"] = batch_section(cfg, batch_runs, args.batch_scenario)
+        print(f"\n## Batch throughput ({batch_runs} {args.batch_scenario} runs, mpc+q, affine)\n"
+              + _table(out["batch"], BATCH_COLS))
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(out, indent=1))
+    print(f"\nwrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

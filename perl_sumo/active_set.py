@@ -1,0 +1,112 @@
+"""Exact solutions of the MPC's QP from a guessed active set, proved by its KKT conditions.
+
+The MPC's QP over the command changes dU (condensed form, see :mod:`perl_sumo.mpc`) is
+
+    min 1/2 dU' 2H dU + q' dU   s.t.   lo <= g0 + A dU <= hi
+
+with g0 the rows at the free response. Its soft variant adds, for each soft row, the penalty
+rho d + rho d^2 of the distance d by which the row leaves its band. Between two control steps
+the active set (which rows sit at a bound, which soft rows are violated) rarely changes, so the
+last one, shifted by a step, is a good guess. With the guessed rows R held (at bound b_R, or
+violated with d = sigma (a'dU - b)), stationarity gives
+
+    dU = dU_unc - (2H)^-1 A_R' lam,    (A_R (2H)^-1 A_R' + D) lam = A_R dU_unc - c,
+
+with D = 1/(2 rho) and c = b - sigma/2 for violated rows, D = 0 and c = b for rows at a bound,
+and (2H)^-1 = K (x) E_I cheap through the platoon's Kronecker structure. The result is the QP's
+minimiser if and only if (convex QP, KKT conditions) every other row holds, every multiplier of
+a held row has its bound's sign (sigma lam >= 0; for a soft row also sigma lam <= rho), and every
+violated row is violated (sigma lam >= rho). Otherwise the guess is corrected (violated rows
+join, wrong-signed ones leave, soft rows switch between held and violated) a few times; if it
+still fails, None tells the caller to use OSQP.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+TOL_ROW = 1e-7
+"""A row counts as violated beyond this [its unit: m, m/s or m/s^2]."""
+TOL_SIGN = 1e-9
+"""Multipliers within this of a sign (or of rho) count as that sign."""
+
+
+@dataclass(frozen=True)
+class ActiveSet:
+    """Rows held at a bound (``side`` +1 upper, -1 lower), ``violated`` for soft rows outside
+    their band."""
+
+    rows: np.ndarray
+    side: np.ndarray
+    violated: np.ndarray
+
+    @classmethod
+    def empty(cls) -> ActiveSet:
+        return cls(np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0, dtype=bool))
+
+    def moved(self, dst: np.ndarray, keep_violated: bool = True) -> ActiveSet:
+        """The set one step later: row r becomes ``dst[r]`` (-1: gone)."""
+        rows = dst[self.rows]
+        ok = rows >= 0
+        if not keep_violated:
+            ok &= ~self.violated
+        return ActiveSet(rows[ok], self.side[ok], self.violated[ok])
+
+
+def solve(guess: ActiveSet, du_unc: np.ndarray, rows_of: Callable[[np.ndarray], np.ndarray],
+          A_rows: Callable[[np.ndarray], np.ndarray], K: np.ndarray, lo: np.ndarray,
+          hi: np.ndarray, soft: np.ndarray | None = None, rho: float = 0.0, tries: int = 4
+          ) -> tuple[np.ndarray, ActiveSet] | None:
+    """The minimiser dU and its active set, or None; see the module docstring.
+
+    ``du_unc`` is the unconstrained minimiser, ``rows_of(dU)`` the rows g0 + A dU, ``A_rows(S)``
+    the rows S of A (dense, shape (|S|, I N)), ``K`` = (2 H_1)^-1 (N x N); ``soft`` marks the
+    soft rows (None: the hard QP) whose penalty weight is ``rho``.
+    """
+    S, side, viol = guess.rows, guess.side, guess.violated
+    N = K.shape[0]
+    n = du_unc.size // N
+    g0 = None
+    for _ in range(tries):
+        if S.size == 0:
+            dU, lam = du_unc, np.zeros(0)
+        else:
+            if g0 is None:
+                g0 = rows_of(np.zeros_like(du_unc))
+            A_S = A_rows(S)
+            Z = (K @ A_S.reshape(S.size, N, n)).reshape(S.size, N * n)  # (2H)^-1 A_S'
+            b = np.where(side > 0, hi[S], lo[S]) - g0[S]
+            c = b - np.where(viol, 0.5 * side, 0.0)
+            M = A_S @ Z.T
+            M[np.diag_indices_from(M)] += np.where(viol, 0.5 / rho if rho > 0 else 0.0, 0.0)
+            try:
+                lam = np.linalg.solve(M, A_S @ du_unc - c)
+            except np.linalg.LinAlgError:
+                return None
+            dU = du_unc - Z.T @ lam
+        r = rows_of(dU)
+        outside = (r < lo - TOL_ROW) | (r > hi + TOL_ROW)
+        outside[S] = False
+        sl = side * lam
+        leave = ~viol & (sl < -TOL_SIGN)                    # held, but pulling the wrong way
+        if soft is None:
+            to_viol = np.zeros(S.size, dtype=bool)
+        else:
+            to_viol = ~viol & soft[S] & (sl > rho + TOL_SIGN)  # its penalty cannot hold it
+        to_held = viol & (sl < rho - TOL_SIGN)              # not violated after all
+        if not (outside.any() or leave.any() or to_viol.any() or to_held.any()):
+            held = viol | (np.abs(lam) > 1e-12)
+            return dU, ActiveSet(S[held], side[held], viol[held])
+        viol = (viol | to_viol) & ~to_held
+        new = np.flatnonzero(outside)
+        stay = ~leave
+        S = np.concatenate([S[stay], new])
+        side = np.concatenate([side[stay], np.where(r[new] > hi[new], 1, -1)])
+        viol = np.concatenate([viol[stay], np.zeros(new.size, dtype=bool)])
+        bound = np.where(side > 0, hi[S], lo[S])
+        finite = np.abs(bound) < 1e29  # a row without that bound (OSQP's infinity) cannot hold
+        S, side, viol = S[finite], side[finite], viol[finite]
+    return None
