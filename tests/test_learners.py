@@ -43,6 +43,29 @@ def test_one_fuzzy_q_update_by_hand():
     assert q[0, 0] == 0.0 and q[0, 1] == 1.0 and q[1, 1] == -1.0 and q[1, 2] == 0.0
 
 
+def test_batched_fuzzy_q_update_equals_the_rule_applied_in_turn():
+    """The learner's update (only the active rules, in floats) is the rule, to rounding."""
+    from perl_sumo.residual.fuzzy_q import FuzzyQResidual
+
+    rng = np.random.default_rng(3)
+    learner = FuzzyQResidual(FuzzyQConfig(), 4, VehicleModel(0.1, Dynamics()), -5.0, 3.0, 20,
+                             np.random.default_rng(0))
+    learner.q = rng.normal(size=learner.q.shape)
+    reference, initial = learner.q.copy(), learner.q.copy()
+    for _ in range(20):
+        alpha = memberships(rng.normal(scale=2.0, size=4), 7, 1.0)
+        alpha_next = memberships(rng.normal(scale=2.0, size=4), 7, 1.0)
+        chosen = rng.integers(0, learner.actions.size, size=(4, 7))
+        reward = -np.abs(rng.normal(size=4))
+        learner._batch.append((alpha, chosen, reward, alpha_next))
+        for i in range(4):
+            fuzzy_q_update(reference, alpha[i], chosen[i], float(reward[i]), alpha_next[i],
+                           eta=0.5, gamma=0.9)
+    learner.update()
+    np.testing.assert_allclose(learner.q, reference, rtol=0, atol=1e-13)
+    assert np.abs(reference - initial).max() > 0.01  # the table did move
+
+
 def test_mlp_identity_after_pretraining():
     m = MLPResidual(MLPConfig(), VehicleModel(0.1, Dynamics()), 0.0, 40.0, 20,
                     np.random.default_rng(0))

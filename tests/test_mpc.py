@@ -253,3 +253,20 @@ def test_soft_shortcut_matches_osqp_on_an_infeasible_qp():
         if shortcut:
             assert mpc._active.violated.any()  # rows the penalty lets go
     np.testing.assert_allclose(plans[True], plans[False], atol=2e-3)  # OSQP's soft QP at 1e-4
+
+
+def test_runner_logs_solver_effort_and_times_its_parts(cfg):
+    import time
+
+    s = cfg.scenario("paper-s2")
+    t0 = time.perf_counter()
+    r = run(s, "mpc+q", cfg.error("affine"))
+    wall = time.perf_counter() - t0
+    assert r.timing["steps"] == s.steps
+    parts = [r.timing[k] for k in ("reference", "mpc", "residual", "actuation", "plant")]
+    assert all(p > 0 for p in parts) and sum(parts) < wall
+    f = r.steps[(r.steps.vehicle == 1) & (r.steps.solver_status != "")]
+    shortcut = f.qp_iterations == 0
+    assert shortcut.mean() > 0.5  # most steps of the paper's tests need no OSQP iteration
+    assert (f.qp_time_s[shortcut] == 0).all() and (f.qp_time_s[~shortcut] > 0).all()
+    assert (f.solve_time_s[~shortcut] >= f.qp_time_s[~shortcut]).all()

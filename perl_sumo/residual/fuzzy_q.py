@@ -128,7 +128,8 @@ class FuzzyQResidual:
         """Learn from the transitions collected since the last update, in time order.
 
         The same rule as :func:`fuzzy_q_update`, on the (at most two) rules each state
-        activates, in Python floats: the table is tiny and the updates are sequential.
+        activates, in Python floats: the table is tiny and the updates are sequential (equal
+        to it up to rounding: NumPy's dot may fuse multiply and add).
         """
         eta, gamma = self.cfg.learning_rate, self.cfg.discount
         q = self.q.tolist()
