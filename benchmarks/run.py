@@ -9,9 +9,12 @@ measured in this process run on this machine; ratios compare runs of the same ru
   (``shortcut`` off), and for the default set-up (``auto`` formulation, unconstrained shortcut
   on). The first 10 steps of each run are warm-up and left out; medians over ``--repeat`` seeds.
 * ``cosim``: time per co-simulation step in SUMO (libsumo) on ``straight/`` (``paper-s2``) and
-  ``corridor/``, split into SUMO's ``simulationStep``, state read, MPC, residual and speed write
-  (plus the rest: references, error, logging), next to the same scenario with every follower
-  driven by SUMO's CACC (``sumo:cacc:native``, SUMO alone), as a ratio.
+  ``corridor/``, split into SUMO's ``simulationStep``, state read, references (and cut-in
+  predictions), MPC, residual and speed write (the control step is read + references + MPC +
+  residual + write), the rest (the injected error, the plant's and the runner's bookkeeping),
+  next to the same scenario with every follower driven by SUMO's CACC (``sumo:cacc:native``,
+  SUMO alone), as a ratio of the loop's time per step; SUMO's start-up and the step log's
+  DataFrame and metrics (once per run) are left out of the per-step figures.
 * ``batch``: a whole batch of corridor runs with 1 and 2 local workers (and 2 dask workers when
   dask is installed): runs per minute, and the peak resident memory of the processes that ran
   them (``peak_rss_mb`` of each run's record).
@@ -138,15 +141,17 @@ def _sumo_run(cfg, name: str, controller: str, error: str, seed: int) -> dict:
     plant = SumoPlant.from_scenario(scenario, ROOT, seed=seed, **extra)
     t0 = time.perf_counter()
     result = run(scenario, controller, cfg.error(error), seed, error, plant=plant)
-    wall = time.perf_counter() - t0 - plant.timing["reset"]
     tm, rt = plant.timing, result.timing
+    wall = time.perf_counter() - t0 - tm["reset"] - rt["finish"]  # the loop alone
     k = max(int(rt["steps"]), 1)
     parts = {"sumo_step": tm["sumo_step"], "read": tm["read"], "write": tm["write"],
-             "mpc": rt["mpc"], "residual": rt["residual"]}
+             "reference": rt["reference"], "mpc": rt["mpc"], "residual": rt["residual"]}
     parts["other"] = wall - sum(parts.values())
     row = {f"{key}_us": 1e6 * v / k for key, v in parts.items()}
     row["total_us"] = 1e6 * wall / k
-    row["control_us"] = row["read_us"] + row["mpc_us"] + row["residual_us"] + row["write_us"]
+    row["control_us"] = sum(row[f"{key}_us"] for key in ("read", "reference", "mpc",
+                                                          "residual", "write"))
+    row["finish_ms"] = 1e3 * rt["finish"]
     solve = result.steps.loc[result.steps.vehicle == 1, "solve_time_s"].dropna()
     row["mpc_median_us"] = 1e6 * float(solve.median()) if len(solve) else float("nan")
     row |= {"scenario": name, "controller": controller, "error": error, "steps": k,
@@ -177,13 +182,13 @@ def cosim_section(cfg, controller: str, errors: list[str], repeat: int) -> list[
 
 COSIM_COLS = [("scenario", "scenario", "s"), ("controller", "controller", "s"),
               ("error", "error", "s"), ("sumo_step_us", "SUMO step", ".0f"),
-              ("read_us", "read", ".0f"), ("mpc_us", "MPC", ".0f"),
-              ("mpc_median_us", "MPC median", ".0f"),
+              ("read_us", "read", ".0f"), ("reference_us", "reference", ".0f"),
+              ("mpc_us", "MPC", ".0f"), ("mpc_median_us", "MPC median", ".0f"),
               ("residual_us", "residual", ".0f"), ("write_us", "write", ".0f"),
               ("other_us", "other", ".0f"), ("total_us", "total us", ".0f"),
               ("control_us", "control", ".0f"),
               ("control_over_sumo_step", "control/SUMO step", ".2f"),
-              ("over_sumo_alone", "x SUMO alone", ".2f")]
+              ("over_sumo_alone", "x SUMO alone", ".2f"), ("finish_ms", "log+metrics ms", ".0f")]
 
 
 # --- batch ------------------------------------------------------------------------------------

@@ -27,6 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 TOL_ROW = 1e-7
 """A row counts as violated beyond this [its unit: m, m/s or m/s^2]."""
@@ -56,17 +57,45 @@ class ActiveSet:
         return ActiveSet(rows[ok], self.side[ok], self.violated[ok])
 
 
+def _one_per_twin(S: np.ndarray, side: np.ndarray, viol: np.ndarray, twin: np.ndarray,
+                  lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of rows with the same expression (``twin``: one id per distinct row of A), only the
+    tightest bound can be held; holding two would make the KKT system singular."""
+    key = twin[S]
+    if np.unique(key).size == key.size:
+        return S, side, viol
+    tight = np.where(side > 0, -hi[S], lo[S])  # larger: tighter
+    order = np.lexsort((-tight, key))
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = key[order][1:] != key[order][:-1]
+    keep = np.sort(order[first])
+    return S[keep], side[keep], viol[keep]
+
+
+def _independent(A_S: np.ndarray, viol: np.ndarray) -> np.ndarray:
+    """Indices of a largest linearly independent subset of the held rows (violated rows are
+    regularised and always kept), by QR with column pivoting of A_S'."""
+    held = np.flatnonzero(~viol)
+    if held.size == 0:
+        return np.flatnonzero(viol)
+    _, R, piv = scipy.linalg.qr(A_S[held].T, mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    rank = int((d > 1e-9 * d.max()).sum()) if d.size else 0
+    return np.sort(np.concatenate([held[piv[:rank]], np.flatnonzero(viol)]))
+
+
 def solve(guess: ActiveSet, du_unc: np.ndarray, rows_of: Callable[[np.ndarray], np.ndarray],
           A_rows: Callable[[np.ndarray], np.ndarray], K: np.ndarray, lo: np.ndarray,
-          hi: np.ndarray, soft: np.ndarray | None = None, rho: float = 0.0, tries: int = 4
-          ) -> tuple[np.ndarray, ActiveSet] | None:
+          hi: np.ndarray, twin: np.ndarray, soft: np.ndarray | None = None, rho: float = 0.0,
+          tries: int = 4) -> tuple[np.ndarray, ActiveSet] | None:
     """The minimiser dU and its active set, or None; see the module docstring.
 
     ``du_unc`` is the unconstrained minimiser, ``rows_of(dU)`` the rows g0 + A dU, ``A_rows(S)``
-    the rows S of A (dense, shape (|S|, I N)), ``K`` = (2 H_1)^-1 (N x N); ``soft`` marks the
-    soft rows (None: the hard QP) whose penalty weight is ``rho``.
+    the rows S of A (dense, shape (|S|, I N)), ``K`` = (2 H_1)^-1 (N x N), ``twin`` one id per
+    distinct row of A (rows with equal ids are the same expression); ``soft`` marks the soft
+    rows (None: the hard QP) whose penalty weight is ``rho``.
     """
-    S, side, viol = guess.rows, guess.side, guess.violated
+    S, side, viol = _one_per_twin(guess.rows, guess.side, guess.violated, twin, lo, hi)
     N = K.shape[0]
     n = du_unc.size // N
     g0 = None
@@ -78,14 +107,23 @@ def solve(guess: ActiveSet, du_unc: np.ndarray, rows_of: Callable[[np.ndarray], 
                 g0 = rows_of(np.zeros_like(du_unc))
             A_S = A_rows(S)
             Z = (K @ A_S.reshape(S.size, N, n)).reshape(S.size, N * n)  # (2H)^-1 A_S'
-            b = np.where(side > 0, hi[S], lo[S]) - g0[S]
-            c = b - np.where(viol, 0.5 * side, 0.0)
             M = A_S @ Z.T
             M[np.diag_indices_from(M)] += np.where(viol, 0.5 / rho if rho > 0 else 0.0, 0.0)
             try:
-                lam = np.linalg.solve(M, A_S @ du_unc - c)
-            except np.linalg.LinAlgError:
-                return None
+                L = np.linalg.cholesky(M)
+                if np.diag(L).min() < 1e-7 * np.diag(L).max():
+                    raise np.linalg.LinAlgError
+            except np.linalg.LinAlgError:  # degenerate: more rows at a bound than needed
+                keep = _independent(A_S, viol)
+                S, side, viol, A_S, Z = S[keep], side[keep], viol[keep], A_S[keep], Z[keep]
+                M = M[np.ix_(keep, keep)]
+                try:
+                    L = np.linalg.cholesky(M)
+                except np.linalg.LinAlgError:
+                    return None
+            b = np.where(side > 0, hi[S], lo[S]) - g0[S]
+            c = b - np.where(viol, 0.5 * side, 0.0)
+            lam = scipy.linalg.cho_solve((L, True), A_S @ du_unc - c)
             dU = du_unc - Z.T @ lam
         r = rows_of(dU)
         outside = (r < lo - TOL_ROW) | (r > hi + TOL_ROW)
@@ -108,5 +146,5 @@ def solve(guess: ActiveSet, du_unc: np.ndarray, rows_of: Callable[[np.ndarray], 
         viol = np.concatenate([viol[stay], np.zeros(new.size, dtype=bool)])
         bound = np.where(side > 0, hi[S], lo[S])
         finite = np.abs(bound) < 1e29  # a row without that bound (OSQP's infinity) cannot hold
-        S, side, viol = S[finite], side[finite], viol[finite]
+        S, side, viol = _one_per_twin(S[finite], side[finite], viol[finite], twin, lo, hi)
     return None

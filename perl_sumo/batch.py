@@ -25,6 +25,7 @@ import hashlib
 import itertools
 import json
 import multiprocessing
+import os
 import shutil
 import sys
 import time
@@ -282,8 +283,9 @@ def _run_local(todo: list[RunSpec], runs_dir: Path,
     """The local executor: ``jobs`` spawned processes, a fresh one per run; yields each run's
     spec and record as it ends."""
     ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
-                                max_tasks_per_child=1) as pool:
+    with _single_threaded_children(), \
+            cf.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
+                                   max_tasks_per_child=1) as pool:
         futures = {pool.submit(execute, s, runs_dir): s for s in todo}
         for fut in cf.as_completed(futures):
             spec = futures[fut]
@@ -292,6 +294,23 @@ def _run_local(todo: list[RunSpec], runs_dir: Path,
             except Exception as exc:  # the worker process itself died
                 rec = _failed_record(runs_dir, spec, exc)
             yield spec, rec
+
+
+BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _single_threaded_children() -> Generator[None, None, None]:
+    """One BLAS thread in each worker (as dask's nanny does): a run's matrices are small, and
+    ``jobs`` workers with a BLAS thread pool each would oversubscribe the cores. Variables the
+    user set are kept; the parent's environment is restored afterwards."""
+    added = [k for k in BLAS_THREADS if k not in os.environ]
+    os.environ.update(dict.fromkeys(added, "1"))
+    try:
+        yield
+    finally:
+        for key in added:
+            os.environ.pop(key, None)
 
 
 def _base_record(spec: RunSpec) -> dict:

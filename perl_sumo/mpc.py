@@ -70,15 +70,15 @@ def spacing_matrix(n: int) -> np.ndarray:
 
 
 def choose_formulation(n_followers: int, horizon: int) -> str:
-    """``auto``'s choice: the condensed QP unless the horizon is long and the problem large.
+    """``auto``'s choice: the condensed QP up to N = 20, the sparse one beyond.
 
     Measured by ``benchmarks/run.py`` (OSQP 1.1, paper-s2 with the affine error, every step
-    through OSQP): the condensed QP's median step is faster for every I in 4..64 up to N = 20
-    (I=4, N=20: 255 vs 415 us; I=64, N=20: 3.8 vs 7.0 ms) and it detects an infeasible QP in far
-    fewer iterations (corridor); at N = 40 the sparse one is faster from I = 32 on (I=32:
-    8.4 vs 10.4 ms), its cost growing like I N against the condensed one's I N^2.
+    through OSQP, median per step): up to N = 20 the condensed QP is faster for every I in
+    4..64 (N = 20: I = 4 256 vs 308 us, I = 64 3.7 vs 4.3 ms) and it detects an infeasible QP in
+    far fewer iterations; at N = 40 the sparse one is faster for every I (I = 4 579 vs 780 us,
+    I = 64 10.5 vs 15.5 ms), its cost growing like I N against the condensed one's I N^2.
     """
-    return "sparse" if horizon > 20 and n_followers * horizon >= 1280 else "condensed"
+    return "sparse" if horizon > 20 else "condensed"
 
 
 class PlatoonMPC:
@@ -141,6 +141,12 @@ class PlatoonMPC:
         self._lo = np.tile(np.concatenate(lo), N)[keep]
         self._hi = np.tile(np.concatenate(hi), N)[keep]
         self._lead_rows = np.flatnonzero((kind == "spacing") & (self._row_follower == 0))
+        # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
+        # (-p_1, the intruder in its bound) are the same expression: twins.
+        self._twin = np.arange(kind.size)
+        cut_1 = np.flatnonzero((kind == "cutin") & (self._row_follower == 0))
+        by_step = dict(zip(self._row_step[self._lead_rows], self._lead_rows, strict=True))
+        self._twin[cut_1] = [by_step[k] for k in self._row_step[cut_1]]
         self._lead_steps = self._row_step[self._lead_rows]
         self._cutin = np.flatnonzero(kind == "cutin")
         self._cutin_spacing = np.flatnonzero(kind == "spacing")
@@ -319,9 +325,11 @@ class PlatoonMPC:
             if (r >= lo).all() and (r <= hi).all():
                 return du_unc, guess
         if not soft:
-            return active_set.solve(guess, du_unc, rows_of, self._A_rows, self._K2, lo, hi)
+            return active_set.solve(guess, du_unc, rows_of, self._A_rows, self._K2, lo, hi,
+                                    self._twin)
         return active_set.solve(guess, du_unc, rows_of, self._A_rows, self._K2,
-                                self._soft_lo(lo), hi, self._is_soft, self.cfg.slack_weight)
+                                self._soft_lo(lo), hi, self._twin, self._is_soft,
+                                self.cfg.slack_weight)
 
     def _soft_lo(self, lo: np.ndarray) -> np.ndarray:
         """Lower bounds of the soft QP: braking allowed down to the emergency deceleration."""

@@ -46,8 +46,8 @@ class RunResult:
     timing: dict[str, float] = field(default_factory=dict)
     """Wall time [s] of the run's parts, summed over its steps: ``reference`` (references and
     predictions of the leader and cut-ins), ``mpc`` (or the SUMO baseline's speed), ``residual``
-    (command and learning), ``actuation`` (the injected error), ``plant`` (``plant.step``), and
-    ``steps`` (their number)."""
+    (command and learning), ``actuation`` (the injected error), ``plant`` (``plant.step``),
+    ``steps`` (their number) and ``finish`` (the step log's DataFrame and the metrics, once)."""
 
 
 def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
@@ -154,6 +154,7 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     finally:
         plant.close()
 
+    t_finish = clock()
     rows = k + 1
     t = np.arange(rows) * dt
     cols = {"p_ref": "p_ref_m", "v_ref": "v_ref_mps", "a_ref": "a_ref_mps2", "p": "p_m",
@@ -171,4 +172,5 @@ def run(scenario: Scenario, controller: str, error: ErrorModel, seed: int = 0,
     metrics = run_metrics(steps, scenario.mpc.limits)
     # 0 where SUMO drove the followers itself (a native baseline): no error, no lag applied.
     metrics["error_applied"] = float(not getattr(plant, "native_followers", False))
+    timing["finish"] = clock() - t_finish
     return RunResult(scenario.name, controller, error_name, seed, status, steps, metrics, timing)
