@@ -108,3 +108,17 @@ def test_killed_batch_resumes_without_corrupt_files(tmp_path):
     for rec in records:
         assert json.loads(rec.read_text())["status"] == "ok"
         assert len(pd.read_parquet(rec.parent / "steps.parquet")) == 31 * 5
+
+
+def test_local_workers_get_one_blas_thread_and_the_environment_is_restored(monkeypatch):
+    import os
+
+    from perl_sumo.batch import BLAS_THREADS, _single_threaded_children
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")  # the user's own setting is kept
+    with _single_threaded_children():
+        assert os.environ["OMP_NUM_THREADS"] == "1"
+        assert os.environ["OPENBLAS_NUM_THREADS"] == "3"
+        assert all(k in os.environ for k in BLAS_THREADS)
+    assert "OMP_NUM_THREADS" not in os.environ and os.environ["OPENBLAS_NUM_THREADS"] == "3"

@@ -270,3 +270,13 @@ def test_runner_logs_solver_effort_and_times_its_parts(cfg):
     assert shortcut.mean() > 0.5  # most steps of the paper's tests need no OSQP iteration
     assert (f.qp_time_s[shortcut] == 0).all() and (f.qp_time_s[~shortcut] > 0).all()
     assert (f.solve_time_s[~shortcut] >= f.qp_time_s[~shortcut]).all()
+
+
+def test_twin_rows_are_exactly_the_duplicated_rows_of_the_qp():
+    mpc = _mpc(("condensed", True), cutin_rows=True)
+    A = mpc._A_dU.toarray()
+    _, first, inverse = np.unique(A, axis=0, return_index=True, return_inverse=True)
+    groups = first[inverse.ravel()]  # one id per distinct row
+    # rows with equal twin ids are equal rows, and equal rows have equal twin ids
+    assert np.array_equal(groups[mpc._twin], groups)
+    assert np.unique(mpc._twin).size == np.unique(groups).size < A.shape[0]
