@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.optimize
 
 TOL_ROW = 1e-7
 """A row counts as violated beyond this [its unit: m, m/s or m/s^2]."""
@@ -59,9 +60,10 @@ class ActiveSet:
 
 def _one_per_twin(S: np.ndarray, side: np.ndarray, viol: np.ndarray, twin: np.ndarray,
                   lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Of rows with the same expression (``twin``: one id per distinct row of A), only the
-    tightest bound can be held; holding two would make the KKT system singular."""
-    key = twin[S]
+    """Of held rows with the same expression (``twin``: one id per distinct row of A), only
+    the tightest bound can be held; holding two would make the KKT system singular. (Violated
+    soft rows each pay their own penalty and all stay.)"""
+    key = np.where(viol, -1 - np.arange(S.size), twin[S])  # violated rows: unique keys
     if np.unique(key).size == key.size:
         return S, side, viol
     tight = np.where(side > 0, -hi[S], lo[S])  # larger: tighter
@@ -86,14 +88,16 @@ def _independent(A_S: np.ndarray, viol: np.ndarray) -> np.ndarray:
 
 def solve(guess: ActiveSet, du_unc: np.ndarray, rows_of: Callable[[np.ndarray], np.ndarray],
           A_rows: Callable[[np.ndarray], np.ndarray], K: np.ndarray, lo: np.ndarray,
-          hi: np.ndarray, twin: np.ndarray, soft: np.ndarray | None = None, rho: float = 0.0,
-          tries: int = 4) -> tuple[np.ndarray, ActiveSet] | None:
+          hi: np.ndarray, twin: np.ndarray, grad: Callable[[np.ndarray], np.ndarray],
+          soft: np.ndarray | None = None, rho: float = 0.0, tries: int = 4
+          ) -> tuple[np.ndarray, ActiveSet] | None:
     """The minimiser dU and its active set, or None; see the module docstring.
 
     ``du_unc`` is the unconstrained minimiser, ``rows_of(dU)`` the rows g0 + A dU, ``A_rows(S)``
     the rows S of A (dense, shape (|S|, I N)), ``K`` = (2 H_1)^-1 (N x N), ``twin`` one id per
-    distinct row of A (rows with equal ids are the same expression); ``soft`` marks the soft
-    rows (None: the hard QP) whose penalty weight is ``rho``.
+    distinct row of A (rows with equal ids are the same expression), ``grad(dU)`` the
+    objective's gradient 2H dU + q; ``soft`` marks the soft rows (None: the hard QP) whose
+    penalty weight is ``rho``.
     """
     S, side, viol = _one_per_twin(guess.rows, guess.side, guess.violated, twin, lo, hi)
     N = K.shape[0]
@@ -138,6 +142,10 @@ def solve(guess: ActiveSet, du_unc: np.ndarray, rows_of: Callable[[np.ndarray], 
         if not (outside.any() or leave.any() or to_viol.any() or to_held.any()):
             held = viol | (np.abs(lam) > 1e-12)
             return dU, ActiveSet(S[held], side[held], viol[held])
+        if not outside.any() and not to_held.any():  # feasible, signs off: degenerate?
+            proved = certify(dU, r, lo, hi, grad, A_rows, soft, rho)
+            if proved is not None:
+                return dU, proved
         viol = (viol | to_viol) & ~to_held
         new = np.flatnonzero(outside)
         stay = ~leave
@@ -148,3 +156,38 @@ def solve(guess: ActiveSet, du_unc: np.ndarray, rows_of: Callable[[np.ndarray], 
         finite = np.abs(bound) < 1e29  # a row without that bound (OSQP's infinity) cannot hold
         S, side, viol = _one_per_twin(S[finite], side[finite], viol[finite], twin, lo, hi)
     return None
+
+
+def certify(dU: np.ndarray, r: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+            grad: Callable[[np.ndarray], np.ndarray], A_rows: Callable[[np.ndarray], np.ndarray],
+            soft: np.ndarray | None, rho: float) -> ActiveSet | None:
+    """The KKT certificate of dU whatever the active set's degeneracy: every hard row holds,
+    and some multipliers, with their bounds' signs (soft rows: at most rho; violated soft
+    rows: fixed by their violation), make the Lagrangian's gradient vanish (non-negative least
+    squares). Returns the rows it holds, or None."""
+    over, under = r > hi + TOL_ROW, r < lo - TOL_ROW
+    beyond = over | under
+    if beyond.any() and (soft is None or (beyond & ~soft).any()):
+        return None
+    at_up, at_lo = (r >= hi - TOL_ROW) & ~beyond, (r <= lo + TOL_ROW) & ~beyond
+    held = np.flatnonzero(at_up | at_lo)
+    side_h = np.where(at_up[held], 1, -1)
+    viol = np.flatnonzero(beyond)
+    side_v = np.where(over[viol], 1, -1)
+    target = -grad(dU)
+    if viol.size:  # a violated soft row's multiplier: rho sigma (1 + 2 d)
+        bound_v = np.where(side_v > 0, hi[viol], lo[viol])
+        target -= A_rows(viol).T @ (2.0 * rho * (r[viol] - bound_v) + rho * side_v)
+    if held.size:
+        y, resid = scipy.optimize.nnls(A_rows(held).T * side_h, target)
+    else:
+        y, resid = np.zeros(0), float(np.linalg.norm(target))
+    if resid > 1e-7 * (1.0 + np.linalg.norm(target)):
+        return None
+    if soft is not None and np.any(y[soft[held]] > rho + TOL_SIGN):
+        return None
+    active = y > 1e-12
+    rows = np.concatenate([held[active], viol])
+    return ActiveSet(rows, np.concatenate([side_h[active], side_v]),
+                     np.concatenate([np.zeros(int(active.sum()), dtype=bool),
+                                     np.ones(viol.size, dtype=bool)]))

@@ -31,6 +31,7 @@ previous command is held.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,8 @@ _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 _OK = (_SOLVED, int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
 INF = 1e30
 """OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent."""
+OSQP_FIRST_PASS = 100
+"""With the shortcut: OSQP iterations before its iterate's active set is tried exactly."""
 
 
 @dataclass(frozen=True)
@@ -309,9 +312,10 @@ class PlatoonMPC:
         return self._vectors(x, ref, self._free(x), *self._bounds_at(leader_p, ahead_p))
 
     def _exact(self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               soft: bool = False) -> tuple[np.ndarray, ActiveSet] | None:
-        """The hard (or soft) QP's exact minimiser from the last active set, moved one step,
-        or None; see :mod:`perl_sumo.active_set`."""
+               soft: bool = False, guess: ActiveSet | None = None
+               ) -> tuple[np.ndarray, ActiveSet] | None:
+        """The hard (or soft) QP's exact minimiser from ``guess`` (default: the last active
+        set, moved one step), or None; see :mod:`perl_sumo.active_set`."""
         n, N = self.n, self.N
         E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
         du_unc = (self._M1 @ E).ravel()
@@ -319,16 +323,20 @@ class PlatoonMPC:
         def rows_of(dU: np.ndarray) -> np.ndarray:
             return self._rows((self._Gamma1 @ dU.reshape(N, n)).reshape(N, 3, n) + F)
 
-        guess = self._active.moved(self._shift_dst, keep_violated=soft)
+        def grad(dU: np.ndarray) -> np.ndarray:  # 2H dU + q
+            return (2.0 * self.H1 @ dU.reshape(N, n) + self._W1 @ E).ravel()
+
+        if guess is None:
+            guess = self._active.moved(self._shift_dst, keep_violated=soft)
         if not soft and guess.rows.size == 0:  # the common case, kept cheap
             r = self._rows((self._L1 @ E).reshape(N, 3, n) + F)
             if (r >= lo).all() and (r <= hi).all():
                 return du_unc, guess
         if not soft:
             return active_set.solve(guess, du_unc, rows_of, self._A_rows, self._K2, lo, hi,
-                                    self._twin)
+                                    self._twin, grad)
         return active_set.solve(guess, du_unc, rows_of, self._A_rows, self._K2,
-                                self._soft_lo(lo), hi, self._twin, self._is_soft,
+                                self._soft_lo(lo), hi, self._twin, grad, self._is_soft,
                                 self.cfg.slack_weight)
 
     def _soft_lo(self, lo: np.ndarray) -> np.ndarray:
@@ -345,16 +353,16 @@ class PlatoonMPC:
         return self._A_dU[S].toarray()
 
     def _active_from(self, dU: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                     soft: bool) -> ActiveSet:
-        """The active set an (OSQP) solution shows: rows at or beyond a bound (to 1e-4)."""
+                     soft: bool, tol: float = 1e-4) -> ActiveSet:
+        """The active set an (OSQP) solution shows: rows at or beyond a bound (to ``tol``)."""
         n, N = self.n, self.N
         r = self._rows((self._Gamma1 @ dU.reshape(N, n)).reshape(N, 3, n) + F)
         if soft:
             lo = self._soft_lo(lo)
-        up, down = r > hi - 1e-4, r < lo + 1e-4
+        up, down = r > hi - tol, r < lo + tol
         rows = np.flatnonzero(up | down)
         side = np.where(up[rows], 1, -1)
-        beyond = np.where(side > 0, r[rows] - hi[rows], lo[rows] - r[rows]) > 1e-4
+        beyond = np.where(side > 0, r[rows] - hi[rows], lo[rows] - r[rows]) > tol
         return ActiveSet(rows, side, beyond & self._is_soft[rows] if soft else beyond & False)
 
     def _dual(self) -> np.ndarray:
@@ -363,21 +371,60 @@ class PlatoonMPC:
             return self._solver.solution.y
         return self._hard.solve(raise_error=False).y  # public API: re-solves warm (rare path)
 
-    def _solve(self, prob: osqp.OSQP, solver, q, lo, hi) -> tuple[np.ndarray | None, int, float,
-                                                                  int]:
-        """Update and solve; (x, status, OSQP's update + solve time, iterations)."""
+    def _run(self, prob: osqp.OSQP, solver, q, lo, hi, max_iter: int
+             ) -> tuple[np.ndarray | None, int, float, int]:
+        """Update (unless ``q`` is None: go on from the last iterate) and solve with at most
+        ``max_iter`` iterations; (x, status, OSQP's update + solve time, iterations)."""
+        if prob.settings.max_iter != max_iter:
+            prob.settings.max_iter = max_iter
+            if solver is not None:
+                solver.update_settings(prob.settings)
+            else:
+                prob.update_settings(max_iter=max_iter)
         if solver is not None:
-            solver.update_data_vec(q=q, l=lo, u=hi)
+            if q is not None:
+                solver.update_data_vec(q=q, l=lo, u=hi)
             solver.solve()
             info = solver.info
             x = solver.solution.x
         else:  # osqp's public interface (copies, checks)
-            prob.update(q=q, l=lo, u=hi)
+            if q is not None:
+                prob.update(q=q, l=lo, u=hi)
             res = prob.solve(raise_error=False)
             info, x = res.info, res.x
         ok = x is not None and np.isfinite(x.sum())
         return (x if ok else None), int(info.status_val), info.update_time + info.solve_time, \
             int(info.iter)
+
+    def _solve(self, prob: osqp.OSQP, solver, q, lo, hi,
+               polish: Callable[[np.ndarray], tuple[np.ndarray, ActiveSet] | None] | None = None
+               ) -> tuple[np.ndarray | None, int, float, int,
+                          tuple[np.ndarray, ActiveSet] | None]:
+        """OSQP on the QP; with ``polish``, a first pass of ``OSQP_FIRST_PASS`` iterations whose
+        iterate's active set the exact solver tries to prove before OSQP goes on. Returns (x,
+        status, OSQP time, iterations, the exact solution or None)."""
+        limit = self.cfg.max_iter
+        first = min(OSQP_FIRST_PASS, limit) if polish is not None else limit
+        w, code, t, iters = self._run(prob, solver, q, lo, hi, first)
+        if polish is not None and code != _SOLVED and iters >= first and w is not None:
+            # stopped by the first pass (max_iter, or 'inaccurate', which OSQP reports there)
+            found = polish(w)
+            if found is not None:
+                return w, code, t, iters, found
+            if limit > first:
+                w, code, t2, it2 = self._run(prob, solver, None, None, None, limit - first)
+                t, iters = t + t2, iters + it2
+        return w, code, t, iters, None
+
+    def _polisher(self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  soft: bool) -> Callable[[np.ndarray], tuple[np.ndarray, ActiveSet] | None]:
+        """The exact solver started from the active set an unconverged OSQP iterate shows."""
+        nu = self.n * self.N
+
+        def polish(w: np.ndarray) -> tuple[np.ndarray, ActiveSet] | None:
+            guess = self._active_from(w[:nu], F, lo, hi, soft, tol=1e-2)
+            return self._exact(F, ref, lo, hi, soft, guess)
+        return polish
 
     def step(self, x: np.ndarray, ref: np.ndarray, leader_p: np.ndarray,
              ahead_p: np.ndarray | None = None) -> MPCStep:
@@ -385,6 +432,8 @@ class PlatoonMPC:
 
         Order: the exact shortcut on the hard QP; OSQP on it (skipped right after an
         infeasible step); the exact shortcut on the soft QP; OSQP on it; the shifted plan.
+        With the shortcut, an OSQP solve that has not converged after ``OSQP_FIRST_PASS``
+        iterations hands its iterate's active set to the exact solver before it goes on.
         """
         t0 = time.perf_counter()
         n = self.n
@@ -401,28 +450,30 @@ class PlatoonMPC:
                 if self.plan is not None:
                     self._warm_start(x)
                 if not self._last_soft:  # else infeasible last step: likely again, go soft
-                    w, code, qp_time, iters = self._solve(self._hard, self._solver, q, l_all,
-                                                          u_all)
-                    if w is not None and code in _OK:
+                    w, code, qp_time, iters, found = self._solve(
+                        self._hard, self._solver, q, l_all, u_all,
+                        self._polisher(F, ref, lo, hi, False) if shortcut else None)
+                    if found is not None:
+                        (dU, self._active), status = found, "solved"
+                    elif w is not None and code in _OK:
                         dU = w[:n * self.N]
                         status = "solved" if code == _SOLVED else "inaccurate"
                         self._y = self._dual()
                         self._active = self._active_from(dU, F, lo, hi, soft=False)
                 if dU is None:
                     found = self._exact(F, ref, lo, hi, soft=True) if shortcut else None
-                    if found is not None:
-                        dU, self._active = found
-                        meets_hard = not self._active.violated.any() and bool(
-                            np.all(self._active.rows[self._active.side < 0][:, None]
-                                   != self._accel_in))
-                        status = "solved" if meets_hard else "soft"
-                    else:
-                        dU, t_soft, it_soft, meets_hard = self._solve_soft(x, q, l_all, u_all)
+                    if found is None:
+                        polish = self._polisher(F, ref, lo, hi, True) if shortcut else None
+                        dU, t_soft, it_soft, meets_hard, found = self._solve_soft(
+                            x, q, l_all, u_all, polish)
                         qp_time, iters = qp_time + t_soft, iters + it_soft
                         # a soft solution inside the hard limits is the hard QP's (at 1e-4)
                         status = "inaccurate" if meets_hard else "soft"
                         self._active = (ActiveSet.empty() if dU is None else
                                         self._active_from(dU, F, lo, hi, soft=True))
+                    if found is not None:
+                        dU, self._active = found
+                        status = "soft" if self._soft_used(self._active) else "solved"
                 self._last_soft = status == "soft"
         if dU is None:
             status = "fallback"  # non-finite data, or both QPs failed
@@ -433,6 +484,12 @@ class PlatoonMPC:
         u = self.u_prev + dU[:n]
         self.u_prev = u
         return MPCStep(u, status, time.perf_counter() - t0, qp_time, iters)
+
+    def _soft_used(self, active: ActiveSet) -> bool:
+        """Whether an exact soft solution leaves the hard QP: a row violated, or braking held
+        at the emergency deceleration (beyond a_min)."""
+        return bool(active.violated.any()
+                    or np.isin(active.rows[active.side < 0], self._accel_in).any())
 
     def _warm_point(self, x: np.ndarray) -> np.ndarray:
         """The last plan shifted by one step (its tail is what this step's QP would choose if
@@ -467,8 +524,10 @@ class PlatoonMPC:
             out.append(a)
         return np.array(out)
 
-    def _solve_soft(self, x: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray
-                    ) -> tuple[np.ndarray | None, float, int, bool]:
+    def _solve_soft(self, x: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    polish: Callable[[np.ndarray], tuple[np.ndarray, ActiveSet] | None] | None
+                    = None) -> tuple[np.ndarray | None, float, int, bool,
+                                     tuple[np.ndarray, ActiveSet] | None]:
         """Soft-constrained QP: spacing, speed and cut-in rows get slacks s >= 0; acceleration
         (and dynamics) rows are hard. Returns (dU or None, OSQP time, iterations, whether the
         converged solution meets the hard QP's rows to 1e-4: then it is that QP's solution too,
@@ -506,17 +565,20 @@ class PlatoonMPC:
             r = self._A_soft @ w0
             s0 = np.maximum(0.0, np.maximum(lo[soft_rows] - r, r - hi[soft_rows]))
             self._soft.warm_start(x=np.concatenate([w0, s0]), y=np.zeros(l_all.size))
-        w, code, t, iters = self._solve(self._soft, getattr(self._soft, "_solver", None),
-                                        np.concatenate([q, np.full(ns, rho)]), l_all, u_all)
+        w, code, t, iters, found = self._solve(
+            self._soft, getattr(self._soft, "_solver", None),
+            np.concatenate([q, np.full(ns, rho)]), l_all, u_all, polish)
+        if found is not None:
+            return found[0], t, iters, False, found
         if w is None:
-            return None, t, iters, False
+            return None, t, iters, False, None
         dU = w[:self.n * self.N]
         if code in _OK:
             r = self.A @ w[:nw]
-            return dU, t, iters, bool(np.all(r >= lo - 1e-4) and np.all(r <= hi + 1e-4))
+            return dU, t, iters, bool(np.all(r >= lo - 1e-4) and np.all(r <= hi + 1e-4)), None
         # An unconverged iterate is still usable if its accelerations keep the hard limits.
         a = self.predicted_accelerations(x, dU)
         tol = 1e-3
         if a.min() >= lim.a_emergency_mps2 - tol and a.max() <= lim.a_max_mps2 + tol:
-            return dU, t, iters, False
-        return None, t, iters, False
+            return dU, t, iters, False, None
+        return None, t, iters, False, None

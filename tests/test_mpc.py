@@ -280,3 +280,33 @@ def test_twin_rows_are_exactly_the_duplicated_rows_of_the_qp():
     # rows with equal twin ids are equal rows, and equal rows have equal twin ids
     assert np.array_equal(groups[mpc._twin], groups)
     assert np.unique(mpc._twin).size == np.unique(groups).size < A.shape[0]
+
+
+def test_kkt_certificate_accepts_the_optimum_and_rejects_a_nearby_point():
+    from perl_sumo import active_set
+
+    # The reference 12 m inside d_min = 15 m: many rows bind at once (a degenerate vertex).
+    mpc = _mpc(("condensed", False), limits=Limits(d_min_m=15.0, d_max_m=30.0),
+               eps_abs=1e-10, eps_rel=1e-10, max_iter=400_000)
+    mpc.reset(np.full(N_F, 15.0))
+    ref, lead = _refs(mpc, spacing=12.0)
+    x = np.concatenate([-16.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
+    F = mpc._free(x)  # the QP's data at this step (before step() moves U_{k-1})
+    lo, hi = mpc._bounds_at(lead, None)
+    mpc.step(x, ref, lead)
+    dU = mpc.plan
+    N, n = mpc.N, mpc.n
+    E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
+
+    def rows_of(d):
+        return mpc._rows((mpc._Gamma1 @ d.reshape(N, n)).reshape(N, 3, n) + F)
+
+    def grad(d):
+        return (2.0 * mpc.H1 @ d.reshape(N, n) + mpc._W1 @ E).ravel()
+
+    proved = active_set.certify(dU, rows_of(dU), lo, hi, grad, mpc._A_rows, None, 0.0)
+    assert proved is not None and proved.rows.size > N  # more rows held than one per step
+    worse = dU.copy()
+    worse[5] += 1e-3
+    assert active_set.certify(worse, rows_of(worse), lo, hi, grad, mpc._A_rows, None,
+                              0.0) is None
