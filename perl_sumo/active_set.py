@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 import scipy.optimize
 
 TOL_ROW = 1e-7
@@ -74,16 +75,12 @@ def _one_per_twin(S: np.ndarray, side: np.ndarray, viol: np.ndarray, twin: np.nd
     return S[keep], side[keep], viol[keep]
 
 
-def _independent(A_S: np.ndarray, viol: np.ndarray) -> np.ndarray:
-    """Indices of a largest linearly independent subset of the held rows (violated rows are
-    regularised and always kept), by QR with column pivoting of A_S'."""
-    held = np.flatnonzero(~viol)
-    if held.size == 0:
-        return np.flatnonzero(viol)
-    _, R, piv = scipy.linalg.qr(A_S[held].T, mode="economic", pivoting=True)
-    d = np.abs(np.diag(R))
-    rank = int((d > 1e-9 * d.max()).sum()) if d.size else 0
-    return np.sort(np.concatenate([held[piv[:rank]], np.flatnonzero(viol)]))
+def _independent(M: np.ndarray) -> np.ndarray:
+    """Indices of a largest well-conditioned subset of the rows behind the Gram-like matrix
+    ``M`` = A_S (2H)^-1 A_S' + D (pivoted Cholesky, LAPACK dpstrf), in order."""
+    _, piv, rank, _ = scipy.linalg.lapack.dpstrf(M, tol=1e-10 * float(np.diag(M).max()),
+                                                 lower=1)
+    return np.sort(piv[:rank] - 1)
 
 
 def solve(guess: ActiveSet, du_unc: np.ndarray, rows_of: Callable[[np.ndarray], np.ndarray],
@@ -118,7 +115,7 @@ def solve(guess: ActiveSet, du_unc: np.ndarray, rows_of: Callable[[np.ndarray], 
                 if np.diag(L).min() < 1e-7 * np.diag(L).max():
                     raise np.linalg.LinAlgError
             except np.linalg.LinAlgError:  # degenerate: more rows at a bound than needed
-                keep = _independent(A_S, viol)
+                keep = _independent(M)
                 S, side, viol, A_S, Z = S[keep], side[keep], viol[keep], A_S[keep], Z[keep]
                 M = M[np.ix_(keep, keep)]
                 try:

@@ -47,8 +47,8 @@ _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 _OK = (_SOLVED, int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
 INF = 1e30
 """OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent."""
-OSQP_FIRST_PASS = 100
-"""With the shortcut: OSQP iterations before its iterate's active set is tried exactly."""
+OSQP_CHECKPOINTS = (100, 300, 1000, 3000)
+"""With the shortcut: OSQP iteration counts at which its iterate's active set is tried exactly."""
 
 
 @dataclass(frozen=True)
@@ -400,20 +400,24 @@ class PlatoonMPC:
                polish: Callable[[np.ndarray], tuple[np.ndarray, ActiveSet] | None] | None = None
                ) -> tuple[np.ndarray | None, int, float, int,
                           tuple[np.ndarray, ActiveSet] | None]:
-        """OSQP on the QP; with ``polish``, a first pass of ``OSQP_FIRST_PASS`` iterations whose
-        iterate's active set the exact solver tries to prove before OSQP goes on. Returns (x,
-        status, OSQP time, iterations, the exact solution or None)."""
+        """OSQP on the QP; with ``polish``, OSQP stops at the ``OSQP_CHECKPOINTS`` and the exact
+        solver tries to prove the optimum from its iterate's active set before OSQP goes on
+        (ADMM finds the active set long before it meets its tolerance). Returns (x, status,
+        OSQP time, iterations, the exact solution or None)."""
         limit = self.cfg.max_iter
-        first = min(OSQP_FIRST_PASS, limit) if polish is not None else limit
-        w, code, t, iters = self._run(prob, solver, q, lo, hi, first)
-        if polish is not None and code != _SOLVED and iters >= first and w is not None:
-            # stopped by the first pass (max_iter, or 'inaccurate', which OSQP reports there)
-            found = polish(w)
+        stops = [k for k in OSQP_CHECKPOINTS if k < limit] + [limit] if polish else [limit]
+        w, code, t, iters = self._run(prob, solver, q, lo, hi, stops[0])
+        for stop in stops[1:]:
+            # stopped at a checkpoint (max_iter, or 'inaccurate', which OSQP reports there)
+            if code == _SOLVED or iters < stops[0] or w is None:
+                break
+            found = polish(w)  # type: ignore[misc]
             if found is not None:
                 return w, code, t, iters, found
-            if limit > first:
-                w, code, t2, it2 = self._run(prob, solver, None, None, None, limit - first)
-                t, iters = t + t2, iters + it2
+            w, code, t2, it2 = self._run(prob, solver, None, None, None, stop - iters)
+            t, iters = t + t2, iters + it2
+            if it2 < stop - (iters - it2):  # converged or gave up before the next checkpoint
+                break
         return w, code, t, iters, None
 
     def _polisher(self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray,
@@ -432,8 +436,8 @@ class PlatoonMPC:
 
         Order: the exact shortcut on the hard QP; OSQP on it (skipped right after an
         infeasible step); the exact shortcut on the soft QP; OSQP on it; the shifted plan.
-        With the shortcut, an OSQP solve that has not converged after ``OSQP_FIRST_PASS``
-        iterations hands its iterate's active set to the exact solver before it goes on.
+        With the shortcut, an OSQP solve that has not converged at ``OSQP_CHECKPOINTS``
+        hands its iterate's active set to the exact solver before it goes on.
         """
         t0 = time.perf_counter()
         n = self.n
