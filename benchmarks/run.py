@@ -241,7 +241,7 @@ def main() -> None:
     ap.add_argument("--sections", nargs="+", default=["mpc", "cosim", "batch"],
                     choices=["mpc", "cosim", "batch"])
     ap.add_argument("--quick", action="store_true",
-                    help="I in {4, 16, 64}, N in {5, 20}, one seed, 4 batch runs")
+                    help="I in {4, 16, 64}, N in {5, 20}, one seed, 4 batch runs (else 12)")
     ap.add_argument("--repeat", type=int, default=2, help="seeds per measurement")
     ap.add_argument("--sizes", type=int, nargs="+", default=None)
     ap.add_argument("--horizons", type=int, nargs="+", default=None)
@@ -254,7 +254,7 @@ def main() -> None:
     sizes = args.sizes or ([4, 16, 64] if quick else [4, 8, 16, 32, 64])
     horizons = args.horizons or ([5, 20] if quick else [5, 10, 20, 40])
     repeat = 1 if quick else args.repeat
-    batch_runs = args.batch_runs or (4 if quick else 8)
+    batch_runs = args.batch_runs or (4 if quick else 12)
     cfg = load_config(ROOT / "scenarios.yaml")
     out: dict = {"machine": machine(), "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
     m = out["machine"]

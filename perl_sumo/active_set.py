@@ -29,7 +29,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.linalg.lapack
-import scipy.optimize
 
 TOL_ROW = 1e-7
 """A row counts as violated beyond this [its unit: m, m/s or m/s^2]."""
@@ -176,7 +175,9 @@ def certify(dU: np.ndarray, r: np.ndarray, lo: np.ndarray, hi: np.ndarray,
         bound_v = np.where(side_v > 0, hi[viol], lo[viol])
         target -= A_rows(viol).T @ (2.0 * rho * (r[viol] - bound_v) + rho * side_v)
     if held.size:
-        y, resid = scipy.optimize.nnls(A_rows(held).T * side_h, target)
+        from scipy.optimize import nnls  # rare path; scipy.optimize costs 0.1 s to import
+
+        y, resid = nnls(A_rows(held).T * side_h, target)
     else:
         y, resid = np.zeros(0), float(np.linalg.norm(target))
     if resid > 1e-7 * (1.0 + np.linalg.norm(target)):

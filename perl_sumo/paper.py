@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from perl_sumo import figures, io
+from perl_sumo import io
 from perl_sumo.config import Config
 from perl_sumo.controllers import LABELS
 from perl_sumo.errors import ConfigError, PerlSumoError
@@ -108,6 +108,8 @@ def run_paper(cfg: Config, out: Path, seeds: Sequence[int],
     io.write_csv(out / "table1.csv", table)
     io.write_text(out / "table1.md", table1_markdown(table, runs, seeds))
     if logs:
+        from perl_sumo import figures  # matplotlib only when figures are drawn
+
         figures.write_paper_figures(logs, exp, seeds[0], out)
     return runs
 
