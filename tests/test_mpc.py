@@ -1,4 +1,4 @@
-"""The MPC (condensed and sparse QP, with and without the unconstrained shortcut) against its
+"""The MPC and its QP (condensed and sparse, with and without the exact shortcut) against the
 analytic minimiser, its constraints, its fallbacks, and one another."""
 
 import dataclasses
@@ -64,8 +64,8 @@ def test_unconstrained_solution_matches_analytic_minimiser(form):
     x = np.concatenate([np.array([-20.3, -39.8, -60.2, -79.9]),
                         np.array([15.2, 14.9, 15.1, 14.8]), np.array([0.1, -0.2, 0.0, 0.3])])
     q, lo, hi = mpc.qp_vectors(x, ref, lead)
-    analytic = -np.linalg.solve(2.0 * mpc.H, q)        # argmin of eq. (23)
-    A = mpc.A
+    analytic = -np.linalg.solve(2.0 * mpc.qp.H, q)        # argmin of eq. (23)
+    A = mpc.qp.A
     assert np.all(A @ analytic > lo + 1e-3) and np.all(A @ analytic < hi - 1e-3)
     mpc = _mpc(form)
     mpc.reset(np.full(N_F, 15.0))
@@ -87,9 +87,9 @@ def test_active_spacing_constraint_holds_over_the_horizon(form):
     ref, lead = _refs(mpc, spacing=12.0)
     x = np.concatenate([-16.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
     q, lo, _ = mpc.qp_vectors(x, ref, lead)
-    analytic = -np.linalg.solve(2.0 * mpc.H, q)
-    spacing_rows = mpc.row_kind == "spacing"
-    assert np.any((mpc.A @ analytic - lo)[spacing_rows] < -1e-2), "setup: d_min must bind"
+    analytic = -np.linalg.solve(2.0 * mpc.qp.H, q)
+    spacing_rows = mpc.qp.row_kind == "spacing"
+    assert np.any((mpc.qp.A @ analytic - lo)[spacing_rows] < -1e-2), "setup: d_min must bind"
     mpc = _mpc(form, limits=limits)
     mpc.reset(np.full(N_F, 15.0))
     u0 = mpc.u_prev.copy()
@@ -274,12 +274,12 @@ def test_runner_logs_solver_effort_and_times_its_parts(cfg):
 
 def test_twin_rows_are_exactly_the_duplicated_rows_of_the_qp():
     mpc = _mpc(("condensed", True), cutin_rows=True)
-    A = mpc._A_dU.toarray()
+    A = mpc.qp.A_dU.toarray()
     _, first, inverse = np.unique(A, axis=0, return_index=True, return_inverse=True)
     groups = first[inverse.ravel()]  # one id per distinct row
     # rows with equal twin ids are equal rows, and equal rows have equal twin ids
-    assert np.array_equal(groups[mpc._twin], groups)
-    assert np.unique(mpc._twin).size == np.unique(groups).size < A.shape[0]
+    assert np.array_equal(groups[mpc.qp.twin], groups)
+    assert np.unique(mpc.qp.twin).size == np.unique(groups).size < A.shape[0]
 
 
 def test_kkt_certificate_accepts_the_optimum_and_rejects_a_nearby_point():
@@ -291,22 +291,22 @@ def test_kkt_certificate_accepts_the_optimum_and_rejects_a_nearby_point():
     mpc.reset(np.full(N_F, 15.0))
     ref, lead = _refs(mpc, spacing=12.0)
     x = np.concatenate([-16.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
-    F = mpc._free(x)  # the QP's data at this step (before step() moves U_{k-1})
-    lo, hi = mpc._bounds_at(lead, None)
+    F = mpc.qp.free(x, mpc.u_prev)  # the QP's data at this step (before step() moves U_{k-1})
+    lo, hi = mpc.qp.bounds_at(lead, None)
     mpc.step(x, ref, lead)
     dU = mpc.plan
     N, n = mpc.N, mpc.n
     E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
 
     def rows_of(d):
-        return mpc._rows((mpc._Gamma1 @ d.reshape(N, n)).reshape(N, 3, n) + F)
+        return mpc.qp.rows((mpc.qp.Gamma1 @ d.reshape(N, n)).reshape(N, 3, n) + F)
 
     def grad(d):
-        return (2.0 * mpc.H1 @ d.reshape(N, n) + mpc._W1 @ E).ravel()
+        return (2.0 * mpc.qp.H1 @ d.reshape(N, n) + mpc.qp.W1 @ E).ravel()
 
-    proved = active_set.certify(dU, rows_of(dU), lo, hi, grad, mpc._A_rows, None, 0.0)
+    proved = active_set.certify(dU, rows_of(dU), lo, hi, grad, mpc.qp.A_rows, None, 0.0)
     assert proved is not None and proved.rows.size > N  # more rows held than one per step
     worse = dU.copy()
     worse[5] += 1e-3
-    assert active_set.certify(worse, rows_of(worse), lo, hi, grad, mpc._A_rows, None,
+    assert active_set.certify(worse, rows_of(worse), lo, hi, grad, mpc.qp.A_rows, None,
                               0.0) is None
