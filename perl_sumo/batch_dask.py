@@ -103,9 +103,14 @@ def run_dask(todo: list[RunSpec], runs_dir: Path, jobs: int,
 def _client(distributed: Any, jobs: int, scheduler: str | None) -> Iterator[Any]:
     """A client of ``scheduler``, or of a local cluster started (and closed) here."""
     if scheduler is None:
-        # One thread per worker process: libsumo holds one simulation per process.
-        with distributed.LocalCluster(n_workers=max(1, jobs), threads_per_worker=1,
-                                      processes=True) as cluster, \
+        import dask
+
+        # One thread per worker process: libsumo holds one simulation per process. A run whose
+        # worker dies fails at once, as with the local executor (dask's default would retry it
+        # on 3 more workers, and a run that crashes SUMO would take them all down).
+        with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+                distributed.LocalCluster(n_workers=max(1, jobs), threads_per_worker=1,
+                                         processes=True) as cluster, \
                 distributed.Client(cluster) as client:
             yield client
         return
