@@ -72,8 +72,8 @@ class PlatoonMPC:
                               max_iter=cfg.max_iter, polishing=False, warm_starting=True,
                               check_termination=cfg.check_termination)
         self._hard = osqp.OSQP()
-        self._hard.setup(qp.P, np.zeros(qp.P.shape[0]), qp.A,
-                         *qp._bounds(np.zeros(qp.n_eq), qp._lo, qp._hi), **self._settings)
+        self._hard.setup(qp.P, np.zeros(qp.P.shape[0]), qp.A, *qp.initial_bounds(),
+                         **self._settings)
         self._solver = getattr(self._hard, "_solver", None)  # osqp's C object: no per-call copies
         self._soft: osqp.OSQP | None = None
         self._y: np.ndarray | None = None

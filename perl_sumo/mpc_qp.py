@@ -188,6 +188,10 @@ class PlatoonQP:
             raise AttributeError("H exists for the condensed formulation only")
         return np.kron(self.H1, np.eye(self.n))
 
+    def initial_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """l, u for OSQP's set-up: the limits, the dynamics rows (sparse) at zero."""
+        return self._bounds(np.zeros(self.n_eq), self._lo, self._hi)
+
     @staticmethod
     def _bounds(eq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.concatenate([eq, lo]), np.concatenate([eq, hi])
