@@ -147,6 +147,7 @@ class PlatoonQP:
         self.soft_rows = ineq[kind != "accel"]
         self.hard_rows = np.concatenate([np.arange(self.n_eq), ineq[kind == "accel"]])
         self.accel_rows = ineq[kind == "accel"]
+
     # --- the two formulations --------------------------------------------------------------
 
     def _condensed(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
@@ -197,7 +198,7 @@ class PlatoonQP:
         return np.concatenate([eq, lo]), np.concatenate([eq, hi])
 
     def bounds_at(self, leader_p: np.ndarray, ahead_p: np.ndarray | None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+                  ) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on the inequality rows' expressions (spacing without the leader's term, v, a,
         -p of the predicted states): the limits, the leader's predicted positions moved in,
         and the cut-in rows set from ``ahead_p``."""
@@ -286,7 +287,7 @@ class PlatoonQP:
         return self.A_dU[S].toarray()
 
     def active_from(self, dU: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                     soft: bool, tol: float = 1e-4) -> ActiveSet:
+                    soft: bool, tol: float = 1e-4) -> ActiveSet:
         """The active set an (OSQP) solution shows: rows at or beyond a bound (to ``tol``)."""
         n, N = self.n, self.N
         r = self.rows((self.Gamma1 @ dU.reshape(N, n)).reshape(N, 3, n) + F)
