@@ -49,13 +49,24 @@ class ActiveSet:
     def empty(cls) -> ActiveSet:
         return cls(np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0, dtype=bool))
 
-    def moved(self, dst: np.ndarray, keep_violated: bool = True) -> ActiveSet:
-        """The set one step later: row r becomes ``dst[r]`` (-1: gone)."""
+    def moved(self, dst: np.ndarray, keep_violated: bool = True,
+              extend: np.ndarray | None = None) -> ActiveSet:
+        """The set one step later: row r becomes ``dst[r]`` (-1: gone). With ``extend`` (a
+        row's twin one step later, -1: none), rows that land on the horizon's last-but-one
+        step bring their row on the new last step along (a constraint that binds to the end
+        of the horizon binds there too)."""
         rows = dst[self.rows]
         ok = rows >= 0
         if not keep_violated:
             ok &= ~self.violated
-        return ActiveSet(rows[ok], self.side[ok], self.violated[ok])
+        rows, side, viol = rows[ok], self.side[ok], self.violated[ok]
+        if extend is not None and rows.size:
+            nxt = extend[rows]
+            more = nxt >= 0
+            rows = np.concatenate([rows, nxt[more]])
+            side = np.concatenate([side, side[more]])
+            viol = np.concatenate([viol, viol[more]])
+        return ActiveSet(rows, side, viol)
 
 
 def _one_per_twin(S: np.ndarray, side: np.ndarray, viol: np.ndarray, twin: np.ndarray,

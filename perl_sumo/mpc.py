@@ -110,7 +110,8 @@ class PlatoonMPC:
                ) -> tuple[np.ndarray, ActiveSet] | None:
         """The exact minimiser from ``guess``, by default the last active set moved a step."""
         if guess is None:
-            guess = self._active.moved(self.qp.shift_dst, keep_violated=soft)
+            guess = self._active.moved(self.qp.shift_dst, keep_violated=soft,
+                                       extend=self.qp.extend)
         return self.qp.exact(F, ref, lo, hi, guess, soft)
 
     def _dual(self) -> np.ndarray:

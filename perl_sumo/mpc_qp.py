@@ -93,6 +93,12 @@ class PlatoonQP:
         self.shift_dst = np.full(self._keep_idx.size, -1)
         has_src = self.shift_src >= 0
         self.shift_dst[self.shift_src[has_src]] = np.flatnonzero(has_src)
+        # A row on the last-but-one step and its row on the last step.
+        self.extend = np.full(self._keep_idx.size, -1)
+        if N > 1:
+            pairs = np.stack([row_of[N - 2], row_of[N - 1]])
+            both = (pairs >= 0).all(axis=0)
+            self.extend[pairs[0, both]] = pairs[1, both]
         m = len(kinds) * n
         kind = np.tile(np.repeat(np.array(kinds), n), N)[keep]
         self.row_kind = kind

@@ -310,3 +310,19 @@ def test_kkt_certificate_accepts_the_optimum_and_rejects_a_nearby_point():
     worse[5] += 1e-3
     assert active_set.certify(worse, rows_of(worse), lo, hi, grad, mpc.qp.A_rows, None,
                               0.0) is None
+
+
+def test_active_set_moves_a_step_and_extends_to_the_new_last_step():
+    from perl_sumo.active_set import ActiveSet
+
+    qp = _mpc().qp
+    N, step, fol, kind = qp.N, qp._row_step, qp._row_follower, qp.row_kind
+    last = np.flatnonzero((kind == "spacing") & (fol == 2) & (step == N - 1))
+    first = np.flatnonzero((kind == "accel") & (fol == 1) & (step == 0))
+    held = ActiveSet(np.r_[last, first], np.array([-1, 1]), np.array([False, False]))
+    moved = held.moved(qp.shift_dst)  # the step-0 row leaves the horizon
+    assert [(kind[r], fol[r], step[r]) for r in moved.rows] == [("spacing", 2, N - 2)]
+    grown = held.moved(qp.shift_dst, extend=qp.extend)
+    assert [(kind[r], fol[r], step[r]) for r in grown.rows] == [("spacing", 2, N - 2),
+                                                               ("spacing", 2, N - 1)]
+    assert list(grown.side) == [-1, -1]
