@@ -17,7 +17,9 @@ measured in this process run on this machine; ratios compare runs of the same ru
   DataFrame and metrics (once per run) are left out of the per-step figures.
 * ``batch``: a whole batch of corridor runs with 1 and 2 local workers (and 2 dask workers when
   dask is installed): runs per minute, and the peak resident memory of the processes that ran
-  them (``peak_rss_mb`` of each run's record).
+  them (``peak_rss_mb`` of each run's record); beside each, the machine's own speed-up of two
+  CPU-bound pure-Python processes over one, measured just before (a virtual machine's second
+  core is not always a whole core).
 
     python benchmarks/run.py [--sections mpc cosim batch] [--quick] [--repeat 2]
                              [--json results/bench/bench.json]
@@ -193,6 +195,30 @@ COSIM_COLS = [("scenario", "scenario", "s"), ("controller", "controller", "s"),
 
 # --- batch ------------------------------------------------------------------------------------
 
+def _burn(n: int) -> int:
+    """Pure-Python CPU work, for the machine's own parallel speed-up."""
+    s = 0
+    for i in range(n):
+        s += i * i % 7
+    return s
+
+
+def machine_parallelism(n: int = 15_000_000) -> float:
+    """Wall time of two CPU-bound tasks in one process over that in two: what 2 workers can
+    gain on this machine at this moment (1.0 to 2.0 on 2 cores)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    walls = []
+    for procs in (1, 2):
+        with ctx.Pool(procs) as pool:
+            pool.map(_burn, [1000, 1000])  # start-up out of the timing
+            t0 = time.perf_counter()
+            pool.map(_burn, [n, n])
+            walls.append(time.perf_counter() - t0)
+    return walls[0] / walls[1]
+
+
 def batch_section(cfg, runs: int, scenario: str) -> list[dict]:
     from perl_sumo.batch import run_batch
     from perl_sumo.config import Experiment
@@ -209,6 +235,7 @@ def batch_section(cfg, runs: int, scenario: str) -> list[dict]:
         pass
     rows = []
     for executor, jobs in setups:
+        machine = machine_parallelism()  # the same moment's ceiling for 2 workers
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             summary = run_batch(cfg, "bench", Path(tmp), jobs=jobs, progress=False,
@@ -220,7 +247,8 @@ def batch_section(cfg, runs: int, scenario: str) -> list[dict]:
                      "wall_s": wall, "runs_per_min": 60.0 * len(summary) / wall,
                      "run_wall_median_s": float(summary.wall_time_s.median()),
                      "peak_rss_median_mb": float(np.nanmedian(rss)),
-                     "peak_rss_max_mb": float(np.nanmax(rss))})
+                     "peak_rss_max_mb": float(np.nanmax(rss)),
+                     "machine_2proc_speedup": machine})
         print(f"  {executor} x{jobs}: {rows[-1]['runs_per_min']:.1f} runs/min",
               file=sys.stderr, flush=True)
     for r in rows:
@@ -233,7 +261,8 @@ BATCH_COLS = [("executor", "executor", "s"), ("workers", "workers", "d"), ("runs
               ("runs_per_min", "runs/min", ".1f"), ("speedup_vs_1", "x 1 worker", ".2f"),
               ("run_wall_median_s", "run s", ".2f"),
               ("peak_rss_median_mb", "peak RSS med MB", ".0f"),
-              ("peak_rss_max_mb", "peak RSS max MB", ".0f")]
+              ("peak_rss_max_mb", "peak RSS max MB", ".0f"),
+              ("machine_2proc_speedup", "machine 2-proc x", ".2f")]
 
 
 def main() -> None:
