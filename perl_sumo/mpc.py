@@ -289,10 +289,9 @@ class PlatoonMPC:
                              **settings)
         inf = np.full(ns, INF)
         lim = self.cfg.limits
-        lo_hard = lo[hard_rows].copy()
-        is_accel = np.isin(hard_rows, qp.accel_rows)
-        lo_hard[is_accel] += lim.a_emergency_mps2 - lim.a_min_mps2  # emergency braking
-        l_all = np.concatenate([lo[soft_rows], -inf, lo_hard, np.zeros(ns)])
+        lo_braking = lo.copy()
+        lo_braking[qp.accel_rows] += qp.emergency_mps2  # emergency braking allowed
+        l_all = np.concatenate([lo[soft_rows], -inf, lo_braking[hard_rows], np.zeros(ns)])
         u_all = np.concatenate([inf, hi[soft_rows], hi[hard_rows], inf])
         if self.plan is not None:  # from the shifted plan, its slacks, no multipliers
             w0 = qp.warm_point(x, self.u_prev, self.plan)

@@ -104,6 +104,8 @@ class PlatoonQP:
         self.row_kind = kind
         """Which inequality each QP row is: ``spacing``, ``speed``, ``accel`` or ``cutin``."""
         self.is_soft = kind != "accel"
+        self.emergency_mps2 = cfg.limits.a_emergency_mps2 - cfg.limits.a_min_mps2
+        """How much further the soft QP may brake than a_min (to the emergency deceleration)."""
         self.accel_in = np.flatnonzero(kind == "accel")
         self._row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
         self._row_step = np.repeat(np.arange(N), m)[keep]
@@ -281,9 +283,8 @@ class PlatoonQP:
 
     def soft_lo(self, lo: np.ndarray) -> np.ndarray:
         """Lower bounds of the soft QP: braking allowed down to the emergency deceleration."""
-        lim = self.cfg.limits
         out = lo.copy()
-        out[self.accel_in] += lim.a_emergency_mps2 - lim.a_min_mps2
+        out[self.accel_in] += self.emergency_mps2
         return out
 
     def A_rows(self, S: np.ndarray) -> np.ndarray:
@@ -303,7 +304,7 @@ class PlatoonQP:
         rows = np.flatnonzero(up | down)
         side = np.where(up[rows], 1, -1)
         beyond = np.where(side > 0, r[rows] - hi[rows], lo[rows] - r[rows]) > tol
-        return ActiveSet(rows, side, beyond & self.is_soft[rows] if soft else beyond & False)
+        return ActiveSet(rows, side, beyond & self.is_soft[rows] if soft else np.zeros_like(beyond))
 
     def warm_point(self, x: np.ndarray, u_prev: np.ndarray, plan: np.ndarray) -> np.ndarray:
         """The last ``plan`` shifted by one step (its tail is what this step's QP would choose

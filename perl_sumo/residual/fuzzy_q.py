@@ -28,6 +28,8 @@ fuzzy-Q rule
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from perl_sumo.config import FuzzyQConfig
@@ -41,9 +43,17 @@ def memberships(error: np.ndarray, labels: int, scale: float) -> np.ndarray:
     Centres are evenly spaced on [0, 1]; each row sums to 1.
     """
     s = np.abs(np.tanh(np.asarray(error, dtype=float) / scale))
-    centres = np.linspace(0.0, 1.0, labels)
+    centres = _centres(labels)
     width = centres[1] - centres[0]
     return np.maximum(0.0, 1.0 - np.abs(s[..., None] - centres) / width)
+
+
+@functools.lru_cache(maxsize=8)
+def _centres(labels: int) -> np.ndarray:
+    """The labels' centres on [0, 1] (computed once: memberships are evaluated every step)."""
+    out = np.linspace(0.0, 1.0, labels)
+    out.flags.writeable = False
+    return out
 
 
 def action_set(max_gain: float, gain_step: float) -> np.ndarray:
@@ -81,8 +91,6 @@ class FuzzyQResidual:
         self.q = np.zeros((cfg.labels, self.actions.size))
         self._tie = -1e-9 * self.actions  # ties go to the smallest gain
         self._greedy = np.argmax(self.q + self._tie, axis=1)  # recomputed after each update
-        self._centres = np.linspace(0.0, 1.0, cfg.labels)
-        self._width = self._centres[1] - self._centres[0]
         self.residual = np.zeros(n_followers)
         self.error = np.zeros(n_followers)
         self._pending: tuple[np.ndarray, np.ndarray] | None = None
@@ -90,9 +98,7 @@ class FuzzyQResidual:
         self._steps = 0
 
     def _alpha(self, error: np.ndarray) -> np.ndarray:
-        """:func:`memberships` with the centres kept."""
-        s = np.abs(np.tanh(error / self.cfg.error_scale_mps))
-        return np.maximum(0.0, 1.0 - np.abs(s[:, None] - self._centres) / self._width)
+        return memberships(error, self.cfg.labels, self.cfg.error_scale_mps)
 
     def command(self, u_mpc: np.ndarray, state: PlatoonState) -> np.ndarray:
         alpha = self._alpha(self.error)  # (I, L)
