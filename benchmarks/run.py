@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from perl_sumo import load_config, run
-from perl_sumo.mpc import PlatoonMPC
+from perl_sumo.control.mpc import PlatoonMPC
 
 ROOT = Path(__file__).resolve().parents[1]
 WARMUP = 10
@@ -51,8 +51,11 @@ WARMUP = 10
 def machine() -> dict:
     cpu = platform.processor()
     try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo")
-                   if line.startswith("model name"))
+        cpu = next(
+            line.split(":", 1)[1].strip()
+            for line in open("/proc/cpuinfo")
+            if line.startswith("model name")
+        )
     except (OSError, StopIteration):
         pass
     versions = {}
@@ -61,8 +64,13 @@ def machine() -> dict:
             versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             versions[pkg] = "not installed"
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0],
-            "platform": platform.platform(), "versions": versions}
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "versions": versions,
+    }
 
 
 def _table(rows: list[dict], cols: list[tuple[str, str, str]]) -> str:
@@ -73,16 +81,22 @@ def _table(rows: list[dict], cols: list[tuple[str, str, str]]) -> str:
         cells = []
         for (key, _, fmt), w in zip(cols, widths, strict=True):
             v = r.get(key)
-            cells.append(("-" if v is None or (isinstance(v, float) and np.isnan(v))
-                          else format(v, fmt)).rjust(w))
+            cells.append(
+                (
+                    "-" if v is None or (isinstance(v, float) and np.isnan(v)) else format(v, fmt)
+                ).rjust(w)
+            )
         out.append("  ".join(cells))
     return "\n".join(out)
 
 
 # --- MPC --------------------------------------------------------------------------------------
 
-VARIANTS = {"condensed": ("condensed", False), "sparse": ("sparse", False),
-            "default": ("auto", True)}
+VARIANTS = {
+    "condensed": ("condensed", False),
+    "sparse": ("sparse", False),
+    "default": ("auto", True),
+}
 
 
 def mpc_section(cfg, sizes: list[int], horizons: list[int], repeat: int) -> list[dict]:
@@ -91,8 +105,9 @@ def mpc_section(cfg, sizes: list[int], horizons: list[int], repeat: int) -> list
     for n in sizes:
         for horizon in horizons:
             for name, (form, shortcut) in VARIANTS.items():
-                mpc_cfg = dataclasses.replace(base.mpc, horizon=horizon, formulation=form,
-                                              shortcut=shortcut)
+                mpc_cfg = dataclasses.replace(
+                    base.mpc, horizon=horizon, formulation=form, shortcut=shortcut
+                )
                 s = dataclasses.replace(base, followers=n, mpc=mpc_cfg)
                 t0 = time.perf_counter()
                 chosen = PlatoonMPC(mpc_cfg, s.dt_s, n).formulation
@@ -106,37 +121,58 @@ def mpc_section(cfg, sizes: list[int], horizons: list[int], repeat: int) -> list
                     iters.append(f.qp_iterations.to_numpy())
                 w, q, it = (np.concatenate(x) for x in (wall, qp, iters))
                 osqp_steps = it > 0
-                row = {"I": n, "N": horizon, "variant": name, "formulation": chosen,
-                       "setup_ms": 1e3 * setup, "steps": int(w.size),
-                       "wall_median_us": 1e6 * float(np.median(w)),
-                       "wall_p95_us": 1e6 * float(np.percentile(w, 95)),
-                       "osqp_share": float(osqp_steps.mean())}
+                row = {
+                    "I": n,
+                    "N": horizon,
+                    "variant": name,
+                    "formulation": chosen,
+                    "setup_ms": 1e3 * setup,
+                    "steps": int(w.size),
+                    "wall_median_us": 1e6 * float(np.median(w)),
+                    "wall_p95_us": 1e6 * float(np.percentile(w, 95)),
+                    "osqp_share": float(osqp_steps.mean()),
+                }
                 if osqp_steps.any():
                     wq, qq = w[osqp_steps], q[osqp_steps]
-                    row |= {"osqp_wall_median_us": 1e6 * float(np.median(wq)),
-                            "osqp_median_us": 1e6 * float(np.median(qq)),
-                            "wall_over_osqp": float(np.median(wq) / np.median(qq)),
-                            "iterations_median": float(np.median(it[osqp_steps]))}
+                    row |= {
+                        "osqp_wall_median_us": 1e6 * float(np.median(wq)),
+                        "osqp_median_us": 1e6 * float(np.median(qq)),
+                        "wall_over_osqp": float(np.median(wq) / np.median(qq)),
+                        "iterations_median": float(np.median(it[osqp_steps])),
+                    }
                 rows.append(row)
-                print(f"  I={n:>2} N={horizon:>2} {name:<9} ({chosen}): wall median "
-                      f"{row['wall_median_us']:.0f} us", file=sys.stderr, flush=True)
+                print(
+                    f"  I={n:>2} N={horizon:>2} {name:<9} ({chosen}): wall median "
+                    f"{row['wall_median_us']:.0f} us",
+                    file=sys.stderr,
+                    flush=True,
+                )
     return rows
 
 
-MPC_COLS = [("I", "I", "d"), ("N", "N", "d"), ("variant", "variant", "s"),
-            ("formulation", "QP", "s"), ("wall_median_us", "step med us", ".1f"),
-            ("wall_p95_us", "step p95 us", ".1f"), ("osqp_share", "OSQP share", ".2f"),
-            ("osqp_wall_median_us", "OSQP-step med us", ".1f"),
-            ("osqp_median_us", "OSQP own med us", ".1f"), ("wall_over_osqp", "wall/OSQP", ".2f"),
-            ("iterations_median", "iters", ".0f"), ("setup_ms", "setup ms", ".1f")]
+MPC_COLS = [
+    ("I", "I", "d"),
+    ("N", "N", "d"),
+    ("variant", "variant", "s"),
+    ("formulation", "QP", "s"),
+    ("wall_median_us", "step med us", ".1f"),
+    ("wall_p95_us", "step p95 us", ".1f"),
+    ("osqp_share", "OSQP share", ".2f"),
+    ("osqp_wall_median_us", "OSQP-step med us", ".1f"),
+    ("osqp_median_us", "OSQP own med us", ".1f"),
+    ("wall_over_osqp", "wall/OSQP", ".2f"),
+    ("iterations_median", "iters", ".0f"),
+    ("setup_ms", "setup ms", ".1f"),
+]
 
 
 # --- co-simulation ----------------------------------------------------------------------------
 
+
 def _sumo_run(cfg, name: str, controller: str, error: str, seed: int) -> dict:
-    from perl_sumo.baselines import is_baseline
-    from perl_sumo.plants.sumo import SumoPlant
-    from perl_sumo.single import baseline_options
+    from perl_sumo.experiments.single import baseline_options
+    from perl_sumo.sim.sumo.baselines import is_baseline
+    from perl_sumo.sim.sumo.plant import SumoPlant
 
     scenario = cfg.scenario(name)
     extra = baseline_options(scenario, controller) if is_baseline(controller) else {}
@@ -146,18 +182,30 @@ def _sumo_run(cfg, name: str, controller: str, error: str, seed: int) -> dict:
     tm, rt = plant.timing, result.timing
     wall = time.perf_counter() - t0 - tm["reset"] - rt["finish"]  # the loop alone
     k = max(int(rt["steps"]), 1)
-    parts = {"sumo_step": tm["sumo_step"], "read": tm["read"], "write": tm["write"],
-             "reference": rt["reference"], "mpc": rt["mpc"], "residual": rt["residual"]}
+    parts = {
+        "sumo_step": tm["sumo_step"],
+        "read": tm["read"],
+        "write": tm["write"],
+        "reference": rt["reference"],
+        "mpc": rt["mpc"],
+        "residual": rt["residual"],
+    }
     parts["other"] = wall - sum(parts.values())
     row = {f"{key}_us": 1e6 * v / k for key, v in parts.items()}
     row["total_us"] = 1e6 * wall / k
-    row["control_us"] = sum(row[f"{key}_us"] for key in ("read", "reference", "mpc",
-                                                          "residual", "write"))
+    row["control_us"] = sum(
+        row[f"{key}_us"] for key in ("read", "reference", "mpc", "residual", "write")
+    )
     row["finish_ms"] = 1e3 * rt["finish"]
     solve = result.steps.loc[result.steps.vehicle == 1, "solve_time_s"].dropna()
     row["mpc_median_us"] = 1e6 * float(solve.median()) if len(solve) else float("nan")
-    row |= {"scenario": name, "controller": controller, "error": error, "steps": k,
-            "status": result.status}
+    row |= {
+        "scenario": name,
+        "controller": controller,
+        "error": error,
+        "steps": k,
+        "status": result.status,
+    }
     return row
 
 
@@ -168,32 +216,48 @@ def cosim_section(cfg, controller: str, errors: list[str], repeat: int) -> list[
         for seed in range(repeat):  # alternate the runs, so drifts hit both alike
             for err in errors:
                 runs.setdefault(err, []).append(_sumo_run(cfg, name, controller, err, seed))
-            runs.setdefault("alone", []).append(_sumo_run(cfg, name, "sumo:cacc:native",
-                                                          "none", seed))
+            runs.setdefault("alone", []).append(
+                _sumo_run(cfg, name, "sumo:cacc:native", "none", seed)
+            )
         alone = statistics.median(r["total_us"] for r in runs["alone"])
         for group in runs.values():
-            row = {k: (statistics.median(r[k] for r in group) if k.endswith("_us") else v)
-                   for k, v in group[0].items()}
+            row = {
+                k: (statistics.median(r[k] for r in group) if k.endswith("_us") else v)
+                for k, v in group[0].items()
+            }
             row["over_sumo_alone"] = row["total_us"] / alone
             row["control_over_sumo_step"] = row["control_us"] / row["sumo_step_us"]
             rows.append(row)
-            print(f"  {name} {row['controller']} {row['error']}: {row['total_us']:.0f} us/step",
-                  file=sys.stderr, flush=True)
+            print(
+                f"  {name} {row['controller']} {row['error']}: {row['total_us']:.0f} us/step",
+                file=sys.stderr,
+                flush=True,
+            )
     return rows
 
 
-COSIM_COLS = [("scenario", "scenario", "s"), ("controller", "controller", "s"),
-              ("error", "error", "s"), ("sumo_step_us", "SUMO step", ".0f"),
-              ("read_us", "read", ".0f"), ("reference_us", "reference", ".0f"),
-              ("mpc_us", "MPC", ".0f"), ("mpc_median_us", "MPC median", ".0f"),
-              ("residual_us", "residual", ".0f"), ("write_us", "write", ".0f"),
-              ("other_us", "other", ".0f"), ("total_us", "total us", ".0f"),
-              ("control_us", "control", ".0f"),
-              ("control_over_sumo_step", "control/SUMO step", ".2f"),
-              ("over_sumo_alone", "x SUMO alone", ".2f"), ("finish_ms", "log+metrics ms", ".0f")]
+COSIM_COLS = [
+    ("scenario", "scenario", "s"),
+    ("controller", "controller", "s"),
+    ("error", "error", "s"),
+    ("sumo_step_us", "SUMO step", ".0f"),
+    ("read_us", "read", ".0f"),
+    ("reference_us", "reference", ".0f"),
+    ("mpc_us", "MPC", ".0f"),
+    ("mpc_median_us", "MPC median", ".0f"),
+    ("residual_us", "residual", ".0f"),
+    ("write_us", "write", ".0f"),
+    ("other_us", "other", ".0f"),
+    ("total_us", "total us", ".0f"),
+    ("control_us", "control", ".0f"),
+    ("control_over_sumo_step", "control/SUMO step", ".2f"),
+    ("over_sumo_alone", "x SUMO alone", ".2f"),
+    ("finish_ms", "log+metrics ms", ".0f"),
+]
 
 
 # --- batch ------------------------------------------------------------------------------------
+
 
 def _burn(n: int) -> int:
     """Pure-Python CPU work, for the machine's own parallel speed-up."""
@@ -220,11 +284,12 @@ def machine_parallelism(n: int = 15_000_000) -> float:
 
 
 def batch_section(cfg, runs: int, scenario: str) -> list[dict]:
-    from perl_sumo.batch import run_batch
-    from perl_sumo.config import Experiment
+    from perl_sumo.experiments.batch import run_batch
+    from perl_sumo.scenario.schema import Experiment
 
-    exp = Experiment(scenarios=(scenario,), controllers=("mpc+q",), errors=("affine",),
-                     seeds=tuple(range(runs)))
+    exp = Experiment(
+        scenarios=(scenario,), controllers=("mpc+q",), errors=("affine",), seeds=tuple(range(runs))
+    )
     cfg = dataclasses.replace(cfg, experiments={**cfg.experiments, "bench": exp})
     setups = [("local", 1), ("local", 2)]
     try:
@@ -238,39 +303,64 @@ def batch_section(cfg, runs: int, scenario: str) -> list[dict]:
         machine = machine_parallelism()  # the same moment's ceiling for 2 workers
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            summary = run_batch(cfg, "bench", Path(tmp), jobs=jobs, progress=False,
-                                executor=executor)
+            summary = run_batch(
+                cfg, "bench", Path(tmp), jobs=jobs, progress=False, executor=executor
+            )
             wall = time.perf_counter() - t0
         ok = int(summary.status.eq("ok").sum())
         rss = summary["peak_rss_mb"].to_numpy(float)
-        rows.append({"executor": executor, "workers": jobs, "runs": len(summary), "ok": ok,
-                     "wall_s": wall, "runs_per_min": 60.0 * len(summary) / wall,
-                     "run_wall_median_s": float(summary.wall_time_s.median()),
-                     "peak_rss_median_mb": float(np.nanmedian(rss)),
-                     "peak_rss_max_mb": float(np.nanmax(rss)),
-                     "machine_2proc_speedup": machine})
-        print(f"  {executor} x{jobs}: {rows[-1]['runs_per_min']:.1f} runs/min",
-              file=sys.stderr, flush=True)
+        rows.append(
+            {
+                "executor": executor,
+                "workers": jobs,
+                "runs": len(summary),
+                "ok": ok,
+                "wall_s": wall,
+                "runs_per_min": 60.0 * len(summary) / wall,
+                "run_wall_median_s": float(summary.wall_time_s.median()),
+                "peak_rss_median_mb": float(np.nanmedian(rss)),
+                "peak_rss_max_mb": float(np.nanmax(rss)),
+                "machine_2proc_speedup": machine,
+            }
+        )
+        print(
+            f"  {executor} x{jobs}: {rows[-1]['runs_per_min']:.1f} runs/min",
+            file=sys.stderr,
+            flush=True,
+        )
     for r in rows:
         r["speedup_vs_1"] = r["runs_per_min"] / rows[0]["runs_per_min"]
     return rows
 
 
-BATCH_COLS = [("executor", "executor", "s"), ("workers", "workers", "d"), ("runs", "runs", "d"),
-              ("ok", "ok", "d"), ("wall_s", "wall s", ".1f"),
-              ("runs_per_min", "runs/min", ".1f"), ("speedup_vs_1", "x 1 worker", ".2f"),
-              ("run_wall_median_s", "run s", ".2f"),
-              ("peak_rss_median_mb", "peak RSS med MB", ".0f"),
-              ("peak_rss_max_mb", "peak RSS max MB", ".0f"),
-              ("machine_2proc_speedup", "machine 2-proc x", ".2f")]
+BATCH_COLS = [
+    ("executor", "executor", "s"),
+    ("workers", "workers", "d"),
+    ("runs", "runs", "d"),
+    ("ok", "ok", "d"),
+    ("wall_s", "wall s", ".1f"),
+    ("runs_per_min", "runs/min", ".1f"),
+    ("speedup_vs_1", "x 1 worker", ".2f"),
+    ("run_wall_median_s", "run s", ".2f"),
+    ("peak_rss_median_mb", "peak RSS med MB", ".0f"),
+    ("peak_rss_max_mb", "peak RSS max MB", ".0f"),
+    ("machine_2proc_speedup", "machine 2-proc x", ".2f"),
+]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sections", nargs="+", default=["mpc", "cosim", "batch"],
-                    choices=["mpc", "cosim", "batch"])
-    ap.add_argument("--quick", action="store_true",
-                    help="I in {4, 16, 64}, N in {5, 20}, one seed, 4 batch runs (else 12)")
+    ap.add_argument(
+        "--sections",
+        nargs="+",
+        default=["mpc", "cosim", "batch"],
+        choices=["mpc", "cosim", "batch"],
+    )
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="I in {4, 16, 64}, N in {5, 20}, one seed, 4 batch runs (else 12)",
+    )
     ap.add_argument("--repeat", type=int, default=2, help="seeds per measurement")
     ap.add_argument("--sizes", type=int, nargs="+", default=None)
     ap.add_argument("--horizons", type=int, nargs="+", default=None)
@@ -287,19 +377,22 @@ def main() -> None:
     cfg = load_config(ROOT / "scenarios.yaml")
     out: dict = {"machine": machine(), "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
     m = out["machine"]
-    print(f"# perl-sumo benchmark, {out['date']}\n{m['cpu']}, {m['cores']} cores, Python "
-          f"{m['python']}, " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()))
+    print(
+        f"# perl-sumo benchmark, {out['date']}\n{m['cpu']}, {m['cores']} cores, Python "
+        f"{m['python']}, " + ", ".join(f"{k} {v}" for k, v in m["versions"].items())
+    )
     if "mpc" in args.sections:
         out["mpc"] = mpc_section(cfg, sizes, horizons, repeat)
         print("\n## MPC step (paper-s2, affine, point-mass) [us]\n" + _table(out["mpc"], MPC_COLS))
     if "cosim" in args.sections:
         out["cosim"] = cosim_section(cfg, args.controller, ["none", "affine"], repeat)
-        print("\n## Co-simulation step in SUMO [us per step]\n"
-              + _table(out["cosim"], COSIM_COLS))
+        print("\n## Co-simulation step in SUMO [us per step]\n" + _table(out["cosim"], COSIM_COLS))
     if "batch" in args.sections:
         out["batch"] = batch_section(cfg, batch_runs, args.batch_scenario)
-        print(f"\n## Batch throughput ({batch_runs} {args.batch_scenario} runs, mpc+q, affine)\n"
-              + _table(out["batch"], BATCH_COLS))
+        print(
+            f"\n## Batch throughput ({batch_runs} {args.batch_scenario} runs, mpc+q, affine)\n"
+            + _table(out["batch"], BATCH_COLS)
+        )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=1))
     print(f"\nwrote {args.json}")

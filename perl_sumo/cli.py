@@ -9,64 +9,89 @@ import sys
 import time
 from pathlib import Path
 
-from perl_sumo.config import load_config
 from perl_sumo.errors import ConfigError, PerlSumoError
+from perl_sumo.scenario.loader import load_config
 
 
 def _paper(args: argparse.Namespace) -> int:
-    from perl_sumo.paper import run_paper
+    from perl_sumo.experiments.paper import run_paper
 
     cfg = load_config(args.config)
     t0 = time.perf_counter()
-    runs = run_paper(cfg, args.out, args.seeds, progress=lambda msg: print(msg, flush=True),
-                     plant=args.plant)
+    runs = run_paper(
+        cfg, args.out, args.seeds, progress=lambda msg: print(msg, flush=True), plant=args.plant
+    )
     failed = runs[runs["status"] != "ok"]
-    print(f"wrote {args.out}/table1.md, table1.csv, runs.csv, fig4_time_space.png, "
-          f"fig5_velocity_error.png and {len(runs) - len(failed)} step logs in "
-          f"{time.perf_counter() - t0:.1f} s")
+    print(
+        f"wrote {args.out}/table1.md, table1.csv, runs.csv, fig4_time_space.png, "
+        f"fig5_velocity_error.png and {len(runs) - len(failed)} step logs in "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
     if len(failed):
-        print(f"perl-sumo: error: {len(failed)} run(s) did not finish; see {args.out}/runs.csv",
-              file=sys.stderr)
+        print(
+            f"perl-sumo: error: {len(failed)} run(s) did not finish; see {args.out}/runs.csv",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
 
 def _run(args: argparse.Namespace) -> int:
-    from perl_sumo.controllers import check_controller
-    from perl_sumo.single import run_one
+    from perl_sumo.experiments.single import run_one
+    from perl_sumo.scenario.controllers import check_controller
 
     cfg = load_config(args.config)
     check_controller(args.controller, "--controller")
-    result, summary = run_one(cfg, args.scenario, args.controller, args.error, args.seed,
-                              args.out, plant=args.plant, gui=args.gui)
+    result, summary = run_one(
+        cfg,
+        args.scenario,
+        args.controller,
+        args.error,
+        args.seed,
+        args.out,
+        plant=args.plant,
+        gui=args.gui,
+    )
     m = result.metrics
-    print(f"{result.status}: CAE_p {m['CAE_p']:.1f} m, CAE_v {m['CAE_v']:.1f} m/s, "
-          f"min spacing {m['min_spacing_m']:.2f} m, solver failures {m['solver_failures']}; "
-          f"wrote {summary} and the step log beside it")
+    print(
+        f"{result.status}: CAE_p {m['CAE_p']:.1f} m, CAE_v {m['CAE_v']:.1f} m/s, "
+        f"min spacing {m['min_spacing_m']:.2f} m, solver failures {m['solver_failures']}; "
+        f"wrote {summary} and the step log beside it"
+    )
     return 0 if result.status == "ok" else 1
 
 
 def _batch(args: argparse.Namespace) -> int:
-    from perl_sumo.batch import run_batch
+    from perl_sumo.experiments.batch import run_batch
 
     cfg = load_config(args.config)
     name = args.experiment
     if name is None:
         if len(cfg.experiments) != 1:
-            raise ConfigError(f"{args.config}: name the experiment with --experiment "
-                              f"(defined: {', '.join(cfg.experiments) or 'none'})")
+            raise ConfigError(
+                f"{args.config}: name the experiment with --experiment "
+                f"(defined: {', '.join(cfg.experiments) or 'none'})"
+            )
         name = next(iter(cfg.experiments))
     out = args.out or Path("results") / name
-    summary = run_batch(cfg, name, out, jobs=args.jobs, retry_failed=args.retry_failed,
-                        executor=args.executor, scheduler=args.scheduler)
+    summary = run_batch(
+        cfg,
+        name,
+        out,
+        jobs=args.jobs,
+        retry_failed=args.retry_failed,
+        executor=args.executor,
+        scheduler=args.scheduler,
+    )
     failed = summary[summary["status"].str.startswith("failed")]
-    print(f"{len(summary)} runs ({len(failed)} failed); wrote {out}/summary.csv, summary.md "
-          f"and runs/")
+    print(
+        f"{len(summary)} runs ({len(failed)} failed); wrote {out}/summary.csv, summary.md and runs/"
+    )
     return 1 if len(failed) else 0
 
 
 def _report(args: argparse.Namespace) -> int:
-    from perl_sumo.report import report_main
+    from perl_sumo.analysis.report import report_main
 
     return report_main(args.dir)
 
@@ -75,40 +100,70 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="perl-sumo", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     paper = sub.add_parser("paper", help="reproduce the paper's Table 1 and Figures 4-5")
-    paper.add_argument("--config", type=Path, default=Path("scenarios.yaml"),
-                       help="experiment file (default: ./scenarios.yaml)")
+    paper.add_argument(
+        "--config",
+        type=Path,
+        default=Path("scenarios.yaml"),
+        help="experiment file (default: ./scenarios.yaml)",
+    )
     paper.add_argument("--out", type=Path, required=True, help="output directory")
-    paper.add_argument("--seeds", type=int, nargs="+", default=[0], metavar="SEED",
-                       help="seeds to run; mean and std are reported over them (default: 0)")
-    paper.add_argument("--plant", choices=("pointmass", "sumo"), default="pointmass",
-                       help="pointmass (the paper's setting, default) or sumo (the scenarios' "
-                            "SUMO networks)")
+    paper.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=[0],
+        metavar="SEED",
+        help="seeds to run; mean and std are reported over them (default: 0)",
+    )
+    paper.add_argument(
+        "--plant",
+        choices=("pointmass", "sumo"),
+        default="pointmass",
+        help="pointmass (the paper's setting, default) or sumo (the scenarios' SUMO networks)",
+    )
     paper.set_defaults(func=_paper)
     one = sub.add_parser("run", help="one scenario x controller x error x seed")
     one.add_argument("config", type=Path, help="experiment file, e.g. scenarios.yaml")
     one.add_argument("--scenario", required=True)
-    one.add_argument("--controller", default="mpc+q",
-                     help="mpc, mpc+q, mpc+nn or mpc+oracle (default: mpc+q)")
+    one.add_argument(
+        "--controller", default="mpc+q", help="mpc, mpc+q, mpc+nn or mpc+oracle (default: mpc+q)"
+    )
     one.add_argument("--error", default="affine", help="error name (default: affine)")
     one.add_argument("--seed", type=int, default=0)
     one.add_argument("--out", type=Path, required=True, help="output directory")
-    one.add_argument("--plant", choices=("sumo", "pointmass"), default=None,
-                     help="default: sumo when the scenario has a sumo block, else pointmass")
+    one.add_argument(
+        "--plant",
+        choices=("sumo", "pointmass"),
+        default=None,
+        help="default: sumo when the scenario has a sumo block, else pointmass",
+    )
     one.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (TraCI)")
     one.set_defaults(func=_run)
     bat = sub.add_parser("batch", help="an experiment matrix, resumable, one process per run")
     bat.add_argument("config", type=Path, help="experiment file, e.g. scenarios.yaml")
     bat.add_argument("--experiment", default=None, help="experiment name (default: the only one)")
-    bat.add_argument("--jobs", type=int, default=1,
-                     help="parallel processes, or the local dask cluster's workers (default: 1)")
+    bat.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="parallel processes, or the local dask cluster's workers (default: 1)",
+    )
     bat.add_argument("--out", type=Path, default=None, help="default: results/<experiment>")
     bat.add_argument("--retry-failed", action="store_true", help="rerun only the failed runs")
-    bat.add_argument("--executor", choices=("local", "dask"), default="local",
-                     help="local: a fresh process per run on this machine (default); dask: "
-                          "dask.distributed workers (pip install 'perl-sumo[dask]')")
-    bat.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                     help="with --executor dask: the scheduler to use, e.g. tcp://host:8786 "
-                          "(default: a local cluster of --jobs single-threaded workers)")
+    bat.add_argument(
+        "--executor",
+        choices=("local", "dask"),
+        default="local",
+        help="local: a fresh process per run on this machine (default); dask: "
+        "dask.distributed workers (pip install 'perl-sumo[dask]')",
+    )
+    bat.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="with --executor dask: the scheduler to use, e.g. tcp://host:8786 "
+        "(default: a local cluster of --jobs single-threaded workers)",
+    )
     bat.set_defaults(func=_batch)
     rep = sub.add_parser("report", help="re-read a batch's saved runs; tables and figures")
     rep.add_argument("dir", type=Path, help="a batch output directory")

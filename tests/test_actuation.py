@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from perl_sumo.actuation import ActuationError
-from perl_sumo.config import ERROR_PRESETS, ErrorModel
+from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel
+from perl_sumo.sim.actuation import ActuationError
 
 
 def _det(name, u):

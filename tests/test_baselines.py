@@ -10,8 +10,12 @@ import pytest
 
 pytest.importorskip("libsumo")
 
-from perl_sumo import baselines
-from perl_sumo.baselines import (
+from perl_sumo.errors import ConfigError
+from perl_sumo.scenario.profiles import make_profile
+from perl_sumo.scenario.schema import LeaderConfig
+from perl_sumo.scenario.settings import Dynamics
+from perl_sumo.sim.sumo import baselines
+from perl_sumo.sim.sumo.baselines import (
     INTERCEPTED,
     MODELS,
     default_params,
@@ -20,10 +24,7 @@ from perl_sumo.baselines import (
     sumo_model,
     vtype_xml,
 )
-from perl_sumo.config import Dynamics, LeaderConfig
-from perl_sumo.errors import ConfigError
-from perl_sumo.plants.sumo import SPEED_MODE, SumoOptions, SumoPlant
-from perl_sumo.profiles import make_profile
+from perl_sumo.sim.sumo.plant import SPEED_MODE, SumoOptions, SumoPlant
 
 pytestmark = pytest.mark.sumo
 
@@ -37,9 +38,14 @@ S2 = ((2.0, 0.0), (5.5, -2.0), (5.5, 2.0), (2.0, 0.0))
 
 # ---------------------------------------------------------------- registry and parameters
 
+
 def test_registry():
     assert {k: MODELS[k] for k in baselines.BASELINES} == {
-        "krauss": "Krauss", "idm": "IDM", "acc": "ACC", "cacc": "CACC"}
+        "krauss": "Krauss",
+        "idm": "IDM",
+        "acc": "ACC",
+        "cacc": "CACC",
+    }
     assert sumo_model("sumo:krauss") == "Krauss"
     assert sumo_model("sumo:EIDM") == sumo_model("eidm") == "EIDM"
     assert sumo_model("KraussPS") == "KraussPS" and sumo_model("w99") == "W99"
@@ -54,9 +60,11 @@ def test_unknown_model_is_one_line_with_the_valid_names():
         sumo_model("sumo:krausss", "experiments.compare.controllers")
     message = str(info.value)
     assert "\n" not in message
-    assert message.startswith("experiments.compare.controllers: unknown SUMO car-following "
-                              "model 'krausss' (valid: sumo:krauss, sumo:idm, sumo:acc, "
-                              "sumo:cacc, ")
+    assert message.startswith(
+        "experiments.compare.controllers: unknown SUMO car-following "
+        "model 'krausss' (valid: sumo:krauss, sumo:idm, sumo:acc, "
+        "sumo:cacc, "
+    )
     assert "sumo:w99" in message and "sumo:kraussps" in message
     with pytest.raises(ConfigError, match="unknown SUMO car-following model 'Rail'"):
         sumo_model("Rail")
@@ -70,8 +78,7 @@ def test_default_params_by_hand():
     factor = math.sqrt(1 - (15 / 36) ** 4)
     assert float(idm["tau"]) == pytest.approx((15 * factor - 2.5) / 15)
     assert float(default_params("idm", SPACING, SPEED)["tau"]) == pytest.approx(gap / 15)
-    delta2 = default_params("idm", SPACING, SPEED, desired_speed_mps=30.0,
-                            overrides={"delta": 2})
+    delta2 = default_params("idm", SPACING, SPEED, desired_speed_mps=30.0, overrides={"delta": 2})
     assert float(delta2["tau"]) == pytest.approx((15 * math.sqrt(1 - 0.25) - 2.5) / 15)
     assert delta2["delta"] == "2"
     # ACC: d0(v) = max(0, min(75/v - 5, 2)): 0 at 15 m/s, 1.25 m at 12 m/s, 2 m at 10 m/s
@@ -95,27 +102,48 @@ def test_default_params_by_hand():
 @pytest.mark.parametrize("speed", [8.0, 15.0, 25.0])
 def test_equilibrium_spacing_inverts_default_params(model, speed):
     params = default_params(model, SPACING, speed, desired_speed_mps=LANE_SPEED)
-    assert equilibrium_spacing(model, params, speed, desired_speed_mps=LANE_SPEED) == \
-        pytest.approx(SPACING, abs=1e-6)
+    assert equilibrium_spacing(model, params, speed, desired_speed_mps=LANE_SPEED) == pytest.approx(
+        SPACING, abs=1e-6
+    )
     if model == "cacc":  # behind a non-CACC vehicle: the ACC law with tauCACCToACC
-        assert equilibrium_spacing(model, params, speed, behind_cacc=False) == \
-            pytest.approx(SPACING, abs=1e-6)
+        assert equilibrium_spacing(model, params, speed, behind_cacc=False) == pytest.approx(
+            SPACING, abs=1e-6
+        )
 
 
 def test_vtype_xml():
-    base = {"id": "cav", "vClass": "passenger", "length": "5.00", "carFollowModel": "Krauss",
-            "sigma": "0"}
+    base = {
+        "id": "cav",
+        "vClass": "passenger",
+        "length": "5.00",
+        "carFollowModel": "Krauss",
+        "sigma": "0",
+    }
     text = vtype_xml("perl_CACC", base, "sumo:cacc", {"tau": "0.8", "sigma": 0.1})
     root = ET.fromstring(text)
     assert root.tag == "additional"
     (node,) = list(root)
     assert node.tag == "vType"
-    assert node.attrib == {"id": "perl_CACC", "vClass": "passenger", "length": "5.00",
-                           "carFollowModel": "CACC", "sigma": "0.1", "tau": "0.8"}
+    assert node.attrib == {
+        "id": "perl_CACC",
+        "vClass": "passenger",
+        "length": "5.00",
+        "carFollowModel": "CACC",
+        "sigma": "0.1",
+        "tau": "0.8",
+    }
     assert baselines.read_vtype(STRAIGHT, "cav") == {
-        "id": "cav", "vClass": "passenger", "length": "5.00", "minGap": "2.50", "accel": "3.00",
-        "decel": "5.00", "emergencyDecel": "9.00", "sigma": "0", "speedFactor": "1",
-        "speedDev": "0"}
+        "id": "cav",
+        "vClass": "passenger",
+        "length": "5.00",
+        "minGap": "2.50",
+        "accel": "3.00",
+        "decel": "5.00",
+        "emergencyDecel": "9.00",
+        "sigma": "0",
+        "speedFactor": "1",
+        "speedDev": "0",
+    }
     assert baselines.read_vtype(STRAIGHT, "nope") is None
 
 
@@ -127,8 +155,9 @@ def test_speed_command_inverts_the_lag():
 
 def test_options_validation():
     assert SumoOptions(follower_model="sumo:idm").follower_model == "IDM"
-    assert SumoOptions(follower_model="ACC", follower_model_params={"tau": 0.9}
-                       ).follower_model_params == (("tau", "0.9"),)
+    assert SumoOptions(
+        follower_model="ACC", follower_model_params={"tau": 0.9}
+    ).follower_model_params == (("tau", "0.9"),)
     with pytest.raises(ConfigError, match="unknown SUMO car-following model 'idn'"):
         SumoOptions(follower_model="idn")
     with pytest.raises(ValueError, match="need a follower_model"):
@@ -137,15 +166,38 @@ def test_options_validation():
 
 # ---------------------------------------------------------------- the plant in SUMO
 
-def _plant(model, *, spacing=SPACING, phases=(), native=None, duration=60.0, params=None,
-           sumocfg=STRAIGHT, **options):
-    leader = (LeaderConfig(profile="phases", speed_mps=SPEED, phases=phases) if phases
-              else LeaderConfig(profile="constant", speed_mps=SPEED))
+
+def _plant(
+    model,
+    *,
+    spacing=SPACING,
+    phases=(),
+    native=None,
+    duration=60.0,
+    params=None,
+    sumocfg=STRAIGHT,
+    **options,
+):
+    leader = (
+        LeaderConfig(profile="phases", speed_mps=SPEED, phases=phases)
+        if phases
+        else LeaderConfig(profile="constant", speed_mps=SPEED)
+    )
     if params is None:
         params = default_params(model, SPACING, SPEED, desired_speed_mps=LANE_SPEED)
-    return SumoPlant(sumocfg, make_profile(leader, duration + 1.0), N, spacing, DT,
-                     Dynamics(tau_s=0.5), follower_model=model, follower_model_params=params,
-                     follower_native=native, leader_depart_pos_m=300.0, **options)
+    return SumoPlant(
+        sumocfg,
+        make_profile(leader, duration + 1.0),
+        N,
+        spacing,
+        DT,
+        Dynamics(tau_s=0.5),
+        follower_model=model,
+        follower_model_params=params,
+        follower_native=native,
+        leader_depart_pos_m=300.0,
+        **options,
+    )
 
 
 def _drive(plant, duration, command="lag"):
@@ -186,8 +238,9 @@ def test_intercepted_followers_keep_the_reference_spacing(model, command):
     with _plant(model) as plant:
         spacing = _drive(plant, 60.0, command)
         api = plant.backend.api
-        assert [api.vehicle.getTypeID(v) for v in plant.ids] == \
-            ["cav"] + [f"perl_{MODELS[model]}"] * N
+        assert [api.vehicle.getTypeID(v) for v in plant.ids] == ["cav"] + [
+            f"perl_{MODELS[model]}"
+        ] * N
         assert all(api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids)
         tau = float(plant.options.follower_model_params[0][1])
         assert api.vehicle.getTau(plant.ids[1]) == pytest.approx(tau)
@@ -220,8 +273,9 @@ def test_acc_cacc_follow_scenario_2_without_collision(model, native):
         spacing = _drive(plant, 90.0)
         assert plant.collisions == 0 and plant.emergency_brakes == 0
         if model == "cacc" and native:  # f2..f4 follow CACC vehicles: a CACC law
-            modes = {plant.backend.api.vehicle.getParameter(v, "caccVehicleMode")
-                     for v in plant.ids[2:]}
+            modes = {
+                plant.backend.api.vehicle.getParameter(v, "caccVehicleMode") for v in plant.ids[2:]
+            }
             assert modes <= {"CACC_GAP", "CACC_GAP_CL", "CACC_CA"}
     assert spacing.min() > 8.0
     np.testing.assert_allclose(spacing[-1], SPACING, atol=1.0)
@@ -232,12 +286,12 @@ def test_native_followers_ignore_commands_and_match_intercepted():
         state = plant.reset()
         assert plant.follow_speeds(state) is None
         api = plant.backend.api
-        assert [api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids] == \
-            [True] + [False] * N  # the scripted leader is commanded, the followers not
+        assert [api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids] == [True] + [
+            False
+        ] * N  # the scripted leader is commanded, the followers not
         state = plant.step(np.zeros(N))  # ignored
         np.testing.assert_allclose(state.v, SPEED, atol=1e-3)  # Krauss at its reference
-        np.testing.assert_allclose(state.a, [api.vehicle.getAcceleration(v)
-                                             for v in plant.ids[1:]])
+        np.testing.assert_allclose(state.a, [api.vehicle.getAcceleration(v) for v in plant.ids[1:]])
     with _plant("krauss", phases=S2, native=True, duration=40.0) as plant:
         native = _drive(plant, 40.0)
     with _plant("krauss", phases=S2, native=False, duration=40.0) as plant:
@@ -252,12 +306,19 @@ def test_additional_files_are_merged_and_take_over_switches_types(tmp_path):
     (tmp_path / "take.rou.xml").write_text(
         '<routes>\n  <vType id="cav" length="5" minGap="2.5" sigma="0" accel="3" decel="5"/>\n'
         '  <route id="platoon_route" edges="road"/>\n'
-        + "".join(f'  <vehicle id="v{j}" type="cav" route="platoon_route" depart="{2 * j}" '
-                  f'departSpeed="15"/>\n' for j in range(N + 1)) + "</routes>\n")
+        + "".join(
+            f'  <vehicle id="v{j}" type="cav" route="platoon_route" depart="{2 * j}" '
+            f'departSpeed="15"/>\n'
+            for j in range(N + 1)
+        )
+        + "</routes>\n"
+    )
     cfg = tmp_path / "take.sumocfg"
-    cfg.write_text(f'<configuration><input><net-file value="{STRAIGHT_NET}"/>'
-                   f'<route-files value="take.rou.xml"/>'
-                   f'<additional-files value="extra.add.xml"/></input></configuration>')
+    cfg.write_text(
+        f'<configuration><input><net-file value="{STRAIGHT_NET}"/>'
+        f'<route-files value="take.rou.xml"/>'
+        f'<additional-files value="extra.add.xml"/></input></configuration>'
+    )
     ids = tuple(f"v{j}" for j in range(1, N + 1))
     with _plant("sumo:idm", sumocfg=cfg, leader_id="v0", follower_ids=ids) as plant:
         state = plant.reset()

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from perl_sumo import load_config
-from perl_sumo.batch import expand, run_batch
+from perl_sumo.experiments.batch import expand, run_batch
 
 ROOT = Path(__file__).resolve().parents[1]
 STRAIGHT = ROOT / "sumo_scenarios" / "straight"
@@ -21,8 +21,10 @@ STRAIGHT = ROOT / "sumo_scenarios" / "straight"
 
 def _yaml(tmp_path, body):
     p = tmp_path / "b.yaml"
-    p.write_text("scenarios:\n  short:\n    duration_s: 3.0\n"
-                 "    sumo: {sumocfg: road/straight.sumocfg}\n" + body)
+    p.write_text(
+        "scenarios:\n  short:\n    duration_s: 3.0\n"
+        "    sumo: {sumocfg: road/straight.sumocfg}\n" + body
+    )
     return p
 
 
@@ -31,8 +33,13 @@ def _mtimes(out):
 
 
 def test_two_runs_in_parallel_then_nothing_to_do(tmp_path):
-    cfg = load_config(_yaml(tmp_path, "experiments:\n  e:\n    scenarios: [short]\n"
-                            "    controllers: [mpc, mpc+q]\n    plant: pointmass\n"))
+    cfg = load_config(
+        _yaml(
+            tmp_path,
+            "experiments:\n  e:\n    scenarios: [short]\n"
+            "    controllers: [mpc, mpc+q]\n    plant: pointmass\n",
+        )
+    )
     out = tmp_path / "out"
     summary = run_batch(cfg, "e", out, jobs=2, progress=False)
     assert len(summary) == 2 and (summary["status"] == "ok").all()
@@ -41,7 +48,8 @@ def test_two_runs_in_parallel_then_nothing_to_do(tmp_path):
         assert rec["config"]["seed"] == 0 and rec["versions"]["eclipse-sumo"]
         steps = pd.read_parquet(out / "runs" / rid / "steps.parquet")
         assert rec["metrics"]["CAE_p"] == pytest.approx(
-            (steps[steps.vehicle >= 1].p_m - steps[steps.vehicle >= 1].p_ref_m).abs().sum())
+            (steps[steps.vehicle >= 1].p_m - steps[steps.vehicle >= 1].p_ref_m).abs().sum()
+        )
     assert (out / "summary.csv").exists() and "| short |" in (out / "summary.md").read_text()
     before = _mtimes(out)
     again = run_batch(cfg, "e", out, jobs=2, progress=False)
@@ -51,9 +59,12 @@ def test_two_runs_in_parallel_then_nothing_to_do(tmp_path):
 
 def test_failed_run_is_recorded_and_retried_alone(tmp_path):
     # The SUMO network folder is missing at first: the sumo run fails, the point-mass one not.
-    cfg_path = _yaml(tmp_path, "experiments:\n  e:\n    scenarios: [short]\n"
-                     "    controllers: [mpc]\n    seeds: [0, 1]\n"
-                     "    sweep: [[\"vehicle.tau_s\", [0.5]]]\n")
+    cfg_path = _yaml(
+        tmp_path,
+        "experiments:\n  e:\n    scenarios: [short]\n"
+        "    controllers: [mpc]\n    seeds: [0, 1]\n"
+        '    sweep: [["vehicle.tau_s", [0.5]]]\n',
+    )
     cfg = load_config(cfg_path)
     out = tmp_path / "out"
     summary = run_batch(cfg, "e", out, jobs=1, progress=False)
@@ -61,10 +72,15 @@ def test_failed_run_is_recorded_and_retried_alone(tmp_path):
     rec = json.loads((out / "runs" / summary["run_id"][0] / "record.json").read_text())
     assert "road/straight.sumocfg" in rec["status"] and "Traceback" in rec["message"]
     # A second experiment in the same folder that succeeds is untouched by the retry.
-    cfg2 = load_config(_yaml(tmp_path, "experiments:\n  e:\n    scenarios: [short]\n"
-                             "    controllers: [mpc]\n    seeds: [0, 1]\n"
-                             "    sweep: [[\"vehicle.tau_s\", [0.5]]]\n"
-                             "  p:\n    scenarios: [short]\n    plant: pointmass\n"))
+    cfg2 = load_config(
+        _yaml(
+            tmp_path,
+            "experiments:\n  e:\n    scenarios: [short]\n"
+            "    controllers: [mpc]\n    seeds: [0, 1]\n"
+            '    sweep: [["vehicle.tau_s", [0.5]]]\n'
+            "  p:\n    scenarios: [short]\n    plant: pointmass\n",
+        )
+    )
     ok = run_batch(cfg2, "p", out, progress=False)
     ok_times = {p: t for p, t in _mtimes(out).items() if ok["run_id"][0] in str(p)}
     assert run_batch(cfg2, "e", out, progress=False)["status"].str.startswith("failed").all()
@@ -76,10 +92,15 @@ def test_failed_run_is_recorded_and_retried_alone(tmp_path):
 
 
 def test_sweep_and_hash_identify_runs(tmp_path):
-    cfg = load_config(_yaml(tmp_path, "experiments:\n  e:\n    scenarios: [short]\n"
-                            "    controllers: [mpc]\n    seeds: [0, 1]\n"
-                            "    sweep: [[\"vehicle.tau_s\", [0.5, 0.7]], "
-                            "[\"mpc.horizon\", [10]]]\n    plant: pointmass\n"))
+    cfg = load_config(
+        _yaml(
+            tmp_path,
+            "experiments:\n  e:\n    scenarios: [short]\n"
+            "    controllers: [mpc]\n    seeds: [0, 1]\n"
+            '    sweep: [["vehicle.tau_s", [0.5, 0.7]], '
+            '["mpc.horizon", [10]]]\n    plant: pointmass\n',
+        )
+    )
     specs = expand(cfg, "e")
     assert len(specs) == 4 and len({s.run_id for s in specs}) == 4
     assert {s.scenario.vehicle.tau_s for s in specs} == {0.5, 0.7}
@@ -88,13 +109,17 @@ def test_sweep_and_hash_identify_runs(tmp_path):
 
 
 def test_killed_batch_resumes_without_corrupt_files(tmp_path):
-    cfg = _yaml(tmp_path, "experiments:\n  e:\n    scenarios: [short]\n"
-                "    controllers: [mpc, mpc+q, mpc+nn]\n    seeds: [0, 1]\n"
-                "    plant: pointmass\n")
+    cfg = _yaml(
+        tmp_path,
+        "experiments:\n  e:\n    scenarios: [short]\n"
+        "    controllers: [mpc, mpc+q, mpc+nn]\n    seeds: [0, 1]\n"
+        "    plant: pointmass\n",
+    )
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "perl_sumo.cli", "batch", str(cfg), "--out", str(out)]
-    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.time() + 60
     while time.time() < deadline and not list((out / "runs").glob("*/record.json")):
         time.sleep(0.05)
@@ -113,7 +138,7 @@ def test_killed_batch_resumes_without_corrupt_files(tmp_path):
 def test_local_workers_get_one_blas_thread_and_the_environment_is_restored(monkeypatch):
     import os
 
-    from perl_sumo.batch import BLAS_THREADS, _single_threaded_children
+    from perl_sumo.experiments.batch import BLAS_THREADS, _single_threaded_children
 
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")  # the user's own setting is kept

@@ -10,9 +10,24 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_benchmark_script_writes_the_mpc_table_as_json(tmp_path):
     out = tmp_path / "bench.json"
-    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "run.py"), "--quick",
-                           "--sections", "mpc", "--sizes", "4", "--horizons", "5",
-                           "--json", str(out)], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "run.py"),
+            "--quick",
+            "--sections",
+            "mpc",
+            "--sizes",
+            "4",
+            "--horizons",
+            "5",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "MPC step" in proc.stdout and "wall/OSQP" in proc.stdout
     data = json.loads(out.read_text())

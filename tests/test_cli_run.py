@@ -26,8 +26,23 @@ def _yaml(tmp_path, sumo_extra=""):
 @pytest.mark.sumo
 def test_run_writes_fcd_steps_and_summary(tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["run", str(_yaml(tmp_path)), "--scenario", "s2", "--controller", "mpc+q",
-                 "--error", "affine", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(_yaml(tmp_path)),
+                "--scenario",
+                "s2",
+                "--controller",
+                "mpc+q",
+                "--error",
+                "affine",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     stem = out / "s2__affine__mpc-q__seed0"
     summary = pd.read_csv(f"{stem}.summary.csv")
     assert len(summary) == 1 and summary["status"][0] == "ok"
@@ -48,8 +63,18 @@ def test_run_writes_fcd_steps_and_summary(tmp_path, capsys):
 def test_vehicle_leaving_mid_run_keeps_the_outputs(tmp_path, capsys):
     # Inserted 60 m before the end of the 3 km road: the leader arrives after about 4 s.
     out = tmp_path / "out"
-    code = main(["run", str(_yaml(tmp_path, ", depart_pos_m: 2940")), "--scenario", "s2",
-                 "--controller", "mpc", "--out", str(out)])
+    code = main(
+        [
+            "run",
+            str(_yaml(tmp_path, ", depart_pos_m: 2940")),
+            "--scenario",
+            "s2",
+            "--controller",
+            "mpc",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 1
     stem = out / "s2__affine__mpc__seed0"
     summary = pd.read_csv(f"{stem}.summary.csv")
@@ -69,12 +94,28 @@ def test_missing_sumocfg_is_one_line(tmp_path, capsys):
 
 
 @pytest.mark.sumo
-@pytest.mark.parametrize("controller, applied", [("sumo:idm", 1.0), ("sumo:eidm", 0.0),
-                                                 ("sumo:krauss:native", 0.0)])
+@pytest.mark.parametrize(
+    "controller, applied", [("sumo:idm", 1.0), ("sumo:eidm", 0.0), ("sumo:krauss:native", 0.0)]
+)
 def test_sumo_baselines_run_and_say_whether_the_error_applied(tmp_path, controller, applied):
     out = tmp_path / "out"
-    assert main(["run", str(_yaml(tmp_path)), "--scenario", "s2", "--controller", controller,
-                 "--error", "affine", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(_yaml(tmp_path)),
+                "--scenario",
+                "s2",
+                "--controller",
+                controller,
+                "--error",
+                "affine",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     name = controller.replace(":", "-")
     summary = pd.read_csv(out / f"s2__affine__{name}__seed0.summary.csv")
     assert summary["status"][0] == "ok" and summary["error_applied"][0] == applied
@@ -87,10 +128,36 @@ def test_sumo_baselines_run_and_say_whether_the_error_applied(tmp_path, controll
 
 
 def test_sumo_baseline_needs_the_sumo_plant(tmp_path, capsys):
-    assert main(["run", str(ROOT / "scenarios.yaml"), "--scenario", "sinusoid",
-                 "--controller", "sumo:krauss", "--out", str(tmp_path)]) == 2
+    assert (
+        main(
+            [
+                "run",
+                str(ROOT / "scenarios.yaml"),
+                "--scenario",
+                "sinusoid",
+                "--controller",
+                "sumo:krauss",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "needs the SUMO plant" in err and "\n" not in err.strip()
-    assert main(["run", str(ROOT / "scenarios.yaml"), "--scenario", "sinusoid",
-                 "--controller", "sumo:nonsense", "--out", str(tmp_path)]) == 2
+    assert (
+        main(
+            [
+                "run",
+                str(ROOT / "scenarios.yaml"),
+                "--scenario",
+                "sinusoid",
+                "--controller",
+                "sumo:nonsense",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
     assert "unknown SUMO car-following model 'nonsense'" in capsys.readouterr().err

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from perl_sumo import ConfigError, config, load_config
+from perl_sumo import ConfigError, load_config
 from perl_sumo.cli import main
+from perl_sumo.scenario import schema, settings
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,38 +28,65 @@ def _load(tmp_path, text):
     return load_config(p)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("scenarios:\n  a:\n    mpc: {horizn: 5}\n",
-     r"s.yaml: scenarios.a.mpc: unknown key 'horizn' \(did you mean 'horizon'\?\)"),
-    ("scenarios:\n  a:\n    dt_s: fast\n", r"scenarios.a.dt_s: expected a number, got 'fast'"),
-    ("scenarios:\n  a:\n    followers: 2.5\n", r"scenarios.a.followers: expected an integer"),
-    ("scenarios:\n  a:\n    vehicle: {tau_s: 0}\n", r"scenarios.a.vehicle: tau_s must be > 0"),
-    ("scenarios:\n  a:\n    mpc: {limits: {d_min_m: 40}}\n", r"d_min_m \(40.0\) must be <"),
-    ("scenarios:\n  a:\n    spacing_m: 50\n", r"spacing_m \(50.0\) must lie within"),
-    ("scenarios:\n  a:\n    leader: {profile: phase}\n", r"profile must be one of"),
-    ("scenarios:\n  a:\n    leader: {profile: constant, phases: [[1, 1]]}\n",
-     r"phases is only used by profile 'phases'"),
-    ("scenario:\n  a: {}\n", r"unknown top-level key 'scenario' \(did you mean 'scenarios'\?\)"),
-    ("errors:\n  affine: {c0: 1}\n", r"errors.affine: 'affine' is a built-in preset"),
-    ("errors:\n  e1: {c3: 1}\n", r"errors.e1: unknown key 'c3'"),
-    ("scenarios:\n  a: {}\npaper: {scenarios: [b]}\n", r"paper.scenarios: unknown scenario 'b'"),
-    ("scenarios:\n  a: {}\npaper: {scenarios: [a], controllers: [mpc+x]}\n",
-     r"paper.controllers: unknown controller 'mpc\+x'"),
-    ("scenarios:\n  a: [1, 2\n", r"s.yaml: malformed YAML at line \d+"),
-    ("scenarios:\n  a:\n    sumo: {route: r}\n", r"scenarios.a.sumo: sumocfg is required"),
-    ("scenarios:\n  a:\n    sumo: {sumocfg: c, sumocfg_file: d}\n",
-     r"scenarios.a.sumo: unknown key 'sumocfg_file' \(did you mean 'sumocfg'\?\)"),
-    ("scenarios:\n  a:\n    sumo: {sumocfg: c, fcd_gzip: yes please}\n",
-     r"scenarios.a.sumo.fcd_gzip: expected true or false"),
-    ("scenarios:\n  a:\n    sumo: {sumocfg: c, depart_s: -1}\n", r"depart_s must be >= 0"),
-    ("scenarios:\n  a:\n    sumo: {sumocfg: c, followers: [x, y]}\n",
-     r"taking over followers needs a leader id"),
-    ("scenarios:\n  a:\n    sumo: {sumocfg: c, leader: L, followers: [x, y], "
-     "follower_prefix: f}\n", r"give one of followers, follower_prefix, follower_vtype"),
-    ("scenarios:\n  a:\n    followers: 3\n    sumo: {sumocfg: c, leader: L, followers: [x]}\n",
-     r"sumo.followers lists 1 vehicles but followers is 3"),
-    ("scenarios:\n  a:\n    leader: {profile: sumo}\n", r"leader profile 'sumo' needs a sumo"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "scenarios:\n  a:\n    mpc: {horizn: 5}\n",
+            r"s.yaml: scenarios.a.mpc: unknown key 'horizn' \(did you mean 'horizon'\?\)",
+        ),
+        ("scenarios:\n  a:\n    dt_s: fast\n", r"scenarios.a.dt_s: expected a number, got 'fast'"),
+        ("scenarios:\n  a:\n    followers: 2.5\n", r"scenarios.a.followers: expected an integer"),
+        ("scenarios:\n  a:\n    vehicle: {tau_s: 0}\n", r"scenarios.a.vehicle: tau_s must be > 0"),
+        ("scenarios:\n  a:\n    mpc: {limits: {d_min_m: 40}}\n", r"d_min_m \(40.0\) must be <"),
+        ("scenarios:\n  a:\n    spacing_m: 50\n", r"spacing_m \(50.0\) must lie within"),
+        ("scenarios:\n  a:\n    leader: {profile: phase}\n", r"profile must be one of"),
+        (
+            "scenarios:\n  a:\n    leader: {profile: constant, phases: [[1, 1]]}\n",
+            r"phases is only used by profile 'phases'",
+        ),
+        (
+            "scenario:\n  a: {}\n",
+            r"unknown top-level key 'scenario' \(did you mean 'scenarios'\?\)",
+        ),
+        ("errors:\n  affine: {c0: 1}\n", r"errors.affine: 'affine' is a built-in preset"),
+        ("errors:\n  e1: {c3: 1}\n", r"errors.e1: unknown key 'c3'"),
+        (
+            "scenarios:\n  a: {}\npaper: {scenarios: [b]}\n",
+            r"paper.scenarios: unknown scenario 'b'",
+        ),
+        (
+            "scenarios:\n  a: {}\npaper: {scenarios: [a], controllers: [mpc+x]}\n",
+            r"paper.controllers: unknown controller 'mpc\+x'",
+        ),
+        ("scenarios:\n  a: [1, 2\n", r"s.yaml: malformed YAML at line \d+"),
+        ("scenarios:\n  a:\n    sumo: {route: r}\n", r"scenarios.a.sumo: sumocfg is required"),
+        (
+            "scenarios:\n  a:\n    sumo: {sumocfg: c, sumocfg_file: d}\n",
+            r"scenarios.a.sumo: unknown key 'sumocfg_file' \(did you mean 'sumocfg'\?\)",
+        ),
+        (
+            "scenarios:\n  a:\n    sumo: {sumocfg: c, fcd_gzip: yes please}\n",
+            r"scenarios.a.sumo.fcd_gzip: expected true or false",
+        ),
+        ("scenarios:\n  a:\n    sumo: {sumocfg: c, depart_s: -1}\n", r"depart_s must be >= 0"),
+        (
+            "scenarios:\n  a:\n    sumo: {sumocfg: c, followers: [x, y]}\n",
+            r"taking over followers needs a leader id",
+        ),
+        (
+            "scenarios:\n  a:\n    sumo: {sumocfg: c, leader: L, followers: [x, y], "
+            "follower_prefix: f}\n",
+            r"give one of followers, follower_prefix, follower_vtype",
+        ),
+        (
+            "scenarios:\n  a:\n    followers: 3\n"
+            "    sumo: {sumocfg: c, leader: L, followers: [x]}\n",
+            r"sumo.followers lists 1 vehicles but followers is 3",
+        ),
+        ("scenarios:\n  a:\n    leader: {profile: sumo}\n", r"leader profile 'sumo' needs a sumo"),
+    ],
+)
 def test_bad_input_gives_one_line_errors(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message) as info:
         _load(tmp_path, text)
@@ -80,8 +108,9 @@ def test_cli_prints_one_line_and_exits_2(tmp_path, capsys):
 
 
 def _doc_module():
-    spec = importlib.util.spec_from_file_location("make_config_doc",
-                                                  ROOT / "docs" / "make_config_doc.py")
+    spec = importlib.util.spec_from_file_location(
+        "make_config_doc", ROOT / "docs" / "make_config_doc.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -89,13 +118,21 @@ def _doc_module():
 
 def test_docs_are_generated_from_the_config_and_cover_every_key():
     doc = _doc_module()
-    assert (ROOT / "docs" / "config.md").read_text() == doc.render(), \
+    assert (ROOT / "docs" / "config.md").read_text() == doc.render(), (
         "docs/config.md is stale: run python docs/make_config_doc.py"
-    classes = [c for c in vars(config).values()
-               if isinstance(c, type) and dataclasses.is_dataclass(c) and c is not config.Config]
+    )
+    classes = [
+        c
+        for m in (schema, settings)
+        for c in vars(m).values()
+        if isinstance(c, type)
+        and dataclasses.is_dataclass(c)
+        and c is not schema.Config
+        and c.__module__ == m.__name__
+    ]
     assert {c for c, _ in doc.SECTIONS} == set(classes)
     for cls in classes:
         described = doc._docstrings(cls)
         for f in dataclasses.fields(cls):
-            if not (cls is config.Scenario and f.name == "name"):
+            if not (cls is schema.Scenario and f.name == "name"):
                 assert described.get(f.name), f"{cls.__name__}.{f.name} has no docstring"

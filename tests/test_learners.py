@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from perl_sumo import run
-from perl_sumo.config import Dynamics, FuzzyQConfig, MLPConfig
-from perl_sumo.model import VehicleModel
-from perl_sumo.plants import PlatoonState
-from perl_sumo.residual import make_residual
-from perl_sumo.residual.fuzzy_q import action_set, fuzzy_q_update, memberships
-from perl_sumo.residual.mlp import MLP, MLPResidual
+from perl_sumo.control.model import VehicleModel
+from perl_sumo.control.residual import make_residual
+from perl_sumo.control.residual.fuzzy_q import action_set, fuzzy_q_update, memberships
+from perl_sumo.control.residual.mlp import MLP, MLPResidual
+from perl_sumo.scenario.settings import Dynamics, FuzzyQConfig, MLPConfig
+from perl_sumo.sim.plant import PlatoonState
 
 
 def test_memberships_sum_to_one_and_are_symmetric():
@@ -45,11 +45,12 @@ def test_one_fuzzy_q_update_by_hand():
 
 def test_batched_fuzzy_q_update_equals_the_rule_applied_in_turn():
     """The learner's update (only the active rules, in floats) is the rule, to rounding."""
-    from perl_sumo.residual.fuzzy_q import FuzzyQResidual
+    from perl_sumo.control.residual.fuzzy_q import FuzzyQResidual
 
     rng = np.random.default_rng(3)
-    learner = FuzzyQResidual(FuzzyQConfig(), 4, VehicleModel(0.1, Dynamics()), -5.0, 3.0, 20,
-                             np.random.default_rng(0))
+    learner = FuzzyQResidual(
+        FuzzyQConfig(), 4, VehicleModel(0.1, Dynamics()), -5.0, 3.0, 20, np.random.default_rng(0)
+    )
     learner.q = rng.normal(size=learner.q.shape)
     reference, initial = learner.q.copy(), learner.q.copy()
     for _ in range(20):
@@ -59,16 +60,18 @@ def test_batched_fuzzy_q_update_equals_the_rule_applied_in_turn():
         reward = -np.abs(rng.normal(size=4))
         learner._batch.append((alpha, chosen, reward, alpha_next))
         for i in range(4):
-            fuzzy_q_update(reference, alpha[i], chosen[i], float(reward[i]), alpha_next[i],
-                           eta=0.5, gamma=0.9)
+            fuzzy_q_update(
+                reference, alpha[i], chosen[i], float(reward[i]), alpha_next[i], eta=0.5, gamma=0.9
+            )
     learner.update()
     np.testing.assert_allclose(learner.q, reference, rtol=0, atol=1e-13)
     assert np.abs(reference - initial).max() > 0.01  # the table did move
 
 
 def test_mlp_identity_after_pretraining():
-    m = MLPResidual(MLPConfig(), VehicleModel(0.1, Dynamics()), 0.0, 40.0, 20,
-                    np.random.default_rng(0))
+    m = MLPResidual(
+        MLPConfig(), VehicleModel(0.1, Dynamics()), 0.0, 40.0, 20, np.random.default_rng(0)
+    )
     u = np.linspace(0.0, 40.0, 401)
     assert np.abs(m.predict(u) - u).max() < 0.1  # m/s over the whole speed range
 
@@ -102,12 +105,12 @@ def test_learners_never_read_the_injected_error(cfg, name):
     s = cfg.scenario("paper-s1")
     learner = make_residual(name, s, _Poisoned(), np.random.default_rng(0))
     n = s.followers
-    state = PlatoonState(0.0, np.array([0.0, 15.0, 0.0]), -20.0 * np.arange(1, n + 1),
-                         np.full(n, 15.0), np.zeros(n))
+    state = PlatoonState(
+        0.0, np.array([0.0, 15.0, 0.0]), -20.0 * np.arange(1, n + 1), np.full(n, 15.0), np.zeros(n)
+    )
     for k in range(45):  # through two updates
         u = learner.command(np.full(n, 15.0), state)
-        nxt = PlatoonState(0.1 * (k + 1), state.leader, state.p + 1.5, state.v,
-                           np.full(n, 2.0))
+        nxt = PlatoonState(0.1 * (k + 1), state.leader, state.p + 1.5, state.v, np.full(n, 2.0))
         learner.observe(state, np.full(n, 15.0), u, nxt)
         state = nxt
 

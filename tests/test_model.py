@@ -3,17 +3,19 @@
 import numpy as np
 import pytest
 
-from perl_sumo.config import Dynamics
-from perl_sumo.model import VehicleModel, condensed_prediction, platoon_matrices
+from perl_sumo.control.model import VehicleModel, condensed_prediction, platoon_matrices
+from perl_sumo.scenario.settings import Dynamics
 
 
 def test_lag_kinematics_by_hand():
     # dt = 0.1, tau = 0.5: a+ = (u - v)/0.5; start p=0, v=10, a=0 under u=12.
     m = VehicleModel(0.1, Dynamics(tau_s=0.5, accel_model="lag"))
     s = (np.array([0.0]), np.array([10.0]), np.array([0.0]))
-    expected = [(1.0, 10.0, 4.0),            # p = 0 + 10*0.1, a = (12-10)/0.5
-                (2.02, 10.4, 4.0),           # p = 1 + 1 + 0.5*4*0.01, v = 10 + 0.4
-                (3.08, 10.8, 3.2)]           # p = 2.02 + 1.04 + 0.02, a = (12-10.4)/0.5
+    expected = [
+        (1.0, 10.0, 4.0),  # p = 0 + 10*0.1, a = (12-10)/0.5
+        (2.02, 10.4, 4.0),  # p = 1 + 1 + 0.5*4*0.01, v = 10 + 0.4
+        (3.08, 10.8, 3.2),
+    ]  # p = 2.02 + 1.04 + 0.02, a = (12-10.4)/0.5
     for p, v, a in expected:
         s = m.step(*s, np.array([12.0]))
         assert (s[0][0], s[1][0], s[2][0]) == pytest.approx((p, v, a), abs=1e-12)
@@ -49,12 +51,13 @@ def test_condensed_prediction_matches_rollout(accel_model):
     rng = np.random.default_rng(2)
     x0, u_prev, dU = rng.normal(size=3 * n), rng.normal(size=n), rng.normal(size=n * N)
     pred = Phi @ x0 + lam @ u_prev + Gamma @ dU
-    p, v, a, u = x0[:n], x0[n:2 * n], x0[2 * n:], u_prev.copy()
+    p, v, a, u = x0[:n], x0[n : 2 * n], x0[2 * n :], u_prev.copy()
     for j in range(N):
-        u = u + dU[j * n:(j + 1) * n]
+        u = u + dU[j * n : (j + 1) * n]
         p, v, a = m.step(p, v, a, u)
-        np.testing.assert_allclose(pred[j * 3 * n:(j + 1) * 3 * n], np.concatenate([p, v, a]),
-                                   atol=1e-10)
+        np.testing.assert_allclose(
+            pred[j * 3 * n : (j + 1) * 3 * n], np.concatenate([p, v, a]), atol=1e-10
+        )
 
 
 def test_realised_command_inverts_the_lag():

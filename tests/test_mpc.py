@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from perl_sumo import run
-from perl_sumo.config import Dynamics, Limits, MPCConfig
-from perl_sumo.model import VehicleModel
-from perl_sumo.mpc import PlatoonMPC
+from perl_sumo.control.model import VehicleModel
+from perl_sumo.control.mpc import PlatoonMPC
+from perl_sumo.scenario.settings import Dynamics, Limits, MPCConfig
 
 N_F = 4
 
@@ -27,10 +27,10 @@ def _refs(mpc, v=15.0, spacing=20.0, t0=0.0):
 def _rollout(mpc, x, u_prev, dU):
     """Predicted states X_{k+1..k+N} from the model, as (N, 3I)."""
     n = mpc.n
-    p, v, a, u = x[:n], x[n:2 * n], x[2 * n:], u_prev.copy()
+    p, v, a, u = x[:n], x[n : 2 * n], x[2 * n :], u_prev.copy()
     out = []
     for j in range(mpc.N):
-        u = u + dU[j * n:(j + 1) * n]
+        u = u + dU[j * n : (j + 1) * n]
         p, v, a = mpc.model.step(p, v, a, u)
         out.append(np.concatenate([p, v, a]))
     return np.array(out)
@@ -51,8 +51,12 @@ FORMS = [("condensed", False), ("condensed", True), ("sparse", False), ("sparse"
 
 def _mpc(form=("condensed", False), cutin_rows=False, **cfg):
     formulation, shortcut = form
-    return PlatoonMPC(MPCConfig(formulation=formulation, shortcut=shortcut, **cfg), 0.1, N_F,
-                      cutin_rows=cutin_rows)
+    return PlatoonMPC(
+        MPCConfig(formulation=formulation, shortcut=shortcut, **cfg),
+        0.1,
+        N_F,
+        cutin_rows=cutin_rows,
+    )
 
 
 @pytest.mark.parametrize("form", FORMS)
@@ -61,10 +65,15 @@ def test_unconstrained_solution_matches_analytic_minimiser(form):
     mpc.reset(np.full(N_F, 15.0))
     ref, lead = _refs(mpc)
     # Small offsets from the reference: every constraint stays inactive.
-    x = np.concatenate([np.array([-20.3, -39.8, -60.2, -79.9]),
-                        np.array([15.2, 14.9, 15.1, 14.8]), np.array([0.1, -0.2, 0.0, 0.3])])
+    x = np.concatenate(
+        [
+            np.array([-20.3, -39.8, -60.2, -79.9]),
+            np.array([15.2, 14.9, 15.1, 14.8]),
+            np.array([0.1, -0.2, 0.0, 0.3]),
+        ]
+    )
     q, lo, hi = mpc.qp_vectors(x, ref, lead)
-    analytic = -np.linalg.solve(2.0 * mpc.qp.H, q)        # argmin of eq. (23)
+    analytic = -np.linalg.solve(2.0 * mpc.qp.H, q)  # argmin of eq. (23)
     A = mpc.qp.A
     assert np.all(A @ analytic > lo + 1e-3) and np.all(A @ analytic < hi - 1e-3)
     mpc = _mpc(form)
@@ -96,10 +105,10 @@ def test_active_spacing_constraint_holds_over_the_horizon(form):
     step = mpc.step(x, ref, lead)
     assert step.status == "solved" and step.iterations > 0  # the shortcut must not apply
     pred = _rollout(mpc, x, u0, mpc.plan)
-    spacing = np.column_stack([lead, pred[:, :N_F - 1]]) - pred[:, :N_F]
+    spacing = np.column_stack([lead, pred[:, : N_F - 1]]) - pred[:, :N_F]
     assert spacing[1:].min() >= 15.0 - 1e-4  # rows k+2.. are the ones a command can reach
     assert spacing[1:].min() < 15.0 + 1e-2  # and it is active
-    assert np.all(pred[:, 2 * N_F:] >= limits.a_min_mps2 - 1e-5)
+    assert np.all(pred[:, 2 * N_F :] >= limits.a_min_mps2 - 1e-5)
 
 
 @pytest.mark.parametrize("form", FORMS)
@@ -108,15 +117,14 @@ def test_infeasible_qp_falls_back_to_soft_constraints(form):
     mpc.reset(np.full(N_F, 25.0))
     ref, lead = _refs(mpc)
     # 15.5 m behind the leader and 10 m/s faster: no braking within a_min avoids d_min.
-    x = np.concatenate([np.array([-15.5, -35.5, -55.5, -75.5]), np.full(N_F, 25.0),
-                        np.zeros(N_F)])
+    x = np.concatenate([np.array([-15.5, -35.5, -55.5, -75.5]), np.full(N_F, 25.0), np.zeros(N_F)])
     u0 = mpc.u_prev.copy()
     step = mpc.step(x, ref, lead)
     assert step.status == "soft"
     assert np.all(np.isfinite(step.u))
     pred = _rollout(mpc, x, u0, mpc.plan)
     # Acceleration limits stay hard (to 1e-3), braking allowed down to a_emergency (-9).
-    assert pred[:, 2 * N_F:].min() >= -9.0 - 2e-3
+    assert pred[:, 2 * N_F :].min() >= -9.0 - 2e-3
     assert pred[1, 2 * N_F] == pytest.approx(-9.0, abs=1e-3)  # it brakes as hard as allowed
 
 
@@ -128,18 +136,18 @@ def test_failed_solves_shift_the_last_plan_and_are_counted(cfg):
     step = mpc.step(bad, ref, lead)
     assert step.status == "fallback"
     np.testing.assert_allclose(step.u, 15.0)  # no previous plan: the command is held
-    x = np.concatenate([np.array([-20.3, -39.8, -60.2, -79.9]), np.full(N_F, 15.0),
-                        np.zeros(N_F)])
+    x = np.concatenate([np.array([-20.3, -39.8, -60.2, -79.9]), np.full(N_F, 15.0), np.zeros(N_F)])
     good = mpc.step(x, ref, lead)
     plan = mpc.plan.copy()
     after = mpc.step(bad, ref, lead)
     assert after.status == "fallback"
-    np.testing.assert_allclose(after.u, good.u + plan[N_F:2 * N_F])  # the plan, shifted
+    np.testing.assert_allclose(after.u, good.u + plan[N_F : 2 * N_F])  # the plan, shifted
     # A solver that never converges: every step is counted, the run still finishes (the
     # shortcut off, or it would solve these unconstrained steps without OSQP).
     s = cfg.scenario("paper-s1")
-    s = dataclasses.replace(s, mpc=dataclasses.replace(s.mpc, max_iter=1, shortcut=False,
-                                                          formulation="condensed"))
+    s = dataclasses.replace(
+        s, mpc=dataclasses.replace(s.mpc, max_iter=1, shortcut=False, formulation="condensed")
+    )
     result = run(s, "mpc", cfg.error("affine"))
     assert result.status == "ok" and result.steps["time_s"].max() == pytest.approx(15.0)
     assert result.metrics["solver_failures"] > 0.9 * s.steps
@@ -173,24 +181,25 @@ def test_cut_in_vehicle_becomes_the_predecessor_in_the_spacing_constraint(form):
     assert step.status == "solved"
     pred = _rollout(mpc, x, u0, mpc.plan)
     gap = ahead[:, 1] - pred[:, 1]
-    assert gap[1:].min() >= 15.0 - 1e-4      # d_min to the intruder over the horizon
-    assert gap[1:].min() < 15.05              # and binds
-    assert step.u[1] < free.u[1] - 0.3        # follower 2 brakes for it
+    assert gap[1:].min() >= 15.0 - 1e-4  # d_min to the intruder over the horizon
+    assert gap[1:].min() < 15.05  # and binds
+    assert step.u[1] < free.u[1] - 0.3  # follower 2 brakes for it
     spacing_to_f1 = pred[:, 0] - pred[:, 1]
-    assert spacing_to_f1.max() > 20.0         # the d_max to follower 1 no longer binds
+    assert spacing_to_f1.max() > 20.0  # the d_max to follower 1 no longer binds
 
 
 def test_a_diverging_platoon_ends_the_run_cleanly(cfg):
     # A speed command gain of 2.5: no bounded command keeps the platoon on its reference.
-    from perl_sumo.config import ErrorModel
+    from perl_sumo.scenario.schema import ErrorModel
 
     r = run(cfg.scenario("paper-s1"), "mpc", ErrorModel(c0=0.0, c1=2.5))
     assert r.status.startswith("aborted: ")
     assert r.steps["time_s"].max() < 15.0 and len(r.steps) % 5 == 0
 
 
-@pytest.mark.parametrize("name, error, controller", [("paper-s2", "affine", "mpc+q"),
-                                                     ("paper-s1", "quadratic", "mpc")])
+@pytest.mark.parametrize(
+    "name, error, controller", [("paper-s2", "affine", "mpc+q"), ("paper-s1", "quadratic", "mpc")]
+)
 def test_formulations_and_shortcut_give_the_same_commands(cfg, name, error, controller):
     s = cfg.scenario(name)
     commands = {}
@@ -205,7 +214,7 @@ def test_formulations_and_shortcut_give_the_same_commands(cfg, name, error, cont
 
 
 def test_auto_formulation_follows_the_measured_rule():
-    from perl_sumo.mpc import choose_formulation
+    from perl_sumo.control.mpc import choose_formulation
 
     assert PlatoonMPC(MPCConfig(horizon=5), 0.1, 4).formulation == choose_formulation(4, 5)
     assert PlatoonMPC(MPCConfig(horizon=40), 0.1, 4).formulation == choose_formulation(4, 40)
@@ -215,8 +224,9 @@ def test_auto_formulation_follows_the_measured_rule():
 def test_active_set_shortcut_is_the_exact_minimiser_and_follows_the_active_set():
     # A car cuts in 18 m ahead of follower 2 at 13 m/s (15 m/s platoon): d_min to it binds.
     exact = _mpc(("condensed", True), cutin_rows=True)
-    tight = _mpc(("condensed", False), cutin_rows=True, eps_abs=1e-10, eps_rel=1e-10,
-                 max_iter=400_000)
+    tight = _mpc(
+        ("condensed", False), cutin_rows=True, eps_abs=1e-10, eps_rel=1e-10, max_iter=400_000
+    )
     for mpc in (exact, tight):
         mpc.reset(np.full(N_F, 15.0))
     x = np.concatenate([-20.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
@@ -234,14 +244,13 @@ def test_active_set_shortcut_is_the_exact_minimiser_and_follows_the_active_set()
         # the minimiser OSQP approaches at 1e-10 (OSQP at 1e-6 is within ~1e-4 of it)
         np.testing.assert_allclose(a.u, b.u, atol=1e-6 if a.iterations == 0 else 1e-3)
         shortcut_steps += a.iterations == 0
-        p, v, acc = exact.model.step(x[:N_F], x[N_F:2 * N_F], x[2 * N_F:], a.u)
+        p, v, acc = exact.model.step(x[:N_F], x[N_F : 2 * N_F], x[2 * N_F :], a.u)
         x = np.concatenate([p, v, acc])
     assert shortcut_steps >= 5  # from the first active set on, no OSQP
 
 
 def test_soft_shortcut_matches_osqp_on_an_infeasible_qp():
-    x = np.concatenate([np.array([-15.5, -35.5, -55.5, -75.5]), np.full(N_F, 25.0),
-                        np.zeros(N_F)])
+    x = np.concatenate([np.array([-15.5, -35.5, -55.5, -75.5]), np.full(N_F, 25.0), np.zeros(N_F)])
     plans = {}
     for shortcut in (True, False):
         mpc = _mpc(("condensed", shortcut))
@@ -283,11 +292,16 @@ def test_twin_rows_are_exactly_the_duplicated_rows_of_the_qp():
 
 
 def test_kkt_certificate_accepts_the_optimum_and_rejects_a_nearby_point():
-    from perl_sumo import active_set
+    from perl_sumo.control import active_set
 
     # The reference 12 m inside d_min = 15 m: many rows bind at once (a degenerate vertex).
-    mpc = _mpc(("condensed", False), limits=Limits(d_min_m=15.0, d_max_m=30.0),
-               eps_abs=1e-10, eps_rel=1e-10, max_iter=400_000)
+    mpc = _mpc(
+        ("condensed", False),
+        limits=Limits(d_min_m=15.0, d_max_m=30.0),
+        eps_abs=1e-10,
+        eps_rel=1e-10,
+        max_iter=400_000,
+    )
     mpc.reset(np.full(N_F, 15.0))
     ref, lead = _refs(mpc, spacing=12.0)
     x = np.concatenate([-16.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
@@ -308,12 +322,11 @@ def test_kkt_certificate_accepts_the_optimum_and_rejects_a_nearby_point():
     assert proved is not None and proved.rows.size > N  # more rows held than one per step
     worse = dU.copy()
     worse[5] += 1e-3
-    assert active_set.certify(worse, rows_of(worse), lo, hi, grad, mpc.qp.A_rows, None,
-                              0.0) is None
+    assert active_set.certify(worse, rows_of(worse), lo, hi, grad, mpc.qp.A_rows, None, 0.0) is None
 
 
 def test_active_set_moves_a_step_and_extends_to_the_new_last_step():
-    from perl_sumo.active_set import ActiveSet
+    from perl_sumo.control.active_set import ActiveSet
 
     qp = _mpc().qp
     N, step, fol, kind = qp.N, qp._row_step, qp._row_follower, qp.row_kind
@@ -323,6 +336,8 @@ def test_active_set_moves_a_step_and_extends_to_the_new_last_step():
     moved = held.moved(qp.shift_dst)  # the step-0 row leaves the horizon
     assert [(kind[r], fol[r], step[r]) for r in moved.rows] == [("spacing", 2, N - 2)]
     grown = held.moved(qp.shift_dst, extend=qp.extend)
-    assert [(kind[r], fol[r], step[r]) for r in grown.rows] == [("spacing", 2, N - 2),
-                                                               ("spacing", 2, N - 1)]
+    assert [(kind[r], fol[r], step[r]) for r in grown.rows] == [
+        ("spacing", 2, N - 2),
+        ("spacing", 2, N - 1),
+    ]
     assert list(grown.side) == [-1, -1]

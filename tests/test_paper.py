@@ -5,7 +5,7 @@ import pytest
 
 from perl_sumo import run
 from perl_sumo.cli import main
-from perl_sumo.paper import ROWS
+from perl_sumo.experiments.paper import ROWS
 
 
 def test_paper_one_seed_fills_every_cell(tmp_path, capsys):
@@ -25,9 +25,22 @@ def test_paper_one_seed_fills_every_cell(tmp_path, capsys):
     logs = sorted((out / "runs").glob("*.csv"))
     assert len(logs) == 16
     step = pd.read_csv(logs[0])
-    for col in ("time_s", "vehicle", "p_ref_m", "v_ref_mps", "a_ref_mps2", "p_m", "v_mps",
-                "a_mps2", "u_mpc_mps", "residual_mps", "u_cmd_mps", "u_applied_mps",
-                "solver_status", "solve_time_s"):
+    for col in (
+        "time_s",
+        "vehicle",
+        "p_ref_m",
+        "v_ref_mps",
+        "a_ref_mps2",
+        "p_m",
+        "v_mps",
+        "a_mps2",
+        "u_mpc_mps",
+        "residual_mps",
+        "u_cmd_mps",
+        "u_applied_mps",
+        "solver_status",
+        "solve_time_s",
+    ):
         assert col in step.columns
     assert len(step) == 151 * 5
 
@@ -55,8 +68,9 @@ def test_controllers_meet_the_same_noise(cfg):
 @pytest.mark.sumo
 def test_paper_on_the_sumo_straight_road_matches_the_point_mass_plant(tmp_path):
     for plant in ("pointmass", "sumo"):
-        assert main(["paper", "--out", str(tmp_path / plant), "--seeds", "0",
-                     "--plant", plant]) == 0
+        assert (
+            main(["paper", "--out", str(tmp_path / plant), "--seeds", "0", "--plant", plant]) == 0
+        )
     a = pd.read_csv(tmp_path / "pointmass" / "table1.csv")
     b = pd.read_csv(tmp_path / "sumo" / "table1.csv")
     assert len(a) == len(b) == 128

@@ -3,12 +3,13 @@
 import numpy as np
 import pytest
 
-from perl_sumo.config import LeaderConfig
 from perl_sumo.errors import ConfigError
-from perl_sumo.profiles import make_profile
+from perl_sumo.scenario.profiles import make_profile
+from perl_sumo.scenario.schema import LeaderConfig
 
-S2 = LeaderConfig(profile="phases", speed_mps=15.0,
-                  phases=((2.0, 0.0), (5.5, -2.0), (5.5, 2.0), (2.0, 0.0)))
+S2 = LeaderConfig(
+    profile="phases", speed_mps=15.0, phases=((2.0, 0.0), (5.5, -2.0), (5.5, 2.0), (2.0, 0.0))
+)
 
 
 def test_scenario2_phases_by_hand():
@@ -30,8 +31,9 @@ def test_followers_are_shifted_back_by_spacing():
 
 
 def test_sinusoid_is_consistent():
-    prof = make_profile(LeaderConfig(profile="sinusoid", speed_mps=15, amplitude_mps=3,
-                                     period_s=10), 30.0)
+    prof = make_profile(
+        LeaderConfig(profile="sinusoid", speed_mps=15, amplitude_mps=3, period_s=10), 30.0
+    )
     t = np.linspace(0, 30, 30001)
     p, v, a = prof.state(t)
     np.testing.assert_allclose(np.gradient(p, t)[1:-1], v[1:-1], atol=1e-5)

@@ -17,6 +17,18 @@ def test_readme_opens_with_the_two_setup_commands():
 
 
 def test_ruff_is_clean():
-    proc = subprocess.run([sys.executable, "-m", "ruff", "check", "--quiet", str(ROOT)],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "ruff", "check", "--quiet", str(ROOT)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_ruff_format_is_applied():
+    proc = subprocess.run(
+        [sys.executable, "-m", "ruff", "format", "--check", "--quiet", str(ROOT)],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, "run `ruff format .`:\n" + proc.stdout + proc.stderr

@@ -3,8 +3,12 @@
 import numpy as np
 import pytest
 
-from perl_sumo.plants import PlatoonState
-from perl_sumo.reference import MeasuredLeaderReference, constant_acceleration, predict_ahead
+from perl_sumo.control.reference import (
+    MeasuredLeaderReference,
+    constant_acceleration,
+    predict_ahead,
+)
+from perl_sumo.sim.plant import PlatoonState
 
 
 def test_constant_acceleration_by_hand_and_stopping():
@@ -20,8 +24,13 @@ def test_constant_acceleration_by_hand_and_stopping():
 
 def test_measured_leader_reference_shifts_the_prediction():
     ref = MeasuredLeaderReference(n=2, spacing_m=20.0, dt_s=0.5, horizon=2)
-    state = PlatoonState(0.0, np.array([100.0, 10.0, 2.0]), np.array([80.0, 60.0]),
-                         np.array([10.0, 10.0]), np.zeros(2))
+    state = PlatoonState(
+        0.0,
+        np.array([100.0, 10.0, 2.0]),
+        np.array([80.0, 60.0]),
+        np.array([10.0, 10.0]),
+        np.zeros(2),
+    )
     x, lead = ref.horizon(0, state)
     np.testing.assert_allclose(lead, [105.25, 111.0])
     np.testing.assert_allclose(x[0], [85.25, 65.25, 11.0, 11.0, 2.0, 2.0])
@@ -31,23 +40,34 @@ def test_measured_leader_reference_shifts_the_prediction():
 
 
 def test_predict_ahead_keeps_nan_rows():
-    state = PlatoonState(0.0, np.zeros(3), np.zeros(2), np.zeros(2), np.zeros(2),
-                         ahead=np.array([[np.nan] * 3, [50.0, 10.0, 0.0]]))
+    state = PlatoonState(
+        0.0,
+        np.zeros(3),
+        np.zeros(2),
+        np.zeros(2),
+        np.zeros(2),
+        ahead=np.array([[np.nan] * 3, [50.0, 10.0, 0.0]]),
+    )
     p = predict_ahead(state, 0.1, 3)
     assert p.shape == (3, 2)
     assert np.isnan(p[:, 0]).all()
     np.testing.assert_allclose(p[:, 1], [51.0, 52.0, 53.0])
-    assert predict_ahead(PlatoonState(0.0, np.zeros(3), np.zeros(1), np.zeros(1),
-                                      np.zeros(1)), 0.1, 3) is None
+    assert (
+        predict_ahead(PlatoonState(0.0, np.zeros(3), np.zeros(1), np.zeros(1), np.zeros(1)), 0.1, 3)
+        is None
+    )
 
 
 def test_free_leader_needs_the_sumo_plant(cfg):
     import dataclasses
 
     from perl_sumo import ConfigError, run
-    from perl_sumo.config import LeaderConfig, SumoScenario
+    from perl_sumo.scenario.schema import LeaderConfig, SumoScenario
 
-    s = dataclasses.replace(cfg.scenario("paper-s1"), leader=LeaderConfig(profile="sumo"),
-                            sumo=SumoScenario(sumocfg="x.sumocfg"))
+    s = dataclasses.replace(
+        cfg.scenario("paper-s1"),
+        leader=LeaderConfig(profile="sumo"),
+        sumo=SumoScenario(sumocfg="x.sumocfg"),
+    )
     with pytest.raises(ConfigError, match="needs the SUMO plant"):
         run(s, "mpc", cfg.error("none"))

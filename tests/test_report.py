@@ -10,22 +10,42 @@ import pandas as pd
 import pytest
 
 import perl_sumo
-from perl_sumo import io, paper, safety
+from perl_sumo import io
+from perl_sumo.analysis import safety
+from perl_sumo.analysis.metrics import gap
+from perl_sumo.analysis.report import report_main, write_report
 from perl_sumo.errors import ConfigError
-from perl_sumo.metrics import gap
-from perl_sumo.report import report_main, write_report
-from perl_sumo.runner import run
+from perl_sumo.experiments import paper
+from perl_sumo.experiments.runner import run
 
-REPORT_FILES = ("summary.csv", "summary.md", "table1.md", "table1.csv", "controllers.md",
-                "controllers.csv")
-FIGURES = ("paper-s1__affine__time_space.png", "paper-s1__affine__errors.png",
-           "paper-s1__affine__string_stability.png")
+REPORT_FILES = (
+    "summary.csv",
+    "summary.md",
+    "table1.md",
+    "table1.csv",
+    "controllers.md",
+    "controllers.csv",
+)
+FIGURES = (
+    "paper-s1__affine__time_space.png",
+    "paper-s1__affine__errors.png",
+    "paper-s1__affine__string_stability.png",
+)
 
 
 def write_run(batch: Path, run_id: str, steps: pd.DataFrame | None, **record) -> dict:
-    record = {"run_id": run_id, "experiment": "test", "scenario": "paper-s1", "error": "affine",
-              "params": {}, "message": "", "versions": {"perl_sumo": perl_sumo.__version__},
-              "wall_time_s": 0.5, "metrics": {}, **record}
+    record = {
+        "run_id": run_id,
+        "experiment": "test",
+        "scenario": "paper-s1",
+        "error": "affine",
+        "params": {},
+        "message": "",
+        "versions": {"perl_sumo": perl_sumo.__version__},
+        "wall_time_s": 0.5,
+        "metrics": {},
+        **record,
+    }
     run_dir = batch / "runs" / run_id
     if steps is not None:
         io.atomic_write(run_dir / "steps.parquet", lambda tmp: steps.to_parquet(tmp, index=False))
@@ -44,12 +64,25 @@ def batch(cfg, tmp_path_factory):
             t0 = time.perf_counter()
             result = run(scenario, ctrl, error, seed, "affine")
             run_id = f"{ctrl.replace('+', '-')}-s{seed}"
-            records[run_id] = write_run(root, run_id, result.steps, controller=ctrl, seed=seed,
-                                        status=result.status, metrics=result.metrics,
-                                        wall_time_s=time.perf_counter() - t0)
-    records["broken"] = write_run(root, "broken", None, controller="mpc+nn", seed=0,
-                                  status="failed: learner diverged | at step 3",
-                                  message="Traceback (most recent call last): ...")
+            records[run_id] = write_run(
+                root,
+                run_id,
+                result.steps,
+                controller=ctrl,
+                seed=seed,
+                status=result.status,
+                metrics=result.metrics,
+                wall_time_s=time.perf_counter() - t0,
+            )
+    records["broken"] = write_run(
+        root,
+        "broken",
+        None,
+        controller="mpc+nn",
+        seed=0,
+        status="failed: learner diverged | at step 3",
+        message="Traceback (most recent call last): ...",
+    )
     written = write_report(root)
     return root, records, written
 
@@ -77,14 +110,16 @@ def test_writes_every_file(batch):
 
 def test_summary_has_one_row_per_run_with_the_records_metrics(batch):
     root, records, _ = batch
-    summary = pd.read_csv(root / "report" / "summary.csv", keep_default_na=False,
-                          na_values=[""])
+    summary = pd.read_csv(root / "report" / "summary.csv", keep_default_na=False, na_values=[""])
     assert sorted(summary["run_id"]) == sorted(records)
     rows = summary.set_index("run_id")
     for run_id, record in records.items():
         row = rows.loc[run_id]
         assert (row["controller"], row["seed"], row["status"]) == (
-            record["controller"], record["seed"], record["status"])
+            record["controller"],
+            record["seed"],
+            record["status"],
+        )
         for key, value in record["metrics"].items():
             assert row[key] == pytest.approx(value, rel=1e-9), (run_id, key)
         if record["status"] == "ok":  # the extended metrics, recomputed from the step log
@@ -104,8 +139,7 @@ def test_failed_run_is_reported_without_breaking_the_report(batch):
     assert broken["status"] == "failed: learner diverged | at step 3"
     assert broken["step_log"] == "missing" and np.isnan(broken["CAE_p"])
     table1 = (root / "report" / "table1.md").read_text()
-    assert "- broken (paper-s1 / affine, mpc+nn, seed 0): failed: learner diverged \\| at" \
-        in table1
+    assert "- broken (paper-s1 / affine, mpc+nn, seed 0): failed: learner diverged \\| at" in table1
     assert "M+N" not in table1.split("Runs left out")[0]  # no column for a controller never ok
     controllers = pd.read_csv(root / "report" / "controllers.csv").set_index("controller")
     assert controllers.loc["mpc+nn", ["runs", "ok", "failed"]].tolist() == [1, 0, 1]
@@ -125,10 +159,25 @@ def test_second_report_regenerates_the_same_summary(batch, tmp_path):
 
 def test_table1_statistics_by_hand():
     # Two seeds of M and M+Q on one test; CAE_p 400, 600 (M) and 100, 60 (M+Q).
-    rows = [dict(scenario="s", error="e", controller=c, seed=k, status="ok", CAE_p=p,
-                 CAE_v=1.0, MAE_p=1.0, MAE_v=1.0)
-            for c, k, p in (("mpc", 0, 400.0), ("mpc", 1, 600.0), ("mpc+q", 0, 100.0),
-                            ("mpc+q", 1, 60.0))]
+    rows = [
+        dict(
+            scenario="s",
+            error="e",
+            controller=c,
+            seed=k,
+            status="ok",
+            CAE_p=p,
+            CAE_v=1.0,
+            MAE_p=1.0,
+            MAE_v=1.0,
+        )
+        for c, k, p in (
+            ("mpc", 0, 400.0),
+            ("mpc", 1, 600.0),
+            ("mpc+q", 0, 100.0),
+            ("mpc+q", 1, 60.0),
+        )
+    ]
     t = paper.table1(pd.DataFrame(rows)).set_index(["controller", "row"])
     assert t.loc[("mpc", "CAE_p"), "mean"] == pytest.approx(500.0)
     assert t.loc[("mpc", "CAE_p"), "std"] == pytest.approx(141.421356, rel=1e-6)  # sample std
@@ -158,8 +207,14 @@ def test_gap_falls_back_to_the_first_controller(batch, tmp_path):
     table = pd.read_csv(copy / "report" / "table1.csv")
     assert (table["reference"] == "mpc").all()
     row = table[(table["controller"] == "sumo:idm") & (table["row"] == "GapCAE_p")].iloc[0]
-    expected = np.mean([gap(records[f"mpc-q-s{s}"]["metrics"]["CAE_p"],
-                            records[f"mpc-s{s}"]["metrics"]["CAE_p"]) for s in (0, 1)])
+    expected = np.mean(
+        [
+            gap(
+                records[f"mpc-q-s{s}"]["metrics"]["CAE_p"], records[f"mpc-s{s}"]["metrics"]["CAE_p"]
+            )
+            for s in (0, 1)
+        ]
+    )
     assert row["mean"] == pytest.approx(expected)
     assert "paper-s1 / affine: sumo:idm" in (copy / "report" / "table1.md").read_text()
 
@@ -171,8 +226,12 @@ def test_swept_parameters_label_the_tests(batch, tmp_path):
         edit_record(copy, f"mpc-s{seed}", params={"mpc": {"horizon": 10}, "plant": "pm"})
         edit_record(copy, f"mpc-q-s{seed}", params={"mpc": {"horizon": 20}, "plant": "pm"})
         shutil.copytree(copy / "runs" / f"mpc-s{seed}", copy / "runs" / f"mpc-h20-s{seed}")
-        edit_record(copy, f"mpc-h20-s{seed}", run_id=f"mpc-h20-s{seed}",
-                    params={"mpc": {"horizon": 20}, "plant": "pm"})
+        edit_record(
+            copy,
+            f"mpc-h20-s{seed}",
+            run_id=f"mpc-h20-s{seed}",
+            params={"mpc": {"horizon": 20}, "plant": "pm"},
+        )
     written = write_report(copy)
     summary = pd.read_csv(copy / "report" / "summary.csv", keep_default_na=False)
     labels = dict(zip(summary["run_id"], summary["params"], strict=True))
@@ -182,12 +241,13 @@ def test_swept_parameters_label_the_tests(batch, tmp_path):
     assert labels["mpc-q-s0"] == "mpc.horizon=20"
     md = (copy / "report" / "table1.md").read_text()
     assert "paper-s1 / affine [mpc.horizon=10]: M |" in md
-    assert "paper-s1 / affine [mpc.horizon=20]: M | paper-s1 / affine [mpc.horizon=20]: M+Q |" \
-        in md
+    assert "paper-s1 / affine [mpc.horizon=20]: M | paper-s1 / affine [mpc.horizon=20]: M+Q |" in md
     table = pd.read_csv(copy / "report" / "table1.csv", keep_default_na=False)
     refs = table.groupby("params")["reference"].unique().to_dict()
-    assert {k: list(v) for k, v in refs.items()} == {"mpc.horizon=10": ["mpc"],
-                                                     "mpc.horizon=20": ["mpc+q"]}
+    assert {k: list(v) for k, v in refs.items()} == {
+        "mpc.horizon=10": ["mpc"],
+        "mpc.horizon=20": ["mpc+q"],
+    }
     names = {p.name for p in written if p.suffix == ".png"}
     assert "paper-s1__affine__mpc.horizon=20__string_stability.png" in names
 

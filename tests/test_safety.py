@@ -1,4 +1,5 @@
-"""Each metric of perl_sumo.safety against a small step log whose values are computed by hand."""
+"""Each metric of perl_sumo.analysis.safety against a small step log whose values are computed by
+hand."""
 
 import math
 
@@ -6,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from perl_sumo import safety
+from perl_sumo.analysis import safety
 
 DT = 0.5
 L = 5.0  # vehicle length [m]
@@ -41,18 +42,9 @@ def make_log(dt, **per_vehicle):
 NAN = np.nan
 # Log A: leader + 3 followers, 4 logged times t = 0, 0.5, 1.0, 1.5 s (dt = 0.5 s).
 # columns: vehicle 0 (leader), 1, 2, 3; rows: time.
-V = [[10, 10, 10, 10],
-     [10, 12, 14, 10],
-     [10, 8, 9, 10],
-     [10, 10, 0, 10]]
-S = [[NAN, 20, 20, 20],
-     [NAN, 18, 19, 21],
-     [NAN, 22, 16, 20],
-     [NAN, 20, 25, 19]]
-A = [[0, 0, 0.5, 0],
-     [0, 1, 0.5, 0],
-     [0, -1, 0.5, 0],
-     [0, 0, 0.5, 2]]
+V = [[10, 10, 10, 10], [10, 12, 14, 10], [10, 8, 9, 10], [10, 10, 0, 10]]
+S = [[NAN, 20, 20, 20], [NAN, 18, 19, 21], [NAN, 22, 16, 20], [NAN, 20, 25, 19]]
+A = [[0, 0, 0.5, 0], [0, 1, 0.5, 0], [0, -1, 0.5, 0], [0, 0, 0.5, 2]]
 LEAD_REF = np.array([0.0, 5.0, 10.0, 15.0])
 # references: follower 1 20 m behind the leader's, 2 22 m behind 1's, 3 20 m behind 2's
 P_REF = np.c_[LEAD_REF, LEAD_REF - 20, LEAD_REF - 42, LEAD_REF - 62]
@@ -128,13 +120,17 @@ def test_spacing_error_and_string_stability(log_a):
 
 def test_string_stability_degenerate():
     # one follower: no ratio
-    one = make_log(DT, p=[[0, -20]] * 2, v=[[10, 10]] * 2, s=[[NAN, 21]] * 2,
-                   p_ref=[[0, -20]] * 2)
+    one = make_log(DT, p=[[0, -20]] * 2, v=[[10, 10]] * 2, s=[[NAN, 21]] * 2, p_ref=[[0, -20]] * 2)
     assert safety.string_stability_ratios(one) == {}
     assert np.isnan(safety.string_stability_ratio(one))
     # follower 1 exactly on its reference, follower 2 off by 1 m: M2 / M1 = 1 / 0 = inf
-    two = make_log(DT, p=[[0, -20, -41]] * 2, v=[[10] * 3] * 2, s=[[NAN, 20, 21]] * 2,
-                   p_ref=[[0, -20, -40]] * 2)
+    two = make_log(
+        DT,
+        p=[[0, -20, -41]] * 2,
+        v=[[10] * 3] * 2,
+        s=[[NAN, 20, 21]] * 2,
+        p_ref=[[0, -20, -40]] * 2,
+    )
     assert safety.string_stability_ratio(two) == math.inf
 
 
@@ -159,34 +155,49 @@ def test_solver_stats(log_a):
     # counted once although every vehicle's row carries it.
     # solve times 0.01, 0.03, 0.02: median 0.02; p95 = 0.02 + 0.9 x (0.03 - 0.02) = 0.029
     assert safety.solver_stats(log_a) == {
-        "solver_failures": 1, "solve_time_median_s": pytest.approx(0.02),
-        "solve_time_p95_s": pytest.approx(0.029), "solve_time_max_s": pytest.approx(0.03)}
+        "solver_failures": 1,
+        "solve_time_median_s": pytest.approx(0.02),
+        "solve_time_p95_s": pytest.approx(0.029),
+        "solve_time_max_s": pytest.approx(0.03),
+    }
 
 
 def test_solver_stats_without_solver():
-    log = make_log(DT, p=[[0, -20]] * 3, v=[[10, 10]] * 3, s=[[NAN, 20]] * 3,
-                   status=[None, "", None], solve=[NAN] * 3)
+    log = make_log(
+        DT,
+        p=[[0, -20]] * 3,
+        v=[[10, 10]] * 3,
+        s=[[NAN, 20]] * 3,
+        status=[None, "", None],
+        solve=[NAN] * 3,
+    )
     stats = safety.solver_stats(log)
     assert stats["solver_failures"] == 0
-    assert all(np.isnan(stats[k]) for k in ("solve_time_median_s", "solve_time_p95_s",
-                                            "solve_time_max_s"))
+    assert all(
+        np.isnan(stats[k]) for k in ("solve_time_median_s", "solve_time_p95_s", "solve_time_max_s")
+    )
 
 
 def test_extended_metrics(log_a):
     m = safety.extended_metrics(log_a, DT, L)
     assert m == {
-        "min_spacing_m": 16.0, "min_time_gap_s": pytest.approx(1.0),
-        "min_ttc_s": pytest.approx(1.4), "collisions_log": 0,
+        "min_spacing_m": 16.0,
+        "min_time_gap_s": pytest.approx(1.0),
+        "min_ttc_s": pytest.approx(1.4),
+        "collisions_log": 0,
         "string_stability_ratio": pytest.approx(3.0),
         "rms_jerk_mps3": pytest.approx(math.sqrt(40 / 9)),
-        "control_effort_m2ps3": pytest.approx(1.375), "solver_failures": 1,
-        "solve_time_median_s": pytest.approx(0.02), "solve_time_p95_s": pytest.approx(0.029),
-        "solve_time_max_s": pytest.approx(0.03)}
+        "control_effort_m2ps3": pytest.approx(1.375),
+        "solver_failures": 1,
+        "solve_time_median_s": pytest.approx(0.02),
+        "solve_time_p95_s": pytest.approx(0.029),
+        "solve_time_max_s": pytest.approx(0.03),
+    }
     assert safety.log_dt_s(log_a) == DT
 
 
 def test_agrees_with_run_metrics(cfg):
-    """The overlapping metrics agree with perl_sumo.metrics on a real run."""
+    """The overlapping metrics agree with perl_sumo.analysis.metrics on a real run."""
     from perl_sumo import run
 
     scenario = cfg.scenario("paper-s2")

@@ -11,12 +11,14 @@ pytest.importorskip("sumolib")
 
 import sumolib
 
-from perl_sumo.config import ERROR_PRESETS, Dynamics, LeaderConfig, SumoScenario, load_config
+from perl_sumo.control.model import VehicleModel
 from perl_sumo.errors import PlantError
-from perl_sumo.model import VehicleModel
-from perl_sumo.plants.sumo import SPEED_MODE, SumoPlant
-from perl_sumo.profiles import make_profile
-from perl_sumo.runner import run
+from perl_sumo.experiments.runner import run
+from perl_sumo.scenario.loader import load_config
+from perl_sumo.scenario.profiles import make_profile
+from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig, SumoScenario
+from perl_sumo.scenario.settings import Dynamics
+from perl_sumo.sim.sumo.plant import SPEED_MODE, SumoPlant
 
 pytestmark = pytest.mark.sumo
 
@@ -31,10 +33,19 @@ N, SPACING, DT = 4, 20.0, 0.1
 def _corridor_scenario(duration_s=60.0, leader=None, **sumo):
     """paper-s1 moved onto the corridor: inserted at 300 m on main_0 lane 0 after 30 s."""
     base = load_config(ROOT / "scenarios.yaml").scenario("paper-s1")
-    block = SumoScenario(sumocfg="sumo_scenarios/corridor/corridor.sumocfg", depart_s=30.0,
-                         depart_pos_m=300.0, **sumo)
-    return dataclasses.replace(base, name="corridor", duration_s=duration_s,
-                               leader=leader or LeaderConfig(profile="sumo"), sumo=block)
+    block = SumoScenario(
+        sumocfg="sumo_scenarios/corridor/corridor.sumocfg",
+        depart_s=30.0,
+        depart_pos_m=300.0,
+        **sumo,
+    )
+    return dataclasses.replace(
+        base,
+        name="corridor",
+        duration_s=duration_s,
+        leader=leader or LeaderConfig(profile="sumo"),
+        sumo=block,
+    )
 
 
 def _fcd_ids(path):
@@ -47,8 +58,9 @@ def _fcd_ids(path):
 
 
 def _platoon_collisions(path, ids):
-    return [c for c in sumolib.xml.parse(str(path), "collision")
-            if c.collider in ids or c.victim in ids]
+    return [
+        c for c in sumolib.xml.parse(str(path), "collision") if c.collider in ids or c.victim in ids
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -56,8 +68,9 @@ def corridor_run(tmp_path_factory):
     """One mpc+q run of a free leader and 4 followers through the on-ramp merge (60 s)."""
     out = tmp_path_factory.mktemp("corridor")
     scenario = _corridor_scenario(fcd_gzip=True)
-    plant = SumoPlant.from_scenario(scenario, ROOT, fcd_output=out / "fcd.xml",
-                                    collision_output=out / "collisions.xml")
+    plant = SumoPlant.from_scenario(
+        scenario, ROOT, fcd_output=out / "fcd.xml", collision_output=out / "collisions.xml"
+    )
     result = run(scenario, "mpc+q", ERROR_PRESETS["affine"], seed=0, plant=plant)
     return scenario, plant, result, out
 
@@ -77,8 +90,9 @@ def test_corridor_run_outputs(corridor_run):
     # the collision count is SUMO's own collision output for the platoon
     listed = _platoon_collisions(out / "collisions.xml", set(plant.ids))
     assert plant.collisions == len(listed)
-    assert [(round(float(c.time) - plant.t0_sumo_s, 6), c.collider, c.victim) for c in listed] \
-        == [(round(t, 6), a, b) for t, a, b in plant.collision_events]
+    assert [(round(float(c.time) - plant.t0_sumo_s, 6), c.collider, c.victim) for c in listed] == [
+        (round(t, 6), a, b) for t, a, b in plant.collision_events
+    ]
     # the on-ramp merge cuts into the platoon (seeded: SUMO --seed 0)
     assert plant.cutins >= 1
     for t, intruder, follower in plant.cutin_events:
@@ -150,8 +164,9 @@ def test_cut_in_fills_ahead_until_it_leaves(tmp_path):
     with plant:
         s = plant.reset()
         api = plant.backend.api
-        api.vehicle.add("x", "platoon_route", depart="now", departLane="1", departPos="150",
-                        departSpeed="15")
+        api.vehicle.add(
+            "x", "platoon_route", depart="now", departLane="1", departPos="150", departSpeed="15"
+        )
         seen = []
         for k in range(12):
             s = plant.step(s.v + s.a * DT)
@@ -160,14 +175,16 @@ def test_cut_in_fills_ahead_until_it_leaves(tmp_path):
             if k == plant.at:  # measured right after the cut-in
                 pos = api.vehicle.getLanePosition
                 front = s.p[1] + pos("x") - pos("f2")  # x's front in the platoon coordinate
-                np.testing.assert_allclose(s.ahead[1], [front, api.vehicle.getSpeed("x"),
-                                                        api.vehicle.getAcceleration("x")])
+                np.testing.assert_allclose(
+                    s.ahead[1], [front, api.vehicle.getSpeed("x"), api.vehicle.getAcceleration("x")]
+                )
                 # SUMO's gap (f2's front + minGap to x's rear) + f2's minGap + x's length
                 assert s.ahead[1, 0] == pytest.approx(s.p[1] + 10.0, abs=1e-9)
-        assert seen[:plant.at] == [[False] * N] * plant.at
-        assert seen[plant.at:plant.until] == [[False, True, False, False]] * (plant.until
-                                                                             - plant.at)
-        assert seen[plant.until:] == [[False] * N] * (12 - plant.until)
+        assert seen[: plant.at] == [[False] * N] * plant.at
+        assert seen[plant.at : plant.until] == [[False, True, False, False]] * (
+            plant.until - plant.at
+        )
+        assert seen[plant.until :] == [[False] * N] * (12 - plant.until)
         assert plant.cutins == 1
         assert plant.cutin_events == [(pytest.approx((plant.at + 1) * DT), "x", "f2")]
 
@@ -180,10 +197,13 @@ def _config(tmp_path, net, edges, vehicles):
         '  <vType id="slow" length="5" minGap="2.5" sigma="0" decel="4.5" maxSpeed="10"/>\n'
         '  <vType id="stay" length="5" minGap="2.5" sigma="0" lcStrategic="-1" lcKeepRight="0"'
         ' lcSpeedGain="0"/>\n'
-        f'  <route id="platoon_route" edges="{edges}"/>\n' + vehicles + "</routes>\n")
+        f'  <route id="platoon_route" edges="{edges}"/>\n' + vehicles + "</routes>\n"
+    )
     cfg = tmp_path / "take.sumocfg"
-    cfg.write_text(f'<configuration><input><net-file value="{net}"/>'
-                   f'<route-files value="take.rou.xml"/></input></configuration>')
+    cfg.write_text(
+        f'<configuration><input><net-file value="{net}"/>'
+        f'<route-files value="take.rou.xml"/></input></configuration>'
+    )
     return cfg
 
 
@@ -192,18 +212,22 @@ def _straight_cfg(tmp_path, vehicles):
 
 
 def _vehicles(ids_and_departs, speed=15.0, vtype="car"):
-    return "".join(f'  <vehicle id="{vid}" type="{vtype}" route="platoon_route" depart="{t}" '
-                   f'departSpeed="{speed}"/>\n' for vid, t in ids_and_departs)
+    return "".join(
+        f'  <vehicle id="{vid}" type="{vtype}" route="platoon_route" depart="{t}" '
+        f'departSpeed="{speed}"/>\n'
+        for vid, t in ids_and_departs
+    )
 
 
 def test_take_over_by_prefix(tmp_path):
     # lead first, then p.0 .. p.3 one every 2 s: ~30 m apart at 15 m/s; "other" in between
-    order = [("lead", 0), ("p.0", 2), ("other", 3), ("p.1", 4), ("p.2", 6), ("p.3", 8),
-             ("p.4", 10)]
+    order = [("lead", 0), ("p.0", 2), ("other", 3), ("p.1", 4), ("p.2", 6), ("p.3", 8), ("p.4", 10)]
     cfg = _straight_cfg(tmp_path, _vehicles(order))
     scenario = load_config(ROOT / "scenarios.yaml").scenario("paper-s1")
-    scenario = dataclasses.replace(scenario, sumo=SumoScenario(
-        sumocfg=cfg.name, leader="lead", follower_prefix="p.", depart_s=1.0))
+    scenario = dataclasses.replace(
+        scenario,
+        sumo=SumoScenario(sumocfg=cfg.name, leader="lead", follower_prefix="p.", depart_s=1.0),
+    )
     plant = SumoPlant.from_scenario(scenario, tmp_path)
     assert plant.has_traffic
     with plant:
@@ -217,13 +241,14 @@ def test_take_over_by_prefix(tmp_path):
         assert np.all(np.diff(np.r_[0.0, s.p]) < 0)  # front to back
         np.testing.assert_allclose(s.a, [api.vehicle.getAcceleration(v) for v in plant.ids[1:]])
         assert s.ahead[1, 0] == pytest.approx(  # "other" drives between p.0 and p.1
-            s.p[1] + api.vehicle.getLanePosition("other") - lanepos[2])
-        assert [api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids] == \
-            [True] * (N + 1)  # the scripted leader too
+            s.p[1] + api.vehicle.getLanePosition("other") - lanepos[2]
+        )
+        assert [api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids] == [True] * (
+            N + 1
+        )  # the scripted leader too
         s = plant.step(np.full(N, 16.0))
         assert s.leader[1] == pytest.approx(15.0)  # commanded its profile
-    free = SumoPlant(cfg, None, N, SPACING, DT, Dynamics(), leader_id="lead",
-                     follower_prefix="p.")
+    free = SumoPlant(cfg, None, N, SPACING, DT, Dynamics(), leader_id="lead", follower_prefix="p.")
     with free:
         s = free.reset()
         api = free.backend.api
@@ -237,11 +262,18 @@ def test_take_over_by_vtype(tmp_path):
     # v0 (car) leads; v1, v3, v4, v5 (cav) one every 2 s; v2 (car) in between; v6 (cav) too late
     types = "car cav car cav cav cav cav".split()
     departs = [0, 2, 3, 4, 6, 8, 10]
-    cfg = _straight_cfg(tmp_path, "".join(_vehicles([(f"v{j}", t)], vtype=vt) for j, (t, vt)
-                                          in enumerate(zip(departs, types, strict=True))))
+    cfg = _straight_cfg(
+        tmp_path,
+        "".join(
+            _vehicles([(f"v{j}", t)], vtype=vt)
+            for j, (t, vt) in enumerate(zip(departs, types, strict=True))
+        ),
+    )
     scenario = load_config(ROOT / "scenarios.yaml").scenario("paper-s1")
-    scenario = dataclasses.replace(scenario, sumo=SumoScenario(
-        sumocfg=cfg.name, leader="v0", follower_vtype="cav", depart_s=1.0))
+    scenario = dataclasses.replace(
+        scenario,
+        sumo=SumoScenario(sumocfg=cfg.name, leader="v0", follower_vtype="cav", depart_s=1.0),
+    )
     plant = SumoPlant.from_scenario(scenario, tmp_path)
     assert plant.options.follower_vtype == "cav"
     with plant:
@@ -252,12 +284,25 @@ def test_take_over_by_vtype(tmp_path):
         lanepos = [api.vehicle.getLanePosition(vid) for vid in plant.ids]
         np.testing.assert_allclose(s.p, np.array(lanepos[1:]) - lanepos[0], atol=1e-9)
         assert s.ahead[1, 0] == pytest.approx(  # v2 (a car) drives between v1 and v3
-            s.p[1] + api.vehicle.getLanePosition("v2") - lanepos[2])
+            s.p[1] + api.vehicle.getLanePosition("v2") - lanepos[2]
+        )
         assert [api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids] == [True] * (N + 1)
-    with pytest.raises(ValueError, match=r"^give one of follower_ids, follower_prefix, "
-                                         r"follower_vtype$"):
-        SumoPlant(cfg, None, N, SPACING, DT, Dynamics(), leader_id="v0", follower_prefix="v",
-                  follower_vtype="cav")
+    with pytest.raises(
+        ValueError,
+        match=r"^give one of follower_ids, follower_prefix, "
+        r"follower_vtype$",
+    ):
+        SumoPlant(
+            cfg,
+            None,
+            N,
+            SPACING,
+            DT,
+            Dynamics(),
+            leader_id="v0",
+            follower_prefix="v",
+            follower_vtype="cav",
+        )
 
 
 def test_take_over_errors(tmp_path):
@@ -265,29 +310,53 @@ def test_take_over_errors(tmp_path):
     profile = make_profile(LeaderConfig(), 10.0)
 
     def plant(**options):
-        return SumoPlant(cfg, profile, 2, SPACING, DT, Dynamics(), leader_id="lead",
-                         wait_timeout_s=20.0, **options)
+        return SumoPlant(
+            cfg,
+            profile,
+            2,
+            SPACING,
+            DT,
+            Dynamics(),
+            leader_id="lead",
+            wait_timeout_s=20.0,
+            **options,
+        )
 
     with pytest.raises(PlantError, match=r"waiting for vehicle 'ghost' to depart") as err:
         plant(follower_ids=("a", "ghost")).reset()
     assert "\n" not in str(err.value)
     with pytest.raises(PlantError, match=r"follower 'a' is not behind 'b'"):
         plant(follower_ids=("b", "a")).reset()
-    lanes = _config(tmp_path, CORRIDOR_NET, "main_0 main_accel main_1", "".join(
-        f'  <vehicle id="{vid}" type="stay" route="platoon_route" depart="{t}" '
-        f'departLane="{lane}" departSpeed="15"/>\n' for vid, t, lane in
-        (("lead", 0, 0), ("a", 1, 1), ("b", 2, 0))))
-    with pytest.raises(PlantError, match=r"follower 'a' \(lane 'main_0_1'\) is not on the lane "
-                                         r"of its predecessor 'lead' \('main_0_0'\)"):
-        SumoPlant(lanes, profile, 2, SPACING, DT, Dynamics(), leader_id="lead",
-                  follower_ids=("a", "b")).reset()
+    lanes = _config(
+        tmp_path,
+        CORRIDOR_NET,
+        "main_0 main_accel main_1",
+        "".join(
+            f'  <vehicle id="{vid}" type="stay" route="platoon_route" depart="{t}" '
+            f'departLane="{lane}" departSpeed="15"/>\n'
+            for vid, t, lane in (("lead", 0, 0), ("a", 1, 1), ("b", 2, 0))
+        ),
+    )
+    with pytest.raises(
+        PlantError,
+        match=r"follower 'a' \(lane 'main_0_1'\) is not on the lane "
+        r"of its predecessor 'lead' \('main_0_0'\)",
+    ):
+        SumoPlant(
+            lanes, profile, 2, SPACING, DT, Dynamics(), leader_id="lead", follower_ids=("a", "b")
+        ).reset()
     cfg = _straight_cfg(tmp_path, _vehicles([("lead", 0), ("q1", 2), ("b", 4)]))
     with pytest.raises(PlantError, match=r"waiting for 1 more vehicle\(s\) with id prefix 'q'"):
         plant(follower_prefix="q").reset()
-    cfg = _straight_cfg(tmp_path, _vehicles([("lead", 0)]) + _vehicles([("q1", 2)], vtype="cav")
-                        + _vehicles([("b", 4)]))
-    with pytest.raises(PlantError, match=r"waiting for 1 more vehicle\(s\) of vType 'cav' to "
-                                         r"depart"):
+    cfg = _straight_cfg(
+        tmp_path,
+        _vehicles([("lead", 0)]) + _vehicles([("q1", 2)], vtype="cav") + _vehicles([("b", 4)]),
+    )
+    with pytest.raises(
+        PlantError,
+        match=r"waiting for 1 more vehicle\(s\) of vType 'cav' to "
+        r"depart",
+    ):
         plant(follower_vtype="cav").reset()
 
 

@@ -9,14 +9,16 @@ import pytest
 pytest.importorskip("libsumo")
 pytest.importorskip("sumolib")
 
-from perl_sumo.bridge import SumoBackend
-from perl_sumo.config import ERROR_PRESETS, Dynamics, LeaderConfig, load_config
+from perl_sumo.control.model import VehicleModel
 from perl_sumo.errors import PlantError
-from perl_sumo.model import VehicleModel
-from perl_sumo.plants.pointmass import PointMassPlant
-from perl_sumo.plants.sumo import SumoPlant
-from perl_sumo.profiles import make_profile
-from perl_sumo.runner import run
+from perl_sumo.experiments.runner import run
+from perl_sumo.scenario.loader import load_config
+from perl_sumo.scenario.profiles import make_profile
+from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig
+from perl_sumo.scenario.settings import Dynamics
+from perl_sumo.sim.pointmass import PointMassPlant
+from perl_sumo.sim.sumo.bridge import SumoBackend
+from perl_sumo.sim.sumo.plant import SumoPlant
 
 pytestmark = pytest.mark.sumo
 
@@ -40,8 +42,7 @@ CLOSED_LOOP_TOL = 1e-6
 
 @pytest.fixture(scope="module")
 def s2_profile():
-    cfg = LeaderConfig(profile="phases", speed_mps=15,
-                       phases=((2, 0), (5.5, -2), (5.5, 2), (2, 0)))
+    cfg = LeaderConfig(profile="phases", speed_mps=15, phases=((2, 0), (5.5, -2), (5.5, 2), (2, 0)))
     return make_profile(cfg, 16.0)
 
 
@@ -74,8 +75,9 @@ def _assert_same(a, b):
 
 
 def test_open_loop_matches_point_mass(plant, s2_profile, tmp_path):
-    sumo = plant(fcd_output=tmp_path / "fcd.xml", fcd_gzip=True,
-                 collision_output=tmp_path / "collisions.xml")
+    sumo = plant(
+        fcd_output=tmp_path / "fcd.xml", fcd_gzip=True, collision_output=tmp_path / "collisions.xml"
+    )
     ref = PointMassPlant(s2_profile, N, SPACING, DT, Dynamics())
     _assert_same(sumo.reset(), ref.reset())
     for k in range(STEPS):
@@ -109,7 +111,7 @@ def test_commands_are_not_clipped(plant):
     fast = Dynamics(tau_s=0.1)  # g = 10 1/s: big accelerations from modest command steps
     sumo = plant(dynamics=fast)
     model = VehicleModel(DT, fast)  # the point-mass equations (the point-mass plant itself
-    s = sumo.reset()                # would stop the run: the followers overtake the leader)
+    s = sumo.reset()  # would stop the run: the followers overtake the leader)
     p, v, a = s.p, s.v, s.a
     # v: 15 -> 15 -> 70 (+550 m/s^2) -> 125 -> 125 -> 100 (-250 m/s^2)
     for u in (70.0, 70.0, 70.0, 100.0, 100.0):

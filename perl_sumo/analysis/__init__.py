@@ -1,0 +1,1 @@
+"""Reading results: metrics as pure functions of step logs, tables, reports and figures."""

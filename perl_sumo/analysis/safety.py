@@ -1,0 +1,205 @@
+"""Metrics beyond the paper (safety, comfort, string stability, solver), from a step log only.
+
+Every function is a pure function of a step log (the schema of :mod:`perl_sumo.experiments.runner`:
+one row per vehicle, 0 = leader and 1..I followers, and logged time t_0..t_K) and scalar parameters.
+Notation: for follower i at logged time t_k, p_i, v_i, a_i are its position [m], speed [m/s] and
+acceleration [m/s^2]; s_i = ``spacing_m`` = p_{i-1} - p_i is the front-to-front distance to its
+platoon predecessor i-1 (the leader for i = 1) [m]; L is the vehicle length [m], so the
+bumper-to-bumper gap is g_i = s_i - L. Samples with a NaN in a quantity a metric needs are
+skipped. Only the platoon predecessor is in the log: a vehicle that cuts in is not seen here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from perl_sumo.analysis.metrics import OK_STATUSES
+
+#: Speeds at or below this are "standing" and have no time gap [m/s].
+MIN_SPEED_MPS = 0.1
+
+
+def _wide(steps: pd.DataFrame, column: str) -> pd.DataFrame:
+    """``column`` as a (time x vehicle) table, times ascending, vehicles 0..I."""
+    return (
+        steps.pivot(index="time_s", columns="vehicle", values=column)
+        .sort_index()
+        .sort_index(axis=1)
+    )
+
+
+def _followers(wide: pd.DataFrame) -> pd.DataFrame:
+    return wide.loc[:, [c for c in wide.columns if c >= 1]]
+
+
+def _nanmin(values: np.ndarray, empty: float) -> float:
+    values = values[np.isfinite(values)]
+    return float(values.min()) if values.size else empty
+
+
+def min_spacing_m(steps: pd.DataFrame) -> float:
+    """min over followers i and times k of s_i(t_k) [m] (front to front); NaN if none logged."""
+    return _nanmin(steps.loc[steps["vehicle"] >= 1, "spacing_m"].to_numpy(float), np.nan)
+
+
+def min_time_gap_s(steps: pd.DataFrame, vehicle_length_m: float = 5.0) -> float:
+    """Minimum time gap [s]: min over followers i and times k of (s_i - L) / v_i.
+
+    Only samples with v_i > 0.1 m/s count (a standing vehicle has no time gap); ``inf`` if there
+    is no such sample. Negative when vehicles overlap (g_i < 0).
+    """
+    f = steps[steps["vehicle"] >= 1]
+    v = f["v_mps"].to_numpy(float)
+    gap = f["spacing_m"].to_numpy(float) - vehicle_length_m
+    moving = v > MIN_SPEED_MPS
+    return _nanmin(gap[moving] / v[moving], np.inf)
+
+
+def ttc_s(steps: pd.DataFrame, vehicle_length_m: float = 5.0) -> pd.DataFrame:
+    """Time to collision per (time, follower) [s]: max(s_i - L, 0) / (v_i - v_{i-1}).
+
+    Defined only while closing in (closing speed v_i - v_{i-1} > 0, v_{i-1} the predecessor's
+    speed); NaN elsewhere. 0 once the vehicles touch or overlap.
+    """
+    v = _wide(steps, "v_mps")
+    spacing = _followers(_wide(steps, "spacing_m"))
+    closing = _followers(v) - v.shift(1, axis=1).loc[:, spacing.columns]
+    gap = (spacing - vehicle_length_m).clip(lower=0.0)
+    return (gap / closing).where(closing > 0)
+
+
+def min_ttc_s(steps: pd.DataFrame, vehicle_length_m: float = 5.0) -> float:
+    """Minimum time to collision [s] over followers and times (see :func:`ttc_s`).
+
+    TTC_i(t_k) = (s_i - L) / (v_i - v_{i-1}) while v_i - v_{i-1} > 0; ``inf`` if no follower is
+    ever closing in on its predecessor.
+    """
+    return _nanmin(ttc_s(steps, vehicle_length_m).to_numpy(float).ravel(), np.inf)
+
+
+def collisions_from_log(steps: pd.DataFrame, vehicle_length_m: float = 5.0) -> int:
+    """Number of collisions: (follower, contiguous episode of logged times with s_i - L <= 0).
+
+    A follower whose gap g_i = s_i - L stays <= 0 over consecutive logged times counts once; if
+    it opens (> 0) and closes again, twice. A NaN sample ends an episode.
+    """
+    spacing = _followers(_wide(steps, "spacing_m")).to_numpy(float)
+    touching = spacing - vehicle_length_m <= 0.0  # NaN compares False
+    starts = touching & ~np.vstack([np.zeros((1, touching.shape[1]), bool), touching[:-1]])
+    return int(starts.sum())
+
+
+def spacing_error_m(steps: pd.DataFrame) -> pd.DataFrame:
+    """Spacing error per (time, follower) [m]: e_i = s_i - (p*_{i-1} - p*_i).
+
+    p* is ``p_ref_m``: the reference spacing is the reference of the predecessor minus the
+    follower's own reference (the leader's reference is its own logged position).
+    """
+    p_ref = _wide(steps, "p_ref_m")
+    spacing = _followers(_wide(steps, "spacing_m"))
+    ref_spacing = p_ref.shift(1, axis=1).loc[:, spacing.columns] - _followers(p_ref)
+    return spacing - ref_spacing
+
+
+def max_spacing_errors_m(steps: pd.DataFrame) -> pd.Series:
+    """M_i = max over times of |e_i| per follower i [m] (index: follower 1..I)."""
+    return spacing_error_m(steps).abs().max(axis=0, skipna=True)
+
+
+def string_stability_ratios(steps: pd.DataFrame) -> dict[int, float]:
+    """{i: M_{i+1} / M_i} for followers i = 1..I-1, M_i = max_t |e_i(t)| (dimensionless).
+
+    A ratio above 1 means the spacing error grows down the platoon (string instability).
+    M_i = 0 gives ``inf`` (or NaN if M_{i+1} is 0 too).
+    """
+    m = max_spacing_errors_m(steps)
+    out = {}
+    for i, j in zip(m.index[:-1], m.index[1:], strict=True):
+        num, den = float(m[j]), float(m[i])
+        if den == 0.0:
+            out[int(i)] = np.nan if num == 0.0 or np.isnan(num) else np.inf
+        else:
+            out[int(i)] = num / den
+    return out
+
+
+def string_stability_ratio(steps: pd.DataFrame) -> float:
+    """max over i of M_{i+1} / M_i (see :func:`string_stability_ratios`); NaN if I < 2."""
+    ratios = np.array(list(string_stability_ratios(steps).values()), float)
+    ratios = ratios[~np.isnan(ratios)]
+    return float(ratios.max()) if ratios.size else np.nan
+
+
+def rms_jerk_mps3(steps: pd.DataFrame, dt: float) -> float:
+    """RMS jerk [m/s^3]: sqrt(mean over followers i and k = 0..K-1 of j_i(t_k)^2).
+
+    j_i(t_k) = (a_i(t_{k+1}) - a_i(t_k)) / dt, the forward difference of ``a_mps2``; all
+    followers' samples are pooled. NaN if fewer than two logged times.
+    """
+    a = _followers(_wide(steps, "a_mps2")).to_numpy(float)
+    jerk = np.diff(a, axis=0).ravel() / dt
+    jerk = jerk[np.isfinite(jerk)]
+    return float(np.sqrt(np.mean(jerk**2))) if jerk.size else np.nan
+
+
+def control_effort(steps: pd.DataFrame, dt: float) -> float:
+    """Control effort [m^2/s^3]: sum over followers i and steps k = 0..K-1 of a_i(t_k)^2 dt.
+
+    The left Riemann sum of the integral of a^2 over the run, summed over the followers; the
+    last logged time t_K starts no step and is left out.
+    """
+    a = _followers(_wide(steps, "a_mps2")).to_numpy(float)[:-1]
+    return float(np.nansum(a**2) * dt)
+
+
+def solver_stats(steps: pd.DataFrame) -> dict[str, float]:
+    """Solver failures and solve-time statistics, one sample per step (not per vehicle).
+
+    A step where no problem was solved (empty or missing status, e.g. at t_K or for a baseline
+    without an MPC) is not a sample. ``solver_failures`` counts steps whose status is not
+    ``solved`` or ``inaccurate``; ``solve_time_median_s``, ``solve_time_p95_s`` (linear
+    interpolation) and ``solve_time_max_s`` are over the steps' logged solve times [s] (NaN if
+    none).
+    """
+    per_step = steps.sort_values(["time_s", "vehicle"]).drop_duplicates("time_s")
+    status = per_step["solver_status"].fillna("").astype(str)
+    failures = int((~status[status != ""].isin(OK_STATUSES)).sum())
+    times = per_step["solve_time_s"].to_numpy(float)
+    times = times[np.isfinite(times)]
+    if times.size:
+        median, p95, top = (
+            float(np.median(times)),
+            float(np.percentile(times, 95)),
+            float(times.max()),
+        )
+    else:
+        median = p95 = top = np.nan
+    return {
+        "solver_failures": failures,
+        "solve_time_median_s": median,
+        "solve_time_p95_s": p95,
+        "solve_time_max_s": top,
+    }
+
+
+def log_dt_s(steps: pd.DataFrame) -> float:
+    """The log's step [s]: the median difference of its distinct logged times (NaN if one)."""
+    t = np.unique(steps["time_s"].to_numpy(float))
+    return float(np.median(np.diff(t))) if t.size > 1 else np.nan
+
+
+def extended_metrics(
+    steps: pd.DataFrame, dt: float, vehicle_length_m: float = 5.0
+) -> dict[str, float]:
+    """All the metrics of this module for one run, keyed by name with unit."""
+    return {
+        "min_spacing_m": min_spacing_m(steps),
+        "min_time_gap_s": min_time_gap_s(steps, vehicle_length_m),
+        "min_ttc_s": min_ttc_s(steps, vehicle_length_m),
+        "collisions_log": collisions_from_log(steps, vehicle_length_m),
+        "string_stability_ratio": string_stability_ratio(steps),
+        "rms_jerk_mps3": rms_jerk_mps3(steps, dt),
+        "control_effort_m2ps3": control_effort(steps, dt),
+        **solver_stats(steps),
+    }

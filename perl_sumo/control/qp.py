@@ -1,0 +1,376 @@
+"""The MPC's QP: its rows, its two formulations, its data at each step, and exact solutions.
+
+The QP of eqs. (12)-(28) over the command changes dU (the indexing: :mod:`perl_sumo.control.mpc`).
+Its inequality rows, per horizon step: the spacing to the predecessor (the first follower's against
+the leader's predicted position), speed, acceleration and, with traffic, the distance to a
+vehicle that cut in ahead. Rows no command can reach (spacing and speed at k+1 follow from the
+measured state alone) are left out: they could only make the QP infeasible.
+
+Two formulations of the same QP (same minimiser; ``mpc.formulation``):
+
+* ``condensed``: the paper's eqs. (12)-(28), the states eliminated (variables dU, I N of them).
+  The vehicles' predictions are decoupled, so Gamma = Gamma_1 (x) E_I and the data are built
+  from the single-vehicle prediction; its Hessian and constraint rows still couple all N steps,
+  so the cost per solve grows like I N^2.
+* ``sparse``: the states kept as variables with the dynamics as equality rows (variables dU and
+  z_k = [X_k, U_{k-1}], 5 I N of them); every row touches one or two steps, so the cost grows
+  like I N.
+
+``auto`` picks by the size of the problem (:func:`choose_formulation`, measured by
+``benchmarks/run.py``). Whatever the formulation, :meth:`PlatoonQP.exact` works on the condensed
+form, where (2H)^-1 = (2 H_1)^-1 (x) E_I is cheap (:mod:`perl_sumo.control.active_set`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from perl_sumo.control import active_set
+from perl_sumo.control.active_set import ActiveSet
+from perl_sumo.control.model import VehicleModel, condensed_prediction
+from perl_sumo.scenario.settings import MPCConfig
+
+INF = 1e30
+"""OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent."""
+
+
+def spacing_matrix(n: int) -> np.ndarray:
+    """D with (D p)_i = p_{i-1} - p_i for followers i >= 2 and (D p)_1 = -p_1 (leader added)."""
+    return np.eye(n, k=-1) - np.eye(n)
+
+
+def choose_formulation(n_followers: int, horizon: int) -> str:
+    """``auto``'s choice: the condensed QP up to N = 20, the sparse one beyond.
+
+    Measured by ``benchmarks/run.py`` (OSQP 1.1, paper-s2 with the affine error, every step
+    through OSQP, median per step): up to N = 20 the condensed QP is faster for every I in
+    4..64 (N = 20: I = 4 256 vs 308 us, I = 64 3.7 vs 4.3 ms) and it detects an infeasible QP in
+    far fewer iterations; at N = 40 the sparse one is faster for every I (I = 4 579 vs 780 us,
+    I = 64 10.5 vs 15.5 ms), its cost growing like I N against the condensed one's I N^2.
+    """
+    return "sparse" if horizon > 20 else "condensed"
+
+
+class PlatoonQP:
+    """The QP of a platoon of ``n_followers``: its fixed matrices and its per-step data."""
+
+    KINDS = ("spacing", "speed", "accel", "cutin")
+
+    def __init__(
+        self,
+        cfg: MPCConfig,
+        model: VehicleModel,
+        n_followers: int,
+        cutin_rows: bool = False,
+        formulation: str | None = None,
+    ):
+        self.cfg = cfg
+        self.n = n = n_followers
+        self.N = N = cfg.horizon
+        self.model = model
+        form = formulation or cfg.formulation
+        self.formulation = choose_formulation(n, N) if form == "auto" else form
+        Phi1, lam1, Gamma1 = condensed_prediction(self.model, 1, N)  # rows (step, p/v/a)
+        self.Phi1, self.lam1, self.Gamma1 = Phi1, lam1, Gamma1
+        self._w1 = np.tile([cfg.q_position, cfg.q_velocity, cfg.q_acceleration], N)
+        G1w = Gamma1.T * self._w1  # Gamma_1' Omega_1
+        self.H1 = G1w @ Gamma1 + cfg.q_control_change * np.eye(N)
+        """Per-vehicle condensed Hessian: H = H_1 (x) E_I."""
+        self.W1 = 2.0 * G1w  # q = (2 Gamma_1' Omega_1 (F - R)) per vehicle
+        self.K2 = np.linalg.inv(2.0 * self.H1)  # (2H)^-1 = K2 (x) E_I
+        self.M1 = -self.K2 @ self.W1  # the unconstrained minimiser per (F - R)
+        self.L1 = Gamma1 @ self.M1  # and its predicted states
+        kinds = self.KINDS if cutin_rows else self.KINDS[:3]
+        self._n_kinds = len(kinds)
+        state_of = {"spacing": 0, "speed": 1, "accel": 2, "cutin": 0}
+        # A row at step n is kept if its state there depends on some dU.
+        reach = np.abs(Gamma1).max(axis=1).reshape(N, 3) > 1e-12
+        keep = np.repeat(reach[:, [state_of[k] for k in kinds]], n, axis=1).ravel()
+        self._keep = keep
+        self._keep_idx = np.flatnonzero(keep)
+        self._buf = np.empty((N, len(kinds), n))
+        # Row r at step s takes, one step later, the place of its row at step s + 1.
+        row_of = np.full(N * len(kinds) * n, -1)
+        row_of[self._keep_idx] = np.arange(self._keep_idx.size)
+        row_of = row_of.reshape(N, len(kinds) * n)
+        nxt = np.vstack([row_of[1:], np.full((1, len(kinds) * n), -1)])
+        self.shift_src = nxt.reshape(-1)[self._keep_idx]
+        self.shift_dst = np.full(self._keep_idx.size, -1)
+        has_src = self.shift_src >= 0
+        self.shift_dst[self.shift_src[has_src]] = np.flatnonzero(has_src)
+        # A row on the last-but-one step and its row on the last step.
+        self.extend = np.full(self._keep_idx.size, -1)
+        if N > 1:
+            pairs = np.stack([row_of[N - 2], row_of[N - 1]])
+            both = (pairs >= 0).all(axis=0)
+            self.extend[pairs[0, both]] = pairs[1, both]
+        m = len(kinds) * n
+        kind = np.tile(np.repeat(np.array(kinds), n), N)[keep]
+        self.row_kind = kind
+        """Which inequality each QP row is: ``spacing``, ``speed``, ``accel`` or ``cutin``."""
+        self.is_soft = kind != "accel"
+        self.emergency_mps2 = cfg.limits.a_emergency_mps2 - cfg.limits.a_min_mps2
+        """How much further the soft QP may brake than a_min (to the emergency deceleration)."""
+        self.accel_in = np.flatnonzero(kind == "accel")
+        self._row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
+        self._row_step = np.repeat(np.arange(N), m)[keep]
+        lim = cfg.limits
+        ones = np.ones(n)
+        lo = [lim.d_min_m * ones, lim.v_min_mps * ones, lim.a_min_mps2 * ones]
+        hi = [lim.d_max_m * ones, lim.v_max_mps * ones, lim.a_max_mps2 * ones]
+        if cutin_rows:  # inactive until a vehicle cuts in
+            lo.append(-INF * ones)
+            hi.append(INF * ones)
+        self._lo = np.tile(np.concatenate(lo), N)[keep]
+        self._hi = np.tile(np.concatenate(hi), N)[keep]
+        self._lead_rows = np.flatnonzero((kind == "spacing") & (self._row_follower == 0))
+        # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
+        # (-p_1, the intruder in its bound) are the same expression: twins.
+        self.twin = np.arange(kind.size)
+        cut_1 = np.flatnonzero((kind == "cutin") & (self._row_follower == 0))
+        by_step = dict(zip(self._row_step[self._lead_rows], self._lead_rows, strict=True))
+        self.twin[cut_1] = [by_step[k] for k in self._row_step[cut_1]]
+        self._lead_steps = self._row_step[self._lead_rows]
+        self._cutin = np.flatnonzero(kind == "cutin")
+        self._cutin_spacing = np.flatnonzero(kind == "spacing")
+        # The QP's constraint matrix over its variables: first n_eq dynamics rows (sparse only),
+        # then the inequality rows above.
+        G = sp.lil_matrix((m, 3 * n))
+        G[:n, :n] = spacing_matrix(n)
+        G[n : 3 * n, n:] = sp.eye(2 * n)
+        if cutin_rows:  # -p_i, offset by the cut-in vehicle's predicted front position
+            G[3 * n :, :n] = -sp.eye(n)
+        self._G = G.tocsr()
+        Gbar = sp.kron(sp.identity(N), self._G, format="csr")
+        A = (Gbar @ sp.kron(Gamma1, sp.identity(n), format="csc")).tocsr()[keep]
+        A.data[np.abs(A.data) < 1e-14] = 0.0
+        A.eliminate_zeros()
+        self.A_dU = A
+        """The condensed inequality rows on dU (the condensed QP's A; the shortcut's rows)."""
+        self._A_dense = A.toarray() if A.shape[0] * A.shape[1] <= 400_000 else None
+        if self.formulation == "condensed":
+            P, A = self._condensed()
+        elif self.formulation == "sparse":
+            P, A = self._sparse()
+        else:
+            raise ValueError(f"mpc.formulation must be auto, condensed or sparse, got '{form}'")
+        self.P, self.A = P, A
+        """OSQP's P (upper triangle) and A of the hard QP."""
+        ineq = self.n_eq + np.arange(kind.size)
+        self.soft_rows = ineq[kind != "accel"]
+        self.hard_rows = np.concatenate([np.arange(self.n_eq), ineq[kind == "accel"]])
+        self.accel_rows = ineq[kind == "accel"]
+
+    # --- the two formulations --------------------------------------------------------------
+
+    def _condensed(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+        n = self.n
+        eye = sp.identity(n, format="csr")
+        P = sp.kron(2.0 * self.H1, eye, format="csc")
+        self.n_eq = 0
+        self._zeros_eq = np.zeros(0)
+        return sp.triu(P, format="csc"), self.A_dU.tocsc()
+
+    def _sparse(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+        n, N = self.n, self.N
+        nu, nx = n * N, 4 * n * N  # dU, then z_k = [p, v, a, U_{k-1}] for k = 1..N
+        A1, B1 = self.model.A, self.model.B
+        Az1 = np.zeros((4, 4))
+        Az1[:3, :3], Az1[:3, 3], Az1[3, 3] = A1, B1, 1.0
+        self._Az1 = Az1
+        Bz1 = np.r_[B1, 1.0][:, None]
+        eye = sp.identity(n, format="csr")
+        # z_k - Az z_{k-1} - Bz dU_{k-1} = 0 (k >= 2); = Az z_0 for k = 1.
+        A_eq = sp.hstack(
+            [
+                -sp.kron(sp.identity(N), sp.kron(Bz1, eye)),
+                sp.identity(nx) - sp.kron(sp.eye(N, k=-1), sp.kron(Az1, eye)),
+            ]
+        )
+        Gz = sp.hstack([self._G, sp.csr_matrix((self._G.shape[0], n))])
+        A_in = sp.hstack(
+            [sp.csr_matrix((N * Gz.shape[0], nu)), sp.kron(sp.identity(N), Gz)]
+        ).tocsr()[self._keep]
+        w = np.tile(np.repeat(np.r_[self._w1[:3], 0.0], n), N)
+        P = sp.diags(np.r_[np.full(nu, 2.0 * self.cfg.q_control_change), 2.0 * w], format="csc")
+        self.n_eq = nx
+        self._zeros_eq = np.zeros(nx)
+        self._x_slots = nu + (4 * n * np.arange(N)[:, None] + np.arange(3 * n)).ravel()
+        self._q_ref = -2.0 * np.tile(np.repeat(self._w1[:3], n), N)
+        self._q0 = np.zeros(nu + nx)
+        return P, sp.vstack([A_eq, A_in], format="csc")
+
+    @property
+    def H(self) -> np.ndarray:
+        """Hessian of the condensed QP in dU (eq. 23 as 1/2 dU' 2H dU + q' dU), dense."""
+        if self.formulation != "condensed":
+            raise AttributeError("H exists for the condensed formulation only")
+        return np.kron(self.H1, np.eye(self.n))
+
+    def initial_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """l, u for OSQP's set-up: the limits, the dynamics rows (sparse) at zero."""
+        return self._bounds(np.zeros(self.n_eq), self._lo, self._hi)
+
+    @staticmethod
+    def _bounds(eq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.concatenate([eq, lo]), np.concatenate([eq, hi])
+
+    def bounds_at(
+        self, leader_p: np.ndarray, ahead_p: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on the inequality rows' expressions (spacing without the leader's term, v, a,
+        -p of the predicted states): the limits, the leader's predicted positions moved in,
+        and the cut-in rows set from ``ahead_p``."""
+        lead = leader_p[self._lead_steps]
+        lo, hi = self._lo.copy(), self._hi.copy()
+        lo[self._lead_rows] -= lead
+        hi[self._lead_rows] -= lead
+        if ahead_p is not None and self._cutin.size:
+            rows = self._cutin
+            p_ahead = ahead_p[self._row_step[rows], self._row_follower[rows]]
+            lo[rows] = np.where(np.isfinite(p_ahead), self.cfg.limits.d_min_m - p_ahead, -INF)
+            cut = np.isfinite(ahead_p).any(axis=0)  # followers with a cut-in this step
+            lifted = self._cutin_spacing[cut[self._row_follower[self._cutin_spacing]]]
+            hi[lifted] = INF
+        return lo, hi
+
+    def rows(self, X: np.ndarray) -> np.ndarray:
+        """The inequality rows' expressions of predicted states X (N, 3, I), in row order."""
+        b = self._buf
+        p = X[:, 0]
+        np.negative(p, out=b[:, 0])
+        b[:, 0, 1:] += p[:, :-1]
+        b[:, 1:3] = X[:, 1:3]
+        if self._n_kinds == 4:
+            np.negative(p, out=b[:, 3])
+        return b.reshape(-1).take(self._keep_idx)
+
+    def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The free response F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
+        n = self.n
+        return (self.Phi1 @ x.reshape(3, n) + self.lam1 * u_prev).reshape(self.N, 3, n)
+
+    def vectors(
+        self,
+        x: np.ndarray,
+        u_prev: np.ndarray,
+        ref: np.ndarray,
+        F: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, l, u of this formulation's QP at state ``x`` with U_{k-1} = ``u_prev``, free
+        response ``F`` (:meth:`free`) and the bounds of :meth:`bounds_at`."""
+        n, N = self.n, self.N
+        if self.n_eq == 0:  # condensed: the rows' free part moves into the bounds
+            free = self.rows(F)
+            q = (self.W1 @ (F - ref.reshape(N, 3, n)).reshape(3 * N, n)).ravel()
+            return q, lo - free, hi - free
+        # sparse: X_k enters the first dynamics rows, the reference q
+        q = self._q0.copy()
+        q[self._x_slots] = self._q_ref * ref.ravel()
+        eq = self._zeros_eq.copy()
+        eq[: 4 * n] = (self._Az1 @ np.vstack([x.reshape(3, n), u_prev])).ravel()
+        return (q, *self._bounds(eq, lo, hi))
+
+    def exact(
+        self,
+        F: np.ndarray,
+        ref: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        guess: ActiveSet,
+        soft: bool = False,
+    ) -> tuple[np.ndarray, ActiveSet] | None:
+        """The hard (or soft) QP's exact minimiser from the active set ``guess``, and its
+        active set, or None; see :mod:`perl_sumo.control.active_set`. ``F`` is the free response,
+        ``lo`` and ``hi`` the bounds of :meth:`bounds_at`."""
+        n, N = self.n, self.N
+        E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
+        du_unc = (self.M1 @ E).ravel()
+
+        def rows_of(dU: np.ndarray) -> np.ndarray:
+            return self.rows((self.Gamma1 @ dU.reshape(N, n)).reshape(N, 3, n) + F)
+
+        def grad(dU: np.ndarray) -> np.ndarray:  # 2H dU + q
+            return (2.0 * self.H1 @ dU.reshape(N, n) + self.W1 @ E).ravel()
+
+        if not soft and guess.rows.size == 0:  # the common case, kept cheap
+            r = self.rows((self.L1 @ E).reshape(N, 3, n) + F)
+            if (r >= lo).all() and (r <= hi).all():
+                return du_unc, guess
+        if not soft:
+            return active_set.solve(
+                guess, du_unc, rows_of, self.A_rows, self.K2, lo, hi, self.twin, grad
+            )
+        return active_set.solve(
+            guess,
+            du_unc,
+            rows_of,
+            self.A_rows,
+            self.K2,
+            self.soft_lo(lo),
+            hi,
+            self.twin,
+            grad,
+            self.is_soft,
+            self.cfg.slack_weight,
+        )
+
+    def soft_lo(self, lo: np.ndarray) -> np.ndarray:
+        """Lower bounds of the soft QP: braking allowed down to the emergency deceleration."""
+        out = lo.copy()
+        out[self.accel_in] += self.emergency_mps2
+        return out
+
+    def A_rows(self, S: np.ndarray) -> np.ndarray:
+        """Rows S of the condensed constraint matrix (on dU), dense."""
+        if self._A_dense is not None:
+            return self._A_dense[S]
+        return self.A_dU[S].toarray()
+
+    def active_from(
+        self,
+        dU: np.ndarray,
+        F: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        soft: bool,
+        tol: float = 1e-4,
+    ) -> ActiveSet:
+        """The active set an (OSQP) solution shows: rows at or beyond a bound (to ``tol``)."""
+        n, N = self.n, self.N
+        r = self.rows((self.Gamma1 @ dU.reshape(N, n)).reshape(N, 3, n) + F)
+        if soft:
+            lo = self.soft_lo(lo)
+        up, down = r > hi - tol, r < lo + tol
+        rows = np.flatnonzero(up | down)
+        side = np.where(up[rows], 1, -1)
+        beyond = np.where(side > 0, r[rows] - hi[rows], lo[rows] - r[rows]) > tol
+        return ActiveSet(rows, side, beyond & self.is_soft[rows] if soft else np.zeros_like(beyond))
+
+    def warm_point(self, x: np.ndarray, u_prev: np.ndarray, plan: np.ndarray) -> np.ndarray:
+        """The last ``plan`` shifted by one step (its tail is what this step's QP would choose
+        if nothing had changed), as this formulation's variables."""
+        n, N = self.n, self.N
+        w = np.concatenate([plan[n:], np.zeros(n)])
+        if self.n_eq:  # the states that plan predicts, as z_k = [X_k, U_{k-1}]
+            X = self.free(x, u_prev) + (self.Gamma1 @ w.reshape(N, n)).reshape(N, 3, n)
+            U = u_prev + np.cumsum(w.reshape(N, n), axis=0)
+            w = np.concatenate([w, np.concatenate([X, U[:, None]], axis=1).ravel()])
+        return w
+
+    def predicted_accelerations(
+        self, x: np.ndarray, u_prev: np.ndarray, dU: np.ndarray
+    ) -> np.ndarray:
+        """a_{k+1..k+N} (N, I) under the plan ``dU`` from state ``x`` and U_{k-1} = ``u_prev``,
+        through the MPC's model."""
+        n = self.n
+        p, v, a, u = x[:n], x[n : 2 * n], x[2 * n :], u_prev.copy()
+        out = []
+        for j in range(self.N):
+            u = u + dU[j * n : (j + 1) * n]
+            p, v, a = self.model.step(p, v, a, u)
+            out.append(a)
+        return np.array(out)

@@ -1,0 +1,127 @@
+"""The ``nn`` residual baseline: a ReLU MLP in plain numpy, pre-trained to the identity.
+
+The network maps the speed the MPC wants realised to the command to send. It learns that
+inverse from measured pairs (realised command -> command sent), pooled over the followers and
+refitted with full-batch Adam every ``update_every_steps`` on everything collected in the run.
+Inputs and outputs are scaled by the speed limits to about [-1, 1].
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from perl_sumo.control.model import VehicleModel
+from perl_sumo.scenario.settings import MLPConfig
+from perl_sumo.sim.plant import PlatoonState
+
+
+class MLP:
+    """Fully connected 1 -> hidden... -> 1 network with ReLU and a linear output."""
+
+    def __init__(self, hidden: tuple[int, ...], rng: np.random.Generator):
+        sizes = (1, *hidden, 1)
+        self.params: list[np.ndarray] = []
+        for fan_in, fan_out in itertools.pairwise(sizes):
+            self.params.append(rng.normal(0.0, np.sqrt(2.0 / fan_in), (fan_in, fan_out)))
+            self.params.append(np.zeros(fan_out))
+        self._m = [np.zeros_like(p) for p in self.params]
+        self._v = [np.zeros_like(p) for p in self.params]
+        self._t = 0
+
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        """Outputs for inputs ``x`` of shape ``(n,)``; shape ``(n,)``."""
+        h = x[:, None]
+        layers = len(self.params) // 2
+        for j in range(layers):
+            h = h @ self.params[2 * j] + self.params[2 * j + 1]
+            if j < layers - 1:
+                h = np.maximum(h, 0.0)
+        return h[:, 0]
+
+    def loss_and_grad(self, x: np.ndarray, y: np.ndarray) -> tuple[float, list[np.ndarray]]:
+        """Mean squared error 0.5 mean((f(x) - y)^2) and its gradient w.r.t. every parameter."""
+        acts = [x[:, None]]
+        layers = len(self.params) // 2
+        for j in range(layers):
+            z = acts[-1] @ self.params[2 * j] + self.params[2 * j + 1]
+            acts.append(np.maximum(z, 0.0) if j < layers - 1 else z)
+        diff = acts[-1][:, 0] - y
+        loss = 0.5 * float(np.mean(diff * diff))
+        grads: list[np.ndarray] = [np.empty(0)] * len(self.params)
+        g = (diff / x.size)[:, None]
+        for j in reversed(range(layers)):
+            grads[2 * j] = acts[j].T @ g
+            grads[2 * j + 1] = g.sum(axis=0)
+            if j > 0:
+                g = (g @ self.params[2 * j].T) * (acts[j] > 0)
+        return loss, grads
+
+    def fit(self, x: np.ndarray, y: np.ndarray, iterations: int, lr: float) -> float:
+        """Full-batch Adam for ``iterations`` steps; returns the final loss."""
+        b1, b2, eps = 0.9, 0.999, 1e-8
+        loss = float("nan")
+        for _ in range(iterations):
+            loss, grads = self.loss_and_grad(x, y)
+            self._t += 1
+            for p, g, m, v in zip(self.params, grads, self._m, self._v, strict=True):
+                m *= b1
+                m += (1 - b1) * g
+                v *= b2
+                v += (1 - b2) * g * g
+                p -= lr * (m / (1 - b1**self._t)) / (np.sqrt(v / (1 - b2**self._t)) + eps)
+        return loss
+
+
+class MLPResidual:
+    """See the module docstring."""
+
+    def __init__(
+        self,
+        cfg: MLPConfig,
+        model: VehicleModel,
+        v_min_mps: float,
+        v_max_mps: float,
+        update_every_steps: int,
+        rng: np.random.Generator,
+    ):
+        self.cfg = cfg
+        self.model = model
+        self.update_every = update_every_steps
+        self._mid = 0.5 * (v_min_mps + v_max_mps)
+        self._half = 0.5 * (v_max_mps - v_min_mps)
+        self.net = MLP(cfg.hidden, rng)
+        grid = np.linspace(-1.0, 1.0, 201)
+        self.pretrain_loss = self.net.fit(grid, grid, cfg.pretrain_epochs, cfg.learning_rate)
+        self._x: list[np.ndarray] = []
+        self._y: list[np.ndarray] = []
+        self._steps = 0
+
+    def _scale(self, u: np.ndarray) -> np.ndarray:
+        return (np.asarray(u, dtype=float) - self._mid) / self._half
+
+    def predict(self, u_wanted: np.ndarray) -> np.ndarray:
+        """The command the network sends for wanted realised speeds ``u_wanted`` [m/s]."""
+        return self.net.forward(self._scale(u_wanted)) * self._half + self._mid
+
+    def command(self, u_mpc: np.ndarray, state: PlatoonState) -> np.ndarray:
+        return np.maximum(self.predict(u_mpc), 0.0)
+
+    def observe(
+        self, state: PlatoonState, u_mpc: np.ndarray, u_cmd: np.ndarray, next_state: PlatoonState
+    ) -> None:
+        self._x.append(self._scale(self.model.realised_command(state.v, next_state.a)))
+        self._y.append(self._scale(u_cmd))
+        self._steps += 1
+        if self._steps % self.update_every == 0:
+            self.update()
+
+    def update(self) -> None:
+        """Refit on every pair collected so far."""
+        self.net.fit(
+            np.concatenate(self._x),
+            np.concatenate(self._y),
+            self.cfg.epochs_per_update,
+            self.cfg.learning_rate,
+        )

@@ -1,0 +1,250 @@
+"""Typed configuration: the scenario, error, experiment and file dataclasses (frozen).
+
+Every field carries its unit in its name and is documented in ``docs/config.md``; the vehicle,
+MPC and learner settings are in :mod:`perl_sumo.scenario.settings`. The strict loader that
+builds them from ``scenarios.yaml`` is :mod:`perl_sumo.scenario.loader`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from perl_sumo.errors import ConfigError, did_you_mean
+from perl_sumo.scenario.settings import Dynamics, MPCConfig, ResidualConfig
+
+
+@dataclass(frozen=True)
+class LeaderConfig:
+    """The leader's reference profile."""
+
+    profile: str = "constant"
+    """``constant``, ``phases`` or ``sinusoid`` (scripted), or ``sumo``: the leader drives freely
+    under SUMO's car-following and the references follow its measured trajectory (needs a
+    ``sumo`` block)."""
+    speed_mps: float = 15.0
+    """Initial (and for ``constant`` the only) speed [m/s]; for ``sumo`` (free leader) the
+    speed at which the SUMO car-following baselines' parameters are matched to the spacing."""
+    phases: tuple[tuple[float, float], ...] = ()
+    """For ``phases``: list of [duration_s, acceleration_mps2]; constant speed after the last."""
+    amplitude_mps: float = 0.0
+    """For ``sinusoid``: speed amplitude [m/s]."""
+    period_s: float = 10.0
+    """For ``sinusoid``: period [s]."""
+
+    def __post_init__(self) -> None:
+        if self.profile not in ("constant", "phases", "sinusoid", "sumo"):
+            raise ValueError(
+                f"profile must be one of constant, phases, sinusoid, sumo; got '{self.profile}'"
+            )
+        if self.speed_mps < 0:
+            raise ValueError(f"speed_mps must be >= 0, got {self.speed_mps}")
+        if self.phases and self.profile != "phases":
+            raise ValueError("phases is only used by profile 'phases'")
+        if self.profile == "phases" and not self.phases:
+            raise ValueError("profile 'phases' needs a non-empty phases list")
+        if any(d <= 0 for d, _ in self.phases):
+            raise ValueError("every phase duration must be > 0")
+        if self.profile != "sinusoid" and self.amplitude_mps != 0.0:
+            raise ValueError("amplitude_mps is only used by profile 'sinusoid'")
+        if self.period_s <= 0:
+            raise ValueError(f"period_s must be > 0, got {self.period_s}")
+
+
+@dataclass(frozen=True)
+class SumoScenario:
+    """Where and how the platoon runs in SUMO. Paths are relative to the YAML file's folder."""
+
+    sumocfg: str = ""
+    """The SUMO configuration (network, routes, background traffic) [path]."""
+    route: str = "platoon_route"
+    """Route the inserted platoon drives (defined in the configuration's route files)."""
+    vtype: str = "cav"
+    """Vehicle type of the inserted platoon vehicles."""
+    leader: str = ""
+    """Id of a vehicle of the route files to take over as leader; empty: insert ``leader``."""
+    followers: tuple[str, ...] = ()
+    """Ids of vehicles of the route files to take over as followers, front to back; empty:
+    insert ``f1``..``fI`` (or use ``follower_prefix``)."""
+    follower_prefix: str = ""
+    """Take over as followers the vehicles whose id starts with this, in departure order."""
+    follower_vtype: str = ""
+    """Take over as followers the vehicles of this vType, in departure order."""
+    depart_s: float = 0.0
+    """Simulation time at which the platoon is inserted or taken over [s]."""
+    depart_pos_m: float = -1.0
+    """Leader's insertion position on the route's first edge [m]; -1: I x spacing + 10."""
+    depart_lane: int = 0
+    """Lane index of the route's first edge the platoon is inserted on (0 = rightmost)."""
+    fcd_gzip: bool = False
+    """Write the FCD output gzipped."""
+
+    def __post_init__(self) -> None:
+        if not self.sumocfg:
+            raise ValueError("sumocfg is required in a sumo block")
+        if self.depart_s < 0:
+            raise ValueError(f"depart_s must be >= 0, got {self.depart_s}")
+        if self.depart_lane < 0:
+            raise ValueError(f"depart_lane must be >= 0, got {self.depart_lane}")
+        if sum(map(bool, (self.followers, self.follower_prefix, self.follower_vtype))) > 1:
+            raise ValueError("give one of followers, follower_prefix, follower_vtype")
+        if (self.followers or self.follower_prefix or self.follower_vtype) and not self.leader:
+            raise ValueError("taking over followers needs a leader id as well")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One experiment: platoon, leader profile, plant dynamics, MPC and learners."""
+
+    name: str
+    """The scenario's key in the file."""
+    description: str = ""
+    """Free text."""
+    duration_s: float = 15.0
+    """Simulated time T [s]."""
+    dt_s: float = 0.1
+    """Control and simulation step [s]."""
+    followers: int = 4
+    """Number of followers I [-]."""
+    spacing_m: float = 20.0
+    """Initial and reference spacing (front-to-front) [m]."""
+    leader: LeaderConfig = field(default_factory=LeaderConfig)
+    """The leader's reference profile."""
+    vehicle: Dynamics = field(default_factory=Dynamics)
+    """The plant's true dynamics (may differ from ``mpc.model``)."""
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    """The centralised MPC."""
+    residual: ResidualConfig = field(default_factory=ResidualConfig)
+    """The online residual learners."""
+    sumo: SumoScenario | None = None
+    """The SUMO network and traffic; without it the scenario runs on the point-mass plant only."""
+
+    def __post_init__(self) -> None:
+        if not self.dt_s > 0:
+            raise ValueError(f"dt_s must be > 0, got {self.dt_s}")
+        if not self.duration_s >= self.dt_s:
+            raise ValueError(f"duration_s ({self.duration_s}) must be >= dt_s ({self.dt_s})")
+        if self.followers < 1:
+            raise ValueError(f"followers must be >= 1, got {self.followers}")
+        if self.leader.profile == "sumo" and self.sumo is None:
+            raise ValueError("leader profile 'sumo' needs a sumo block")
+        if self.sumo and self.sumo.followers and len(self.sumo.followers) != self.followers:
+            raise ValueError(
+                f"sumo.followers lists {len(self.sumo.followers)} vehicles but "
+                f"followers is {self.followers}"
+            )
+        lim = self.mpc.limits
+        if not lim.d_min_m <= self.spacing_m <= lim.d_max_m:
+            raise ValueError(
+                f"spacing_m ({self.spacing_m}) must lie within "
+                f"[mpc.limits.d_min_m, d_max_m] = [{lim.d_min_m}, {lim.d_max_m}]"
+            )
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps K = round(T / dt)."""
+        return round(self.duration_s / self.dt_s)
+
+
+@dataclass(frozen=True)
+class ErrorModel:
+    """Injected actuation error on the speed command: u_a = c0 + c1 u + c2 u^2 + noise."""
+
+    c0: float = 0.0
+    """Offset [m/s]."""
+    c1: float = 1.0
+    """Linear gain [-]."""
+    c2: float = 0.0
+    """Quadratic gain [s/m]."""
+    noise_std_mps: float = 0.0
+    """Standard deviation of the Gaussian noise (the paper's N(0, 0.3) read as std) [m/s]."""
+
+    def __post_init__(self) -> None:
+        if self.noise_std_mps < 0:
+            raise ValueError(f"noise_std_mps must be >= 0, got {self.noise_std_mps}")
+        if self.c1 <= 0 or self.c2 < 0:
+            raise ValueError(
+                "c1 must be > 0 and c2 >= 0 (the error must keep the command "
+                "monotone in the speed range)"
+            )
+
+
+@dataclass(frozen=True)
+class PaperExperiment:
+    """The paper's Table 1 matrix: scenarios x errors x controllers."""
+
+    scenarios: tuple[str, ...] = ("paper-s1", "paper-s2")
+    """Scenario names (keys of ``scenarios``)."""
+    errors: tuple[str, ...] = ("affine", "quadratic")
+    """Error names (presets or keys of ``errors``)."""
+    controllers: tuple[str, ...] = ("mpc", "mpc+nn", "mpc+q", "mpc+oracle")
+    """Controllers, see ``perl_sumo.scenario.controllers.CONTROLLERS``."""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A batch: scenarios x controllers x errors x seeds, optionally x a parameter sweep."""
+
+    scenarios: tuple[str, ...] = ()
+    """Scenario names."""
+    controllers: tuple[str, ...] = ("mpc", "mpc+q")
+    """Controller names."""
+    errors: tuple[str, ...] = ("affine",)
+    """Error names."""
+    seeds: tuple[int, ...] = (0,)
+    """Seeds."""
+    sweep: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    """Parameter sweep: list of [dotted key of the scenario, [values...]], e.g.
+    [["vehicle.tau_s", [0.5, 0.7]], ["mpc.horizon", [10, 20]]]; every combination is run."""
+    plant: str = ""
+    """``sumo`` or ``pointmass``; empty: SUMO where the scenario has a sumo block."""
+    baseline_params: tuple[tuple[str, str, float], ...] = ()
+    """vType parameters of the SUMO car-following baselines: [model, attribute, value] triples,
+    e.g. [["idm", "delta", 4], ["krauss", "tau", 1.0]]; replace the defaults matched to the
+    reference spacing."""
+
+    def __post_init__(self) -> None:
+        if not self.scenarios:
+            raise ValueError("an experiment needs at least one scenario")
+        if not (self.controllers and self.errors and self.seeds):
+            raise ValueError("controllers, errors and seeds must not be empty")
+        if self.plant not in ("", "sumo", "pointmass"):
+            raise ValueError(f"plant must be sumo or pointmass, got '{self.plant}'")
+        for key, values in self.sweep:
+            if not values:
+                raise ValueError(f"sweep of '{key}' has no values")
+
+
+ERROR_PRESETS: dict[str, ErrorModel] = {
+    "none": ErrorModel(),
+    "affine": ErrorModel(c0=0.1, c1=1.1, c2=0.0, noise_std_mps=0.3),
+    "quadratic": ErrorModel(c0=0.1, c1=1.0, c2=0.01, noise_std_mps=0.3),
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole ``scenarios.yaml``."""
+
+    path: str
+    scenarios: dict[str, Scenario]
+    errors: dict[str, ErrorModel]
+    paper: PaperExperiment | None
+    """The Table 1 matrix; ``None`` when the file has no ``paper`` section."""
+    experiments: dict[str, Experiment] = field(default_factory=dict)
+    """Batches for ``perl-sumo batch``."""
+
+    def scenario(self, name: str) -> Scenario:
+        """The scenario called ``name``; a one-line error lists the valid names."""
+        if name not in self.scenarios:
+            raise ConfigError(
+                f"{self.path}: unknown scenario '{name}'{did_you_mean(name, self.scenarios)}"
+            )
+        return self.scenarios[name]
+
+    def error(self, name: str) -> ErrorModel:
+        """The error model called ``name`` (preset or defined in the file)."""
+        if name not in self.errors:
+            raise ConfigError(
+                f"{self.path}: unknown error '{name}'{did_you_mean(name, self.errors)}"
+            )
+        return self.errors[name]

@@ -1,0 +1,137 @@
+"""The only module that imports libsumo/traci: start, step and close one SUMO simulation.
+
+:class:`SumoBackend` is a thin handle on one running simulation. ``api`` is the TraCI-style API
+object (the ``libsumo`` module by default; a ``traci`` connection when ``gui=True``, which runs
+``sumo-gui``), so callers write ``backend.api.vehicle.setSpeed(...)`` for either. Both libraries
+are imported lazily in :meth:`SumoBackend.start`, so ``import perl_sumo`` does not need them.
+
+libsumo holds at most one simulation per process, and a second ``libsumo.start`` while one runs
+is silently accepted by SUMO 1.28 (it does not raise), so this module keeps track of the open
+libsumo simulation and refuses to start another until it is closed.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from typing import Any
+
+from perl_sumo.errors import PlantError
+
+_libsumo_owner: SumoBackend | None = None
+"""The backend whose libsumo simulation is open in this process, if any."""
+_labels = itertools.count()
+
+
+class SumoBackend:
+    """One SUMO simulation: ``start(args)``, ``step()`` as often as needed, ``close()``.
+
+    Parameters
+    ----------
+    gui
+        Run ``sumo-gui`` through a TraCI socket instead of libsumo in-process.
+    """
+
+    def __init__(self, gui: bool = False):
+        self.gui = gui
+        self.api: Any = None
+        """``libsumo`` or a ``traci`` connection; ``None`` while no simulation is open."""
+        self.errors: tuple[type[BaseException], ...] = ()
+        """The exception classes the API raises for a refused command."""
+        self.tc: Any = None
+        """The TraCI constants module (variable ids such as ``tc.VAR_SPEED``)."""
+
+    @property
+    def running(self) -> bool:
+        """Whether this backend has an open simulation."""
+        return self.api is not None
+
+    def binary(self) -> str:
+        """Path of the ``sumo`` (or ``sumo-gui``) executable."""
+        import sumolib
+
+        return sumolib.checkBinary("sumo-gui" if self.gui else "sumo")
+
+    def start(self, args: Sequence[str]) -> None:
+        """Start SUMO with the command-line ``args`` (without the binary).
+
+        Raises
+        ------
+        PlantError
+            SUMO refused to start (bad configuration, unknown option), or another libsumo
+            simulation is still open in this process.
+        """
+        global _libsumo_owner
+        if self.running:
+            raise PlantError("this SUMO backend is already running; close() it first")
+        cmd = [self.binary(), *args]
+        if self.gui:
+            import traci
+
+            label = f"perl_sumo_{next(_labels)}"
+            try:
+                traci.start(cmd, label=label)
+            except (traci.TraCIException, traci.FatalTraCIError, OSError) as exc:
+                raise PlantError(f"sumo-gui did not start: {_one_line(exc)}") from None
+            self.api = traci.getConnection(label)
+            self.errors = (traci.TraCIException, traci.FatalTraCIError)
+            self.tc = traci.constants
+            return
+        if _libsumo_owner is not None:
+            raise PlantError(
+                "another libsumo simulation is still open in this process "
+                "(libsumo allows one); close() the previous SUMO plant first"
+            )
+        import libsumo
+
+        try:
+            libsumo.start(cmd)
+        except libsumo.TraCIException as exc:
+            if libsumo.isLoaded():
+                libsumo.close()
+            raise PlantError(f"SUMO did not start: {_one_line(exc)}") from None
+        self.api = libsumo
+        self.errors = (libsumo.TraCIException,)
+        self.tc = libsumo.constants
+        _libsumo_owner = self
+
+    def subscribe_vehicle(
+        self, vid: str, var_ids: Sequence[int], leader_dist: float | None = None
+    ) -> None:
+        """Subscribe to ``var_ids`` of vehicle ``vid`` (replacing its earlier subscription).
+
+        With ``leader_dist``, ``var_ids`` holds ``VAR_LEADER`` and this is its look-ahead [m]
+        (libsumo takes the number, TraCI a typed ``("d", value)`` pair).
+        """
+        params = {}
+        if leader_dist is not None:
+            value = float(leader_dist)
+            params = {self.tc.VAR_LEADER: ("d", value) if self.gui else value}
+        never = self.tc.INVALID_DOUBLE_VALUE  # begin/end: the whole simulation
+        self.api.vehicle.subscribe(vid, list(var_ids), never, never, params)
+
+    def step(self) -> None:
+        """Advance the simulation by one step length."""
+        self.api.simulationStep()
+
+    def close(self) -> None:
+        """Close the simulation (and the GUI); safe to call more than once."""
+        global _libsumo_owner
+        api, self.api = self.api, None
+        if api is None:
+            return
+        try:
+            api.close()
+        except self.errors:
+            pass  # already gone (e.g. the GUI window was closed by hand)
+        finally:
+            if _libsumo_owner is self:
+                _libsumo_owner = None
+
+
+def _one_line(exc: BaseException) -> str:
+    """The exception's message on one line."""
+    text = " ".join(str(exc).split())
+    if text == "Process Error":  # libsumo's message when option parsing failed
+        text += " (SUMO's own message is on stderr)"
+    return text or type(exc).__name__
