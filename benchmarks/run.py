@@ -170,9 +170,9 @@ MPC_COLS = [
 
 
 def _sumo_run(cfg, name: str, controller: str, error: str, seed: int) -> dict:
-    from perl_sumo.experiments.single import baseline_options
     from perl_sumo.sim.sumo.baselines import is_baseline
     from perl_sumo.sim.sumo.plant import SumoPlant
+    from perl_sumo.sim.sumo.setup import baseline_options
 
     scenario = cfg.scenario(name)
     extra = baseline_options(scenario, controller) if is_baseline(controller) else {}

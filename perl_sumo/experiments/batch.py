@@ -154,7 +154,8 @@ def run_into(spec: RunSpec, folder: Path) -> dict:
     folder of its own (:mod:`perl_sumo.experiments.dask_executor`).
     """
     from perl_sumo.experiments.runner import run
-    from perl_sumo.experiments.single import plant_counts, sumo_plant
+    from perl_sumo.experiments.single import plant_counts
+    from perl_sumo.sim.sumo.setup import sumo_plant
 
     record = _base_record(spec)
     t0 = time.perf_counter()

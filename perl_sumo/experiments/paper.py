@@ -87,7 +87,8 @@ def run_paper(
     (one row per run). A run that raises is recorded with status ``failed: <message>`` and the
     others go on.
     """
-    from perl_sumo.experiments.single import choose_plant, sumo_plant
+    from perl_sumo.experiments.single import choose_plant
+    from perl_sumo.sim.sumo.setup import sumo_plant
 
     out = Path(out)
     exp = cfg.paper
