@@ -108,11 +108,20 @@ def test_learners_never_read_the_injected_error(cfg, name):
     state = PlatoonState(
         0.0, np.array([0.0, 15.0, 0.0]), -20.0 * np.arange(1, n + 1), np.full(n, 15.0), np.zeros(n)
     )
+    sent = []
     for k in range(45):  # through two updates
         u = learner.command(np.full(n, 15.0), state)
+        sent.append(u)
         nxt = PlatoonState(0.1 * (k + 1), state.leader, state.p + 1.5, state.v, np.full(n, 2.0))
         learner.observe(state, np.full(n, 15.0), u, nxt)
         state = nxt
+    # It learned from measurements alone: a_{k+1} = 2 m/s^2 at v = 15 m/s means the realised
+    # command 15 + 2 tau = 16 m/s exceeds the MPC's 15, so a learner must send less than 15.
+    last = sent[-1]
+    if name == "none":
+        np.testing.assert_array_equal(last, 15.0)
+    else:
+        assert np.all(last < 15.0 - 0.05), last
 
 
 @pytest.mark.parametrize("controller", ["mpc+q", "mpc+nn"])
