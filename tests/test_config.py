@@ -8,7 +8,9 @@ import pytest
 
 from perl_sumo import ConfigError, load_config
 from perl_sumo.cli import main
+from perl_sumo.errors import show
 from perl_sumo.scenario import schema, settings
+from perl_sumo.scenario.loader import check_name
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -136,3 +138,77 @@ def test_docs_are_generated_from_the_config_and_cover_every_key():
         for f in dataclasses.fields(cls):
             if not (cls is schema.Scenario and f.name == "name"):
                 assert described.get(f.name), f"{cls.__name__}.{f.name} has no docstring"
+
+
+def test_merge_keys_and_small_aliases_still_work(tmp_path):
+    cfg = _load(
+        tmp_path,
+        "scenarios:\n  a: &a {duration_s: 3.0, followers: 2}\n"
+        "  b: {<<: *a, duration_s: 4.0}\n"
+        "experiments:\n  e: {scenarios: [a, b], seeds: &s [0, 1]}\n"
+        "  f: {scenarios: [a], seeds: *s}\n",
+    )
+    assert cfg.scenario("b").duration_s == 4.0 and cfg.scenario("b").followers == 2
+    assert cfg.experiments["f"].seeds == (0, 1)
+
+
+def test_show_quotes_at_most_80_characters_of_any_value():
+    bomb: list = ["lol"] * 10
+    for _ in range(9):  # 10**9 strings, shared: a full repr would never end
+        bomb = [bomb] * 10
+    for value in (bomb, "x" * 10**6, 10**400, "a\nb"):
+        assert len(show(value)) <= 80 and "\n" not in show(value)
+    assert show("horizn") == "'horizn'" and show(2.5) == "2.5"
+
+
+@pytest.mark.parametrize(
+    "name, ok",
+    [("paper-s1", True), ("a.b_c+D9", True), ("1", True), ("x" * 64, True), ("x" * 65, False)]
+    + [(n, False) for n in ("..", ".a", "-a", "a/b", "a b", "a:b", "ä")],
+)
+def test_safe_names(name, ok):
+    if ok:
+        assert check_name(name, "f", "scenario") == name
+    else:
+        with pytest.raises(ConfigError, match="is not allowed: use letters, digits"):
+            check_name(name, "f", "scenario")
+
+
+def test_integer_keys_are_names():
+    assert check_name(7, "f", "seed") == "7"
+
+
+@pytest.mark.parametrize(
+    "duration_s, dt_s, ok",
+    [(15.0, 0.1, True), (0.3, 0.1, True), (100.0, 0.05, True), (3.0, 0.4, False)],
+)
+def test_dt_must_divide_the_duration(duration_s, dt_s, ok):
+    if ok:  # 0.3 / 0.1 = 2.9999999999999996 in floating point: within 1e-9
+        assert schema.Scenario("a", duration_s=duration_s, dt_s=dt_s).steps == round(
+            duration_s / dt_s
+        )
+    else:
+        with pytest.raises(ValueError, match=r"nearest valid durations are 2.8 and 3.2"):
+            schema.Scenario("a", duration_s=duration_s, dt_s=dt_s)
+
+
+@pytest.mark.parametrize(
+    "leader, ok",
+    [
+        ("{speed_mps: 40}", True),  # on the bound v_max is allowed
+        ("{speed_mps: 40.001}", False),
+        # 15 s + 20 x 0.1 s: the horizon reaches 17 s; 38 + 1 x 2 = 40 at t = 17 s
+        ("{profile: phases, speed_mps: 38, phases: [[15.0, 0.0], [2.0, 1.0]]}", True),
+        ("{profile: phases, speed_mps: 38, phases: [[15.0, 0.0], [3.0, 1.0]]}", True),
+        ("{profile: phases, speed_mps: 38, phases: [[14.9, 0.0], [2.2, 1.0]]}", False),
+        ("{profile: sinusoid, speed_mps: 37, amplitude_mps: 3, period_s: 4}", True),
+        ("{profile: sinusoid, speed_mps: 37, amplitude_mps: 3.01, period_s: 4}", False),
+    ],
+)
+def test_leader_speed_within_the_mpc_limits(tmp_path, leader, ok):
+    text = f"scenarios:\n  a:\n    leader: {leader}\n"
+    if ok:
+        _load(tmp_path, text)
+    else:
+        with pytest.raises(ConfigError, match=r"scenarios\.a\.leader: .* above mpc\.limits\.v_max"):
+            _load(tmp_path, text)

@@ -1,20 +1,24 @@
 """The strict loader: ``scenarios.yaml`` -> the frozen dataclasses of the schema.
 
-It refuses unknown or misspelled keys and wrong types with a one-line :class:`ConfigError` that
-names the file and the key.
+It refuses unknown or misspelled keys, wrong types, NaN or infinite numbers, unsafe names and
+impossible leader profiles with a one-line :class:`ConfigError` that names the file and the key;
+the YAML itself is read by :mod:`perl_sumo.scenario.yaml_reader` (no duplicate keys, no alias
+bombs).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
+import math
+import re
 import types
 import typing
 from pathlib import Path
 
-import yaml
-
-from perl_sumo.errors import ConfigError, did_you_mean
+from perl_sumo.errors import SHOW_CHARS, ConfigError, did_you_mean, show
 from perl_sumo.scenario.controllers import check_controller
+from perl_sumo.scenario.profiles import check_leader_speeds
 from perl_sumo.scenario.schema import (
     ERROR_PRESETS,
     Config,
@@ -23,8 +27,23 @@ from perl_sumo.scenario.schema import (
     PaperExperiment,
     Scenario,
 )
+from perl_sumo.scenario.yaml_reader import read_yaml
 
 T = typing.TypeVar("T")
+
+NAME_CHARS = "letters, digits and . _ + - (not starting with . or -), at most 64"
+"""What a scenario, error or experiment name may hold: names become folder and file names."""
+
+_SAFE_NAME = re.compile(r"[A-Za-z0-9_+][A-Za-z0-9._+-]{0,63}")
+
+
+def check_name(name: typing.Any, where: str, what: str) -> str:
+    """``name`` as a string if it is a safe ``what`` name (see NAME_CHARS), else ConfigError."""
+    if isinstance(name, int) and not isinstance(name, bool):
+        name = str(name)
+    if not isinstance(name, str) or not _SAFE_NAME.fullmatch(name):
+        raise ConfigError(f"{where}: {what} name {show(name)} is not allowed: use {NAME_CHARS}")
+    return name
 
 
 def _check_names(
@@ -32,7 +51,14 @@ def _check_names(
 ) -> None:
     for name in names:
         if name not in valid:
-            raise ConfigError(f"{where}: unknown {what} '{name}'{did_you_mean(name, valid)}")
+            raise ConfigError(f"{where}: unknown {what} {show(name)}{did_you_mean(name, valid)}")
+
+
+def _check_controllers(names: typing.Iterable[str], where: str) -> None:
+    for name in names:
+        if len(name) > SHOW_CHARS:
+            raise ConfigError(f"{where}: unknown controller {show(name)}")
+        check_controller(name, where)
 
 
 def resolve_sweep(scenario: Scenario, key: str, where: str, value: typing.Any = None) -> Scenario:
@@ -51,7 +77,7 @@ def resolve_sweep(scenario: Scenario, key: str, where: str, value: typing.Any = 
                 [f.name for f in dataclasses.fields(obj)] if dataclasses.is_dataclass(obj) else []
             )
             raise ConfigError(
-                f"{where}: '{key}' is not a scenario parameter"
+                f"{where}: {show(key)} is not a scenario parameter"
                 f"{did_you_mean(part, names) if names else ''}"
             )
         objs.append(getattr(obj, part))
@@ -65,7 +91,7 @@ def resolve_sweep(scenario: Scenario, key: str, where: str, value: typing.Any = 
         try:
             new = dataclasses.replace(obj, **{part: new})
         except ValueError as exc:
-            raise ConfigError(f"{where}: {key} = {value}: {exc}") from None
+            raise ConfigError(f"{where}: {show(key)} = {show(value)}: {exc}") from None
     return new
 
 
@@ -79,28 +105,34 @@ def _convert(tp: typing.Any, value: typing.Any, where: str) -> typing.Any:
         return build(tp, value, where)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+            raise ConfigError(f"{where}: expected true or false, got {show(value)}")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        return float(value)
+            raise ConfigError(f"{where}: expected a number, got {show(value)}")
+        try:
+            number = float(value)
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number):
+            raise ConfigError(f"{where}: expected a finite number, got {show(value)}")
+        return number
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+            raise ConfigError(f"{where}: expected an integer, got {show(value)}")
         return value
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
+            raise ConfigError(f"{where}: expected a string, got {show(value)}")
         return value
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, list | tuple):
-            raise ConfigError(f"{where}: expected a list, got {value!r}")
+            raise ConfigError(f"{where}: expected a list, got {show(value)}")
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
-            raise ConfigError(f"{where}: expected a list of {len(args)} values, got {value!r}")
+            raise ConfigError(f"{where}: expected a list of {len(args)} values, got {show(value)}")
         pairs = enumerate(zip(args, value, strict=True))
         return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in pairs)
     raise TypeError(f"unsupported config type {tp!r} at {where}")  # pragma: no cover
@@ -115,13 +147,13 @@ def build(cls: type[T], data: typing.Any, where: str, **fixed: typing.Any) -> T:
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected a mapping, got {data!r}")
+        raise ConfigError(f"{where}: expected a mapping, got {show(data)}")
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls) if f.name not in fixed]  # type: ignore[arg-type]
     kwargs = dict(fixed)
     for key, value in data.items():
         if key not in names:
-            raise ConfigError(f"{where}: unknown key '{key}'{did_you_mean(str(key), names)}")
+            raise ConfigError(f"{where}: unknown key {show(key)}{did_you_mean(str(key), names)}")
         kwargs[key] = _convert(hints[key], value, f"{where}.{key}")
     try:
         return cls(**kwargs)
@@ -134,27 +166,50 @@ def build(cls: type[T], data: typing.Any, where: str, **fixed: typing.Any) -> T:
 _TOP_KEYS = ("errors", "scenarios", "paper", "experiments")
 
 
+def _section(raw: dict, key: str, label: str, what: str) -> dict:
+    body = raw.get(key) or {}
+    if not isinstance(body, dict):
+        raise ConfigError(f"{label}: {key}: expected a mapping of name -> {what}")
+    return body
+
+
+def _check_scenario(scenario: Scenario, where: str) -> Scenario:
+    """``scenario``, its scripted leader checked within the MPC's speed limits."""
+    if scenario.leader.profile != "sumo":
+        check_leader_speeds(scenario, f"{where}.leader")
+    return scenario
+
+
+def _experiment(
+    exp: Experiment, where: str, scenarios: dict[str, Scenario], errors: dict[str, ErrorModel]
+) -> Experiment:
+    """``exp`` with its names, controllers and every swept scenario checked."""
+    _check_names(exp.scenarios, scenarios, f"{where}.scenarios", "scenario")
+    _check_names(exp.errors, errors, f"{where}.errors", "error")
+    _check_controllers(exp.controllers, f"{where}.controllers")
+    keys = [k for k, _ in exp.sweep]
+    for scen in exp.scenarios:
+        for key in keys:
+            resolve_sweep(scenarios[scen], key, f"{where}.sweep")
+        for combo in itertools.product(*[v for _, v in exp.sweep]) if keys else ():
+            swept = scenarios[scen]
+            for key, value in zip(keys, combo, strict=True):
+                swept = resolve_sweep(swept, key, f"{where}.sweep", value)
+            what = ", ".join(f"{k} = {v:g}" for k, v in zip(keys, combo, strict=True))
+            _check_scenario(swept, f"{where}.sweep ({scen} with {what}): scenarios.{scen}")
+    return exp
+
+
 def load_config(path: str | Path) -> Config:
     """Load and validate a ``scenarios.yaml``.
 
-    Raises :class:`ConfigError` (one line, naming file and key) on a missing file, malformed
-    YAML, an unknown key, a wrong type, an impossible value or a dangling scenario/error name.
+    Raises :class:`ConfigError` (one line, naming file and key) on a missing or unreadable file,
+    malformed YAML, a duplicate key, an unknown key, a wrong type, a NaN or infinite number, an
+    impossible value, an unsafe name, a duplicate run or a dangling scenario/error name.
     """
     path = Path(path)
     label = str(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"{label}: file not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{label}: cannot read ({exc.strerror})") from None
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise ConfigError(f"{label}: malformed YAML{at}: {problem}") from None
+    raw = read_yaml(path)
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
@@ -162,62 +217,37 @@ def load_config(path: str | Path) -> Config:
     for key in raw:
         if key not in _TOP_KEYS:
             raise ConfigError(
-                f"{label}: unknown top-level key '{key}'{did_you_mean(str(key), _TOP_KEYS)}"
+                f"{label}: unknown top-level key {show(key)}{did_you_mean(str(key), _TOP_KEYS)}"
             )
 
     errors = dict(ERROR_PRESETS)
-    raw_errors = raw.get("errors") or {}
-    if not isinstance(raw_errors, dict):
-        raise ConfigError(f"{label}: errors: expected a mapping of name -> error model")
-    for name, body in raw_errors.items():
+    for name, body in _section(raw, "errors", label, "error model").items():
+        name = check_name(name, f"{label}: errors", "error")
         if name in ERROR_PRESETS:
             raise ConfigError(
                 f"{label}: errors.{name}: '{name}' is a built-in preset; choose another name"
             )
-        errors[str(name)] = build(ErrorModel, body, f"{label}: errors.{name}")
+        errors[name] = build(ErrorModel, body, f"{label}: errors.{name}")
 
-    raw_scen = raw.get("scenarios") or {}
-    if not isinstance(raw_scen, dict):
-        raise ConfigError(f"{label}: scenarios: expected a mapping of name -> scenario")
-    scenarios = {
-        str(name): build(Scenario, body, f"{label}: scenarios.{name}", name=str(name))
-        for name, body in raw_scen.items()
-    }
+    scenarios = {}
+    for name, body in _section(raw, "scenarios", label, "scenario").items():
+        name = check_name(name, f"{label}: scenarios", "scenario")
+        where = f"{label}: scenarios.{name}"
+        scenarios[name] = _check_scenario(build(Scenario, body, where, name=name), where)
 
-    raw_exp = raw.get("experiments") or {}
-    if not isinstance(raw_exp, dict):
-        raise ConfigError(f"{label}: experiments: expected a mapping of name -> experiment")
     experiments = {}
-    for name, body in raw_exp.items():
+    for name, body in _section(raw, "experiments", label, "experiment").items():
+        name = check_name(name, f"{label}: experiments", "experiment")
         where = f"{label}: experiments.{name}"
-        exp = build(Experiment, body, where)
-        _check_names(exp.scenarios, scenarios, f"{where}.scenarios", "scenario")
-        _check_names(exp.errors, errors, f"{where}.errors", "error")
-        for ctrl in exp.controllers:
-            check_controller(ctrl, f"{where}.controllers")
-        for key, _ in exp.sweep:
-            for scen in exp.scenarios:
-                resolve_sweep(scenarios[scen], key, f"{where}.sweep")
-        experiments[str(name)] = exp
+        experiments[name] = _experiment(build(Experiment, body, where), where, scenarios, errors)
     if "paper" not in raw:
         return Config(
             path=label, scenarios=scenarios, errors=errors, paper=None, experiments=experiments
         )
     paper = build(PaperExperiment, raw.get("paper"), f"{label}: paper")
-    cfg = Config(
+    _check_names(paper.scenarios, scenarios, f"{label}: paper.scenarios", "scenario")
+    _check_names(paper.errors, errors, f"{label}: paper.errors", "error")
+    _check_controllers(paper.controllers, f"{label}: paper.controllers")
+    return Config(
         path=label, scenarios=scenarios, errors=errors, paper=paper, experiments=experiments
     )
-    for name in paper.scenarios:
-        if name not in scenarios:
-            raise ConfigError(
-                f"{label}: paper.scenarios: unknown scenario '{name}'"
-                f"{did_you_mean(name, scenarios)}"
-            )
-    for name in paper.errors:
-        if name not in errors:
-            raise ConfigError(
-                f"{label}: paper.errors: unknown error '{name}'{did_you_mean(name, errors)}"
-            )
-    for name in paper.controllers:
-        check_controller(name, f"{label}: paper.controllers")
-    return cfg

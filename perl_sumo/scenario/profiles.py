@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perl_sumo.errors import ConfigError
-from perl_sumo.scenario.schema import LeaderConfig
+from perl_sumo.scenario.schema import LeaderConfig, Scenario
 
 Kinematics = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -103,3 +103,35 @@ def make_profile(cfg: LeaderConfig, duration_s: float, where: str = "leader") ->
             f"({v.min():.2f} m/s at t = {t[v.argmin()]:.1f} s)"
         )
     return profile
+
+
+def _check_times(cfg: LeaderConfig, end_s: float) -> np.ndarray:
+    """Times in [0, end_s] that include every extreme of the profile's speed."""
+    t = [np.linspace(0.0, end_s, 2001)]
+    if cfg.profile == "phases":
+        t.append(np.cumsum([d for d, _ in cfg.phases]))
+    if cfg.profile == "sinusoid":  # the peaks and troughs of sin(w t)
+        t.append(cfg.period_s * (0.25 + 0.5 * np.arange(int(2 * end_s / cfg.period_s) + 2)))
+    times = np.concatenate(t)
+    return np.unique(times[(times >= 0.0) & (times <= end_s)])
+
+
+def check_leader_speeds(scenario: Scenario, where: str) -> None:
+    """Refuse a scripted leader whose speed leaves [mpc.limits.v_min_mps, v_max_mps] anywhere
+    in [0, duration_s + dt_s x horizon] (the times the MPC's references reach): ConfigError
+    naming ``where`` and the extreme speed and its time."""
+    cfg, lim = scenario.leader, scenario.mpc.limits
+    end_s = scenario.duration_s + scenario.dt_s * scenario.mpc.horizon
+    profile = make_profile(cfg, end_s, where)
+    t = _check_times(cfg, end_s)
+    v = profile.state(t)[1]
+    tol = 1e-9 * max(1.0, lim.v_max_mps)
+    for k, beyond, bound, name in (
+        (int(v.argmax()), v.max() > lim.v_max_mps + tol, lim.v_max_mps, "above mpc.limits.v_max"),
+        (int(v.argmin()), v.min() < lim.v_min_mps - tol, lim.v_min_mps, "below mpc.limits.v_min"),
+    ):
+        if beyond:
+            raise ConfigError(
+                f"{where}: the '{cfg.profile}' profile's speed reaches {v[k]:.6g} m/s at t = "
+                f"{t[k]:.6g} s, {name}_mps ({bound:g} m/s); the MPC could not follow it"
+            )

@@ -7,9 +7,11 @@ builds them from ``scenarios.yaml`` is :mod:`perl_sumo.scenario.loader`.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from perl_sumo.errors import ConfigError, did_you_mean
+from perl_sumo.errors import ConfigError, did_you_mean, show
 from perl_sumo.scenario.settings import Dynamics, MPCConfig, ResidualConfig
 
 
@@ -34,7 +36,7 @@ class LeaderConfig:
     def __post_init__(self) -> None:
         if self.profile not in ("constant", "phases", "sinusoid", "sumo"):
             raise ValueError(
-                f"profile must be one of constant, phases, sinusoid, sumo; got '{self.profile}'"
+                f"profile must be one of constant, phases, sinusoid, sumo; got {show(self.profile)}"
             )
         if self.speed_mps < 0:
             raise ValueError(f"speed_mps must be >= 0, got {self.speed_mps}")
@@ -123,6 +125,13 @@ class Scenario:
             raise ValueError(f"dt_s must be > 0, got {self.dt_s}")
         if not self.duration_s >= self.dt_s:
             raise ValueError(f"duration_s ({self.duration_s}) must be >= dt_s ({self.dt_s})")
+        steps = self.duration_s / self.dt_s
+        if abs(steps - round(steps)) > 1e-9 * steps:
+            lo, hi = math.floor(steps) * self.dt_s, math.ceil(steps) * self.dt_s
+            raise ValueError(
+                f"dt_s ({self.dt_s:g}) does not divide duration_s ({self.duration_s:g}): "
+                f"the nearest valid durations are {lo:.10g} and {hi:.10g}"
+            )
         if self.followers < 1:
             raise ValueError(f"followers must be >= 1, got {self.followers}")
         if self.leader.profile == "sumo" and self.sumo is None:
@@ -179,6 +188,10 @@ class PaperExperiment:
     controllers: tuple[str, ...] = ("mpc", "mpc+nn", "mpc+q", "mpc+oracle")
     """Controllers, see ``perl_sumo.scenario.controllers.CONTROLLERS``."""
 
+    def __post_init__(self) -> None:
+        for what in ("scenarios", "errors", "controllers"):
+            _refuse_repeats(getattr(self, what), what)
+
 
 @dataclass(frozen=True)
 class Experiment:
@@ -208,10 +221,23 @@ class Experiment:
         if not (self.controllers and self.errors and self.seeds):
             raise ValueError("controllers, errors and seeds must not be empty")
         if self.plant not in ("", "sumo", "pointmass"):
-            raise ValueError(f"plant must be sumo or pointmass, got '{self.plant}'")
+            raise ValueError(f"plant must be sumo or pointmass, got {show(self.plant)}")
+        for what in ("scenarios", "controllers", "errors", "seeds"):
+            _refuse_repeats(getattr(self, what), what)
+        _refuse_repeats((key for key, _ in self.sweep), "sweep")
         for key, values in self.sweep:
             if not values:
-                raise ValueError(f"sweep of '{key}' has no values")
+                raise ValueError(f"sweep of {show(key)} has no values")
+            _refuse_repeats(values, f"the sweep of {show(key)}")
+
+
+def _refuse_repeats(values: Iterable[object], what: str) -> None:
+    """ValueError naming the first value listed twice in ``values`` (a run would repeat)."""
+    seen: list[object] = []
+    for value in values:
+        if value in seen:
+            raise ValueError(f"{what} lists {show(value)} twice (each run must be listed once)")
+        seen.append(value)
 
 
 ERROR_PRESETS: dict[str, ErrorModel] = {
@@ -237,7 +263,7 @@ class Config:
         """The scenario called ``name``; a one-line error lists the valid names."""
         if name not in self.scenarios:
             raise ConfigError(
-                f"{self.path}: unknown scenario '{name}'{did_you_mean(name, self.scenarios)}"
+                f"{self.path}: unknown scenario {show(name)}{did_you_mean(name, self.scenarios)}"
             )
         return self.scenarios[name]
 
@@ -245,6 +271,6 @@ class Config:
         """The error model called ``name`` (preset or defined in the file)."""
         if name not in self.errors:
             raise ConfigError(
-                f"{self.path}: unknown error '{name}'{did_you_mean(name, self.errors)}"
+                f"{self.path}: unknown error {show(name)}{did_you_mean(name, self.errors)}"
             )
         return self.errors[name]

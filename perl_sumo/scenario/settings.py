@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from perl_sumo.errors import show
+
 
 @dataclass(frozen=True)
 class Dynamics:
@@ -23,7 +25,7 @@ class Dynamics:
         if not self.tau_s > 0:
             raise ValueError(f"tau_s must be > 0, got {self.tau_s}")
         if self.accel_model not in ("lag", "paper"):
-            raise ValueError(f"accel_model must be 'lag' or 'paper', got '{self.accel_model}'")
+            raise ValueError(f"accel_model must be 'lag' or 'paper', got {show(self.accel_model)}")
 
 
 @dataclass(frozen=True)
@@ -121,7 +123,7 @@ class MPCConfig:
             raise ValueError(f"check_termination must be >= 1, got {self.check_termination}")
         if self.formulation not in ("auto", "condensed", "sparse"):
             raise ValueError(
-                f"formulation must be auto, condensed or sparse, got '{self.formulation}'"
+                f"formulation must be auto, condensed or sparse, got {show(self.formulation)}"
             )
 
 
@@ -176,7 +178,7 @@ class MLPConfig:
 
     def __post_init__(self) -> None:
         if not self.hidden or min(self.hidden) < 1:
-            raise ValueError(f"hidden must list positive widths, got {self.hidden}")
+            raise ValueError(f"hidden must list positive widths, got {show(self.hidden)}")
         if not (self.learning_rate > 0 and self.epochs_per_update > 0 and self.pretrain_epochs > 0):
             raise ValueError("learning_rate, epochs_per_update and pretrain_epochs must be > 0")
 
