@@ -73,7 +73,7 @@ CASES = [
         "dup-in-flow",
         "batch",
         SCEN + "experiments:\n  x: {scenarios: [s], seeds: [0], seeds: [1]}\n",
-        r"duplicate key 'seeds'",
+        r"line 5: duplicate key 'seeds' \(first given at column 23 of the same line\)",
     ),
     ("dup-paper", "paper", BASE + "  errors: [affine]\n", r"duplicate key 'errors'"),
     # alias bombs and recursive aliases
@@ -163,6 +163,14 @@ CASES = [
         r"name '\.\./\.\./x'",
     ),
     # duplicate runs in a matrix
+    ("seed-negative", "batch", _exp(seeds="[0, -1]"), r"x: seeds must be >= 0, got -1"),
+    (
+        "int-huge",
+        "run",
+        SCEN + "    mpc: {horizon: " + "9" * 4000 + "}\n",
+        r"horizon: 9{30}.*range",
+    ),
+    ("ctrl-newline", "batch", _exp(controllers='["mpc\\n"]'), r"unknown controller 'mpc\\n'"),
     ("dup-seed", "batch", _exp(seeds="[0, 0]"), r"x: seeds lists 0 twice"),
     ("dup-controller", "batch", _exp(controllers="[mpc, mpc]"), r"controllers lists 'mpc' tw"),
     ("dup-scenario-run", "batch", _exp(scenarios="[s, s]"), r"scenarios lists 's' twice"),

@@ -34,6 +34,9 @@ T = typing.TypeVar("T")
 NAME_CHARS = "letters, digits and . _ + - (not starting with . or -), at most 64"
 """What a scenario, error or experiment name may hold: names become folder and file names."""
 
+MAX_INT = 10**15
+"""Largest integer value of any key (a seed, a count of steps or vehicles) [-]."""
+
 _SAFE_NAME = re.compile(r"[A-Za-z0-9_+][A-Za-z0-9._+-]{0,63}")
 
 
@@ -56,7 +59,7 @@ def _check_names(
 
 def _check_controllers(names: typing.Iterable[str], where: str) -> None:
     for name in names:
-        if len(name) > SHOW_CHARS:
+        if len(name) > SHOW_CHARS or not name.isprintable():
             raise ConfigError(f"{where}: unknown controller {show(name)}")
         check_controller(name, where)
 
@@ -120,6 +123,8 @@ def _convert(tp: typing.Any, value: typing.Any, where: str) -> typing.Any:
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {show(value)}")
+        if abs(value) > MAX_INT:
+            raise ConfigError(f"{where}: {show(value)} is out of range (at most {MAX_INT:.0e})")
         return value
     if tp is str:
         if not isinstance(value, str):

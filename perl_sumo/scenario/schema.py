@@ -222,6 +222,8 @@ class Experiment:
             raise ValueError("controllers, errors and seeds must not be empty")
         if self.plant not in ("", "sumo", "pointmass"):
             raise ValueError(f"plant must be sumo or pointmass, got {show(self.plant)}")
+        if min(self.seeds) < 0:
+            raise ValueError(f"seeds must be >= 0, got {min(self.seeds)}")
         for what in ("scenarios", "controllers", "errors", "seeds"):
             _refuse_repeats(getattr(self, what), what)
         _refuse_repeats((key for key, _ in self.sweep), "sweep")

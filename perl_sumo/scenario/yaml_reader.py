@@ -34,22 +34,27 @@ class StrictLoader(yaml.SafeLoader):
 
     def construct_mapping(self, node: yaml.Node, deep: bool = False) -> dict:  # type: ignore[override]
         if isinstance(node, yaml.MappingNode):
-            seen: dict[typing.Any, int] = {}
+            seen: dict[typing.Any, yaml.Mark] = {}
             for key_node, _ in node.value:
                 if key_node.tag == _MERGE_TAG:
                     continue
                 key = self.construct_object(key_node, deep=True)
-                line = key_node.start_mark.line + 1
+                mark = key_node.start_mark
                 try:
                     first = seen.get(key)
                 except TypeError:  # unhashable: SafeLoader's own error says so
                     continue
                 if first is not None:
-                    raise ConfigError(
-                        f"{self.label}: line {line}: duplicate key {show(key)} "
-                        f"(first given at line {first})"
+                    at = (
+                        f"line {first.line + 1}"
+                        if first.line != mark.line
+                        else f"column {first.column + 1} of the same line"
                     )
-                seen[key] = line
+                    raise ConfigError(
+                        f"{self.label}: line {mark.line + 1}: duplicate key {show(key)} "
+                        f"(first given at {at})"
+                    )
+                seen[key] = mark
         return super().construct_mapping(node, deep)  # type: ignore[arg-type]
 
 
