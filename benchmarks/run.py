@@ -171,12 +171,13 @@ MPC_COLS = [
 
 def _sumo_run(cfg, name: str, controller: str, error: str, seed: int) -> dict:
     from perl_sumo.sim.sumo.baselines import is_baseline
+    from perl_sumo.sim.sumo.command import SumoRun
     from perl_sumo.sim.sumo.plant import SumoPlant
     from perl_sumo.sim.sumo.setup import baseline_options
 
     scenario = cfg.scenario(name)
     extra = baseline_options(scenario, controller) if is_baseline(controller) else {}
-    plant = SumoPlant.from_scenario(scenario, ROOT, seed=seed, **extra)
+    plant = SumoPlant.from_scenario(scenario, ROOT, SumoRun(seed=seed, **extra))
     t0 = time.perf_counter()
     result = run(scenario, controller, cfg.error(error), seed, error, plant=plant)
     tm, rt = plant.timing, result.timing

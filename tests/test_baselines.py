@@ -5,10 +5,10 @@ import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import libsumo  # noqa: F401 (SUMO is a hard dependency: fail, not skip)
 import numpy as np
 import pytest
-
-pytest.importorskip("libsumo")
+from sumo_helpers import sumo_plant_at
 
 from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.profiles import make_profile
@@ -24,7 +24,9 @@ from perl_sumo.sim.sumo.baselines import (
     sumo_model,
     vtype_xml,
 )
-from perl_sumo.sim.sumo.plant import SPEED_MODE, SumoOptions, SumoPlant
+from perl_sumo.sim.sumo.command import SumoRun
+from perl_sumo.sim.sumo.files import find_vtype, read_sumocfg
+from perl_sumo.sim.sumo.plant import SPEED_MODE
 
 pytestmark = pytest.mark.sumo
 
@@ -132,7 +134,7 @@ def test_vtype_xml():
         "sigma": "0.1",
         "tau": "0.8",
     }
-    assert baselines.read_vtype(STRAIGHT, "cav") == {
+    assert find_vtype(read_sumocfg(STRAIGHT), "cav") == {
         "id": "cav",
         "vClass": "passenger",
         "length": "5.00",
@@ -144,7 +146,7 @@ def test_vtype_xml():
         "speedFactor": "1",
         "speedDev": "0",
     }
-    assert baselines.read_vtype(STRAIGHT, "nope") is None
+    assert find_vtype(read_sumocfg(STRAIGHT), "nope") is None
 
 
 def test_speed_command_inverts_the_lag():
@@ -153,15 +155,15 @@ def test_speed_command_inverts_the_lag():
     np.testing.assert_allclose(GAIN * (u - v), [-2.0, 1.0])
 
 
-def test_options_validation():
-    assert SumoOptions(follower_model="sumo:idm").follower_model == "IDM"
-    assert SumoOptions(
+def test_run_validation():
+    assert SumoRun(follower_model="sumo:idm").follower_model == "IDM"
+    assert SumoRun(
         follower_model="ACC", follower_model_params={"tau": 0.9}
     ).follower_model_params == (("tau", "0.9"),)
     with pytest.raises(ConfigError, match="unknown SUMO car-following model 'idn'"):
-        SumoOptions(follower_model="idn")
+        SumoRun(follower_model="idn")
     with pytest.raises(ValueError, match="need a follower_model"):
-        SumoOptions(follower_model_params={"tau": "1"})
+        SumoRun(follower_model_params={"tau": "1"})
 
 
 # ---------------------------------------------------------------- the plant in SUMO
@@ -185,7 +187,7 @@ def _plant(
     )
     if params is None:
         params = default_params(model, SPACING, SPEED, desired_speed_mps=LANE_SPEED)
-    return SumoPlant(
+    return sumo_plant_at(
         sumocfg,
         make_profile(leader, duration + 1.0),
         N,
@@ -195,7 +197,7 @@ def _plant(
         follower_model=model,
         follower_model_params=params,
         follower_native=native,
-        leader_depart_pos_m=300.0,
+        depart_pos_m=300.0,
         **options,
     )
 
@@ -242,7 +244,7 @@ def test_intercepted_followers_keep_the_reference_spacing(model, command):
             f"perl_{MODELS[model]}"
         ] * N
         assert all(api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids)
-        tau = float(plant.options.follower_model_params[0][1])
+        tau = float(plant.run.follower_model_params[0][1])
         assert api.vehicle.getTau(plant.ids[1]) == pytest.approx(tau)
         assert api.vehicletype.getTau("cav") == 1.0  # the leader's type is untouched
         vtype_file = plant.vtype_file
@@ -320,7 +322,7 @@ def test_additional_files_are_merged_and_take_over_switches_types(tmp_path):
         f'<additional-files value="extra.add.xml"/></input></configuration>'
     )
     ids = tuple(f"v{j}" for j in range(1, N + 1))
-    with _plant("sumo:idm", sumocfg=cfg, leader_id="v0", follower_ids=ids) as plant:
+    with _plant("sumo:idm", sumocfg=cfg, leader="v0", followers=ids) as plant:
         state = plant.reset()
         args = plant.sumo_args()
         files = args[args.index("--additional-files") + 1].split(",")

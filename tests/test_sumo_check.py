@@ -6,13 +6,13 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+import sumolib
 
 from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.schema import SumoScenario
-from perl_sumo.sim.sumo.check import _Demand, _flow_vehicle, _matching_indices, _read_demand, _time
 from perl_sumo.sim.sumo.check import check_sumo_scenario as check
-
-sumolib = pytest.importorskip("sumolib")
+from perl_sumo.sim.sumo.demand import Demand, flow_vehicle, matching_indices, read_demand
+from perl_sumo.sim.sumo.files import parse_time
 
 pytestmark = pytest.mark.sumo
 
@@ -304,7 +304,7 @@ def test_depart_pos_beyond_first_edge(uc):
 
 
 def test_unknown_leader(uc):
-    assert _bad(uc, leader="leed") == (
+    assert _bad(uc, leader="leed", follower_prefix="p") == (
         f"{W}.leader: vehicle 'leed' is not defined in uc.rou.xml, uc_bad.rou.xml (no "
         f"<vehicle>, <trip> or <flow> makes it) (did you mean 'lead'?)"
     )
@@ -319,11 +319,11 @@ def test_unknown_follower(uc):
 
 
 def test_flow_vehicle_never_made(uc):
-    assert _bad(uc, leader="fl.5") == (
+    assert _bad(uc, leader="fl.5", follower_prefix="p") == (
         f"{W}.leader: vehicle 'fl.5' is never made: flow 'fl' makes 5 vehicles (fl.0 to fl.4) "
         f"in uc.rou.xml"
     )
-    assert _bad(uc, leader="rnd.3") == (
+    assert _bad(uc, leader="rnd.3", follower_prefix="p") == (
         f"{W}.leader: vehicle 'rnd.3' is never made: flow 'rnd' makes 3 vehicles (rnd.0 to "
         f"rnd.2) in uc.rou.xml"
     )
@@ -462,12 +462,12 @@ def test_flow_model_matches_sumo(uc, tmp_path, begin):
         t.get("id"): float(t.get("depart")) - float(t.get("departDelay"))
         for t in ET.parse(trips).getroot().iter("tripinfo")
     }
-    demand = _Demand()
-    _read_demand(tmp_path / "f.rou.xml", demand, "k")
+    demand = Demand()
+    read_demand(tmp_path / "f.rou.xml", demand, "k")
     predicted = {}
     for flow in demand.flows.values():
         for k in range(100):
-            depart, _ = _flow_vehicle(flow, k, begin, 45.0)
+            depart, _ = flow_vehicle(flow, k, begin, 45.0)
             if depart is None or depart >= 45.0:
                 break
             predicted[f"{flow.id}.{k}"] = depart
@@ -476,13 +476,15 @@ def test_flow_model_matches_sumo(uc, tmp_path, begin):
 
 
 def test_sumo_times_and_prefix_indices():
-    assert _time("3600", "x") == _time("1:00:00", "x") == _time("60:00", "x") == 3600.0
-    assert _time("1:00:00:00", "x") == 86400.0
+    assert (
+        parse_time("3600", "x") == parse_time("1:00:00", "x") == parse_time("60:00", "x") == 3600.0
+    )
+    assert parse_time("1:00:00:00", "x") == 86400.0
     with pytest.raises(ConfigError, match=r"^t: 'soon' is not a number$"):
-        _time("soon", "t")
-    gen = _matching_indices("f", "f.1")
+        parse_time("soon", "t")
+    gen = matching_indices("f", "f.1")
     assert [next(gen) for _ in range(13)] == [1, *range(10, 20), 100, 101]
-    assert list(_matching_indices("f", "f.0")) == [0]
-    assert list(_matching_indices("f", "f.x")) == list(_matching_indices("g", "f")) == []
-    gen = _matching_indices("flow", "fl")
+    assert list(matching_indices("f", "f.0")) == [0]
+    assert list(matching_indices("f", "f.x")) == list(matching_indices("g", "f")) == []
+    gen = matching_indices("flow", "fl")
     assert [next(gen) for _ in range(3)] == [0, 1, 2]

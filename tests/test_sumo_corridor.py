@@ -3,13 +3,11 @@
 import dataclasses
 from pathlib import Path
 
+import libsumo  # noqa: F401 (SUMO is a hard dependency: fail, not skip)
 import numpy as np
 import pytest
-
-pytest.importorskip("libsumo")
-pytest.importorskip("sumolib")
-
 import sumolib
+from sumo_helpers import sumo_plant_at
 
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.errors import PlantError
@@ -18,6 +16,7 @@ from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig, SumoScenario
 from perl_sumo.scenario.settings import Dynamics
+from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.plant import SPEED_MODE, SumoPlant
 
 pytestmark = pytest.mark.sumo
@@ -57,6 +56,27 @@ def _fcd_ids(path):
     return first
 
 
+def _fcd_cutins(path, ids, t0_s):
+    """Cut-ins read from SUMO's own FCD output, independently of the plant: from ``t0_s`` on,
+    the nearest vehicle ahead of each follower on its lane, when it is not of the platoon;
+    ``(t - t0_s, vehicle, follower)`` each time such a pair starts."""
+    before, events = set(), []
+    for ts in sumolib.xml.parse(str(path), "timestep"):
+        t = float(ts.time)
+        if t < t0_s - 1e-9:
+            continue
+        where = {v.id: (v.lane, float(v.pos)) for v in ts.vehicle or []}
+        now = set()
+        for follower in ids[1:]:
+            lane, pos = where[follower]
+            ahead = [(p, vid) for vid, (ln, p) in where.items() if ln == lane and p > pos]
+            if ahead and min(ahead)[1] not in ids:
+                now.add((min(ahead)[1], follower))
+        events += [(round(t - t0_s, 6), *pair) for pair in sorted(now - before)]
+        before = now
+    return events
+
+
 def _platoon_collisions(path, ids):
     return [
         c for c in sumolib.xml.parse(str(path), "collision") if c.collider in ids or c.victim in ids
@@ -68,9 +88,8 @@ def corridor_run(tmp_path_factory):
     """One mpc+q run of a free leader and 4 followers through the on-ramp merge (60 s)."""
     out = tmp_path_factory.mktemp("corridor")
     scenario = _corridor_scenario(fcd_gzip=True)
-    plant = SumoPlant.from_scenario(
-        scenario, ROOT, fcd_output=out / "fcd.xml", collision_output=out / "collisions.xml"
-    )
+    outputs = SumoRun(fcd_output=out / "fcd.xml", collision_output=out / "collisions.xml")
+    plant = SumoPlant.from_scenario(scenario, ROOT, outputs)
     result = run(scenario, "mpc+q", ERROR_PRESETS["affine"], seed=0, plant=plant)
     return scenario, plant, result, out
 
@@ -93,11 +112,12 @@ def test_corridor_run_outputs(corridor_run):
     assert [(round(float(c.time) - plant.t0_sumo_s, 6), c.collider, c.victim) for c in listed] == [
         (round(t, 6), a, b) for t, a, b in plant.collision_events
     ]
-    # the on-ramp merge cuts into the platoon (seeded: SUMO --seed 0)
-    assert plant.cutins >= 1
-    for t, intruder, follower in plant.cutin_events:
-        assert intruder not in plant.ids and follower in plant.ids[1:]
-        assert 0 < t <= scenario.duration_s
+    # the on-ramp merge cuts into the platoon (seeded: SUMO --seed 0): the plant counts exactly
+    # the cut-ins that SUMO's own FCD output shows (one: ramp_car.9 ahead of f4 at t = 30.2 s)
+    fcd_cutins = _fcd_cutins(plant.fcd_path, plant.ids, plant.t0_sumo_s)
+    assert len(fcd_cutins) >= 1
+    assert [(round(t, 6), a, b) for t, a, b in plant.cutin_events] == fcd_cutins
+    assert plant.cutins == len(fcd_cutins)
 
 
 def test_free_leader_references_follow_the_measured_leader(corridor_run):
@@ -114,7 +134,7 @@ def test_free_leader_references_follow_the_measured_leader(corridor_run):
 
 def test_free_leader_is_not_commanded():
     """On the empty straight road a free leader keeps its desired speed (the 36 m/s limit)."""
-    plant = SumoPlant(STRAIGHT, None, N, SPACING, DT, Dynamics())
+    plant = sumo_plant_at(STRAIGHT, None, N, SPACING, DT, Dynamics())
     model = VehicleModel(DT, Dynamics())
     with plant:
         s = plant.reset()
@@ -159,7 +179,7 @@ def test_cut_in_fills_ahead_until_it_leaves(tmp_path):
     # same lane leaves SUMO's lane order stale: getLeader would not see the moved vehicle.)
     cfg = _config(tmp_path, CORRIDOR_NET, "main_0 main_accel main_1 main_decel main_2", "")
     profile = make_profile(LeaderConfig(profile="constant", speed_mps=15.0), 10.0)
-    plant = _CutIn(cfg, profile, N, SPACING, DT, Dynamics())
+    plant = sumo_plant_at(cfg, profile, N, SPACING, DT, Dynamics(), cls=_CutIn)
     assert not plant.has_traffic
     with plant:
         s = plant.reset()
@@ -248,7 +268,7 @@ def test_take_over_by_prefix(tmp_path):
         )  # the scripted leader too
         s = plant.step(np.full(N, 16.0))
         assert s.leader[1] == pytest.approx(15.0)  # commanded its profile
-    free = SumoPlant(cfg, None, N, SPACING, DT, Dynamics(), leader_id="lead", follower_prefix="p.")
+    free = sumo_plant_at(cfg, None, N, SPACING, DT, Dynamics(), leader="lead", follower_prefix="p.")
     with free:
         s = free.reset()
         api = free.backend.api
@@ -275,7 +295,7 @@ def test_take_over_by_vtype(tmp_path):
         sumo=SumoScenario(sumocfg=cfg.name, leader="v0", follower_vtype="cav", depart_s=1.0),
     )
     plant = SumoPlant.from_scenario(scenario, tmp_path)
-    assert plant.options.follower_vtype == "cav"
+    assert plant.sumo.follower_vtype == "cav"
     with plant:
         s = plant.reset()
         api = plant.backend.api
@@ -289,17 +309,17 @@ def test_take_over_by_vtype(tmp_path):
         assert [api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids] == [True] * (N + 1)
     with pytest.raises(
         ValueError,
-        match=r"^give one of follower_ids, follower_prefix, "
+        match=r"^give one of followers, follower_prefix, "
         r"follower_vtype$",
     ):
-        SumoPlant(
+        sumo_plant_at(
             cfg,
             None,
             N,
             SPACING,
             DT,
             Dynamics(),
-            leader_id="v0",
+            leader="v0",
             follower_prefix="v",
             follower_vtype="cav",
         )
@@ -310,23 +330,23 @@ def test_take_over_errors(tmp_path):
     profile = make_profile(LeaderConfig(), 10.0)
 
     def plant(**options):
-        return SumoPlant(
+        return sumo_plant_at(
             cfg,
             profile,
             2,
             SPACING,
             DT,
             Dynamics(),
-            leader_id="lead",
+            leader="lead",
             wait_timeout_s=20.0,
             **options,
         )
 
     with pytest.raises(PlantError, match=r"waiting for vehicle 'ghost' to depart") as err:
-        plant(follower_ids=("a", "ghost")).reset()
+        plant(followers=("a", "ghost")).reset()
     assert "\n" not in str(err.value)
     with pytest.raises(PlantError, match=r"follower 'a' is not behind 'b'"):
-        plant(follower_ids=("b", "a")).reset()
+        plant(followers=("b", "a")).reset()
     lanes = _config(
         tmp_path,
         CORRIDOR_NET,
@@ -342,8 +362,8 @@ def test_take_over_errors(tmp_path):
         match=r"follower 'a' \(lane 'main_0_1'\) is not on the lane "
         r"of its predecessor 'lead' \('main_0_0'\)",
     ):
-        SumoPlant(
-            lanes, profile, 2, SPACING, DT, Dynamics(), leader_id="lead", follower_ids=("a", "b")
+        sumo_plant_at(
+            lanes, profile, 2, SPACING, DT, Dynamics(), leader="lead", followers=("a", "b")
         ).reset()
     cfg = _straight_cfg(tmp_path, _vehicles([("lead", 0), ("q1", 2), ("b", 4)]))
     with pytest.raises(PlantError, match=r"waiting for 1 more vehicle\(s\) with id prefix 'q'"):
@@ -366,7 +386,7 @@ def test_depart_time_and_lane_room(tmp_path):
     profile = make_profile(LeaderConfig(profile="constant", speed_mps=15.0), 10.0)
     # slow (10 m/s) covers the platoon's stretch [5, 90] m until ~9 s; then the leader
     # (15 m/s, tau = dt at insertion, decel 5) needs 1.5 + 22.5 - 10 = 14 m + minGap + 1 m
-    plant = SumoPlant(cfg, profile, N, SPACING, DT, Dynamics(), depart_s=2.0)
+    plant = sumo_plant_at(cfg, profile, N, SPACING, DT, Dynamics(), depart_s=2.0)
     with plant:
         s = plant.reset()
         api = plant.backend.api
@@ -377,7 +397,7 @@ def test_depart_time_and_lane_room(tmp_path):
         assert 17.5 + 1.0 <= rear - front < 17.5 + 2.0
         assert plant.t0_sumo_s > 9.0
         assert s.time_s == 0.0 and s.p[0] == -SPACING  # plant time counts from insertion
-    empty = SumoPlant(STRAIGHT, profile, N, SPACING, DT, Dynamics(), depart_s=2.5)
+    empty = sumo_plant_at(STRAIGHT, profile, N, SPACING, DT, Dynamics(), depart_s=2.5)
     with empty:
         empty.reset()
         assert empty.t0_sumo_s == pytest.approx(2.5)

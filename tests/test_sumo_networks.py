@@ -7,8 +7,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-
-sumolib = pytest.importorskip("sumolib")
+import sumolib
 
 pytestmark = pytest.mark.sumo
 

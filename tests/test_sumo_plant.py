@@ -3,11 +3,10 @@
 import gzip
 from pathlib import Path
 
+import libsumo  # noqa: F401 (SUMO is a hard dependency: fail, not skip)
 import numpy as np
 import pytest
-
-pytest.importorskip("libsumo")
-pytest.importorskip("sumolib")
+from sumo_helpers import sumo_plant_at
 
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.errors import PlantError
@@ -52,7 +51,7 @@ def plant(s2_profile):
     plants = []
 
     def make(sumocfg=STRAIGHT, dynamics=None, **options):
-        p = SumoPlant(sumocfg, s2_profile, N, SPACING, DT, dynamics or Dynamics(), **options)
+        p = sumo_plant_at(sumocfg, s2_profile, N, SPACING, DT, dynamics or Dynamics(), **options)
         plants.append(p)
         return p
 
@@ -194,7 +193,7 @@ def test_removed_vehicle_aborts_run():
 
 
 def test_arrival_at_road_end_raises_plant_error(plant):
-    sumo = plant(leader_depart_pos_m=2990.0)  # 10 m before the end of the 3000 m road
+    sumo = plant(depart_pos_m=2990.0)  # 10 m before the end of the 3000 m road
     s = sumo.reset()
     with pytest.raises(PlantError, match=r"'leader' left the simulation at .* \(arrived at"):
         for _ in range(20):
@@ -210,13 +209,13 @@ def test_bad_config_gives_one_line_plant_error(plant, tmp_path):
         plant(not_a_cfg).reset()
     assert "\n" not in str(err.value)
     with pytest.raises(PlantError, match="nowhere") as err:
-        plant(route_id="nowhere").reset()
+        plant(route="nowhere").reset()
     assert "\n" not in str(err.value)
     assert plant().reset().p[0] == -SPACING  # libsumo is usable again after every failure
 
 
 def test_platoon_that_cannot_be_inserted_raises_plant_error(s2_profile):
-    plant = SumoPlant(STRAIGHT, s2_profile, N, 3.0, DT, Dynamics())  # 3 m apart, 5 m long
+    plant = sumo_plant_at(STRAIGHT, s2_profile, N, 3.0, DT, Dynamics())  # 3 m apart, 5 m long
     with pytest.raises(PlantError, match=r"SUMO did not insert vehicle 'f1'"):
         plant.reset()
     assert not plant.backend.running

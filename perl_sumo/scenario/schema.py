@@ -71,10 +71,16 @@ class SumoScenario:
     """Take over as followers the vehicles of this vType, in departure order."""
     depart_s: float = 0.0
     """Simulation time at which the platoon is inserted or taken over [s]."""
-    depart_pos_m: float = -1.0
-    """Leader's insertion position on the route's first edge [m]; -1: I x spacing + 10."""
+    depart_pos_m: float | None = None
+    """Leader's insertion position on the route's first edge [m]; null: I x spacing + 10 (room
+    for the followers behind it)."""
     depart_lane: int = 0
     """Lane index of the route's first edge the platoon is inserted on (0 = rightmost)."""
+    wait_timeout_s: float = 3600.0
+    """Longest simulation time to wait after ``depart_s`` for room to insert the platoon or for
+    the vehicles to take over to depart; then the run fails [s]."""
+    lookahead_m: float = 200.0
+    """How far ahead of each follower a vehicle directly ahead (a cut-in) is looked for [m]."""
     fcd_gzip: bool = False
     """Write the FCD output gzipped."""
 
@@ -85,10 +91,22 @@ class SumoScenario:
             raise ValueError(f"depart_s must be >= 0, got {self.depart_s}")
         if self.depart_lane < 0:
             raise ValueError(f"depart_lane must be >= 0, got {self.depart_lane}")
+        if self.depart_pos_m is not None and self.depart_pos_m < 0:
+            raise ValueError(
+                f"depart_pos_m must be >= 0 (or null: I x spacing + 10), got {self.depart_pos_m}"
+            )
+        if not self.wait_timeout_s >= 0:
+            raise ValueError(f"wait_timeout_s must be >= 0, got {self.wait_timeout_s}")
+        if not self.lookahead_m > 0:
+            raise ValueError(f"lookahead_m must be > 0, got {self.lookahead_m}")
         if sum(map(bool, (self.followers, self.follower_prefix, self.follower_vtype))) > 1:
             raise ValueError("give one of followers, follower_prefix, follower_vtype")
         if (self.followers or self.follower_prefix or self.follower_vtype) and not self.leader:
             raise ValueError("taking over followers needs a leader id as well")
+        if self.leader and not (self.followers or self.follower_prefix or self.follower_vtype):
+            raise ValueError(
+                "a taken-over leader needs followers, follower_prefix or follower_vtype"
+            )
 
 
 @dataclass(frozen=True)

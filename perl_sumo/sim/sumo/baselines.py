@@ -4,8 +4,9 @@ A baseline drives the followers with one of SUMO's car-following models instead 
 the followers get vType ``perl_<model>`` (:func:`vtype_id`), a copy of the platoon's vType
 (``cav``) with ``carFollowModel=<model>`` and the parameters of :func:`default_params` (plus any
 overrides), written to an additional file by :func:`vtype_xml`. The SUMO plant
-(:class:`~perl_sumo.sim.sumo.plant.SumoPlant`, options ``follower_model``,
-``follower_model_params``, ``follower_native``) runs it in one of two modes:
+(:class:`~perl_sumo.sim.sumo.plant.SumoPlant`, with a
+:class:`~perl_sumo.sim.sumo.command.SumoRun`'s ``follower_model``, ``follower_model_params`` and
+``follower_native``) runs it in one of two modes:
 
 * **intercepted** (the models of :data:`INTERCEPTED`): the followers stay speed-commanded
   (speed mode 96). Every step :meth:`SumoPlant.follow_speeds` asks SUMO for the speed the model
@@ -72,9 +73,7 @@ spacing ``s``; SUMO's gap is bumper to bumper minus ``minGap``, so at equilibriu
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping
-from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -266,36 +265,6 @@ def speed_command(follow_speeds: np.ndarray, v: np.ndarray, dt_s: float, gain: f
     """
     v = np.asarray(v, dtype=float)
     return v + (np.asarray(follow_speeds, dtype=float) - v) / (dt_s * gain)
-
-
-def config_inputs(
-    sumocfg: Path | str, tags: tuple[str, ...] = ("route-files", "additional-files")
-) -> list[Path]:
-    """The files listed under ``tags`` in the ``<input>`` of a SUMO configuration, as paths
-    resolved against its folder (unreadable configuration: none)."""
-    sumocfg = Path(sumocfg)
-    try:
-        inputs = ET.parse(sumocfg).getroot().find("input")
-    except (OSError, ET.ParseError):
-        return []
-    if inputs is None:
-        return []
-    values = [node.get("value", "") for tag in tags for node in inputs.iter(tag)]
-    return [sumocfg.parent / name for name in " ".join(values).replace(",", " ").split()]
-
-
-def read_vtype(sumocfg: Path | str, vtype: str) -> dict[str, str] | None:
-    """The attributes of vType ``vtype`` as defined in the route or additional files of
-    ``sumocfg``, or ``None`` when none defines it (SUMO's built-in default types)."""
-    for path in config_inputs(sumocfg):
-        try:
-            for _, node in ET.iterparse(path):
-                if node.tag == "vType" and node.get("id") == vtype:
-                    return dict(node.attrib)
-                node.clear()
-        except (OSError, ET.ParseError):
-            continue
-    return None
 
 
 def _fmt(value: float) -> str:

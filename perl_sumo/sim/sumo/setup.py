@@ -12,6 +12,7 @@ from perl_sumo.scenario.schema import Scenario
 from perl_sumo.sim.plant import Plant
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
+from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.plant import SumoPlant
 
 BASELINE_SPEED_FACTOR = 1.2
@@ -22,10 +23,11 @@ close a gap behind a leader that drives at its own desired speed."""
 def baseline_options(
     scenario: Scenario, controller: str, overrides: tuple[tuple[str, str, float], ...] = ()
 ) -> dict:
-    """SumoPlant options for controller ``sumo:<model>``: its vType parameters are set so its
-    equilibrium spacing at the leader's ``speed_mps`` is ``spacing_m``; ``overrides`` are
-    ``(model, vType attribute, value)`` triples (model names as in ``sumo:<model>``). A
-    ``:native`` suffix lets SUMO drive the followers (no injected error, no lag)."""
+    """The :class:`~perl_sumo.sim.sumo.command.SumoRun` fields for controller ``sumo:<model>``:
+    its vType parameters are set so its equilibrium spacing at the leader's ``speed_mps`` is
+    ``spacing_m``; ``overrides`` are ``(model, vType attribute, value)`` triples (model names as
+    in ``sumo:<model>``). A ``:native`` suffix lets SUMO drive the followers (no injected error,
+    no lag)."""
     model = sumo_model(controller)
     speed = scenario.leader.speed_mps
     given: dict[str, str | float] = {"speedFactor": BASELINE_SPEED_FACTOR}
@@ -61,7 +63,7 @@ def sumo_plant(
     out_stem.parent.mkdir(parents=True, exist_ok=True)
     base_dir = Path(config_path).parent
     room = scenario.followers * scenario.spacing_m + 10.0  # the plant's default insertion point
-    length = room if scenario.sumo.depart_pos_m < 0 else scenario.sumo.depart_pos_m
+    length = room if scenario.sumo.depart_pos_m is None else scenario.sumo.depart_pos_m
     check_sumo_scenario(
         scenario.sumo,
         base_dir,
@@ -74,12 +76,11 @@ def sumo_plant(
     extra = (
         baseline_options(scenario, controller, baseline_params) if is_baseline(controller) else {}
     )
-    return SumoPlant.from_scenario(
-        scenario,
-        base_dir,
+    run = SumoRun(
         fcd_output=fcd,
         collision_output=out_stem.with_name(out_stem.name + ".collisions.xml"),
         seed=seed,
         gui=gui,
         **extra,
     )
+    return SumoPlant.from_scenario(scenario, base_dir, run)

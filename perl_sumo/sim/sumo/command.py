@@ -1,0 +1,109 @@
+"""One SUMO run's outputs and settings (:class:`SumoRun`) and the SUMO command line built from them.
+
+The scenario's :class:`~perl_sumo.scenario.schema.SumoScenario` says where and how the platoon
+drives; a :class:`SumoRun` says what a single run writes (FCD, collisions), with which seed, in
+the GUI or not, and, for a car-following baseline (``sumo:<model>``), the followers' model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from perl_sumo.scenario.controllers import sumo_model
+from perl_sumo.sim.sumo.files import read_sumocfg
+
+
+@dataclass(frozen=True)
+class SumoRun:
+    """What one SUMO run writes and how SUMO is started for it (not part of the scenario)."""
+
+    fcd_output: Path | None = None
+    """Write SUMO's floating-car data (with accelerations) to this file."""
+    fcd_gzip: bool | None = None
+    """Write the FCD file gzipped (``.gz`` is appended to its name if missing); ``None``: as the
+    scenario's ``fcd_gzip``."""
+    collision_output: Path | None = None
+    """Write SUMO's collision output to this file."""
+    seed: int = 0
+    """SUMO's random seed (``--seed``)."""
+    gui: bool = False
+    """Run ``sumo-gui`` through TraCI instead of libsumo."""
+    extra_args: tuple[str, ...] = ()
+    """More SUMO command-line arguments, appended last (an option given here replaces ours)."""
+    follower_model: str | None = None
+    """Give the followers this SUMO car-following model (a ``carFollowModel`` id or a
+    :data:`perl_sumo.scenario.controllers.MODELS` name, e.g. ``IDM``, ``sumo:cacc``): they drive
+    with vType ``perl_<model>``, a copy of the scenario's ``vtype`` (as its files define it) with
+    that model and ``follower_model_params``. ``None``: the followers keep ``vtype``."""
+    follower_model_params: Mapping[str, str] | tuple[tuple[str, str], ...] = ()
+    """vType attributes of ``perl_<model>`` on top of the copy (``tau``, gains; see
+    :func:`perl_sumo.sim.sumo.baselines.default_params`); stored as ``(key, value)`` string
+    pairs."""
+    follower_native: bool | None = None
+    """With ``follower_model``: ``True`` lets SUMO drive the followers with the model (not
+    speed-commanded: no actuation error or lag, ``step`` ignores the commands); ``False`` keeps
+    them speed-commanded (see :meth:`~perl_sumo.sim.sumo.plant.SumoPlant.follow_speeds`);
+    ``None``: native unless the model is in :data:`perl_sumo.sim.sumo.baselines.INTERCEPTED`."""
+
+    def __post_init__(self) -> None:
+        params = self.follower_model_params
+        pairs = params.items() if isinstance(params, Mapping) else params
+        object.__setattr__(self, "follower_model_params", tuple((str(k), str(v)) for k, v in pairs))
+        object.__setattr__(self, "extra_args", tuple(self.extra_args))
+        if self.follower_model is not None:
+            model = sumo_model(self.follower_model, "SumoRun.follower_model")
+            object.__setattr__(self, "follower_model", model)
+        elif self.follower_model_params or self.follower_native:
+            raise ValueError("follower_model_params / follower_native need a follower_model")
+
+
+def sumo_args(
+    sumocfg: Path,
+    step_length_s: float,
+    run: SumoRun,
+    fcd_path: Path | None,
+    vtype_file: Path | None = None,
+) -> list[str]:
+    """SUMO's command line (without the binary) for ``run``; an option in ``run.extra_args``
+    replaces ours. ``vtype_file`` (the baseline's vType) is loaded after the configuration's own
+    additional files, or appended to an ``--additional-files`` / ``-a`` of ``extra_args``."""
+    ours = [
+        ("-c", str(sumocfg)),
+        ("--step-length", repr(float(step_length_s))),
+        ("--begin", "0"),
+        ("--seed", str(run.seed)),
+        ("--collision.action", "warn"),
+        ("--collision.check-junctions", "true"),
+        ("--no-step-log", "true"),
+        ("--no-warnings", "true"),
+        ("--duration-log.disable", "true"),
+    ]
+    if fcd_path is not None:
+        ours += [("--fcd-output", str(fcd_path)), ("--fcd-output.acceleration", "true")]
+    if run.collision_output is not None:
+        ours.append(("--collision-output", str(run.collision_output)))
+    extra = list(run.extra_args)
+    if vtype_file is not None:
+        extra, merged = append_additional(extra, str(vtype_file))
+        if not merged:  # the configuration's own additional files, then ours
+            files = read_sumocfg(sumocfg).additional_files
+            ours.append(("--additional-files", ",".join([*map(str, files), str(vtype_file)])))
+    given = {a.split("=")[0] for a in extra if a.startswith("-")}
+    return [a for pair in ours if pair[0] not in given for a in pair] + extra
+
+
+def append_additional(args: Sequence[str], path: str) -> tuple[list[str], bool]:
+    """``args`` with ``path`` appended to its ``--additional-files`` (or ``-a``,
+    ``--additional``) option; whether there was one."""
+    out = list(args)
+    for j, arg in enumerate(out):
+        if arg in ("-a", "--additional-files", "--additional") and j + 1 < len(out):
+            out[j + 1] = f"{out[j + 1]},{path}"
+            return out, True
+        for long in ("--additional-files=", "--additional="):
+            if arg.startswith(long):
+                out[j] = f"{arg},{path}"
+                return out, True
+    return out, False
