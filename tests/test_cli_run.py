@@ -161,3 +161,20 @@ def test_sumo_baseline_needs_the_sumo_plant(tmp_path, capsys):
         == 2
     )
     assert "unknown SUMO car-following model 'nonsense'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "extra, culprit",
+    [
+        (", depart_pos_m: -1", "depart_pos_m must be >= 0 (or null: I x spacing + 10), got -1"),
+        (", lookahead_m: 0", "lookahead_m must be > 0"),
+        (", leader: v0", "a taken-over leader needs followers"),
+    ],
+)
+def test_bad_sumo_block_is_one_line(tmp_path, capsys, extra, culprit):
+    """depart_pos_m's old -1 sentinel is refused (null is the default); the block's own rules."""
+    args = ["run", str(_yaml(tmp_path, extra)), "--scenario", "s2", "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("perl-sumo: error: ") and culprit in err and "\n" not in err
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())

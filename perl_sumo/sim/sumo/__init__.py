@@ -1,2 +1,4 @@
-"""SUMO co-simulation: the libsumo/TraCI bridge, the SUMO plant, validation of a scenario's SUMO
-files, and SUMO's car-following models as baseline controllers."""
+"""SUMO co-simulation: ``bridge`` (libsumo/TraCI), ``files`` (the one reader of SUMO's files),
+``demand``/``network``/``takeover``/``check`` (validation before SUMO starts), ``command``
+(a run's outputs, SUMO's command line), ``plant``/``placement``/``observe`` (the SUMO plant),
+``baselines`` (SUMO's car-following models as controllers) and ``setup`` (a scenario's plant)."""

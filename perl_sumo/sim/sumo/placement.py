@@ -109,7 +109,7 @@ class Placement:
             ) from None
         if self.leader_depart_pos_m > api.lane.getLength(lane):
             raise PlantError(
-                f"leader_depart_pos_m = {self.leader_depart_pos_m:g} m is beyond "
+                f"depart_pos_m = {self.leader_depart_pos_m:g} m is beyond "
                 f"the end of lane '{lane}' ({api.lane.getLength(lane):.1f} m)"
             )
         leader0 = np.array([0.0, desired, 0.0]) if self.free_leader else self._leader(0.0)
