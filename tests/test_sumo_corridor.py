@@ -60,12 +60,13 @@ def _fcd_cutins(path, ids, t0_s):
     """Cut-ins read from SUMO's own FCD output, independently of the plant: from ``t0_s`` on,
     the nearest vehicle ahead of each follower on its lane, when it is not of the platoon;
     ``(t - t0_s, vehicle, follower)`` each time such a pair starts."""
+    steps: dict[float, dict[str, tuple[str, float]]] = {}
+    fields = ["id", "pos", "lane"]  # in the order SUMO writes them
+    for ts, v in sumolib.xml.parse_fast_nested(str(path), "timestep", ["time"], "vehicle", fields):
+        if float(ts.time) >= t0_s - 1e-9:
+            steps.setdefault(float(ts.time), {})[v.id] = (v.lane, float(v.pos))
     before, events = set(), []
-    for ts in sumolib.xml.parse(str(path), "timestep"):
-        t = float(ts.time)
-        if t < t0_s - 1e-9:
-            continue
-        where = {v.id: (v.lane, float(v.pos)) for v in ts.vehicle or []}
+    for t, where in sorted(steps.items()):
         now = set()
         for follower in ids[1:]:
             lane, pos = where[follower]
