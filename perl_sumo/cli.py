@@ -1,5 +1,8 @@
-"""Command line: ``perl-sumo paper`` (Table 1 and figures) and ``perl-sumo run`` (one run, in
-SUMO or on the point-mass plant). Errors print one line, no traceback."""
+"""Command line: ``perl-sumo paper`` (Table 1 and figures), ``perl-sumo run`` (one run, in SUMO
+or on the point-mass plant), ``perl-sumo batch`` (an experiment matrix, resumable, locally or on
+dask) and ``perl-sumo report`` (tables and figures re-read from saved runs). Every run is
+written the same way: a folder with ``record.json``, ``steps.parquet`` and, in SUMO, SUMO's FCD
+and collision output. Errors print one line, no traceback."""
 
 from __future__ import annotations
 
@@ -9,13 +12,15 @@ import sys
 import time
 from pathlib import Path
 
+from perl_sumo.analysis.report import report_main
 from perl_sumo.errors import ConfigError, PerlSumoError
+from perl_sumo.experiments.batch import run_batch
+from perl_sumo.experiments.paper import run_paper
+from perl_sumo.experiments.single import run_one
 from perl_sumo.scenario.loader import load_config
 
 
 def _paper(args: argparse.Namespace) -> int:
-    from perl_sumo.experiments.paper import run_paper
-
     cfg = load_config(args.config)
     t0 = time.perf_counter()
     runs = run_paper(
@@ -24,8 +29,8 @@ def _paper(args: argparse.Namespace) -> int:
     failed = runs[runs["status"] != "ok"]
     print(
         f"wrote {args.out}/table1.md, table1.csv, runs.csv, fig4_time_space.png, "
-        f"fig5_velocity_error.png and {len(runs) - len(failed)} step logs in "
-        f"{time.perf_counter() - t0:.1f} s"
+        f"fig5_velocity_error.png and {len(runs)} runs in {args.out}/runs/ "
+        f"in {time.perf_counter() - t0:.1f} s"
     )
     if len(failed):
         print(
@@ -37,12 +42,8 @@ def _paper(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from perl_sumo.experiments.single import run_one
-    from perl_sumo.scenario.controllers import check_controller
-
     cfg = load_config(args.config)
-    check_controller(args.controller, "--controller")
-    result, summary = run_one(
+    record = run_one(
         cfg,
         args.scenario,
         args.controller,
@@ -52,18 +53,18 @@ def _run(args: argparse.Namespace) -> int:
         plant=args.plant,
         gui=args.gui,
     )
-    m = result.metrics
-    print(
-        f"{result.status}: CAE_p {m['CAE_p']:.1f} m, CAE_v {m['CAE_v']:.1f} m/s, "
-        f"min spacing {m['min_spacing_m']:.2f} m, solver failures {m['solver_failures']}; "
-        f"wrote {summary} and the step log beside it"
+    m = record["metrics"]
+    numbers = (
+        f": CAE_p {m['CAE_p']:.1f} m, CAE_v {m['CAE_v']:.1f} m/s, "
+        f"min spacing {m['min_spacing_m']:.2f} m, solver failures {m['solver_failures']}"
+        if "CAE_p" in m
+        else ""
     )
-    return 0 if result.status == "ok" else 1
+    print(f"{record['status'].splitlines()[0]}{numbers}; wrote {args.out}/record.json and its run")
+    return 0 if record["status"] == "ok" else 1
 
 
 def _batch(args: argparse.Namespace) -> int:
-    from perl_sumo.experiments.batch import run_batch
-
     cfg = load_config(args.config)
     name = args.experiment
     if name is None:
@@ -91,8 +92,6 @@ def _batch(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from perl_sumo.analysis.report import report_main
-
     return report_main(args.dir)
 
 
@@ -126,11 +125,20 @@ def parser() -> argparse.ArgumentParser:
     one.add_argument("config", type=Path, help="experiment file, e.g. scenarios.yaml")
     one.add_argument("--scenario", required=True)
     one.add_argument(
-        "--controller", default="mpc+q", help="mpc, mpc+q, mpc+nn or mpc+oracle (default: mpc+q)"
+        "--controller",
+        default="mpc+q",
+        help="mpc, mpc+q (fuzzy Q-learning residual), mpc+nn (MLP residual), mpc+oracle (the "
+        "ceiling, not a controller: it knows the injected error) or sumo:<model>[:native] "
+        "(SUMO's car-following, e.g. sumo:idm, sumo:krauss:native) (default: mpc+q)",
     )
     one.add_argument("--error", default="affine", help="error name (default: affine)")
     one.add_argument("--seed", type=int, default=0)
-    one.add_argument("--out", type=Path, required=True, help="output directory")
+    one.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="the run's folder (record.json, steps.parquet, SUMO output)",
+    )
     one.add_argument(
         "--plant",
         choices=("sumo", "pointmass"),

@@ -1,8 +1,10 @@
 """`perl-sumo run` end to end: outputs, SUMO's files, and a vehicle that leaves mid-run."""
 
 import gzip
+import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -43,15 +45,25 @@ def test_run_writes_fcd_steps_and_summary(tmp_path, capsys):
         )
         == 0
     )
-    stem = out / "s2__affine__mpc-q__seed0"
-    summary = pd.read_csv(f"{stem}.summary.csv")
-    assert len(summary) == 1 and summary["status"][0] == "ok"
-    assert summary["plant"][0] == "sumo" and summary["collisions"][0] == 0
-    for col in ("CAE_p", "CAE_v", "MAE_p", "MAE_v", "min_spacing_m", "solver_failures"):
-        assert summary[col].notna().all()
-    steps = pd.read_csv(f"{stem}.steps.csv")
+    # one batch run folder: record.json, steps.parquet, SUMO's fcd.xml.gz and collisions.xml
+    record = json.loads((out / "record.json").read_text())
+    assert record["status"] == "ok" and record["plant"] == "sumo"
+    assert record["experiment"] == "run" and record["run_id"].startswith("s2__affine__mpc-q__seed0")
+    m = record["metrics"]
+    assert m["collisions"] == 0 and m["cutins"] == 0
+    for key in ("CAE_p", "CAE_v", "MAE_p", "MAE_v", "min_spacing_m", "min_ttc_s"):
+        assert np.isfinite(m[key])
+    assert record["outputs"] == {
+        "steps": "steps.parquet",
+        "fcd": "fcd.xml.gz",
+        "collisions": "collisions.xml",
+    }
+    assert record["timing"]["run"]["steps"] == 150 == record["timing"]["plant"]["steps"]
+    assert record["wall_time_s"] > 0 and record["peak_rss_mb"] > 0
+    steps = pd.read_parquet(out / "steps.parquet")
     assert steps["time_s"].max() == pytest.approx(15.0)
-    with gzip.open(f"{stem}.fcd.xml.gz", "rt") as f:
+    assert (out / "collisions.xml").exists()
+    with gzip.open(out / "fcd.xml.gz", "rt") as f:
         fcd = f.read()
     for vid in ("leader", "f1", "f2", "f3", "f4"):
         assert f'id="{vid}"' in fcd
@@ -76,12 +88,11 @@ def test_vehicle_leaving_mid_run_keeps_the_outputs(tmp_path, capsys):
         ]
     )
     assert code == 1
-    stem = out / "s2__affine__mpc__seed0"
-    summary = pd.read_csv(f"{stem}.summary.csv")
-    assert summary["status"][0].startswith("aborted: vehicle 'leader' left the simulation")
-    steps = pd.read_csv(f"{stem}.steps.csv")
+    record = json.loads((out / "record.json").read_text())
+    assert record["status"].startswith("aborted: vehicle 'leader' left the simulation")
+    steps = pd.read_parquet(out / "steps.parquet")
     assert 2.0 < steps["time_s"].max() < 6.0  # the rows up to the departure are kept
-    assert Path(f"{stem}.fcd.xml.gz").stat().st_size > 1000
+    assert (out / "fcd.xml.gz").stat().st_size > 1000
     assert "Traceback" not in capsys.readouterr().err
 
 
@@ -116,11 +127,10 @@ def test_sumo_baselines_run_and_say_whether_the_error_applied(tmp_path, controll
         )
         == 0
     )
-    name = controller.replace(":", "-")
-    summary = pd.read_csv(out / f"s2__affine__{name}__seed0.summary.csv")
-    assert summary["status"][0] == "ok" and summary["error_applied"][0] == applied
-    assert summary["solver_failures"][0] == 0
-    steps = pd.read_csv(out / f"s2__affine__{name}__seed0.steps.csv")
+    record = json.loads((out / "record.json").read_text())
+    assert record["status"] == "ok" and record["metrics"]["error_applied"] == applied
+    assert record["metrics"]["solver_failures"] == 0
+    steps = pd.read_parquet(out / "steps.parquet")
     f = steps[steps.vehicle >= 1]
     if applied:  # the actuation error stands between the model's command and the vehicle
         noise = f["u_applied_mps"] - (0.1 + 1.1 * f["u_cmd_mps"])
@@ -161,3 +171,16 @@ def test_sumo_baseline_needs_the_sumo_plant(tmp_path, capsys):
         == 2
     )
     assert "unknown SUMO car-following model 'nonsense'" in capsys.readouterr().err
+
+
+def test_run_on_the_point_mass_plant_counts_no_traffic(tmp_path, capsys):
+    out = tmp_path / "pm"
+    args = ["run", str(ROOT / "scenarios.yaml"), "--scenario", "paper-s1", "--plant", "pointmass"]
+    assert main([*args, "--controller", "mpc", "--out", str(out)]) == 0
+    record = json.loads((out / "record.json").read_text())
+    assert sorted(p.name for p in out.iterdir()) == ["record.json", "steps.parquet"]
+    assert record["plant"] == "pointmass" and record["outputs"] == {"steps": "steps.parquet"}
+    assert record["metrics"]["collisions"] == 0 and record["metrics"]["cutins"] == 0
+    assert "emergency_brakes" not in record["metrics"]  # the point-mass plant has none
+    line = capsys.readouterr().out
+    assert line.startswith("ok: CAE_p ") and line.count("\n") == 1

@@ -4,8 +4,8 @@ import pandas as pd
 import pytest
 
 from perl_sumo import run
+from perl_sumo.analysis.tables import ROWS
 from perl_sumo.cli import main
-from perl_sumo.experiments.paper import ROWS
 
 
 def test_paper_one_seed_fills_every_cell(tmp_path, capsys):
@@ -22,9 +22,13 @@ def test_paper_one_seed_fills_every_cell(tmp_path, capsys):
     assert "(475.5)" in md  # the paper's value beside ours
     for fig in ("fig4_time_space.png", "fig5_velocity_error.png"):
         assert (out / fig).stat().st_size > 10_000
-    logs = sorted((out / "runs").glob("*.csv"))
-    assert len(logs) == 16
-    step = pd.read_csv(logs[0])
+    # every run in a batch's layout: runs/<run_id>/record.json and steps.parquet
+    records = sorted((out / "runs").glob("*/record.json"))
+    logs = sorted((out / "runs").glob("*/steps.parquet"))
+    assert len(records) == len(logs) == 16
+    runs = pd.read_csv(out / "runs.csv")
+    assert len(runs) == 16 and (runs["status"] == "ok").all() and (runs["collisions"] == 0).all()
+    step = pd.read_parquet(logs[0])
     for col in (
         "time_s",
         "vehicle",
@@ -77,5 +81,19 @@ def test_paper_on_the_sumo_straight_road_matches_the_point_mass_plant(tmp_path):
     rows = ~a["row"].str.startswith("Gap")
     # The plants agree to ~1e-10 m per step; the MPC (tolerance 1e-6) amplifies that a little.
     pd.testing.assert_series_equal(a["mean"][rows], b["mean"][rows], rtol=1e-6)
-    fcd = sorted((tmp_path / "sumo" / "runs").glob("*.fcd.xml"))
+    fcd = sorted((tmp_path / "sumo" / "runs").glob("*/fcd.xml"))
     assert len(fcd) == 16 and all(f.stat().st_size > 1000 for f in fcd)
+
+
+def test_report_reads_a_paper_folder(tmp_path):
+    """``perl-sumo report`` works on ``paper``'s output: its runs are laid out as a batch's."""
+    out = tmp_path / "paper"
+    assert main(["paper", "--out", str(out), "--seeds", "0"]) == 0
+    assert main(["report", str(out)]) == 0
+    ours = pd.read_csv(out / "table1.csv")
+    report = pd.read_csv(out / "report" / "table1.csv")
+    assert (report["reference"] == "mpc+q").all()
+    key = ["scenario", "error", "controller", "row"]
+    both = ours.merge(report, on=key, suffixes=("", "_report"))
+    assert len(both) == len(ours) == 128
+    pd.testing.assert_series_equal(both["mean"], both["mean_report"], check_names=False)

@@ -11,9 +11,8 @@ import pytest
 
 import perl_sumo
 from perl_sumo import io
-from perl_sumo.analysis import safety
-from perl_sumo.analysis.metrics import gap
 from perl_sumo.analysis.report import report_main, write_report
+from perl_sumo.analysis.tables import ROWS
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import paper
 from perl_sumo.experiments.runner import run
@@ -122,10 +121,8 @@ def test_summary_has_one_row_per_run_with_the_records_metrics(batch):
         )
         for key, value in record["metrics"].items():
             assert row[key] == pytest.approx(value, rel=1e-9), (run_id, key)
-        if record["status"] == "ok":  # the extended metrics, recomputed from the step log
-            steps = pd.read_parquet(root / "runs" / run_id / "steps.parquet")
-            for key, value in safety.extended_metrics(steps, 0.1).items():
-                assert row[key] == pytest.approx(value, rel=1e-9), (run_id, key)
+        if record["status"] == "ok":  # the metrics beyond the record's, from the step log
+            assert row["collisions_log"] == 0 and row["min_ttc_s"] > 0
     # sorted by test, controller (paper order), seed
     assert list(summary["controller"]) == ["mpc", "mpc", "mpc+nn", "mpc+q", "mpc+q"]
     md = (root / "report" / "summary.md").read_text()
@@ -193,7 +190,7 @@ def test_table1_layout_of_the_report(batch):
     ours = pd.read_csv(root / "report" / "table1.csv")
     assert len(ours) == 16 and (ours["reference"] == "mpc+q").all()
     md = (root / "report" / "table1.md").read_text()
-    for row in paper.ROWS:
+    for row in ROWS:
         assert f"| {row} |" in md
     assert "paper-s1 / affine: M |" in md and "paper-s1 / affine: M+Q |" in md
 
@@ -207,14 +204,12 @@ def test_gap_falls_back_to_the_first_controller(batch, tmp_path):
     table = pd.read_csv(copy / "report" / "table1.csv")
     assert (table["reference"] == "mpc").all()
     row = table[(table["controller"] == "sumo:idm") & (table["row"] == "GapCAE_p")].iloc[0]
-    expected = np.mean(
-        [
-            gap(
-                records[f"mpc-q-s{s}"]["metrics"]["CAE_p"], records[f"mpc-s{s}"]["metrics"]["CAE_p"]
-            )
-            for s in (0, 1)
-        ]
-    )
+    cae = {k: records[k]["metrics"]["CAE_p"] for k in ("mpc-q-s0", "mpc-q-s1", "mpc-s0", "mpc-s1")}
+    # Gap = (E - E_ref) / E x 100 per seed, the reference now M: then the mean over seeds
+    expected = (
+        (cae["mpc-q-s0"] - cae["mpc-s0"]) / cae["mpc-q-s0"]
+        + (cae["mpc-q-s1"] - cae["mpc-s1"]) / cae["mpc-q-s1"]
+    ) * 50
     assert row["mean"] == pytest.approx(expected)
     assert "paper-s1 / affine: sumo:idm" in (copy / "report" / "table1.md").read_text()
 
@@ -272,3 +267,39 @@ def test_report_main(batch, tmp_path, capsys):
     copy = copy_batch(root, tmp_path / "main")
     assert report_main(str(copy)) == 0
     assert "3 figures" in capsys.readouterr().out
+
+
+def test_metrics_recomputed_from_a_hand_made_step_log(tmp_path):
+    # Leader and one follower, t = 0, 0.5, 1.0 s; vehicle length 5 m.
+    #   leader   p 0, 5, 10       v 10, 10, 10
+    #   follower p -20, -14, -11  v 12, 8, 10  a 1, -2, 0   p_ref -20, -15, -10
+    # spacing s = 20, 19, 21 -> min spacing 19 m
+    # time gap (s - 5) / v = 15/12, 14/8, 16/10 -> 1.25 s
+    # TTC only while closing (v1 - v0 > 0): t = 0, gap 15 m / 2 m/s -> 7.5 s
+    # control effort (1^2 + 2^2) x 0.5 s = 2.5 (t_K starts no step)
+    # jerk (-2 - 1) / 0.5 = -6, (0 + 2) / 0.5 = 4 -> RMS sqrt(26)
+    t = np.repeat([0.0, 0.5, 1.0], 2)
+    steps = pd.DataFrame(
+        {
+            "time_s": t,
+            "vehicle": [0, 1] * 3,
+            "p_m": [0, -20, 5, -14, 10, -11],
+            "p_ref_m": [0, -20, 5, -15, 10, -10],
+            "v_mps": [10, 12, 10, 8, 10, 10],
+            "v_ref_mps": [10.0] * 6,
+            "a_mps2": [0, 1, 0, -2, 0, 0],
+            "spacing_m": [np.nan, 20, np.nan, 19, np.nan, 21],
+            "solver_status": ["solved"] * 4 + [""] * 2,
+            "solve_time_s": [0.01, 0.01, 0.03, 0.03, np.nan, np.nan],
+        }
+    ).astype({"p_m": float, "p_ref_m": float, "v_mps": float, "a_mps2": float})
+    write_run(tmp_path, "hand", steps, controller="mpc", seed=0, status="ok", metrics={})
+    write_report(tmp_path, figures=False)
+    row = pd.read_csv(tmp_path / "report" / "summary.csv").iloc[0]
+    assert row["min_spacing_m"] == 19.0
+    assert row["min_time_gap_s"] == pytest.approx(1.25)
+    assert row["min_ttc_s"] == pytest.approx(7.5)
+    assert row["control_effort_m2ps3"] == pytest.approx(2.5)
+    assert row["rms_jerk_mps3"] == pytest.approx(np.sqrt(26.0))
+    assert row["collisions_log"] == 0 and row["solver_failures"] == 0
+    assert row["solve_time_median_s"] == pytest.approx(0.02)

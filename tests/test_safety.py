@@ -156,6 +156,7 @@ def test_solver_stats(log_a):
     # solve times 0.01, 0.03, 0.02: median 0.02; p95 = 0.02 + 0.9 x (0.03 - 0.02) = 0.029
     assert safety.solver_stats(log_a) == {
         "solver_failures": 1,
+        "fallback_steps": 0,
         "solve_time_median_s": pytest.approx(0.02),
         "solve_time_p95_s": pytest.approx(0.029),
         "solve_time_max_s": pytest.approx(0.03),
@@ -189,6 +190,7 @@ def test_extended_metrics(log_a):
         "rms_jerk_mps3": pytest.approx(math.sqrt(40 / 9)),
         "control_effort_m2ps3": pytest.approx(1.375),
         "solver_failures": 1,
+        "fallback_steps": 0,
         "solve_time_median_s": pytest.approx(0.02),
         "solve_time_p95_s": pytest.approx(0.029),
         "solve_time_max_s": pytest.approx(0.03),
@@ -196,13 +198,25 @@ def test_extended_metrics(log_a):
     assert safety.log_dt_s(log_a) == DT
 
 
-def test_agrees_with_run_metrics(cfg):
-    """The overlapping metrics agree with perl_sumo.analysis.metrics on a real run."""
-    from perl_sumo import run
+def test_fallback_steps_are_failures_counted_apart():
+    log = make_log(
+        DT,
+        p=[[0, -20]] * 4,
+        v=[[10, 10]] * 4,
+        s=[[NAN, 20]] * 4,
+        status=["solved", "fallback", "soft", ""],
+        solve=[0.01, 0.02, 0.03, NAN],
+    )
+    stats = safety.solver_stats(log)
+    assert (stats["solver_failures"], stats["fallback_steps"]) == (2, 1)  # fallback and soft
 
-    scenario = cfg.scenario("paper-s2")
-    result = run(scenario, "mpc", cfg.error("affine"), seed=0, error_name="affine")
-    m = safety.extended_metrics(result.steps, scenario.dt_s)
-    for key in ("min_spacing_m", "solver_failures", "solve_time_median_s"):
-        assert m[key] == pytest.approx(result.metrics[key])
-    assert m["collisions_log"] == 0 and m["min_ttc_s"] > 0 and m["min_time_gap_s"] > 0
+
+def test_spacing_violations():
+    # follower spacings 20, 14.9, 30 + 2e-10 (rounding, not a violation), 31, NaN
+    log = make_log(
+        DT,
+        p=[[0, -20]] * 5,
+        v=[[10, 10]] * 5,
+        s=[[NAN, 20], [NAN, 14.9], [NAN, 30 + 2e-10], [NAN, 31], [NAN, NAN]],
+    )
+    assert safety.spacing_violations(log, 15.0, 30.0) == 2

@@ -24,12 +24,10 @@ example ``mpc.horizon=20``; keys that only differ between controllers do not.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import re
 from collections import defaultdict
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,10 +35,16 @@ import numpy as np
 import pandas as pd
 
 from perl_sumo import io
-from perl_sumo.analysis import report_figures, safety
-from perl_sumo.analysis.metrics import METRICS, gap
+from perl_sumo.analysis.saved_runs import SavedRun, has_runs, load_runs, scalar
+from perl_sumo.analysis.tables import (
+    TEST,
+    controller_order,
+    md_table,
+    report_table1_markdown,
+    table1_stats,
+    test_title,
+)
 from perl_sumo.errors import ConfigError
-from perl_sumo.experiments.paper import REFERENCE, ROWS, _cell
 from perl_sumo.scenario.controllers import LABELS
 
 log = logging.getLogger(__name__)
@@ -61,139 +65,6 @@ IDENTITY = (
 """Identity columns of the summary, before the metrics. ``params`` is the run's label of swept
 parameters (empty when nothing is swept); ``step_log`` is ``ok``, ``missing`` or
 ``unreadable: <why>``."""
-TEST = ("scenario", "error", "params")
-_MISSING = "\0missing"
-
-
-@dataclass
-class SavedRun:
-    """One run as found on disk."""
-
-    run_dir: Path
-    record: dict[str, Any]
-    flat_params: dict[str, Any]
-    label: str = ""
-    step_log: str = "missing"
-    metrics: dict[str, float] = field(default_factory=dict)
-    max_spacing_errors: pd.Series | None = None
-
-    @property
-    def has_steps(self) -> bool:
-        return self.step_log == "ok"
-
-    @property
-    def steps_path(self) -> Path:
-        return self.run_dir / "steps.parquet"
-
-    def get(self, key: str, default: Any = None) -> Any:
-        return self.record.get(key, default)
-
-
-# --------------------------------------------------------------------------- reading
-
-
-def _flatten(params: Any, prefix: str = "") -> dict[str, Any]:
-    if not isinstance(params, dict):
-        return {prefix: params} if prefix else {}
-    out: dict[str, Any] = {}
-    for key, value in params.items():
-        name = f"{prefix}.{key}" if prefix else str(key)
-        out.update(_flatten(value, name) if isinstance(value, dict) else {name: value})
-    return out
-
-
-def _json_key(value: Any) -> str:
-    return json.dumps(value, sort_keys=True, default=str)
-
-
-def _fmt_param(value: Any) -> str:
-    return str(value) if isinstance(value, str | int | float | bool) else _json_key(value)
-
-
-def controller_order(ctrl: str) -> tuple[int, int, str]:
-    """Sort key: the PERL controllers in their paper order, then the others by name."""
-    names = list(LABELS)
-    return (0, names.index(ctrl), "") if ctrl in names else (1, 0, ctrl)
-
-
-def _run_order(run: SavedRun) -> tuple:
-    seed = run.get("seed")
-    return (
-        str(run.get("experiment") or ""),
-        str(run.get("scenario") or ""),
-        str(run.get("error") or ""),
-        run.label,
-        controller_order(str(run.get("controller"))),
-        seed if isinstance(seed, int) else -1,
-        str(run.get("run_id")),
-    )
-
-
-def _label_sweeps(runs: list[SavedRun]) -> None:
-    """Set each run's label from the parameters swept within (scenario, error, controller)."""
-    groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
-    for run in runs:
-        groups[(run.get("scenario"), run.get("error"), run.get("controller"))].append(
-            run.flat_params
-        )
-    swept: set[str] = set()
-    for members in groups.values():
-        keys = set().union(*members)
-        for key in keys:
-            if key.rsplit(".", 1)[-1] == "seed":
-                continue
-            if len({_json_key(p.get(key, _MISSING)) for p in members}) > 1:
-                swept.add(key)
-    for run in runs:
-        run.label = ", ".join(
-            f"{k}={_fmt_param(run.flat_params[k])}" for k in sorted(swept) if k in run.flat_params
-        )
-
-
-def _scalar(value: Any) -> float | int | None:
-    if isinstance(value, bool):
-        return int(value)
-    if isinstance(value, int | float):
-        return value
-    if value is None:
-        return math.nan
-    return None
-
-
-def load_runs(batch_dir: Path, vehicle_length_m: float = 5.0) -> tuple[list[SavedRun], list[str]]:
-    """Every saved run of ``batch_dir`` (sorted by test, controller, seed) with its metrics
-    completed from its step log, and the run directories skipped (unreadable record)."""
-    runs, skipped = [], []
-    for record_path in sorted(Path(batch_dir, "runs").glob("*/record.json")):
-        try:
-            record = json.loads(record_path.read_text())
-            if not isinstance(record, dict):
-                raise ValueError("not a JSON object")
-        except (OSError, ValueError) as exc:
-            skipped.append(f"{record_path.parent.name}: record.json unreadable ({exc})")
-            log.warning("skipping %s: %s", record_path, exc)
-            continue
-        record.setdefault("run_id", record_path.parent.name)
-        run = SavedRun(record_path.parent, record, _flatten(record.get("params") or {}))
-        for key, value in (record.get("metrics") or {}).items():
-            if (v := _scalar(value)) is not None:
-                run.metrics[key] = v
-        if run.steps_path.exists():
-            try:
-                steps = pd.read_parquet(run.steps_path)
-                extended = safety.extended_metrics(steps, safety.log_dt_s(steps), vehicle_length_m)
-                run.max_spacing_errors = safety.max_spacing_errors_m(steps)
-                run.step_log = "ok"
-            except Exception as exc:  # a damaged file must not stop the report
-                run.step_log = f"unreadable: {type(exc).__name__}: {exc}".splitlines()[0]
-                log.warning("%s: %s", run.steps_path, run.step_log)
-            else:
-                for key, value in extended.items():
-                    run.metrics.setdefault(key, value)
-        runs.append(run)
-    _label_sweeps(runs)
-    runs.sort(key=_run_order)
-    return runs, skipped
 
 
 # --------------------------------------------------------------------------- summary
@@ -216,31 +87,12 @@ def summary_frame(runs: list[SavedRun]) -> pd.DataFrame:
             "seed": run.get("seed"),
             "status": run.get("status", ""),
             "message": run.get("message") or "",
-            "wall_time_s": _scalar(run.get("wall_time_s")),
+            "wall_time_s": scalar(run.get("wall_time_s")),
             "step_log": run.step_log,
         }
         row.update({k: run.metrics.get(k, math.nan) for k in metric_cols})
         rows.append(row)
     return pd.DataFrame(rows, columns=[*IDENTITY, *metric_cols])
-
-
-def _md_value(value: Any) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return ""
-    if isinstance(value, float | np.floating):
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        if float(value).is_integer() and abs(value) < 1e9:
-            return str(int(value))
-        return f"{value:.4g}"
-    return str(value).replace("|", "\\|").replace("\n", " ")
-
-
-def _md_table(frame: pd.DataFrame) -> list[str]:
-    lines = ["| " + " | ".join(map(str, frame.columns)) + " |", "|" + "---|" * len(frame.columns)]
-    for row in frame.itertuples(index=False):
-        lines.append("| " + " | ".join(_md_value(v) for v in row) + " |")
-    return lines
 
 
 def _short(text: Any, width: int = 120) -> str:
@@ -275,7 +127,7 @@ def summary_markdown(
     ]
     shown = summary.copy()
     shown["message"] = shown["message"].map(_short)  # the whole message is in summary.csv
-    lines += _md_table(shown)
+    lines += md_table(shown)
     if versions:
         lines += ["", "Versions: " + "; ".join(versions) + "."]
     if skipped:
@@ -284,128 +136,6 @@ def summary_markdown(
 
 
 # --------------------------------------------------------------------------- Table 1
-
-
-def test_title(scenario: str, error: str, params: str = "") -> str:
-    """How a test is named in tables and titles: ``scenario / error [params]``."""
-    return f"{scenario} / {error}" + (f" [{params}]" if params else "")
-
-
-def table1_any(summary: pd.DataFrame) -> pd.DataFrame:
-    """Tidy Table 1 of any matrix: one row per (test, controller, row) with mean, std, n_seeds.
-
-    The same statistics as :func:`perl_sumo.experiments.paper.table1` (mean and sample std over the
-    ok seeds; Gap per seed against the reference of the same seed, then averaged), but for tests
-    keyed by (scenario, error, params) and with the reference M+Q where the test has it,
-    otherwise the test's first controller.
-    """
-    ok = summary[summary["status"] == "ok"]
-    ok = ok[[c for c in (*TEST, "controller", "seed", *METRICS) if c in ok.columns]]
-    ok = ok.drop_duplicates([*TEST, "controller", "seed"])  # one run per seed (the first)
-    if not set(METRICS) <= set(ok.columns):
-        return pd.DataFrame(
-            columns=[*TEST, "controller", "reference", "row", "mean", "std", "n_seeds"]
-        )
-    rows = []
-    for (scen, err, params), test in ok.groupby(list(TEST), sort=False, dropna=False):
-        ctrls = sorted(test["controller"].unique(), key=controller_order)
-        reference = REFERENCE if REFERENCE in ctrls else ctrls[0]
-        ref = test[test["controller"] == reference].set_index("seed")
-        for ctrl in ctrls:
-            g = test[test["controller"] == ctrl].set_index("seed")
-            for metric in METRICS:
-                values = g[metric].to_numpy(float)
-                gaps = np.array(
-                    [
-                        gap(g[metric][s], ref[metric][s]) if s in ref.index else np.nan
-                        for s in g.index
-                    ],
-                    float,
-                )
-                for row, vals in ((metric, values), (f"Gap{metric}", gaps)):
-                    vals = vals[np.isfinite(vals)]
-                    rows.append(
-                        dict(
-                            scenario=scen,
-                            error=err,
-                            params=params,
-                            controller=ctrl,
-                            reference=reference,
-                            row=row,
-                            mean=float(np.mean(vals)) if len(vals) else np.nan,
-                            std=float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
-                            n_seeds=len(vals),
-                        )
-                    )
-    return pd.DataFrame(rows)
-
-
-def table1_any_markdown(table: pd.DataFrame, summary: pd.DataFrame, batch_dir: Path) -> str:
-    """Table 1 laid out as in the paper (rows CAE_p, GapCAE_p, ...; tests x controllers)."""
-    lines = [f"# Table 1 layout: {batch_dir.name}", ""]
-    if table.empty:
-        lines.append("No ok run with the Table 1 metrics.")
-    else:
-        tests = list(
-            dict.fromkeys(zip(table["scenario"], table["error"], table["params"], strict=True))
-        )
-        idx = table.set_index([*TEST, "controller", "row"]).sort_index()
-        columns = [
-            (t, c)
-            for t in tests
-            for c in dict.fromkeys(
-                table.loc[
-                    (table["scenario"] == t[0])
-                    & (table["error"] == t[1])
-                    & (table["params"] == t[2]),
-                    "controller",
-                ]
-            )
-        ]
-        refs = {
-            t: table.loc[
-                (table["scenario"] == t[0]) & (table["error"] == t[1]) & (table["params"] == t[2]),
-                "reference",
-            ].iloc[0]
-            for t in tests
-        }
-        seeds = sorted(
-            {int(s) for s in summary.loc[summary["status"] == "ok", "seed"] if pd.notna(s)}
-        )
-        lines += [
-            f"Mean ± std over the ok runs' seeds ({', '.join(map(str, seeds))}) where more than "
-            "one. Gap = (E - E_ref) / E x 100 [%], per seed against the reference controller of "
-            "the same seed, then averaged; the reference is M+Q where the test has it, otherwise "
-            "the test's first controller. Units: m (position), m/s (velocity).",
-            "",
-            "References: "
-            + "; ".join(f"{test_title(*t)}: {LABELS.get(r, r)}" for t, r in refs.items())
-            + ".",
-            "",
-        ]
-        head = ["Test results"] + [f"{test_title(*t)}: {LABELS.get(c, c)}" for t, c in columns]
-        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        for row in ROWS:
-            cells = [row]
-            for t, c in columns:
-                key = (*t, c, row)
-                if key in idx.index and not np.isnan(idx.loc[key, "mean"]):
-                    r = idx.loc[key]
-                    cells.append(
-                        _cell(r["mean"], r["std"], int(r["n_seeds"]), np.nan, row.startswith("Gap"))
-                    )
-                else:
-                    cells.append("n/a")
-            lines.append("| " + " | ".join(cells) + " |")
-    not_ok = summary[summary["status"] != "ok"]
-    if len(not_ok):
-        lines += ["", "Runs left out (not ok):"]
-        lines += [
-            f"- {r.run_id} ({test_title(r.scenario, r.error, r.params)}, {r.controller}, "
-            f"seed {r.seed}): {_md_value(r.status)}"
-            for r in not_ok.itertuples()
-        ]
-    return "\n".join(lines) + "\n"
 
 
 # --------------------------------------------------------------------------- controllers
@@ -437,8 +167,8 @@ def controllers_frame(summary: pd.DataFrame) -> pd.DataFrame:
             row["runs_with_collision"] = int((g["collisions_log"].fillna(0) > 0).sum())
         if "solver_failures" in g:
             row["solver_failures"] = int(g["solver_failures"].fillna(0).sum())
-        if "collisions" in g:  # SUMO's own count
-            row["collisions_sumo"] = int(g["collisions"].fillna(0).sum())
+        if "collisions" in g:  # the plant's own count (SUMO's, or the point-mass plant's abort)
+            row["collisions_plant"] = int(g["collisions"].fillna(0).sum())
         if "error_applied" in g:  # 0 where SUMO drove the followers itself (no error, no lag)
             applied = g["error_applied"].dropna()
             row["actuation_error"] = (
@@ -465,13 +195,14 @@ def controllers_markdown(frame: pd.DataFrame, batch_dir: Path) -> str:
         "Over all tests. aborted: the plant ended the run early (e.g. a collision or a "
         "vehicle leaving); failed: the run raised. collisions_log: (follower, episode) "
         "pairs with a bumper gap <= 0 in the step log (runs ended by a collision abort "
-        "before it is logged: see aborted). collisions_sumo: SUMO's collision count. "
+        "before it is logged: see aborted). collisions_plant: the plant's own count "
+        "(SUMO's collision detection; the point-mass plant ends a run at its first contact). "
         "solver_failures: steps whose solver status is not solved/inaccurate. "
         "actuation_error: whether the injected error and lag stood between the "
         "controller's command and the vehicle (SUMO models driven natively: not applied).",
         "",
     ]
-    lines += _md_table(frame[counts])
+    lines += md_table(frame[counts])
     if means:
         lines += [
             "",
@@ -482,7 +213,7 @@ def controllers_markdown(frame: pd.DataFrame, batch_dir: Path) -> str:
         table = frame.set_index("label")[means].T
         table.index = [m.removeprefix("mean_") for m in means]
         table = table.reset_index().rename(columns={"index": "metric"})
-        lines += _md_table(table)
+        lines += md_table(table)
     return "\n".join(lines) + "\n"
 
 
@@ -501,6 +232,8 @@ def _slug(text: str) -> str:
 def write_figures(runs: list[SavedRun], out: Path) -> list[Path]:
     """Per test: time-space diagram and error traces (first ok seed of each controller) and the
     spacing-error amplification (all ok seeds). Only ok runs with a step log are drawn."""
+    from perl_sumo.analysis import report_figures  # matplotlib, heavy: only to draw figures
+
     tests: dict[tuple, list[SavedRun]] = defaultdict(list)
     for run in runs:
         if run.get("status") == "ok" and run.has_steps:
@@ -537,10 +270,6 @@ def write_figures(runs: list[SavedRun], out: Path) -> list[Path]:
 # --------------------------------------------------------------------------- entry points
 
 
-def _has_runs(batch_dir: Path) -> bool:
-    return any(Path(batch_dir, "runs").glob("*/record.json"))
-
-
 def write_report(
     batch_dir: Path, vehicle_length_m: float = 5.0, figures: bool = True
 ) -> list[Path]:
@@ -549,7 +278,7 @@ def write_report(
     into bumper gaps for the time gap, TTC and collisions. Raises :class:`ConfigError` when
     ``batch_dir`` has no saved run."""
     batch_dir = Path(batch_dir)
-    if not _has_runs(batch_dir):
+    if not has_runs(batch_dir):
         raise ConfigError(
             f"{batch_dir}: no saved runs (expected {batch_dir}/runs/<run_id>/record.json)"
         )
@@ -558,13 +287,13 @@ def write_report(
     if not runs:
         raise ConfigError(f"{batch_dir}: no readable run record ({len(skipped)} unreadable)")
     summary = summary_frame(runs)
-    table = table1_any(summary)
+    table = table1_stats(summary)
     controllers = controllers_frame(summary)
     written = [
         io.write_csv(out / "summary.csv", summary),
         io.write_text(out / "summary.md", summary_markdown(summary, runs, skipped, batch_dir)),
         io.write_csv(out / "table1.csv", table),
-        io.write_text(out / "table1.md", table1_any_markdown(table, summary, batch_dir)),
+        io.write_text(out / "table1.md", report_table1_markdown(table, summary, batch_dir)),
         io.write_csv(out / "controllers.csv", controllers),
         io.write_text(out / "controllers.md", controllers_markdown(controllers, batch_dir)),
     ]

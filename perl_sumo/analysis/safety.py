@@ -14,8 +14,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from perl_sumo.analysis.metrics import OK_STATUSES
-
+OK_STATUSES = ("solved", "inaccurate")
+"""Solver statuses that are not failures."""
+SPACING_TOL_M = 1e-9
+"""A spacing this close to a bound [m] is not a violation (rounding)."""
 #: Speeds at or below this are "standing" and have no time gap [m/s].
 MIN_SPEED_MPS = 0.1
 
@@ -41,6 +43,14 @@ def _nanmin(values: np.ndarray, empty: float) -> float:
 def min_spacing_m(steps: pd.DataFrame) -> float:
     """min over followers i and times k of s_i(t_k) [m] (front to front); NaN if none logged."""
     return _nanmin(steps.loc[steps["vehicle"] >= 1, "spacing_m"].to_numpy(float), np.nan)
+
+
+def spacing_violations(steps: pd.DataFrame, d_min_m: float, d_max_m: float) -> int:
+    """Number of (follower, logged time) samples with s_i outside [d_min_m, d_max_m] [m]
+    (beyond a rounding tolerance of 1e-9 m); NaN samples are not violations."""
+    spacing = steps.loc[steps["vehicle"] >= 1, "spacing_m"].to_numpy(float)
+    outside = (spacing < d_min_m - SPACING_TOL_M) | (spacing > d_max_m + SPACING_TOL_M)
+    return int(np.sum(outside))
 
 
 def min_time_gap_s(steps: pd.DataFrame, vehicle_length_m: float = 5.0) -> float:
@@ -158,13 +168,15 @@ def solver_stats(steps: pd.DataFrame) -> dict[str, float]:
 
     A step where no problem was solved (empty or missing status, e.g. at t_K or for a baseline
     without an MPC) is not a sample. ``solver_failures`` counts steps whose status is not
-    ``solved`` or ``inaccurate``; ``solve_time_median_s``, ``solve_time_p95_s`` (linear
+    ``solved`` or ``inaccurate``, ``fallback_steps`` those whose status is ``fallback`` (the
+    previous plan shifted); ``solve_time_median_s``, ``solve_time_p95_s`` (linear
     interpolation) and ``solve_time_max_s`` are over the steps' logged solve times [s] (NaN if
     none).
     """
     per_step = steps.sort_values(["time_s", "vehicle"]).drop_duplicates("time_s")
     status = per_step["solver_status"].fillna("").astype(str)
-    failures = int((~status[status != ""].isin(OK_STATUSES)).sum())
+    solved = status[status != ""]
+    failures = int((~solved.isin(OK_STATUSES)).sum())
     times = per_step["solve_time_s"].to_numpy(float)
     times = times[np.isfinite(times)]
     if times.size:
@@ -177,6 +189,7 @@ def solver_stats(steps: pd.DataFrame) -> dict[str, float]:
         median = p95 = top = np.nan
     return {
         "solver_failures": failures,
+        "fallback_steps": int((solved == "fallback").sum()),
         "solve_time_median_s": median,
         "solve_time_p95_s": p95,
         "solve_time_max_s": top,
@@ -192,7 +205,7 @@ def log_dt_s(steps: pd.DataFrame) -> float:
 def extended_metrics(
     steps: pd.DataFrame, dt: float, vehicle_length_m: float = 5.0
 ) -> dict[str, float]:
-    """All the metrics of this module for one run, keyed by name with unit."""
+    """The metrics of this module that need no limits, for one run, keyed by name with unit."""
     return {
         "min_spacing_m": min_spacing_m(steps),
         "min_time_gap_s": min_time_gap_s(steps, vehicle_length_m),

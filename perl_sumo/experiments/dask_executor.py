@@ -1,12 +1,14 @@
 """The ``dask`` executor of ``perl-sumo batch``: the runs on a dask.distributed cluster.
 
-Each run is one task, :func:`run_on_worker`: the worker runs the spec (:func:`batch.run_into`,
-the local executor's own run code) in a temporary folder of its own and returns the record and
-the run's files as bytes. This process, the client, writes them into ``runs/.<id>.partial`` and
-renames that to ``runs/<id>``, exactly as the local executor leaves a run: the client is the only
-writer of the output folder, so workers need not share its filesystem, and resuming and
-``--retry-failed`` behave the same. A worker that dies (``KilledWorker``, after dask has tried
-the run on other workers) or a lost result gives a ``failed`` record, as with the local executor.
+Each run is one task, :func:`run_on_worker`: the worker runs the spec
+(:func:`perl_sumo.experiments.execute.run_into`, the local executor's own run code) in a
+temporary folder of its own and returns the record and the run's files as bytes. This
+process, the client, writes them into ``runs/.<id>.partial`` and renames that to
+``runs/<id>``, exactly as the local executor leaves a run: the client is the only writer of
+the output folder, so workers need not share its filesystem, and resuming and
+``--retry-failed`` behave the same. A worker that dies (``KilledWorker``, after dask has
+tried the run on other workers) or a lost result gives a ``failed`` record, as with the local
+executor.
 
 Workers need the same perl-sumo install (and SUMO) and the scenario files (the experiment file,
 its ``.sumocfg`` and networks) at the same absolute paths: the experiment file's path is made
@@ -33,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from perl_sumo.errors import ConfigError
-from perl_sumo.experiments.batch import RunSpec, _failed_record, run_into, write_run
+from perl_sumo.experiments.execute import RunSpec, failed_record, run_into, write_run
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +52,7 @@ _one_run_at_a_time = threading.Lock()
 def require_distributed() -> Any:
     """The ``distributed`` module, or a :class:`ConfigError` saying how to install it."""
     try:
-        import distributed
+        import distributed  # a heavy optional dependency: imported only for --executor dask
     except ImportError:
         raise ConfigError(MISSING) from None
     return distributed
@@ -94,9 +96,9 @@ def run_dask(
             try:
                 record, files = fut.result()
             except distributed.KilledWorker as exc:
-                record = _failed_record(runs_dir, spec, exc)
+                record = failed_record(runs_dir, spec, exc)
             except Exception as exc:  # lost result, cancelled task, scheduler gone
-                record = _failed_record(runs_dir, spec, exc, why=f"on dask: {type(exc).__name__}")
+                record = failed_record(runs_dir, spec, exc, why=f"on dask: {type(exc).__name__}")
             else:
                 write_run(runs_dir, spec, files)
             fut.release()  # frees the run's bytes on the cluster
@@ -107,7 +109,7 @@ def run_dask(
 def _client(distributed: Any, jobs: int, scheduler: str | None) -> Iterator[Any]:
     """A client of ``scheduler``, or of a local cluster started (and closed) here."""
     if scheduler is None:
-        import dask
+        import dask  # the optional dependency, as in require_distributed
 
         # One thread per worker process: libsumo holds one simulation per process. A run whose
         # worker dies fails at once, as with the local executor (dask's default would retry it

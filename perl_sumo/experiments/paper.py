@@ -1,6 +1,7 @@
 """The paper's Table 1 experiment: four tests x controllers x seeds, with the table and figures.
 
-Every run's step log is written as soon as the run ends, so a later failure loses nothing.
+Every run is written by the run executor (:mod:`perl_sumo.experiments.execute`) as soon as it ends,
+so a later failure loses nothing, in the layout of a batch: ``perl-sumo report`` reads it too.
 Gap (%) is computed per seed against M+Q of the same seed (the same noise), then averaged.
 """
 
@@ -15,9 +16,9 @@ import pandas as pd
 
 from perl_sumo import io
 from perl_sumo.analysis.metrics import METRICS
-from perl_sumo.errors import ConfigError, PerlSumoError
-from perl_sumo.experiments.runner import run
-from perl_sumo.scenario.controllers import LABELS
+from perl_sumo.analysis.tables import REFERENCE, paper_table1_markdown, table1_stats
+from perl_sumo.errors import ConfigError
+from perl_sumo.experiments.execute import STEPS, RunSpec, choose_plant, execute, summarize
 from perl_sumo.scenario.schema import Config
 
 log = logging.getLogger(__name__)
@@ -64,13 +65,26 @@ PAPER_GAPS: dict[tuple[str, str], dict[str, tuple[float, float, float, float]]] 
         "mpc+nn": (13.51, 15.71, 10.63, 4.68),
     },
 }
-ROWS = ("CAE_p", "GapCAE_p", "CAE_v", "GapCAE_v", "MAE_p", "GapMAE_p", "MAE_v", "GapMAE_v")
-REFERENCE = "mpc+q"
 
 
-def run_name(scenario: str, error: str, controller: str, seed: int) -> str:
-    """File stem of one run's outputs."""
-    return f"{scenario}__{error}__{controller.replace('+', '-').replace(':', '-')}__seed{seed}"
+def paper_specs(cfg: Config, seeds: Sequence[int], plant: str = "pointmass") -> list[RunSpec]:
+    """The runs of the paper matrix of ``cfg`` for ``seeds``, in the order of Table 1."""
+    exp = cfg.paper
+    if exp is None:
+        raise ConfigError(f"{cfg.path}: no 'paper' section (the Table 1 matrix) in the file")
+    specs = []
+    for scen in exp.scenarios:
+        scenario = cfg.scenario(scen)
+        kind = choose_plant(scenario, plant)
+        for err in exp.errors:
+            for ctrl in exp.controllers:
+                for seed in seeds:
+                    specs.append(
+                        RunSpec(
+                            "paper", scenario, ctrl, err, cfg.error(err), seed, kind, (), cfg.path
+                        )
+                    )
+    return specs
 
 
 def run_paper(
@@ -80,84 +94,54 @@ def run_paper(
     progress: Callable[[str], None] = log.info,
     plant: str = "pointmass",
 ) -> pd.DataFrame:
-    """Run the paper matrix of ``cfg`` for ``seeds``; write logs, table and figures to ``out``.
+    """Run the paper matrix of ``cfg`` for ``seeds``; write runs, table and figures to ``out``.
 
-    ``plant`` is ``pointmass`` (the paper's setting) or ``sumo`` (each scenario's SUMO network,
-    with SUMO's FCD and collision output beside each step log). Returns the per-run metrics
-    (one row per run). A run that raises is recorded with status ``failed: <message>`` and the
-    others go on.
+    ``plant`` is ``pointmass`` (the paper's setting) or ``sumo`` (each scenario's SUMO network).
+    Every run is written as a batch writes it (``out/runs/<run_id>/``: ``record.json``,
+    ``steps.parquet`` and, in SUMO, SUMO's outputs), as soon as it ends; then ``runs.csv`` (one
+    row per run), ``table1.csv``, ``table1.md`` and the figures. Returns the runs' summary. A
+    run that raises is recorded with status ``failed: <message>`` and the others go on.
     """
-    from perl_sumo.experiments.single import choose_plant
-    from perl_sumo.sim.sumo.setup import sumo_plant
-
     out = Path(out)
     exp = cfg.paper
-    if exp is None:
-        raise ConfigError(f"{cfg.path}: no 'paper' section (the Table 1 matrix) in the file")
-    records, logs = [], {}
-    total = len(exp.scenarios) * len(exp.errors) * len(exp.controllers) * len(seeds)
-    done = 0
-    for scen in exp.scenarios:
-        for err in exp.errors:
-            for ctrl in exp.controllers:
-                for seed in seeds:
-                    done += 1
-                    name = run_name(scen, err, ctrl, seed)
-                    try:
-                        scenario = cfg.scenario(scen)
-                        the_plant = None
-                        if choose_plant(scenario, plant) == "sumo":
-                            the_plant = sumo_plant(
-                                scenario, Path(cfg.path), out / "runs" / name, seed, controller=ctrl
-                            )
-                        result = run(scenario, ctrl, cfg.error(err), seed, err, plant=the_plant)
-                    except PerlSumoError as exc:
-                        records.append(
-                            dict(
-                                scenario=scen,
-                                error=err,
-                                controller=ctrl,
-                                seed=seed,
-                                status=f"failed: {exc}",
-                            )
-                        )
-                        progress(f"[{done}/{total}] {name}: FAILED: {exc}")
-                        continue
-                    io.write_csv(out / "runs" / f"{name}.csv", result.steps)
-                    logs[(scen, err, ctrl, seed)] = result.steps
-                    records.append(
-                        dict(
-                            scenario=scen,
-                            error=err,
-                            controller=ctrl,
-                            seed=seed,
-                            status=result.status,
-                            **result.metrics,
-                        )
-                    )
-                    progress(
-                        f"[{done}/{total}] {name}: CAE_p {result.metrics['CAE_p']:.1f} m, "
-                        f"CAE_v {result.metrics['CAE_v']:.1f} m/s"
-                    )
-    runs = pd.DataFrame(records)
+    specs = paper_specs(cfg, seeds, plant)
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    for done, spec in enumerate(specs, 1):
+        record = execute(spec, runs_dir)
+        m = record["metrics"]
+        what = (
+            f"CAE_p {m['CAE_p']:.1f} m, CAE_v {m['CAE_v']:.1f} m/s"
+            if "CAE_p" in m
+            else record["status"]
+        )
+        status = "" if record["status"] == "ok" else f" [{record['status'][:60]}]"
+        progress(f"[{done}/{len(specs)}] {spec.run_id}: {what}{status}")
+    runs = summarize(runs_dir, [s.run_id for s in specs])
     io.write_csv(out / "runs.csv", runs)
     table = table1(runs)
     io.write_csv(out / "table1.csv", table)
-    io.write_text(out / "table1.md", table1_markdown(table, runs, seeds))
+    io.write_text(out / "table1.md", paper_table1_markdown(table, runs, seeds))
+    assert exp is not None  # paper_specs checked it
+    logs = {
+        (s.scenario.name, s.error_name, s.controller, s.seed): runs_dir / s.run_id / STEPS
+        for s in specs
+        if s.seed == seeds[0] and (runs_dir / s.run_id / STEPS).exists()
+    }
     if logs:
-        from perl_sumo.analysis import figures  # matplotlib only when figures are drawn
+        from perl_sumo.analysis import figures  # matplotlib, heavy: only when figures are drawn
 
-        figures.write_paper_figures(logs, exp, seeds[0], out)
+        figures.write_paper_figures(
+            {key: pd.read_parquet(path) for key, path in logs.items()}, exp, seeds[0], out
+        )
     return runs
 
 
 def table1(runs: pd.DataFrame) -> pd.DataFrame:
     """Tidy Table 1: one row per (scenario, error, controller, row) with mean, std, n_seeds and
     the paper's value (NaN where the paper has none). The statistics are those of
-    :func:`perl_sumo.analysis.report.table1_any` with M+Q as the Gap reference."""
-    from perl_sumo.analysis.report import table1_any  # the report module builds on this one
-
-    table = table1_any(runs.assign(params="")).drop(columns=["params", "reference"])
+    :func:`perl_sumo.analysis.tables.table1_stats` with M+Q as the Gap reference."""
+    table = table1_stats(runs.assign(params="")).drop(columns=["params", "reference"])
 
     def paper_value(r: pd.Series) -> float:
         metric = r["row"].removeprefix("Gap")
@@ -172,94 +156,3 @@ def table1(runs: pd.DataFrame) -> pd.DataFrame:
 
     table["paper"] = table.apply(paper_value, axis=1) if len(table) else []
     return table
-
-
-def _cell(mean: float, std: float, n: int, paper: float, is_gap: bool) -> str:
-    fmt = "{:.2f}" if is_gap or abs(mean) < 10 else "{:.1f}"
-    text = fmt.format(mean) + (f" ± {fmt.format(std)}" if n > 1 else "")
-    if not np.isnan(paper):
-        text += f" ({fmt.format(paper)})"
-    return text
-
-
-def table1_markdown(table: pd.DataFrame, runs: pd.DataFrame, seeds: Sequence[int]) -> str:
-    """Table 1 laid out as in the paper, ours with the paper's value in parentheses."""
-    tests = list(dict.fromkeys(zip(table["scenario"], table["error"], strict=True)))
-    ctrls = list(dict.fromkeys(table["controller"]))
-    idx = table.set_index(["scenario", "error", "controller", "row"])
-    head = ["Test results"] + [f"{s} / {e}: {LABELS.get(c, c)}" for s, e in tests for c in ctrls]
-    lines = [
-        "# Table 1: ours vs the paper",
-        "",
-        f"Seeds: {', '.join(map(str, seeds))} (mean ± std over seeds where more than one). "
-        "Each cell: ours (paper). Gap = (E - E_M+Q) / E x 100, per seed against M+Q. "
-        "M+Oracle knows the injected error and is a ceiling, not a controller; the paper has "
-        "no such column. Units: m (position), m/s (velocity).",
-        "",
-        "| " + " | ".join(head) + " |",
-        "|" + "---|" * len(head),
-    ]
-    for row in ROWS:
-        cells = [row]
-        for s, e in tests:
-            for c in ctrls:
-                if (s, e, c, row) in idx.index:
-                    r = idx.loc[(s, e, c, row)]
-                    cells.append(
-                        _cell(
-                            r["mean"],
-                            r["std"],
-                            int(r["n_seeds"]),
-                            r["paper"],
-                            row.startswith("Gap"),
-                        )
-                    )
-                else:
-                    cells.append("n/a")
-        lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", *headline(table), ""]
-    failed = runs[runs["status"] != "ok"]
-    for _, r in failed.iterrows():
-        lines.append(f"- run {run_name(r.scenario, r.error, r.controller, r.seed)}: {r.status}")
-    return "\n".join(lines) + "\n"
-
-
-def headline(table: pd.DataFrame) -> list[str]:
-    """The paper's claims, measured: ordering, mean reductions, share of the oracle gap closed."""
-    m = table[~table["row"].str.startswith("Gap")].pivot_table(
-        index=["scenario", "error"], columns=["controller", "row"], values="mean", sort=False
-    )
-    out = ["## Headline (measured)", ""]
-    have = {c for c, _ in m.columns}
-    if not {"mpc", "mpc+q"} <= have:
-        return [*out, "(needs mpc and mpc+q)"]
-    for metric in ("CAE_p", "CAE_v"):
-        red = 100 * (1 - m[("mpc+q", metric)] / m[("mpc", metric)])
-        out.append(
-            f"- M+Q's {metric} is on average {red.mean():.2f}% below M's "
-            f"(per test: {', '.join(f'{x:.1f}%' for x in red)}; paper: "
-            f"{'86.73' if metric == 'CAE_p' else '55.28'}%)."
-        )
-        if "mpc+nn" in have:
-            red_n = 100 * (1 - m[("mpc+q", metric)] / m[("mpc+nn", metric)])
-            out.append(
-                f"- M+Q's {metric} is on average {red_n.mean():.2f}% below M+N's "
-                f"(per test: {', '.join(f'{x:.1f}%' for x in red_n)}; paper: "
-                f"{'12.82' if metric == 'CAE_p' else '18.83'}%)."
-            )
-    if "mpc+nn" in have:
-        order = (m[("mpc+q", "CAE_p")] < m[("mpc+nn", "CAE_p")]) & (
-            m[("mpc+nn", "CAE_p")] < m[("mpc", "CAE_p")]
-        )
-        out.append(f"- M+Q < M+N < M in CAE_p in {int(order.sum())} of {len(order)} tests.")
-    if "mpc+oracle" in have:
-        closed = (
-            100
-            * (m[("mpc", "CAE_p")] - m[("mpc+q", "CAE_p")])
-            / (m[("mpc", "CAE_p")] - m[("mpc+oracle", "CAE_p")])
-        )
-        out.append(
-            f"- M+Q closes {closed.mean():.1f}% of the M-to-oracle CAE_p gap on average "
-            f"(per test: {', '.join(f'{x:.1f}%' for x in closed)})."
-        )
-    return out

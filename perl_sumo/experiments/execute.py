@@ -1,0 +1,330 @@
+"""One resolved run into a folder, and its record: the single run executor of every command.
+
+``perl-sumo paper``, ``run`` and ``batch`` (local and dask executors) all call :func:`run_into`,
+so every run leaves the same files, whichever command started it:
+
+- ``record.json``: identity, resolved config (what the run id hashes), versions, status (``ok``,
+  ``aborted: ...`` when the plant ended the run early, ``failed: ...`` when it raised), metrics
+  (Table 1's, :mod:`perl_sumo.analysis.safety`'s and the plant's counts), part timings, output
+  files, wall time and peak memory; written last;
+- ``steps.parquet``: the step log of :mod:`perl_sumo.experiments.runner`;
+- in SUMO, SUMO's own ``fcd.xml[.gz]`` and ``collisions.xml``.
+
+:func:`execute` runs into ``runs/.<id>.partial`` and renames it to ``runs/<id>`` when the run
+has ended, so an interrupted run never leaves a half-written result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import shutil
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+import pandas as pd
+
+from perl_sumo import io
+from perl_sumo.analysis.safety import extended_metrics
+from perl_sumo.errors import ConfigError
+from perl_sumo.experiments.runner import run
+from perl_sumo.scenario.schema import ErrorModel, Scenario
+from perl_sumo.sim.sumo.setup import sumo_plant
+
+RECORD = "record.json"
+STEPS = "steps.parquet"
+PLANTS = ("sumo", "pointmass")
+PLANT_COUNTS = ("collisions", "emergency_brakes", "cutins")
+SUMO_OUTPUTS = {"fcd.xml": "fcd", "fcd.xml.gz": "fcd", "collisions.xml": "collisions"}
+"""SUMO's output files in a run's folder, and their key in the record's ``outputs``."""
+VERSIONS = ("perl-sumo", "eclipse-sumo", "libsumo", "numpy", "osqp")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run, fully resolved."""
+
+    experiment: str
+    """The experiment it belongs to (``paper`` for ``perl-sumo paper``, ``run`` for
+    ``perl-sumo run``)."""
+    scenario: Scenario
+    """The scenario, any sweep applied."""
+    controller: str
+    """``mpc``, ``mpc+q``, ``mpc+nn``, ``mpc+oracle`` or ``sumo:<model>[:native]``."""
+    error_name: str
+    """The injected error's name."""
+    error: ErrorModel
+    """The injected error."""
+    seed: int
+    """The run's seed."""
+    plant: str
+    """``sumo`` or ``pointmass``."""
+    params: tuple[tuple[str, float], ...]
+    """The sweep values of this run (empty without a sweep)."""
+    config_path: str
+    """The experiment file (a scenario's SUMO files are relative to its folder)."""
+    baseline_params: tuple[tuple[str, str, float], ...] = ()
+    """vType overrides for SUMO baselines (see ``Experiment.baseline_params``)."""
+    gui: bool = False
+    """Watch the run in sumo-gui (TraCI); does not change the numbers."""
+
+    @property
+    def resolved(self) -> dict:
+        """Everything that determines the run's numbers (what the hash covers)."""
+        out = {
+            "scenario": dataclasses.asdict(self.scenario),
+            "controller": self.controller,
+            "error": dataclasses.asdict(self.error),
+            "seed": self.seed,
+            "plant": self.plant,
+        }
+        if self.controller.startswith("sumo:"):
+            out["baseline_params"] = [list(t) for t in self.baseline_params]
+        return out
+
+    @property
+    def run_id(self) -> str:
+        """``<scenario>__<error>__<controller>__seed<S>__<hash of resolved>``."""
+        digest = hashlib.sha256(
+            json.dumps(self.resolved, sort_keys=True, default=str).encode()
+        ).hexdigest()[:10]
+        name = run_name(self.scenario.name, self.error_name, self.controller, self.seed)
+        return f"{name}__{digest}"
+
+
+def run_name(scenario: str, error: str, controller: str, seed: int) -> str:
+    """A run's readable name: ``<scenario>__<error>__<controller>__seed<S>``."""
+    return f"{scenario}__{error}__{controller.replace('+', '-').replace(':', '-')}__seed{seed}"
+
+
+def choose_plant(scenario: Scenario, plant: str | None) -> str:
+    """``sumo`` by default when the scenario has a network, else ``pointmass``."""
+    if plant is None:
+        return "sumo" if scenario.sumo is not None else "pointmass"
+    if plant not in PLANTS:
+        raise ConfigError(f"unknown plant '{plant}' (valid: {', '.join(PLANTS)})")
+    if plant == "sumo" and scenario.sumo is None:
+        raise ConfigError(
+            f"scenarios.{scenario.name}: --plant sumo needs a sumo block "
+            f"(a .sumocfg) in the scenario"
+        )
+    return plant
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of perl-sumo and the packages that shape its numbers."""
+    out = {}
+    for pkg in VERSIONS:
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far [MiB] (``getrusage``'s ``ru_maxrss``);
+    NaN where the ``resource`` module is missing (Windows)."""
+    try:
+        import resource  # POSIX only: an optional module, imported where used
+    except ImportError:
+        return float("nan")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 1024**2 if sys.platform == "darwin" else peak / 1024  # bytes / KiB
+
+
+def base_record(spec: RunSpec) -> dict:
+    """The record of ``spec`` before it has run (status ``failed``, no metrics)."""
+    return {
+        "run_id": spec.run_id,
+        "experiment": spec.experiment,
+        "scenario": spec.scenario.name,
+        "controller": spec.controller,
+        "error": spec.error_name,
+        "seed": spec.seed,
+        "plant": spec.plant,
+        "params": dict(spec.params),
+        "config": spec.resolved,
+        "versions": versions(),
+        "status": "failed",
+        "message": "",
+        "metrics": {},
+        "timing": {},
+        "outputs": {},
+        "wall_time_s": float("nan"),
+        "peak_rss_mb": float("nan"),
+    }
+
+
+def plant_counts(plant: object | None, status: str) -> dict[str, int]:
+    """The plant's safety counts: SUMO's ``collisions``, ``emergency_brakes`` and ``cutins``.
+
+    The point-mass plant (``plant`` None) has no traffic (``cutins`` 0) and ends a run at the
+    first contact of two vehicles (status ``aborted: collision: ...``), so ``collisions`` is 0
+    or 1; it has no emergency deceleration of its own, so no ``emergency_brakes``.
+    """
+    if plant is None:
+        return {"collisions": int(status.startswith("aborted: collision")), "cutins": 0}
+    return {k: int(getattr(plant, k)) for k in PLANT_COUNTS if hasattr(plant, k)}
+
+
+def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
+    """Run ``spec`` with its outputs in ``folder`` (created if missing); return the record.
+
+    Writes ``steps.parquet``, in SUMO ``fcd.xml[.gz]`` and ``collisions.xml`` and, last,
+    ``record.json``. An exception inside the run is recorded as ``failed`` (status and
+    traceback), not raised; with ``strict``, a :class:`ConfigError` (bad input, e.g. a SUMO
+    file that does not validate) is raised again once the record is written. The SUMO plant
+    is closed whatever happens, so that another run can start in the same process (``paper``
+    and a dask worker run many runs in sequence).
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    record = base_record(spec)
+    t0 = time.perf_counter()
+    plant = None
+    bad_input: ConfigError | None = None
+    try:
+        if spec.plant == "sumo":
+            plant = sumo_plant(
+                spec.scenario,
+                Path(spec.config_path),
+                folder / "run",
+                spec.seed,
+                gui=spec.gui,
+                controller=spec.controller,
+                baseline_params=spec.baseline_params,
+            )
+        result = run(
+            spec.scenario, spec.controller, spec.error, spec.seed, spec.error_name, plant=plant
+        )
+        io.atomic_write(folder / STEPS, lambda tmp: result.steps.to_parquet(tmp, index=False))
+        record["outputs"]["steps"] = STEPS
+        record["status"] = result.status
+        options = getattr(plant, "options", None)
+        if getattr(options, "follower_model", None):
+            record["baseline_vtype"] = {
+                "carFollowModel": options.follower_model,
+                **dict(options.follower_model_params),
+            }
+        record["metrics"] = (
+            result.metrics
+            | extended_metrics(result.steps, spec.scenario.dt_s)
+            | plant_counts(plant, result.status)
+        )
+        record["timing"] = {"run": dict(result.timing)}
+        if isinstance(getattr(plant, "timing", None), dict):
+            record["timing"]["plant"] = dict(plant.timing)
+    except Exception as exc:  # recorded, and the other runs go on
+        if strict and isinstance(exc, ConfigError):
+            bad_input = exc
+        record["status"] = f"failed: {type(exc).__name__}: {exc}".splitlines()[0]
+        record["message"] = traceback.format_exc()
+    finally:
+        if plant is not None:  # runner.run closes it too; this covers a failure before that
+            plant.close()
+    record["wall_time_s"] = time.perf_counter() - t0
+    record["peak_rss_mb"] = peak_rss_mb()
+    for name, key in SUMO_OUTPUTS.items():
+        if (folder / f"run.{name}").exists():
+            (folder / f"run.{name}").rename(folder / name)
+            record["outputs"][key] = name
+    io.write_text(folder / RECORD, json.dumps(record, indent=1, default=str))
+    if bad_input is not None:
+        raise bad_input
+    return record
+
+
+def partial_dir(runs_dir: Path, spec: RunSpec) -> Path:
+    """Where ``spec`` runs before it is published: ``runs_dir/.<id>.partial``."""
+    return runs_dir / f".{spec.run_id}.partial"
+
+
+def publish(runs_dir: Path, spec: RunSpec, partial: Path) -> None:
+    """Replace ``runs_dir/<id>`` by the finished ``partial`` folder."""
+    final = runs_dir / spec.run_id
+    shutil.rmtree(final, ignore_errors=True)
+    partial.rename(final)
+
+
+def execute(spec: RunSpec, runs_dir: Path) -> dict:
+    """Run ``spec`` into ``runs_dir/.<id>.partial`` and move it to ``runs_dir/<id>`` when done.
+
+    Returns the record; an exception is recorded as ``failed``.
+    """
+    partial = partial_dir(runs_dir, spec)
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    record = run_into(spec, partial)
+    publish(runs_dir, spec, partial)
+    return record
+
+
+def write_run(runs_dir: Path, spec: RunSpec, files: dict[str, bytes]) -> None:
+    """Write a run's ``files`` (relative path -> content, ``record.json`` among them) into
+    ``runs_dir/.<id>.partial`` and rename that to ``runs_dir/<id>``: what :func:`execute` leaves,
+    for runs made elsewhere (a dask worker)."""
+    partial = partial_dir(runs_dir, spec)
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    root = partial.resolve()
+    for name, data in sorted(files.items(), key=lambda kv: kv[0] == RECORD):  # record last
+        path = (partial / name).resolve()
+        if root not in path.parents:
+            raise ValueError(f"run {spec.run_id}: file '{name}' is outside the run's folder")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
+    publish(runs_dir, spec, partial)
+
+
+def failed_record(
+    runs_dir: Path, spec: RunSpec, exc: BaseException, why: str = "worker died"
+) -> dict:
+    """Record a run whose worker never returned (it died, or the result was lost)."""
+    record = base_record(spec) | {
+        "status": f"failed: {why}: {exc}".splitlines()[0],
+        "message": repr(exc),
+    }
+    final = runs_dir / spec.run_id
+    final.mkdir(parents=True, exist_ok=True)
+    io.write_text(final / RECORD, json.dumps(record, indent=1, default=str))
+    shutil.rmtree(partial_dir(runs_dir, spec), ignore_errors=True)
+    return record
+
+
+def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
+    """One row per recorded run (identity, params, status, metrics, wall time, peak memory of
+    the process that ran it; NaN in records written before it was recorded)."""
+    ids = (
+        run_ids
+        if run_ids is not None
+        else sorted(p.name for p in runs_dir.iterdir() if (p / RECORD).exists())
+    )
+    rows = []
+    for rid in ids:
+        path = runs_dir / rid / RECORD
+        if not path.exists():
+            continue
+        rec = json.loads(path.read_text())
+        rows.append(
+            {
+                "run_id": rid,
+                "experiment": rec["experiment"],
+                "scenario": rec["scenario"],
+                "controller": rec["controller"],
+                "error": rec["error"],
+                "seed": rec["seed"],
+                "plant": rec["plant"],
+                **{f"param:{k}": v for k, v in rec["params"].items()},
+                "status": rec["status"],
+                **rec["metrics"],
+                "wall_time_s": rec["wall_time_s"],
+                "peak_rss_mb": rec.get("peak_rss_mb", float("nan")),
+            }
+        )
+    return pd.DataFrame(rows)
