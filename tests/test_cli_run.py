@@ -184,3 +184,40 @@ def test_run_on_the_point_mass_plant_counts_no_traffic(tmp_path, capsys):
     assert "emergency_brakes" not in record["metrics"]  # the point-mass plant has none
     line = capsys.readouterr().out
     assert line.startswith("ok: CAE_p ") and line.count("\n") == 1
+
+
+def test_point_mass_collision_is_counted_once(tmp_path):
+    # An actuation bias of +20 m/s: the followers drive at >= 20 m/s (commands are >= 0)
+    # behind a 15 m/s leader, 20 m apart, and the first one reaches it within seconds.
+    p = tmp_path / "c.yaml"
+    p.write_text(
+        "errors:\n  push: {c0: 20.0, c1: 1.0, c2: 0.0, noise_std_mps: 0.0}\n"
+        "scenarios:\n  s1:\n    duration_s: 15.0\n"
+        "    leader: {profile: constant, speed_mps: 15.0}\n"
+    )
+    out = tmp_path / "o"
+    args = ["run", str(p), "--scenario", "s1", "--controller", "mpc", "--error", "push"]
+    assert main([*args, "--out", str(out)]) == 1
+    record = json.loads((out / "record.json").read_text())
+    assert record["status"].startswith("aborted: collision: follower 1")
+    assert record["metrics"]["collisions"] == 1
+    assert pd.read_parquet(out / "steps.parquet")["time_s"].max() < 5.0
+
+
+def test_help_names_every_subcommand_and_controller(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    top = " ".join(capsys.readouterr().out.split())
+    for command in ("perl-sumo paper", "perl-sumo run", "perl-sumo batch", "perl-sumo report"):
+        assert command in top
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for name in (
+        "mpc,",
+        "mpc+q",
+        "mpc+nn",
+        "mpc+oracle (the ceiling, not a controller",
+        "sumo:<model>[:native]",
+    ):
+        assert name in text
