@@ -46,6 +46,10 @@ def test_two_runs_in_parallel_then_nothing_to_do(tmp_path):
     for rid in summary["run_id"]:
         rec = json.loads((out / "runs" / rid / "record.json").read_text())
         assert rec["config"]["seed"] == 0 and rec["versions"]["eclipse-sumo"]
+        # 3 s at dt 0.1 s: 30 steps; the point-mass plant has no timing of its own
+        assert set(rec["timing"]) == {"run"}
+        assert rec["timing"]["run"]["steps"] == 30 and rec["outputs"] == {"steps": "steps.parquet"}
+        assert rec["metrics"]["collisions"] == 0 and rec["metrics"]["cutins"] == 0
         steps = pd.read_parquet(out / "runs" / rid / "steps.parquet")
         assert rec["metrics"]["CAE_p"] == pytest.approx(
             (steps[steps.vehicle >= 1].p_m - steps[steps.vehicle >= 1].p_ref_m).abs().sum()

@@ -1,4 +1,7 @@
-"""Metrics beyond the paper (safety, comfort, string stability, solver), from a step log only.
+"""Every metric but Table 1's (spacing, safety, comfort, string stability, solver), from a step log.
+
+Each metric is defined here once (Table 1's CAE and MAE in :mod:`perl_sumo.analysis.metrics`);
+the run executor and ``perl-sumo report`` both use these definitions.
 
 Every function is a pure function of a step log (the schema of :mod:`perl_sumo.experiments.runner`:
 one row per vehicle, 0 = leader and 1..I followers, and logged time t_0..t_K) and scalar parameters.

@@ -1,4 +1,4 @@
-"""One resolved run into a folder, and its record: the single run executor of every command.
+"""One resolved run into a folder, and its record: the one run executor of every command.
 
 ``perl-sumo paper``, ``run`` and ``batch`` (local and dask executors) all call :func:`run_into`,
 so every run leaves the same files, whichever command started it:
@@ -174,7 +174,8 @@ def plant_counts(plant: object | None, status: str) -> dict[str, int]:
 
 
 def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
-    """Run ``spec`` with its outputs in ``folder`` (created if missing); return the record.
+    """Run ``spec`` with its outputs in ``folder`` (created if missing; an earlier run's
+    outputs in it are removed first); return the record.
 
     Writes ``steps.parquet``, in SUMO ``fcd.xml[.gz]`` and ``collisions.xml`` and, last,
     ``record.json``. An exception inside the run is recorded as ``failed`` (status and
@@ -185,6 +186,8 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    for name in (RECORD, STEPS, *SUMO_OUTPUTS):  # an earlier run's outputs would mislead
+        (folder / name).unlink(missing_ok=True)
     record = base_record(spec)
     t0 = time.perf_counter()
     plant = None
