@@ -230,13 +230,6 @@ class SumoPlant(Placement, Observation):
         return run.follower_native
 
     @property
-    def options(self) -> SumoRun:
-        """The run's settings (:attr:`run`) under the name the plant's settings had before
-        :class:`~perl_sumo.sim.sumo.command.SumoRun` (``follower_model``,
-        ``follower_model_params``: what a batch record stores as ``baseline_vtype``)."""
-        return self.run
-
-    @property
     def free_leader(self) -> bool:
         """Whether the leader drives freely under SUMO's models (no profile)."""
         return self.profile is None
