@@ -8,7 +8,7 @@ import pytest
 
 from perl_sumo import ConfigError, load_config
 from perl_sumo.cli import main
-from perl_sumo.scenario import schema, settings
+from perl_sumo.scenario import loop_settings, schema, settings
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -123,7 +123,7 @@ def test_docs_are_generated_from_the_config_and_cover_every_key():
     )
     classes = [
         c
-        for m in (schema, settings)
+        for m in (schema, settings, loop_settings)
         for c in vars(m).values()
         if isinstance(c, type)
         and dataclasses.is_dataclass(c)

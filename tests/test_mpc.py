@@ -193,7 +193,7 @@ def test_a_diverging_platoon_ends_the_run_cleanly(cfg):
     from perl_sumo.scenario.schema import ErrorModel
 
     r = run(cfg.scenario("paper-s1"), "mpc", ErrorModel(c0=0.0, c1=2.5))
-    assert r.status.startswith("aborted: ")
+    assert r.status == "collision" or r.status.startswith("aborted: ")
     assert r.steps["time_s"].max() < 15.0 and len(r.steps) % 5 == 0
 
 

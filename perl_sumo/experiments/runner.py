@@ -1,7 +1,15 @@
 """One closed-loop run: plant state -> MPC -> residual -> actuation error -> plant, logged per step.
 
 A run ends early (status ``aborted: ...``, the log kept up to that step) when the plant raises
-:class:`PlantError` or a follower's speed exceeds 3 x ``v_max`` (the platoon diverged).
+:class:`PlantError` or a follower's speed exceeds 3 x ``v_max`` (the platoon diverged); a
+collision (a gap to the predecessor's rear below 0) ends it with status ``collision``, the
+colliding state logged.
+
+The loop can be made realistic by the scenario (every default keeps the paper's ideal loop):
+vehicle limits in the plant, noisy or late measurements (:mod:`perl_sumo.sim.sensing`), delay
+and loss on the radio link with a local fallback (:mod:`perl_sumo.sim.comms`), and errors that
+change in time or per vehicle (:mod:`perl_sumo.sim.actuation`). The MPC and the learners see
+what the controller receives; the log and the metrics keep the true states.
 
 The step log has one row per vehicle (0 = leader, 1..I followers) and time t_0..t_K: the state
 measured at that time, its reference, and the commands computed from it (none at t_K, none for
@@ -26,8 +34,10 @@ from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import ErrorModel, Scenario
 from perl_sumo.sim.actuation import ActuationError
-from perl_sumo.sim.plant import Plant
+from perl_sumo.sim.comms import Network
+from perl_sumo.sim.plant import Collision, Plant, PlatoonState
 from perl_sumo.sim.pointmass import PointMassPlant
+from perl_sumo.sim.sensing import Sensor
 from perl_sumo.sim.sumo.baselines import is_baseline, speed_command
 
 
@@ -40,7 +50,8 @@ class RunResult:
     error: str
     seed: int
     status: str
-    """``ok``, or ``aborted: <reason>`` when the plant ended the run early."""
+    """``ok``; ``collision`` when a follower hit its predecessor; ``aborted: <reason>`` when
+    the plant ended the run early otherwise."""
     steps: pd.DataFrame
     metrics: dict[str, float]
     timing: dict[str, float] = field(default_factory=dict)
@@ -60,13 +71,14 @@ def run(
 ) -> RunResult:
     """Run ``scenario`` with ``controller`` under the injected ``error`` for one ``seed``.
 
-    The seed's generator is split into independent streams for the actuation noise and for the
-    learner, so every controller meets the same noise sequence for the same seed. ``plant``
+    The seed's generator is split into independent streams for the actuation noise, the
+    learner, the sensors, the uplink, the downlink and the radars (the first two as they always
+    were), so every controller meets the same noise sequence for the same seed. ``plant``
     defaults to the point-mass plant.
     """
     learner_name = check_controller(controller)
-    noise_rng, learner_rng = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)
+    noise_rng, learner_rng, sensor_rng, up_rng, down_rng, radar_rng = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)
     )
     n, K, dt, N = scenario.followers, scenario.steps, scenario.dt_s, scenario.mpc.horizon
     reference: ProfileReference | MeasuredLeaderReference
@@ -83,8 +95,18 @@ def run(
         )
         reference = ProfileReference(profile, n, scenario.spacing_m, dt, N, K)
         if plant is None:
-            plant = PointMassPlant(profile, n, scenario.spacing_m, dt, scenario.vehicle)
-    actuator = ActuationError(error, noise_rng)
+            plant = PointMassPlant(
+                profile,
+                n,
+                scenario.spacing_m,
+                dt,
+                scenario.vehicle,
+                scenario.vehicle_limits,
+                np.full(n + 1, scenario.vehicle_length_m),
+            )
+    actuator = ActuationError(
+        error, noise_rng, n, scenario.duration_s, f"error '{error_name}' in {scenario.name}"
+    )
     baseline = is_baseline(controller)
     if baseline and not hasattr(plant, "follow_speeds"):
         raise ConfigError(
@@ -100,6 +122,27 @@ def run(
         else PlatoonMPC(scenario.mpc, dt, n, cutin_rows=getattr(plant, "has_traffic", False))
     )
     residual = make_residual(learner_name, scenario, actuator, learner_rng)
+    sensor = Sensor(scenario.sensing, sensor_rng) if scenario.sensing.active else None
+    network = (
+        Network(
+            scenario.comms,
+            n,
+            K,
+            VehicleModel(dt, scenario.mpc.model),
+            scenario.vehicle_limits,
+            np.full(n + 1, scenario.vehicle_length_m),
+            (up_rng, down_rng, radar_rng),
+        )
+        if scenario.comms.active
+        else None
+    )
+    limited = getattr(plant, "limits", None) is not None
+    if scenario.vehicle_limits.enabled and not limited:
+        raise ConfigError(
+            f"scenarios.{scenario.name}.vehicle_limits: only the point-mass plant applies "
+            f"them so far (run with --plant pointmass, or set enabled: false)"
+        )
+    indirect = not (sensor is None and network is None)  # the controller sees other states
 
     log = {
         key: np.full((K + 1, n + 1), np.nan)
@@ -114,8 +157,10 @@ def run(
             "p_ref",
             "v_ref",
             "a_ref",
+            "a_demanded",
         )
     }
+    limited_log = np.zeros((K + 1, n), dtype=bool)
     status_log = np.full(K + 1, "", dtype=object)
     solve_log = np.full(K + 1, np.nan)
     qp_log = np.full(K + 1, np.nan)
@@ -125,44 +170,71 @@ def run(
     speed_bound = 3.0 * scenario.mpc.limits.v_max_mps
     clock = time.perf_counter
     timing = dict.fromkeys(("reference", "mpc", "residual", "actuation", "plant", "steps"), 0.0)
+
+    def log_state(k: int, state: PlatoonState) -> None:
+        lead_now, x_now = reference.now(k, state)
+        for j, (key, ref_key, now) in enumerate(
+            (("p", "p_ref", state.p), ("v", "v_ref", state.v), ("a", "a_ref", state.a))
+        ):
+            row, ref_row = log[key][k], log[ref_key][k]
+            row[0], row[1:] = state.leader[j], now
+            ref_row[0], ref_row[1:] = lead_now[j], x_now[j * n : (j + 1) * n]
+        log["spacing"][k, 1:] = state.spacing
+
+    def controller_view(k: int, state: PlatoonState) -> PlatoonState:
+        """What the controller knows at step k: measured, then sent over the uplink."""
+        seen = state if sensor is None else sensor.measure(state)
+        return seen if network is None else network.uplink(k, seen)
+
+    def plan(u_cmd: np.ndarray) -> np.ndarray | None:
+        """The commands (N, I) the MPC plans from now on, the residual kept, for the downlink."""
+        if mpc is None or mpc.plan is None:
+            return None
+        dU = np.asarray(mpc.plan[: N * n]).reshape(N, n).copy()
+        dU[0] = 0.0
+        return u_cmd + np.cumsum(dU, axis=0)
+
     try:
         state = plant.reset()
+        view = controller_view(0, state) if indirect else state
         if mpc is not None:
             mpc.reset(state.v + state.a / model_gain)  # the command that explains a_0
         while True:
-            lead_now, x_now = reference.now(k, state)
-            for j, (key, ref_key, now) in enumerate(
-                (("p", "p_ref", state.p), ("v", "v_ref", state.v), ("a", "a_ref", state.a))
-            ):
-                row, ref_row = log[key][k], log[ref_key][k]
-                row[0], row[1:] = state.leader[j], now
-                ref_row[0], ref_row[1:] = lead_now[j], x_now[j * n : (j + 1) * n]
-            log["spacing"][k, 1:] = state.spacing
+            log_state(k, state)
             if k == K:
                 break
             t0 = clock()
             if mpc is None:  # a baseline: SUMO's model chooses the speed
                 t1 = t0
-                follow = plant.follow_speeds(state)  # type: ignore[union-attr]
+                follow = plant.follow_speeds(view)  # type: ignore[union-attr]
                 u = (
-                    state.v.copy()
+                    view.v.copy()
                     if follow is None
-                    else speed_command(follow, state.v, dt, model_gain)
+                    else speed_command(follow, view.v, dt, model_gain)
                 )
                 step = MPCStep(u=u, status="", solve_time_s=np.nan)
             else:
-                ref_h, lead_h = reference.horizon(k, state)
-                ahead = predict_ahead(state, dt, N)
+                ref_h, lead_h = reference.horizon(k, view)
+                ahead = predict_ahead(view, dt, N)
                 t1 = clock()
-                step = mpc.step(state.x, ref_h, lead_h, ahead)
+                step = mpc.step(view.x, ref_h, lead_h, ahead)
             t2 = clock()
-            u_cmd = residual.command(step.u, state)
+            u_cmd = residual.command(step.u, view)
             t3 = clock()
-            u_applied = actuator.apply(u_cmd)
+            u_vehicle = u_cmd if network is None else network.downlink(k, u_cmd, plan(u_cmd), state)
+            u_applied = actuator.apply(u_vehicle, state.time_s)
+            log["u_mpc"][k, 1:], log["u_cmd"][k, 1:] = step.u, u_cmd
+            log["u_applied"][k, 1:] = u_applied
+            status_log[k], solve_log[k] = step.status, step.solve_time_s
+            qp_log[k], iter_log[k] = step.qp_time_s, step.iterations
             t4 = clock()
             next_state = plant.step(u_applied)
             t5 = clock()
-            residual.observe(state, step.u, u_cmd, next_state)
+            if limited:
+                log["a_demanded"][k + 1, 1:] = plant.a_demanded  # type: ignore[attr-defined]
+                limited_log[k + 1] = plant.limited  # type: ignore[attr-defined]
+            next_view = controller_view(k + 1, next_state) if indirect else next_state
+            residual.observe(view, step.u, u_cmd, next_view)
             t6 = clock()
             for key, dt_part in (
                 ("reference", t1 - t0),
@@ -173,11 +245,7 @@ def run(
             ):
                 timing[key] += dt_part
             timing["steps"] += 1
-            log["u_mpc"][k, 1:], log["u_cmd"][k, 1:] = step.u, u_cmd
-            log["u_applied"][k, 1:] = u_applied
-            status_log[k], solve_log[k] = step.status, step.solve_time_s
-            qp_log[k], iter_log[k] = step.qp_time_s, step.iterations
-            state = next_state
+            state, view = next_state, next_view
             k += 1
             fastest = float(np.max(state.v))
             if not fastest <= speed_bound:  # also catches NaN
@@ -186,6 +254,14 @@ def run(
                     f"the platoon diverged: follower {i} at {fastest:.0f} m/s "
                     f"(> 3 x v_max) at t={state.time_s:.1f} s"
                 )
+    except Collision as exc:
+        status = "collision"
+        if exc.state is not None:  # log the state that collided
+            k += 1
+            log_state(k, exc.state)
+            if limited:
+                log["a_demanded"][k, 1:] = plant.a_demanded  # type: ignore[attr-defined]
+                limited_log[k] = plant.limited  # type: ignore[attr-defined]
     except PlantError as exc:
         status = f"aborted: {exc}"
     finally:
@@ -214,8 +290,19 @@ def run(
     frame["solve_time_s"] = np.repeat(solve_log[:rows], n + 1)
     frame["qp_time_s"] = np.repeat(qp_log[:rows], n + 1)
     frame["qp_iterations"] = np.repeat(iter_log[:rows], n + 1)
+    frame["a_demanded_mps2"] = log["a_demanded"][:rows].ravel()
+    per_follower = {"limited": limited_log}
+    if network is not None:
+        per_follower.update(network.log)
+    for key, values in per_follower.items():
+        full = np.zeros((rows, n + 1), dtype=values.dtype)  # the leader's column: 0 / False
+        full[:, 1:] = values[:rows]
+        frame[key] = full.ravel()
     steps = pd.DataFrame(frame)
     metrics = run_metrics(steps, scenario.mpc.limits)
+    metrics["limited_steps"] = int(limited_log[:rows].sum())
+    if network is not None:
+        metrics.update(network.counts(rows))
     # 0 where SUMO drove the followers itself (a native baseline): no error, no lag applied.
     metrics["error_applied"] = float(not getattr(plant, "native_followers", False))
     timing["finish"] = clock() - t_finish

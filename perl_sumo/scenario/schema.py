@@ -7,9 +7,11 @@ builds them from ``scenarios.yaml`` is :mod:`perl_sumo.scenario.loader`.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 from perl_sumo.errors import ConfigError, did_you_mean
+from perl_sumo.scenario.loop_settings import CommsConfig, SensingConfig, VehicleLimits
 from perl_sumo.scenario.settings import Dynamics, MPCConfig, ResidualConfig
 
 
@@ -117,6 +119,15 @@ class Scenario:
     """The online residual learners."""
     sumo: SumoScenario | None = None
     """The SUMO network and traffic; without it the scenario runs on the point-mass plant only."""
+    vehicle_length_m: float = 5.0
+    """Length of every platoon vehicle; collisions are by gap (spacing minus the predecessor's
+    length) [m]."""
+    vehicle_limits: VehicleLimits = field(default_factory=VehicleLimits)
+    """The vehicles' physical limits, applied by the plant (off by default)."""
+    sensing: SensingConfig = field(default_factory=SensingConfig)
+    """Measurement noise and delay of what the controller sees (exact by default)."""
+    comms: CommsConfig = field(default_factory=CommsConfig)
+    """Delay and loss between the vehicles and the central controller (ideal by default)."""
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0:
@@ -125,6 +136,8 @@ class Scenario:
             raise ValueError(f"duration_s ({self.duration_s}) must be >= dt_s ({self.dt_s})")
         if self.followers < 1:
             raise ValueError(f"followers must be >= 1, got {self.followers}")
+        if not self.vehicle_length_m > 0:
+            raise ValueError(f"vehicle_length_m must be > 0, got {self.vehicle_length_m}")
         if self.leader.profile == "sumo" and self.sumo is None:
             raise ValueError("leader profile 'sumo' needs a sumo block")
         if self.sumo and self.sumo.followers and len(self.sumo.followers) != self.followers:
@@ -157,6 +170,18 @@ class ErrorModel:
     """Quadratic gain [s/m]."""
     noise_std_mps: float = 0.0
     """Standard deviation of the Gaussian noise (the paper's N(0, 0.3) read as std) [m/s]."""
+    per_vehicle: tuple[tuple[float, float, float, float], ...] = ()
+    """Each follower its own error: one [c0, c1, c2, noise_std_mps] per follower, front to back
+    (as many as the scenario's followers); empty: every follower has c0, c1, c2, noise_std_mps."""
+    schedule: tuple[tuple[float, float, float, float, float], ...] = ()
+    """Errors that change during the run: a list of [t_start_s, c0, c1, c2, noise_std_mps],
+    t_start_s increasing; from t_start_s on every follower has that error (before the first
+    segment the error above, or ``per_vehicle``)."""
+    drift_per_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Linear drift of [c0, c1, c2] from ``drift_start_s`` on, added to the error in force
+    [m/s per s, 1/s, s/m per s]."""
+    drift_start_s: float = 0.0
+    """When the drift starts [s]."""
 
     def __post_init__(self) -> None:
         if self.noise_std_mps < 0:
@@ -166,6 +191,21 @@ class ErrorModel:
                 "c1 must be > 0 and c2 >= 0 (the error must keep the command "
                 "monotone in the speed range)"
             )
+        for what, rows in (("per_vehicle", self.per_vehicle), ("schedule", self.schedule)):
+            for i, row in enumerate(rows):
+                _, c1, c2, std = row[-4:]
+                if c1 <= 0 or c2 < 0 or std < 0:
+                    raise ValueError(f"{what}[{i}]: need c1 > 0, c2 >= 0 and noise_std_mps >= 0")
+        starts = [row[0] for row in self.schedule]
+        if any(b <= a for a, b in itertools.pairwise(starts)) or any(t < 0 for t in starts):
+            raise ValueError("schedule: t_start_s must be >= 0 and increasing")
+        if self.drift_start_s < 0:
+            raise ValueError(f"drift_start_s must be >= 0, got {self.drift_start_s}")
+
+    @property
+    def constant(self) -> bool:
+        """Whether the error is the same for every follower over the whole run."""
+        return not (self.per_vehicle or self.schedule or any(self.drift_per_s))
 
 
 @dataclass(frozen=True)

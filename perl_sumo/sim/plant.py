@@ -7,6 +7,11 @@ from typing import Protocol
 
 import numpy as np
 
+from perl_sumo.errors import PlantError
+
+DEFAULT_LENGTH_M = 5.0
+"""A passenger car's length (SUMO's default vType) [m]."""
+
 
 @dataclass(frozen=True)
 class PlatoonState:
@@ -52,3 +57,38 @@ class Plant(Protocol):
     def close(self) -> None:
         """Release resources (a SUMO process, files)."""
         ...
+
+
+class Collision(PlantError):
+    """A follower's front reached its predecessor's rear: the run ends with status ``collision``."""
+
+    def __init__(self, follower: int, gap_m: float, time_s: float, state: PlatoonState | None):
+        super().__init__(
+            f"collision: follower {follower} reached its predecessor's rear "
+            f"(gap {gap_m:.2f} m) at t={time_s:.1f} s"
+        )
+        self.follower = follower
+        """The colliding follower (1..I)."""
+        self.gap_m = gap_m
+        """Its gap to the predecessor's rear (< 0) [m]."""
+        self.time_s = time_s
+        """When [s]."""
+        self.state = state
+        """The platoon's state at the collision (for the step log), if the plant has it."""
+
+
+def gaps(spacing_m: np.ndarray, lengths_m: np.ndarray) -> np.ndarray:
+    """Bumper-to-bumper gaps [m], shape ``(I,)``: each follower's front-to-front spacing minus
+    its predecessor's length; ``lengths_m`` has shape ``(I + 1,)``, the leader's first."""
+    return spacing_m - lengths_m[:-1]
+
+
+def check_collision(state: PlatoonState, lengths_m: np.ndarray) -> None:
+    """Raise :class:`Collision` for the first follower whose gap to its predecessor is below 0.
+
+    Both plants use this one test: a gap of exactly 0 is touching, not yet a collision.
+    """
+    g = gaps(state.spacing, lengths_m)
+    if np.any(g < 0.0):
+        i = int(np.argmax(g < 0.0))
+        raise Collision(i + 1, float(g[i]), state.time_s, state)

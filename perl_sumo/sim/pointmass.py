@@ -1,7 +1,12 @@
 """Point-mass plant: the followers obey eq. (1) with the plant's own tau; the leader its profile.
 
-Point masses can pass through one another, so a follower whose front reaches its predecessor's
-(spacing <= 0) ends the run with a :class:`PlantError` ("collision"), as does a non-finite state.
+With ``limits`` enabled the acceleration the lag model produces from the actuated command is
+bounded by the vehicle's capability (:func:`~perl_sumo.sim.vehicle_limits.limit_acceleration`);
+:attr:`PointMassPlant.a_demanded` and :attr:`PointMassPlant.limited` tell what was asked and
+where a bound bound. Point masses can pass through one another, so a follower whose front
+reaches its predecessor's rear (gap below 0, :func:`~perl_sumo.sim.plant.check_collision`) ends
+the run with a :class:`~perl_sumo.sim.plant.Collision`; a non-finite state with a
+:class:`PlantError`.
 """
 
 from __future__ import annotations
@@ -10,21 +15,44 @@ import numpy as np
 
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.errors import PlantError
+from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import Profile
 from perl_sumo.scenario.settings import Dynamics
-from perl_sumo.sim.plant import PlatoonState
+from perl_sumo.sim.plant import DEFAULT_LENGTH_M, PlatoonState, check_collision
+from perl_sumo.sim.vehicle_limits import limit_acceleration
 
 
 class PointMassPlant:
     """Followers start on their references (spacing ``spacing_m`` behind one another)."""
 
     def __init__(
-        self, profile: Profile, n_followers: int, spacing_m: float, dt_s: float, dynamics: Dynamics
+        self,
+        profile: Profile,
+        n_followers: int,
+        spacing_m: float,
+        dt_s: float,
+        dynamics: Dynamics,
+        limits: VehicleLimits | None = None,
+        lengths_m: np.ndarray | None = None,
     ):
         self.profile = profile
         self.n = n_followers
         self.spacing_m = spacing_m
         self.model = VehicleModel(dt_s, dynamics)
+        self.limits = limits if limits is not None and limits.enabled else None
+        """The vehicles' limits, ``None`` when off."""
+        self.lengths_m = (
+            np.full(n_followers + 1, DEFAULT_LENGTH_M)
+            if lengths_m is None
+            else np.asarray(lengths_m, dtype=float)
+        )
+        """Vehicle lengths, leader first, shape ``(I + 1,)`` [m]."""
+        if self.lengths_m.shape != (n_followers + 1,) or np.any(self.lengths_m <= 0):
+            raise ValueError(f"lengths_m must be {n_followers + 1} positive lengths")
+        self.a_demanded = np.zeros(n_followers)
+        """The acceleration the last step's command asked for, before the limits [m/s^2]."""
+        self.limited = np.zeros(n_followers, dtype=bool)
+        """Where a limit bound on the last step."""
         self._k = 0
         self._state: PlatoonState | None = None
 
@@ -43,18 +71,15 @@ class PointMassPlant:
         if s is None:
             raise RuntimeError("PointMassPlant.step called before reset")
         p, v, a = self.model.step(s.p, s.v, s.a, np.asarray(u_actuated, dtype=float))
+        if self.limits is not None:
+            self.a_demanded = a
+            a, self.limited = limit_acceleration(a, s.a, self.limits, self.model.dt_s)
         self._k += 1
         t = self._k * self.model.dt_s
         state = PlatoonState(t, self._leader(t), p, v, a)
         if not np.all(np.isfinite(state.x)):
             raise PlantError(f"the platoon's state diverged (non-finite) at t={t:.1f} s")
-        spacing = state.spacing
-        if np.any(spacing <= 0.0):
-            i = int(np.argmin(spacing))
-            raise PlantError(
-                f"collision: follower {i + 1} reached its predecessor "
-                f"(spacing {spacing[i]:.2f} m) at t={t:.1f} s"
-            )
+        check_collision(state, self.lengths_m)
         self._state = state
         return state
 

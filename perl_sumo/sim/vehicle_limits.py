@@ -1,0 +1,45 @@
+"""The vehicle's physical limits applied to an acceleration, and the SUMO vType that agrees.
+
+The plant calls :func:`limit_acceleration` on the acceleration its dynamics produce from the
+actuated command (after the actuation error): the vehicle cannot give more than ``a_max_mps2``
+nor brake harder than ``emergency_decel_mps2``, and with a jerk limit its acceleration changes by
+at most ``jerk_max_mps3 dt`` per step. A command that asks for more gets exactly the limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perl_sumo.scenario.loop_settings import VehicleLimits
+
+
+def limit_acceleration(
+    a_next: np.ndarray, a_prev: np.ndarray, limits: VehicleLimits, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``a_next`` [m/s^2] bounded by ``limits``, and a mask of the vehicles where a bound binds.
+
+    The jerk bound (around ``a_prev``) applies first, the capability bounds last, so the result
+    is always within [-emergency_decel_mps2, a_max_mps2].
+    """
+    a = np.asarray(a_next, dtype=float)
+    lo, hi = -limits.emergency_decel_mps2, limits.a_max_mps2
+    if limits.jerk_max_mps3 > 0:
+        step = limits.jerk_max_mps3 * dt_s
+        lo = np.maximum(lo, np.minimum(a_prev - step, hi))
+        hi = np.minimum(hi, np.maximum(a_prev + step, -limits.emergency_decel_mps2))
+    out = np.clip(a, lo, hi)
+    return out, out != a
+
+
+def sumo_vtype_attributes(limits: VehicleLimits, length_m: float) -> dict[str, str]:
+    """The vType attributes that give a SUMO vehicle the same limits and length.
+
+    ``accel`` = a_max_mps2, ``decel`` = decel_mps2 (comfortable), ``emergencyDecel`` =
+    emergency_decel_mps2 (physical), ``length`` = length_m, as SUMO's XML strings.
+    """
+    return {
+        "accel": repr(float(limits.a_max_mps2)),
+        "decel": repr(float(limits.decel_mps2)),
+        "emergencyDecel": repr(float(limits.emergency_decel_mps2)),
+        "length": repr(float(length_m)),
+    }
