@@ -108,9 +108,9 @@ def test_fallback_switches_on_after_hold_and_recovers():
     np.testing.assert_array_equal(np.flatnonzero(fb), np.arange(8, 15))
     assert out[5:8] == [31.0, 32.0, 33.0]
     assert out[15] == 30.0 and out[4] == 30.0
-    # ACC by hand: gap 20 - 5 = 15 m, v = v_pred = 15: a = 0.23 (15 - 2 - 1.2 x 15) = -1.15,
-    # u = v + a tau = 15 - 0.575.
-    assert out[8] == pytest.approx(15.0 - 1.15 * 0.5)
+    # ACC by hand: gap 20 - 5 = 15 m, v = v_pred = 15: a = 0.2 (15 - 2 - 1.0 x 15) = -0.4,
+    # u = v + a tau = 15 - 0.2.
+    assert out[8] == pytest.approx(15.0 - 0.4 * 0.5)
     assert net.counts(20)["local_fallback_steps"] == 7
     assert net.counts(20)["downlink_losses"] == 10
 

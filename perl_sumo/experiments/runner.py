@@ -143,6 +143,8 @@ def run(
             f"them so far (run with --plant pointmass, or set enabled: false)"
         )
     indirect = not (sensor is None and network is None)  # the controller sees other states
+    late_by = 0 if network is None else network.up.delay  # the learners learn this late
+    last_fresh: PlatoonState | None = None
 
     log = {
         key: np.full((K + 1, n + 1), np.nan)
@@ -234,7 +236,13 @@ def run(
                 log["a_demanded"][k + 1, 1:] = plant.a_demanded  # type: ignore[attr-defined]
                 limited_log[k + 1] = plant.limited  # type: ignore[attr-defined]
             next_view = controller_view(k + 1, next_state) if indirect else next_state
-            residual.observe(view, step.u, u_cmd, next_view)
+            if late_by == 0:
+                residual.observe(view, step.u, u_cmd, next_view)
+            else:  # learn from the newest measured transition, late_by steps old
+                fresh, j = network.fresh, k - late_by  # type: ignore[union-attr]
+                if j >= 0 and fresh is not None and last_fresh is not None:
+                    residual.observe(last_fresh, log["u_mpc"][j, 1:], log["u_cmd"][j, 1:], fresh)
+                last_fresh = fresh
             t6 = clock()
             for key, dt_part in (
                 ("reference", t1 - t0),

@@ -140,17 +140,18 @@ class FallbackConfig:
     ``a = k_gap (gap - standstill_gap_m - time_gap_s v) + k_speed (v_pred - v)`` on its own radar
     measurement of the predecessor's gap (bumper to bumper) and speed."""
 
-    hold_s: float = 0.5
-    """How long a vehicle without a fresh command keeps following its last plan [s]."""
+    hold_s: float = 1.0
+    """How long a vehicle without a fresh command keeps following its last plan (at most the
+    MPC's horizon; the plan's last command is held beyond it) [s]."""
     hold_mode: str = "plan"
     """``plan``: play the last received MPC plan forward; ``hold``: repeat the last command."""
-    time_gap_s: float = 1.2
+    time_gap_s: float = 1.0
     """Time gap of the ACC law [s]."""
     standstill_gap_m: float = 2.0
     """Gap at standstill of the ACC law (bumper to bumper) [m]."""
-    k_gap: float = 0.23
+    k_gap: float = 0.2
     """Gain on the gap error [1/s^2]."""
-    k_speed: float = 0.07
+    k_speed: float = 0.8
     """Gain on the speed difference to the predecessor [1/s]."""
     radar_gap_std_m: float = 0.0
     """Standard deviation of the radar's gap measurement noise [m]."""

@@ -100,6 +100,9 @@ class Network:
         self._known_k = np.zeros(n, dtype=int)  # the step each was measured at
         self._plan: np.ndarray | None = None  # (H, n) last received plan of each vehicle
         self._plan_k = np.zeros(n, dtype=int)  # the step each vehicle's plan was sent at
+        self.fresh: PlatoonState | None = None
+        """With an uplink delay d: the platoon at step k - d as received (predicted only where
+        that message was lost), set by :meth:`uplink`."""
 
     def uplink(self, k: int, measured: PlatoonState) -> PlatoonState:
         """Send the vehicles' ``measured`` states at step ``k``; the controller's estimate."""
@@ -115,15 +118,28 @@ class Network:
                 self._known_k[ok] = sent_k
         age = k - self._known_k
         self.log["state_age_steps"][k] = age
-        p, v, a = (row.copy() for row in self._known)
-        for j in range(int(age.max()) if age.size else 0, 0, -1):
-            late = age >= j  # vehicles still j steps behind now
-            u = self._sent_u[k - j]
-            p1, v1, a1 = self.model.step(p, v, a, u)
-            p, v, a = np.where(late, p1, p), np.where(late, v1, v), np.where(late, a1, a)
+        if self.up.delay:
+            # The newest measured state the link can have brought (step k - delay), predicted
+            # only where that message was lost: what the learners learn from.
+            p, v, a = self._predict(k - self.up.delay)
+            when = max(k - self.up.delay, 0)
+            self.fresh = PlatoonState(when * self.model.dt_s, measured.leader, p, v, a)
         if not np.any(age):
             return measured
+        p, v, a = self._predict(k)
         return PlatoonState(measured.time_s, measured.leader, p, v, a, measured.ahead)
+
+    def _predict(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each follower's last received state, predicted forward to step ``k`` with the
+        controller's model and the commands it sent since."""
+        assert self._known is not None
+        age = np.maximum(k - self._known_k, 0)
+        p, v, a = (row.copy() for row in self._known)
+        for j in range(int(age.max()), 0, -1):
+            late = age >= j  # vehicles still j steps behind step k
+            p1, v1, a1 = self.model.step(p, v, a, self._sent_u[k - j])
+            p, v, a = np.where(late, p1, p), np.where(late, v1, v), np.where(late, a1, a)
+        return p, v, a
 
     def downlink(
         self, k: int, u_cmd: np.ndarray, plan: np.ndarray | None, true: PlatoonState
