@@ -145,3 +145,14 @@ def test_a_run_with_delay_and_bursty_loss_counts_everything():
     assert r.metrics["stale_state_steps"] == (f["state_age_steps"] > 0).sum()
     assert r.metrics["local_fallback_steps"] == f["fallback"].sum()
     assert (f.loc[f["time_s"] > 0, "state_age_steps"] >= 1).all()  # 1 step of delay at least
+
+
+def test_with_a_late_uplink_the_learner_still_learns_from_measured_transitions():
+    # One step of uplink delay, nothing lost: the controller's prediction over that step is its
+    # own model, so only the measured transitions tell the learner about the error.
+    scen = dataclasses.replace(
+        Scenario(name="d", duration_s=15.0), comms=CommsConfig(uplink=LinkConfig(delay_steps=1))
+    )
+    err = dataclasses.replace(ERROR_PRESETS["affine"], noise_std_mps=0.0)
+    m, q = (run(scen, c, err).metrics["CAE_p"] for c in ("mpc", "mpc+q"))
+    assert q < 0.5 * m  # measured 0.32; without the measured transitions q == m
