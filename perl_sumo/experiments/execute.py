@@ -165,11 +165,11 @@ def plant_counts(plant: object | None, status: str) -> dict[str, int]:
     """The plant's safety counts: SUMO's ``collisions``, ``emergency_brakes`` and ``cutins``.
 
     The point-mass plant (``plant`` None) has no traffic (``cutins`` 0) and ends a run at the
-    first contact of two vehicles (status ``aborted: collision: ...``), so ``collisions`` is 0
+    first contact of two vehicles (status ``collision``), so ``collisions`` is 0
     or 1; it has no emergency deceleration of its own, so no ``emergency_brakes``.
     """
     if plant is None:
-        return {"collisions": int(status.startswith("aborted: collision")), "cutins": 0}
+        return {"collisions": int(status == "collision"), "cutins": 0}
     return {k: int(getattr(plant, k)) for k in PLANT_COUNTS if hasattr(plant, k)}
 
 
