@@ -39,6 +39,21 @@ scenarios:
       depart_s: 60.0
       depart_lane: 0
 
+  # A signalised urban arterial in SUMO traffic: 2.6 km, 50 km/h, two lanes per direction, four
+  # fixed-time lights (cycle 80 s) with side streets, cars and trucks. The free leader stops at
+  # the red lights (stop-and-go down to 0 m/s); the platoon is inserted after 300 s of traffic on
+  # the rightmost lane and its leader passes the fourth light about 225 s later.
+  arterial:
+    description: "2.6 km signalised arterial with side-street traffic; free leader; red lights"
+    duration_s: 240.0
+    followers: 4
+    spacing_m: 20.0
+    leader: {profile: sumo, speed_mps: 13.89}   # the speed the SUMO baselines are matched at
+    sumo:
+      sumocfg: sumo_scenarios/arterial/arterial.sumocfg
+      depart_s: 300.0
+      depart_lane: 0
+
   # Beyond the paper: a sinusoidal leader, and an MPC whose model lag is mis-calibrated
   # (plant tau 0.7 s, MPC tau 0.5 s).
   sinusoid:

@@ -24,6 +24,7 @@ SOURCES = [
     ("edg", "--edge-files"),
     ("con", "--connection-files"),
     ("typ", "--type-files"),
+    ("tll", "--tllogic-files"),
 ]
 
 # netconvert opens its output with a comment holding the date and the full configuration
