@@ -1,0 +1,240 @@
+"""Traffic-level KPIs of a run, read from SUMO's own tripinfo and edge/lane data outputs.
+
+Nothing here re-computes what SUMO measured: travel time is tripinfo's ``duration``, delay its
+``timeLoss``, emissions its ``<emissions>`` (the emissions device), flow, speed and density the
+edgeData's; this module selects, sums, averages and converts units. The files are those
+requested by :mod:`perl_sumo.sim.sumo.traffic_outputs`; every function is a pure function of
+files (read with :func:`sumolib.xml.parse`).
+
+Units: times [s], distances [m] (``distance_km`` [km]), CO2 and fuel [g] (SUMO writes mg; fuel
+as mass, SUMO's default since 1.14, not with ``--emissions.volumetric-fuel``), electricity [Wh],
+throughput and flow [veh/h], density [veh/km], speed [m/s].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import pandas as pd
+import sumolib
+
+from perl_sumo.errors import ConfigError
+
+TRIP_COLUMNS = {
+    "depart": "depart_s",
+    "arrival": "arrival_s",
+    "duration": "travel_time_s",
+    "timeLoss": "time_loss_s",
+    "waitingTime": "waiting_time_s",
+    "waitingCount": "stops",
+    "routeLength": "route_length_m",
+    "departDelay": "depart_delay_s",
+}
+"""tripinfo attributes read, and their column names in :func:`trip_table`."""
+
+EMISSION_COLUMNS = {
+    "CO2_abs": ("co2_g", 1e-3),
+    "fuel_abs": ("fuel_g", 1e-3),
+    "electricity_abs": ("electricity_wh", 1.0),
+}
+"""``<emissions>`` attributes read: column name and the factor from SUMO's unit (mg, Wh)."""
+
+MEAN_DATA_COLUMNS = {
+    "flow": "flow_veh_per_h",
+    "speed": "speed_mps",
+    "density": "density_veh_per_km",
+    "laneDensity": "lane_density_veh_per_km",
+    "occupancy": "occupancy_pct",
+    "traveltime": "travel_time_s",
+    "timeLoss": "time_loss_s",
+    "waitingTime": "waiting_time_s",
+    "sampledSeconds": "sampled_s",
+    "entered": "entered",
+    "left": "left",
+    "departed": "departed",
+    "arrived": "arrived",
+}
+"""edgeData / laneData attributes read, and their column names in :func:`mean_data_table`.
+SUMO's ``flow`` is the distance driven on the edge over its length, per hour; attributes
+SUMO leaves out (e.g. ``speed`` on an edge nobody used) are NaN."""
+
+
+@dataclass(frozen=True)
+class TripKPIs:
+    """Trip KPIs of a set of vehicles, from SUMO's tripinfo output."""
+
+    vehicles: int
+    """Vehicles with a tripinfo record: those that departed (arrived or still driving)."""
+    arrived: int
+    """Vehicles that reached the end of their route."""
+    mean_travel_time_s: float
+    """Mean travel time (tripinfo ``duration``) of the arrived vehicles [s]; NaN if none."""
+    mean_time_loss_s: float
+    """Mean time loss (delay against the desired speed, ``timeLoss``) of the arrived [s]."""
+    total_time_loss_s: float
+    """Time loss summed over all vehicles, the unfinished ones up to the end [s]."""
+    mean_waiting_time_s: float
+    """Mean time spent standing (``waitingTime``) of the arrived vehicles [s]."""
+    throughput_veh_per_h: float
+    """Vehicles arriving in the window, per hour of the window [veh/h]."""
+    window_s: tuple[float, float]
+    """The throughput's window [s, SUMO time]: as given (arrivals in ``[begin, end)``), else
+    from the first departure to the last arrival (every arrival counted)."""
+    distance_km: float
+    """Distance driven by all vehicles (``routeLength``; unfinished: so far) [km]."""
+    co2_g: float
+    """CO2 emitted by all vehicles (unfinished: so far) [g]; NaN without the emissions device."""
+    fuel_g: float
+    """Fuel burnt by all vehicles [g]; NaN without the emissions device."""
+    electricity_wh: float
+    """Electricity used by all vehicles [Wh]; NaN without the emissions device."""
+
+    def as_dict(self) -> dict[str, float]:
+        """The numeric KPIs by field name (without ``window_s``)."""
+        out = asdict(self)
+        del out["window_s"]
+        return out
+
+
+def _number(value: str | None) -> float:
+    return math.nan if value is None or value == "" else float(value)
+
+
+def trip_table(tripinfo: Path) -> pd.DataFrame:
+    """One row per tripinfo record, indexed by SUMO vehicle id: ``vtype``, the columns of
+    :data:`TRIP_COLUMNS` and :data:`EMISSION_COLUMNS` (NaN without the emissions device),
+    ``finished`` (False for vehicles written by ``--tripinfo-output.write-unfinished``:
+    ``arrival_s`` NaN, travel time and route length so far)."""
+    path = Path(tripinfo)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such tripinfo file")
+    rows, ids = [], []
+    for trip in sumolib.xml.parse(str(path), "tripinfo"):
+        row = {"vtype": trip.vType}
+        row |= {col: _number(trip.getAttributeSecure(attr)) for attr, col in TRIP_COLUMNS.items()}
+        emissions = trip.emissions[0] if trip.hasChild("emissions") else None
+        for attr, (col, factor) in EMISSION_COLUMNS.items():
+            value = None if emissions is None else emissions.getAttributeSecure(attr)
+            row[col] = _number(value) * factor
+        row["finished"] = row["arrival_s"] >= 0
+        if not row["finished"]:
+            row["arrival_s"] = math.nan
+        rows.append(row)
+        ids.append(trip.id)
+    columns = ["vtype", *TRIP_COLUMNS.values(), *(c for c, _ in EMISSION_COLUMNS.values())]
+    table = pd.DataFrame(rows, index=pd.Index(ids, name="id"), columns=[*columns, "finished"])
+    return table.astype({"finished": bool})
+
+
+def _select(table: pd.DataFrame, vehicle_ids: Iterable[str] | None, where: str) -> pd.DataFrame:
+    if vehicle_ids is None:
+        return table
+    ids = list(vehicle_ids)
+    missing = [vid for vid in ids if vid not in table.index]
+    if missing:
+        raise ConfigError(f"{where}: no tripinfo for vehicle(s) {', '.join(map(repr, missing))}")
+    return table.loc[ids]
+
+
+def trip_kpis(
+    tripinfo: Path,
+    vehicle_ids: Iterable[str] | None = None,
+    window_s: tuple[float, float] | None = None,
+) -> TripKPIs:
+    """The :class:`TripKPIs` of ``vehicle_ids`` (all vehicles when None; e.g. the platoon's SUMO
+    ids) in ``tripinfo``; throughput counts arrivals in ``[begin, end)`` of ``window_s``."""
+    table = _select(trip_table(tripinfo), vehicle_ids, str(tripinfo))
+    done = table[table["finished"]]
+    if window_s is None:
+        begin = float(table["depart_s"].min()) if len(table) else math.nan
+        end = float(done["arrival_s"].max()) if len(done) else math.nan
+    else:
+        begin, end = map(float, window_s)
+        if not end > begin:
+            raise ConfigError(f"trip KPIs: window_s end ({end}) must be after begin ({begin})")
+    span = end - begin
+    if window_s is None:
+        in_window = len(done)  # [first departure, last arrival]: every arrival counts
+    else:
+        in_window = int(((done["arrival_s"] >= begin) & (done["arrival_s"] < end)).sum())
+    throughput = in_window / span * 3600.0 if span > 0 else math.nan
+
+    def mean(col: str) -> float:
+        return float(done[col].mean()) if len(done) else math.nan
+
+    def total(col: str) -> float:
+        values = table[col]
+        return math.nan if values.isna().any() else float(values.sum())
+
+    return TripKPIs(
+        vehicles=len(table),
+        arrived=len(done),
+        mean_travel_time_s=mean("travel_time_s"),
+        mean_time_loss_s=mean("time_loss_s"),
+        total_time_loss_s=float(table["time_loss_s"].sum()),
+        mean_waiting_time_s=mean("waiting_time_s"),
+        throughput_veh_per_h=float(throughput),
+        window_s=(begin, end),
+        distance_km=float(table["route_length_m"].sum()) / 1000.0,
+        co2_g=total("co2_g"),
+        fuel_g=total("fuel_g"),
+        electricity_wh=total("electricity_wh"),
+    )
+
+
+def mean_data_table(path: Path) -> pd.DataFrame:
+    """SUMO's edgeData or laneData output as one row per interval and edge (lane): ``begin_s``,
+    ``end_s``, ``edge`` (and ``lane`` for laneData), and the columns of
+    :data:`MEAN_DATA_COLUMNS`."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such edge/lane data file")
+    rows = []
+    for interval in sumolib.xml.parse(str(path), "interval"):
+        span = {"begin_s": float(interval.begin), "end_s": float(interval.end)}
+        for edge in interval.edge or []:
+            lanes = edge.lane if edge.hasChild("lane") else [None]
+            for lane in lanes:
+                source = edge if lane is None else lane
+                row = span | {"edge": edge.id, "lane": None if lane is None else lane.id}
+                for attr, col in MEAN_DATA_COLUMNS.items():
+                    row[col] = _number(source.getAttributeSecure(attr))
+                rows.append(row)
+    columns = ["begin_s", "end_s", "edge", "lane", *MEAN_DATA_COLUMNS.values()]
+    table = pd.DataFrame(rows, columns=columns)
+    if table["lane"].isna().all():
+        table = table.drop(columns="lane")
+    return table
+
+
+def compare_kpis(run: Mapping[str, float], reference: Mapping[str, float]) -> pd.DataFrame:
+    """A run's KPIs against a reference run's (e.g. :meth:`TripKPIs.as_dict` of both): one row
+    per KPI of both, with ``value``, ``reference``, ``difference`` (value - reference, in the
+    KPI's unit) and ``relative_difference`` (difference / |reference|; 0 when both are equal,
+    NaN when the reference is 0 and the value is not)."""
+    names = [name for name in run if name in reference]
+    if not names:
+        raise ConfigError("compare_kpis: the run and the reference share no KPI")
+    rows = []
+    for name in names:
+        value, ref = float(run[name]), float(reference[name])
+        diff = value - ref
+        if diff == 0:
+            rel = 0.0
+        elif ref == 0:
+            rel = math.nan
+        else:
+            rel = diff / abs(ref)
+        rows.append(
+            {
+                "kpi": name,
+                "value": value,
+                "reference": ref,
+                "difference": diff,
+                "relative_difference": rel,
+            }
+        )
+    return pd.DataFrame(rows).set_index("kpi")

@@ -1,0 +1,267 @@
+"""Traffic KPIs from SUMO's own outputs, checked against hand-computed values and the raw XML."""
+
+import math
+import subprocess
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from perl_sumo.analysis.traffic import compare_kpis, mean_data_table, trip_kpis, trip_table
+from perl_sumo.errors import ConfigError
+from perl_sumo.sim.sumo.traffic_outputs import (
+    TrafficOutputs,
+    sumo_options,
+    traffic_files,
+    write_additional,
+)
+
+sumolib = pytest.importorskip("sumolib")
+
+pytestmark = pytest.mark.sumo
+
+ARTERIAL = Path(__file__).resolve().parent.parent / "sumo_scenarios" / "arterial"
+
+LENGTH_M = 1000.0
+SPEED_MPS = 20.0
+DT_S = 0.1
+HEADWAY_S = 10.0
+N_FLOW = 10
+
+
+def _straight_road(folder: Path) -> Path:
+    """A 1 km one-lane road at 20 m/s, built by netconvert."""
+    (folder / "road.nod.xml").write_text(
+        f'<nodes><node id="a" x="0" y="0"/><node id="b" x="{LENGTH_M}" y="0"/></nodes>'
+    )
+    (folder / "road.edg.xml").write_text(
+        f'<edges><edge id="road" from="a" to="b" numLanes="1" speed="{SPEED_MPS}"/></edges>'
+    )
+    net = folder / "road.net.xml"
+    cmd = [sumolib.checkBinary("netconvert"), "-n", "road.nod.xml", "-e", "road.edg.xml"]
+    subprocess.run([*cmd, "-o", str(net)], cwd=folder, check=True, capture_output=True)
+    return net
+
+
+def _run(folder: Path, net: Path, routes: Path, request: TrafficOutputs, end_s: float, *extra):
+    files = traffic_files(folder / "run", request)
+    cmd = [sumolib.checkBinary("sumo"), "-n", str(net), "-r", str(routes), "--no-step-log"]
+    cmd += ["--step-length", str(DT_S), "--end", str(end_s), *sumo_options(request, files)]
+    additional = write_additional(request, files)
+    if additional is not None:
+        cmd += ["--additional-files", str(additional)]
+    subprocess.run([*cmd, *extra], cwd=folder, check=True, capture_output=True, timeout=60)
+    return files
+
+
+@pytest.fixture(scope="module")
+def road_run(tmp_path_factory):
+    """Ten identical cars, one every 10 s from 0 s, at a constant 20 m/s on the empty road, and a
+    car departing at 280 s that has not arrived at the end (300 s)."""
+    folder = tmp_path_factory.mktemp("road")
+    net = _straight_road(folder)
+    routes = folder / "road.rou.xml"
+    routes.write_text(
+        '<routes><vType id="ideal" sigma="0" speedFactor="1" speedDev="0"/>'
+        '<route id="r" edges="road"/>'
+        f'<flow id="f" type="ideal" route="r" begin="0" period="{HEADWAY_S}" number="{N_FLOW}"'
+        ' departPos="0" departSpeed="max"/>'
+        '<vehicle id="late" type="ideal" route="r" depart="280" departPos="0"'
+        ' departSpeed="max"/></routes>'
+    )
+    request = TrafficOutputs(edges=("road",), lanes=True, begin_s=0.0, end_s=200.0)
+    emissions = folder / "emissions.xml"
+    files = _run(folder, net, routes, request, 300.0, "--emission-output", str(emissions))
+    return files, emissions
+
+
+def test_constant_speed_trips_against_kinematics(road_run):
+    files, _ = road_run
+    flow = [f"f.{k}" for k in range(N_FLOW)]
+    table = trip_table(files.tripinfo)
+    assert set(table.index) == {*flow, "late"}
+    done = table.loc[flow]
+    assert done["finished"].all()
+    # travel time = length / speed, to one step; no time lost on the empty road
+    assert done["travel_time_s"].to_numpy() == pytest.approx(LENGTH_M / SPEED_MPS, abs=DT_S)
+    assert done["time_loss_s"].max() < 2 * DT_S
+    assert done["route_length_m"].to_numpy() == pytest.approx(LENGTH_M)
+    assert done["arrival_s"].to_numpy() == pytest.approx(
+        [HEADWAY_S * k + LENGTH_M / SPEED_MPS for k in range(N_FLOW)], abs=DT_S
+    )
+    late = table.loc["late"]
+    assert not late["finished"] and math.isnan(late["arrival_s"])
+    assert late["travel_time_s"] == pytest.approx(20.0, abs=DT_S)  # driving for 20 s so far
+
+    kpis = trip_kpis(files.tripinfo, flow)
+    assert (kpis.vehicles, kpis.arrived) == (N_FLOW, N_FLOW)
+    assert kpis.mean_travel_time_s == pytest.approx(50.0, abs=DT_S)
+    assert kpis.mean_time_loss_s < 2 * DT_S
+    assert kpis.distance_km == pytest.approx(N_FLOW * LENGTH_M / 1000.0)
+    # arrivals at 50, 60, ..., 140 s: six in [45, 105) s, i.e. 360 veh/h
+    assert trip_kpis(files.tripinfo, window_s=(45.0, 105.0)).throughput_veh_per_h == 360.0
+    # without a window: first departure (0 s) to last arrival (~140 s), all ten arrivals
+    assert kpis.window_s[1] == pytest.approx(140.0, abs=DT_S)
+    assert kpis.throughput_veh_per_h == pytest.approx(N_FLOW / 140.0 * 3600.0, rel=1e-3)
+
+    everyone = trip_kpis(files.tripinfo)
+    assert (everyone.vehicles, everyone.arrived) == (N_FLOW + 1, N_FLOW)
+    assert everyone.distance_km == pytest.approx(kpis.distance_km + 0.4, abs=SPEED_MPS * DT_S)
+
+
+def test_emissions_are_sumo_device_totals_in_grams(road_run):
+    files, emission_output = road_run
+    kpis = trip_kpis(files.tripinfo)
+    # independently: SUMO's per-step emission output [mg/s] integrated over the steps
+    co2_mg = fuel_mg = 0.0
+    for vehicle in ET.parse(emission_output).getroot().iter("vehicle"):
+        co2_mg += float(vehicle.get("CO2")) * DT_S
+        fuel_mg += float(vehicle.get("fuel")) * DT_S
+    assert kpis.co2_g == pytest.approx(co2_mg / 1000.0, rel=1e-3)
+    assert kpis.fuel_g == pytest.approx(fuel_mg / 1000.0, rel=1e-3)
+    # a petrol car at 20 m/s emits on the order of 100-250 g CO2 per km
+    assert 100.0 < kpis.co2_g / kpis.distance_km < 250.0
+    assert kpis.electricity_wh == 0.0
+
+
+def test_edge_and_lane_data_against_hand_values(road_run):
+    files, _ = road_run
+    edges = mean_data_table(files.edgedata)
+    assert list(edges["edge"]) == ["road"]
+    row = edges.iloc[0]
+    assert (row["begin_s"], row["end_s"]) == (0.0, 200.0)
+    # ten cars drive the whole kilometre in the 200 s window: 10 / 200 s = 180 veh/h; each
+    # spends 50 s on it: density = 10 x 50 s / (200 s x 1 km) = 2.5 veh/km
+    assert row["flow_veh_per_h"] == pytest.approx(180.0, rel=1e-3)
+    assert row["speed_mps"] == pytest.approx(SPEED_MPS, rel=1e-3)
+    assert row["density_veh_per_km"] == pytest.approx(2.5, rel=2e-3)
+    # they depart and arrive on this edge: SUMO counts them as departed and arrived there
+    assert (row["departed"], row["arrived"], row["entered"], row["left"]) == (N_FLOW, N_FLOW, 0, 0)
+    lanes = mean_data_table(files.lanedata)
+    assert list(lanes["lane"]) == ["road_0"]
+    assert lanes.iloc[0]["flow_veh_per_h"] == pytest.approx(180.0, rel=1e-3)
+
+
+def _raw_tripinfo(path):
+    out = {}
+    for trip in ET.parse(path).getroot().iter("tripinfo"):
+        em = trip.find("emissions")
+        out[trip.get("id")] = {
+            "arrival": float(trip.get("arrival")),
+            "duration": float(trip.get("duration")),
+            "timeLoss": float(trip.get("timeLoss")),
+            "routeLength": float(trip.get("routeLength")),
+            "CO2": float(em.get("CO2_abs")),
+            "fuel": float(em.get("fuel_abs")),
+        }
+    return out
+
+
+@pytest.fixture(scope="module")
+def arterial_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("arterial")
+    request = TrafficOutputs(edges=("east_1", "east_2", "n2_in"), begin_s=100.0, period_s=150.0)
+    net, routes = ARTERIAL / "arterial.net.xml", ARTERIAL / "arterial.rou.xml"
+    return _run(folder, net, routes, request, 400.0, "--seed", "1")
+
+
+def test_arterial_kpis_match_raw_xml(arterial_run):
+    files = arterial_run
+    raw = _raw_tripinfo(files.tripinfo)
+    done = {k: v for k, v in raw.items() if v["arrival"] >= 0}
+    assert len(done) > 100 and len(done) < len(raw)  # vehicles still driving at 400 s
+    kpis = trip_kpis(files.tripinfo, window_s=(200.0, 400.0))
+    assert (kpis.vehicles, kpis.arrived) == (len(raw), len(done))
+    mean = lambda key: sum(v[key] for v in done.values()) / len(done)  # noqa: E731
+    assert kpis.mean_travel_time_s == pytest.approx(mean("duration"))
+    assert kpis.mean_time_loss_s == pytest.approx(mean("timeLoss"))
+    assert kpis.mean_time_loss_s > 10.0  # the lights delay traffic
+    assert kpis.total_time_loss_s == pytest.approx(sum(v["timeLoss"] for v in raw.values()))
+    assert kpis.co2_g == pytest.approx(sum(v["CO2"] for v in raw.values()) / 1000.0)
+    assert kpis.fuel_g == pytest.approx(sum(v["fuel"] for v in raw.values()) / 1000.0)
+    arrivals = sum(200.0 <= v["arrival"] < 400.0 for v in done.values())
+    assert kpis.throughput_veh_per_h == pytest.approx(arrivals / 200.0 * 3600.0)
+    # a subset (a platoon, say): the same KPIs over those vehicles only
+    some = sorted(done)[:5]
+    sub = trip_kpis(files.tripinfo, some)
+    assert sub.vehicles == 5
+    assert sub.mean_travel_time_s == pytest.approx(sum(raw[v]["duration"] for v in some) / 5)
+    assert sub.co2_g == pytest.approx(sum(raw[v]["CO2"] for v in some) / 1000.0)
+
+
+def test_arterial_edge_data_match_raw_xml(arterial_run):
+    table = mean_data_table(arterial_run.edgedata)
+    raw = [
+        (float(i.get("begin")), e.get("id"), e.attrib)
+        for i in ET.parse(arterial_run.edgedata).getroot().iter("interval")
+        for e in i.iter("edge")
+    ]
+    assert sorted({b for b, _, _ in raw}) == [100.0, 250.0]  # periods from begin_s
+    assert set(table["edge"]) == {"east_1", "east_2", "n2_in"}
+    assert len(table) == len(raw)
+    for (begin, edge, attrs), (_, row) in zip(raw, table.iterrows(), strict=True):
+        assert (row["begin_s"], row["edge"]) == (begin, edge)
+        assert row["flow_veh_per_h"] == float(attrs["flow"])
+        assert row["speed_mps"] == float(attrs["speed"])
+        assert row["density_veh_per_km"] == float(attrs["density"])
+    east = table[table["edge"] == "east_1"]
+    assert (east["speed_mps"] < 13.89).all()  # slowed by the lights
+
+
+def test_compare_kpis_against_hand_values():
+    table = compare_kpis(
+        {"a": 12.0, "b": 0.0, "c": 5.0, "only_run": 1.0}, {"a": 10.0, "b": 0.0, "c": 0.0}
+    )
+    assert list(table.index) == ["a", "b", "c"]
+    assert table.loc["a", "difference"] == 2.0
+    assert table.loc["a", "relative_difference"] == pytest.approx(0.2)
+    assert table.loc["b", "relative_difference"] == 0.0
+    assert math.isnan(table.loc["c", "relative_difference"])
+    with pytest.raises(ConfigError, match="share no KPI"):
+        compare_kpis({"a": 1.0}, {"b": 1.0})
+
+
+def test_compare_run_with_itself_is_zero(arterial_run):
+    kpis = trip_kpis(arterial_run.tripinfo).as_dict()
+    table = compare_kpis(kpis, kpis)
+    assert (table["difference"] == 0).all() and (table["relative_difference"] == 0).all()
+
+
+def test_unknown_vehicle_is_named(road_run):
+    files, _ = road_run
+    with pytest.raises(ConfigError, match=r"'f\.99'"):
+        trip_kpis(files.tripinfo, ["f.0", "f.99"])
+
+
+def test_requests_and_files(tmp_path):
+    request = TrafficOutputs(edges=("e1", "e2"), lanes=True, begin_s=10.0, end_s=70.0, period_s=30)
+    files = traffic_files(tmp_path / "x", request)
+    assert files.tripinfo == tmp_path / "x.tripinfo.xml"
+    assert files.outputs() == (files.tripinfo, files.edgedata, files.lanedata)
+    options = sumo_options(request, files)
+    assert options[options.index("--device.emissions.probability") + 1] == "1"
+    assert options[options.index("--tripinfo-output") + 1] == str(files.tripinfo)
+    add = ET.parse(write_additional(request, files)).getroot()
+    edge_data = add.find("edgeData")
+    assert edge_data.get("edges") == "e1 e2" and float(edge_data.get("period")) == 30.0
+    assert Path(edge_data.get("file")).is_absolute()
+    assert add.find("laneData") is not None
+    none = TrafficOutputs(tripinfo=False)
+    assert sumo_options(none, traffic_files(tmp_path / "y", none)) == []
+    assert traffic_files(tmp_path / "y", none).outputs() == ()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"edges": "east_1"}, "list of edge ids"),
+        ({"edges": ("a b",)}, "has a space"),
+        ({"lanes": True}, "lanes needs edges"),
+        ({"edges": ("a",), "begin_s": 50.0, "end_s": 10.0}, "end_s"),
+        ({"edges": ("a",), "period_s": 0.0}, "period_s"),
+    ],
+)
+def test_bad_requests_give_one_line(kwargs, message):
+    with pytest.raises(ConfigError, match=message) as info:
+        TrafficOutputs(**kwargs)
+    assert "\n" not in str(info.value)
