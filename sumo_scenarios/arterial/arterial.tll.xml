@@ -12,8 +12,9 @@
      JK begins at 22, 2, 62, 35 s (mod 80). Consecutive greens are 60, 60 and 53 s apart while
      eastbound traffic that starts from a stop needs about 48, 48 and 41 s to the next stop line:
      an eastbound vehicle held at one light meets the next one red (a progression against the
-     platoon's direction), so the free leader on platoon_route, inserted at 300 s, stops at every
-     intersection (checked by tests/test_sumo_networks.py). -->
+     platoon's direction), so the free leader on platoon_route, inserted at 300 s, stops at the
+     lights: four stops for a lone vehicle with SUMO seeds 0-7 and 42 (at every light, except
+     seed 0: twice at J3, then green at J4); tests/test_sumo_networks.py checks at least two. -->
 <tlLogics xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/tllogic_file.xsd">
     <tlLogic id="J1" type="static" programID="0" offset="22">
         <phase duration="42" state="rrrGGGgrrrGGGg"/>
