@@ -4,10 +4,14 @@ Prints each section as a table and writes everything as JSON (``--json``). Every
 measured in this process run on this machine; ratios compare runs of the same run.
 
 * ``mpc``: closed-loop point-mass runs of ``paper-s2`` (affine error, MPC alone) for platoon
-  sizes I and horizons N; per step the MPC's wall time (QP data, solve, command) and OSQP's own
-  reported time (update + solve), for the condensed and the sparse QP through OSQP on every step
-  (``shortcut`` off), and for the default set-up (``auto`` formulation, unconstrained shortcut
-  on). The first 10 steps of each run are warm-up and left out; medians over ``--repeat`` seeds.
+  sizes I and horizons N; per step the MPC's wall time (QP data, solve, command: median, p95,
+  p99, max) and the solver's own reported time, for the condensed and the sparse QP through
+  OSQP and the condensed QP through DAQP on every step (``shortcut`` off), and for the default
+  set-up (``auto`` formulation and solver, shortcut on). The first 10 steps of each run are
+  warm-up and left out; medians over ``--repeat`` seeds. (``osqp_*`` keys: the solver's.)
+* ``qp``: the QPs the MPC meets, recorded in closed loop (paper tests, the SUMO corridor, an
+  infeasible corridor, I x N) and solved again side by side by the MPC, plain OSQP, DAQP, PIQP
+  and SLSQP (``benchmarks/qp.py``), with each first move against a high-accuracy reference.
 * ``cosim``: time per co-simulation step in SUMO (libsumo) on ``straight/`` (``paper-s2``) and
   ``corridor/``, split into SUMO's ``simulationStep``, state read, references (and cut-in
   predictions), MPC, residual and speed write (the control step is read + references + MPC +
@@ -21,7 +25,9 @@ measured in this process run on this machine; ratios compare runs of the same ru
   CPU-bound pure-Python processes over one, measured just before (a virtual machine's second
   core is not always a whole core).
 
-    python benchmarks/run.py [--sections mpc cosim batch] [--quick] [--repeat 2]
+The load average (1, 5, 15 min) is noted at the start and after each section.
+
+    python benchmarks/run.py [--sections mpc qp cosim batch] [--quick] [--repeat 2]
                              [--json results/bench/bench.json]
 """
 
@@ -31,71 +37,32 @@ import argparse
 import dataclasses
 import json
 import os
-import platform
 import statistics
 import sys
 import tempfile
 import time
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
+import qp as qp_bench  # benchmarks/qp.py, beside this script
+from tables import log, machine, table
 
 from perl_sumo import load_config, run
 from perl_sumo.control.mpc import PlatoonMPC
 
 ROOT = Path(__file__).resolve().parents[1]
 WARMUP = 10
-
-
-def machine() -> dict:
-    cpu = platform.processor()
-    try:
-        cpu = next(
-            line.split(":", 1)[1].strip()
-            for line in open("/proc/cpuinfo")
-            if line.startswith("model name")
-        )
-    except (OSError, StopIteration):
-        pass
-    versions = {}
-    for pkg in ("perl-sumo", "osqp", "numpy", "scipy", "libsumo", "eclipse-sumo"):
-        try:
-            versions[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            versions[pkg] = "not installed"
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "python": sys.version.split()[0],
-        "platform": platform.platform(),
-        "versions": versions,
-    }
-
-
-def _table(rows: list[dict], cols: list[tuple[str, str, str]]) -> str:
-    """Rows as a fixed-width table; cols are (key, header, format)."""
-    widths = [max(len(h), 8) for _, h, _ in cols]
-    out = ["  ".join(h.rjust(w) for (_, h, _), w in zip(cols, widths, strict=True))]
-    for r in rows:
-        cells = []
-        for (key, _, fmt), w in zip(cols, widths, strict=True):
-            v = r.get(key)
-            cells.append(
-                (
-                    "-" if v is None or (isinstance(v, float) and np.isnan(v)) else format(v, fmt)
-                ).rjust(w)
-            )
-        out.append("  ".join(cells))
-    return "\n".join(out)
+DAQP_BENCH_MAX = 1280
+"""Dense solvers (DAQP, PIQP's dense interface) only up to this many variables I N."""
 
 
 # --- MPC --------------------------------------------------------------------------------------
 
-VARIANTS = {
-    "condensed": ("condensed", False),
-    "sparse": ("sparse", False),
-    "default": ("auto", True),
+VARIANTS = {  # (formulation, shortcut, solver)
+    "condensed": ("condensed", False, "osqp"),
+    "sparse": ("sparse", False, "osqp"),
+    "daqp": ("condensed", False, "daqp"),
+    "default": ("auto", True, "auto"),
 }
 
 
@@ -104,9 +71,11 @@ def mpc_section(cfg, sizes: list[int], horizons: list[int], repeat: int) -> list
     rows = []
     for n in sizes:
         for horizon in horizons:
-            for name, (form, shortcut) in VARIANTS.items():
+            for name, (form, shortcut, solver) in VARIANTS.items():
+                if solver == "daqp" and n * horizon > DAQP_BENCH_MAX:
+                    continue
                 mpc_cfg = dataclasses.replace(
-                    base.mpc, horizon=horizon, formulation=form, shortcut=shortcut
+                    base.mpc, horizon=horizon, formulation=form, shortcut=shortcut, solver=solver
                 )
                 s = dataclasses.replace(base, followers=n, mpc=mpc_cfg)
                 t0 = time.perf_counter()
@@ -130,6 +99,8 @@ def mpc_section(cfg, sizes: list[int], horizons: list[int], repeat: int) -> list
                     "steps": int(w.size),
                     "wall_median_us": 1e6 * float(np.median(w)),
                     "wall_p95_us": 1e6 * float(np.percentile(w, 95)),
+                    "wall_p99_us": 1e6 * float(np.percentile(w, 99)),
+                    "wall_max_us": 1e6 * float(w.max()),
                     "osqp_share": float(osqp_steps.mean()),
                 }
                 if osqp_steps.any():
@@ -157,10 +128,12 @@ MPC_COLS = [
     ("formulation", "QP", "s"),
     ("wall_median_us", "step med us", ".1f"),
     ("wall_p95_us", "step p95 us", ".1f"),
-    ("osqp_share", "OSQP share", ".2f"),
-    ("osqp_wall_median_us", "OSQP-step med us", ".1f"),
-    ("osqp_median_us", "OSQP own med us", ".1f"),
-    ("wall_over_osqp", "wall/OSQP", ".2f"),
+    ("wall_p99_us", "step p99 us", ".1f"),
+    ("wall_max_us", "step max us", ".1f"),
+    ("osqp_share", "solver share", ".2f"),
+    ("osqp_wall_median_us", "solver-step med us", ".1f"),
+    ("osqp_median_us", "solver own med us", ".1f"),
+    ("wall_over_osqp", "wall/solver", ".2f"),
     ("iterations_median", "iters", ".0f"),
     ("setup_ms", "setup ms", ".1f"),
 ]
@@ -354,8 +327,8 @@ def main() -> None:
     ap.add_argument(
         "--sections",
         nargs="+",
-        default=["mpc", "cosim", "batch"],
-        choices=["mpc", "cosim", "batch"],
+        default=["mpc", "qp", "cosim", "batch"],
+        choices=["mpc", "qp", "cosim", "batch"],
     )
     ap.add_argument(
         "--quick",
@@ -377,6 +350,7 @@ def main() -> None:
     batch_runs = args.batch_runs or (4 if quick else 12)
     cfg = load_config(ROOT / "scenarios.yaml")
     out: dict = {"machine": machine(), "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+    out["load_avg"] = [("start", os.getloadavg())]  # 1, 5 and 15 min: others' work on the cores
     m = out["machine"]
     print(
         f"# perl-sumo benchmark, {out['date']}\n{m['cpu']}, {m['cores']} cores, Python "
@@ -384,16 +358,30 @@ def main() -> None:
     )
     if "mpc" in args.sections:
         out["mpc"] = mpc_section(cfg, sizes, horizons, repeat)
-        print("\n## MPC step (paper-s2, affine, point-mass) [us]\n" + _table(out["mpc"], MPC_COLS))
+        print("\n## MPC step (paper-s2, affine, point-mass) [us]\n" + table(out["mpc"], MPC_COLS))
+        out["load_avg"].append(("after mpc", os.getloadavg()))
+    if "qp" in args.sections:
+        qp_sizes = args.sizes or ([4, 64] if quick else [4, 16, 64])
+        qp_horizons = args.horizons or ([20] if quick else [5, 20, 40])
+        out["qp"] = qp_bench.qp_section(cfg, ROOT, quick, qp_sizes, qp_horizons, log)
+        print(
+            "\n## The MPC's recorded QPs through each solver (per step) [us]\n"
+            + table(out["qp"], qp_bench.QP_COLS)
+        )
+        out["load_avg"].append(("after qp", os.getloadavg()))
     if "cosim" in args.sections:
         out["cosim"] = cosim_section(cfg, args.controller, ["none", "affine"], repeat)
-        print("\n## Co-simulation step in SUMO [us per step]\n" + _table(out["cosim"], COSIM_COLS))
+        print("\n## Co-simulation step in SUMO [us per step]\n" + table(out["cosim"], COSIM_COLS))
     if "batch" in args.sections:
         out["batch"] = batch_section(cfg, batch_runs, args.batch_scenario)
         print(
             f"\n## Batch throughput ({batch_runs} {args.batch_scenario} runs, mpc+q, affine)\n"
-            + _table(out["batch"], BATCH_COLS)
+            + table(out["batch"], BATCH_COLS)
         )
+    print(
+        "\nload average (1, 5, 15 min): "
+        + "; ".join(f"{k} {a:.2f} {b:.2f} {c:.2f}" for k, (a, b, c) in out["load_avg"])
+    )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=1))
     print(f"\nwrote {args.json}")

@@ -29,15 +29,41 @@ def test_benchmark_script_writes_the_mpc_table_as_json(tmp_path):
         timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
-    assert "MPC step" in proc.stdout and "wall/OSQP" in proc.stdout
+    assert "MPC step" in proc.stdout and "wall/solver" in proc.stdout
+    assert "load average" in proc.stdout
     data = json.loads(out.read_text())
     assert {"machine", "date", "mpc"} <= set(data) and data["machine"]["cores"] >= 1
     rows = {r["variant"]: r for r in data["mpc"]}
-    assert set(rows) == {"condensed", "sparse", "default"}
-    for name in ("condensed", "sparse"):  # OSQP on every step, its own time beside the wall
+    assert set(rows) == {"condensed", "sparse", "daqp", "default"}
+    assert {"load_avg"} <= set(data) and len(data["load_avg"]) == 2
+    for name in ("condensed", "sparse", "daqp"):  # the solver on every step, its own time too
         r = rows[name]
-        assert r["osqp_share"] == 1.0 and r["formulation"] == name
+        assert r["osqp_share"] == 1.0 and r["formulation"] == (
+            name if name != "daqp" else "condensed"
+        )
         assert 0 < r["osqp_median_us"] <= r["osqp_wall_median_us"]
         assert r["wall_over_osqp"] >= 1.0 and r["iterations_median"] > 0
     assert rows["default"]["formulation"] == "condensed" and 0 <= rows["default"]["osqp_share"] <= 1
-    assert all(r["steps"] == 140 and r["wall_p95_us"] >= r["wall_median_us"] for r in rows.values())
+    for r in rows.values():
+        assert r["steps"] == 140
+        assert r["wall_median_us"] <= r["wall_p95_us"] <= r["wall_p99_us"] <= r["wall_max_us"]
+
+
+def test_recorded_qps_are_solved_alike_by_every_solver(cfg):
+    # paper-s2 at N = 5: the MPC's recorded QPs, each solver's first move against Clarabel's.
+    import dataclasses
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import qp as qp_bench
+
+    base = cfg.scenario("paper-s2")
+    s = dataclasses.replace(base, mpc=dataclasses.replace(base.mpc, horizon=5))
+    mpc, recs = qp_bench.record(cfg, s, "mpc", "affine", 0)
+    assert len(recs) == s.steps and recs[0].q.shape == (4 * 5,)
+    rows = {r["solver"]: r for r in qp_bench.solve_case(qp_bench.Case("s2", mpc, recs), 10, print)}
+    assert set(rows) == {"mpc", "osqp", "daqp", "piqp", "slsqp"}
+    for name, r in rows.items():
+        assert r["failed"] == 0 and r["median_us"] <= r["p95_us"] <= r["p99_us"] <= r["max_us"]
+        # exact active-set answers to 1e-8; OSQP, PIQP and SLSQP to their tolerances
+        assert r["agree_max"] < (1e-8 if name in ("mpc", "daqp") else 1e-4), name
+    assert rows["slsqp"]["steps"] == 10 and rows["daqp"]["steps"] == s.steps

@@ -142,15 +142,22 @@ def test_failed_solves_shift_the_last_plan_and_are_counted(cfg):
     after = mpc.step(bad, ref, lead)
     assert after.status == "fallback"
     np.testing.assert_allclose(after.u, good.u + plan[N_F : 2 * N_F])  # the plan, shifted
-    # A solver that never converges: every step is counted, the run still finishes (the
-    # shortcut off, or it would solve these unconstrained steps without OSQP).
+    # A solver that never converges: no unconverged iterate is used, every step falls back
+    # and is counted, and the run ends cleanly (the shortcut off, or it would solve these
+    # unconstrained steps without OSQP).
     s = cfg.scenario("paper-s1")
     s = dataclasses.replace(
-        s, mpc=dataclasses.replace(s.mpc, max_iter=1, shortcut=False, formulation="condensed")
+        s,
+        mpc=dataclasses.replace(
+            s.mpc, max_iter=1, shortcut=False, formulation="condensed", solver="osqp"
+        ),
     )
     result = run(s, "mpc", cfg.error("affine"))
-    assert result.status == "ok" and result.steps["time_s"].max() == pytest.approx(15.0)
-    assert result.metrics["solver_failures"] > 0.9 * s.steps
+    assert result.status in ("ok", "collision")
+    steps = result.steps[(result.steps.vehicle == 1) & (result.steps.solver_status != "")]
+    # (on the first step the cold start, zero, is already the optimum: on its reference)
+    assert (steps.solver_status.iloc[1:] == "fallback").all()
+    assert result.metrics["solver_failures"] == len(steps) - 1 > 50
 
 
 def test_mpc_model_may_differ_from_plant(cfg):
@@ -197,20 +204,61 @@ def test_a_diverging_platoon_ends_the_run_cleanly(cfg):
     assert r.steps["time_s"].max() < 15.0 and len(r.steps) % 5 == 0
 
 
+def kkt_gap(H, q, A, lo, hi, du, tol_row):
+    """How far ``du`` is from proving itself the minimiser of 1/2 du' H du + q' du subject to
+    lo <= A du <= hi by the KKT conditions: the largest row violation, and the residual of
+    stationarity with multipliers of the right sign on the rows at a bound (non-negative least
+    squares), relative to |q|. An independent check: no solver of the package is used."""
+    from scipy.optimize import nnls
+
+    r = A @ du
+    viol = max(float((lo - r).max()), float((r - hi).max()), 0.0)
+    up, down = r >= hi - tol_row, r <= lo + tol_row
+    S = np.flatnonzero(up | down)
+    sign = np.where(up[S], 1.0, -1.0)
+    g = H @ du + q
+    if S.size:
+        _, resid = nnls((A[S].T * sign).astype(float), -g)
+    else:
+        resid = float(np.linalg.norm(g))
+    return viol, resid / (1.0 + float(np.linalg.norm(q)))
+
+
+PATHS = [  # (formulation, shortcut, solver)
+    ("condensed", True, "daqp"),
+    ("condensed", False, "daqp"),
+    ("condensed", False, "osqp"),
+    ("sparse", False, "osqp"),
+    ("sparse", True, "osqp"),
+]
+
+
 @pytest.mark.parametrize(
     "name, error, controller", [("paper-s2", "affine", "mpc+q"), ("paper-s1", "quadratic", "mpc")]
 )
-def test_formulations_and_shortcut_give_the_same_commands(cfg, name, error, controller):
+def test_every_path_gives_the_kkt_optimal_commands(cfg, monkeypatch, name, error, controller):
+    import functools
+
+    from perl_sumo.experiments import runner
+
     s = cfg.scenario(name)
     commands = {}
-    for form in FORMS:
-        mpc = dataclasses.replace(s.mpc, formulation=form[0], shortcut=form[1])
-        steps = run(dataclasses.replace(s, mpc=mpc), controller, cfg.error(error), seed=1).steps
-        commands[form] = steps["u_mpc_mps"].to_numpy()
-        assert (steps[steps.vehicle == 1]["solver_status"] == "solved").sum() == s.steps
-    base = commands[FORMS[0]]
-    for form, u in commands.items():  # OSQP's tolerance 1e-6 leaves ~1e-5 m/s
-        assert np.nanmax(np.abs(u - base)) < 1e-4, form
+    for form, shortcut, solver in PATHS:
+        mpc_cfg = dataclasses.replace(s.mpc, formulation=form, shortcut=shortcut, solver=solver)
+        record: list = []
+        monkeypatch.setattr(runner, "PlatoonMPC", functools.partial(PlatoonMPC, record=record))
+        steps = run(dataclasses.replace(s, mpc=mpc_cfg), controller, cfg.error(error), seed=1).steps
+        commands[form, shortcut, solver] = steps["u_mpc_mps"].to_numpy()
+        assert len(record) == s.steps and all(r.status == "solved" for r in record)
+        qp = PlatoonMPC(mpc_cfg, s.dt_s, s.followers).qp
+        H, A = np.kron(2.0 * qp.H1, np.eye(qp.n)), qp.A_dU.toarray()
+        exact = solver == "daqp"  # an active-set solution is exact; OSQP's is good to 1e-6
+        for r in record:  # every step's plan is the optimum of the QP the MPC met
+            viol, resid = kkt_gap(H, r.q, A, r.lo, r.hi, r.du, 1e-7 if exact else 1e-4)
+            assert viol < (1e-8 if exact else 1e-4) and resid < (1e-8 if exact else 1e-3)
+    base = commands[PATHS[0]]
+    for path, u in commands.items():  # OSQP's tolerance 1e-6 leaves ~1e-5 m/s
+        assert np.nanmax(np.abs(u - base)) < 1e-4, path
 
 
 def test_auto_formulation_follows_the_measured_rule():
@@ -223,10 +271,17 @@ def test_auto_formulation_follows_the_measured_rule():
 
 def test_active_set_shortcut_is_the_exact_minimiser_and_follows_the_active_set():
     # A car cuts in 18 m ahead of follower 2 at 13 m/s (15 m/s platoon): d_min to it binds.
-    exact = _mpc(("condensed", True), cutin_rows=True)
+    # (the active-set shortcut goes with OSQP; with DAQP only the unconstrained one is tried)
+    exact = _mpc(("condensed", True), cutin_rows=True, solver="osqp")
     tight = _mpc(
-        ("condensed", False), cutin_rows=True, eps_abs=1e-10, eps_rel=1e-10, max_iter=400_000
+        ("condensed", False),
+        cutin_rows=True,
+        eps_abs=1e-10,
+        eps_rel=1e-10,
+        max_iter=400_000,
+        solver="osqp",
     )
+    assert exact.active_set_shortcut
     for mpc in (exact, tight):
         mpc.reset(np.full(N_F, 15.0))
     x = np.concatenate([-20.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
@@ -249,19 +304,52 @@ def test_active_set_shortcut_is_the_exact_minimiser_and_follows_the_active_set()
     assert shortcut_steps >= 5  # from the first active set on, no OSQP
 
 
-def test_soft_shortcut_matches_osqp_on_an_infeasible_qp():
+def test_soft_qp_is_solved_to_its_kkt_optimum_by_every_path():
+    # 25 m/s with 20 m gaps closing: no command keeps d_min, the soft QP decides.
     x = np.concatenate([np.array([-15.5, -35.5, -55.5, -75.5]), np.full(N_F, 25.0), np.zeros(N_F)])
     plans = {}
-    for shortcut in (True, False):
-        mpc = _mpc(("condensed", shortcut))
+    for shortcut, solver in ((True, "daqp"), (False, "daqp"), (False, "osqp")):
+        mpc = _mpc(("condensed", shortcut), solver=solver)
         mpc.reset(np.full(N_F, 25.0))
         ref, lead = _refs(mpc)
+        qp = mpc.qp
+        F = qp.free(x, mpc.u_prev)
+        lo, hi = qp.bounds_at(lead, None)
+        q, lo_c, hi_c = qp.condensed_vectors(F, ref, lo, hi)
+        lo_c = qp.soft_lo(lo) - (lo - lo_c)
         step = mpc.step(x, ref, lead)
         assert step.status == "soft"
-        plans[shortcut] = mpc.plan
-        if shortcut:
-            assert mpc._active.violated.any()  # rows the penalty lets go
-    np.testing.assert_allclose(plans[True], plans[False], atol=2e-3)  # OSQP's soft QP at 1e-4
+        plans[shortcut, solver] = du = mpc.plan
+        # The soft QP written out with explicit slacks s >= 0 on the soft rows (penalty
+        # rho s + rho s^2), checked by its own KKT conditions.
+        rho, soft = mpc.cfg.slack_weight, qp.is_soft
+        A = qp.A_dU.toarray()
+        r = A @ du
+        slack = np.maximum(0.0, np.maximum(lo_c - r, r - hi_c))[soft]
+        assert slack.max() > 0.1  # the penalty lets rows go
+        ns, nu = slack.size, du.size
+        H = np.zeros((nu + ns, nu + ns))
+        H[:nu, :nu] = np.kron(2.0 * qp.H1, np.eye(N_F))
+        H[nu:, nu:] = 2.0 * rho * np.eye(ns)
+        eye, zero = np.eye(ns), np.zeros((ns, nu))
+        As, Ah = A[soft], A[~soft]
+        big = np.block([[As, eye], [As, -eye], [Ah, np.zeros((Ah.shape[0], ns))], [zero, eye]])
+        inf = np.full(ns, np.inf)
+        lo_all = np.concatenate([lo_c[soft], -inf, lo_c[~soft], np.zeros(ns)])
+        hi_all = np.concatenate([inf, hi_c[soft], hi_c[~soft], inf])
+        exact = solver == "daqp"
+        viol, resid = kkt_gap(
+            H,
+            np.concatenate([q, np.full(ns, rho)]),
+            big,
+            lo_all,
+            hi_all,
+            np.concatenate([du, slack]),
+            1e-7 if exact else 1e-4,
+        )
+        assert viol < (1e-8 if exact else 1e-4) and resid < (1e-8 if exact else 1e-3)
+    for plan in plans.values():
+        np.testing.assert_allclose(plan, plans[True, "daqp"], atol=1e-4)  # OSQP: 1e-6
 
 
 def test_runner_logs_solver_effort_and_times_its_parts(cfg):
@@ -291,38 +379,23 @@ def test_twin_rows_are_exactly_the_duplicated_rows_of_the_qp():
     assert np.unique(mpc.qp.twin).size == np.unique(groups).size < A.shape[0]
 
 
-def test_kkt_certificate_accepts_the_optimum_and_rejects_a_nearby_point():
-    from perl_sumo.control import active_set
-
+def test_a_degenerate_vertex_is_solved_to_its_kkt_optimum():
     # The reference 12 m inside d_min = 15 m: many rows bind at once (a degenerate vertex).
-    mpc = _mpc(
-        ("condensed", False),
-        limits=Limits(d_min_m=15.0, d_max_m=30.0),
-        eps_abs=1e-10,
-        eps_rel=1e-10,
-        max_iter=400_000,
-    )
+    mpc = _mpc(("condensed", True), limits=Limits(d_min_m=15.0, d_max_m=30.0))
     mpc.reset(np.full(N_F, 15.0))
     ref, lead = _refs(mpc, spacing=12.0)
     x = np.concatenate([-16.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
     F = mpc.qp.free(x, mpc.u_prev)  # the QP's data at this step (before step() moves U_{k-1})
-    lo, hi = mpc.qp.bounds_at(lead, None)
-    mpc.step(x, ref, lead)
-    dU = mpc.plan
-    N, n = mpc.N, mpc.n
-    E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
-
-    def rows_of(d):
-        return mpc.qp.rows((mpc.qp.Gamma1 @ d.reshape(N, n)).reshape(N, 3, n) + F)
-
-    def grad(d):
-        return (2.0 * mpc.qp.H1 @ d.reshape(N, n) + mpc.qp.W1 @ E).ravel()
-
-    proved = active_set.certify(dU, rows_of(dU), lo, hi, grad, mpc.qp.A_rows, None, 0.0)
-    assert proved is not None and proved.rows.size > N  # more rows held than one per step
-    worse = dU.copy()
+    q, lo, hi = mpc.qp.condensed_vectors(F, ref, *mpc.qp.bounds_at(lead, None))
+    assert mpc.step(x, ref, lead).status == "solved"
+    H, A = np.kron(2.0 * mpc.qp.H1, np.eye(N_F)), mpc.qp.A_dU.toarray()
+    r = A @ mpc.plan
+    assert ((r <= lo + 1e-7) | (r >= hi - 1e-7)).sum() > mpc.N  # more rows held than one a step
+    viol, resid = kkt_gap(H, q, A, lo, hi, mpc.plan, 1e-7)
+    assert viol < 1e-8 and resid < 1e-8
+    worse = mpc.plan.copy()
     worse[5] += 1e-3
-    assert active_set.certify(worse, rows_of(worse), lo, hi, grad, mpc.qp.A_rows, None, 0.0) is None
+    assert max(kkt_gap(H, q, A, lo, hi, worse, 1e-7)) > 1e-5
 
 
 def test_active_set_moves_a_step_and_extends_to_the_new_last_step():

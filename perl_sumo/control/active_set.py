@@ -18,7 +18,7 @@ minimiser if and only if (convex QP, KKT conditions) every other row holds, ever
 a held row has its bound's sign (sigma lam >= 0; for a soft row also sigma lam <= rho), and every
 violated row is violated (sigma lam >= rho). Otherwise the guess is corrected (violated rows
 join, wrong-signed ones leave, soft rows switch between held and violated) a few times; if it
-still fails, None tells the caller to use OSQP.
+still fails (or the vertex is degenerate), None tells the caller to use the QP solver.
 """
 
 from __future__ import annotations
@@ -108,7 +108,6 @@ def solve(
     lo: np.ndarray,
     hi: np.ndarray,
     twin: np.ndarray,
-    grad: Callable[[np.ndarray], np.ndarray],
     soft: np.ndarray | None = None,
     rho: float = 0.0,
     tries: int = 4,
@@ -117,9 +116,8 @@ def solve(
 
     ``du_unc`` is the unconstrained minimiser, ``rows_of(dU)`` the rows g0 + A dU, ``A_rows(S)``
     the rows S of A (dense, shape (|S|, I N)), ``K`` = (2 H_1)^-1 (N x N), ``twin`` one id per
-    distinct row of A (rows with equal ids are the same expression), ``grad(dU)`` the
-    objective's gradient 2H dU + q; ``soft`` marks the soft rows (None: the hard QP) whose
-    penalty weight is ``rho``.
+    distinct row of A (rows with equal ids are the same expression); ``soft`` marks the
+    soft rows (None: the hard QP) whose penalty weight is ``rho``.
     """
     S, side, viol = _one_per_twin(guess.rows, guess.side, guess.violated, twin, lo, hi)
     N = K.shape[0]
@@ -164,10 +162,6 @@ def solve(
         if not (outside.any() or leave.any() or to_viol.any() or to_held.any()):
             held = viol | (np.abs(lam) > 1e-12)
             return dU, ActiveSet(S[held], side[held], viol[held])
-        if not outside.any() and not to_held.any():  # feasible, signs off: degenerate?
-            proved = certify(dU, r, lo, hi, grad, A_rows, soft, rho)
-            if proved is not None:
-                return dU, proved
         viol = (viol | to_viol) & ~to_held
         new = np.flatnonzero(outside)
         stay = ~leave
@@ -178,49 +172,3 @@ def solve(
         finite = np.abs(bound) < 1e29  # a row without that bound (OSQP's infinity) cannot hold
         S, side, viol = _one_per_twin(S[finite], side[finite], viol[finite], twin, lo, hi)
     return None
-
-
-def certify(
-    dU: np.ndarray,
-    r: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    grad: Callable[[np.ndarray], np.ndarray],
-    A_rows: Callable[[np.ndarray], np.ndarray],
-    soft: np.ndarray | None,
-    rho: float,
-) -> ActiveSet | None:
-    """The KKT certificate of dU whatever the active set's degeneracy: every hard row holds,
-    and some multipliers, with their bounds' signs (soft rows: at most rho; violated soft
-    rows: fixed by their violation), make the Lagrangian's gradient vanish (non-negative least
-    squares). Returns the rows it holds, or None."""
-    over, under = r > hi + TOL_ROW, r < lo - TOL_ROW
-    beyond = over | under
-    if beyond.any() and (soft is None or (beyond & ~soft).any()):
-        return None
-    at_up, at_lo = (r >= hi - TOL_ROW) & ~beyond, (r <= lo + TOL_ROW) & ~beyond
-    held = np.flatnonzero(at_up | at_lo)
-    side_h = np.where(at_up[held], 1, -1)
-    viol = np.flatnonzero(beyond)
-    side_v = np.where(over[viol], 1, -1)
-    target = -grad(dU)
-    if viol.size:  # a violated soft row's multiplier: rho sigma (1 + 2 d)
-        bound_v = np.where(side_v > 0, hi[viol], lo[viol])
-        target -= A_rows(viol).T @ (2.0 * rho * (r[viol] - bound_v) + rho * side_v)
-    if held.size:
-        from scipy.optimize import nnls  # rare path; scipy.optimize costs 0.1 s to import
-
-        y, resid = nnls(A_rows(held).T * side_h, target)
-    else:
-        y, resid = np.zeros(0), float(np.linalg.norm(target))
-    if resid > 1e-7 * (1.0 + np.linalg.norm(target)):
-        return None
-    if soft is not None and np.any(y[soft[held]] > rho + TOL_SIGN):
-        return None
-    active = y > 1e-12
-    rows = np.concatenate([held[active], viol])
-    return ActiveSet(
-        rows,
-        np.concatenate([side_h[active], side_v]),
-        np.concatenate([np.zeros(int(active.sum()), dtype=bool), np.ones(viol.size, dtype=bool)]),
-    )

@@ -5,24 +5,32 @@ changes dU_{k..k+N-1} with q4; the constraints (20)-(22) hold on X_{k+1..k+N}. T
 constraint covers every follower, the first against the leader's predicted positions (NOTES
 item 4). The applied command is U_{k-1} + dU*_{k|k} (NOTES item 5).
 
-Each step, in order: the exact shortcut (``mpc.shortcut``: the last step's active set, moved
-one step, proved optimal by the KKT conditions; :mod:`perl_sumo.control.active_set`); OSQP, set up
-once (P and A are constant), with only q, l and u updated and warm-started from the shifted
-plan and multipliers, stopping at ``OSQP_CHECKPOINTS`` for the exact solver to try its
-iterate's active set. If the hard-constrained QP is infeasible or fails, the soft QP (spacing,
-speed and cut-in rows relaxed by slacks with an exact-penalty weight; acceleration and dynamics
-rows hard, braking allowed down to the emergency deceleration ``a_emergency_mps2``; OSQP
-tolerance 1e-4; an unconverged iterate is accepted if its predicted accelerations keep those
-limits) is solved the same way (status ``soft``); right after an infeasible step the hard QP
-goes straight to the soft one. If that fails too, or the data are not finite, the previous plan
-is shifted by one step (status ``fallback``), and with no previous plan the previous command is
-held.
+Each step, in order (the path chosen by ``benchmarks/run.py``'s ``qp`` section):
+
+1. the exact shortcut (``mpc.shortcut``): with DAQP, the unconstrained minimiser if it meets
+   every row (most steps in free flow); with OSQP, the last step's active set, moved one step,
+   kept if the KKT conditions prove it optimal (:mod:`perl_sumo.control.active_set`). Measured
+   (``benchmarks/run.py``, section ``qp``): the active-set shortcut is far faster than OSQP at
+   I = 64, but slower than DAQP's own warm-started active set at I = 4, most of all on steps
+   with many active or violated rows (:attr:`PlatoonMPC.active_set_shortcut`);
+2. the hard QP through the step's solver (``mpc.solver``, :func:`choose_solver`): DAQP on the
+   condensed QP for small platoons (:mod:`perl_sumo.control.dense_qp`), OSQP (set up once,
+   warm-started from the shifted plan and multipliers, tolerance ``eps_abs``/``eps_rel``) on
+   the ``formulation``'s QP for large ones; right after a soft step it goes straight to 3;
+3. if the hard QP is infeasible: the soft QP (spacing, speed and cut-in rows relaxed by slacks
+   s >= 0 with the exact penalty rho s + rho s^2, rho = ``slack_weight``; acceleration rows
+   hard, braking allowed down to ``a_emergency_mps2``), by the shortcut, then the same solver,
+   solved to optimality (status ``soft``, or ``solved`` when no slack is used; DAQP's own soft
+   constraints, weighted to the same penalty, :mod:`perl_sumo.control.dense_qp`);
+4. if that fails too, or the data are not finite, the previous plan shifted by one step
+   (status ``fallback``), and with no previous plan the previous command held.
+
+Only converged solutions are used: no unconverged iterate is ever accepted.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,14 +38,25 @@ import osqp
 import scipy.sparse as sp
 
 from perl_sumo.control.active_set import ActiveSet
+from perl_sumo.control.dense_qp import DenseQP
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.qp import INF, PlatoonQP, choose_formulation  # noqa: F401 (re-exported)
 from perl_sumo.scenario.settings import MPCConfig
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
-_OK = (_SOLVED, int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
-OSQP_CHECKPOINTS = (100, 300, 1000, 3000)
-"""With the shortcut: OSQP iteration counts at which its iterate's active set is tried exactly."""
+DAQP_MAX_VARIABLES = 320
+"""``auto`` solver: DAQP up to this many condensed variables I N, OSQP beyond. Measured by
+``benchmarks/run.py`` (section ``mpc``, paper-s2, affine, the solver on every step, median per
+step, load average 6-9 on 2 cores): DAQP 27 / 47 us against OSQP's 119 / 330 us at I = 4, N = 5
+/ 20; 371 us against 980 us at I = 16, N = 20; 306 against 722 us at I = 64, N = 5; but 23.6 ms
+against 8.0 ms at I = 64, N = 20, where the dense solver's cost grows with (I N)^2 and OSQP,
+with the active-set shortcut in front (median 62 us, p99 1.8 ms), is the path."""
+
+
+def choose_solver(n_followers: int, horizon: int) -> str:
+    """``auto``'s solver: ``daqp`` (dense, condensed) while I N <= ``DAQP_MAX_VARIABLES``, else
+    ``osqp``."""
+    return "daqp" if n_followers * horizon <= DAQP_MAX_VARIABLES else "osqp"
 
 
 @dataclass(frozen=True)
@@ -47,18 +66,40 @@ class MPCStep:
     u: np.ndarray
     """Speed command of each follower, U_{k-1} + dU*_{k|k} [m/s], shape ``(I,)``."""
     status: str
-    """``solved``, ``inaccurate``, ``soft`` or ``fallback``."""
+    """``solved``, ``soft`` or ``fallback``."""
     solve_time_s: float
     """Wall time of the whole step: QP vectors, update, solve, command [s]."""
     qp_time_s: float = float("nan")
-    """OSQP's own reported time of the step's update and solve(s) [s]."""
+    """The solver's own reported time of the step's solve(s) [s] (0: the shortcut)."""
     iterations: int = 0
-    """OSQP iterations of the step (hard and soft QP together)."""
+    """Solver iterations of the step (hard and soft QP together; 0: the shortcut)."""
+
+
+@dataclass(frozen=True)
+class RecordedQP:
+    """One step's QP as the MPC met it, in condensed form (Hessian ``qp.H`` and rows
+    ``qp.A_dU`` of the MPC's :class:`~perl_sumo.control.qp.PlatoonQP`), with its answer."""
+
+    q: np.ndarray
+    """Linear term of 1/2 dU' 2H dU + q' dU."""
+    lo: np.ndarray
+    """Lower bounds of the hard QP's rows A_dU dU."""
+    hi: np.ndarray
+    """Upper bounds of the rows (hard and soft QP)."""
+    lo_soft: np.ndarray
+    """Lower bounds of the soft QP's rows (emergency braking allowed)."""
+    status: str
+    """The MPC's status of the step."""
+    du: np.ndarray
+    """The MPC's plan dU_{k..k+N-1} (its first I entries are the applied move) [m/s]."""
+    solve_time_s: float
+    """The MPC's wall time of the step [s]."""
 
 
 class PlatoonMPC:
     """Centralised MPC for ``n_followers`` vehicles; see the module docstring. Its QP (rows,
-    formulation, per-step data) is :attr:`qp`."""
+    formulation, per-step data) is :attr:`qp`. With ``record`` (a list), every step's QP is
+    appended to it as a :class:`RecordedQP` (for the benchmark; off by default)."""
 
     def __init__(
         self,
@@ -67,6 +108,7 @@ class PlatoonMPC:
         n_followers: int,
         cutin_rows: bool = False,
         formulation: str | None = None,
+        record: list | None = None,
     ):
         self.cfg = cfg
         self.n = n_followers
@@ -74,6 +116,14 @@ class PlatoonMPC:
         self.model = VehicleModel(dt_s, cfg.model)
         self.qp = qp = PlatoonQP(cfg, self.model, n_followers, cutin_rows, formulation)
         self.formulation = qp.formulation
+        self.solver = (
+            choose_solver(n_followers, cfg.horizon) if cfg.solver == "auto" else cfg.solver
+        )
+        self.record = record
+        self.active_set_shortcut = self.solver == "osqp"
+        """With ``mpc.shortcut``: try the last step's active set (True) or only the unconstrained
+        minimiser (False: DAQP's own warm start does better, as measured)."""
+        self._dense = DenseQP(qp, cfg.slack_weight) if self.solver == "daqp" else None
         self._settings = dict(
             verbose=False,
             eps_abs=cfg.eps_abs,
@@ -83,11 +133,12 @@ class PlatoonMPC:
             warm_starting=True,
             check_termination=cfg.check_termination,
         )
-        self._hard = osqp.OSQP()
-        self._hard.setup(
-            qp.P, np.zeros(qp.P.shape[0]), qp.A, *qp.initial_bounds(), **self._settings
-        )
-        self._solver = getattr(self._hard, "_solver", None)  # osqp's C object: no per-call copies
+        self._hard: osqp.OSQP | None = None
+        if self._dense is None:
+            self._hard = osqp.OSQP()
+            self._hard.setup(
+                qp.P, np.zeros(qp.P.shape[0]), qp.A, *qp.initial_bounds(), **self._settings
+            )
         self._soft: osqp.OSQP | None = None
         self._y: np.ndarray | None = None
         self._last_soft = False
@@ -137,83 +188,6 @@ class PlatoonMPC:
             guess = self._active.moved(self.qp.shift_dst, keep_violated=soft, extend=self.qp.extend)
         return self.qp.exact(F, ref, lo, hi, guess, soft)
 
-    def _dual(self) -> np.ndarray:
-        """The hard QP's last multipliers y (OSQP's sign: > 0 at an upper bound)."""
-        if self._solver is not None:
-            return self._solver.solution.y
-        return self._hard.solve(raise_error=False).y  # public API: re-solves warm (rare path)
-
-    def _run(
-        self, prob: osqp.OSQP, solver, q, lo, hi, max_iter: int
-    ) -> tuple[np.ndarray | None, int, float, int]:
-        """Update (unless ``q`` is None: go on from the last iterate) and solve with at most
-        ``max_iter`` iterations; (x, status, OSQP's update + solve time, iterations)."""
-        if prob.settings.max_iter != max_iter:
-            prob.settings.max_iter = max_iter
-            if solver is not None:
-                solver.update_settings(prob.settings)
-            else:
-                prob.update_settings(max_iter=max_iter)
-        if solver is not None:
-            if q is not None:
-                solver.update_data_vec(q=q, l=lo, u=hi)
-            solver.solve()
-            info = solver.info
-            x = solver.solution.x
-        else:  # osqp's public interface (copies, checks)
-            if q is not None:
-                prob.update(q=q, l=lo, u=hi)
-            res = prob.solve(raise_error=False)
-            info, x = res.info, res.x
-        ok = x is not None and np.isfinite(x.sum())
-        return (
-            (x if ok else None),
-            int(info.status_val),
-            info.update_time + info.solve_time,
-            int(info.iter),
-        )
-
-    def _solve(
-        self,
-        prob: osqp.OSQP,
-        solver,
-        q,
-        lo,
-        hi,
-        polish: Callable[[np.ndarray], tuple[np.ndarray, ActiveSet] | None] | None = None,
-    ) -> tuple[np.ndarray | None, int, float, int, tuple[np.ndarray, ActiveSet] | None]:
-        """OSQP on the QP; with ``polish``, OSQP stops at the ``OSQP_CHECKPOINTS`` and the exact
-        solver tries to prove the optimum from its iterate's active set before OSQP goes on
-        (ADMM finds the active set long before it meets its tolerance). Returns (x, status,
-        OSQP time, iterations, the exact solution or None)."""
-        limit = self.cfg.max_iter
-        stops = [k for k in OSQP_CHECKPOINTS if k < limit] + [limit] if polish else [limit]
-        w, code, t, iters = self._run(prob, solver, q, lo, hi, stops[0])
-        for stop in stops[1:]:
-            # stopped at a checkpoint (max_iter, or 'inaccurate', which OSQP reports there)
-            if code == _SOLVED or iters < stops[0] or w is None:
-                break
-            found = polish(w)  # type: ignore[misc]
-            if found is not None:
-                return w, code, t, iters, found
-            w, code, t2, it2 = self._run(prob, solver, None, None, None, stop - iters)
-            t, iters = t + t2, iters + it2
-            if it2 < stop - (iters - it2):  # converged or gave up before the next checkpoint
-                break
-        return w, code, t, iters, None
-
-    def _polisher(
-        self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray, soft: bool
-    ) -> Callable[[np.ndarray], tuple[np.ndarray, ActiveSet] | None]:
-        """The exact solver started from the active set an unconverged OSQP iterate shows."""
-        nu = self.n * self.N
-
-        def polish(w: np.ndarray) -> tuple[np.ndarray, ActiveSet] | None:
-            guess = self.qp.active_from(w[:nu], F, lo, hi, soft, tol=1e-2)
-            return self._exact(F, ref, lo, hi, soft, guess)
-
-        return polish
-
     def step(
         self,
         x: np.ndarray,
@@ -221,61 +195,45 @@ class PlatoonMPC:
         leader_p: np.ndarray,
         ahead_p: np.ndarray | None = None,
     ) -> MPCStep:
-        """Solve at measured state ``x`` and return the command; updates U_{k-1}.
-
-        Order: the exact shortcut on the hard QP; OSQP on it (skipped right after an
-        infeasible step); the exact shortcut on the soft QP; OSQP on it; the shifted plan.
-        With the shortcut, an OSQP solve that has not converged at ``OSQP_CHECKPOINTS``
-        hands its iterate's active set to the exact solver before it goes on.
-        """
+        """Solve at measured state ``x`` and return the command; updates U_{k-1}. The order of
+        the paths is the module docstring's."""
         t0 = time.perf_counter()
         n = self.n
         dU, status, qp_time, iters = None, "fallback", 0.0, 0
-        if np.isfinite(x.sum() + ref.sum() + leader_p.sum() + self.u_prev.sum()):
+        finite = np.isfinite(x.sum() + ref.sum() + leader_p.sum() + self.u_prev.sum())
+        if finite:
             qp = self.qp
             F = qp.free(x, self.u_prev)
             lo, hi = qp.bounds_at(leader_p, ahead_p)
-            shortcut = self.cfg.shortcut
-            found = self._exact(F, ref, lo, hi) if shortcut else None
+            shortcut = self.cfg.shortcut and self.active_set_shortcut
+            if shortcut:
+                found = self._exact(F, ref, lo, hi)
+            elif self.cfg.shortcut:
+                found = qp.unconstrained(F, ref, lo, hi)
+            else:
+                found = None
             if found is not None:
                 (dU, self._active), status = found, "solved"
             else:
-                q, l_all, u_all = qp.vectors(x, self.u_prev, ref, F, lo, hi)
-                if self.plan is not None:
-                    self._warm_start(x)
                 if not self._last_soft:  # else infeasible last step: likely again, go soft
-                    w, code, qp_time, iters, found = self._solve(
-                        self._hard,
-                        self._solver,
-                        q,
-                        l_all,
-                        u_all,
-                        self._polisher(F, ref, lo, hi, False) if shortcut else None,
-                    )
-                    if found is not None:
-                        (dU, self._active), status = found, "solved"
-                    elif w is not None and code in _OK:
-                        dU = w[: n * self.N]
-                        status = "solved" if code == _SOLVED else "inaccurate"
-                        self._y = self._dual()
-                        self._active = qp.active_from(dU, F, lo, hi, soft=False)
+                    dU, qp_time, iters = self._solve_hard(x, ref, F, lo, hi)
+                    if dU is not None:
+                        status = "solved"
+                        if self.active_set_shortcut:  # the next step's guess
+                            self._active = qp.active_from(dU, F, lo, hi, soft=False)
                 if dU is None:
                     found = self._exact(F, ref, lo, hi, soft=True) if shortcut else None
                     if found is None:
-                        polish = self._polisher(F, ref, lo, hi, True) if shortcut else None
-                        dU, t_soft, it_soft, meets_hard, found = self._solve_soft(
-                            x, q, l_all, u_all, polish
-                        )
+                        dU, t_soft, it_soft = self._solve_soft(x, ref, F, lo, hi)
                         qp_time, iters = qp_time + t_soft, iters + it_soft
-                        # a soft solution inside the hard limits is the hard QP's (at 1e-4)
-                        status = "inaccurate" if meets_hard else "soft"
                         self._active = (
                             ActiveSet.empty()
                             if dU is None
-                            else qp.active_from(dU, F, lo, hi, soft=True)
+                            else qp.active_from(dU, F, lo, hi, soft=True, tol=1e-6)
                         )
-                    if found is not None:
+                    else:
                         dU, self._active = found
+                    if dU is not None:
                         status = "soft" if self._soft_used(self._active) else "solved"
                 self._last_soft = status == "soft"
         if dU is None:
@@ -288,18 +246,43 @@ class PlatoonMPC:
             self._active = ActiveSet.empty()
         self.plan = dU
         u = self.u_prev + dU[:n]
+        wall = time.perf_counter() - t0
+        if self.record is not None and finite:
+            q, lo_c, hi_c = self.qp.condensed_vectors(F, ref, lo, hi)
+            lo_s = self.qp.soft_lo(lo) - (lo - lo_c)
+            self.record.append(RecordedQP(q, lo_c, hi_c, lo_s, status, dU.copy(), wall))
         self.u_prev = u
-        return MPCStep(u, status, time.perf_counter() - t0, qp_time, iters)
+        return MPCStep(u, status, wall, qp_time, iters)
 
     def _soft_used(self, active: ActiveSet) -> bool:
-        """Whether an exact soft solution leaves the hard QP: a row violated, or braking held
-        at the emergency deceleration (beyond a_min)."""
+        """Whether a soft solution leaves the hard QP: a row violated, or braking held at the
+        emergency deceleration (beyond a_min)."""
         return bool(
             active.violated.any() or np.isin(active.rows[active.side < 0], self.qp.accel_in).any()
         )
 
+    def _solve_hard(
+        self, x: np.ndarray, ref: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray | None, float, int]:
+        """The hard QP through the step's solver: (dU or None, solver time, iterations)."""
+        qp = self.qp
+        if self._dense is not None:
+            return self._dense.hard(*qp.condensed_vectors(F, ref, lo, hi))
+        q, l_all, u_all = qp.vectors(x, self.u_prev, ref, F, lo, hi)
+        prob = self._hard
+        prob.update(q=q, l=l_all, u=u_all)
+        if self.plan is not None:
+            self._warm_start(x)
+        res = prob.solve(raise_error=False)
+        info = res.info
+        t, it = info.update_time + info.solve_time, int(info.iter)
+        if int(info.status_val) != _SOLVED or not np.isfinite(res.x.sum()):
+            return None, t, it
+        self._y = res.y
+        return res.x[: self.n * self.N], t, it
+
     def _warm_start(self, x: np.ndarray) -> None:
-        """Warm-start the hard QP from the shifted plan and the last multipliers, shifted."""
+        """Warm-start OSQP's hard QP from the shifted plan and the last multipliers, shifted."""
         n = self.n
         qp = self.qp
         y = np.zeros(qp.A.shape[0])
@@ -311,18 +294,16 @@ class PlatoonMPC:
         self._hard.warm_start(x=qp.warm_point(x, self.u_prev, self.plan), y=y)
 
     def _solve_soft(
-        self,
-        x: np.ndarray,
-        q: np.ndarray,
-        lo: np.ndarray,
-        hi: np.ndarray,
-        polish: Callable[[np.ndarray], tuple[np.ndarray, ActiveSet] | None] | None = None,
-    ) -> tuple[np.ndarray | None, float, int, bool, tuple[np.ndarray, ActiveSet] | None]:
-        """Soft-constrained QP: spacing, speed and cut-in rows get slacks s >= 0; acceleration
-        (and dynamics) rows are hard. Returns (dU or None, OSQP time, iterations, whether the
-        converged solution meets the hard QP's rows to 1e-4: then it is that QP's solution too,
-        as the objectives agree there and the soft feasible set contains the hard one)."""
+        self, x: np.ndarray, ref: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray | None, float, int]:
+        """The soft QP (module docstring, step 3) solved to optimality through the step's
+        solver: (dU or None, solver time, iterations)."""
         qp = self.qp
+        if self._dense is not None:
+            q, lo_c, hi_c = qp.condensed_vectors(F, ref, lo, hi)
+            dU, t, it = self._dense.soft(q, qp.soft_lo(lo) - (lo - lo_c), hi_c)
+            return dU, t, it
+        q, lo, hi = qp.vectors(x, self.u_prev, ref, F, lo, hi)
         soft_rows, hard_rows = qp.soft_rows, qp.hard_rows
         ns, nw = soft_rows.size, qp.P.shape[0]
         rho = self.cfg.slack_weight
@@ -342,43 +323,23 @@ class PlatoonMPC:
             P = sp.block_diag([qp.P, 2.0 * rho * sp.identity(ns)], format="csc")
             self._soft = osqp.OSQP()
             m = A.shape[0]
-            # The fallback needs the hard acceleration rows met, not 1e-6 optimality.
-            settings = {
-                **self._settings,
-                "eps_abs": max(self.cfg.eps_abs, 1e-4),
-                "eps_rel": max(self.cfg.eps_rel, 1e-4),
-            }
-            self._soft.setup(P, np.zeros(nw + ns), A, np.full(m, -INF), np.full(m, INF), **settings)
+            self._soft.setup(
+                P, np.zeros(nw + ns), A, np.full(m, -INF), np.full(m, INF), **self._settings
+            )
         inf = np.full(ns, INF)
-        lim = self.cfg.limits
         lo_braking = lo.copy()
         lo_braking[qp.accel_rows] += qp.emergency_mps2  # emergency braking allowed
         l_all = np.concatenate([lo[soft_rows], -inf, lo_braking[hard_rows], np.zeros(ns)])
         u_all = np.concatenate([inf, hi[soft_rows], hi[hard_rows], inf])
+        self._soft.update(q=np.concatenate([q, np.full(ns, rho)]), l=l_all, u=u_all)
         if self.plan is not None:  # from the shifted plan, its slacks, no multipliers
             w0 = qp.warm_point(x, self.u_prev, self.plan)
             r = self._A_soft @ w0
             s0 = np.maximum(0.0, np.maximum(lo[soft_rows] - r, r - hi[soft_rows]))
             self._soft.warm_start(x=np.concatenate([w0, s0]), y=np.zeros(l_all.size))
-        w, code, t, iters, found = self._solve(
-            self._soft,
-            getattr(self._soft, "_solver", None),
-            np.concatenate([q, np.full(ns, rho)]),
-            l_all,
-            u_all,
-            polish,
-        )
-        if found is not None:
-            return found[0], t, iters, False, found
-        if w is None:
-            return None, t, iters, False, None
-        dU = w[: self.n * self.N]
-        if code in _OK:
-            r = qp.A @ w[:nw]
-            return dU, t, iters, bool(np.all(r >= lo - 1e-4) and np.all(r <= hi + 1e-4)), None
-        # An unconverged iterate is still usable if its accelerations keep the hard limits.
-        a = qp.predicted_accelerations(x, self.u_prev, dU)
-        tol = 1e-3
-        if a.min() >= lim.a_emergency_mps2 - tol and a.max() <= lim.a_max_mps2 + tol:
-            return dU, t, iters, False, None
-        return None, t, iters, False, None
+        res = self._soft.solve(raise_error=False)
+        info = res.info
+        t, it = info.update_time + info.solve_time, int(info.iter)
+        if int(info.status_val) != _SOLVED or not np.isfinite(res.x.sum()):
+            return None, t, it
+        return res.x[: self.n * self.N], t, it

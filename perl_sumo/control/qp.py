@@ -262,17 +262,37 @@ class PlatoonQP:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, l, u of this formulation's QP at state ``x`` with U_{k-1} = ``u_prev``, free
         response ``F`` (:meth:`free`) and the bounds of :meth:`bounds_at`."""
-        n, N = self.n, self.N
         if self.n_eq == 0:  # condensed: the rows' free part moves into the bounds
-            free = self.rows(F)
-            q = (self.W1 @ (F - ref.reshape(N, 3, n)).reshape(3 * N, n)).ravel()
-            return q, lo - free, hi - free
+            return self.condensed_vectors(F, ref, lo, hi)
+        n = self.n
         # sparse: X_k enters the first dynamics rows, the reference q
         q = self._q0.copy()
         q[self._x_slots] = self._q_ref * ref.ravel()
         eq = self._zeros_eq.copy()
         eq[: 4 * n] = (self._Az1 @ np.vstack([x.reshape(3, n), u_prev])).ravel()
         return (q, *self._bounds(eq, lo, hi))
+
+    def condensed_vectors(
+        self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, l, u of the condensed QP (min 1/2 dU' 2H dU + q' dU, l <= A_dU dU <= u) whatever
+        the formulation: the rows' free part (free response ``F``) moved into the bounds."""
+        n, N = self.n, self.N
+        free = self.rows(F)
+        q = (self.W1 @ (F - ref.reshape(N, 3, n)).reshape(3 * N, n)).ravel()
+        return q, lo - free, hi - free
+
+    def unconstrained(
+        self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray, ActiveSet] | None:
+        """The unconstrained minimiser (and the empty active set) if it meets every row: then
+        it is the QP's exact solution; else None."""
+        n, N = self.n, self.N
+        E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
+        r = self.rows((self.L1 @ E).reshape(N, 3, n) + F)
+        if (r >= lo).all() and (r <= hi).all():
+            return (self.M1 @ E).ravel(), ActiveSet.empty()
+        return None
 
     def exact(
         self,
@@ -293,17 +313,12 @@ class PlatoonQP:
         def rows_of(dU: np.ndarray) -> np.ndarray:
             return self.rows((self.Gamma1 @ dU.reshape(N, n)).reshape(N, 3, n) + F)
 
-        def grad(dU: np.ndarray) -> np.ndarray:  # 2H dU + q
-            return (2.0 * self.H1 @ dU.reshape(N, n) + self.W1 @ E).ravel()
-
         if not soft and guess.rows.size == 0:  # the common case, kept cheap
             r = self.rows((self.L1 @ E).reshape(N, 3, n) + F)
             if (r >= lo).all() and (r <= hi).all():
                 return du_unc, guess
         if not soft:
-            return active_set.solve(
-                guess, du_unc, rows_of, self.A_rows, self.K2, lo, hi, self.twin, grad
-            )
+            return active_set.solve(guess, du_unc, rows_of, self.A_rows, self.K2, lo, hi, self.twin)
         return active_set.solve(
             guess,
             du_unc,
@@ -313,7 +328,6 @@ class PlatoonQP:
             self.soft_lo(lo),
             hi,
             self.twin,
-            grad,
             self.is_soft,
             self.cfg.slack_weight,
         )

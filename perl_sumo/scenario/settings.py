@@ -97,12 +97,18 @@ class MPCConfig:
     """OSQP checks convergence every this many iterations (its default 25 wastes iterations on
     a warm-started QP; every iteration costs one more residual evaluation) [-]."""
     shortcut: bool = True
-    """Try the unconstrained minimiser first: if it meets every constraint it is the QP's exact
-    solution and OSQP is not called (most steps in free flow); else OSQP solves the QP."""
+    """Try the exact shortcut first: the last step's active set, moved one step, solved as a
+    linear (KKT) system and used only if the KKT conditions prove it optimal (most steps; with
+    no active row it is the unconstrained minimiser); else the solver (``solver``) solves the
+    QP."""
+    solver: str = "auto"
+    """QP solver after the shortcut: ``daqp`` (dual active-set, dense, on the condensed QP),
+    ``osqp`` (ADMM, on the ``formulation``'s QP) or ``auto`` (DAQP for small platoons, OSQP for
+    large ones, as measured; see ``perl_sumo.control.mpc``)."""
     formulation: str = "auto"
-    """QP formulation: ``condensed`` (eqs. 12-28, states eliminated), ``sparse`` (states kept,
-    dynamics as equality rows) or ``auto`` (chosen by problem size, see ``perl_sumo.control.mpc``).
-    Both give the same commands."""
+    """QP formulation for OSQP: ``condensed`` (eqs. 12-28, states eliminated), ``sparse`` (states
+    kept, dynamics as equality rows) or ``auto`` (chosen by problem size, see
+    ``perl_sumo.control.qp``). Both give the same commands; DAQP always uses the condensed QP."""
 
     def __post_init__(self) -> None:
         if self.horizon < 1:
@@ -121,6 +127,8 @@ class MPCConfig:
             raise ValueError("slack_weight, eps_abs, max_iter must be > 0 and eps_rel >= 0")
         if self.check_termination < 1:
             raise ValueError(f"check_termination must be >= 1, got {self.check_termination}")
+        if self.solver not in ("auto", "daqp", "osqp"):
+            raise ValueError(f"solver must be auto, daqp or osqp, got '{self.solver}'")
         if self.formulation not in ("auto", "condensed", "sparse"):
             raise ValueError(
                 f"formulation must be auto, condensed or sparse, got {show(self.formulation)}"
