@@ -54,6 +54,36 @@ scenarios:
       depart_s: 300.0
       depart_lane: 0
 
+  # The two corridors under a time-gap spacing policy (desired spacing s0 + L + h v, here
+  # 3 + 5 + 1.0 v m): the MPC's references and the SUMO baselines' vTypes (minGap 3 m) follow
+  # it. The spacing bounds hold the policy at standstill (8 m) and at the corridor's speeds;
+  # d_min_m stays above L + the cav vType's minGap (7.5 m), below which SUMO reports a collision.
+  corridor-tg:
+    description: "corridor with a time-gap policy (s0 3 m, h 1 s): 41.3 m at 33.3 m/s"
+    duration_s: 100.0
+    followers: 4
+    spacing_m: 40.0   # the initial spacing
+    spacing_policy: {kind: time_gap, s0_m: 3.0, time_gap_s: 1.0}
+    mpc: {limits: {d_min_m: 7.6, d_max_m: 60.0}}
+    leader: {profile: sumo, speed_mps: 33.33}
+    sumo:
+      sumocfg: sumo_scenarios/corridor/corridor.sumocfg
+      depart_s: 60.0
+      depart_lane: 0
+
+  arterial-tg:
+    description: "arterial with a time-gap policy (s0 3 m, h 1 s): 21.9 m at 13.9 m/s, 8 m stopped"
+    duration_s: 240.0
+    followers: 4
+    spacing_m: 20.0   # the initial spacing
+    spacing_policy: {kind: time_gap, s0_m: 3.0, time_gap_s: 1.0}
+    mpc: {limits: {d_min_m: 7.6, d_max_m: 30.0}}
+    leader: {profile: sumo, speed_mps: 13.89}
+    sumo:
+      sumocfg: sumo_scenarios/arterial/arterial.sumocfg
+      depart_s: 300.0
+      depart_lane: 0
+
   # Beyond the paper: a sinusoidal leader, and an MPC whose model lag is mis-calibrated
   # (plant tau 0.7 s, MPC tau 0.5 s).
   sinusoid:
@@ -77,12 +107,12 @@ errors:
 
 # Batches: `perl-sumo batch scenarios.yaml --experiment NAME --jobs 2`.
 experiments:
-  # PERL against SUMO's built-in car-following on the corridor (results/compare/).
+  # PERL against SUMO's built-in car-following on both corridors, under both spacing policies
+  # (results/compare/): 4 scenarios x 7 controllers x 3 errors x 5 seeds = 420 runs.
   compare:
-    scenarios: [corridor]
-    # sumo:<model> runs through the injected error and lag; :native is SUMO's model as it is.
-    controllers: [mpc, mpc+q, mpc+nn, sumo:krauss, sumo:idm, sumo:acc, sumo:cacc,
-                  sumo:krauss:native, sumo:idm:native, sumo:acc:native, sumo:cacc:native]
+    scenarios: [corridor, corridor-tg, arterial, arterial-tg]
+    # sumo:<model> runs through the injected error and lag (sumo:<model>:native: SUMO's as it is).
+    controllers: [mpc, mpc+q, mpc+nn, sumo:krauss, sumo:idm, sumo:acc, sumo:cacc]
     errors: [none, affine, quadratic]   # the paper's two errors, and none as a reference
     seeds: [0, 1, 2, 3, 4]
 

@@ -17,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SECTIONS = [  # (class, where it sits in scenarios.yaml)
     (schema.Scenario, "scenarios.<name>"),
     (schema.LeaderConfig, "scenarios.<name>.leader"),
+    (settings.SpacingPolicy, "scenarios.<name>.spacing_policy"),
     (settings.Dynamics, "scenarios.<name>.vehicle and scenarios.<name>.mpc.model"),
     (settings.MPCConfig, "scenarios.<name>.mpc"),
     (settings.Limits, "scenarios.<name>.mpc.limits"),

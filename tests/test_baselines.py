@@ -14,6 +14,7 @@ from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import LeaderConfig
 from perl_sumo.scenario.settings import Dynamics
+from perl_sumo.scenario.spacing import SpacingRule
 from perl_sumo.sim.sumo import baselines
 from perl_sumo.sim.sumo.baselines import (
     INTERCEPTED,
@@ -36,6 +37,9 @@ STRAIGHT_NET = ROOT / "sumo_scenarios" / "straight" / "straight.net.xml"
 N, SPACING, SPEED, DT, LANE_SPEED = 4, 20.0, 15.0, 0.1, 36.0
 GAIN = 1.0 / 0.5  # Dynamics(tau_s=0.5): a+ = (u - v) / tau
 S2 = ((2.0, 0.0), (5.5, -2.0), (5.5, 2.0), (2.0, 0.0))
+# a time-gap policy with a minGap unlike the platoon vType's 2.5 m: 2 + 5 + 1.2 x 15 = 25 m
+TIME_GAP = SpacingRule("time_gap", SPACING, s0_m=2.0, time_gap_s=1.2, vehicle_length_m=5.0)
+TG_SPACING = 25.0
 
 
 # ---------------------------------------------------------------- registry and parameters
@@ -110,6 +114,39 @@ def test_equilibrium_spacing_inverts_default_params(model, speed):
     if model == "cacc":  # behind a non-CACC vehicle: the ACC law with tauCACCToACC
         assert equilibrium_spacing(model, params, speed, behind_cacc=False) == pytest.approx(
             SPACING, abs=1e-6
+        )
+
+
+def test_time_gap_params_by_hand():
+    krauss = default_params("krauss", SPACING, SPEED, policy=TIME_GAP)
+    assert krauss == {"minGap": "2", "tau": "1.2"}  # tau = h, minGap = s0
+    cacc = default_params("cacc", SPACING, 10.0, policy=TIME_GAP)
+    # CACC: tau = h; behind a non-CACC vehicle ACC's law with d0(10 m/s) = 2 m: (12 - 2) / 10
+    assert (float(cacc["tau"]), float(cacc["tauCACCToACC"])) == pytest.approx((1.2, 1.0))
+    assert float(default_params("acc", SPACING, 15.0, policy=TIME_GAP)["tau"]) == pytest.approx(1.2)
+    idm = default_params("idm", SPACING, SPEED, desired_speed_mps=LANE_SPEED, policy=TIME_GAP)
+    factor = math.sqrt(1 - (15 / 36) ** 4)  # (s - L) factor = s0 + tau v at 25 m
+    assert float(idm["tau"]) == pytest.approx((20.0 * factor - 2.0) / 15)
+    # a zero standstill gap is allowed (minGap 0)
+    zero = SpacingRule("time_gap", SPACING, s0_m=0.0, time_gap_s=1.0)
+    assert default_params("krauss", SPACING, SPEED, policy=zero) == {"minGap": "0", "tau": "1"}
+    # the constant policy is the spacing_m of the call
+    assert default_params("krauss", SPACING, SPEED, policy=SpacingRule("constant", 99.0)) == (
+        default_params("krauss", SPACING, SPEED)
+    )
+
+
+@pytest.mark.parametrize("model", ["krauss", "idm", "acc", "cacc", "w99"])
+@pytest.mark.parametrize("speed", [8.0, 15.0, 25.0])
+def test_equilibrium_spacing_is_the_time_gap_policy(model, speed):
+    params = default_params(model, SPACING, speed, desired_speed_mps=LANE_SPEED, policy=TIME_GAP)
+    want = 2.0 + 5.0 + 1.2 * speed
+    assert equilibrium_spacing(model, params, speed, desired_speed_mps=LANE_SPEED) == pytest.approx(
+        want, abs=1e-6
+    )
+    if model == "cacc":
+        assert equilibrium_spacing(model, params, speed, behind_cacc=False) == pytest.approx(
+            want, abs=1e-6
         )
 
 
@@ -222,6 +259,28 @@ def test_model_speed_at_the_reference_is_the_reference_speed(model):
     with _plant(model) as plant:
         state = plant.reset()
         np.testing.assert_allclose(plant.follow_speeds(state), SPEED, atol=2e-3)
+
+
+@pytest.mark.parametrize("model", ["krauss", "idm", "acc", "cacc"])
+def test_sumo_keeps_the_time_gap_spacing(model):
+    # SUMO's own followSpeed at the time-gap spacing (25 m, minGap 2 m in the vType) is the
+    # reference speed: each model's equilibrium is the policy's, as SUMO computes it
+    params = default_params(model, SPACING, SPEED, desired_speed_mps=LANE_SPEED, policy=TIME_GAP)
+    with _plant(model, spacing=TG_SPACING, params=params) as plant:
+        state = plant.reset()
+        np.testing.assert_allclose(state.spacing, TG_SPACING, atol=1e-6)
+        assert plant.backend.api.vehicle.getMinGap(plant.ids[1]) == pytest.approx(2.0)
+        np.testing.assert_allclose(plant.follow_speeds(state), SPEED, atol=2e-3)
+
+
+@pytest.mark.parametrize("model", ["krauss", "cacc"])
+def test_time_gap_followers_settle_on_the_policy(model):
+    # tau = h: 60 s driven by the model's own speeds (through the lag inversion) stay at 25 m
+    params = default_params(model, SPACING, SPEED, desired_speed_mps=LANE_SPEED, policy=TIME_GAP)
+    with _plant(model, spacing=TG_SPACING, params=params) as plant:
+        spacing = _drive(plant, 60.0)
+        assert plant.collisions == 0
+    np.testing.assert_allclose(spacing[-1], TG_SPACING, atol=0.05)
 
 
 def test_cacc_uses_tau_cacc_to_acc_behind_the_leader_only():

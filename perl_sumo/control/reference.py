@@ -5,13 +5,32 @@ Scripted leader: the references are the profile's (known ahead), follower ``i`` 
 measured state at constant acceleration (stopping at zero speed rather than reversing), and the
 followers' references are that prediction shifted back; the reference logged at t_k is the
 measured leader state, shifted. Vehicles that cut in are predicted the same way.
+
+Spacing policies (:mod:`perl_sumo.scenario.spacing`). ``constant`` (the paper's): the shift is
+``i x spacing_m``. ``time_gap``: the desired spacing to the predecessor is ``s0 + L + h v`` with
+``v`` the *predecessor's reference speed*, not its measured speed. Every follower's reference
+speed and acceleration are the leader's (reference or prediction), as under the constant
+policy, so follower ``i``'s reference position at time t is ``p0(t) - i (s0 + L + h v0(t))``.
+The consequences: the references stay exogenous (functions of the leader alone, never of the
+followers' states), so the QP keeps its structure (same Hessian and rows, only the reference
+vector changes) and a scripted leader's references are still precomputed once; at a constant
+leader speed they are exactly the time-gap policy; while the leader changes speed every gap
+stretches or shrinks at once (the platoon's policy is not propagated vehicle by vehicle) and
+the position reference moves at ``v0 - i h a0`` while the speed reference is ``v0``: the MPC
+weighs the two (``q``), and the policy metrics on the measured speeds
+(:mod:`perl_sumo.analysis.spacing`) show what that costs. The MPC's spacing bounds
+``d_min_m``/``d_max_m`` are left as configured (a time-gap scenario sets them to hold
+``s0 + L`` at standstill and the spacing at its top speed: the scenario checks the latter at
+the leader's ``speed_mps``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from perl_sumo.scenario.profiles import Profile
+from perl_sumo.scenario.profiles import Profile, make_profile
+from perl_sumo.scenario.schema import Scenario
+from perl_sumo.scenario.spacing import SpacingRule
 from perl_sumo.sim.plant import PlatoonState
 
 
@@ -31,16 +50,38 @@ def constant_acceleration(
     return pos, vel, acc
 
 
+def _time_gap_followers(
+    rule: SpacingRule, n: int, p: np.ndarray, v: np.ndarray, a: np.ndarray
+) -> np.ndarray:
+    """[p (..., I), v, a] of the followers behind a leader at (p, v, a) (...) under the time-gap
+    ``rule``: follower i at p - i (s0 + L + h v), at the leader's speed and acceleration."""
+    i = np.arange(1, n + 1)
+    shift = i * (rule.s0_m + rule.vehicle_length_m) + i * rule.time_gap_s * v[..., None]
+    ones = np.ones(n)
+    return np.concatenate([p[..., None] - shift, v[..., None] * ones, a[..., None] * ones], -1)
+
+
 class ProfileReference:
     """References of a scripted leader, precomputed for t_0 .. t_{K+N}."""
 
     def __init__(
-        self, profile: Profile, n: int, spacing_m: float, dt_s: float, horizon: int, steps: int
+        self,
+        profile: Profile,
+        n: int,
+        spacing_m: float,
+        dt_s: float,
+        horizon: int,
+        steps: int,
+        policy: SpacingRule | None = None,
     ):
+        """``policy``: the spacing policy; ``None`` or constant: ``spacing_m`` apart."""
         t = np.arange(steps + horizon + 1) * dt_s
-        p, v, a = profile.followers(t, n, spacing_m)
-        self._x = np.hstack([p, v, a])  # (K+N+1, 3I)
         self._lead = np.column_stack(profile.state(t))  # (K+N+1, 3)
+        if policy is None or policy.constant:
+            p, v, a = profile.followers(t, n, spacing_m)
+            self._x = np.hstack([p, v, a])  # (K+N+1, 3I)
+        else:
+            self._x = _time_gap_followers(policy, n, *self._lead.T)
         self.N, self.n = horizon, n
 
     def horizon(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:
@@ -55,12 +96,23 @@ class ProfileReference:
 class MeasuredLeaderReference:
     """References of a free leader: its measured state, predicted at constant acceleration."""
 
-    def __init__(self, n: int, spacing_m: float, dt_s: float, horizon: int):
+    def __init__(
+        self,
+        n: int,
+        spacing_m: float,
+        dt_s: float,
+        horizon: int,
+        policy: SpacingRule | None = None,
+    ):
+        """``policy``: the spacing policy; ``None`` or constant: ``spacing_m`` apart."""
         self._t = dt_s * np.arange(1, horizon + 1)
         self._shift = spacing_m * np.arange(1, n + 1)
         self.n = n
+        self._policy = None if policy is None or policy.constant else policy
 
     def _followers(self, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        if self._policy is not None:
+            return _time_gap_followers(self._policy, self.n, p, v, a)
         ones = np.ones(self.n)
         return np.concatenate(
             [p[..., None] - self._shift, v[..., None] * ones, a[..., None] * ones], axis=-1
@@ -73,6 +125,21 @@ class MeasuredLeaderReference:
     def now(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:
         lead = np.asarray(state.leader, dtype=float)
         return lead, self._followers(*lead)
+
+
+def make_reference(
+    scenario: Scenario, profile: Profile | None = None
+) -> ProfileReference | MeasuredLeaderReference:
+    """The references of ``scenario`` under its spacing policy: a free leader's
+    (``profile: sumo``) or those of ``profile`` (built from ``scenario.leader`` when ``None``)."""
+    n, dt, N = scenario.followers, scenario.dt_s, scenario.mpc.horizon
+    rule = scenario.spacing_rule
+    if scenario.leader.profile == "sumo":
+        return MeasuredLeaderReference(n, scenario.spacing_m, dt, N, rule)
+    if profile is None:
+        where = f"scenarios.{scenario.name}.leader"
+        profile = make_profile(scenario.leader, scenario.duration_s + dt * N, where)
+    return ProfileReference(profile, n, scenario.spacing_m, dt, N, scenario.steps, rule)
 
 
 def predict_ahead(state: PlatoonState, dt_s: float, horizon: int) -> np.ndarray | None:

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 from perl_sumo.errors import ConfigError, did_you_mean, show
 from perl_sumo.scenario.loop_settings import CommsConfig, SensingConfig, VehicleLimits
-from perl_sumo.scenario.settings import Dynamics, MPCConfig, ResidualConfig
+from perl_sumo.scenario.settings import Dynamics, MPCConfig, ResidualConfig, SpacingPolicy
+from perl_sumo.scenario.spacing import SpacingRule
 
 
 @dataclass(frozen=True)
@@ -148,6 +149,9 @@ class Scenario:
     """Measurement noise and delay of what the controller sees (exact by default)."""
     comms: CommsConfig = field(default_factory=CommsConfig)
     """Delay and loss between the vehicles and the central controller (ideal by default)."""
+    spacing_policy: SpacingPolicy = field(default_factory=SpacingPolicy)
+    """The spacing the platoon keeps: ``constant`` at ``spacing_m`` (default, the paper's) or
+    ``time_gap`` (s0 + L + h v; ``spacing_m`` is then only the initial spacing)."""
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0:
@@ -178,6 +182,19 @@ class Scenario:
                 f"spacing_m ({self.spacing_m}) must lie within "
                 f"[mpc.limits.d_min_m, d_max_m] = [{lim.d_min_m}, {lim.d_max_m}]"
             )
+        if not self.spacing_policy.kind == "constant":
+            desired = float(self.spacing_rule.desired_m(self.leader.speed_mps))
+            if not lim.d_min_m <= desired <= lim.d_max_m:
+                raise ValueError(
+                    f"spacing_policy: the time-gap spacing at the leader's speed_mps "
+                    f"({desired:g} m) must lie within [mpc.limits.d_min_m, d_max_m] = "
+                    f"[{lim.d_min_m}, {lim.d_max_m}]"
+                )
+
+    @property
+    def spacing_rule(self) -> SpacingRule:
+        """The spacing policy resolved with ``spacing_m`` and ``vehicle_length_m``."""
+        return self.spacing_policy.rule(self.spacing_m, self.vehicle_length_m)
 
     @property
     def steps(self) -> int:

@@ -1,4 +1,4 @@
-"""Vehicle, MPC and learner settings of a scenario: frozen dataclasses, units in every name.
+"""Vehicle, MPC, learner and spacing-policy settings: frozen dataclasses, units in every name.
 
 Part of the typed configuration (:mod:`perl_sumo.scenario.schema` holds the scenario itself);
 every field is documented in ``docs/config.md``.
@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from perl_sumo.errors import show
+from perl_sumo.scenario.spacing import SpacingRule, check_policy
 
 
 @dataclass(frozen=True)
@@ -205,3 +206,23 @@ class ResidualConfig:
     def __post_init__(self) -> None:
         if self.update_every_steps < 1:
             raise ValueError(f"update_every_steps must be >= 1, got {self.update_every_steps}")
+
+
+@dataclass(frozen=True)
+class SpacingPolicy:
+    """The spacing the platoon is to keep (the MPC's references, the SUMO baselines' vType
+    parameters and the policy metrics all follow it)."""
+
+    kind: str = "constant"
+    """``constant``: ``spacing_m`` front to front (the paper's); ``time_gap``: s0 + L + h v."""
+    s0_m: float = 2.5
+    """``time_gap``: standstill gap, bumper to bumper (the SUMO baselines' ``minGap``) [m]."""
+    time_gap_s: float = 1.0
+    """``time_gap``: time gap h (the SUMO baselines' time headway) [s]."""
+
+    def __post_init__(self) -> None:
+        check_policy(self.kind, self.s0_m, self.time_gap_s)
+
+    def rule(self, spacing_m: float, vehicle_length_m: float) -> SpacingRule:
+        """This policy resolved with the scenario's ``spacing_m`` and vehicle length."""
+        return SpacingRule(self.kind, spacing_m, self.s0_m, self.time_gap_s, vehicle_length_m)

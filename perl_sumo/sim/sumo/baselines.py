@@ -68,6 +68,16 @@ spacing ``s``; SUMO's gap is bumper to bumper minus ``minGap``, so at equilibriu
   reference: ``cc1 = (s - L - g0 - cc2/2) / v`` (W99 oscillates within the band).
 * any other model: the Krauss formula for ``tau`` (most SUMO models use ``tau`` as their
   desired time headway); not verified.
+
+Spacing policy (``policy``, :mod:`perl_sumo.scenario.spacing`). Under ``constant`` the formulas
+above put the equilibrium on ``spacing_m`` at ``speed_mps`` with the vType's ``minGap``. Under
+``time_gap`` (desired ``s0 + L + h v``) the same formulas are used with ``s = s0 + L + h v`` at
+``speed_mps`` and ``minGap = s0`` (written into the vType): so Krauss and CACC get ``tau = h``
+exactly (their equilibrium is then the policy at every speed), ACC ``tau = h - d0(v)/v``
+(``tau = h`` from 15 m/s up; below, its own margin d0 makes it differ from the policy away from
+``speed_mps``), IDM the ``tau`` of its equilibrium at ``speed_mps`` (its free-road term makes
+its equilibrium differ from the policy at other speeds), W99 ``cc1 = h - cc2/(2 v)`` and
+``CC0 = s0`` is not set (W99 keeps its own standstill gap model).
 """
 
 from __future__ import annotations
@@ -89,6 +99,7 @@ from perl_sumo.scenario.controllers import (  # noqa: F401 (re-exported)
     is_native,
     sumo_model,
 )
+from perl_sumo.scenario.spacing import SpacingRule
 
 INTERCEPTED: frozenset[str] = frozenset(
     {"Krauss", "KraussOrig1", "KraussPS", "KraussX", "IDM", "IDMM", "ACC", "CACC"}
@@ -153,13 +164,17 @@ def default_params(
     *,
     desired_speed_mps: float | None = None,
     overrides: Mapping[str, str | float] | None = None,
+    policy: SpacingRule | None = None,
 ) -> dict[str, str]:
     """vType attributes that make ``model``'s equilibrium front-to-front spacing at
     ``speed_mps`` equal ``spacing_m`` (formulas in the module doc), as strings.
 
     ``overrides`` (vType attributes) are applied last, and the inputs of the formulas they
     set (``delta``, ``cc2``) are used. ``desired_speed_mps`` is the followers' desired speed
-    (the IDM family's free-road term only).
+    (the IDM family's free-road term only). ``policy`` time-gap: the equilibrium is put on
+    its spacing ``s0 + L + h v`` at ``speed_mps`` instead (``spacing_m``, ``vehicle_length_m``
+    and ``min_gap_m`` are then the policy's) and ``minGap`` = s0 is set as well; ``None`` or
+    constant: ``spacing_m``.
 
     Raises
     ------
@@ -168,13 +183,17 @@ def default_params(
     """
     sumo_id = sumo_model(model)
     given = {k: str(v) for k, v in (overrides or {}).items()}
+    out: dict[str, float] = {}
+    if policy is not None and not policy.constant:
+        spacing_m = float(policy.desired_m(speed_mps))
+        vehicle_length_m, min_gap_m = policy.vehicle_length_m, policy.s0_m
+        out["minGap"] = min_gap_m
     if not speed_mps > 0:
         raise ConfigError(
             f"sumo:{sumo_id.lower()}: the reference speed must be > 0 to set a "
             f"time headway, got {speed_mps:g} m/s"
         )
     gap = spacing_m - vehicle_length_m - min_gap_m  # SUMO's gap at the reference spacing
-    out: dict[str, float] = {}
     if sumo_id in IDM_FAMILY:
         delta = _num(given, "delta", IDM_DELTA)
         factor = _idm_factor(speed_mps, desired_speed_mps, delta)
@@ -189,7 +208,7 @@ def default_params(
     else:  # the Krauss family and any other model
         out["tau"] = gap / speed_mps
     for key, value in out.items():
-        if key not in given and not value > 0:
+        if key not in given and key != "minGap" and not value > 0:
             raise ConfigError(
                 f"sumo:{sumo_id.lower()}: spacing {spacing_m:g} m at "
                 f"{speed_mps:g} m/s leaves no positive {key} (vehicle length "
@@ -212,10 +231,12 @@ def equilibrium_spacing(
     behind a leader at the same speed (the inverse of :func:`default_params`) [m].
 
     ``behind_cacc``: for CACC, whether the vehicle ahead is a CACC vehicle (its CACC law,
-    ``tau``) or not (the ACC law, ``tauCACCToACC``, default 1 s).
+    ``tau``) or not (the ACC law, ``tauCACCToACC``, default 1 s). A ``minGap`` in ``params``
+    (as a time-gap policy sets it) replaces ``min_gap_m``.
     """
     sumo_id = sumo_model(model)
     p = {k: str(v) for k, v in params.items()}
+    min_gap_m = _num(p, "minGap", min_gap_m)
     base = vehicle_length_m + min_gap_m
     if sumo_id in IDM_FAMILY:
         factor = _idm_factor(speed_mps, desired_speed_mps, _num(p, "delta", IDM_DELTA))

@@ -25,9 +25,10 @@ def baseline_options(
 ) -> dict:
     """The :class:`~perl_sumo.sim.sumo.command.SumoRun` fields for controller ``sumo:<model>``:
     its vType parameters are set so its equilibrium spacing at the leader's ``speed_mps`` is
-    ``spacing_m``; ``overrides`` are ``(model, vType attribute, value)`` triples (model names as
-    in ``sumo:<model>``). A ``:native`` suffix lets SUMO drive the followers (no injected error,
-    no lag)."""
+    the scenario's spacing policy's (``spacing_m``, or s0 + L + h v with ``minGap`` = s0:
+    :func:`~perl_sumo.sim.sumo.baselines.default_params`); ``overrides`` are
+    ``(model, vType attribute, value)`` triples (model names as in ``sumo:<model>``). A
+    ``:native`` suffix lets SUMO drive the followers (no injected error, no lag)."""
     model = sumo_model(controller)
     speed = scenario.leader.speed_mps
     given: dict[str, str | float] = {"speedFactor": BASELINE_SPEED_FACTOR}
@@ -38,6 +39,7 @@ def baseline_options(
         speed,
         desired_speed_mps=BASELINE_SPEED_FACTOR * speed,
         overrides=given,
+        policy=scenario.spacing_rule,
     )
     return {
         "follower_model": model,
