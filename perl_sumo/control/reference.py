@@ -18,10 +18,11 @@ leader speed they are exactly the time-gap policy; while the leader changes spee
 stretches or shrinks at once (the platoon's policy is not propagated vehicle by vehicle) and
 the position reference moves at ``v0 - i h a0`` while the speed reference is ``v0``: the MPC
 weighs the two (``q``), and the policy metrics on the measured speeds
-(:mod:`perl_sumo.analysis.spacing`) show what that costs. The MPC's spacing bounds
-``d_min_m``/``d_max_m`` are left as configured (a time-gap scenario sets them to hold
-``s0 + L`` at standstill and the spacing at its top speed: the scenario checks the latter at
-the leader's ``speed_mps``).
+(:mod:`perl_sumo.analysis.spacing`) show what that costs (the paper's scenario 2 with h = 0.8 s:
+``i h a0`` reaches 6.4 m/s for the fourth follower, and the MPC's spacing touches ``d_min_m``).
+The MPC's spacing bounds ``d_min_m``/``d_max_m`` are left as configured (a time-gap scenario
+sets them to hold ``s0 + L`` at standstill and the spacing at its top speed: the scenario checks
+the latter at the leader's ``speed_mps``).
 """
 
 from __future__ import annotations
