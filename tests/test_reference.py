@@ -8,6 +8,7 @@ from perl_sumo.control.reference import (
     constant_acceleration,
     predict_ahead,
 )
+from perl_sumo.scenario.spacing import SpacingRule
 from perl_sumo.sim.plant import PlatoonState
 
 
@@ -22,8 +23,11 @@ def test_constant_acceleration_by_hand_and_stopping():
     np.testing.assert_allclose(p, [10.5, 22.0, 48.0])
 
 
-def test_measured_leader_reference_shifts_the_prediction():
-    ref = MeasuredLeaderReference(n=2, spacing_m=20.0, dt_s=0.5, horizon=2)
+@pytest.mark.parametrize(
+    "policy", [None, SpacingRule("constant", 20.0, s0_m=1.0, time_gap_s=3.0)]
+)  # a constant policy ignores s0 and h: 20 m apart at any speed
+def test_measured_leader_reference_shifts_the_prediction(policy):
+    ref = MeasuredLeaderReference(n=2, spacing_m=20.0, dt_s=0.5, horizon=2, policy=policy)
     state = PlatoonState(
         0.0,
         np.array([100.0, 10.0, 2.0]),
