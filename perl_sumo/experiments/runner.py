@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from perl_sumo.analysis.metrics import run_metrics
+from perl_sumo.analysis.spacing import common_rules, policy_metrics
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.mpc import MPCStep, PlatoonMPC
 from perl_sumo.control.reference import MeasuredLeaderReference, ProfileReference, predict_ahead
@@ -88,12 +89,14 @@ def run(
                 f"scenarios.{scenario.name}.leader: profile 'sumo' (a free "
                 f"leader) needs the SUMO plant"
             )
-        reference = MeasuredLeaderReference(n, scenario.spacing_m, dt, N)
+        reference = MeasuredLeaderReference(n, scenario.spacing_m, dt, N, scenario.spacing_rule)
     else:
         profile = make_profile(
             scenario.leader, scenario.duration_s + dt * N, f"scenarios.{scenario.name}.leader"
         )
-        reference = ProfileReference(profile, n, scenario.spacing_m, dt, N, K)
+        reference = ProfileReference(
+            profile, n, scenario.spacing_m, dt, N, K, scenario.spacing_rule
+        )
         if plant is None:
             plant = PointMassPlant(
                 profile,
@@ -308,6 +311,7 @@ def run(
         frame[key] = full.ravel()
     steps = pd.DataFrame(frame)
     metrics = run_metrics(steps, scenario.mpc.limits)
+    metrics |= policy_metrics(steps, *common_rules(scenario))  # both policies, side by side
     metrics["limited_steps"] = int(limited_log[:rows].sum())
     if network is not None:
         metrics.update(network.counts(rows))
