@@ -9,12 +9,44 @@ Notebook use::
     result.metrics    # dict: CAE_p, CAE_v, MAE_p, MAE_v, min_spacing_m, ...
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from perl_sumo.errors import ConfigError, PerlSumoError, PlantError
-from perl_sumo.experiments.runner import RunResult, run
-from perl_sumo.scenario.loader import load_config
-from perl_sumo.scenario.schema import ERROR_PRESETS, Config, ErrorModel, Scenario
 
 __version__ = "0.1.0"
+
+# The public names below are imported on first use (PEP 562), for start-up time: the run
+# loop pulls in pandas, scipy and osqp, which `perl-sumo --help` and `import perl_sumo` need not.
+_LAZY = {
+    "RunResult": "perl_sumo.experiments.runner",
+    "run": "perl_sumo.experiments.runner",
+    "load_config": "perl_sumo.scenario.loader",
+    "ERROR_PRESETS": "perl_sumo.scenario.schema",
+    "Config": "perl_sumo.scenario.schema",
+    "ErrorModel": "perl_sumo.scenario.schema",
+    "Scenario": "perl_sumo.scenario.schema",
+}
+
+if TYPE_CHECKING:
+    from perl_sumo.experiments.runner import RunResult, run
+    from perl_sumo.scenario.loader import load_config
+    from perl_sumo.scenario.schema import ERROR_PRESETS, Config, ErrorModel, Scenario
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'perl_sumo' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
+
 
 __all__ = [
     "ERROR_PRESETS",

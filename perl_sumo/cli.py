@@ -7,42 +7,68 @@ and collision output. Errors print one line, no traceback."""
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
+import signal
 import sys
 import time
 from pathlib import Path
 
-from perl_sumo.analysis.report import report_main
-from perl_sumo.errors import ConfigError, PerlSumoError
-from perl_sumo.experiments.batch import run_batch
-from perl_sumo.experiments.paper import run_paper
-from perl_sumo.experiments.single import run_one
-from perl_sumo.scenario.loader import load_config
+from perl_sumo.errors import ConfigError, PerlSumoError, clip
+from perl_sumo.experiments import status as st
+
+# The subcommands import their modules inside their functions, for start-up time: pandas,
+# scipy, osqp and matplotlib are not needed for `perl-sumo --help` or a bad option.
+
+BUG_HINT = "this is a bug in perl-sumo: please report it with the traceback above"
+
+
+def _check_seed(seed: int, option: str = "--seed") -> None:
+    if seed < 0:
+        raise ConfigError(f"{option} {seed}: a seed must be >= 0")
+
+
+def _check_out(out: Path | None) -> None:
+    if out is not None and out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: is a file, not a folder")
 
 
 def _paper(args: argparse.Namespace) -> int:
+    _check_out(args.out)
+    for seed in args.seeds:
+        _check_seed(seed, "--seeds")
+    if len(set(args.seeds)) != len(args.seeds):
+        raise ConfigError(f"--seeds {' '.join(map(str, args.seeds))}: a seed is listed twice")
+    from perl_sumo.experiments.paper import run_paper  # heavy: for start-up time
+    from perl_sumo.scenario.loader import load_config
+
     cfg = load_config(args.config)
     t0 = time.perf_counter()
     runs = run_paper(
         cfg, args.out, args.seeds, progress=lambda msg: print(msg, flush=True), plant=args.plant
     )
-    failed = runs[runs["status"] != "ok"]
     print(
         f"wrote {args.out}/table1.md, table1.csv, runs.csv, fig4_time_space.png, "
         f"fig5_velocity_error.png and {len(runs)} runs in {args.out}/runs/ "
-        f"in {time.perf_counter() - t0:.1f} s"
+        f"in {time.perf_counter() - t0:.1f} s; {st.counts_line(runs['status'])}"
     )
-    if len(failed):
+    code = st.exit_code(runs["status"])
+    if code:
         print(
-            f"perl-sumo: error: {len(failed)} run(s) did not finish; see {args.out}/runs.csv",
+            f"perl-sumo: error: not every run ended ok ({st.counts_line(runs['status'])}); "
+            f"see {args.out}/runs.csv",
             file=sys.stderr,
         )
-        return 1
-    return 0
+    return code
 
 
 def _run(args: argparse.Namespace) -> int:
+    _check_seed(args.seed)
+    from perl_sumo.experiments.single import run_one  # heavy: for start-up time
+    from perl_sumo.scenario.loader import load_config
+
     cfg = load_config(args.config)
+    _check_out(args.out)
     record = run_one(
         cfg,
         args.scenario,
@@ -60,11 +86,17 @@ def _run(args: argparse.Namespace) -> int:
         if "CAE_p" in m
         else ""
     )
-    print(f"{record['status'].splitlines()[0]}{numbers}; wrote {args.out}/record.json and its run")
-    return 0 if record["status"] == "ok" else 1
+    print(f"{clip(record['status'], 200)}{numbers}; wrote {args.out}/record.json and its run")
+    return st.exit_code([record["status"]])
 
 
 def _batch(args: argparse.Namespace) -> int:
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs {args.jobs}: must be >= 1")
+    _check_out(args.out)
+    from perl_sumo.experiments.batch import closing_line, run_batch  # heavy: start-up time
+    from perl_sumo.scenario.loader import load_config
+
     cfg = load_config(args.config)
     name = args.experiment
     if name is None:
@@ -84,21 +116,22 @@ def _batch(args: argparse.Namespace) -> int:
         executor=args.executor,
         scheduler=args.scheduler,
     )
-    failed = summary[summary["status"].str.startswith("failed")]
-    print(
-        f"{len(summary)} runs ({len(failed)} failed); wrote {out}/summary.csv, summary.md and runs/"
-    )
-    return 1 if len(failed) else 0
+    print(f"{closing_line(summary)}; wrote {out}/summary.csv, summary.md and runs/")
+    return st.exit_code(summary["status"] if len(summary) else [])
 
 
 def _report(args: argparse.Namespace) -> int:
+    from perl_sumo.analysis.report import report_main  # heavy (pandas, matplotlib): start-up
+
     return report_main(args.dir)
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="perl-sumo", description=__doc__)
+    p = argparse.ArgumentParser(prog="perl-sumo", description=__doc__, epilog=st.EXIT_CODES_HELP)
     sub = p.add_subparsers(dest="command", required=True)
-    paper = sub.add_parser("paper", help="reproduce the paper's Table 1 and Figures 4-5")
+    paper = sub.add_parser(
+        "paper", help="reproduce the paper's Table 1 and Figures 4-5", epilog=st.EXIT_CODES_HELP
+    )
     paper.add_argument(
         "--config",
         type=Path,
@@ -121,7 +154,9 @@ def parser() -> argparse.ArgumentParser:
         help="pointmass (the paper's setting, default) or sumo (the scenarios' SUMO networks)",
     )
     paper.set_defaults(func=_paper)
-    one = sub.add_parser("run", help="one scenario x controller x error x seed")
+    one = sub.add_parser(
+        "run", help="one scenario x controller x error x seed", epilog=st.EXIT_CODES_HELP
+    )
     one.add_argument("config", type=Path, help="experiment file, e.g. scenarios.yaml")
     one.add_argument("--scenario", required=True)
     one.add_argument(
@@ -147,7 +182,11 @@ def parser() -> argparse.ArgumentParser:
     )
     one.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (TraCI)")
     one.set_defaults(func=_run)
-    bat = sub.add_parser("batch", help="an experiment matrix, resumable, one process per run")
+    bat = sub.add_parser(
+        "batch",
+        help="an experiment matrix, resumable, worker processes reused",
+        epilog=st.EXIT_CODES_HELP,
+    )
     bat.add_argument("config", type=Path, help="experiment file, e.g. scenarios.yaml")
     bat.add_argument("--experiment", default=None, help="experiment name (default: the only one)")
     bat.add_argument(
@@ -162,7 +201,7 @@ def parser() -> argparse.ArgumentParser:
         "--executor",
         choices=("local", "dask"),
         default="local",
-        help="local: a fresh process per run on this machine (default); dask: "
+        help="local: --jobs worker processes on this machine, reused (default); dask: "
         "dask.distributed workers (pip install 'perl-sumo[dask]')",
     )
     bat.add_argument(
@@ -173,23 +212,58 @@ def parser() -> argparse.ArgumentParser:
         "(default: a local cluster of --jobs single-threaded workers)",
     )
     bat.set_defaults(func=_batch)
-    rep = sub.add_parser("report", help="re-read a batch's saved runs; tables and figures")
+    rep = sub.add_parser(
+        "report",
+        help="re-read a batch's saved runs; tables and figures",
+        epilog="exit codes: 0 report written; 2 no readable run in DIR, or an output that "
+        "cannot be written",
+    )
     rep.add_argument("dir", type=Path, help="a batch output directory")
     rep.set_defaults(func=_report)
     return p
 
 
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # SIGTERM stops a batch exactly as Ctrl-C does
+
+
+def _os_error(exc: OSError) -> str:
+    """An operating-system error on one line, naming the file."""
+    where = f"{exc.filename}: " if exc.filename else ""
+    if exc.errno == errno.EFBIG:
+        return f"{where}file too large (a file-size limit, ulimit -f, stopped the write)"
+    return f"{where}{exc.strerror or exc}"
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; return the exit code (see :data:`st.EXIT_CODES_HELP`)."""
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    # A file-size limit makes the write raise EFBIG (one line) instead of killing the process.
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    old_term = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.func(args)
     except PerlSumoError as exc:
-        print(f"perl-sumo: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"perl-sumo: error: {clip(exc, 400)}", file=sys.stderr)
+        return st.EXIT_BAD_INPUT
+    except OSError as exc:  # files, permissions, a full disk, a file-size limit
+        print(f"perl-sumo: error: {clip(_os_error(exc), 400)}", file=sys.stderr)
+        return st.EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print("perl-sumo: interrupted; finished runs are on disk", file=sys.stderr)
-        return 130
+        print(
+            "perl-sumo: interrupted; finished runs are on disk, rerun the command to resume",
+            file=sys.stderr,
+        )
+        return st.EXIT_INTERRUPTED
+    except Exception:
+        import traceback  # a real bug: the traceback, then how to report it
+
+        traceback.print_exc()
+        print(f"perl-sumo: error: {BUG_HINT}", file=sys.stderr)
+        return st.EXIT_FAILED
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
-"""Atomic output: every file is written to a temporary sibling and renamed into place, so an
-interrupted run never leaves a half-written file."""
+"""Output files: written atomically (a temporary sibling renamed into place) with the user's
+umask, and only inside the output folder the user named."""
 
 from __future__ import annotations
 
@@ -7,19 +7,61 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
+from perl_sumo.errors import ConfigError, show
+
+if TYPE_CHECKING:  # pandas is heavy: only its type is needed here
+    import pandas as pd
+
+
+def inside(root: Path, *parts: str | Path) -> Path:
+    """``root / parts``, resolved; a :class:`ConfigError` if it is not inside ``root`` (resolved).
+
+    Every output path is built through this one helper, so a hostile name (``../../x``, an
+    absolute path, ``sub/dir``) can never make perl-sumo write outside ``--out``.
+    """
+    base = Path(root).resolve()
+    path = base.joinpath(*[str(p) for p in parts]).resolve()
+    if path != base and base not in path.parents:
+        joined = "/".join(str(p) for p in parts)
+        raise ConfigError(f"output path {show(joined)} would be outside the output folder {base}")
+    return path
+
+
+def child(root: Path, name: str) -> Path:
+    """``root / name`` for a single folder or file ``name`` (no separator, not ``.``/``..``),
+    inside ``root``; a :class:`ConfigError` otherwise."""
+    if not name or name in (".", "..") or "/" in name or "\\" in name or "\0" in name:
+        raise ConfigError(f"name {show(name)} is not a safe file name (under {Path(root)})")
+    return inside(root, name)
+
+
+def umask() -> int:
+    """The process's umask (read without changing it for longer than the call)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary file next to ``path``, then rename it to ``path``."""
+    """Call ``write(tmp)`` on a temporary file next to ``path``, then rename it to ``path``;
+    the file gets the mode a plain ``open`` would give it (0666 less the umask)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
+    try:
+        os.fchmod(fd, 0o666 & ~umask())  # mkstemp's 0600 would hide results from colleagues
+    finally:
+        os.close(fd)
     try:
         write(Path(tmp))
         os.replace(tmp, path)
+    except OSError as exc:  # a full disk or a file-size limit: say which file
+        Path(tmp).unlink(missing_ok=True)
+        if exc.filename is None or Path(exc.filename).name.startswith(f".{path.name}."):
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -151,3 +152,60 @@ def test_local_workers_get_one_blas_thread_and_the_environment_is_restored(monke
         assert os.environ["OPENBLAS_NUM_THREADS"] == "3"
         assert all(k in os.environ for k in BLAS_THREADS)
     assert "OMP_NUM_THREADS" not in os.environ and os.environ["OPENBLAS_NUM_THREADS"] == "3"
+
+
+TIMED = ("solve_time_s", "qp_time_s")
+"""Step-log columns that are wall-clock measurements (they differ between any two runs)."""
+
+
+def _run_in_pool(specs, runs_dir):
+    """Run ``specs`` one after another in ONE reused worker process, as the local executor
+    does."""
+    import concurrent.futures as cf
+    import multiprocessing
+
+    from perl_sumo.experiments.execute import execute
+
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+        return [pool.submit(execute, s, runs_dir).result() for s in specs]
+
+
+@pytest.mark.slow
+def test_a_reused_worker_gives_the_same_run_as_a_fresh_one(tmp_path):
+    shutil.copytree(STRAIGHT, tmp_path / "road")
+    cfg = load_config(
+        _yaml(
+            tmp_path,
+            "experiments:\n  e:\n    scenarios: [short]\n"
+            "    controllers: [mpc+q, mpc+nn]\n    errors: [affine]\n    seeds: [0, 1]\n",
+        )
+    )
+    specs = expand(cfg, "e")  # SUMO (libsumo) runs: the worker must close SUMO in between
+    assert len(specs) == 4 and {s.plant for s in specs} == {"sumo"}
+    reused = _run_in_pool(specs, tmp_path / "reused")  # the last three run in a used process
+    fresh = [_run_in_pool([s], tmp_path / f"fresh{i}")[0] for i, s in enumerate(specs)]
+    for spec, a, b in zip(specs, reused, fresh, strict=True):
+        assert a["status"] == b["status"] == "ok"
+        timed = {k for k in a["metrics"] if k.startswith("solve_time")}
+        assert {k: v for k, v in a["metrics"].items() if k not in timed} == {
+            k: v for k, v in b["metrics"].items() if k not in timed
+        }
+        i = fresh.index(b)
+        steps_a = pd.read_parquet(tmp_path / "reused" / spec.run_id / "steps.parquet")
+        steps_b = pd.read_parquet(tmp_path / f"fresh{i}" / spec.run_id / "steps.parquet")
+        pd.testing.assert_frame_equal(
+            steps_a.drop(columns=list(TIMED)), steps_b.drop(columns=list(TIMED)), check_exact=True
+        )
+        # SUMO's own FCD, byte for byte but for its header comment (it holds the date and time)
+        fcd_a, fcd_b = (
+            re.sub(
+                rb"<!--.*?-->",
+                b"",
+                (tmp_path / d / spec.run_id / "fcd.xml").read_bytes(),
+                count=1,
+                flags=re.S,
+            )
+            for d in ("reused", f"fresh{i}")
+        )
+        assert len(fcd_a) > 10_000 and fcd_a == fcd_b

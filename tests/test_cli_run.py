@@ -216,7 +216,8 @@ def test_point_mass_collision_is_counted_once(tmp_path):
     args = ["run", str(p), "--scenario", "s1", "--controller", "mpc", "--error", "push"]
     assert main([*args, "--out", str(out)]) == 1
     record = json.loads((out / "record.json").read_text())
-    assert record["status"].startswith("aborted: collision: follower 1")
+    assert record["status"] == "collision"
+    assert record["message"].startswith("aborted: collision: follower 1")
     assert record["metrics"]["collisions"] == 1
     assert pd.read_parquet(out / "steps.parquet")["time_s"].max() < 5.0
 

@@ -45,6 +45,7 @@ from perl_sumo.analysis.tables import (
     test_title,
 )
 from perl_sumo.errors import ConfigError
+from perl_sumo.experiments import status as st
 from perl_sumo.scenario.controllers import LABELS
 
 log = logging.getLogger(__name__)
@@ -101,14 +102,9 @@ def _short(text: Any, width: int = 120) -> str:
     return first if len(first) <= width and len(lines) <= 1 else first[:width] + " ..."
 
 
-def _status_kind(status: str) -> str:
-    return "ok" if status == "ok" else str(status).split(":", 1)[0].strip() or "unknown"
-
-
 def summary_markdown(
     summary: pd.DataFrame, runs: list[SavedRun], skipped: list[str], batch_dir: Path
 ) -> str:
-    kinds = summary["status"].map(_status_kind).value_counts()
     versions = sorted(
         {
             ", ".join(f"{k} {v}" for k, v in sorted(r.get("versions").items()))
@@ -119,7 +115,7 @@ def summary_markdown(
     lines = [
         f"# Runs of {batch_dir.name}",
         "",
-        f"{len(summary)} runs: " + ", ".join(f"{n} {k}" for k, n in kinds.items()) + ". "
+        f"{st.counts_line(summary['status'])}. "
         "Units: CAE_p, MAE_p, spacing in m; CAE_v, MAE_v in m/s; times in s; rms_jerk "
         "in m/s^3; control_effort (sum of a^2 dt) in m^2/s^3. Metrics recomputed from the "
         "step log (perl_sumo.analysis.safety) complete the run record's.",
@@ -150,7 +146,7 @@ def controllers_frame(summary: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for ctrl in sorted(summary["controller"].dropna().unique(), key=controller_order):
         g = summary[summary["controller"] == ctrl]
-        kinds = g["status"].map(_status_kind)
+        kinds = g["status"].map(st.kind)
         ok = g[kinds == "ok"]
         row = {
             "controller": ctrl,
@@ -158,9 +154,7 @@ def controllers_frame(summary: pd.DataFrame) -> pd.DataFrame:
             "tests": len(g.groupby(list(TEST), dropna=False).size()),
             "errors": ", ".join(sorted(g["error"].dropna().astype(str).unique())),
             "runs": len(g),
-            "ok": int((kinds == "ok").sum()),
-            "aborted": int((kinds == "aborted").sum()),
-            "failed": int((~kinds.isin(["ok", "aborted"])).sum()),
+            **{k: int((kinds == k).sum()) for k in st.KINDS},
         }
         if "collisions_log" in g:
             row["collisions_log"] = int(g["collisions_log"].fillna(0).sum())
@@ -192,10 +186,11 @@ def controllers_markdown(frame: pd.DataFrame, batch_dir: Path) -> str:
     lines = [
         f"# Controllers compared: {batch_dir.name}",
         "",
-        "Over all tests. aborted: the plant ended the run early (e.g. a collision or a "
-        "vehicle leaving); failed: the run raised. collisions_log: (follower, episode) "
-        "pairs with a bumper gap <= 0 in the step log (runs ended by a collision abort "
-        "before it is logged: see aborted). collisions_plant: the plant's own count "
+        "Over all tests. collision: a platoon vehicle collided; diverged: the closed loop "
+        "diverged; aborted: the run ended early otherwise (e.g. a vehicle leaving); failed: "
+        "the tool failed on the run. collisions_log: (follower, episode) "
+        "pairs with a bumper gap <= 0 in the step log (runs ended by a collision "
+        "before it is logged: see collision). collisions_plant: the plant's own count "
         "(SUMO's collision detection; the point-mass plant ends a run at its first contact). "
         "solver_failures: steps whose solver status is not solved/inaccurate. "
         "actuation_error: whether the injected error and lag stood between the "

@@ -18,6 +18,7 @@ import pandas as pd
 
 from perl_sumo.analysis import safety
 from perl_sumo.analysis.tables import controller_order
+from perl_sumo.errors import show
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +112,30 @@ def scalar(value: Any) -> float | int | None:
     return None
 
 
+IDENTITY_TEXT = ("scenario", "controller", "error", "status")
+"""Record keys a run must have as text to be reported."""
+
+
+def record_problem(record: Any) -> str | None:
+    """Why ``record`` cannot be reported (one line), or None when it can: a JSON object with
+    text ``scenario``, ``controller``, ``error`` and ``status``, a whole ``seed`` >= 0, and
+    ``metrics`` and ``params`` (when given) objects."""
+    if not isinstance(record, dict):
+        return "not a JSON object"
+    if not record:
+        return "an empty record ({})"
+    for key in IDENTITY_TEXT:
+        if not isinstance(record.get(key), str) or not record[key]:
+            return f"'{key}' is {show(record.get(key), 40)}, not a name"
+    seed = record.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        return f"'seed' is {show(seed, 40)}, not a whole number >= 0"
+    for key in ("metrics", "params"):
+        if record.get(key) is not None and not isinstance(record[key], dict):
+            return f"'{key}' is {show(record[key], 40)}, not an object"
+    return None
+
+
 def load_runs(batch_dir: Path, vehicle_length_m: float = 5.0) -> tuple[list[SavedRun], list[str]]:
     """Every saved run of ``batch_dir`` (sorted by test, controller, seed) with its metrics
     completed from its step log, and the run directories skipped (unreadable record)."""
@@ -118,11 +143,13 @@ def load_runs(batch_dir: Path, vehicle_length_m: float = 5.0) -> tuple[list[Save
     for record_path in sorted(Path(batch_dir, "runs").glob("*/record.json")):
         try:
             record = json.loads(record_path.read_text())
-            if not isinstance(record, dict):
-                raise ValueError("not a JSON object")
+            problem = record_problem(record)
+            if problem is not None:
+                raise ValueError(problem)
         except (OSError, ValueError) as exc:
-            skipped.append(f"{record_path.parent.name}: record.json unreadable ({exc})")
-            log.warning("skipping %s: %s", record_path, exc)
+            why = " ".join(str(exc).split()) or type(exc).__name__
+            skipped.append(f"{record_path.parent.name}: record.json skipped ({why})")
+            log.warning("skipping %s: %s", record_path, why)
             continue
         record.setdefault("run_id", record_path.parent.name)
         run = SavedRun(record_path.parent, record, _flatten(record.get("params") or {}))

@@ -1,18 +1,21 @@
-"""Batches: an experiment's matrix, each run in its own process, resumable and loss-free.
+"""Batches: an experiment's matrix, each run in a worker process, resumable and loss-free.
 
 Each run is identified by a hash of its resolved configuration (scenario with the sweep applied,
-controller, error model, seed, plant). It is run in a fresh process (libsumo allows one
+controller, error model, seed, plant); a matrix is deduplicated by that id, so two processes
+never share a run folder. A worker process runs one run at a time (libsumo allows one
 simulation per process) inside ``runs/.<run_id>.partial/``, which is renamed to
 ``runs/<run_id>/`` only when the run has ended, so a failed or killed run never leaves a
-half-written result and never touches another run. A rerun skips finished runs; a failed run is
-recorded (``record.json`` with its error) and is rerun only with ``retry_failed``.
+half-written result and never touches another run. A rerun skips complete runs
+(:func:`perl_sumo.experiments.execute.is_complete`) and redoes any other; a failed run is
+recorded (``record.json`` with its error) and is rerun only with ``retry_failed``. The output
+folder is locked while a batch writes it (:mod:`perl_sumo.experiments.lock`).
 
 Per run: ``record.json`` (resolved config, seed, versions, status, wall time, peak memory,
 metrics), ``steps.parquet`` (the step log) and, in SUMO, ``fcd.xml[.gz]`` and
 ``collisions.xml``. For the batch: ``summary.csv`` and ``summary.md``.
 
 Two executors share :func:`perl_sumo.experiments.execute.run_into` (one run into a folder, the
-executor of every command): ``local`` (default; a fresh spawned process per run) and ``dask``
+executor of every command): ``local`` (default; ``jobs`` spawned processes, reused) and ``dask``
 (:mod:`perl_sumo.experiments.dask_executor`; workers run in a temporary folder of their own and
 send the files back, and this process writes them as above).
 """
@@ -22,10 +25,10 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import itertools
-import json
 import multiprocessing
 import os
 import shutil
+import signal
 from collections.abc import Generator
 from pathlib import Path
 
@@ -33,14 +36,17 @@ import pandas as pd
 from tqdm import tqdm
 
 from perl_sumo import io
-from perl_sumo.errors import ConfigError
-from perl_sumo.experiments import dask_executor
+from perl_sumo.errors import ConfigError, did_you_mean, show
+from perl_sumo.experiments import dask_executor, lock
+from perl_sumo.experiments import status as st
 from perl_sumo.experiments.execute import (
-    RECORD,
     RunSpec,
     choose_plant,
     execute,
     failed_record,
+    final_dir,
+    is_complete,
+    read_record,
     summarize,
 )
 from perl_sumo.scenario.loader import resolve_sweep
@@ -51,8 +57,9 @@ def expand(cfg: Config, name: str) -> list[RunSpec]:
     """The runs of experiment ``name``, in a stable order."""
 
     if name not in cfg.experiments:
-        valid = ", ".join(cfg.experiments) or "none defined"
-        raise ConfigError(f"{cfg.path}: unknown experiment '{name}' (valid: {valid})")
+        raise ConfigError(
+            f"{cfg.path}: unknown experiment {show(name)}{did_you_mean(name, cfg.experiments)}"
+        )
     exp: Experiment = cfg.experiments[name]
     keys = [k for k, _ in exp.sweep]
     combos = list(itertools.product(*[v for _, v in exp.sweep])) or [()]
@@ -87,11 +94,21 @@ def expand(cfg: Config, name: str) -> list[RunSpec]:
 
 
 def _done(runs_dir: Path, spec: RunSpec, retry_failed: bool) -> bool:
-    path = runs_dir / spec.run_id / RECORD
-    if not path.exists():
-        return False
-    status = json.loads(path.read_text()).get("status", "")
-    return not (retry_failed and status.startswith("failed"))
+    """Whether ``spec`` has a complete run in ``runs_dir`` that need not be redone."""
+    folder = final_dir(runs_dir, spec)
+    if not is_complete(folder):
+        return False  # missing, truncated record, lost or damaged output: redo it
+    record = read_record(folder)
+    return not (retry_failed and record is not None and st.kind(record["status"]) == st.FAILED)
+
+
+def unique(specs: list[RunSpec]) -> list[RunSpec]:
+    """``specs`` without repeats of a run id (first kept): two processes never share a run
+    folder, whatever the matrix holds."""
+    seen: dict[str, RunSpec] = {}
+    for spec in specs:
+        seen.setdefault(spec.run_id, spec)
+    return list(seen.values())
 
 
 EXECUTORS = ("local", "dask")
@@ -110,57 +127,83 @@ def run_batch(
     """Run every unfinished run of ``experiment`` into ``out``; write ``summary.csv`` and
     ``summary.md``; return the summary (one row per run of the matrix).
 
-    ``executor="local"`` runs ``jobs`` processes on this machine, a fresh one per run.
-    ``executor="dask"`` runs on a dask.distributed cluster
+    ``executor="local"`` runs ``jobs`` worker processes on this machine, each running one run
+    at a time and reused for the next. ``executor="dask"`` runs on a dask.distributed cluster
     (:mod:`perl_sumo.experiments.dask_executor`): the one at ``scheduler``
     (``tcp://host:8786``), or a local cluster of ``jobs`` single-threaded worker processes.
-    Either way this process alone writes ``out``, so resuming and ``retry_failed`` behave the
-    same.
+    Either way this process alone writes ``out``, under the folder's lock
+    (:mod:`perl_sumo.experiments.lock`), so resuming and ``retry_failed`` behave the same.
+
+    A :class:`KeyboardInterrupt` (SIGINT; the CLI turns SIGTERM into one) cancels the queued
+    runs, terminates the running ones, writes the summary of what finished and is raised again.
     """
     if executor not in EXECUTORS:
         raise ConfigError(f"unknown executor '{executor}' (valid: {', '.join(EXECUTORS)})")
     if scheduler is not None and executor != "dask":
         raise ConfigError("--scheduler needs --executor dask")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"--jobs {jobs}: must be a whole number >= 1")
     if executor == "dask":
         dask_executor.require_distributed()  # a missing dask fails before anything is touched
+    specs = unique(expand(cfg, experiment))
     out = Path(out)
-    runs_dir = out / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    for stale in runs_dir.glob(".*.partial"):  # left by a killed batch
-        shutil.rmtree(stale, ignore_errors=True)
-    specs = expand(cfg, experiment)
-    todo = [s for s in specs if not _done(runs_dir, s, retry_failed)]
-    bar = tqdm(total=len(todo), desc=experiment, unit="run", disable=not progress)
-    results: Generator[tuple[RunSpec, dict], None, None]
-    if not todo:
-        results = (r for r in ())
-    elif executor == "dask":
-        results = dask_executor.run_dask(todo, runs_dir, jobs, scheduler)
-    else:
-        results = _run_local(todo, runs_dir, jobs)
-    with contextlib.closing(results), bar:  # a failure or Ctrl-C shuts the workers
-        for spec, rec in results:
-            bar.set_postfix_str(f"{spec.controller} seed {spec.seed}: {rec['status'][:30]}")
-            bar.update()
-    summary = summarize(runs_dir, [s.run_id for s in specs])
-    io.write_csv(out / "summary.csv", summary)
-    io.write_text(out / "summary.md", summary_markdown(summary, experiment))
+    with lock.holding(out):
+        runs_dir = io.inside(out, "runs")
+        runs_dir.mkdir(parents=True, exist_ok=True)
+        for stale in runs_dir.glob(".*.partial"):  # left by a killed batch; we hold the lock
+            shutil.rmtree(stale, ignore_errors=True)
+        todo = [s for s in specs if not _done(runs_dir, s, retry_failed)]
+        bar = tqdm(total=len(todo), desc=experiment, unit="run", disable=not progress)
+        results: Generator[tuple[RunSpec, dict], None, None]
+        if not todo:
+            results = (r for r in ())
+        elif executor == "dask":
+            results = dask_executor.run_dask(todo, runs_dir, jobs, scheduler)
+        else:
+            results = _run_local(todo, runs_dir, jobs)
+        try:
+            with contextlib.closing(results), bar:  # a failure or Ctrl-C shuts the workers
+                for spec, rec in results:
+                    bar.set_postfix_str(f"{spec.controller} seed {spec.seed}: {rec['status'][:30]}")
+                    bar.update()
+        finally:  # interrupted or not: the summary of what finished
+            summary = summarize(runs_dir, [s.run_id for s in specs])
+            io.write_csv(io.inside(out, "summary.csv"), summary)
+            io.write_text(io.inside(out, "summary.md"), summary_markdown(summary, experiment))
     return summary
+
+
+def _worker_init() -> None:
+    """A local worker ignores SIGINT (the batch process handles Ctrl-C and terminates it) and
+    SIGXFSZ (a file-size limit raises in the write instead of killing the process)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 
 
 def _run_local(
     todo: list[RunSpec], runs_dir: Path, jobs: int
 ) -> Generator[tuple[RunSpec, dict], None, None]:
-    """The local executor: ``jobs`` spawned processes, a fresh one per run; yields each run's
-    spec and record as it ends."""
+    """The local executor: ``jobs`` spawned worker processes, each running one run at a time
+    and reused for the next (imports paid once; :func:`execute` closes SUMO after every run
+    and each run builds its state afresh); yields each run's spec and record as it ends.
+
+    When the consumer stops early (Ctrl-C, an error), queued runs are cancelled and the
+    workers terminated at once; their ``.partial`` folders are removed by the next batch.
+    """
     ctx = multiprocessing.get_context("spawn")
-    with (
-        _single_threaded_children(),
-        cf.ProcessPoolExecutor(
-            max_workers=max(1, jobs), mp_context=ctx, max_tasks_per_child=1
-        ) as pool,
-    ):
-        futures = {pool.submit(execute, s, runs_dir): s for s in todo}
+    finished = False
+    # Workers are spawned with SIGINT ignored, so a Ctrl-C during their start-up cannot print
+    # a traceback from them; the parent's own handler is restored right after.
+    old_sigint = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with _single_threaded_children():
+            pool = cf.ProcessPoolExecutor(
+                max_workers=min(jobs, len(todo)), mp_context=ctx, initializer=_worker_init
+            )
+            futures = {pool.submit(execute, s, runs_dir): s for s in todo}
+    finally:
+        signal.signal(signal.SIGINT, old_sigint)
+    try:
         for fut in cf.as_completed(futures):
             spec = futures[fut]
             try:
@@ -168,6 +211,26 @@ def _run_local(
             except Exception as exc:  # the worker process itself died
                 rec = failed_record(runs_dir, spec, exc)
             yield spec, rec
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:
+            _stop(pool)
+
+
+def _stop(pool: cf.ProcessPoolExecutor) -> None:
+    """Terminate the workers now: the running runs end, and the pool marks every queued run
+    broken (it is not run). Futures are not cancelled one by one: CPython 3.11's pool then
+    fails on them in its own thread when it finds its workers gone."""
+    workers = multiprocessing.active_children()  # this process starts no other children
+    for proc in workers:
+        proc.terminate()
+    for proc in workers:
+        proc.join(timeout=2.0)
+        if proc.is_alive():
+            proc.kill()
+    pool.shutdown(wait=False, cancel_futures=False)
 
 
 BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -206,12 +269,13 @@ def summary_markdown(summary: pd.DataFrame, experiment: str) -> str:
             "cutins",
             "solver_failures",
             "wall_time_s",
+            "realtime_factor",
         )
         if c in summary.columns
     ]
     cols[4:4] = [c for c in summary.columns if c.startswith("param:")]
     lines = [
-        f"# Batch `{experiment}`: {len(summary)} runs",
+        f"# Batch `{experiment}`: {closing_line(summary)}",
         "",
         "| " + " | ".join(cols) + " |",
         "|" + "---|" * len(cols),
@@ -220,3 +284,14 @@ def summary_markdown(summary: pd.DataFrame, experiment: str) -> str:
         cells = [f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def closing_line(summary: pd.DataFrame) -> str:
+    """Runs per status and the real-time factor: ``"12 runs: 12 ok, 0 collision, 0 diverged,
+    0 aborted, 0 failed; real-time factor min 31, median 45"``."""
+    line = st.counts_line(summary["status"] if "status" in summary else [])
+    if "realtime_factor" in summary:
+        rtf = pd.to_numeric(summary["realtime_factor"], errors="coerce").dropna()
+        if len(rtf):
+            line += f"; real-time factor min {rtf.min():.3g}, median {rtf.median():.3g}"
+    return line

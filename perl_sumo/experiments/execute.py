@@ -3,22 +3,28 @@
 ``perl-sumo paper``, ``run`` and ``batch`` (local and dask executors) all call :func:`run_into`,
 so every run leaves the same files, whichever command started it:
 
-- ``record.json``: identity, resolved config (what the run id hashes), versions, status (``ok``,
-  ``aborted: ...`` when the plant ended the run early, ``failed: ...`` when it raised), metrics
-  (Table 1's, :mod:`perl_sumo.analysis.safety`'s and the plant's counts), part timings, output
-  files, wall time and peak memory; written last;
-- ``steps.parquet``: the step log of :mod:`perl_sumo.experiments.runner`;
+- ``record.json``: identity, resolved config (what the run id hashes), versions, status (one of
+  :mod:`perl_sumo.experiments.status`: ``ok``, ``collision``, ``diverged``, ``aborted: ...``,
+  ``failed: ...``), metrics (Table 1's, :mod:`perl_sumo.analysis.safety`'s and the plant's
+  counts), part timings, output files, wall time, real-time factor and peak memory; written
+  last;
+- ``steps.parquet``: the step log of :mod:`perl_sumo.experiments.runner`, with the run's status
+  under the key ``status`` of the file's metadata;
 - in SUMO, SUMO's own ``fcd.xml[.gz]`` and ``collisions.xml``.
 
 :func:`execute` runs into ``runs/.<id>.partial`` and renames it to ``runs/<id>`` when the run
-has ended, so an interrupted run never leaves a half-written result.
+has ended, so an interrupted run never leaves a half-written result; :func:`is_complete` says
+whether a run folder holds a whole run (a resume redoes any other).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import gzip
 import hashlib
 import json
+import math
 import shutil
 import sys
 import time
@@ -28,10 +34,13 @@ from importlib import metadata
 from pathlib import Path
 
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.errors import ConfigError
+from perl_sumo.experiments import status as st
 from perl_sumo.experiments.runner import run
 from perl_sumo.scenario.schema import ErrorModel, Scenario
 from perl_sumo.sim.sumo.setup import sumo_plant
@@ -116,15 +125,20 @@ def choose_plant(scenario: Scenario, plant: str | None) -> str:
     return plant
 
 
-def versions() -> dict[str, str]:
-    """Installed versions of perl-sumo and the packages that shape its numbers."""
-    out = {}
+@functools.cache  # read once per process: a reused batch worker pays it once
+def _installed_versions() -> tuple[tuple[str, str], ...]:
+    out = []
     for pkg in VERSIONS:
         try:
-            out[pkg] = metadata.version(pkg)
+            out.append((pkg, metadata.version(pkg)))
         except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
+            out.append((pkg, "not installed"))
+    return tuple(out)
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of perl-sumo and the packages that shape its numbers."""
+    return dict(_installed_versions())
 
 
 def peak_rss_mb() -> float:
@@ -151,12 +165,15 @@ def base_record(spec: RunSpec) -> dict:
         "params": dict(spec.params),
         "config": spec.resolved,
         "versions": versions(),
-        "status": "failed",
+        "status": st.FAILED,
         "message": "",
         "metrics": {},
         "timing": {},
         "outputs": {},
         "wall_time_s": float("nan"),
+        "simulated_s": float("nan"),
+        "loop_wall_s": float("nan"),
+        "realtime_factor": float("nan"),
         "peak_rss_mb": float("nan"),
     }
 
@@ -165,12 +182,26 @@ def plant_counts(plant: object | None, status: str) -> dict[str, int]:
     """The plant's safety counts: SUMO's ``collisions``, ``emergency_brakes`` and ``cutins``.
 
     The point-mass plant (``plant`` None) has no traffic (``cutins`` 0) and ends a run at the
-    first contact of two vehicles (status ``aborted: collision: ...``), so ``collisions`` is 0
-    or 1; it has no emergency deceleration of its own, so no ``emergency_brakes``.
+    first contact of two vehicles (status ``collision``), so ``collisions`` is 0 or 1; it has
+    no emergency deceleration of its own, so no ``emergency_brakes``.
     """
     if plant is None:
-        return {"collisions": int(status.startswith("aborted: collision")), "cutins": 0}
+        return {"collisions": int(status == st.COLLISION), "cutins": 0}
     return {k: int(getattr(plant, k)) for k in PLANT_COUNTS if hasattr(plant, k)}
+
+
+def write_steps(path: Path, steps: pd.DataFrame, status: str) -> None:
+    """Write the step log ``steps`` to ``path`` (Parquet), the run's ``status`` in its metadata
+    (key ``status``), atomically."""
+    table = pa.Table.from_pandas(steps, preserve_index=False)
+    meta = dict(table.schema.metadata or {}) | {b"status": status.encode()}
+    io.atomic_write(path, lambda tmp: pq.write_table(table.replace_schema_metadata(meta), tmp))
+
+
+def steps_status(path: Path) -> str | None:
+    """The status stored in a step log's metadata (None for a log written without one)."""
+    meta = pq.read_schema(path).metadata or {}
+    return meta[b"status"].decode() if b"status" in meta else None
 
 
 def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
@@ -181,8 +212,8 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     ``record.json``. An exception inside the run is recorded as ``failed`` (status and
     traceback), not raised; with ``strict``, a :class:`ConfigError` (bad input, e.g. a SUMO
     file that does not validate) is raised again once the record is written. The SUMO plant
-    is closed whatever happens, so that another run can start in the same process (``paper``
-    and a dask worker run many runs in sequence).
+    is closed whatever happens, so that another run can start in the same process (``paper``,
+    a reused batch worker and a dask worker run many runs in sequence).
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -203,29 +234,36 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
                 controller=spec.controller,
                 baseline_params=spec.baseline_params,
             )
+        t_loop = time.perf_counter()
         result = run(
             spec.scenario, spec.controller, spec.error, spec.seed, spec.error_name, plant=plant
         )
-        io.atomic_write(folder / STEPS, lambda tmp: result.steps.to_parquet(tmp, index=False))
+        loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)
+        counts = plant_counts(plant, st.from_loop(result.status))
+        status = st.with_plant_collisions(st.from_loop(result.status), counts.get("collisions", 0))
+        metrics = result.metrics | extended_metrics(result.steps, spec.scenario.dt_s) | counts
+        write_steps(folder / STEPS, result.steps, status)
         record["outputs"]["steps"] = STEPS
-        record["status"] = result.status
+        record["status"] = status
+        if result.status != status:
+            record["message"] = result.status  # the loop's own words (e.g. where it collided)
         if plant is not None and plant.run.follower_model is not None:
             record["baseline_vtype"] = {
                 "carFollowModel": plant.run.follower_model,
                 **dict(plant.run.follower_model_params),
             }
-        record["metrics"] = (
-            result.metrics
-            | extended_metrics(result.steps, spec.scenario.dt_s)
-            | plant_counts(plant, result.status)
-        )
+        record["metrics"] = metrics
         record["timing"] = {"run": dict(result.timing)}
         if isinstance(getattr(plant, "timing", None), dict):
             record["timing"]["plant"] = dict(plant.timing)
+        simulated_s = float(result.timing.get("steps", 0)) * spec.scenario.dt_s
+        record["simulated_s"] = simulated_s
+        record["loop_wall_s"] = loop_wall_s
+        record["realtime_factor"] = simulated_s / loop_wall_s if loop_wall_s > 0 else math.nan
     except Exception as exc:  # recorded, and the other runs go on
         if strict and isinstance(exc, ConfigError):
             bad_input = exc
-        record["status"] = f"failed: {type(exc).__name__}: {exc}".splitlines()[0]
+        record["status"] = st.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
         record["message"] = traceback.format_exc()
     finally:
         if plant is not None:  # runner.run closes it too; this covers a failure before that
@@ -242,14 +280,69 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     return record
 
 
+def read_record(folder: Path) -> dict | None:
+    """The record of the run folder ``folder``, or None if it is missing, truncated, empty or
+    not a record (a JSON object with a text ``status``)."""
+    try:
+        record = json.loads((Path(folder) / RECORD).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or not isinstance(record.get("status"), str):
+        return None
+    return record
+
+
+def _output_ok(path: Path) -> bool:
+    """Whether the output file ``path`` exists and parses (Parquet by its footer, SUMO's XML by
+    its closing tag, gzip by a full read)."""
+    try:
+        if path.suffix == ".parquet":
+            pq.read_metadata(path)
+            return True
+        if path.name.endswith(".gz"):
+            with gzip.open(path, "rb") as f:
+                tail = b""
+                while chunk := f.read(1 << 20):
+                    tail = (tail + chunk)[-256:]
+        else:
+            with path.open("rb") as f:
+                f.seek(max(0, path.stat().st_size - 256))
+                tail = f.read()
+        return tail.rstrip().endswith(b">") and b"</" in tail
+    except (OSError, ValueError, EOFError, pa.ArrowException):
+        return False
+
+
+def is_complete(folder: Path) -> bool:
+    """Whether ``folder`` holds a whole run: ``record.json`` parses and every output it lists
+    exists and parses (``steps.parquet`` readable by pyarrow, SUMO's FCD and collision files
+    whole). A run that ended (``ok``, ``collision``, ...) must list its step log."""
+    record = read_record(folder)
+    if record is None:
+        return False
+    outputs = record.get("outputs")
+    if not isinstance(outputs, dict):
+        return False
+    if st.kind(record["status"]) != st.FAILED and "steps" not in outputs:
+        return False
+    return all(
+        isinstance(name, str) and _output_ok(io.child(folder, name)) for name in outputs.values()
+    )
+
+
 def partial_dir(runs_dir: Path, spec: RunSpec) -> Path:
     """Where ``spec`` runs before it is published: ``runs_dir/.<id>.partial``."""
-    return runs_dir / f".{spec.run_id}.partial"
+    return io.child(runs_dir, f".{spec.run_id}.partial")
+
+
+def final_dir(runs_dir: Path, spec: RunSpec) -> Path:
+    """Where ``spec``'s finished run lives: ``runs_dir/<id>`` (always inside ``runs_dir``)."""
+    return io.child(runs_dir, spec.run_id)
 
 
 def publish(runs_dir: Path, spec: RunSpec, partial: Path) -> None:
     """Replace ``runs_dir/<id>`` by the finished ``partial`` folder."""
-    final = runs_dir / spec.run_id
+    final = final_dir(runs_dir, spec)
     shutil.rmtree(final, ignore_errors=True)
     partial.rename(final)
 
@@ -274,13 +367,10 @@ def write_run(runs_dir: Path, spec: RunSpec, files: dict[str, bytes]) -> None:
     partial = partial_dir(runs_dir, spec)
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
-    root = partial.resolve()
     for name, data in sorted(files.items(), key=lambda kv: kv[0] == RECORD):  # record last
-        path = (partial / name).resolve()
-        if root not in path.parents:
-            raise ValueError(f"run {spec.run_id}: file '{name}' is outside the run's folder")
+        path = io.inside(partial, name)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(data)
+        io.atomic_write(path, lambda tmp, data=data: tmp.write_bytes(data))
     publish(runs_dir, spec, partial)
 
 
@@ -289,10 +379,11 @@ def failed_record(
 ) -> dict:
     """Record a run whose worker never returned (it died, or the result was lost)."""
     record = base_record(spec) | {
-        "status": f"failed: {why}: {exc}".splitlines()[0],
+        "status": st.failed(f"{why}: {exc}".splitlines()[0]),
         "message": repr(exc),
     }
-    final = runs_dir / spec.run_id
+    final = final_dir(runs_dir, spec)
+    shutil.rmtree(final, ignore_errors=True)  # a half-written earlier attempt must not stay
     final.mkdir(parents=True, exist_ok=True)
     io.write_text(final / RECORD, json.dumps(record, indent=1, default=str))
     shutil.rmtree(partial_dir(runs_dir, spec), ignore_errors=True)
@@ -300,8 +391,9 @@ def failed_record(
 
 
 def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
-    """One row per recorded run (identity, params, status, metrics, wall time, peak memory of
-    the process that ran it; NaN in records written before it was recorded)."""
+    """One row per recorded run (identity, params, status, metrics, wall time, real-time
+    factor, peak memory of the process that ran it; NaN in records written before it was
+    recorded). A run folder whose record is missing or unreadable has no row."""
     ids = (
         run_ids
         if run_ids is not None
@@ -309,10 +401,9 @@ def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
     )
     rows = []
     for rid in ids:
-        path = runs_dir / rid / RECORD
-        if not path.exists():
+        rec = read_record(runs_dir / rid)
+        if rec is None:
             continue
-        rec = json.loads(path.read_text())
         rows.append(
             {
                 "run_id": rid,
@@ -326,6 +417,7 @@ def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
                 "status": rec["status"],
                 **rec["metrics"],
                 "wall_time_s": rec["wall_time_s"],
+                "realtime_factor": rec.get("realtime_factor", float("nan")),
                 "peak_rss_mb": rec.get("peak_rss_mb", float("nan")),
             }
         )

@@ -18,8 +18,10 @@ from perl_sumo import io
 from perl_sumo.analysis.metrics import METRICS
 from perl_sumo.analysis.tables import REFERENCE, paper_table1_markdown, table1_stats
 from perl_sumo.errors import ConfigError
+from perl_sumo.experiments import lock
+from perl_sumo.experiments import status as st
 from perl_sumo.experiments.execute import STEPS, RunSpec, choose_plant, execute, summarize
-from perl_sumo.scenario.schema import Config
+from perl_sumo.scenario.schema import Config, PaperExperiment
 
 log = logging.getLogger(__name__)
 
@@ -105,7 +107,19 @@ def run_paper(
     out = Path(out)
     exp = cfg.paper
     specs = paper_specs(cfg, seeds, plant)
-    runs_dir = out / "runs"
+    assert exp is not None  # paper_specs checked it
+    with lock.holding(out):
+        return _run_paper(specs, exp, out, seeds, progress)
+
+
+def _run_paper(
+    specs: list[RunSpec],
+    exp: PaperExperiment,
+    out: Path,
+    seeds: Sequence[int],
+    progress: Callable[[str], None],
+) -> pd.DataFrame:
+    runs_dir = io.inside(out, "runs")
     runs_dir.mkdir(parents=True, exist_ok=True)
     for done, spec in enumerate(specs, 1):
         record = execute(spec, runs_dir)
@@ -115,14 +129,13 @@ def run_paper(
             if "CAE_p" in m
             else record["status"]
         )
-        status = "" if record["status"] == "ok" else f" [{record['status'][:60]}]"
+        status = "" if record["status"] == st.OK else f" [{record['status'][:60]}]"
         progress(f"[{done}/{len(specs)}] {spec.run_id}: {what}{status}")
     runs = summarize(runs_dir, [s.run_id for s in specs])
-    io.write_csv(out / "runs.csv", runs)
+    io.write_csv(io.inside(out, "runs.csv"), runs)
     table = table1(runs)
-    io.write_csv(out / "table1.csv", table)
-    io.write_text(out / "table1.md", paper_table1_markdown(table, runs, seeds))
-    assert exp is not None  # paper_specs checked it
+    io.write_csv(io.inside(out, "table1.csv"), table)
+    io.write_text(io.inside(out, "table1.md"), paper_table1_markdown(table, runs, seeds))
     logs = {
         (s.scenario.name, s.error_name, s.controller, s.seed): runs_dir / s.run_id / STEPS
         for s in specs

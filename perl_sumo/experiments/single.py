@@ -7,8 +7,10 @@ The folder looks like one batch run folder (:mod:`perl_sumo.experiments.execute`
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
+from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.execute import RunSpec, choose_plant, run_into
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.schema import Config
@@ -23,9 +25,12 @@ def run_spec(
     plant: str | None = None,
     gui: bool = False,
 ) -> RunSpec:
-    """The resolved run of ``perl-sumo run`` (experiment ``run``, no sweep)."""
+    """The resolved run of ``perl-sumo run`` (experiment ``run``, no sweep). With ``gui``, a
+    display must be there (``DISPLAY`` or ``WAYLAND_DISPLAY``): checked before SUMO starts."""
     check_controller(controller, "--controller")
     scenario = cfg.scenario(scenario_name)
+    if gui:
+        check_display()
     return RunSpec(
         "run",
         scenario,
@@ -38,6 +43,15 @@ def run_spec(
         cfg.path,
         gui=gui,
     )
+
+
+def check_display() -> None:
+    """A :class:`ConfigError` unless a graphical display is set for sumo-gui."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ConfigError(
+            "--gui: no display (neither DISPLAY nor WAYLAND_DISPLAY is set); run without "
+            "--gui, or where a display is available"
+        )
 
 
 def run_one(
