@@ -113,6 +113,11 @@ def test_sweep_and_hash_identify_runs(tmp_path):
     assert [s.run_id for s in expand(cfg, "e")] == [s.run_id for s in specs]  # stable
 
 
+def _published(out):
+    """Finished runs' records (not those inside a ``.partial`` folder)."""
+    return [p for p in (out / "runs").glob("*/record.json") if not p.parent.name.startswith(".")]
+
+
 def test_killed_batch_resumes_without_corrupt_files(tmp_path):
     cfg = _yaml(
         tmp_path,
@@ -126,11 +131,11 @@ def test_killed_batch_resumes_without_corrupt_files(tmp_path):
         cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     deadline = time.time() + 60
-    while time.time() < deadline and not list((out / "runs").glob("*/record.json")):
+    while time.time() < deadline and not _published(out):
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)  # the batch and its worker, mid-run
     proc.wait()
-    done_before = len(list((out / "runs").glob("*/record.json")))
+    done_before = len(_published(out))
     assert 1 <= done_before < 6
     assert subprocess.run(cmd, capture_output=True).returncode == 0
     records = list((out / "runs").glob("*/record.json"))

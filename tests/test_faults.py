@@ -86,7 +86,8 @@ def _tree(folder):
 
 
 def _records(out):
-    return sorted((out / "runs").glob("*/record.json"))
+    """The published runs' records (not those inside a ``.partial`` folder)."""
+    return sorted(p for p in (out / "runs").glob("*/record.json") if p.parent.name[0] != ".")
 
 
 def _assert_whole(out, n, rows=ROWS):

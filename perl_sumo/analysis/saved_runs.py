@@ -140,7 +140,7 @@ def load_runs(batch_dir: Path, vehicle_length_m: float = 5.0) -> tuple[list[Save
     """Every saved run of ``batch_dir`` (sorted by test, controller, seed) with its metrics
     completed from its step log, and the run directories skipped (unreadable record)."""
     runs, skipped = [], []
-    for record_path in sorted(Path(batch_dir, "runs").glob("*/record.json")):
+    for record_path in _record_paths(batch_dir):
         try:
             record = json.loads(record_path.read_text())
             problem = record_problem(record)
@@ -176,4 +176,11 @@ def load_runs(batch_dir: Path, vehicle_length_m: float = 5.0) -> tuple[list[Save
 
 def has_runs(batch_dir: Path) -> bool:
     """Whether ``batch_dir`` holds at least one saved run record."""
-    return any(Path(batch_dir, "runs").glob("*/record.json"))
+    return any(_record_paths(batch_dir))
+
+
+def _record_paths(batch_dir: Path) -> list[Path]:
+    """The published runs' records: not those of a ``.partial`` folder (a run in progress, or
+    one a killed batch left)."""
+    paths = Path(batch_dir, "runs").glob("*/record.json")
+    return sorted(p for p in paths if not p.parent.name.startswith("."))

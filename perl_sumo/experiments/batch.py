@@ -45,10 +45,9 @@ from perl_sumo.experiments.execute import (
     execute,
     failed_record,
     final_dir,
-    is_complete,
-    read_record,
     summarize,
 )
+from perl_sumo.experiments.run_files import is_complete, read_record
 from perl_sumo.scenario.loader import resolve_sweep
 from perl_sumo.scenario.schema import Config, Experiment
 

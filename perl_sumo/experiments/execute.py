@@ -13,15 +13,15 @@ so every run leaves the same files, whichever command started it:
 - in SUMO, SUMO's own ``fcd.xml[.gz]`` and ``collisions.xml``.
 
 :func:`execute` runs into ``runs/.<id>.partial`` and renames it to ``runs/<id>`` when the run
-has ended, so an interrupted run never leaves a half-written result; :func:`is_complete` says
-whether a run folder holds a whole run (a resume redoes any other).
+has ended, so an interrupted run never leaves a half-written result;
+:func:`perl_sumo.experiments.run_files.is_complete` says whether a run folder holds a whole run
+(a resume redoes any other).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import gzip
 import hashlib
 import json
 import math
@@ -34,19 +34,16 @@ from importlib import metadata
 from pathlib import Path
 
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import status as st
+from perl_sumo.experiments.run_files import RECORD, STEPS, read_record, write_steps
 from perl_sumo.experiments.runner import run
 from perl_sumo.scenario.schema import ErrorModel, Scenario
 from perl_sumo.sim.sumo.setup import sumo_plant
 
-RECORD = "record.json"
-STEPS = "steps.parquet"
 PLANTS = ("sumo", "pointmass")
 PLANT_COUNTS = ("collisions", "emergency_brakes", "cutins")
 SUMO_OUTPUTS = {"fcd.xml": "fcd", "fcd.xml.gz": "fcd", "collisions.xml": "collisions"}
@@ -190,20 +187,6 @@ def plant_counts(plant: object | None, status: str) -> dict[str, int]:
     return {k: int(getattr(plant, k)) for k in PLANT_COUNTS if hasattr(plant, k)}
 
 
-def write_steps(path: Path, steps: pd.DataFrame, status: str) -> None:
-    """Write the step log ``steps`` to ``path`` (Parquet), the run's ``status`` in its metadata
-    (key ``status``), atomically."""
-    table = pa.Table.from_pandas(steps, preserve_index=False)
-    meta = dict(table.schema.metadata or {}) | {b"status": status.encode()}
-    io.atomic_write(path, lambda tmp: pq.write_table(table.replace_schema_metadata(meta), tmp))
-
-
-def steps_status(path: Path) -> str | None:
-    """The status stored in a step log's metadata (None for a log written without one)."""
-    meta = pq.read_schema(path).metadata or {}
-    return meta[b"status"].decode() if b"status" in meta else None
-
-
 def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     """Run ``spec`` with its outputs in ``folder`` (created if missing; an earlier run's
     outputs in it are removed first); return the record.
@@ -245,8 +228,12 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         write_steps(folder / STEPS, result.steps, status)
         record["outputs"]["steps"] = STEPS
         record["status"] = status
-        if result.status != status:
+        if result.status != st.OK:
             record["message"] = result.status  # the loop's own words (e.g. where it collided)
+        elif status == st.COLLISION:
+            record["message"] = (
+                f"the plant counted {counts['collisions']} collision(s) of a platoon vehicle"
+            )
         if plant is not None and plant.run.follower_model is not None:
             record["baseline_vtype"] = {
                 "carFollowModel": plant.run.follower_model,
@@ -278,56 +265,6 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     if bad_input is not None:
         raise bad_input
     return record
-
-
-def read_record(folder: Path) -> dict | None:
-    """The record of the run folder ``folder``, or None if it is missing, truncated, empty or
-    not a record (a JSON object with a text ``status``)."""
-    try:
-        record = json.loads((Path(folder) / RECORD).read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(record, dict) or not isinstance(record.get("status"), str):
-        return None
-    return record
-
-
-def _output_ok(path: Path) -> bool:
-    """Whether the output file ``path`` exists and parses (Parquet by its footer, SUMO's XML by
-    its closing tag, gzip by a full read)."""
-    try:
-        if path.suffix == ".parquet":
-            pq.read_metadata(path)
-            return True
-        if path.name.endswith(".gz"):
-            with gzip.open(path, "rb") as f:
-                tail = b""
-                while chunk := f.read(1 << 20):
-                    tail = (tail + chunk)[-256:]
-        else:
-            with path.open("rb") as f:
-                f.seek(max(0, path.stat().st_size - 256))
-                tail = f.read()
-        return tail.rstrip().endswith(b">") and b"</" in tail
-    except (OSError, ValueError, EOFError, pa.ArrowException):
-        return False
-
-
-def is_complete(folder: Path) -> bool:
-    """Whether ``folder`` holds a whole run: ``record.json`` parses and every output it lists
-    exists and parses (``steps.parquet`` readable by pyarrow, SUMO's FCD and collision files
-    whole). A run that ended (``ok``, ``collision``, ...) must list its step log."""
-    record = read_record(folder)
-    if record is None:
-        return False
-    outputs = record.get("outputs")
-    if not isinstance(outputs, dict):
-        return False
-    if st.kind(record["status"]) != st.FAILED and "steps" not in outputs:
-        return False
-    return all(
-        isinstance(name, str) and _output_ok(io.child(folder, name)) for name in outputs.values()
-    )
 
 
 def partial_dir(runs_dir: Path, spec: RunSpec) -> Path:
@@ -390,6 +327,10 @@ def failed_record(
     return record
 
 
+SUMMARY_IDENTITY = ("run_id", "experiment", "scenario", "controller", "error", "seed", "plant")
+"""The first columns of a batch summary, before the parameters, status and metrics."""
+
+
 def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
     """One row per recorded run (identity, params, status, metrics, wall time, real-time
     factor, peak memory of the process that ran it; NaN in records written before it was
@@ -397,7 +338,11 @@ def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
     ids = (
         run_ids
         if run_ids is not None
-        else sorted(p.name for p in runs_dir.iterdir() if (p / RECORD).exists())
+        else sorted(
+            p.name
+            for p in runs_dir.iterdir()
+            if not p.name.startswith(".") and (p / RECORD).exists()
+        )
     )
     rows = []
     for rid in ids:
@@ -407,12 +352,7 @@ def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
         rows.append(
             {
                 "run_id": rid,
-                "experiment": rec["experiment"],
-                "scenario": rec["scenario"],
-                "controller": rec["controller"],
-                "error": rec["error"],
-                "seed": rec["seed"],
-                "plant": rec["plant"],
+                **{k: rec[k] for k in SUMMARY_IDENTITY[1:]},
                 **{f"param:{k}": v for k, v in rec["params"].items()},
                 "status": rec["status"],
                 **rec["metrics"],
@@ -421,4 +361,6 @@ def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
                 "peak_rss_mb": rec.get("peak_rss_mb", float("nan")),
             }
         )
+    if not rows:  # nothing finished yet: the header alone, so the CSV stays readable
+        return pd.DataFrame(columns=[*SUMMARY_IDENTITY, "status"])
     return pd.DataFrame(rows)
