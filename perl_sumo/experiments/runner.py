@@ -31,6 +31,7 @@ from perl_sumo.control.mpc import MPCStep, PlatoonMPC
 from perl_sumo.control.reference import MeasuredLeaderReference, ProfileReference, predict_ahead
 from perl_sumo.control.residual import make_residual
 from perl_sumo.errors import ConfigError, PlantError
+from perl_sumo.experiments import status as run_status
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import ErrorModel, Scenario
@@ -51,8 +52,9 @@ class RunResult:
     error: str
     seed: int
     status: str
-    """``ok``; ``collision`` when a follower hit its predecessor; ``aborted: <reason>`` when
-    the plant ended the run early otherwise."""
+    """The vocabulary of :mod:`perl_sumo.experiments.status`: ``ok``; ``collision`` when a
+    follower's gap to its predecessor's rear went below 0; ``diverged``; ``aborted: <reason>``
+    when the plant ended the run early otherwise."""
     steps: pd.DataFrame
     metrics: dict[str, float]
     timing: dict[str, float] = field(default_factory=dict)
@@ -60,6 +62,9 @@ class RunResult:
     predictions of the leader and cut-ins), ``mpc`` (or the SUMO baseline's speed), ``residual``
     (command and learning), ``actuation`` (the injected error), ``plant`` (``plant.step``),
     ``steps`` (their number) and ``finish`` (the step log's DataFrame and the metrics, once)."""
+    message: str = ""
+    """What ended the run early, in the loop's words (where and when it collided, which vehicle
+    left); empty for ``ok``."""
 
 
 def run(
@@ -266,7 +271,7 @@ def run(
                     f"(> 3 x v_max) at t={state.time_s:.1f} s"
                 )
     except Collision as exc:
-        status = "collision"
+        status = str(exc)  # "collision: follower i ... at t=..."
         if exc.state is not None:  # log the state that collided
             k += 1
             log_state(k, exc.state)
@@ -318,4 +323,14 @@ def run(
     # 0 where SUMO drove the followers itself (a native baseline): no error, no lag applied.
     metrics["error_applied"] = float(not getattr(plant, "native_followers", False))
     timing["finish"] = clock() - t_finish
-    return RunResult(scenario.name, controller, error_name, seed, status, steps, metrics, timing)
+    return RunResult(
+        scenario.name,
+        controller,
+        error_name,
+        seed,
+        run_status.from_loop(status),
+        steps,
+        metrics,
+        timing,
+        message="" if status == run_status.OK else status,
+    )
