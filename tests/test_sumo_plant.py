@@ -15,6 +15,7 @@ from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig
 from perl_sumo.scenario.settings import Dynamics
+from perl_sumo.sim.plant import Collision
 from perl_sumo.sim.pointmass import PointMassPlant
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.plant import SumoPlant
@@ -105,12 +106,13 @@ def test_closed_loop_run_matches_point_mass():
     assert plant.collisions == 0
 
 
-def test_commands_are_not_clipped(plant):
+def test_commands_are_not_clipped(s2_profile):
     """Speed mode 96: no cap by speed limit (36 m/s), maxSpeed (55.6), accel (3), decel (9)."""
     fast = Dynamics(tau_s=0.1)  # g = 10 1/s: big accelerations from modest command steps
-    sumo = plant(dynamics=fast)
-    model = VehicleModel(DT, fast)  # the point-mass equations (the point-mass plant itself
-    s = sumo.reset()  # would stop the run: the followers overtake the leader)
+    # 80 m apart: f1 gains ~29 m on the leader in these 5 steps and stays behind it
+    sumo = sumo_plant_at(STRAIGHT, s2_profile, N, 80.0, DT, fast)
+    model = VehicleModel(DT, fast)
+    s = sumo.reset()
     p, v, a = s.p, s.v, s.a
     # v: 15 -> 15 -> 70 (+550 m/s^2) -> 125 -> 125 -> 100 (-250 m/s^2)
     for u in (70.0, 70.0, 70.0, 100.0, 100.0):
@@ -120,6 +122,7 @@ def test_commands_are_not_clipped(plant):
         np.testing.assert_allclose(s.p, p, rtol=0, atol=P_TOL_M)
     np.testing.assert_array_equal(s.v, 100.0)
     assert sumo.emergency_brakes == N  # the last step, -250 m/s^2 < -emergencyDecel (9)
+    sumo.close()
 
 
 def test_negative_speed_is_clipped_to_zero(plant):
@@ -133,18 +136,24 @@ def test_negative_speed_is_clipped_to_zero(plant):
     np.testing.assert_allclose(s.p - p_before, 15.0 * DT / 2, atol=1e-9)  # ballistic stop
 
 
-def test_collision_is_counted(plant, tmp_path):
+def test_collision_ends_the_run_by_gap_and_is_counted_by_sumo(plant, tmp_path):
     sumo = plant(dynamics=Dynamics(tau_s=0.1), collision_output=tmp_path / "collisions.xml")
     s = sumo.reset()
-    for _ in range(8):  # f1 at 45 m/s closes the 15 m gap to the leader in < 0.5 s
-        s = sumo.step(np.r_[60.0, s.v[1:]])
-    for _ in range(20):  # f1 drives on through the leader: still one contact
-        s = sumo.step(s.v)
-    assert sumo.collisions == 1
+    # Hand-computed (g = 10/s, u = 60, leader at 15 m/s, 1.5 m per step): f1's a = 0, 450, 450,
+    # 0 and v = 15, 15, 60, 105 give spacings 20, 17.75, 11.0, 2.0 m: the gap 2.0 - 5 m = -3 m
+    # (front past the leader's rear) at t = 0.4 s ends the run.
+    spacings = []
+    with pytest.raises(Collision) as info:
+        for _ in range(8):
+            s = sumo.step(np.r_[60.0, s.v[1:]])
+            spacings.append(s.spacing[0])
+    np.testing.assert_allclose(spacings, [20.0, 17.75, 11.0], atol=1e-9)
+    assert info.value.follower == 1 and info.value.time_s == pytest.approx(0.4)
+    assert info.value.gap_m == pytest.approx(-3.0, abs=1e-9)
+    assert sumo.collisions == 1  # SUMO saw the same contact in the same step
     _, collider, victim = sumo.collision_events[0]
     assert {collider, victim} == {"f1", "leader"}
     sumo.close()
-    # SUMO's collision output lists a contiguous contact once too (getCollisions: every step)
     listed = (tmp_path / "collisions.xml").read_text().count("<collision ")
     assert listed == sumo.collisions
 

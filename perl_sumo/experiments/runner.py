@@ -137,10 +137,10 @@ def run(
         else None
     )
     limited = getattr(plant, "limits", None) is not None
-    if scenario.vehicle_limits.enabled and not limited:
+    if scenario.vehicle_limits.enabled and not hasattr(plant, "limits"):
         raise ConfigError(
-            f"scenarios.{scenario.name}.vehicle_limits: only the point-mass plant applies "
-            f"them so far (run with --plant pointmass, or set enabled: false)"
+            f"scenarios.{scenario.name}.vehicle_limits: this plant "
+            f"({type(plant).__name__}) does not apply vehicle limits"
         )
     indirect = not (sensor is None and network is None)  # the controller sees other states
     late_by = 0 if network is None else network.up.delay  # the learners learn this late

@@ -27,6 +27,7 @@ import numpy as np
 from perl_sumo.errors import PlantError
 from perl_sumo.sim.plant import PlatoonState
 from perl_sumo.sim.sumo.files import one_line
+from perl_sumo.sim.sumo.limits import apply_vehicle_attributes
 
 FREE_GAP_M = 1.0e6
 """Gap given to ``getFollowSpeed`` when no vehicle is ahead within the look-ahead [m]."""
@@ -58,6 +59,9 @@ class Observation:
         self.insert_retries = 0
 
     def _subscribe(self) -> None:
+        apply_vehicle_attributes(
+            self.backend.api.vehicle, self.ids, self.limits, float(self.lengths_m[0])
+        )
         tc = self.backend.tc
         self._vars = (
             tc.VAR_SPEED,

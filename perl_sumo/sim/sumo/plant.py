@@ -71,10 +71,11 @@ import numpy as np
 
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.errors import ConfigError, PlantError
+from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import Profile, make_profile
 from perl_sumo.scenario.schema import Scenario, SumoScenario
 from perl_sumo.scenario.settings import Dynamics
-from perl_sumo.sim.plant import PlatoonState
+from perl_sumo.sim.plant import DEFAULT_LENGTH_M, PlatoonState, check_collision
 from perl_sumo.sim.sumo import baselines
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.command import SumoRun, sumo_args
@@ -86,6 +87,7 @@ from perl_sumo.sim.sumo.placement import (  # noqa: F401 (re-exported)
     SPEED_MODE,
     Placement,
 )
+from perl_sumo.sim.vehicle_limits import limit_acceleration
 
 
 class SumoPlant(Placement, Observation):
@@ -116,6 +118,11 @@ class SumoPlant(Placement, Observation):
         arguments, the baseline's follower model).
     base_dir
         Folder that a relative ``sumo.sumocfg`` is relative to (the YAML file's folder).
+    limits
+        The followers' physical limits (:mod:`perl_sumo.sim.sumo.limits`); off by default.
+    length_m
+        Every platoon vehicle's length [m], set in SUMO; collisions are by gap
+        (:func:`~perl_sumo.sim.plant.check_collision`, status ``collision``).
 
     Attributes
     ----------
@@ -161,6 +168,8 @@ class SumoPlant(Placement, Observation):
         dynamics: Dynamics,
         run: SumoRun | None = None,
         base_dir: Path | str = ".",
+        limits: VehicleLimits | None = None,
+        length_m: float = DEFAULT_LENGTH_M,
     ):
         self.sumo = sumo
         self.run = run = run or SumoRun()
@@ -170,6 +179,14 @@ class SumoPlant(Placement, Observation):
         self.n = n_followers
         self.spacing_m = spacing_m
         self.model = VehicleModel(dt_s, dynamics)
+        self.limits = limits if limits is not None and limits.enabled else None
+        """The followers' limits (as in the point-mass plant), ``None`` when off."""
+        self.lengths_m = np.full(n_followers + 1, float(length_m))
+        """Vehicle lengths, leader first [m]: SUMO's and the gap-based collision test's."""
+        self.a_demanded = np.zeros(n_followers)
+        """The acceleration the last step's command asked for, before the limits [m/s^2]."""
+        self.limited = np.zeros(n_followers, dtype=bool)
+        """Where a limit bound on the last step."""
         if abs(dt_s * 1000.0 - round(dt_s * 1000.0)) > 1e-9 or dt_s <= 0:
             raise ValueError(f"dt_s must be a positive whole number of milliseconds, got {dt_s}")
         if sumo.followers and len(sumo.followers) != n_followers:
@@ -271,6 +288,8 @@ class SumoPlant(Placement, Observation):
             scenario.vehicle,
             run,
             base_dir if sumocfg is None else ".",
+            scenario.vehicle_limits,
+            scenario.vehicle_length_m,
         )
 
     # ------------------------------------------------------------------ lifecycle
@@ -384,6 +403,9 @@ class SumoPlant(Placement, Observation):
         commands: list[tuple[str, float]] = []
         if not native:
             _, v_next, a_next = self.model.step(s.p, s.v, s.a, np.asarray(u_actuated, dtype=float))
+            if self.limits is not None:
+                self.a_demanded = a_next
+                a_next, self.limited = limit_acceleration(a_next, s.a, self.limits, self.model.dt_s)
             v_next = np.maximum(v_next, 0.0)  # SUMO does not reverse
             commands = list(zip(self.ids[1:], v_next.tolist(), strict=True))
         if scripted is not None:
@@ -413,4 +435,5 @@ class SumoPlant(Placement, Observation):
         self._state = PlatoonState(
             t_next, np.array([p[0], v[0], a_leader]), p[1:], v[1:], a_next, ahead
         )
+        check_collision(self._state, self.lengths_m)
         return self._state
