@@ -88,7 +88,7 @@ def _platoon_collisions(path, ids):
 def corridor_run(tmp_path_factory):
     """One mpc+q run of a free leader and 4 followers through the on-ramp merge (60 s)."""
     out = tmp_path_factory.mktemp("corridor")
-    scenario = _corridor_scenario(fcd_gzip=True)
+    scenario = _corridor_scenario(fcd_gzip=True, fcd="all")
     outputs = SumoRun(fcd_output=out / "fcd.xml", collision_output=out / "collisions.xml")
     plant = SumoPlant.from_scenario(scenario, ROOT, outputs)
     result = run(scenario, "mpc+q", ERROR_PRESETS["affine"], seed=0, plant=plant)
@@ -241,13 +241,19 @@ def _vehicles(ids_and_departs, speed=15.0, vtype="car"):
 
 
 def test_take_over_by_prefix(tmp_path):
-    # lead first, then p.0 .. p.3 one every 2 s: ~30 m apart at 15 m/s; "other" in between
-    order = [("lead", 0), ("p.0", 2), ("other", 3), ("p.1", 4), ("p.2", 6), ("p.3", 8), ("p.4", 10)]
+    # lead first, then p.0 .. p.3 one every 2 s: ~30 m apart at 15 m/s ("other" behind them)
+    order = [("lead", 0), ("p.0", 2), ("p.1", 4), ("p.2", 6), ("p.3", 8), ("other", 9), ("p.4", 10)]
     cfg = _straight_cfg(tmp_path, _vehicles(order))
     scenario = load_config(ROOT / "scenarios.yaml").scenario("paper-s1")
     scenario = dataclasses.replace(
         scenario,
-        sumo=SumoScenario(sumocfg=cfg.name, leader="lead", follower_prefix="p.", depart_s=1.0),
+        sumo=SumoScenario(  # the leader departed first and sped up: 67 m ahead of p.0 at 8 s
+            sumocfg=cfg.name,
+            leader="lead",
+            follower_prefix="p.",
+            depart_s=1.0,
+            gap_tolerance_m=100.0,
+        ),
     )
     plant = SumoPlant.from_scenario(scenario, tmp_path)
     assert plant.has_traffic
@@ -261,15 +267,24 @@ def test_take_over_by_prefix(tmp_path):
         np.testing.assert_allclose(s.p, np.array(lanepos[1:]) - lanepos[0], atol=1e-9)
         assert np.all(np.diff(np.r_[0.0, s.p]) < 0)  # front to back
         np.testing.assert_allclose(s.a, [api.vehicle.getAcceleration(v) for v in plant.ids[1:]])
-        assert s.ahead[1, 0] == pytest.approx(  # "other" drives between p.0 and p.1
-            s.p[1] + api.vehicle.getLanePosition("other") - lanepos[2]
-        )
+        assert np.isnan(s.ahead).all()  # formed: no other vehicle inside
+        assert plant.plant_info["formation_wait_s"] == 0.0
         assert [api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids] == [True] * (
             N + 1
         )  # the scripted leader too
         s = plant.step(np.full(N, 16.0))
         assert s.leader[1] == pytest.approx(15.0)  # commanded its profile
-    free = sumo_plant_at(cfg, None, N, SPACING, DT, Dynamics(), leader="lead", follower_prefix="p.")
+    free = sumo_plant_at(
+        cfg,
+        None,
+        N,
+        SPACING,
+        DT,
+        Dynamics(),
+        leader="lead",
+        follower_prefix="p.",
+        gap_tolerance_m=1e3,
+    )
     with free:
         s = free.reset()
         api = free.backend.api
@@ -280,20 +295,22 @@ def test_take_over_by_prefix(tmp_path):
 
 
 def test_take_over_by_vtype(tmp_path):
-    # v0 (car) leads; v1, v3, v4, v5 (cav) one every 2 s; v2 (car) in between; v6 (cav) too late
+    # v0 (car) leads; v1, v3, v4, v5 (cav) one every 2 s; v2 (car) behind; v6 (cav) too late
     types = "car cav car cav cav cav cav".split()
-    departs = [0, 2, 3, 4, 6, 8, 10]
+    departs = [0, 2, 9, 3, 5, 7, 10]
     cfg = _straight_cfg(
         tmp_path,
         "".join(
             _vehicles([(f"v{j}", t)], vtype=vt)
-            for j, (t, vt) in enumerate(zip(departs, types, strict=True))
+            for t, j, vt in sorted(zip(departs, range(7), types, strict=True))
         ),
     )
     scenario = load_config(ROOT / "scenarios.yaml").scenario("paper-s1")
     scenario = dataclasses.replace(
         scenario,
-        sumo=SumoScenario(sumocfg=cfg.name, leader="v0", follower_vtype="cav", depart_s=1.0),
+        sumo=SumoScenario(
+            sumocfg=cfg.name, leader="v0", follower_vtype="cav", depart_s=1.0, gap_tolerance_m=1e3
+        ),
     )
     plant = SumoPlant.from_scenario(scenario, tmp_path)
     assert plant.sumo.follower_vtype == "cav"
@@ -301,12 +318,9 @@ def test_take_over_by_vtype(tmp_path):
         s = plant.reset()
         api = plant.backend.api
         assert plant.ids == ["v0", "v1", "v3", "v4", "v5"]
-        assert plant.t0_sumo_s == pytest.approx(8.0)  # v5 departed in the step at 8.0
+        assert plant.t0_sumo_s == pytest.approx(7.0)  # v5 departed in the step at 7.0
         lanepos = [api.vehicle.getLanePosition(vid) for vid in plant.ids]
         np.testing.assert_allclose(s.p, np.array(lanepos[1:]) - lanepos[0], atol=1e-9)
-        assert s.ahead[1, 0] == pytest.approx(  # v2 (a car) drives between v1 and v3
-            s.p[1] + api.vehicle.getLanePosition("v2") - lanepos[2]
-        )
         assert [api.vehicle.getSpeedMode(v) == SPEED_MODE for v in plant.ids] == [True] * (N + 1)
     with pytest.raises(
         ValueError,
@@ -346,8 +360,8 @@ def test_take_over_errors(tmp_path):
     with pytest.raises(PlantError, match=r"waiting for vehicle 'ghost' to depart") as err:
         plant(followers=("a", "ghost")).reset()
     assert "\n" not in str(err.value)
-    with pytest.raises(PlantError, match=r"follower 'a' is not behind 'b'"):
-        plant(followers=("b", "a")).reset()
+    with pytest.raises(PlantError, match=r"^platoon did not form \(follower 'a' is not behind 'b'"):
+        plant(followers=("b", "a"), formation_timeout_s=5.0).reset()
     lanes = _config(
         tmp_path,
         CORRIDOR_NET,
@@ -360,11 +374,19 @@ def test_take_over_errors(tmp_path):
     )
     with pytest.raises(
         PlantError,
-        match=r"follower 'a' \(lane 'main_0_1'\) is not on the lane "
+        match=r"^platoon did not form \(follower 'a' \(lane 'main_0_1'\) is not on the lane "
         r"of its predecessor 'lead' \('main_0_0'\)",
     ):
         sumo_plant_at(
-            lanes, profile, 2, SPACING, DT, Dynamics(), leader="lead", followers=("a", "b")
+            lanes,
+            profile,
+            2,
+            SPACING,
+            DT,
+            Dynamics(),
+            leader="lead",
+            followers=("a", "b"),
+            formation_timeout_s=5.0,
         ).reset()
     cfg = _straight_cfg(tmp_path, _vehicles([("lead", 0), ("q1", 2), ("b", 4)]))
     with pytest.raises(PlantError, match=r"waiting for 1 more vehicle\(s\) with id prefix 'q'"):

@@ -13,7 +13,11 @@ what the controller receives; the log and the metrics keep the true states.
 
 The step log has one row per vehicle (0 = leader, 1..I followers) and time t_0..t_K: the state
 measured at that time, its reference, and the commands computed from it (none at t_K, none for
-the leader).
+the leader). So that it joins with SUMO's FCD by (time, id), it also has ``sumo_time_s`` (SUMO's
+time stamp of the state; the plant time for the point-mass plant), ``vehicle_id`` (SUMO's id;
+``leader``, ``f1``..``fI`` for the point-mass plant), ``edge`` and ``lane`` (SUMO's; empty for
+the point-mass plant) and ``road_pos_m``, a position along the road common to all vehicles
+(``p_m`` plus the plant's ``road_offset_m``: along the leader's route from its start in SUMO).
 """
 
 from __future__ import annotations
@@ -59,6 +63,11 @@ class RunResult:
     predictions of the leader and cut-ins), ``mpc`` (or the SUMO baseline's speed), ``residual``
     (command and learning), ``actuation`` (the injected error), ``plant`` (``plant.step``),
     ``steps`` (their number) and ``finish`` (the step log's DataFrame and the metrics, once)."""
+    plant_info: dict = field(default_factory=dict)
+    """What the plant reports beyond the step log (SUMO: ``t0_sumo_s``, the SUMO time at which
+    control started, ``start_wait_s``, ``formation_wait_s``, ``insert_retries``,
+    ``sumo_collisions``, ``red_light_violations``; see
+    :attr:`~perl_sumo.sim.sumo.plant.SumoPlant.plant_info`); empty for the point-mass plant."""
 
 
 def run(
@@ -173,7 +182,12 @@ def run(
     clock = time.perf_counter
     timing = dict.fromkeys(("reference", "mpc", "residual", "actuation", "plant", "steps"), 0.0)
 
+    lanes_of = plant if hasattr(plant, "lanes") else None
+    lane_log: list[list[str] | None] = [None] * (K + 2)
+
     def log_state(k: int, state: PlatoonState) -> None:
+        if lanes_of is not None:
+            lane_log[k] = list(lanes_of.lanes)  # type: ignore[attr-defined]
         lead_now, x_now = reference.now(k, state)
         for j, (key, ref_key, now) in enumerate(
             (("p", "p_ref", state.p), ("v", "v_ref", state.v), ("a", "a_ref", state.a))
@@ -306,6 +320,13 @@ def run(
         full = np.zeros((rows, n + 1), dtype=values.dtype)  # the leader's column: 0 / False
         full[:, 1:] = values[:rows]
         frame[key] = full.ravel()
+    ids = list(getattr(plant, "ids", None) or ["leader", *(f"f{i}" for i in range(1, n + 1))])
+    frame["sumo_time_s"] = np.repeat(np.round(t + getattr(plant, "t0_sumo_s", 0.0), 9), n + 1)
+    frame["vehicle_id"] = np.tile(np.array(ids, dtype=object), rows)
+    lanes = [row or [""] * (n + 1) for row in lane_log[:rows]]
+    frame["lane"] = np.array([lane for row in lanes for lane in row], dtype=object)
+    frame["edge"] = np.array([lane.rpartition("_")[0] for lane in frame["lane"]], dtype=object)
+    frame["road_pos_m"] = frame["p_m"] + getattr(plant, "road_offset_m", 0.0)
     steps = pd.DataFrame(frame)
     metrics = run_metrics(steps, scenario.mpc.limits)
     metrics["limited_steps"] = int(limited_log[:rows].sum())
@@ -314,4 +335,9 @@ def run(
     # 0 where SUMO drove the followers itself (a native baseline): no error, no lag applied.
     metrics["error_applied"] = float(not getattr(plant, "native_followers", False))
     timing["finish"] = clock() - t_finish
-    return RunResult(scenario.name, controller, error_name, seed, status, steps, metrics, timing)
+    info = dict(getattr(plant, "plant_info", {}))
+    if "red_light_violations" in info:
+        metrics["red_light_violations"] = int(info["red_light_violations"])
+    return RunResult(
+        scenario.name, controller, error_name, seed, status, steps, metrics, timing, info
+    )

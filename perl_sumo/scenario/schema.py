@@ -87,6 +87,19 @@ class SumoScenario:
     """How far ahead of each follower a vehicle directly ahead (a cut-in) is looked for [m]."""
     fcd_gzip: bool = False
     """Write the FCD output gzipped."""
+    fcd: str = "platoon"
+    """Which vehicles the FCD output holds: ``platoon`` (the leader and the followers, through
+    SUMO's ``--device.fcd.explicit``) or ``all`` (every vehicle)."""
+    formation_timeout_s: float = 120.0
+    """Take-over: longest simulation time to wait, once every platoon vehicle is driving, for
+    the platoon to form (one lane, in order, gaps within ``gap_tolerance_m``, no other vehicle
+    inside); then the run ends ``aborted: platoon did not form (...)`` [s]."""
+    gap_tolerance_m: float = 25.0
+    """Take-over: largest difference between a taken-over follower's spacing (front to front,
+    along its route) and ``spacing_m`` for the platoon to count as formed [m]."""
+    signal_lookahead_m: float = 150.0
+    """How far ahead of each follower a red or yellow traffic light is a stop constraint for the
+    MPC (its stop line as a standing obstacle) [m]."""
 
     def __post_init__(self) -> None:
         if not self.sumocfg:
@@ -103,6 +116,14 @@ class SumoScenario:
             raise ValueError(f"wait_timeout_s must be >= 0, got {self.wait_timeout_s}")
         if not self.lookahead_m > 0:
             raise ValueError(f"lookahead_m must be > 0, got {self.lookahead_m}")
+        if self.fcd not in ("platoon", "all"):
+            raise ValueError(f"fcd must be 'platoon' or 'all', got {self.fcd!r}")
+        if not self.formation_timeout_s >= 0:
+            raise ValueError(f"formation_timeout_s must be >= 0, got {self.formation_timeout_s}")
+        if not self.gap_tolerance_m >= 0:
+            raise ValueError(f"gap_tolerance_m must be >= 0, got {self.gap_tolerance_m}")
+        if not self.signal_lookahead_m >= 0:
+            raise ValueError(f"signal_lookahead_m must be >= 0, got {self.signal_lookahead_m}")
         if sum(map(bool, (self.followers, self.follower_prefix, self.follower_vtype))) > 1:
             raise ValueError("give one of followers, follower_prefix, follower_vtype")
         if (self.followers or self.follower_prefix or self.follower_vtype) and not self.leader:

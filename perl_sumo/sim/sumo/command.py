@@ -65,10 +65,13 @@ def sumo_args(
     run: SumoRun,
     fcd_path: Path | None,
     vtype_file: Path | None = None,
+    fcd_vehicles: Sequence[str] | None = None,
 ) -> list[str]:
     """SUMO's command line (without the binary) for ``run``; an option in ``run.extra_args``
     replaces ours. ``vtype_file`` (the baseline's vType) is loaded after the configuration's own
-    additional files, or appended to an ``--additional-files`` / ``-a`` of ``extra_args``."""
+    additional files, or appended to an ``--additional-files`` / ``-a`` of ``extra_args``.
+    ``fcd_vehicles``: the FCD output holds only these vehicles (SUMO's fcd device given to
+    them alone, ``--device.fcd.explicit``); ``None``: every vehicle."""
     ours = [
         ("-c", str(sumocfg)),
         ("--step-length", repr(float(step_length_s))),
@@ -82,6 +85,8 @@ def sumo_args(
     ]
     if fcd_path is not None:
         ours += [("--fcd-output", str(fcd_path)), ("--fcd-output.acceleration", "true")]
+        if fcd_vehicles is not None:
+            ours.append(("--device.fcd.explicit", ",".join(fcd_vehicles)))
     if run.collision_output is not None:
         ours.append(("--collision-output", str(run.collision_output)))
     extra = list(run.extra_args)

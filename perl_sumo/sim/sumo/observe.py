@@ -69,13 +69,14 @@ class Observation:
             tc.VAR_ROAD_ID,
             tc.VAR_ACCELERATION,
             tc.VAR_LEADER,
+            tc.VAR_LANE_ID,
         )
         self._estop_var = tc.VAR_EMERGENCYSTOPPING_VEHICLES_IDS
         self._invalid = tc.INVALID_DOUBLE_VALUE
         for j, vid in enumerate(self.ids):
             self.backend.subscribe_vehicle(
                 vid,
-                self._vars if j else self._vars[:-1],
+                self._vars if j else self._vars[:4] + self._vars[5:],
                 leader_dist=self.sumo.lookahead_m if j else None,
             )
         self.backend.api.simulation.subscribe([self._estop_var])
@@ -148,8 +149,10 @@ class Observation:
         """Positions, speeds and SUMO's accelerations (leader first); raise if one is gone."""
         results = self.backend.api.vehicle.getAllSubscriptionResults()
         speed, distance, road, accel = self._vars[:4]
+        lane_var = self._vars[5]
         p, v, a = (np.empty(self.n + 1) for _ in range(3))
         self._results = []
+        lanes = []
         for j, vid in enumerate(self.ids):
             r = results.get(vid)
             if r is None:
@@ -163,7 +166,9 @@ class Observation:
             p[j] = r[distance] + self.p0[j]
             v[j] = r[speed]
             a[j] = r[accel]
+            lanes.append(r[lane_var])
             self._results.append(r)
+        self.lanes = lanes
         return p, v, a
 
     def _ahead(self, t: float, p: np.ndarray) -> np.ndarray:

@@ -36,6 +36,7 @@ import numpy as np
 from perl_sumo.errors import PlantError
 from perl_sumo.sim.plant import PlatoonState
 from perl_sumo.sim.sumo.files import one_line
+from perl_sumo.sim.sumo.formation import FORMATION_LANE_CHANGE_MODE, formation_problem
 
 SPEED_MODE = 96
 """TraCI speed mode of the commanded vehicles: bits 0-4 off, bit 5 and bit 6 on (see
@@ -69,6 +70,22 @@ class Placement:
                     self._types[vid] = api.vehicle.getTypeID(vid)
                 except self.backend.errors:
                     pass  # arrived in the step it departed: never a follower
+        if self.sumo.leader:  # a platoon member keeps its lane from its departure on
+            for vid in departed:
+                if self._member(vid):
+                    try:
+                        api.vehicle.setLaneChangeMode(vid, FORMATION_LANE_CHANGE_MODE)
+                    except self.backend.errors:
+                        pass  # arrived in the step it departed
+
+    def _member(self, vid: str) -> bool:
+        """Whether departed vehicle ``vid`` may be taken over as a platoon vehicle."""
+        sumo = self.sumo
+        if vid == sumo.leader or vid in sumo.followers:
+            return True
+        if sumo.follower_vtype:
+            return self._types.get(vid) == sumo.follower_vtype
+        return bool(sumo.follower_prefix) and vid.startswith(sumo.follower_prefix)
 
     def _run_until(self, t_s: float) -> None:
         while self.backend.api.simulation.getTime() < t_s - EPS_S:
@@ -214,7 +231,7 @@ class Placement:
                         f"vehicle '{vid}' left the simulation before the "
                         f"take-over at SUMO time {api.simulation.getTime():.1f} s"
                     )
-            if len(wanted) == self.n + 1 and not missing and not self._on_junction(wanted):
+            if len(wanted) == self.n + 1 and not missing:
                 break
             match = (
                 f"of vType '{self.sumo.follower_vtype}'"
@@ -226,28 +243,31 @@ class Placement:
                 if missing
                 else f"{self.n - len(wanted) + 1} more vehicle(s) {match} to depart"
                 if len(wanted) <= self.n
-                else "the platoon to leave a junction"
+                else "the platoon"
             )
             self._waiting(what)
         self.ids = wanted
-        road, pos = api.vehicle.getRoadID(wanted[0]), api.vehicle.getLanePosition(wanted[0])
-        gaps = [0.0]
-        for j in range(1, self.n + 1):
-            vid, pred = wanted[j], wanted[j - 1]
-            if not self._follows_lane_of(vid, pred):
+        self.present_sumo_s = api.simulation.getTime() - self.model.dt_s
+        while True:
+            for vid in wanted:
+                if vid not in set(api.vehicle.getIDList()):
+                    raise PlantError(
+                        f"platoon did not form (vehicle '{vid}' left the simulation at SUMO "
+                        f"time {api.simulation.getTime():.1f} s)"
+                    )
+            problem, dist = formation_problem(
+                api.vehicle, wanted, self.spacing_m, self.sumo.gap_tolerance_m
+            )
+            if problem is None:
+                break
+            now = api.simulation.getTime() - self.model.dt_s
+            if now >= self.present_sumo_s + self.sumo.formation_timeout_s - EPS_S:
                 raise PlantError(
-                    f"follower '{vid}' (lane '{api.vehicle.getLaneID(vid)}') is not "
-                    f"on the lane of its predecessor '{pred}' "
-                    f"('{api.vehicle.getLaneID(pred)}'): the platoon must share a "
-                    f"lane"
+                    f"platoon did not form ({problem}; at SUMO time {now:.1f} s, "
+                    f"formation_timeout_s = {self.sumo.formation_timeout_s:g} s)"
                 )
-            d = api.vehicle.getDrivingDistance(vid, road, pos, api.vehicle.getLaneIndex(wanted[0]))
-            if not gaps[-1] < d < 1e6:
-                raise PlantError(
-                    f"follower '{vid}' is not behind '{pred}' along its route "
-                    f"(distance to the leader {d:.1f} m)"
-                )
-            gaps.append(d)
+            self._waiting(f"the platoon to form ({problem})")
+        gaps = dist
         for j, vid in enumerate(wanted):
             if (j or not self.free_leader) and not (j and self.native_followers):
                 api.vehicle.setSpeedMode(vid, SPEED_MODE)
@@ -272,15 +292,3 @@ class Placement:
             and (not self.sumo.follower_vtype or self._types.get(vid) == self.sumo.follower_vtype)
         ]
         return [self.sumo.leader, *found[: self.n]]
-
-    def _on_junction(self, ids: list[str]) -> bool:
-        return any(self.backend.api.vehicle.getRoadID(vid).startswith(":") for vid in ids)
-
-    def _follows_lane_of(self, vid: str, pred: str) -> bool:
-        """Whether ``pred`` is on ``vid``'s lane or on its best continuation (no lane change)."""
-        api = self.backend.api
-        lane, target = api.vehicle.getLaneID(vid), api.vehicle.getLaneID(pred)
-        for entry in api.vehicle.getBestLanes(vid):
-            if entry[0] == lane:
-                return target == lane or target in entry[5]
-        return False

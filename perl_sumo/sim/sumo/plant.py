@@ -211,6 +211,14 @@ class SumoPlant(Placement, Observation):
         """The additional file defining the followers' baseline vType (written at ``reset``
         into a temporary folder removed at ``close``), or ``None`` without ``follower_model``."""
         self.t0_sumo_s = float("nan")
+        self.road_offset_m = 0.0
+        """``p + road_offset_m`` is the position along the leader's route from its start [m]:
+        the leader's edges before ``t_0`` plus its lane position at ``t_0``, then its odometer
+        (which counts junction lanes too); the step log's ``road_pos_m``."""
+        self.lanes: list[str] = []
+        """SUMO lane of each platoon vehicle (leader first) at the last state."""
+        self.present_sumo_s = float("nan")
+        """SUMO time at which every platoon vehicle was driving (take-over; insertion: t_0)."""
         self._k = 0
         self._state: PlatoonState | None = None
         self._reset_counters()
@@ -229,6 +237,23 @@ class SumoPlant(Placement, Observation):
                 traffic = True
             self._traffic = bool(self.sumo.leader) or traffic
         return self._traffic
+
+    @property
+    def plant_info(self) -> dict:
+        """What the record should say about the placement and SUMO's own counts:
+        ``t0_sumo_s`` (SUMO time at which control started), ``start_wait_s`` (its wait after
+        ``depart_s``), ``formation_wait_s`` (take-over: from every member driving to the
+        platoon formed; 0 when inserted), ``insert_retries``, ``sumo_collisions`` and
+        ``red_light_violations``; NaN before ``reset``."""
+        t0 = self.t0_sumo_s
+        return {
+            "t0_sumo_s": t0,
+            "start_wait_s": round(t0 - self.sumo.depart_s, 9),
+            "formation_wait_s": round(t0 - self.present_sumo_s, 9),
+            "insert_retries": self.insert_retries,
+            "sumo_collisions": self.collisions,
+            "red_light_violations": getattr(self, "red_light_violations", 0),
+        }
 
     @property
     def follower_vtype_id(self) -> str:
@@ -296,7 +321,24 @@ class SumoPlant(Placement, Observation):
 
     def sumo_args(self) -> list[str]:
         """SUMO's command line (without the binary); an option in ``extra_args`` replaces ours."""
-        return sumo_args(self.sumocfg, self.model.dt_s, self.run, self.fcd_path, self.vtype_file)
+        return sumo_args(
+            self.sumocfg,
+            self.model.dt_s,
+            self.run,
+            self.fcd_path,
+            self.vtype_file,
+            self.fcd_vehicles,
+        )
+
+    @property
+    def fcd_vehicles(self) -> list[str] | None:
+        """The vehicles the FCD output holds: with ``fcd: platoon`` the platoon's ids when known
+        before SUMO starts (inserted, or taken over by ``followers``); ``None`` (every vehicle)
+        with ``fcd: all`` or followers found by ``follower_prefix`` / ``follower_vtype``."""
+        sumo = self.sumo
+        if sumo.fcd == "all" or (sumo.leader and not sumo.followers):
+            return None
+        return self._given_ids()
 
     @property
     def fcd_path(self) -> Path | None:
@@ -314,6 +356,7 @@ class SumoPlant(Placement, Observation):
             raise PlantError(f"SUMO configuration not found: {self.sumocfg}")
         self._reset_counters()
         self.ids = self._given_ids()
+        self.t0_sumo_s = self.present_sumo_s = float("nan")
         start = time.perf_counter()
         self._write_follower_vtype()
         self.backend.start(self.sumo_args())
@@ -365,6 +408,12 @@ class SumoPlant(Placement, Observation):
         """Fix ``t_0`` and return the state at it."""
         self._k = 0
         self.t0_sumo_s = round(self.backend.api.simulation.getTime() - self.model.dt_s, 9)
+        if not self.sumo.leader:
+            self.present_sumo_s = self.t0_sumo_s
+        api, lead = self.backend.api, self.ids[0]
+        route, index = api.vehicle.getRoute(lead), api.vehicle.getRouteIndex(lead)
+        before = sum(api.lane.getLength(f"{edge}_0") for edge in route[: max(index, 0)])
+        self.road_offset_m = before + api.vehicle.getLanePosition(lead) - float(p[0])
         self._state = PlatoonState(
             0.0,
             np.array([p[0], v[0], a_leader]),
