@@ -322,7 +322,7 @@ def test_additional_files_are_merged_and_take_over_switches_types(tmp_path):
         f'<additional-files value="extra.add.xml"/></input></configuration>'
     )
     ids = tuple(f"v{j}" for j in range(1, N + 1))
-    with _plant("sumo:idm", sumocfg=cfg, leader="v0", followers=ids) as plant:
+    with _plant("sumo:idm", sumocfg=cfg, leader="v0", followers=ids, gap_tolerance_m=1e3) as plant:
         state = plant.reset()
         args = plant.sumo_args()
         files = args[args.index("--additional-files") + 1].split(",")

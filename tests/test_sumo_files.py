@@ -133,7 +133,8 @@ def test_synonym_cfg_with_gzipped_routes_reaches_the_mpc(synonyms, monkeypatch):
 
 
 def test_baseline_vtype_keeps_the_gzipped_route_files_attributes(synonyms):
-    scenario = _scenario(synonyms, depart_s=20.0)
+    # the platoon's length as its vType's (else each vehicle gets its own copy of the type)
+    scenario = dataclasses.replace(_scenario(synonyms, depart_s=20.0), vehicle_length_m=4.4)
     run = SumoRun(**baseline_options(scenario, "sumo:idm"))
     with SumoPlant.from_scenario(scenario, synonyms, run) as plant:
         plant.reset()

@@ -177,6 +177,12 @@ def defines_traffic(config: SumoConfig, key: str = "sumocfg") -> bool:
     return any(tag_name(e) in TRAFFIC_TAGS for path in config.inputs for e in iter_top(path, key))
 
 
+def defines_signals(config: SumoConfig, key: str = "sumocfg") -> bool:
+    """Whether the network or the additional files define a traffic light (``<tlLogic>``)."""
+    paths = [*([config.net] if config.net is not None else []), *config.additional_files]
+    return any(tag_name(e) == "tlLogic" for path in paths for e in iter_top(path, key))
+
+
 def split_list(value: str) -> list[str]:
     """A SUMO list option's entries (separated by commas and/or white space)."""
     return [v for v in re.split(r"[,\s]+", value) if v]

@@ -28,6 +28,7 @@ from perl_sumo.errors import PlantError
 from perl_sumo.sim.plant import PlatoonState
 from perl_sumo.sim.sumo.files import one_line
 from perl_sumo.sim.sumo.limits import apply_vehicle_attributes
+from perl_sumo.sim.sumo.signals import SignalWatch
 
 FREE_GAP_M = 1.0e6
 """Gap given to ``getFollowSpeed`` when no vehicle is ahead within the look-ahead [m]."""
@@ -57,6 +58,7 @@ class Observation:
         self._types: dict[str, str] = {}
         """With ``follower_vtype``: the vType of each departed vehicle."""
         self.insert_retries = 0
+        self._signals: SignalWatch | None = None
 
     def _subscribe(self) -> None:
         apply_vehicle_attributes(
@@ -84,6 +86,31 @@ class Observation:
         self._min_gap = np.array([api.vehicle.getMinGap(vid) for vid in self.ids])
         self.emergency_decel = np.array([api.vehicle.getEmergencyDecel(vid) for vid in self.ids])
         self._platoon = set(self.ids)
+        if api.trafficlight.getIDCount() > 0:
+            self._signals = SignalWatch(
+                self.ids,
+                self.sumo.signal_lookahead_m,
+                self.stop_offset_m,
+                self.comfortable_decel_mps2,
+                1.0 / self.model.gain,
+            )
+
+    @property
+    def red_light_violations(self) -> int:
+        """Platoon vehicles' fronts that crossed a stop line while its light was red."""
+        return 0 if self._signals is None else self._signals.violations
+
+    def _ahead_and_lights(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """:meth:`_ahead`, with a red or yellow light's stop line where it is nearer."""
+        ahead = self._ahead(t, p)
+        if self._signals is None:
+            return ahead
+        api = self.backend.api
+        now = self.t0_sumo_s + t if np.isfinite(self.t0_sumo_s) else api.simulation.getTime()
+        stops = self._signals.update(api.vehicle, api.trafficlight, now, p[1:], v[1:])
+        nearer = np.isnan(ahead[:, 0]) | (stops[:, 0] < ahead[:, 0])
+        ahead[nearer] = stops[nearer]
+        return ahead
 
     def follow_speeds(self, state: PlatoonState | None = None) -> np.ndarray | None:
         """The speed [m/s] each follower's SUMO car-following model chooses now, shape (I,);

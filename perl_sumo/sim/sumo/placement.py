@@ -22,11 +22,17 @@ and state; :mod:`perl_sumo.sim.sumo.observe` reads the state once the platoon is
 * Take-over (``leader`` set): instead of inserting, the plant waits (from ``depart_s``) until
   the leader and the followers (``followers``, or the first I vehicles, in departure order,
   whose id starts with ``follower_prefix`` or whose ``vehicle.getTypeID`` is ``follower_vtype``)
-  are all driving, and takes them over: followers get speed mode 96, everyone lane-change mode
-  0, and the initial positions are leader 0 and each follower minus its front-to-front distance
-  along its route to the leader (``vehicle.getDrivingDistance``). Each vehicle's predecessor
-  must be on the lane it will follow without changing lanes (its best lane continuation). The
-  followers' initial ``a`` is SUMO's measured acceleration.
+  are all driving; each platoon vehicle gets lane-change mode
+  :data:`~perl_sumo.sim.sumo.formation.FORMATION_LANE_CHANGE_MODE` (strategic changes only) as
+  it departs. Then it waits, at most ``formation_timeout_s``, until the platoon is formed
+  (:func:`~perl_sumo.sim.sumo.formation.formation_problem`: one lane, in order, each spacing
+  within ``gap_tolerance_m`` of ``spacing_m``, no other vehicle inside), else the run ends with
+  ``PlantError("platoon did not form (<what>; ...)")``. It takes them over: followers get speed
+  mode 96 (SUMO keeps driving them, with its safety checks, until then), everyone lane-change
+  mode 0, and the initial positions are leader 0 and each follower minus its front-to-front
+  distance along its route to the leader (``vehicle.getDrivingDistance``). The followers'
+  initial ``a`` is SUMO's measured acceleration. :attr:`SumoPlant.plant_info` reports when
+  control started and how long formation took.
 """
 
 from __future__ import annotations
@@ -248,12 +254,13 @@ class Placement:
             self._waiting(what)
         self.ids = wanted
         self.present_sumo_s = api.simulation.getTime() - self.model.dt_s
+        problem = None
         while True:
             for vid in wanted:
                 if vid not in set(api.vehicle.getIDList()):
                     raise PlantError(
-                        f"platoon did not form (vehicle '{vid}' left the simulation at SUMO "
-                        f"time {api.simulation.getTime():.1f} s)"
+                        f"platoon did not form ({problem}; then vehicle '{vid}' left the "
+                        f"simulation at SUMO time {api.simulation.getTime():.1f} s)"
                     )
             problem, dist = formation_problem(
                 api.vehicle, wanted, self.spacing_m, self.sumo.gap_tolerance_m

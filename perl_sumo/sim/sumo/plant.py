@@ -79,7 +79,7 @@ from perl_sumo.sim.plant import DEFAULT_LENGTH_M, PlatoonState, check_collision
 from perl_sumo.sim.sumo import baselines
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.command import SumoRun, sumo_args
-from perl_sumo.sim.sumo.files import defines_traffic, find_vtype, read_sumocfg
+from perl_sumo.sim.sumo.files import defines_signals, defines_traffic, find_vtype, read_sumocfg
 from perl_sumo.sim.sumo.observe import Observation
 from perl_sumo.sim.sumo.placement import (  # noqa: F401 (re-exported)
     LANE_CHANGE_MODE,
@@ -123,6 +123,9 @@ class SumoPlant(Placement, Observation):
     length_m
         Every platoon vehicle's length [m], set in SUMO; collisions are by gap
         (:func:`~perl_sumo.sim.plant.check_collision`, status ``collision``).
+    stop_offset_m, comfortable_decel_mps2
+        Red and yellow lights as stop rows (:mod:`perl_sumo.sim.sumo.signals`): the MPC's
+        ``d_min_m`` and the yellow rule's deceleration.
 
     Attributes
     ----------
@@ -170,6 +173,8 @@ class SumoPlant(Placement, Observation):
         base_dir: Path | str = ".",
         limits: VehicleLimits | None = None,
         length_m: float = DEFAULT_LENGTH_M,
+        stop_offset_m: float = 0.0,
+        comfortable_decel_mps2: float = 4.5,
     ):
         self.sumo = sumo
         self.run = run = run or SumoRun()
@@ -181,6 +186,11 @@ class SumoPlant(Placement, Observation):
         self.model = VehicleModel(dt_s, dynamics)
         self.limits = limits if limits is not None and limits.enabled else None
         """The followers' limits (as in the point-mass plant), ``None`` when off."""
+        self.stop_offset_m = stop_offset_m
+        """Where a stop line sits in a follower's ``ahead`` row: line + this (the MPC's
+        ``d_min_m``, so that the follower's front stops at the line) [m]."""
+        self.comfortable_decel_mps2 = comfortable_decel_mps2
+        """The yellow-light rule's deceleration (:mod:`perl_sumo.sim.sumo.signals`) [m/s^2]."""
         self.lengths_m = np.full(n_followers + 1, float(length_m))
         """Vehicle lengths, leader first [m]: SUMO's and the gap-based collision test's."""
         self.a_demanded = np.zeros(n_followers)
@@ -229,10 +239,12 @@ class SumoPlant(Placement, Observation):
         or additional or route files of the configuration (read by
         :mod:`perl_sumo.sim.sumo.files`: any option spelling, gzipped files) that put vehicles,
         flows, trips, persons or containers on the road; ``True`` if a file cannot be read
-        (better an unneeded constraint row than a missed cut-in)."""
+        (better an unneeded constraint row than a missed cut-in); or traffic lights in the
+        network or additional files (a stop line is a row like a cut-in)."""
         if self._traffic is None:
             try:
-                traffic = defines_traffic(read_sumocfg(self.sumocfg))
+                files = read_sumocfg(self.sumocfg)
+                traffic = defines_traffic(files) or defines_signals(files)
             except ConfigError:
                 traffic = True
             self._traffic = bool(self.sumo.leader) or traffic
@@ -252,7 +264,7 @@ class SumoPlant(Placement, Observation):
             "formation_wait_s": round(t0 - self.present_sumo_s, 9),
             "insert_retries": self.insert_retries,
             "sumo_collisions": self.collisions,
-            "red_light_violations": getattr(self, "red_light_violations", 0),
+            "red_light_violations": self.red_light_violations,
         }
 
     @property
@@ -315,6 +327,8 @@ class SumoPlant(Placement, Observation):
             base_dir if sumocfg is None else ".",
             scenario.vehicle_limits,
             scenario.vehicle_length_m,
+            scenario.mpc.limits.d_min_m,
+            scenario.vehicle_limits.decel_mps2,
         )
 
     # ------------------------------------------------------------------ lifecycle
@@ -420,7 +434,7 @@ class SumoPlant(Placement, Observation):
             p[1:],
             v[1:],
             np.asarray(a, dtype=float),
-            self._ahead(0.0, p),
+            self._ahead_and_lights(0.0, p, v),
         )
         return self._state
 
@@ -470,7 +484,7 @@ class SumoPlant(Placement, Observation):
         t2 = clock()
         p, v, a = self._read(t_next)
         self._count(t_next, np.concatenate(([s.leader[1]], s.v)), v)
-        ahead = self._ahead(t_next, p)
+        ahead = self._ahead_and_lights(t_next, p, v)
         t3 = clock()
         tm = self.timing
         tm["write"] += t1 - t0
