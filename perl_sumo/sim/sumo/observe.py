@@ -27,13 +27,40 @@ import numpy as np
 from perl_sumo.errors import PlantError
 from perl_sumo.sim.plant import PlatoonState
 from perl_sumo.sim.sumo.files import one_line
+from perl_sumo.sim.sumo.limits import apply_vehicle_attributes
+from perl_sumo.sim.sumo.signals import SignalWatch
 
 FREE_GAP_M = 1.0e6
 """Gap given to ``getFollowSpeed`` when no vehicle is ahead within the look-ahead [m]."""
 
 
 class Observation:
-    """State reading, cut-ins and counters of :class:`~perl_sumo.sim.sumo.plant.SumoPlant`."""
+    """State reading, cut-ins and counters of :class:`~perl_sumo.sim.sumo.plant.SumoPlant`.
+
+    Attributes
+    ----------
+    collisions
+        Collisions involving a platoon vehicle (a pair counted once per contiguous contact).
+    collision_events
+        ``(t_s, collider, victim)`` of each counted collision (plant time).
+    cutins
+        Cut-ins: a vehicle not of the platoon becoming directly ahead of a follower (a pair
+        counted once per contiguous stay).
+    cutin_events
+        ``(t_s, intruder, follower)`` of each counted cut-in (plant time).
+    emergency_brakes
+        Vehicle-steps in which a platoon vehicle decelerated harder than ``emergency_decel``
+        (SUMO warns about strong braking but exposes no count of it).
+    emergency_decel
+        Each platoon vehicle's ``emergencyDecel`` (leader first) [m/s^2], read at ``reset``.
+    emergency_stops
+        Vehicle-steps of platoon vehicles that SUMO reported as emergency stops
+        (``simulation.getEmergencyStoppingVehiclesIDList``).
+    insert_retries
+        Insertions SUMO refused although the lane looked clear (a vehicle changed into the
+        stretch during the insertion step), retried later; each leaves the vehicles SUMO did
+        insert in SUMO's outputs for that one time step.
+    """
 
     def _reset_counters(self) -> None:
         self.collisions = 0
@@ -56,8 +83,12 @@ class Observation:
         self._types: dict[str, str] = {}
         """With ``follower_vtype``: the vType of each departed vehicle."""
         self.insert_retries = 0
+        self._signals: SignalWatch | None = None
 
     def _subscribe(self) -> None:
+        apply_vehicle_attributes(
+            self.backend.api.vehicle, self.ids, self.limits, float(self.lengths_m[0])
+        )
         tc = self.backend.tc
         self._vars = (
             tc.VAR_SPEED,
@@ -65,13 +96,14 @@ class Observation:
             tc.VAR_ROAD_ID,
             tc.VAR_ACCELERATION,
             tc.VAR_LEADER,
+            tc.VAR_LANE_ID,
         )
         self._estop_var = tc.VAR_EMERGENCYSTOPPING_VEHICLES_IDS
         self._invalid = tc.INVALID_DOUBLE_VALUE
         for j, vid in enumerate(self.ids):
             self.backend.subscribe_vehicle(
                 vid,
-                self._vars if j else self._vars[:-1],
+                self._vars if j else self._vars[:4] + self._vars[5:],
                 leader_dist=self.sumo.lookahead_m if j else None,
             )
         self.backend.api.simulation.subscribe([self._estop_var])
@@ -79,6 +111,31 @@ class Observation:
         self._min_gap = np.array([api.vehicle.getMinGap(vid) for vid in self.ids])
         self.emergency_decel = np.array([api.vehicle.getEmergencyDecel(vid) for vid in self.ids])
         self._platoon = set(self.ids)
+        if api.trafficlight.getIDCount() > 0:
+            self._signals = SignalWatch(
+                self.ids,
+                self.sumo.signal_lookahead_m,
+                self.stop_offset_m,
+                self.comfortable_decel_mps2,
+                1.0 / self.model.gain,
+            )
+
+    @property
+    def red_light_violations(self) -> int:
+        """Platoon vehicles' fronts that crossed a stop line while its light was red."""
+        return 0 if self._signals is None else self._signals.violations
+
+    def _ahead_and_lights(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """:meth:`_ahead`, with a red or yellow light's stop line where it is nearer."""
+        ahead = self._ahead(t, p)
+        if self._signals is None:
+            return ahead
+        api = self.backend.api
+        now = self.t0_sumo_s + t if np.isfinite(self.t0_sumo_s) else api.simulation.getTime()
+        stops = self._signals.update(api.vehicle, api.trafficlight, now, p[1:], v[1:])
+        nearer = np.isnan(ahead[:, 0]) | (stops[:, 0] < ahead[:, 0])
+        ahead[nearer] = stops[nearer]
+        return ahead
 
     def follow_speeds(self, state: PlatoonState | None = None) -> np.ndarray | None:
         """The speed [m/s] each follower's SUMO car-following model chooses now, shape (I,);
@@ -144,8 +201,10 @@ class Observation:
         """Positions, speeds and SUMO's accelerations (leader first); raise if one is gone."""
         results = self.backend.api.vehicle.getAllSubscriptionResults()
         speed, distance, road, accel = self._vars[:4]
+        lane_var = self._vars[5]
         p, v, a = (np.empty(self.n + 1) for _ in range(3))
         self._results = []
+        lanes = []
         for j, vid in enumerate(self.ids):
             r = results.get(vid)
             if r is None:
@@ -159,7 +218,9 @@ class Observation:
             p[j] = r[distance] + self.p0[j]
             v[j] = r[speed]
             a[j] = r[accel]
+            lanes.append(r[lane_var])
             self._results.append(r)
+        self.lanes = lanes
         return p, v, a
 
     def _ahead(self, t: float, p: np.ndarray) -> np.ndarray:

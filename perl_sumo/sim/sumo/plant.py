@@ -45,19 +45,8 @@ Design points (checked against SUMO 1.28 by ``tests/test_sumo_plant.py`` and
   off the closed form. A taken-over scripted leader jumps to the profile's speed at ``t_1``.
 * A platoon vehicle that leaves the simulation (removed, arrived at the end of its route,
   teleported) ends the run with :class:`~perl_sumo.errors.PlantError`.
-* Car-following baselines (``SumoRun.follower_model``, :mod:`perl_sumo.sim.sumo.baselines`): at
-  ``reset`` an additional file defining vType ``perl_<model>`` (a copy of ``vtype``'s attributes
-  from the configuration's route/additional files, with the model and ``follower_model_params``)
-  is
-  written to a temporary folder and passed with ``--additional-files`` after the
-  configuration's own additional files (or appended to an ``--additional-files`` of
-  ``extra_args``). Inserted followers are added as ``vtype`` (so the insertion check uses the
-  tau trick of :mod:`~perl_sumo.sim.sumo.placement`) and switched to ``perl_<model>`` with
-  ``vehicle.setType`` right after the insertion step, before they move; taken-over followers are
-  switched at the take-over. The leader keeps its vType. *Intercepted* followers stay
-  speed-commanded and :meth:`SumoPlant.follow_speeds` gives the model's speeds; *native*
-  followers keep SUMO's speed mode (and with it SUMO's cooperative speed adjustments for merging
-  vehicles), ``step`` ignores their commands and their ``a`` is SUMO's measured acceleration.
+* Starting SUMO (its command line, the FCD selection and the baselines' vType file):
+  :mod:`perl_sumo.sim.sumo.launch`.
 """
 
 from __future__ import annotations
@@ -70,15 +59,16 @@ from pathlib import Path
 import numpy as np
 
 from perl_sumo.control.model import VehicleModel
-from perl_sumo.errors import ConfigError, PlantError
+from perl_sumo.errors import PlantError
+from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import Profile, make_profile
 from perl_sumo.scenario.schema import Scenario, SumoScenario
 from perl_sumo.scenario.settings import Dynamics
-from perl_sumo.sim.plant import PlatoonState
+from perl_sumo.sim.plant import DEFAULT_LENGTH_M, PlatoonState, check_collision
 from perl_sumo.sim.sumo import baselines
 from perl_sumo.sim.sumo.bridge import SumoBackend
-from perl_sumo.sim.sumo.command import SumoRun, sumo_args
-from perl_sumo.sim.sumo.files import defines_traffic, find_vtype, read_sumocfg
+from perl_sumo.sim.sumo.command import SumoRun
+from perl_sumo.sim.sumo.launch import Launch
 from perl_sumo.sim.sumo.observe import Observation
 from perl_sumo.sim.sumo.placement import (  # noqa: F401 (re-exported)
     LANE_CHANGE_MODE,
@@ -86,9 +76,10 @@ from perl_sumo.sim.sumo.placement import (  # noqa: F401 (re-exported)
     SPEED_MODE,
     Placement,
 )
+from perl_sumo.sim.vehicle_limits import limit_acceleration
 
 
-class SumoPlant(Placement, Observation):
+class SumoPlant(Launch, Placement, Observation):
     """The platoon in SUMO, behind the :class:`~perl_sumo.sim.plant.Plant` interface.
 
     Inserted, the followers start on their references (``spacing_m`` behind one another, at the
@@ -116,6 +107,14 @@ class SumoPlant(Placement, Observation):
         arguments, the baseline's follower model).
     base_dir
         Folder that a relative ``sumo.sumocfg`` is relative to (the YAML file's folder).
+    limits
+        The followers' physical limits (:mod:`perl_sumo.sim.sumo.limits`); off by default.
+    length_m
+        Every platoon vehicle's length [m], set in SUMO; collisions are by gap
+        (:func:`~perl_sumo.sim.plant.check_collision`, status ``collision``).
+    stop_offset_m, comfortable_decel_mps2
+        Red and yellow lights as stop rows (:mod:`perl_sumo.sim.sumo.signals`): the MPC's
+        ``d_min_m`` and the yellow rule's deceleration.
 
     Attributes
     ----------
@@ -124,27 +123,8 @@ class SumoPlant(Placement, Observation):
         or ``follower_vtype``).
     t0_sumo_s
         SUMO time of the state at ``t_0`` (the time stamp of that state in SUMO's outputs).
-    collisions
-        Collisions involving a platoon vehicle (a pair counted once per contiguous contact).
-    collision_events
-        ``(t_s, collider, victim)`` of each counted collision (plant time).
-    cutins
-        Cut-ins: a vehicle not of the platoon becoming directly ahead of a follower (a pair
-        counted once per contiguous stay).
-    cutin_events
-        ``(t_s, intruder, follower)`` of each counted cut-in (plant time).
-    emergency_brakes
-        Vehicle-steps in which a platoon vehicle decelerated harder than ``emergency_decel``
-        (SUMO warns about strong braking but exposes no count of it).
-    emergency_decel
-        Each platoon vehicle's ``emergencyDecel`` (leader first) [m/s^2], read at ``reset``.
-    emergency_stops
-        Vehicle-steps of platoon vehicles that SUMO reported as emergency stops
-        (``simulation.getEmergencyStoppingVehiclesIDList``).
-    insert_retries
-        Insertions SUMO refused although the lane looked clear (a vehicle changed into the
-        stretch during the insertion step), retried later; each leaves the vehicles SUMO did
-        insert in SUMO's outputs for that one time step.
+    collisions, cutins, emergency_brakes, emergency_stops, insert_retries
+        The run's counters (:class:`~perl_sumo.sim.sumo.observe.Observation`).
     timing
         Accumulated wall time [s] of ``sumo_step``, ``read`` (subscription results, checks,
         counters, cut-ins), ``write`` (speed commands) and ``follow`` (:meth:`follow_speeds`),
@@ -161,6 +141,10 @@ class SumoPlant(Placement, Observation):
         dynamics: Dynamics,
         run: SumoRun | None = None,
         base_dir: Path | str = ".",
+        limits: VehicleLimits | None = None,
+        length_m: float = DEFAULT_LENGTH_M,
+        stop_offset_m: float = 0.0,
+        comfortable_decel_mps2: float = 4.5,
     ):
         self.sumo = sumo
         self.run = run = run or SumoRun()
@@ -170,6 +154,19 @@ class SumoPlant(Placement, Observation):
         self.n = n_followers
         self.spacing_m = spacing_m
         self.model = VehicleModel(dt_s, dynamics)
+        self.limits = limits if limits is not None and limits.enabled else None
+        """The followers' limits (as in the point-mass plant), ``None`` when off."""
+        self.stop_offset_m = stop_offset_m
+        """Where a stop line sits in a follower's ``ahead`` row: line + this (the MPC's
+        ``d_min_m``, so that the follower's front stops at the line) [m]."""
+        self.comfortable_decel_mps2 = comfortable_decel_mps2
+        """The yellow-light rule's deceleration (:mod:`perl_sumo.sim.sumo.signals`) [m/s^2]."""
+        self.lengths_m = np.full(n_followers + 1, float(length_m))
+        """Vehicle lengths, leader first [m]: SUMO's and the gap-based collision test's."""
+        self.a_demanded = np.zeros(n_followers)
+        """The acceleration the last step's command asked for, before the limits [m/s^2]."""
+        self.limited = np.zeros(n_followers, dtype=bool)
+        """Where a limit bound on the last step."""
         if abs(dt_s * 1000.0 - round(dt_s * 1000.0)) > 1e-9 or dt_s <= 0:
             raise ValueError(f"dt_s must be a positive whole number of milliseconds, got {dt_s}")
         if sumo.followers and len(sumo.followers) != n_followers:
@@ -194,30 +191,34 @@ class SumoPlant(Placement, Observation):
         """The additional file defining the followers' baseline vType (written at ``reset``
         into a temporary folder removed at ``close``), or ``None`` without ``follower_model``."""
         self.t0_sumo_s = float("nan")
+        self.road_offset_m = 0.0
+        """``p + road_offset_m`` is the position along the leader's route from its start [m]:
+        the leader's edges before ``t_0`` plus its lane position at ``t_0``, then its odometer
+        (which counts junction lanes too); the step log's ``road_pos_m``."""
+        self.lanes: list[str] = []
+        """SUMO lane of each platoon vehicle (leader first) at the last state."""
+        self.present_sumo_s = float("nan")
+        """SUMO time at which every platoon vehicle was driving (take-over; insertion: t_0)."""
         self._k = 0
         self._state: PlatoonState | None = None
         self._reset_counters()
 
     @property
-    def has_traffic(self) -> bool:
-        """Whether other vehicles can cut in (so the MPC needs its cut-in rows): a take-over,
-        or additional or route files of the configuration (read by
-        :mod:`perl_sumo.sim.sumo.files`: any option spelling, gzipped files) that put vehicles,
-        flows, trips, persons or containers on the road; ``True`` if a file cannot be read
-        (better an unneeded constraint row than a missed cut-in)."""
-        if self._traffic is None:
-            try:
-                traffic = defines_traffic(read_sumocfg(self.sumocfg))
-            except ConfigError:
-                traffic = True
-            self._traffic = bool(self.sumo.leader) or traffic
-        return self._traffic
-
-    @property
-    def follower_vtype_id(self) -> str:
-        """The followers' vType: ``perl_<model>`` with ``follower_model``, else ``vtype``."""
-        model = self.run.follower_model
-        return self.sumo.vtype if model is None else baselines.vtype_id(model)
+    def plant_info(self) -> dict:
+        """What the record should say about the placement and SUMO's own counts:
+        ``t0_sumo_s`` (SUMO time at which control started), ``start_wait_s`` (its wait after
+        ``depart_s``), ``formation_wait_s`` (take-over: from every member driving to the
+        platoon formed; 0 when inserted), ``insert_retries``, ``sumo_collisions`` and
+        ``red_light_violations``; NaN before ``reset``."""
+        t0 = self.t0_sumo_s
+        return {
+            "t0_sumo_s": t0,
+            "start_wait_s": round(t0 - self.sumo.depart_s, 9),
+            "formation_wait_s": round(t0 - self.present_sumo_s, 9),
+            "insert_retries": self.insert_retries,
+            "sumo_collisions": self.collisions,
+            "red_light_violations": self.red_light_violations,
+        }
 
     @property
     def native_followers(self) -> bool:
@@ -271,22 +272,13 @@ class SumoPlant(Placement, Observation):
             scenario.vehicle,
             run,
             base_dir if sumocfg is None else ".",
+            scenario.vehicle_limits,
+            scenario.vehicle_length_m,
+            scenario.mpc.limits.d_min_m,
+            scenario.vehicle_limits.decel_mps2,
         )
 
     # ------------------------------------------------------------------ lifecycle
-
-    def sumo_args(self) -> list[str]:
-        """SUMO's command line (without the binary); an option in ``extra_args`` replaces ours."""
-        return sumo_args(self.sumocfg, self.model.dt_s, self.run, self.fcd_path, self.vtype_file)
-
-    @property
-    def fcd_path(self) -> Path | None:
-        """The FCD file SUMO writes (with ``.gz`` when gzipped), or ``None``."""
-        fcd = self.run.fcd_output
-        gzip = self.sumo.fcd_gzip if self.run.fcd_gzip is None else self.run.fcd_gzip
-        if fcd is None or not gzip or str(fcd).endswith(".gz"):
-            return fcd
-        return Path(f"{fcd}.gz")
 
     def reset(self) -> PlatoonState:
         """Start SUMO, run it to the platoon's departure, place the platoon, return its state."""
@@ -295,6 +287,7 @@ class SumoPlant(Placement, Observation):
             raise PlantError(f"SUMO configuration not found: {self.sumocfg}")
         self._reset_counters()
         self.ids = self._given_ids()
+        self.t0_sumo_s = self.present_sumo_s = float("nan")
         start = time.perf_counter()
         self._write_follower_vtype()
         self.backend.start(self.sumo_args())
@@ -316,20 +309,6 @@ class SumoPlant(Placement, Observation):
             self._vtype_dir = None
             self.vtype_file = None
 
-    def _write_follower_vtype(self) -> None:
-        """Write the additional file with the followers' baseline vType (``follower_model``):
-        a copy of ``vtype``'s attributes from the configuration's additional and route files."""
-        model = self.run.follower_model
-        if model is None:
-            return
-        base = find_vtype(read_sumocfg(self.sumocfg), self.sumo.vtype) or {}
-        text = baselines.vtype_xml(
-            self.follower_vtype_id, base, model, dict(self.run.follower_model_params)
-        )
-        self._vtype_dir = tempfile.TemporaryDirectory(prefix="perl_sumo_vtype_")
-        self.vtype_file = Path(self._vtype_dir.name) / f"{self.follower_vtype_id}.add.xml"
-        self.vtype_file.write_text(text)
-
     def __enter__(self) -> SumoPlant:
         return self
 
@@ -346,13 +325,19 @@ class SumoPlant(Placement, Observation):
         """Fix ``t_0`` and return the state at it."""
         self._k = 0
         self.t0_sumo_s = round(self.backend.api.simulation.getTime() - self.model.dt_s, 9)
+        if not self.sumo.leader:
+            self.present_sumo_s = self.t0_sumo_s
+        api, lead = self.backend.api, self.ids[0]
+        route, index = api.vehicle.getRoute(lead), api.vehicle.getRouteIndex(lead)
+        before = sum(api.lane.getLength(f"{edge}_0") for edge in route[: max(index, 0)])
+        self.road_offset_m = before + api.vehicle.getLanePosition(lead) - float(p[0])
         self._state = PlatoonState(
             0.0,
             np.array([p[0], v[0], a_leader]),
             p[1:],
             v[1:],
             np.asarray(a, dtype=float),
-            self._ahead(0.0, p),
+            self._ahead_and_lights(0.0, p, v),
         )
         return self._state
 
@@ -384,6 +369,9 @@ class SumoPlant(Placement, Observation):
         commands: list[tuple[str, float]] = []
         if not native:
             _, v_next, a_next = self.model.step(s.p, s.v, s.a, np.asarray(u_actuated, dtype=float))
+            if self.limits is not None:
+                self.a_demanded = a_next
+                a_next, self.limited = limit_acceleration(a_next, s.a, self.limits, self.model.dt_s)
             v_next = np.maximum(v_next, 0.0)  # SUMO does not reverse
             commands = list(zip(self.ids[1:], v_next.tolist(), strict=True))
         if scripted is not None:
@@ -399,7 +387,7 @@ class SumoPlant(Placement, Observation):
         t2 = clock()
         p, v, a = self._read(t_next)
         self._count(t_next, np.concatenate(([s.leader[1]], s.v)), v)
-        ahead = self._ahead(t_next, p)
+        ahead = self._ahead_and_lights(t_next, p, v)
         t3 = clock()
         tm = self.timing
         tm["write"] += t1 - t0
@@ -413,4 +401,5 @@ class SumoPlant(Placement, Observation):
         self._state = PlatoonState(
             t_next, np.array([p[0], v[0], a_leader]), p[1:], v[1:], a_next, ahead
         )
+        check_collision(self._state, self.lengths_m)
         return self._state

@@ -1,0 +1,98 @@
+"""Starting SUMO for the SUMO plant: its command line, the FCD selection and the baselines'
+vType file (a mixin of :class:`~perl_sumo.sim.sumo.plant.SumoPlant`).
+
+* Car-following baselines (``SumoRun.follower_model``, :mod:`perl_sumo.sim.sumo.baselines`): at
+  ``reset`` an additional file defining vType ``perl_<model>`` (a copy of ``vtype``'s attributes
+  from the configuration's route/additional files, with the model and ``follower_model_params``)
+  is written to a temporary folder and passed with ``--additional-files`` after the
+  configuration's own additional files (or appended to an ``--additional-files`` of
+  ``extra_args``). Inserted followers are added as ``vtype`` (so the insertion check uses the
+  tau trick of :mod:`~perl_sumo.sim.sumo.placement`) and switched to ``perl_<model>`` with
+  ``vehicle.setType`` right after the insertion step, before they move; taken-over followers are
+  switched at the take-over. The leader keeps its vType. *Intercepted* followers stay
+  speed-commanded and :meth:`SumoPlant.follow_speeds` gives the model's speeds; *native*
+  followers keep SUMO's speed mode (and with it SUMO's cooperative speed adjustments for merging
+  vehicles), ``step`` ignores their commands and their ``a`` is SUMO's measured acceleration.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from perl_sumo.errors import ConfigError
+from perl_sumo.sim.sumo import baselines
+from perl_sumo.sim.sumo.command import sumo_args
+from perl_sumo.sim.sumo.files import defines_signals, defines_traffic, find_vtype, read_sumocfg
+
+
+class Launch:
+    """How the plant starts SUMO, and what its files define; uses the plant's ``sumo``,
+    ``run``, ``sumocfg``, ``model``, ``vtype_file``, ``_vtype_dir`` and ``_given_ids``."""
+
+    @property
+    def follower_vtype_id(self) -> str:
+        """The followers' vType: ``perl_<model>`` with ``follower_model``, else ``vtype``."""
+        model = self.run.follower_model
+        return self.sumo.vtype if model is None else baselines.vtype_id(model)
+
+    def sumo_args(self) -> list[str]:
+        """SUMO's command line (without the binary); an option in ``extra_args`` replaces ours."""
+        return sumo_args(
+            self.sumocfg,
+            self.model.dt_s,
+            self.run,
+            self.fcd_path,
+            self.vtype_file,
+            self.fcd_vehicles,
+        )
+
+    @property
+    def fcd_vehicles(self) -> list[str] | None:
+        """The vehicles the FCD output holds: with ``fcd: platoon`` the platoon's ids when known
+        before SUMO starts (inserted, or taken over by ``followers``); ``None`` (every vehicle)
+        with ``fcd: all`` or followers found by ``follower_prefix`` / ``follower_vtype``."""
+        sumo = self.sumo
+        if sumo.fcd == "all" or (sumo.leader and not sumo.followers):
+            return None
+        return self._given_ids()
+
+    @property
+    def fcd_path(self) -> Path | None:
+        """The FCD file SUMO writes (with ``.gz`` when gzipped), or ``None``."""
+        fcd = self.run.fcd_output
+        gzip = self.sumo.fcd_gzip if self.run.fcd_gzip is None else self.run.fcd_gzip
+        if fcd is None or not gzip or str(fcd).endswith(".gz"):
+            return fcd
+        return Path(f"{fcd}.gz")
+
+    def _write_follower_vtype(self) -> None:
+        """Write the additional file with the followers' baseline vType (``follower_model``):
+        a copy of ``vtype``'s attributes from the configuration's additional and route files."""
+        model = self.run.follower_model
+        if model is None:
+            return
+        base = find_vtype(read_sumocfg(self.sumocfg), self.sumo.vtype) or {}
+        text = baselines.vtype_xml(
+            self.follower_vtype_id, base, model, dict(self.run.follower_model_params)
+        )
+        self._vtype_dir = tempfile.TemporaryDirectory(prefix="perl_sumo_vtype_")
+        self.vtype_file = Path(self._vtype_dir.name) / f"{self.follower_vtype_id}.add.xml"
+        self.vtype_file.write_text(text)
+
+    @property
+    def has_traffic(self) -> bool:
+        """Whether other vehicles can cut in (so the MPC needs its cut-in rows): a take-over,
+        or additional or route files of the configuration (read by
+        :mod:`perl_sumo.sim.sumo.files`: any option spelling, gzipped files) that put vehicles,
+        flows, trips, persons or containers on the road; ``True`` if a file cannot be read
+        (better an unneeded constraint row than a missed cut-in); or traffic lights in the
+        network or additional files (a stop line is a row like a cut-in)."""
+        if self._traffic is None:
+            try:
+                files = read_sumocfg(self.sumocfg)
+                traffic = defines_traffic(files) or defines_signals(files)
+            except ConfigError:
+                traffic = True
+            self._traffic = bool(self.sumo.leader) or traffic
+        return self._traffic
