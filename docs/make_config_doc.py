@@ -24,6 +24,7 @@ SECTIONS = [  # (class, where it sits in scenarios.yaml)
     (settings.FuzzyQConfig, "scenarios.<name>.residual.q"),
     (settings.MLPConfig, "scenarios.<name>.residual.nn"),
     (loop_settings.VehicleLimits, "scenarios.<name>.vehicle_limits"),
+    (loop_settings.FollowerVehicle, "scenarios.<name>.vehicles[] (one per listed follower)"),
     (loop_settings.SensingConfig, "scenarios.<name>.sensing"),
     (loop_settings.CommsConfig, "scenarios.<name>.comms"),
     (loop_settings.LinkConfig, "scenarios.<name>.comms.uplink and comms.downlink"),

@@ -13,7 +13,8 @@ violated with d = sigma (a'dU - b)), stationarity gives
     dU = dU_unc - (2H)^-1 A_R' lam,    (A_R (2H)^-1 A_R' + D) lam = A_R dU_unc - c,
 
 with D = 1/(2 rho) and c = b - sigma/2 for violated rows, D = 0 and c = b for rows at a bound,
-and (2H)^-1 = K (x) E_I cheap through the platoon's Kronecker structure. The result is the QP's
+and (2H)^-1 cheap through the platoon's structure: K (x) E_I, or block-diagonal with one K_i
+per follower when each has its own model. The result is the QP's
 minimiser if and only if (convex QP, KKT conditions) every other row holds, every multiplier of
 a held row has its bound's sign (sigma lam >= 0; for a soft row also sigma lam <= rho), and every
 violated row is violated (sigma lam >= rho). Otherwise the guess is corrected (violated rows
@@ -115,12 +116,13 @@ def solve(
     """The minimiser dU and its active set, or None; see the module docstring.
 
     ``du_unc`` is the unconstrained minimiser, ``rows_of(dU)`` the rows g0 + A dU, ``A_rows(S)``
-    the rows S of A (dense, shape (|S|, I N)), ``K`` = (2 H_1)^-1 (N x N), ``twin`` one id per
+    the rows S of A (dense, shape (|S|, I N)), ``K`` = (2 H_1)^-1 (N x N), or (I, N, N) with
+    follower i's own (2 H_i)^-1, ``twin`` one id per
     distinct row of A (rows with equal ids are the same expression); ``soft`` marks the
     soft rows (None: the hard QP) whose penalty weight is ``rho``.
     """
     S, side, viol = _one_per_twin(guess.rows, guess.side, guess.violated, twin, lo, hi)
-    N = K.shape[0]
+    N = K.shape[-1]
     n = du_unc.size // N
     g0 = None
     for _ in range(tries):
@@ -130,7 +132,10 @@ def solve(
             if g0 is None:
                 g0 = rows_of(np.zeros_like(du_unc))
             A_S = A_rows(S)
-            Z = (K @ A_S.reshape(S.size, N, n)).reshape(S.size, N * n)  # (2H)^-1 A_S'
+            if K.ndim == 2:
+                Z = (K @ A_S.reshape(S.size, N, n)).reshape(S.size, N * n)  # (2H)^-1 A_S'
+            else:
+                Z = np.einsum("ijl,sli->sji", K, A_S.reshape(S.size, N, n)).reshape(S.size, N * n)
             M = A_S @ Z.T
             M[np.diag_indices_from(M)] += np.where(viol, 0.5 / rho if rho > 0 else 0.0, 0.0)
             try:

@@ -30,7 +30,7 @@ class DenseQP:
         self.qp = qp
         self.rho = rho
         self.nu = qp.n * qp.N
-        self._H = np.kron(2.0 * qp.H1, np.eye(qp.n))
+        self._H = qp.pred.hessian2_dense()
         self._A = qp.A_dU.toarray()
         self._hard = daqp.Model()
         m = self._A.shape[0]

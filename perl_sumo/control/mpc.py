@@ -31,6 +31,7 @@ Only converged solutions are used: no unconverged iterate is ever accepted.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +42,7 @@ from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.control.dense_qp import DenseQP
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.qp import INF, PlatoonQP, choose_formulation  # noqa: F401 (re-exported)
-from perl_sumo.scenario.settings import MPCConfig
+from perl_sumo.scenario.settings import Dynamics, MPCConfig
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 DAQP_MAX_VARIABLES = 320
@@ -99,7 +100,12 @@ class RecordedQP:
 class PlatoonMPC:
     """Centralised MPC for ``n_followers`` vehicles; see the module docstring. Its QP (rows,
     formulation, per-step data) is :attr:`qp`. With ``record`` (a list), every step's QP is
-    appended to it as a :class:`RecordedQP` (for the benchmark; off by default)."""
+    appended to it as a :class:`RecordedQP` (for the benchmark; off by default).
+
+    ``dynamics`` (one per follower, e.g. ``Scenario.mpc_dynamics()``) is the MPC's model of each
+    follower; by default every follower is ``cfg.model`` (the homogeneous platoon, unchanged).
+    ``per_vehicle`` forces the per-vehicle prediction even for equal models (tests, benchmarks).
+    """
 
     def __init__(
         self,
@@ -109,12 +115,17 @@ class PlatoonMPC:
         cutin_rows: bool = False,
         formulation: str | None = None,
         record: list | None = None,
+        dynamics: Sequence[Dynamics] | None = None,
+        per_vehicle: bool | None = None,
     ):
         self.cfg = cfg
         self.n = n_followers
         self.N = cfg.horizon
         self.model = VehicleModel(dt_s, cfg.model)
-        self.qp = qp = PlatoonQP(cfg, self.model, n_followers, cutin_rows, formulation)
+        models = None if dynamics is None else [VehicleModel(dt_s, d) for d in dynamics]
+        self.qp = qp = PlatoonQP(
+            cfg, self.model, n_followers, cutin_rows, formulation, models, per_vehicle
+        )
         self.formulation = qp.formulation
         self.solver = (
             choose_solver(n_followers, cfg.horizon) if cfg.solver == "auto" else cfg.solver

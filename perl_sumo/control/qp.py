@@ -9,26 +9,30 @@ measured state alone) are left out: they could only make the QP infeasible.
 Two formulations of the same QP (same minimiser; ``mpc.formulation``):
 
 * ``condensed``: the paper's eqs. (12)-(28), the states eliminated (variables dU, I N of them).
-  The vehicles' predictions are decoupled, so Gamma = Gamma_1 (x) E_I and the data are built
-  from the single-vehicle prediction; its Hessian and constraint rows still couple all N steps,
-  so the cost per solve grows like I N^2.
+  The vehicles' predictions are decoupled, so Gamma is block-diagonal per vehicle (Gamma_1 (x)
+  E_I when all are the same; :mod:`perl_sumo.control.prediction`); its Hessian and constraint
+  rows still couple all N steps, so the cost per solve grows like I N^2.
 * ``sparse``: the states kept as variables with the dynamics as equality rows (variables dU and
   z_k = [X_k, U_{k-1}], 5 I N of them); every row touches one or two steps, so the cost grows
   like I N.
 
 ``auto`` picks by the size of the problem (:func:`choose_formulation`, measured by
 ``benchmarks/run.py``). Whatever the formulation, :meth:`PlatoonQP.exact` works on the condensed
-form, where (2H)^-1 = (2 H_1)^-1 (x) E_I is cheap (:mod:`perl_sumo.control.active_set`).
+form, where (2H)^-1 (block-diagonal per vehicle, (2 H_1)^-1 (x) E_I) is cheap
+(:mod:`perl_sumo.control.active_set`).
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.sparse as sp
 
 from perl_sumo.control import active_set
 from perl_sumo.control.active_set import ActiveSet
-from perl_sumo.control.model import VehicleModel, condensed_prediction
+from perl_sumo.control.model import VehicleModel
+from perl_sumo.control.prediction import Homogeneous, make_prediction
 from perl_sumo.scenario.settings import MPCConfig
 
 INF = 1e30
@@ -53,7 +57,11 @@ def choose_formulation(n_followers: int, horizon: int) -> str:
 
 
 class PlatoonQP:
-    """The QP of a platoon of ``n_followers``: its fixed matrices and its per-step data."""
+    """The QP of a platoon of ``n_followers``: its fixed matrices and its per-step data.
+
+    ``models`` (one per follower) gives each follower the MPC's own model of it; by default all
+    are ``model``. When they are all equal the QP is the homogeneous one, arithmetic and all,
+    unless ``per_vehicle`` is True (:func:`~perl_sumo.control.prediction.make_prediction`)."""
 
     KINDS = ("spacing", "speed", "accel", "cutin")
 
@@ -64,6 +72,8 @@ class PlatoonQP:
         n_followers: int,
         cutin_rows: bool = False,
         formulation: str | None = None,
+        models: Sequence[VehicleModel] | None = None,
+        per_vehicle: bool | None = None,
     ):
         self.cfg = cfg
         self.n = n = n_followers
@@ -71,21 +81,24 @@ class PlatoonQP:
         self.model = model
         form = formulation or cfg.formulation
         self.formulation = choose_formulation(n, N) if form == "auto" else form
-        Phi1, lam1, Gamma1 = condensed_prediction(self.model, 1, N)  # rows (step, p/v/a)
-        self.Phi1, self.lam1, self.Gamma1 = Phi1, lam1, Gamma1
         self._w1 = np.tile([cfg.q_position, cfg.q_velocity, cfg.q_acceleration], N)
-        G1w = Gamma1.T * self._w1  # Gamma_1' Omega_1
-        self.H1 = G1w @ Gamma1 + cfg.q_control_change * np.eye(N)
-        """Per-vehicle condensed Hessian: H = H_1 (x) E_I."""
-        self.W1 = 2.0 * G1w  # q = (2 Gamma_1' Omega_1 (F - R)) per vehicle
-        self.K2 = np.linalg.inv(2.0 * self.H1)  # (2H)^-1 = K2 (x) E_I
-        self.M1 = -self.K2 @ self.W1  # the unconstrained minimiser per (F - R)
-        self.L1 = Gamma1 @ self.M1  # and its predicted states
+        if models is None:
+            models = [model] * n
+        if len(models) != n:
+            raise ValueError(f"models: expected {n} vehicle models, got {len(models)}")
+        self.pred = pred = make_prediction(models, N, self._w1, cfg.q_control_change, per_vehicle)
+        """The condensed prediction, per vehicle or shared (:mod:`perl_sumo.control.prediction`)."""
+        self.per_vehicle = not isinstance(pred, Homogeneous)
+        """Whether the followers have models of their own (the per-vehicle path)."""
+        if isinstance(pred, Homogeneous):
+            self.H1 = pred.H1
+            """Per-vehicle condensed Hessian of a homogeneous platoon: H = H_1 (x) E_I."""
+        self._step_model = pred.step_model()
         kinds = self.KINDS if cutin_rows else self.KINDS[:3]
         self._n_kinds = len(kinds)
         state_of = {"spacing": 0, "speed": 1, "accel": 2, "cutin": 0}
         # A row at step n is kept if its state there depends on some dU.
-        reach = np.abs(Gamma1).max(axis=1).reshape(N, 3) > 1e-12
+        reach = pred.reach()
         keep = np.repeat(reach[:, [state_of[k] for k in kinds]], n, axis=1).ravel()
         self._keep = keep
         self._keep_idx = np.flatnonzero(keep)
@@ -143,7 +156,7 @@ class PlatoonQP:
             G[3 * n :, :n] = -sp.eye(n)
         self._G = G.tocsr()
         Gbar = sp.kron(sp.identity(N), self._G, format="csr")
-        A = (Gbar @ sp.kron(Gamma1, sp.identity(n), format="csc")).tocsr()[keep]
+        A = (Gbar @ pred.gamma_matrix()).tocsr()[keep]
         A.data[np.abs(A.data) < 1e-14] = 0.0
         A.eliminate_zeros()
         self.A_dU = A
@@ -165,9 +178,7 @@ class PlatoonQP:
     # --- the two formulations --------------------------------------------------------------
 
     def _condensed(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
-        n = self.n
-        eye = sp.identity(n, format="csr")
-        P = sp.kron(2.0 * self.H1, eye, format="csc")
+        P = self.pred.hessian2()
         self.n_eq = 0
         self._zeros_eq = np.zeros(0)
         return sp.triu(P, format="csc"), self.A_dU.tocsc()
@@ -175,17 +186,12 @@ class PlatoonQP:
     def _sparse(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
         n, N = self.n, self.N
         nu, nx = n * N, 4 * n * N  # dU, then z_k = [p, v, a, U_{k-1}] for k = 1..N
-        A1, B1 = self.model.A, self.model.B
-        Az1 = np.zeros((4, 4))
-        Az1[:3, :3], Az1[:3, 3], Az1[3, 3] = A1, B1, 1.0
-        self._Az1 = Az1
-        Bz1 = np.r_[B1, 1.0][:, None]
-        eye = sp.identity(n, format="csr")
+        Az, Bz = self.pred.z_matrices()
         # z_k - Az z_{k-1} - Bz dU_{k-1} = 0 (k >= 2); = Az z_0 for k = 1.
         A_eq = sp.hstack(
             [
-                -sp.kron(sp.identity(N), sp.kron(Bz1, eye)),
-                sp.identity(nx) - sp.kron(sp.eye(N, k=-1), sp.kron(Az1, eye)),
+                -sp.kron(sp.identity(N), Bz),
+                sp.identity(nx) - sp.kron(sp.eye(N, k=-1), Az),
             ]
         )
         Gz = sp.hstack([self._G, sp.csr_matrix((self._G.shape[0], n))])
@@ -206,7 +212,7 @@ class PlatoonQP:
         """Hessian of the condensed QP in dU (eq. 23 as 1/2 dU' 2H dU + q' dU), dense."""
         if self.formulation != "condensed":
             raise AttributeError("H exists for the condensed formulation only")
-        return np.kron(self.H1, np.eye(self.n))
+        return 0.5 * self.pred.hessian2_dense()
 
     def initial_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """l, u for OSQP's set-up: the limits, the dynamics rows (sparse) at zero."""
@@ -248,8 +254,7 @@ class PlatoonQP:
 
     def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The free response F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
-        n = self.n
-        return (self.Phi1 @ x.reshape(3, n) + self.lam1 * u_prev).reshape(self.N, 3, n)
+        return self.pred.free(x, u_prev)
 
     def vectors(
         self,
@@ -269,7 +274,7 @@ class PlatoonQP:
         q = self._q0.copy()
         q[self._x_slots] = self._q_ref * ref.ravel()
         eq = self._zeros_eq.copy()
-        eq[: 4 * n] = (self._Az1 @ np.vstack([x.reshape(3, n), u_prev])).ravel()
+        eq[: 4 * n] = self.pred.z_next(np.vstack([x.reshape(3, n), u_prev]))
         return (q, *self._bounds(eq, lo, hi))
 
     def condensed_vectors(
@@ -279,7 +284,7 @@ class PlatoonQP:
         the formulation: the rows' free part (free response ``F``) moved into the bounds."""
         n, N = self.n, self.N
         free = self.rows(F)
-        q = (self.W1 @ (F - ref.reshape(N, 3, n)).reshape(3 * N, n)).ravel()
+        q = self.pred.gradient((F - ref.reshape(N, 3, n)).reshape(3 * N, n))
         return q, lo - free, hi - free
 
     def unconstrained(
@@ -289,9 +294,9 @@ class PlatoonQP:
         it is the QP's exact solution; else None."""
         n, N = self.n, self.N
         E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
-        r = self.rows((self.L1 @ E).reshape(N, 3, n) + F)
+        r = self.rows(self.pred.minimiser_response(E) + F)
         if (r >= lo).all() and (r <= hi).all():
-            return (self.M1 @ E).ravel(), ActiveSet.empty()
+            return self.pred.minimiser(E), ActiveSet.empty()
         return None
 
     def exact(
@@ -308,23 +313,24 @@ class PlatoonQP:
         ``lo`` and ``hi`` the bounds of :meth:`bounds_at`."""
         n, N = self.n, self.N
         E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
-        du_unc = (self.M1 @ E).ravel()
+        pred = self.pred
+        du_unc = pred.minimiser(E)
 
         def rows_of(dU: np.ndarray) -> np.ndarray:
-            return self.rows((self.Gamma1 @ dU.reshape(N, n)).reshape(N, 3, n) + F)
+            return self.rows(pred.response(dU) + F)
 
         if not soft and guess.rows.size == 0:  # the common case, kept cheap
-            r = self.rows((self.L1 @ E).reshape(N, 3, n) + F)
+            r = self.rows(pred.minimiser_response(E) + F)
             if (r >= lo).all() and (r <= hi).all():
                 return du_unc, guess
         if not soft:
-            return active_set.solve(guess, du_unc, rows_of, self.A_rows, self.K2, lo, hi, self.twin)
+            return active_set.solve(guess, du_unc, rows_of, self.A_rows, pred.K, lo, hi, self.twin)
         return active_set.solve(
             guess,
             du_unc,
             rows_of,
             self.A_rows,
-            self.K2,
+            pred.K,
             self.soft_lo(lo),
             hi,
             self.twin,
@@ -354,8 +360,7 @@ class PlatoonQP:
         tol: float = 1e-4,
     ) -> ActiveSet:
         """The active set an (OSQP) solution shows: rows at or beyond a bound (to ``tol``)."""
-        n, N = self.n, self.N
-        r = self.rows((self.Gamma1 @ dU.reshape(N, n)).reshape(N, 3, n) + F)
+        r = self.rows(self.pred.response(dU) + F)
         if soft:
             lo = self.soft_lo(lo)
         up, down = r > hi - tol, r < lo + tol
@@ -370,7 +375,7 @@ class PlatoonQP:
         n, N = self.n, self.N
         w = np.concatenate([plan[n:], np.zeros(n)])
         if self.n_eq:  # the states that plan predicts, as z_k = [X_k, U_{k-1}]
-            X = self.free(x, u_prev) + (self.Gamma1 @ w.reshape(N, n)).reshape(N, 3, n)
+            X = self.free(x, u_prev) + self.pred.response(w)
             U = u_prev + np.cumsum(w.reshape(N, n), axis=0)
             w = np.concatenate([w, np.concatenate([X, U[:, None]], axis=1).ravel()])
         return w
@@ -385,6 +390,6 @@ class PlatoonQP:
         out = []
         for j in range(self.N):
             u = u + dU[j * n : (j + 1) * n]
-            p, v, a = self.model.step(p, v, a, u)
+            p, v, a = self._step_model.step(p, v, a, u)
             out.append(a)
         return np.array(out)

@@ -7,6 +7,7 @@ measurements, every message delivered at once.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -186,3 +187,45 @@ class CommsConfig:
         return any(
             link.lossy or link.delay_steps or link.delay_s for link in (self.uplink, self.downlink)
         )
+
+
+@dataclass(frozen=True)
+class FollowerVehicle:
+    """One follower's own vehicle in a heterogeneous platoon (a truck, say); every field left
+    out takes the scenario's value (``vehicle``, ``mpc.model``, ``vehicle_length_m``,
+    ``vehicle_limits``)."""
+
+    follower: int
+    """Which follower this is, 1..I (1 follows the leader) [-]."""
+    tau_s: float | None = None
+    """The plant's lag of this vehicle (``vehicle.tau_s`` otherwise) [s]."""
+    mpc_tau_s: float | None = None
+    """The lag of the MPC's prediction model of this vehicle (``mpc.model.tau_s`` otherwise)
+    [s]."""
+    length_m: float | None = None
+    """This vehicle's length; the gap of the follower behind it is its spacing minus this
+    (``vehicle_length_m`` otherwise) [m]."""
+    a_max_mps2: float | None = None
+    """Its strongest acceleration (``vehicle_limits.a_max_mps2`` otherwise) [m/s^2]."""
+    decel_mps2: float | None = None
+    """Its comfortable deceleration, positive (``vehicle_limits.decel_mps2`` otherwise)
+    [m/s^2]."""
+    emergency_decel_mps2: float | None = None
+    """Its strongest physical deceleration, positive (``vehicle_limits.emergency_decel_mps2``
+    otherwise) [m/s^2]."""
+    jerk_max_mps3: float | None = None
+    """Its jerk limit, 0: none (``vehicle_limits.jerk_max_mps3`` otherwise) [m/s^3]."""
+
+    def __post_init__(self) -> None:
+        if self.follower < 1:
+            raise ValueError(f"follower must be >= 1, got {self.follower}")
+        for name in ("tau_s", "mpc_tau_s", "length_m"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value}")
+
+    def limits(self, base: VehicleLimits) -> VehicleLimits:
+        """``base`` with this vehicle's own limits in place (checked as ``VehicleLimits``)."""
+        names = ("a_max_mps2", "decel_mps2", "emergency_decel_mps2", "jerk_max_mps3")
+        own = {k: getattr(self, k) for k in names if getattr(self, k) is not None}
+        return dataclasses.replace(base, **own) if own else base

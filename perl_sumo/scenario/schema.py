@@ -10,10 +10,15 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from perl_sumo.errors import ConfigError, did_you_mean, show
-from perl_sumo.scenario.loop_settings import CommsConfig, SensingConfig, VehicleLimits
+from perl_sumo.scenario.loop_settings import (
+    CommsConfig,
+    FollowerVehicle,
+    SensingConfig,
+    VehicleLimits,
+)
 from perl_sumo.scenario.settings import Dynamics, MPCConfig, ResidualConfig
 
 
@@ -148,6 +153,9 @@ class Scenario:
     """Measurement noise and delay of what the controller sees (exact by default)."""
     comms: CommsConfig = field(default_factory=CommsConfig)
     """Delay and loss between the vehicles and the central controller (ideal by default)."""
+    vehicles: tuple[FollowerVehicle, ...] = ()
+    """Followers that are vehicles of their own (lag, MPC model, length, limits), e.g. a truck
+    as follower 2; the others are the scenario's ``vehicle``. Empty: a homogeneous platoon."""
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0:
@@ -172,6 +180,17 @@ class Scenario:
                 f"sumo.followers lists {len(self.sumo.followers)} vehicles but "
                 f"followers is {self.followers}"
             )
+        seen = [v.follower for v in self.vehicles]
+        if any(i > self.followers for i in seen) or len(set(seen)) != len(seen):
+            raise ValueError(
+                f"vehicles: follower numbers must be distinct and within 1..{self.followers}, "
+                f"got {seen}"
+            )
+        for v in self.vehicles:  # each vehicle's own limits checked here
+            try:
+                v.limits(self.vehicle_limits)
+            except ValueError as exc:
+                raise ValueError(f"vehicles (follower {v.follower}): {exc}") from None
         lim = self.mpc.limits
         if not lim.d_min_m <= self.spacing_m <= lim.d_max_m:
             raise ValueError(
@@ -183,6 +202,40 @@ class Scenario:
     def steps(self) -> int:
         """Number of control steps K = round(T / dt)."""
         return round(self.duration_s / self.dt_s)
+
+    def _own(self) -> list[FollowerVehicle | None]:
+        own: list[FollowerVehicle | None] = [None] * self.followers
+        for v in self.vehicles:
+            own[v.follower - 1] = v
+        return own
+
+    def lengths_m(self) -> tuple[float, ...]:
+        """Vehicle lengths, leader first, I + 1 of them [m]."""
+        own = [
+            self.vehicle_length_m if v is None or v.length_m is None else v.length_m
+            for v in self._own()
+        ]
+        return (self.vehicle_length_m, *own)
+
+    def follower_dynamics(self) -> tuple[Dynamics, ...]:
+        """Each follower's true dynamics (the plant's), I of them."""
+        return tuple(
+            self.vehicle if v is None or v.tau_s is None else replace(self.vehicle, tau_s=v.tau_s)
+            for v in self._own()
+        )
+
+    def mpc_dynamics(self) -> tuple[Dynamics, ...]:
+        """The MPC's model of each follower, I of them."""
+        m = self.mpc.model
+        return tuple(
+            m if v is None or v.mpc_tau_s is None else replace(m, tau_s=v.mpc_tau_s)
+            for v in self._own()
+        )
+
+    def follower_limits(self) -> tuple[VehicleLimits, ...]:
+        """Each follower's physical limits, I of them (``enabled`` is the scenario's)."""
+        base = self.vehicle_limits
+        return tuple(base if v is None else v.limits(base) for v in self._own())
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,8 @@
 """Point-mass plant: the followers obey eq. (1) with the plant's own tau; the leader its profile.
 
+Each follower may be a vehicle of its own (``dynamics`` and ``limits`` given per follower,
+``lengths_m`` per vehicle): a truck in a platoon of cars.
+
 With ``limits`` enabled the acceleration the lag model produces from the actuated command is
 bounded by the vehicle's capability (:func:`~perl_sumo.sim.vehicle_limits.limit_acceleration`);
 :attr:`PointMassPlant.a_demanded` and :attr:`PointMassPlant.limited` tell what was asked and
@@ -11,9 +14,11 @@ the run with a :class:`~perl_sumo.sim.plant.Collision`; a non-finite state with 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from perl_sumo.control.model import VehicleModel
+from perl_sumo.control.model import platoon_model
 from perl_sumo.errors import PlantError
 from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import Profile
@@ -31,16 +36,26 @@ class PointMassPlant:
         n_followers: int,
         spacing_m: float,
         dt_s: float,
-        dynamics: Dynamics,
-        limits: VehicleLimits | None = None,
-        lengths_m: np.ndarray | None = None,
+        dynamics: Dynamics | Sequence[Dynamics],
+        limits: VehicleLimits | Sequence[VehicleLimits] | None = None,
+        lengths_m: np.ndarray | Sequence[float] | None = None,
     ):
         self.profile = profile
         self.n = n_followers
         self.spacing_m = spacing_m
-        self.model = VehicleModel(dt_s, dynamics)
-        self.limits = limits if limits is not None and limits.enabled else None
-        """The vehicles' limits, ``None`` when off."""
+        if not isinstance(dynamics, Dynamics) and len(dynamics) != n_followers:
+            raise ValueError(f"dynamics: expected {n_followers} followers', got {len(dynamics)}")
+        self.model = platoon_model(dt_s, dynamics)
+        """The followers' true model (a gain per follower when they differ)."""
+        if limits is not None and not isinstance(limits, VehicleLimits):
+            if len(limits) != n_followers:
+                raise ValueError(f"limits: expected {n_followers} followers', got {len(limits)}")
+            limits = limits[0] if len(set(limits)) == 1 else tuple(limits)
+        on = limits is not None and (
+            limits.enabled if isinstance(limits, VehicleLimits) else limits[0].enabled
+        )
+        self.limits = limits if on else None
+        """The vehicles' limits (one for all, or a tuple per follower), ``None`` when off."""
         self.lengths_m = (
             np.full(n_followers + 1, DEFAULT_LENGTH_M)
             if lengths_m is None

@@ -4,9 +4,12 @@ The plant calls :func:`limit_acceleration` on the acceleration its dynamics prod
 actuated command (after the actuation error): the vehicle cannot give more than ``a_max_mps2``
 nor brake harder than ``emergency_decel_mps2``, and with a jerk limit its acceleration changes by
 at most ``jerk_max_mps3 dt`` per step. A command that asks for more gets exactly the limit.
+In a heterogeneous platoon each follower has limits of its own (a sequence, follower 1 first).
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -14,19 +17,41 @@ from perl_sumo.scenario.loop_settings import VehicleLimits
 
 
 def limit_acceleration(
-    a_next: np.ndarray, a_prev: np.ndarray, limits: VehicleLimits, dt_s: float
+    a_next: np.ndarray,
+    a_prev: np.ndarray,
+    limits: VehicleLimits | Sequence[VehicleLimits],
+    dt_s: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``a_next`` [m/s^2] bounded by ``limits``, and a mask of the vehicles where a bound binds.
+    """``a_next`` [m/s^2] bounded by ``limits`` (one for all, or one per vehicle), and a mask of
+    the vehicles where a bound binds.
 
     The jerk bound (around ``a_prev``) applies first, the capability bounds last, so the result
-    is always within [-emergency_decel_mps2, a_max_mps2].
+    is always within [-emergency_decel_mps2, a_max_mps2] of each vehicle.
     """
     a = np.asarray(a_next, dtype=float)
+    if not isinstance(limits, VehicleLimits):
+        return _limit_each(a, np.asarray(a_prev, dtype=float), limits, dt_s)
     lo, hi = -limits.emergency_decel_mps2, limits.a_max_mps2
     if limits.jerk_max_mps3 > 0:
         step = limits.jerk_max_mps3 * dt_s
         lo = np.maximum(lo, np.minimum(a_prev - step, hi))
         hi = np.minimum(hi, np.maximum(a_prev + step, -limits.emergency_decel_mps2))
+    out = np.clip(a, lo, hi)
+    return out, out != a
+
+
+def _limit_each(
+    a: np.ndarray, a_prev: np.ndarray, limits: Sequence[VehicleLimits], dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`limit_acceleration` with each vehicle's own limits."""
+    if len(limits) != a.shape[-1]:
+        raise ValueError(f"limits: expected {a.shape[-1]} vehicles' limits, got {len(limits)}")
+    floor = -np.array([lim.emergency_decel_mps2 for lim in limits])
+    hi = np.array([lim.a_max_mps2 for lim in limits])
+    jerk = np.array([lim.jerk_max_mps3 for lim in limits])
+    step = np.where(jerk > 0, jerk * dt_s, np.inf)
+    lo = np.maximum(floor, np.minimum(a_prev - step, hi))
+    hi = np.minimum(hi, np.maximum(a_prev + step, floor))
     out = np.clip(a, lo, hi)
     return out, out != a
 

@@ -1,0 +1,185 @@
+"""The MPC's condensed prediction per vehicle: one shared model (Kronecker) or each its own.
+
+The followers' predictions are decoupled: follower i's states over the horizon depend only on
+its own state, its own U_{k-1} and its own command changes, through its own (A_i, B_i). So the
+platoon's Gamma is block-diagonal per vehicle, and so are the condensed Hessian H, the gradient
+map W and (2H)^-1. :class:`Homogeneous` (every follower the same model) stores the single
+vehicle's matrices once, Gamma = Gamma_1 (x) E_I, exactly the arithmetic of the homogeneous MPC;
+:class:`PerVehicle` stores a stack of them, one per follower, applied by batched products.
+Both offer the same operations on the stacked quantities (dU ordered step-major, dU[j I + i];
+states (N, 3, I); E = F - R as (3N, I)).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from perl_sumo.control.model import PlatoonModel, VehicleModel, condensed_prediction
+
+
+def _per_vehicle(
+    model: VehicleModel, N: int, w: np.ndarray, q_change: float
+) -> tuple[np.ndarray, ...]:
+    """One vehicle's Phi, lam, Gamma, H, W, K = (2H)^-1, M = -K W and L = Gamma M."""
+    Phi, lam, Gamma = condensed_prediction(model, 1, N)  # rows (step, p/v/a)
+    Gw = Gamma.T * w  # Gamma' Omega
+    H = Gw @ Gamma + q_change * np.eye(N)
+    W = 2.0 * Gw
+    K = np.linalg.inv(2.0 * H)
+    M = -K @ W
+    return Phi, lam, Gamma, H, W, K, M, Gamma @ M
+
+
+def _z_matrices(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
+    """Az, Bz of z_{k+1} = Az z_k + Bz dU_k with z = [p, v, a, U_{k-1}] (sparse formulation)."""
+    Az = np.zeros((4, 4))
+    Az[:3, :3], Az[:3, 3], Az[3, 3] = model.A, model.B, 1.0
+    return Az, np.r_[model.B, 1.0][:, None]
+
+
+class Homogeneous:
+    """Every follower the same ``model``: the single vehicle's matrices, Kronecker with E_I."""
+
+    def __init__(self, model: VehicleModel, n: int, N: int, w: np.ndarray, q_change: float):
+        self.n, self.N, self.model = n, N, model
+        Phi1, lam1, Gamma1, H1, W1, K2, M1, L1 = _per_vehicle(model, N, w, q_change)
+        self.Phi1, self.lam1, self.Gamma1, self.H1 = Phi1, lam1, Gamma1, H1
+        self.W1, self.K, self.M1, self.L1 = W1, K2, M1, L1
+        """``K`` = (2 H_1)^-1 (N x N): (2H)^-1 = K (x) E_I."""
+        self._Az1, self._Bz1 = _z_matrices(model)
+
+    def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
+        n = self.n
+        return (self.Phi1 @ x.reshape(3, n) + self.lam1 * u_prev).reshape(self.N, 3, n)
+
+    def response(self, dU: np.ndarray) -> np.ndarray:
+        """Gamma dU as (N, 3, I)."""
+        return (self.Gamma1 @ dU.reshape(self.N, self.n)).reshape(self.N, 3, self.n)
+
+    def gradient(self, E: np.ndarray) -> np.ndarray:
+        """q = 2 Gamma' Omega (F - R), shape (I N,)."""
+        return (self.W1 @ E).ravel()
+
+    def minimiser(self, E: np.ndarray) -> np.ndarray:
+        """The unconstrained minimiser dU, shape (I N,)."""
+        return (self.M1 @ E).ravel()
+
+    def minimiser_response(self, E: np.ndarray) -> np.ndarray:
+        """Gamma times the unconstrained minimiser, as (N, 3, I)."""
+        return (self.L1 @ E).reshape(self.N, 3, self.n)
+
+    def reach(self) -> np.ndarray:
+        """(N, 3): whether the state at step n depends on some dU."""
+        return np.abs(self.Gamma1).max(axis=1).reshape(self.N, 3) > 1e-12
+
+    def gamma_matrix(self) -> sp.csc_matrix:
+        """Gamma (3 I N x I N), sparse."""
+        return sp.kron(self.Gamma1, sp.identity(self.n), format="csc")
+
+    def hessian2(self) -> sp.csc_matrix:
+        """2H (I N x I N), sparse."""
+        return sp.kron(2.0 * self.H1, sp.identity(self.n, format="csr"), format="csc")
+
+    def hessian2_dense(self) -> np.ndarray:
+        """2H, dense."""
+        return np.kron(2.0 * self.H1, np.eye(self.n))
+
+    def z_matrices(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """The platoon's Az (4I x 4I) and Bz (4I x I), sparse."""
+        eye = sp.identity(self.n, format="csr")
+        return sp.kron(self._Az1, eye), sp.kron(self._Bz1, eye)
+
+    def z_next(self, z: np.ndarray) -> np.ndarray:
+        """Az z for z (4, I), raveled."""
+        return (self._Az1 @ z).ravel()
+
+    def step_model(self) -> VehicleModel:
+        """The model that steps the followers' state vectors."""
+        return self.model
+
+
+class PerVehicle:
+    """Each follower its own model: stacks of the single-vehicle matrices, follower first."""
+
+    def __init__(
+        self, models: Sequence[VehicleModel], N: int, w: np.ndarray, q_change: float
+    ) -> None:
+        self.n, self.N, self.models = len(models), N, tuple(models)
+        parts = [_per_vehicle(m, N, w, q_change) for m in models]
+        Phi, lam, Gamma, H, W, K, M, L = (np.stack(p) for p in zip(*parts, strict=True))
+        self.Phi, self.lam, self.Gamma, self.H = Phi, lam[:, :, 0], Gamma, H
+        self.W, self.K, self.M, self.L = W, K, M, L
+        """``K`` = (2 H_i)^-1 per follower, (I, N, N)."""
+        z = [_z_matrices(m) for m in models]
+        self._Az = np.stack([a for a, _ in z])
+        self._Bz = np.stack([b[:, 0] for _, b in z])
+
+    def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        n = self.n
+        F = np.einsum("irc,ci->ri", self.Phi, x.reshape(3, n)) + self.lam.T * u_prev
+        return F.reshape(self.N, 3, n)
+
+    def response(self, dU: np.ndarray) -> np.ndarray:
+        G = np.einsum("irj,ji->ri", self.Gamma, dU.reshape(self.N, self.n))
+        return G.reshape(self.N, 3, self.n)
+
+    def gradient(self, E: np.ndarray) -> np.ndarray:
+        return np.einsum("ijr,ri->ji", self.W, E).ravel()
+
+    def minimiser(self, E: np.ndarray) -> np.ndarray:
+        return np.einsum("ijr,ri->ji", self.M, E).ravel()
+
+    def minimiser_response(self, E: np.ndarray) -> np.ndarray:
+        return np.einsum("isr,ri->si", self.L, E).reshape(self.N, 3, self.n)
+
+    def reach(self) -> np.ndarray:
+        return np.abs(self.Gamma).max(axis=(0, 2)).reshape(self.N, 3) > 1e-12
+
+    def _blocks(self, stack: np.ndarray) -> np.ndarray:
+        """The platoon matrix with entry (r I + i, c I + i) = stack[i, r, c]."""
+        n, rows, cols = stack.shape
+        out = np.zeros((rows * n, cols * n))
+        for i in range(n):
+            out[i::n, i::n] = stack[i]
+        return out
+
+    def gamma_matrix(self) -> sp.csc_matrix:
+        return sp.csc_matrix(self._blocks(self.Gamma))
+
+    def hessian2(self) -> sp.csc_matrix:
+        return sp.csc_matrix(self.hessian2_dense())
+
+    def hessian2_dense(self) -> np.ndarray:
+        return self._blocks(2.0 * self.H)
+
+    def z_matrices(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        return sp.csr_matrix(self._blocks(self._Az)), sp.csr_matrix(
+            self._blocks(self._Bz[:, :, None])
+        )
+
+    def z_next(self, z: np.ndarray) -> np.ndarray:
+        return np.einsum("irc,ci->ri", self._Az, z).ravel()
+
+    def step_model(self) -> PlatoonModel:
+        return PlatoonModel(self.models)
+
+
+def make_prediction(
+    models: Sequence[VehicleModel],
+    N: int,
+    w: np.ndarray,
+    q_change: float,
+    per_vehicle: bool | None = None,
+) -> Homogeneous | PerVehicle:
+    """:class:`Homogeneous` when every follower has the same model (unless ``per_vehicle`` is
+    True), else :class:`PerVehicle`. ``w`` are the state weights per step (3 N,), ``q_change``
+    the weight q4 of the command changes."""
+    if per_vehicle is None:
+        per_vehicle = len(set(models)) > 1
+    if per_vehicle:
+        return PerVehicle(models, N, w, q_change)
+    return Homogeneous(models[0], len(models), N, w, q_change)
