@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from perl_sumo.analysis.metrics import run_metrics
-from perl_sumo.control.model import VehicleModel
+from perl_sumo.control.model import platoon_model
 from perl_sumo.control.mpc import MPCStep, PlatoonMPC
 from perl_sumo.control.reference import MeasuredLeaderReference, ProfileReference, predict_ahead
 from perl_sumo.control.residual import make_residual
@@ -100,9 +100,9 @@ def run(
                 n,
                 scenario.spacing_m,
                 dt,
-                scenario.vehicle,
-                scenario.vehicle_limits,
-                np.full(n + 1, scenario.vehicle_length_m),
+                scenario.follower_dynamics(),
+                scenario.follower_limits(),
+                np.array(scenario.lengths_m()),
             )
     actuator = ActuationError(
         error, noise_rng, n, scenario.duration_s, f"error '{error_name}' in {scenario.name}"
@@ -115,11 +115,17 @@ def run(
         )
     # The controller's lag model (g in a+ = g (u - v)), also used to turn a SUMO model's speed
     # into a command; a baseline needs no MPC.
-    model_gain = VehicleModel(dt, scenario.mpc.model).gain
+    model_gain = platoon_model(dt, scenario.mpc_dynamics()).gain
     mpc = (
         None
         if baseline
-        else PlatoonMPC(scenario.mpc, dt, n, cutin_rows=getattr(plant, "has_traffic", False))
+        else PlatoonMPC(
+            scenario.mpc,
+            dt,
+            n,
+            cutin_rows=getattr(plant, "has_traffic", False),
+            dynamics=scenario.mpc_dynamics(),
+        )
     )
     residual = make_residual(learner_name, scenario, actuator, learner_rng)
     sensor = Sensor(scenario.sensing, sensor_rng) if scenario.sensing.active else None
@@ -128,14 +134,19 @@ def run(
             scenario.comms,
             n,
             K,
-            VehicleModel(dt, scenario.mpc.model),
+            platoon_model(dt, scenario.mpc_dynamics()),
             scenario.vehicle_limits,
-            np.full(n + 1, scenario.vehicle_length_m),
+            np.array(scenario.lengths_m()),
             (up_rng, down_rng, radar_rng),
         )
         if scenario.comms.active
         else None
     )
+    if scenario.vehicles and not isinstance(plant, PointMassPlant):
+        raise ConfigError(
+            f"scenarios.{scenario.name}.vehicles: only the point-mass plant has vehicles of "
+            f"their own so far (run with --plant pointmass, or drop vehicles)"
+        )
     limited = getattr(plant, "limits", None) is not None
     if scenario.vehicle_limits.enabled and not limited:
         raise ConfigError(

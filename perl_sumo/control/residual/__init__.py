@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from perl_sumo.control.model import VehicleModel
+from perl_sumo.control.model import platoon_model
 from perl_sumo.control.residual.base import NoResidual, Residual
 from perl_sumo.control.residual.fuzzy_q import FuzzyQResidual
 from perl_sumo.control.residual.mlp import MLPResidual
@@ -19,7 +19,7 @@ def make_residual(
     name: str, scenario: Scenario, error: ActuationError, rng: np.random.Generator
 ) -> Residual:
     """The learner ``name`` for ``scenario``. Only ``oracle`` is given the injected ``error``."""
-    model = VehicleModel(scenario.dt_s, scenario.mpc.model)  # the controller's own model
+    model = platoon_model(scenario.dt_s, scenario.mpc_dynamics())  # the controller's own model
     lim, res = scenario.mpc.limits, scenario.residual
     if name == "none":
         return NoResidual()
