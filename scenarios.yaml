@@ -25,6 +25,23 @@ scenarios:
       phases: [[2.0, 0.0], [5.5, -2.0], [5.5, 2.0], [2.0, 0.0]]
     sumo: {sumocfg: sumo_scenarios/straight/straight.sumocfg}
 
+  # Scenario 2 with a truck as follower 2 (issue 12 item 5): its own lag (the plant's and the
+  # MPC's model of it), length and limits; every vehicle's limits on. Point-mass plant only.
+  truck-s2:
+    description: "Scenario 2 with follower 2 a truck: 12 m, tau 1.0 s, a_max 1.0, decel 3.5/6"
+    duration_s: 15.0
+    dt_s: 0.1
+    followers: 4
+    spacing_m: 20.0
+    leader:
+      profile: phases
+      speed_mps: 15.0
+      phases: [[2.0, 0.0], [5.5, -2.0], [5.5, 2.0], [2.0, 0.0]]
+    vehicle_limits: {enabled: true}
+    vehicles:
+      - {follower: 2, tau_s: 1.0, mpc_tau_s: 1.0, length_m: 12.0,
+         a_max_mps2: 1.0, decel_mps2: 3.5, emergency_decel_mps2: 6.0}
+
   # A motorway corridor in SUMO traffic: 3 lanes, on-ramp merge, off-ramp, speed-limit change,
   # cars and trucks. The leader drives freely under SUMO's car-following; the platoon is
   # inserted after 60 s of traffic on the rightmost lane, where ramp traffic merges and cuts in.
@@ -98,6 +115,14 @@ experiments:
     errors: [affine]
     seeds: [0, 1, 2]
     sweep: [["vehicle.tau_s", [0.5, 0.7]]]
+    plant: pointmass
+
+  # A heterogeneous platoon: a truck as follower 2 (issue 12 item 5).
+  truck:
+    scenarios: [truck-s2]
+    controllers: [mpc, mpc+nn, mpc+q, mpc+oracle]
+    errors: [quadratic]
+    seeds: [0, 1, 2, 3, 4]
     plant: pointmass
 
 # Table 1: `perl-sumo paper --out DIR`.

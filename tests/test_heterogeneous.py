@@ -6,6 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from perl_sumo import run
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.mpc import PlatoonMPC
 from perl_sumo.control.qp import PlatoonQP
@@ -228,3 +229,13 @@ def test_follower_vehicle_leaves_unset_limits_to_the_scenario():
     assert FollowerVehicle(follower=1).limits(base) is base
     own = FollowerVehicle(follower=1, a_max_mps2=1.0).limits(base)
     assert own.a_max_mps2 == 1.0 and own.jerk_max_mps3 == 5.0
+
+
+def test_a_run_of_the_truck_scenario_drives_the_truck_by_its_own_limits(cfg):
+    s = cfg.scenario("truck-s2")
+    steps = run(s, "mpc", cfg.error("quadratic"), seed=0).steps
+    truck, car = steps[steps.vehicle == 2], steps[steps.vehicle == 1]
+    # the leader's +2 m/s^2 asks more of the truck than its 1 m/s^2: it gets exactly that
+    assert truck.a_demanded_mps2.max() > 1.0 and truck.a_mps2.max() == 1.0
+    assert truck.limited.sum() > 0 and car.a_mps2.max() > 1.0
+    assert truck.a_mps2.min() >= -6.0
