@@ -3,7 +3,7 @@
 import dataclasses
 from pathlib import Path
 
-from perl_sumo.scenario.schema import SumoScenario
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.plant import SumoPlant
 

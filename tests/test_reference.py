@@ -66,7 +66,8 @@ def test_free_leader_needs_the_sumo_plant(cfg):
     import dataclasses
 
     from perl_sumo import ConfigError, run
-    from perl_sumo.scenario.schema import LeaderConfig, SumoScenario
+    from perl_sumo.scenario.schema import LeaderConfig
+    from perl_sumo.scenario.sumo_block import SumoScenario
 
     s = dataclasses.replace(
         cfg.scenario("paper-s1"),

@@ -9,7 +9,7 @@ import pytest
 import sumolib
 
 from perl_sumo.errors import ConfigError
-from perl_sumo.scenario.schema import SumoScenario
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.check import check_sumo_scenario as check
 from perl_sumo.sim.sumo.demand import Demand, flow_vehicle, matching_indices, read_demand
 from perl_sumo.sim.sumo.files import parse_time

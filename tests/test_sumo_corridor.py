@@ -14,8 +14,9 @@ from perl_sumo.errors import PlantError
 from perl_sumo.experiments.runner import run
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.profiles import make_profile
-from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig, SumoScenario
+from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig
 from perl_sumo.scenario.settings import Dynamics
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.plant import SPEED_MODE, SumoPlant
 

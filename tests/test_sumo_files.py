@@ -13,7 +13,8 @@ import sumolib
 
 import perl_sumo.experiments.runner as runner
 from perl_sumo.scenario.loader import load_config
-from perl_sumo.scenario.schema import ERROR_PRESETS, SumoScenario
+from perl_sumo.scenario.schema import ERROR_PRESETS
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.files import (

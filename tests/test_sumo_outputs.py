@@ -9,7 +9,8 @@ import sumolib
 
 from perl_sumo.experiments.runner import run
 from perl_sumo.scenario.loader import load_config
-from perl_sumo.scenario.schema import ERROR_PRESETS, SumoScenario
+from perl_sumo.scenario.schema import ERROR_PRESETS
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.plant import SumoPlant
 

@@ -10,7 +10,8 @@ import sumolib
 
 from perl_sumo.experiments.runner import run
 from perl_sumo.scenario.loader import load_config
-from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig, SumoScenario
+from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.plant import SumoPlant
 
 pytestmark = pytest.mark.sumo

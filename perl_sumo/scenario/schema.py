@@ -1,7 +1,8 @@
 """Typed configuration: the scenario, error, experiment and file dataclasses (frozen).
 
 Every field carries its unit in its name and is documented in ``docs/config.md``; the vehicle,
-MPC and learner settings are in :mod:`perl_sumo.scenario.settings`. The strict loader that
+MPC and learner settings are in :mod:`perl_sumo.scenario.settings`, the SUMO block in
+:mod:`perl_sumo.scenario.sumo_block`. The strict loader that
 builds them from ``scenarios.yaml`` is :mod:`perl_sumo.scenario.loader`.
 """
 
@@ -10,12 +11,18 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from perl_sumo.errors import ConfigError, did_you_mean, show
-from perl_sumo.scenario.loop_settings import CommsConfig, SensingConfig, VehicleLimits
+from perl_sumo.scenario.loop_settings import (
+    CommsConfig,
+    FollowerVehicle,
+    SensingConfig,
+    VehicleLimits,
+)
 from perl_sumo.scenario.settings import Dynamics, MPCConfig, ResidualConfig, SpacingPolicy
 from perl_sumo.scenario.spacing import SpacingRule
+from perl_sumo.scenario.sumo_block import SumoScenario
 
 
 @dataclass(frozen=True)
@@ -56,86 +63,6 @@ class LeaderConfig:
 
 
 @dataclass(frozen=True)
-class SumoScenario:
-    """Where and how the platoon runs in SUMO. Paths are relative to the YAML file's folder."""
-
-    sumocfg: str = ""
-    """The SUMO configuration (network, routes, background traffic) [path]."""
-    route: str = "platoon_route"
-    """Route the inserted platoon drives (defined in the configuration's route files)."""
-    vtype: str = "cav"
-    """Vehicle type of the inserted platoon vehicles."""
-    leader: str = ""
-    """Id of a vehicle of the route files to take over as leader; empty: insert ``leader``."""
-    followers: tuple[str, ...] = ()
-    """Ids of vehicles of the route files to take over as followers, front to back; empty:
-    insert ``f1``..``fI`` (or use ``follower_prefix``)."""
-    follower_prefix: str = ""
-    """Take over as followers the vehicles whose id starts with this, in departure order."""
-    follower_vtype: str = ""
-    """Take over as followers the vehicles of this vType, in departure order."""
-    depart_s: float = 0.0
-    """Simulation time at which the platoon is inserted or taken over [s]."""
-    depart_pos_m: float | None = None
-    """Leader's insertion position on the route's first edge [m]; null: I x spacing + 10 (room
-    for the followers behind it)."""
-    depart_lane: int = 0
-    """Lane index of the route's first edge the platoon is inserted on (0 = rightmost)."""
-    wait_timeout_s: float = 3600.0
-    """Longest simulation time to wait after ``depart_s`` for room to insert the platoon or for
-    the vehicles to take over to depart; then the run fails [s]."""
-    lookahead_m: float = 200.0
-    """How far ahead of each follower a vehicle directly ahead (a cut-in) is looked for [m]."""
-    fcd_gzip: bool = False
-    """Write the FCD output gzipped."""
-    fcd: str = "platoon"
-    """Which vehicles the FCD output holds: ``platoon`` (the leader and the followers, through
-    SUMO's ``--device.fcd.explicit``) or ``all`` (every vehicle)."""
-    formation_timeout_s: float = 120.0
-    """Take-over: longest simulation time to wait, once every platoon vehicle is driving, for
-    the platoon to form (one lane, in order, gaps within ``gap_tolerance_m``, no other vehicle
-    inside); then the run ends ``aborted: platoon did not form (...)`` [s]."""
-    gap_tolerance_m: float = 25.0
-    """Take-over: largest difference between a taken-over follower's spacing (front to front,
-    along its route) and ``spacing_m`` for the platoon to count as formed [m]."""
-    signal_lookahead_m: float = 150.0
-    """How far ahead of each follower a red or yellow traffic light is a stop constraint for the
-    MPC (its stop line as a standing obstacle) [m]."""
-
-    def __post_init__(self) -> None:
-        if not self.sumocfg:
-            raise ValueError("sumocfg is required in a sumo block")
-        if self.depart_s < 0:
-            raise ValueError(f"depart_s must be >= 0, got {self.depart_s}")
-        if self.depart_lane < 0:
-            raise ValueError(f"depart_lane must be >= 0, got {self.depart_lane}")
-        if self.depart_pos_m is not None and self.depart_pos_m < 0:
-            raise ValueError(
-                f"depart_pos_m must be >= 0 (or null: I x spacing + 10), got {self.depart_pos_m}"
-            )
-        if not self.wait_timeout_s >= 0:
-            raise ValueError(f"wait_timeout_s must be >= 0, got {self.wait_timeout_s}")
-        if not self.lookahead_m > 0:
-            raise ValueError(f"lookahead_m must be > 0, got {self.lookahead_m}")
-        if self.fcd not in ("platoon", "all"):
-            raise ValueError(f"fcd must be 'platoon' or 'all', got {self.fcd!r}")
-        if not self.formation_timeout_s >= 0:
-            raise ValueError(f"formation_timeout_s must be >= 0, got {self.formation_timeout_s}")
-        if not self.gap_tolerance_m >= 0:
-            raise ValueError(f"gap_tolerance_m must be >= 0, got {self.gap_tolerance_m}")
-        if not self.signal_lookahead_m >= 0:
-            raise ValueError(f"signal_lookahead_m must be >= 0, got {self.signal_lookahead_m}")
-        if sum(map(bool, (self.followers, self.follower_prefix, self.follower_vtype))) > 1:
-            raise ValueError("give one of followers, follower_prefix, follower_vtype")
-        if (self.followers or self.follower_prefix or self.follower_vtype) and not self.leader:
-            raise ValueError("taking over followers needs a leader id as well")
-        if self.leader and not (self.followers or self.follower_prefix or self.follower_vtype):
-            raise ValueError(
-                "a taken-over leader needs followers, follower_prefix or follower_vtype"
-            )
-
-
-@dataclass(frozen=True)
 class Scenario:
     """One experiment: platoon, leader profile, plant dynamics, MPC and learners."""
 
@@ -173,6 +100,9 @@ class Scenario:
     spacing_policy: SpacingPolicy = field(default_factory=SpacingPolicy)
     """The spacing the platoon keeps: ``constant`` at ``spacing_m`` (default, the paper's) or
     ``time_gap`` (s0 + L + h v; ``spacing_m`` is then only the initial spacing)."""
+    vehicles: tuple[FollowerVehicle, ...] = ()
+    """Followers that are vehicles of their own (lag, MPC model, length, limits), e.g. a truck
+    as follower 2; the others are the scenario's ``vehicle``. Empty: a homogeneous platoon."""
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0:
@@ -197,6 +127,17 @@ class Scenario:
                 f"sumo.followers lists {len(self.sumo.followers)} vehicles but "
                 f"followers is {self.followers}"
             )
+        seen = [v.follower for v in self.vehicles]
+        if any(i > self.followers for i in seen) or len(set(seen)) != len(seen):
+            raise ValueError(
+                f"vehicles: follower numbers must be distinct and within 1..{self.followers}, "
+                f"got {seen}"
+            )
+        for v in self.vehicles:  # each vehicle's own limits checked here
+            try:
+                v.limits(self.vehicle_limits)
+            except ValueError as exc:
+                raise ValueError(f"vehicles (follower {v.follower}): {exc}") from None
         lim = self.mpc.limits
         if not lim.d_min_m <= self.spacing_m <= lim.d_max_m:
             raise ValueError(
@@ -221,6 +162,40 @@ class Scenario:
     def steps(self) -> int:
         """Number of control steps K = round(T / dt)."""
         return round(self.duration_s / self.dt_s)
+
+    def _own(self) -> list[FollowerVehicle | None]:
+        own: list[FollowerVehicle | None] = [None] * self.followers
+        for v in self.vehicles:
+            own[v.follower - 1] = v
+        return own
+
+    def lengths_m(self) -> tuple[float, ...]:
+        """Vehicle lengths, leader first, I + 1 of them [m]."""
+        own = [
+            self.vehicle_length_m if v is None or v.length_m is None else v.length_m
+            for v in self._own()
+        ]
+        return (self.vehicle_length_m, *own)
+
+    def follower_dynamics(self) -> tuple[Dynamics, ...]:
+        """Each follower's true dynamics (the plant's), I of them."""
+        return tuple(
+            self.vehicle if v is None or v.tau_s is None else replace(self.vehicle, tau_s=v.tau_s)
+            for v in self._own()
+        )
+
+    def mpc_dynamics(self) -> tuple[Dynamics, ...]:
+        """The MPC's model of each follower, I of them."""
+        m = self.mpc.model
+        return tuple(
+            m if v is None or v.mpc_tau_s is None else replace(m, tau_s=v.mpc_tau_s)
+            for v in self._own()
+        )
+
+    def follower_limits(self) -> tuple[VehicleLimits, ...]:
+        """Each follower's physical limits, I of them (``enabled`` is the scenario's)."""
+        base = self.vehicle_limits
+        return tuple(base if v is None else v.limits(base) for v in self._own())
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from perl_sumo.errors import ConfigError
-from perl_sumo.scenario.schema import SumoScenario
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.demand import Demand, read_demand
 from perl_sumo.sim.sumo.files import fmt_s, hint, read_sumocfg
 from perl_sumo.sim.sumo.network import check_edges, check_lanes, read_net

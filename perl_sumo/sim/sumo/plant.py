@@ -62,8 +62,9 @@ from perl_sumo.control.model import VehicleModel
 from perl_sumo.errors import PlantError
 from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import Profile, make_profile
-from perl_sumo.scenario.schema import Scenario, SumoScenario
+from perl_sumo.scenario.schema import Scenario
 from perl_sumo.scenario.settings import Dynamics
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.plant import DEFAULT_LENGTH_M, PlatoonState, check_collision
 from perl_sumo.sim.sumo import baselines
 from perl_sumo.sim.sumo.bridge import SumoBackend

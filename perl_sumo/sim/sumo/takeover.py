@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from perl_sumo.errors import ConfigError
-from perl_sumo.scenario.schema import SumoScenario
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.demand import Demand, DemandVehicle, Flow, flow_vehicle, matching_indices
 from perl_sumo.sim.sumo.files import SumoConfig, fmt_s, hint
 from perl_sumo.sim.sumo.network import check_edges, read_net
