@@ -1,13 +1,21 @@
 """Residual learners: fuzzy memberships, the fuzzy-Q update, the MLP, and what they may read."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from perl_sumo import run
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.residual import make_residual
-from perl_sumo.control.residual.fuzzy_q import action_set, fuzzy_q_update, memberships
+from perl_sumo.control.residual.fuzzy_q import (
+    FuzzyQResidual,
+    action_set,
+    fuzzy_q_update,
+    memberships,
+)
 from perl_sumo.control.residual.mlp import MLP, MLPResidual
+from perl_sumo.scenario.loop_settings import CommsConfig, GilbertElliott, LinkConfig
 from perl_sumo.scenario.settings import Dynamics, FuzzyQConfig, MLPConfig
 from perl_sumo.sim.plant import PlatoonState
 
@@ -45,8 +53,6 @@ def test_one_fuzzy_q_update_by_hand():
 
 def test_batched_fuzzy_q_update_equals_the_rule_applied_in_turn():
     """The learner's update (only the active rules, in floats) is the rule, to rounding."""
-    from perl_sumo.control.residual.fuzzy_q import FuzzyQResidual
-
     rng = np.random.default_rng(3)
     learner = FuzzyQResidual(
         FuzzyQConfig(), 4, VehicleModel(0.1, Dynamics()), -5.0, 3.0, 20, np.random.default_rng(0)
@@ -145,3 +151,96 @@ def test_q_learner_leaves_the_command_alone_without_error(cfg):
 def test_fuzzy_q_config_refuses_unstable_gains():
     with pytest.raises(ValueError, match="max_gain"):
         FuzzyQConfig(max_gain=3.0)
+
+
+# ----------------------------------------------------------- learners over a real link
+
+_BURSTY = GilbertElliott(p_good_to_bad=0.02, p_bad_to_good=0.18)  # 10% loss, bursts of 5.6 steps
+_LINK = LinkConfig(delay_s=0.1, burst=_BURSTY)
+
+
+def _over_the_link(scenario):
+    return dataclasses.replace(scenario, comms=CommsConfig(uplink=_LINK, downlink=_LINK))
+
+
+def test_without_error_the_q_learner_learns_nothing_from_fallbacks(cfg):
+    # No actuation error: every vehicle realises exactly the command it acted on, so there is
+    # nothing to learn, even while a vehicle drives on an old plan or its local ACC (whose
+    # commands differ from the learner's). Before the learners were told the command each
+    # vehicle acted on, they took that difference for an actuation error (residual 0.45 m/s).
+    r = run(_over_the_link(cfg.scenario("paper-s2")), "mpc+q", cfg.error("none"), seed=1)
+    assert r.status == "ok" and r.metrics["local_fallback_steps"] > 0
+    assert np.nanmax(np.abs(r.steps["residual_mps"])) < 1e-9
+
+
+def test_with_delay_and_bursty_loss_the_learners_still_beat_the_mpc(cfg):
+    # 0.1 s delay and 10% bursty loss both ways, S2, affine error, seed 1: measured CAE_p
+    # M 904, M+N 412, M+Q 223 (before the fix M+Q 1862: it learned the fallback's commands).
+    scen = _over_the_link(cfg.scenario("paper-s2"))
+    cae = {
+        c: run(scen, c, cfg.error("affine"), seed=1).metrics["CAE_p"]
+        for c in ("mpc", "mpc+nn", "mpc+q")
+    }
+    assert cae["mpc+q"] < 0.5 * cae["mpc"]
+    assert cae["mpc+nn"] < cae["mpc"]
+
+
+def _q_learner(n=2):
+    learner = FuzzyQResidual(
+        FuzzyQConfig(greedy_prob=1.0),
+        n,
+        VehicleModel(0.1, Dynamics()),
+        -5.0,
+        3.0,
+        20,
+        np.random.default_rng(0),
+    )
+    learner.q[:, -1] = 1.0  # every rule picks the largest gain, 1
+    learner._greedy = np.argmax(learner.q, axis=1)
+    return learner
+
+
+def _state(v, a, t=0.0):
+    n = len(v)
+    return PlatoonState(t, np.array([0.0, 15.0, 0.0]), -20.0 * np.arange(1, n + 1), v, a)
+
+
+def test_q_learner_learns_the_actuator_not_the_command_the_vehicle_replaced():
+    # tau 0.5 s: realised = v + a tau. Both vehicles were sent 12 m/s. Vehicle 1 acted on it and
+    # realised 10 + 2 x 0.5 = 11: error 12 - 11 = 1. Vehicle 2 acted on its fallback's 14 m/s and
+    # realised 10 + 8 x 0.5 = 14 exactly: no actuator error, error 0.
+    learner = _q_learner()
+    u = np.full(2, 12.0)
+    learner.command(u, _state(np.full(2, 10.0), np.zeros(2)))
+    learner.observe(
+        _state(np.full(2, 10.0), np.zeros(2)),
+        u,
+        u,
+        _state(np.full(2, 10.0), np.array([2.0, 8.0]), 0.1),
+        executed=np.array([12.0, 14.0]),
+        measured=np.array([True, True]),
+    )
+    np.testing.assert_allclose(learner.error, [1.0, 0.0], atol=1e-12)
+    # gain 1 x error 1, clipped to a_max dt = 0.3 m/s; vehicle 2 does not move
+    learner.command(u, _state(np.full(2, 10.0), np.zeros(2), 0.1))
+    np.testing.assert_allclose(learner.residual, [0.3, 0.0], atol=1e-12)
+
+
+def test_q_learner_holds_where_the_transition_was_predicted_not_measured():
+    # Vehicle 2's uplink message was lost: its "transition" is the controller's own prediction
+    # (error 3 here) and must neither move its residual nor enter the learner's data.
+    learner = _q_learner()
+    u = np.full(2, 12.0)
+    learner.command(u, _state(np.full(2, 10.0), np.zeros(2)))
+    learner.observe(
+        _state(np.full(2, 10.0), np.zeros(2)),
+        u,
+        u,
+        _state(np.full(2, 10.0), np.array([2.0, -2.0]), 0.1),  # realised 11 and 9
+        executed=u,
+        measured=np.array([True, False]),
+    )
+    np.testing.assert_allclose(learner.error, [1.0, 0.0], atol=1e-12)
+    learner.command(u, _state(np.full(2, 10.0), np.zeros(2), 0.1))
+    np.testing.assert_allclose(learner.residual, [0.3, 0.0], atol=1e-12)
+    assert [len(row[2]) for row in learner._batch] == [1]  # one measured transition kept

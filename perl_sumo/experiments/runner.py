@@ -145,6 +145,7 @@ def run(
     indirect = not (sensor is None and network is None)  # the controller sees other states
     late_by = 0 if network is None else network.up.delay  # the learners learn this late
     last_fresh: PlatoonState | None = None
+    executed = np.full((K + 1, n), np.nan)  # the command each vehicle acted on, per step
 
     log = {
         key: np.full((K + 1, n + 1), np.nan)
@@ -236,12 +237,21 @@ def run(
                 log["a_demanded"][k + 1, 1:] = plant.a_demanded  # type: ignore[attr-defined]
                 limited_log[k + 1] = plant.limited  # type: ignore[attr-defined]
             next_view = controller_view(k + 1, next_state) if indirect else next_state
-            if late_by == 0:
+            if network is None:
                 residual.observe(view, step.u, u_cmd, next_view)
             else:  # learn from the newest measured transition, late_by steps old
-                fresh, j = network.fresh, k - late_by  # type: ignore[union-attr]
-                if j >= 0 and fresh is not None and last_fresh is not None:
-                    residual.observe(last_fresh, log["u_mpc"][j, 1:], log["u_cmd"][j, 1:], fresh)
+                executed[k] = u_vehicle  # each vehicle reports the command it acted on
+                fresh, j = (network.fresh, k - late_by) if late_by else (next_view, k)
+                if j >= 0 and fresh is not None and (late_by == 0 or last_fresh is not None):
+                    age = network.log["state_age_steps"]  # <= late_by: measured, not predicted
+                    residual.observe(
+                        view if late_by == 0 else last_fresh,
+                        log["u_mpc"][j, 1:],
+                        log["u_cmd"][j, 1:],
+                        fresh,
+                        executed=executed[j],
+                        measured=(age[k] <= late_by) & (age[k + 1] <= late_by),
+                    )
                 last_fresh = fresh
             t6 = clock()
             for key, dt_part in (

@@ -25,9 +25,23 @@ class Residual(Protocol):
         ...
 
     def observe(
-        self, state: PlatoonState, u_mpc: np.ndarray, u_cmd: np.ndarray, next_state: PlatoonState
+        self,
+        state: PlatoonState,
+        u_mpc: np.ndarray,
+        u_cmd: np.ndarray,
+        next_state: PlatoonState,
+        executed: np.ndarray | None = None,
+        measured: np.ndarray | None = None,
     ) -> None:
-        """Record one measured transition; learners update every ``update_every_steps``."""
+        """Record one measured transition; learners update every ``update_every_steps``.
+
+        Over a real link (see :mod:`perl_sumo.sim.comms`) the runner also passes ``executed``
+        (I,), the command each vehicle acted on [m/s] (an older plan's or its local fallback's
+        when commands were late or lost), and ``measured`` (I,), False where ``state`` or
+        ``next_state`` is the controller's own prediction (a lost uplink message) rather than
+        a measurement. Both None: every vehicle acted on ``u_cmd`` and was measured (the ideal
+        loop).
+        """
         ...
 
 
@@ -38,6 +52,12 @@ class NoResidual:
         return np.asarray(u_mpc, dtype=float).copy()
 
     def observe(
-        self, state: PlatoonState, u_mpc: np.ndarray, u_cmd: np.ndarray, next_state: PlatoonState
+        self,
+        state: PlatoonState,
+        u_mpc: np.ndarray,
+        u_cmd: np.ndarray,
+        next_state: PlatoonState,
+        executed: np.ndarray | None = None,
+        measured: np.ndarray | None = None,
     ) -> None:
         return None

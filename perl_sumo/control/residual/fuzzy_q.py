@@ -24,6 +24,14 @@ fuzzy-Q rule
 
     Q(x, a) = sum_i alpha_i(x) q[i, k_i],   V(x') = sum_i alpha_i(x') max_k q[i, k],
     delta = r + gamma V(x') - Q(x, a),      q[i, k_i] += eta delta alpha_i(x).
+
+Over a real link (late or lost messages, :mod:`perl_sumo.sim.comms`) a vehicle may have acted
+on another command than the one the learner sent (an older plan's, or its local fallback's):
+the measured realised command is then shifted by the difference, ``u_cmd - executed``, so that
+only the actuator's own mismatch is learned (the actuator's slope taken as 1), not the
+difference between the two commands. A vehicle whose transition was not measured (a lost
+uplink message: the controller's own prediction) gives no transition and no error: its
+residual holds until a measured one arrives.
 """
 
 from __future__ import annotations
@@ -107,7 +115,8 @@ class FuzzyQResidual:
         self._greedy = np.argmax(self.q + self._tie, axis=1)  # recomputed after each update
         self.residual = np.zeros(n_followers)
         self.error = np.zeros(n_followers)
-        self._pending: tuple[np.ndarray, np.ndarray] | None = None
+        self._stale: np.ndarray | None = None  # (I,) True: no measured error since last step
+        self._pending: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
         self._batch: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._steps = 0
 
@@ -124,21 +133,40 @@ class FuzzyQResidual:
         gain = (alpha * self.actions[chosen]).sum(axis=1)
         lo, hi = self._step_bounds
         increment = np.minimum(np.maximum(gain * self.error, lo), hi)
+        if self._stale is not None:  # no measured error since the last step: hold
+            increment = np.where(self._stale, 0.0, increment)
         bound = self.cfg.max_residual_mps
         self.residual = np.minimum(np.maximum(self.residual + increment, -bound), bound)
-        self._pending = (alpha, chosen)
+        self._pending = (alpha, chosen, self._stale)
         return np.maximum(np.asarray(u_mpc, dtype=float) + self.residual, 0.0)
 
     def observe(
-        self, state: PlatoonState, u_mpc: np.ndarray, u_cmd: np.ndarray, next_state: PlatoonState
+        self,
+        state: PlatoonState,
+        u_mpc: np.ndarray,
+        u_cmd: np.ndarray,
+        next_state: PlatoonState,
+        executed: np.ndarray | None = None,
+        measured: np.ndarray | None = None,
     ) -> None:
         if self._pending is None:
             return
         realised = self.model.realised_command(state.v, next_state.a)
-        error = np.asarray(u_mpc, dtype=float) - realised
-        reward = -np.abs(error)
-        alpha, chosen = self._pending
-        self._batch.append((alpha, chosen, reward, self._alpha(error)))
+        alpha, chosen, stale = self._pending
+        if executed is None and measured is None:  # the ideal loop
+            error = np.asarray(u_mpc, dtype=float) - realised
+            self._batch.append((alpha, chosen, -np.abs(error), self._alpha(error)))
+        else:
+            if executed is not None:  # what u_cmd would have realised, the slope taken as 1
+                realised = realised + (np.asarray(u_cmd, float) - np.asarray(executed, float))
+            error = np.asarray(u_mpc, dtype=float) - realised
+            fresh = np.ones(error.shape, bool) if measured is None else np.asarray(measured, bool)
+            keep = fresh if stale is None else fresh & ~stale
+            self._batch.append(
+                (alpha[keep], chosen[keep], -np.abs(error[keep]), self._alpha(error[keep]))
+            )
+            error = np.where(fresh, error, self.error)
+            self._stale = None if fresh.all() else ~fresh
         self.error = error
         self._pending = None
         self._steps += 1

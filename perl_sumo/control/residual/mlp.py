@@ -3,7 +3,9 @@
 The network maps the speed the MPC wants realised to the command to send. It learns that
 inverse from measured pairs (realised command -> command sent), pooled over the followers and
 refitted with full-batch Adam every ``update_every_steps`` on everything collected in the run.
-Inputs and outputs are scaled by the speed limits to about [-1, 1].
+Inputs and outputs are scaled by the speed limits to about [-1, 1]. Over a real link the pairs
+are (realised command -> the command the vehicle acted on), and only measured transitions count
+(see :meth:`perl_sumo.control.residual.base.Residual.observe`).
 """
 
 from __future__ import annotations
@@ -109,16 +111,29 @@ class MLPResidual:
         return np.maximum(self.predict(u_mpc), 0.0)
 
     def observe(
-        self, state: PlatoonState, u_mpc: np.ndarray, u_cmd: np.ndarray, next_state: PlatoonState
+        self,
+        state: PlatoonState,
+        u_mpc: np.ndarray,
+        u_cmd: np.ndarray,
+        next_state: PlatoonState,
+        executed: np.ndarray | None = None,
+        measured: np.ndarray | None = None,
     ) -> None:
-        self._x.append(self._scale(self.model.realised_command(state.v, next_state.a)))
-        self._y.append(self._scale(u_cmd))
+        realised = self.model.realised_command(state.v, next_state.a)
+        sent = u_cmd if executed is None else executed
+        if measured is not None:
+            keep = np.asarray(measured, bool)
+            realised, sent = realised[keep], np.asarray(sent)[keep]
+        self._x.append(self._scale(realised))
+        self._y.append(self._scale(sent))
         self._steps += 1
         if self._steps % self.update_every == 0:
             self.update()
 
     def update(self) -> None:
-        """Refit on every pair collected so far."""
+        """Refit on every pair collected so far (none yet: nothing to fit)."""
+        if not sum(x.size for x in self._x):
+            return
         self.net.fit(
             np.concatenate(self._x),
             np.concatenate(self._y),

@@ -20,6 +20,12 @@ class OracleResidual:
         return np.maximum(self.error.inverse(u_mpc, state.time_s), 0.0)
 
     def observe(
-        self, state: PlatoonState, u_mpc: np.ndarray, u_cmd: np.ndarray, next_state: PlatoonState
+        self,
+        state: PlatoonState,
+        u_mpc: np.ndarray,
+        u_cmd: np.ndarray,
+        next_state: PlatoonState,
+        executed: np.ndarray | None = None,
+        measured: np.ndarray | None = None,
     ) -> None:
         return None
