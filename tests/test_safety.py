@@ -107,31 +107,78 @@ def test_collisions_from_log():
 
 def test_spacing_error_and_string_stability(log_a):
     # reference spacings: 20 (1 behind the leader), 22 (2 behind 1), 20 (3 behind 2)
-    #   e1 = s1 - 20 = 0, -2, 2, 0   -> M1 = 2
-    #   e2 = s2 - 22 = -2, -3, -6, 3 -> M2 = 6
-    #   e3 = s3 - 20 = 0, 1, 0, -1   -> M3 = 1
+    #   e1 = s1 - 20 = 0, -2, 2, 0   -> max 2, RMS sqrt(8/4) = sqrt(2)
+    #   e2 = s2 - 22 = -2, -3, -6, 3 -> max 6, RMS sqrt(58/4) = sqrt(14.5)
+    #   e3 = s3 - 20 = 0, 1, 0, -1   -> max 1, RMS sqrt(2/4) = sqrt(0.5)
+    # floor: 1% of the median reference spacing 20 m = 0.2 m, below every denominator here.
     e = safety.spacing_error_m(log_a)
     assert e[2].tolist() == [-2.0, -3.0, -6.0, 3.0]
     assert safety.max_spacing_errors_m(log_a).to_dict() == {1: 2.0, 2: 6.0, 3: 1.0}
-    ratios = safety.string_stability_ratios(log_a)
-    assert ratios == {1: pytest.approx(3.0), 2: pytest.approx(1 / 6)}
-    assert safety.string_stability_ratio(log_a) == pytest.approx(3.0)
+    assert safety.reference_spacing_m(log_a) == 20.0
+    g = safety.string_gains(log_a)
+    assert g[["from", "to"]].values.tolist() == [[1, 2], [2, 3], [1, 3]]
+    np.testing.assert_allclose(g["linf"], [3.0, 1 / 6, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(g["l2"], [math.sqrt(7.25), math.sqrt(1 / 29), 0.5], rtol=1e-12)
+    assert safety.string_stability(log_a) == {
+        "string_gain_l2": pytest.approx(math.sqrt(7.25)),
+        "string_gain_linf": pytest.approx(3.0),
+        "string_gain_l2_head_tail": pytest.approx(0.5),
+        "string_gain_linf_head_tail": pytest.approx(0.5),
+    }
+
+
+def _sinusoid_log(amplitudes_m, lags_s=None):
+    """Followers whose spacing errors are amplitude x sin(pi t / 2 - pi lag / 2) (period 4 s),
+    sampled every 0.5 s over 5 whole periods (peaks on the grid); reference spacing 20 m."""
+    t = np.arange(40) * DT
+    lags_s = lags_s or [0.0] * len(amplitudes_m)
+    err = [a * np.sin(np.pi * (t - lag) / 2) for a, lag in zip(amplitudes_m, lags_s, strict=True)]
+    n = len(amplitudes_m)
+    p_ref = 10.0 * t[:, None] - 20.0 * np.arange(n + 1)
+    s = np.column_stack([np.full(t.size, NAN), *(20.0 + e for e in err)])
+    return make_log(DT, p=p_ref, v=np.full((t.size, n + 1), 10.0), s=s, p_ref=p_ref)
+
+
+def test_string_gains_of_sinusoids_are_their_amplitude_ratios():
+    # e2 = 2 e1 half a second later, e3 = e2 / 4 another half second later: whatever the lag,
+    # the l2 (RMS) and peak gains are the amplitude ratios 2, 1/4, and 1/2 head to tail.
+    log = _sinusoid_log([1.0, 2.0, 0.5], [0.0, 0.5, 1.0])
+    g = safety.string_gains(log)
+    np.testing.assert_allclose(g["l2"], [2.0, 0.25, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(g["linf"], [2.0, 0.25, 0.5], rtol=1e-12)
+    m = safety.string_stability(log)
+    assert m["string_gain_l2"] == pytest.approx(2.0) and m["string_gain_linf"] == pytest.approx(2.0)
+    assert m["string_gain_l2_head_tail"] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("tiny", [1e-6, 0.0])
+def test_a_tiny_error_does_not_blow_the_gain_up(tiny):
+    # Follower 1 tracks (nearly) perfectly, follower 2 is off by 0.1 m peak. The ratio of the
+    # raw norms would be 1e5 (or inf); the denominator's floor, 1% of 20 m = 0.2 m, gives
+    # 0.1 / 0.2 = 0.5 peak to peak and (0.1 / sqrt(2)) / 0.2 = 0.354 in RMS (l2).
+    g = safety.string_gains(_sinusoid_log([tiny, 0.1]))
+    assert g["linf"].tolist() == [pytest.approx(0.5)]
+    assert g["l2"].tolist() == [pytest.approx(0.1 / math.sqrt(2) / 0.2)]
+    m = safety.string_stability(_sinusoid_log([tiny, 0.1]))  # two followers: head to tail 1 -> 2
+    assert m["string_gain_linf_head_tail"] == pytest.approx(0.5)
 
 
 def test_string_stability_degenerate():
-    # one follower: no ratio
+    # one follower: no pair, every gain NaN
     one = make_log(DT, p=[[0, -20]] * 2, v=[[10, 10]] * 2, s=[[NAN, 21]] * 2, p_ref=[[0, -20]] * 2)
-    assert safety.string_stability_ratios(one) == {}
-    assert np.isnan(safety.string_stability_ratio(one))
-    # follower 1 exactly on its reference, follower 2 off by 1 m: M2 / M1 = 1 / 0 = inf
-    two = make_log(
+    assert safety.string_gains(one).empty
+    assert all(np.isnan(v) for v in safety.string_stability(one).values())
+    # a sample missing in one follower (NaN) is left out of both norms of its pairs:
+    # e1 = 1, 1, (2 missing in e2), e2 = 2, 2, NaN -> gains 2
+    log = make_log(
         DT,
-        p=[[0, -20, -41]] * 2,
-        v=[[10] * 3] * 2,
-        s=[[NAN, 20, 21]] * 2,
-        p_ref=[[0, -20, -40]] * 2,
+        p=[[0, -20, -40]] * 3,
+        v=[[10] * 3] * 3,
+        s=[[NAN, 21, 22], [NAN, 21, 22], [NAN, 22, NAN]],
+        p_ref=[[0, -20, -40]] * 3,
     )
-    assert safety.string_stability_ratio(two) == math.inf
+    g = safety.string_gains(log)
+    assert g["l2"].tolist() == [pytest.approx(2.0)] and g["linf"].tolist() == [pytest.approx(2.0)]
 
 
 def test_rms_jerk(log_a):
@@ -186,7 +233,10 @@ def test_extended_metrics(log_a):
         "min_time_gap_s": pytest.approx(1.0),
         "min_ttc_s": pytest.approx(1.4),
         "collisions_log": 0,
-        "string_stability_ratio": pytest.approx(3.0),
+        "string_gain_l2": pytest.approx(math.sqrt(7.25)),
+        "string_gain_linf": pytest.approx(3.0),
+        "string_gain_l2_head_tail": pytest.approx(0.5),
+        "string_gain_linf_head_tail": pytest.approx(0.5),
         "rms_jerk_mps3": pytest.approx(math.sqrt(40 / 9)),
         "control_effort_m2ps3": pytest.approx(1.375),
         "solver_failures": 1,

@@ -10,18 +10,32 @@ at the last sample before the change) and stays there to the end of the log.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 import pandas as pd
+
+from perl_sumo.analysis.safety import spacing_error_m
 
 _EPS_S = 1e-9
 
 
 def spacing_error(steps: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    """Times (T,) [s] and spacing errors (T, I) [m] of the followers, from a step log."""
-    wide = steps.pivot(index="time_s", columns="vehicle")
-    p_ref = wide["p_ref_m"].to_numpy()
-    spacing = wide["spacing_m"].to_numpy()[:, 1:]
-    return wide.index.to_numpy(), spacing - (p_ref[:, :-1] - p_ref[:, 1:])
+    """Times (T,) [s] and spacing errors (T, I) [m] of the followers, from a step log (the
+    definition of :func:`perl_sumo.analysis.safety.spacing_error_m`)."""
+    e = spacing_error_m(steps)
+    return e.index.to_numpy(float), e.to_numpy(float)
+
+
+def change_times_s(error: Mapping[str, Any]) -> list[float]:
+    """When an error (a run record's resolved ``config.error``, or ``dataclasses.asdict`` of an
+    :class:`~perl_sumo.scenario.schema.ErrorModel`) changes [s], ascending: each schedule
+    segment's start and, if any drift rate is not 0, the drift's start. Empty: a fixed error."""
+    times = [float(row[0]) for row in error.get("schedule") or ()]
+    if any(error.get("drift_per_s") or ()):
+        times.append(float(error.get("drift_start_s", 0.0)))
+    return sorted(set(times))
 
 
 def moving_rms(error: np.ndarray, window_steps: int) -> np.ndarray:

@@ -14,6 +14,8 @@ skipped. Only the platoon predecessor is in the log: a vehicle that cuts in is n
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pandas as pd
 
@@ -120,28 +122,81 @@ def max_spacing_errors_m(steps: pd.DataFrame) -> pd.Series:
     return spacing_error_m(steps).abs().max(axis=0, skipna=True)
 
 
-def string_stability_ratios(steps: pd.DataFrame) -> dict[int, float]:
-    """{i: M_{i+1} / M_i} for followers i = 1..I-1, M_i = max_t |e_i(t)| (dimensionless).
+GAIN_FLOOR_FRACTION = 0.01
+"""Floor on a string-stability gain's denominator, as a fraction of the reference spacing [-]:
+a follower whose spacing error stays below 1% of its reference spacing (0.2 m at 20 m) counts
+as that much, so a nearly perfect follower does not make its successor's gain blow up."""
 
-    A ratio above 1 means the spacing error grows down the platoon (string instability).
-    M_i = 0 gives ``inf`` (or NaN if M_{i+1} is 0 too).
+
+def reference_spacing_m(steps: pd.DataFrame) -> float:
+    """Median over followers and times of the reference spacing p*_{i-1} - p*_i [m]."""
+    p_ref = _wide(steps, "p_ref_m")
+    ref = (p_ref.shift(1, axis=1) - p_ref).loc[:, [c for c in p_ref.columns if c >= 1]]
+    values = ref.to_numpy(float).ravel()
+    values = values[np.isfinite(values)]
+    return float(np.median(np.abs(values))) if values.size else np.nan
+
+
+def _gain(num: np.ndarray, den: np.ndarray, floor_m: float) -> tuple[float, float]:
+    """(l2, l-infinity) gain of signal ``num`` over ``den`` on their common finite samples."""
+    both = np.isfinite(num) & np.isfinite(den)
+    if not both.any():
+        return np.nan, np.nan
+    num, den = num[both], den[both]
+    rms_num, rms_den = np.sqrt(np.mean(num * num)), np.sqrt(np.mean(den * den))
+    l2 = rms_num / max(rms_den, floor_m)
+    linf = np.abs(num).max() / max(np.abs(den).max(), floor_m)
+    return float(l2), float(linf)
+
+
+def string_gains(steps: pd.DataFrame, floor_fraction: float = GAIN_FLOOR_FRACTION) -> pd.DataFrame:
+    """String-stability gains of the spacing error e_i (:func:`spacing_error_m`), per pair.
+
+    One row per pair of followers (``from``, ``to``): each i -> i+1 for i = 1..I-1, then head to
+    tail 1 -> I (I >= 3); columns ``l2`` and ``linf`` (dimensionless):
+
+        l2   = ||e_to||_2 / max(||e_from||_2, floor_m sqrt(T)),
+        linf = max_t |e_to| / max(max_t |e_from|, floor_m),
+
+    with ||e||_2 = sqrt(sum_k e(t_k)^2 dt) over the T seconds of samples where both errors are
+    logged (so l2 is also the ratio of the RMS errors), and floor_m = ``floor_fraction`` x the
+    reference spacing (:data:`GAIN_FLOOR_FRACTION`, :func:`reference_spacing_m`). A gain above 1
+    means the error grows from ``from`` to ``to`` (string instability in that norm). Empty with
+    fewer than two followers.
     """
-    m = max_spacing_errors_m(steps)
-    out = {}
-    for i, j in zip(m.index[:-1], m.index[1:], strict=True):
-        num, den = float(m[j]), float(m[i])
-        if den == 0.0:
-            out[int(i)] = np.nan if num == 0.0 or np.isnan(num) else np.inf
-        else:
-            out[int(i)] = num / den
+    e = spacing_error_m(steps)
+    floor_m = floor_fraction * reference_spacing_m(steps)
+    ids = [int(c) for c in e.columns]
+    pairs = list(itertools.pairwise(ids))
+    if len(ids) >= 3:
+        pairs.append((ids[0], ids[-1]))
+    rows = [(i, j, *_gain(e[j].to_numpy(float), e[i].to_numpy(float), floor_m)) for i, j in pairs]
+    return pd.DataFrame(rows, columns=["from", "to", "l2", "linf"])
+
+
+def string_stability(steps: pd.DataFrame) -> dict[str, float]:
+    """The run's string-stability gains (see :func:`string_gains`), dimensionless:
+    ``string_gain_l2`` and ``string_gain_linf``, the largest over the pairs i -> i+1, and
+    ``string_gain_l2_head_tail`` and ``string_gain_linf_head_tail``, follower 1 -> follower I
+    (with two followers the same pair). NaN with fewer than two followers."""
+    g = string_gains(steps)
+    out = dict.fromkeys(
+        (
+            "string_gain_l2",
+            "string_gain_linf",
+            "string_gain_l2_head_tail",
+            "string_gain_linf_head_tail",
+        ),
+        np.nan,
+    )
+    if g.empty:
+        return out
+    adjacent = g[g["to"] == g["from"] + 1]
+    head_tail = g[(g["from"] == g["from"].min()) & (g["to"] == g["to"].max())].iloc[0]
+    for norm in ("l2", "linf"):
+        out[f"string_gain_{norm}"] = float(adjacent[norm].max())
+        out[f"string_gain_{norm}_head_tail"] = float(head_tail[norm])
     return out
-
-
-def string_stability_ratio(steps: pd.DataFrame) -> float:
-    """max over i of M_{i+1} / M_i (see :func:`string_stability_ratios`); NaN if I < 2."""
-    ratios = np.array(list(string_stability_ratios(steps).values()), float)
-    ratios = ratios[~np.isnan(ratios)]
-    return float(ratios.max()) if ratios.size else np.nan
 
 
 def rms_jerk_mps3(steps: pd.DataFrame, dt: float) -> float:
@@ -214,7 +269,7 @@ def extended_metrics(
         "min_time_gap_s": min_time_gap_s(steps, vehicle_length_m),
         "min_ttc_s": min_ttc_s(steps, vehicle_length_m),
         "collisions_log": collisions_from_log(steps, vehicle_length_m),
-        "string_stability_ratio": string_stability_ratio(steps),
+        **string_stability(steps),
         "rms_jerk_mps3": rms_jerk_mps3(steps, dt),
         "control_effort_m2ps3": control_effort(steps, dt),
         **solver_stats(steps),
