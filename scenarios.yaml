@@ -70,10 +70,86 @@ scenarios:
       speed_mps: 15.0
       phases: [[2.0, 0.0], [5.5, -2.0], [5.5, 2.0], [2.0, 0.0]]
 
+  # A realistic loop (issue 12; results/README.md#a-realistic-control-loop): vehicle limits on
+  # (a_max 2.6, comfortable 4.5, emergency 9 m/s^2) and 5 m vehicles (a collision is a gap <= 0).
+  # The robustness sweep is Scenario 2 with sensing noise (n1) x 0.1 s delay on both links (d1)
+  # x 10% bursty loss on both links (l1: Gilbert-Elliott, mean burst 1 / 0.18 = 5.6 steps).
+  robust-n0-d0-l0: &robust
+    description: "Scenario 2 with vehicle limits: ideal sensing and links"
+    duration_s: 15.0
+    leader:
+      profile: phases
+      speed_mps: 15.0
+      phases: [[2.0, 0.0], [5.5, -2.0], [5.5, 2.0], [2.0, 0.0]]
+    vehicle_length_m: 5.0
+    vehicle_limits: {enabled: true}
+
+  robust-n1-d0-l0: &noisy
+    <<: *robust
+    description: "Scenario 2 with vehicle limits: sensing noise"
+    sensing: {position_std_m: 0.1, speed_std_mps: 0.1, accel_std_mps2: 0.2}
+
+  robust-n0-d1-l0:
+    <<: *robust
+    description: "Scenario 2 with vehicle limits: 0.1 s delay"
+    comms: &delay {uplink: {delay_s: 0.1}, downlink: {delay_s: 0.1}}
+
+  robust-n1-d1-l0:
+    <<: *noisy
+    description: "Scenario 2 with vehicle limits: sensing noise, 0.1 s delay"
+    comms: *delay
+
+  robust-n0-d0-l1:
+    <<: *robust
+    description: "Scenario 2 with vehicle limits: 10% bursty loss"
+    comms: &loss
+      uplink: {burst: &burst {p_good_to_bad: 0.02, p_bad_to_good: 0.18}}
+      downlink: {burst: *burst}
+
+  robust-n1-d0-l1:
+    <<: *noisy
+    description: "Scenario 2 with vehicle limits: sensing noise, 10% bursty loss"
+    comms: *loss
+
+  robust-n0-d1-l1:
+    <<: *robust
+    description: "Scenario 2 with vehicle limits: 0.1 s delay, 10% bursty loss"
+    comms: &delay-loss
+      uplink: {delay_s: 0.1, burst: *burst}
+      downlink: {delay_s: 0.1, burst: *burst}
+
+  robust-n1-d1-l1:
+    <<: *noisy
+    description: "Scenario 2 with vehicle limits: sensing noise, 0.1 s delay, 10% bursty loss"
+    comms: *delay-loss
+
+  # 30 s of a sinusoidal leader (15 +- 3 m/s, period 10 s) for the errors that change.
+  sinusoid-limits:
+    description: "Leader speed 15 +- 3 m/s with a 10 s period, vehicle limits on"
+    duration_s: 30.0
+    leader: {profile: sinusoid, speed_mps: 15.0, amplitude_mps: 3.0, period_s: 10.0}
+    vehicle_length_m: 5.0
+    vehicle_limits: {enabled: true}
+
+  # The leader brakes at -4 m/s^2 from 20 to 4 m/s, waits, and speeds up again.
+  hard-braking:
+    description: "Leader at 20 m/s brakes at -4 m/s^2 for 4 s, vehicle limits on"
+    duration_s: 15.0
+    leader:
+      profile: phases
+      speed_mps: 20.0
+      phases: [[3.0, 0.0], [4.0, -4.0], [4.0, 0.0], [4.0, 1.5]]
+    vehicle_length_m: 5.0
+    vehicle_limits: {enabled: true}
+
 # Built-in errors: none, affine (0.1 + 1.1 u), quadratic (0.1 + u + 0.01 u^2), both with noise
 # std 0.3 m/s. More can be defined here:
 errors:
   affine-strong: {c0: 0.3, c1: 1.2, c2: 0.0, noise_std_mps: 0.3}
+  # The affine error until 10 s, then an actuator that gives 20% less (0.1 + 0.9 u).
+  step-change: {c0: 0.1, c1: 1.1, noise_std_mps: 0.3, schedule: [[10.0, 0.1, 0.9, 0.0, 0.3]]}
+  # The affine error whose gain drifts down by 0.01 per second from 5 s (1.1 -> 0.85 at 30 s).
+  drift: {c0: 0.1, c1: 1.1, noise_std_mps: 0.3, drift_per_s: [0.0, -0.01, 0.0], drift_start_s: 5.0}
 
 # Batches: `perl-sumo batch scenarios.yaml --experiment NAME --jobs 2`.
 experiments:
@@ -98,6 +174,29 @@ experiments:
     errors: [affine]
     seeds: [0, 1, 2]
     sweep: [["vehicle.tau_s", [0.5, 0.7]]]
+    plant: pointmass
+
+  # A realistic loop (issue 12), point-mass plant, vehicle limits on; results/README.md.
+  robustness:
+    scenarios: [robust-n0-d0-l0, robust-n1-d0-l0, robust-n0-d1-l0, robust-n1-d1-l0,
+                robust-n0-d0-l1, robust-n1-d0-l1, robust-n0-d1-l1, robust-n1-d1-l1]
+    controllers: [mpc, mpc+nn, mpc+q, mpc+oracle]
+    errors: [affine]
+    seeds: [0, 1, 2, 3, 4]
+    plant: pointmass
+
+  error-change:
+    scenarios: [sinusoid-limits]
+    controllers: [mpc, mpc+nn, mpc+q, mpc+oracle]
+    errors: [step-change, drift]
+    seeds: [0, 1, 2, 3, 4]
+    plant: pointmass
+
+  hard-braking:
+    scenarios: [hard-braking]
+    controllers: [mpc, mpc+nn, mpc+q, mpc+oracle]
+    errors: [quadratic]
+    seeds: [0, 1, 2, 3, 4]
     plant: pointmass
 
 # Table 1: `perl-sumo paper --out DIR`.

@@ -244,3 +244,34 @@ def test_q_learner_holds_where_the_transition_was_predicted_not_measured():
     learner.command(u, _state(np.full(2, 10.0), np.zeros(2), 0.1))
     np.testing.assert_allclose(learner.residual, [0.3, 0.0], atol=1e-12)
     assert [len(row[2]) for row in learner._batch] == [1]  # one measured transition kept
+
+
+def test_mlp_leaves_out_the_steps_the_vehicle_limits_clipped():
+    # Two followers, one step: follower 1 was clipped by its limits, follower 2 was not and
+    # was not measured either: no pair to learn from; then follower 2 alone gives one pair.
+    m = MLPResidual(
+        MLPConfig(), VehicleModel(0.1, Dynamics()), 0.0, 40.0, 20, np.random.default_rng(0)
+    )
+    before, after = _state(np.full(2, 10.0), np.zeros(2)), _state(np.full(2, 10.0), np.ones(2))
+    u = np.full(2, 12.0)
+    m.observe(
+        before,
+        u,
+        u,
+        after,
+        executed=u,
+        measured=np.array([True, False]),
+        limited=np.array([True, False]),
+    )
+    m.observe(
+        before,
+        u,
+        u,
+        after,
+        executed=u,
+        measured=np.array([True, True]),
+        limited=np.array([True, False]),
+    )
+    assert [x.size for x in m._x] == [0, 1]
+    # the pair kept: realised 10 + 1 x 0.5 = 10.5 m/s -> sent 12 m/s, scaled by (u - 20) / 20
+    assert m._x[1][0] == pytest.approx(-0.475) and m._y[1][0] == pytest.approx(-0.4)

@@ -237,8 +237,10 @@ def run(
                 log["a_demanded"][k + 1, 1:] = plant.a_demanded  # type: ignore[attr-defined]
                 limited_log[k + 1] = plant.limited  # type: ignore[attr-defined]
             next_view = controller_view(k + 1, next_state) if indirect else next_state
-            if network is None:
+            if network is None and not (limited and limited_log[k + 1].any()):
                 residual.observe(view, step.u, u_cmd, next_view)
+            elif network is None:  # some accelerations were clipped by the vehicle's limits
+                residual.observe(view, step.u, u_cmd, next_view, limited=limited_log[k + 1])
             else:  # learn from the newest measured transition, late_by steps old
                 executed[k] = u_vehicle  # each vehicle reports the command it acted on
                 fresh, j = (network.fresh, k - late_by) if late_by else (next_view, k)
@@ -251,6 +253,7 @@ def run(
                         fresh,
                         executed=executed[j],
                         measured=(age[k] <= late_by) & (age[k + 1] <= late_by),
+                        limited=limited_log[j + 1] if limited else None,
                     )
                 last_fresh = fresh
             t6 = clock()

@@ -32,6 +32,7 @@ class Residual(Protocol):
         next_state: PlatoonState,
         executed: np.ndarray | None = None,
         measured: np.ndarray | None = None,
+        limited: np.ndarray | None = None,
     ) -> None:
         """Record one measured transition; learners update every ``update_every_steps``.
 
@@ -40,7 +41,9 @@ class Residual(Protocol):
         when commands were late or lost), and ``measured`` (I,), False where ``state`` or
         ``next_state`` is the controller's own prediction (a lost uplink message) rather than
         a measurement. Both None: every vehicle acted on ``u_cmd`` and was measured (the ideal
-        loop).
+        loop). ``limited`` (I,), True where the vehicle's acceleration over the step was clipped
+        by its physical limits (:mod:`perl_sumo.sim.vehicle_limits`), so that the realised
+        command shows the limit more than the actuator; None: nothing was clipped.
         """
         ...
 
@@ -59,5 +62,6 @@ class NoResidual:
         next_state: PlatoonState,
         executed: np.ndarray | None = None,
         measured: np.ndarray | None = None,
+        limited: np.ndarray | None = None,
     ) -> None:
         return None

@@ -148,6 +148,7 @@ class FuzzyQResidual:
         next_state: PlatoonState,
         executed: np.ndarray | None = None,
         measured: np.ndarray | None = None,
+        limited: np.ndarray | None = None,
     ) -> None:
         if self._pending is None:
             return

@@ -5,7 +5,10 @@ inverse from measured pairs (realised command -> command sent), pooled over the 
 refitted with full-batch Adam every ``update_every_steps`` on everything collected in the run.
 Inputs and outputs are scaled by the speed limits to about [-1, 1]. Over a real link the pairs
 are (realised command -> the command the vehicle acted on), and only measured transitions count
-(see :meth:`perl_sumo.control.residual.base.Residual.observe`).
+(see :meth:`perl_sumo.control.residual.base.Residual.observe`); steps whose acceleration the
+vehicle's limits clipped are left out (the pair would teach it the limit as the actuator's
+inverse: on 30 s of the sinusoidal leader with the affine error it drove one seed's CAE_p from
+about 300 to 77712).
 """
 
 from __future__ import annotations
@@ -118,11 +121,14 @@ class MLPResidual:
         next_state: PlatoonState,
         executed: np.ndarray | None = None,
         measured: np.ndarray | None = None,
+        limited: np.ndarray | None = None,
     ) -> None:
         realised = self.model.realised_command(state.v, next_state.a)
         sent = u_cmd if executed is None else executed
-        if measured is not None:
-            keep = np.asarray(measured, bool)
+        if measured is not None or limited is not None:
+            keep = np.ones(realised.shape, bool) if measured is None else np.asarray(measured, bool)
+            if limited is not None:  # a clipped acceleration is not the actuator's inverse
+                keep = keep & ~np.asarray(limited, bool)
             realised, sent = realised[keep], np.asarray(sent)[keep]
         self._x.append(self._scale(realised))
         self._y.append(self._scale(sent))

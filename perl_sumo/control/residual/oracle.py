@@ -27,5 +27,6 @@ class OracleResidual:
         next_state: PlatoonState,
         executed: np.ndarray | None = None,
         measured: np.ndarray | None = None,
+        limited: np.ndarray | None = None,
     ) -> None:
         return None
