@@ -25,9 +25,26 @@ class Residual(Protocol):
         ...
 
     def observe(
-        self, state: PlatoonState, u_mpc: np.ndarray, u_cmd: np.ndarray, next_state: PlatoonState
+        self,
+        state: PlatoonState,
+        u_mpc: np.ndarray,
+        u_cmd: np.ndarray,
+        next_state: PlatoonState,
+        executed: np.ndarray | None = None,
+        measured: np.ndarray | None = None,
+        limited: np.ndarray | None = None,
     ) -> None:
-        """Record one measured transition; learners update every ``update_every_steps``."""
+        """Record one measured transition; learners update every ``update_every_steps``.
+
+        Over a real link (see :mod:`perl_sumo.sim.comms`) the runner also passes ``executed``
+        (I,), the command each vehicle acted on [m/s] (an older plan's or its local fallback's
+        when commands were late or lost), and ``measured`` (I,), False where ``state`` or
+        ``next_state`` is the controller's own prediction (a lost uplink message) rather than
+        a measurement. Both None: every vehicle acted on ``u_cmd`` and was measured (the ideal
+        loop). ``limited`` (I,), True where the vehicle's acceleration over the step was clipped
+        by its physical limits (:mod:`perl_sumo.sim.vehicle_limits`), so that the realised
+        command shows the limit more than the actuator; None: nothing was clipped.
+        """
         ...
 
 
@@ -38,6 +55,13 @@ class NoResidual:
         return np.asarray(u_mpc, dtype=float).copy()
 
     def observe(
-        self, state: PlatoonState, u_mpc: np.ndarray, u_cmd: np.ndarray, next_state: PlatoonState
+        self,
+        state: PlatoonState,
+        u_mpc: np.ndarray,
+        u_cmd: np.ndarray,
+        next_state: PlatoonState,
+        executed: np.ndarray | None = None,
+        measured: np.ndarray | None = None,
+        limited: np.ndarray | None = None,
     ) -> None:
         return None

@@ -3,7 +3,12 @@
 The network maps the speed the MPC wants realised to the command to send. It learns that
 inverse from measured pairs (realised command -> command sent), pooled over the followers and
 refitted with full-batch Adam every ``update_every_steps`` on everything collected in the run.
-Inputs and outputs are scaled by the speed limits to about [-1, 1].
+Inputs and outputs are scaled by the speed limits to about [-1, 1]. Over a real link the pairs
+are (realised command -> the command the vehicle acted on), and only measured transitions count
+(see :meth:`perl_sumo.control.residual.base.Residual.observe`); steps whose acceleration the
+vehicle's limits clipped are left out (the pair would teach it the limit as the actuator's
+inverse: on 30 s of the sinusoidal leader with the affine error it drove one seed's CAE_p from
+about 300 to 77712).
 """
 
 from __future__ import annotations
@@ -109,16 +114,32 @@ class MLPResidual:
         return np.maximum(self.predict(u_mpc), 0.0)
 
     def observe(
-        self, state: PlatoonState, u_mpc: np.ndarray, u_cmd: np.ndarray, next_state: PlatoonState
+        self,
+        state: PlatoonState,
+        u_mpc: np.ndarray,
+        u_cmd: np.ndarray,
+        next_state: PlatoonState,
+        executed: np.ndarray | None = None,
+        measured: np.ndarray | None = None,
+        limited: np.ndarray | None = None,
     ) -> None:
-        self._x.append(self._scale(self.model.realised_command(state.v, next_state.a)))
-        self._y.append(self._scale(u_cmd))
+        realised = self.model.realised_command(state.v, next_state.a)
+        sent = u_cmd if executed is None else executed
+        if measured is not None or limited is not None:
+            keep = np.ones(realised.shape, bool) if measured is None else np.asarray(measured, bool)
+            if limited is not None:  # a clipped acceleration is not the actuator's inverse
+                keep = keep & ~np.asarray(limited, bool)
+            realised, sent = realised[keep], np.asarray(sent)[keep]
+        self._x.append(self._scale(realised))
+        self._y.append(self._scale(sent))
         self._steps += 1
         if self._steps % self.update_every == 0:
             self.update()
 
     def update(self) -> None:
-        """Refit on every pair collected so far."""
+        """Refit on every pair collected so far (none yet: nothing to fit)."""
+        if not sum(x.size for x in self._x):
+            return
         self.net.fit(
             np.concatenate(self._x),
             np.concatenate(self._y),
