@@ -36,6 +36,7 @@ from perl_sumo.control.reference import MeasuredLeaderReference, ProfileReferenc
 from perl_sumo.control.residual import make_residual
 from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.experiments import status as run_status
+from perl_sumo.experiments.threads import run_threads
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import ErrorModel, Scenario
@@ -65,7 +66,9 @@ class RunResult:
     """Wall time [s] of the run's parts, summed over its steps: ``reference`` (references and
     predictions of the leader and cut-ins), ``mpc`` (or the SUMO baseline's speed), ``residual``
     (command and learning), ``actuation`` (the injected error), ``plant`` (``plant.step``),
-    ``steps`` (their number) and ``finish`` (the step log's DataFrame and the metrics, once)."""
+    ``steps`` (their number), ``worst_step_s`` (the wall time of the slowest control step: all
+    of a step but ``plant.step``), ``worst_step_time_s`` (the simulated time at which it began;
+    0 if no step ran) and ``finish`` (the step log's DataFrame and the metrics, once)."""
     message: str = ""
     """What ended the run early, in the loop's words (where and when it collided, which vehicle
     left); empty for ``ok``."""
@@ -89,8 +92,22 @@ def run(
     The seed's generator is split into independent streams for the actuation noise, the
     learner, the sensors, the uplink, the downlink and the radars (the first two as they always
     were), so every controller meets the same noise sequence for the same seed. ``plant``
-    defaults to the point-mass plant.
+    defaults to the point-mass plant. The run uses one BLAS thread (``PERL_SUMO_BLAS_THREADS``
+    overrides it: :mod:`perl_sumo.experiments.threads`).
     """
+    with run_threads():
+        return _closed_loop(scenario, controller, error, seed, error_name, plant)
+
+
+def _closed_loop(
+    scenario: Scenario,
+    controller: str,
+    error: ErrorModel,
+    seed: int,
+    error_name: str,
+    plant: Plant | None,
+) -> RunResult:
+    """The body of :func:`run`: set-up, the closed loop, the step log and the metrics."""
     learner_name = check_controller(controller)
     noise_rng, learner_rng, sensor_rng, up_rng, down_rng, radar_rng = (
         np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)
@@ -201,6 +218,7 @@ def run(
     speed_bound = 3.0 * scenario.mpc.limits.v_max_mps
     clock = time.perf_counter
     timing = dict.fromkeys(("reference", "mpc", "residual", "actuation", "plant", "steps"), 0.0)
+    worst_s, worst_k = 0.0, -1
 
     lanes_of = plant if hasattr(plant, "lanes") else None
     lane_log: list[list[str] | None] = [None] * (K + 2)
@@ -299,6 +317,9 @@ def run(
             ):
                 timing[key] += dt_part
             timing["steps"] += 1
+            control_s = t6 - t0 - (t5 - t4)  # the control step: all but plant.step
+            if control_s > worst_s:
+                worst_s, worst_k = control_s, k
             state, view = next_state, next_view
             k += 1
             fastest = float(np.max(state.v))
@@ -367,6 +388,8 @@ def run(
         metrics.update(network.counts(rows))
     # 0 where SUMO drove the followers itself (a native baseline): no error, no lag applied.
     metrics["error_applied"] = float(not getattr(plant, "native_followers", False))
+    timing["worst_step_s"] = worst_s
+    timing["worst_step_time_s"] = max(worst_k, 0) * dt
     timing["finish"] = clock() - t_finish
     info = dict(getattr(plant, "plant_info", {}))
     if "red_light_violations" in info:
