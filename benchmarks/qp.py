@@ -72,9 +72,10 @@ def record(cfg, scenario, controller: str, error: str, seed: int, plant=None) ->
 
 
 def _sumo(cfg, root, scenario, controller, error, seed):
+    from perl_sumo.sim.sumo.command import SumoRun
     from perl_sumo.sim.sumo.plant import SumoPlant
 
-    plant = SumoPlant.from_scenario(scenario, root, seed=seed)
+    plant = SumoPlant.from_scenario(scenario, root, SumoRun(seed=seed))
     return record(cfg, scenario, controller, error, seed, plant)
 
 

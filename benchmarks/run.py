@@ -388,4 +388,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from perl_sumo.experiments.threads import run_threads
+
+    with run_threads():  # one BLAS thread for the re-solved QPs too (PERL_SUMO_BLAS_THREADS)
+        main()

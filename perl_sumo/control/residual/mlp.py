@@ -27,12 +27,20 @@ class MLP:
 
     def __init__(self, hidden: tuple[int, ...], rng: np.random.Generator):
         sizes = (1, *hidden, 1)
-        self.params: list[np.ndarray] = []
+        drawn: list[np.ndarray] = []
         for fan_in, fan_out in itertools.pairwise(sizes):
-            self.params.append(rng.normal(0.0, np.sqrt(2.0 / fan_in), (fan_in, fan_out)))
-            self.params.append(np.zeros(fan_out))
-        self._m = [np.zeros_like(p) for p in self.params]
-        self._v = [np.zeros_like(p) for p in self.params]
+            drawn.append(rng.normal(0.0, np.sqrt(2.0 / fan_in), (fan_in, fan_out)))
+            drawn.append(np.zeros(fan_out))
+        # Every parameter is a view into one flat vector, so Adam updates them all in one
+        # vectorised pass (element by element the same arithmetic as one array at a time).
+        self._flat = np.concatenate([p.ravel() for p in drawn])
+        self.params: list[np.ndarray] = []
+        start = 0
+        for p in drawn:
+            self.params.append(self._flat[start : start + p.size].reshape(p.shape))
+            start += p.size
+        self._m = np.zeros_like(self._flat)
+        self._v = np.zeros_like(self._flat)
         self._t = 0
 
     def forward(self, x: np.ndarray) -> np.ndarray:
@@ -47,13 +55,17 @@ class MLP:
 
     def loss_and_grad(self, x: np.ndarray, y: np.ndarray) -> tuple[float, list[np.ndarray]]:
         """Mean squared error 0.5 mean((f(x) - y)^2) and its gradient w.r.t. every parameter."""
+        diff, grads = self._residual_and_grad(x, y)
+        return 0.5 * float(np.mean(diff * diff)), grads
+
+    def _residual_and_grad(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, list]:
+        """f(x) - y and the loss's gradient w.r.t. every parameter."""
         acts = [x[:, None]]
         layers = len(self.params) // 2
         for j in range(layers):
             z = acts[-1] @ self.params[2 * j] + self.params[2 * j + 1]
             acts.append(np.maximum(z, 0.0) if j < layers - 1 else z)
         diff = acts[-1][:, 0] - y
-        loss = 0.5 * float(np.mean(diff * diff))
         grads: list[np.ndarray] = [np.empty(0)] * len(self.params)
         g = (diff / x.size)[:, None]
         for j in reversed(range(layers)):
@@ -61,22 +73,23 @@ class MLP:
             grads[2 * j + 1] = g.sum(axis=0)
             if j > 0:
                 g = (g @ self.params[2 * j].T) * (acts[j] > 0)
-        return loss, grads
+        return diff, grads
 
     def fit(self, x: np.ndarray, y: np.ndarray, iterations: int, lr: float) -> float:
         """Full-batch Adam for ``iterations`` steps; returns the final loss."""
         b1, b2, eps = 0.9, 0.999, 1e-8
-        loss = float("nan")
+        diff = np.full(1, np.nan)
+        p, m, v = self._flat, self._m, self._v
         for _ in range(iterations):
-            loss, grads = self.loss_and_grad(x, y)
+            diff, grads = self._residual_and_grad(x, y)
+            g = np.concatenate([gj.ravel() for gj in grads])
             self._t += 1
-            for p, g, m, v in zip(self.params, grads, self._m, self._v, strict=True):
-                m *= b1
-                m += (1 - b1) * g
-                v *= b2
-                v += (1 - b2) * g * g
-                p -= lr * (m / (1 - b1**self._t)) / (np.sqrt(v / (1 - b2**self._t)) + eps)
-        return loss
+            m *= b1
+            m += (1 - b1) * g
+            v *= b2
+            v += (1 - b2) * g * g
+            p -= lr * (m / (1 - b1**self._t)) / (np.sqrt(v / (1 - b2**self._t)) + eps)
+        return 0.5 * float(np.mean(diff * diff))  # the loss before the last step, as before
 
 
 class MLPResidual:
