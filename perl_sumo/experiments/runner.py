@@ -66,9 +66,11 @@ class RunResult:
     """Wall time [s] of the run's parts, summed over its steps: ``reference`` (references and
     predictions of the leader and cut-ins), ``mpc`` (or the SUMO baseline's speed), ``residual``
     (command and learning), ``actuation`` (the injected error), ``plant`` (``plant.step``),
-    ``steps`` (their number), ``worst_step_s`` (the wall time of the slowest control step: all
-    of a step but ``plant.step``), ``worst_step_time_s`` (the simulated time at which it began;
-    0 if no step ran) and ``finish`` (the step log's DataFrame and the metrics, once)."""
+    ``steps`` (their number), ``loop`` (the whole loop from ``plant.reset`` to the last step:
+    the parts plus logging and bookkeeping), ``worst_step_s`` (the wall time of the slowest
+    control step: all of a step but ``plant.step``), ``worst_step_time_s`` (the simulated time
+    at which it began; 0 if no step ran) and ``finish`` (the step log's DataFrame and the
+    metrics, once)."""
     message: str = ""
     """What ended the run early, in the loop's words (where and when it collided, which vehicle
     left); empty for ``ok``."""
@@ -79,6 +81,7 @@ class RunResult:
     :attr:`~perl_sumo.sim.sumo.plant.SumoPlant.plant_info`); empty for the point-mass plant."""
 
 
+@run_threads()
 def run(
     scenario: Scenario,
     controller: str,
@@ -95,19 +98,6 @@ def run(
     defaults to the point-mass plant. The run uses one BLAS thread (``PERL_SUMO_BLAS_THREADS``
     overrides it: :mod:`perl_sumo.experiments.threads`).
     """
-    with run_threads():
-        return _closed_loop(scenario, controller, error, seed, error_name, plant)
-
-
-def _closed_loop(
-    scenario: Scenario,
-    controller: str,
-    error: ErrorModel,
-    seed: int,
-    error_name: str,
-    plant: Plant | None,
-) -> RunResult:
-    """The body of :func:`run`: set-up, the closed loop, the step log and the metrics."""
     learner_name = check_controller(controller)
     noise_rng, learner_rng, sensor_rng, up_rng, down_rng, radar_rng = (
         np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)
@@ -217,8 +207,10 @@ def _closed_loop(
     k = 0
     speed_bound = 3.0 * scenario.mpc.limits.v_max_mps
     clock = time.perf_counter
-    timing = dict.fromkeys(("reference", "mpc", "residual", "actuation", "plant", "steps"), 0.0)
+    timing: dict[str, float] = {}
     worst_s, worst_k = 0.0, -1
+    sum_ref = sum_mpc = sum_res = sum_act = sum_plant = 0.0  # the parts, summed over the steps
+    n_steps = 0
 
     lanes_of = plant if hasattr(plant, "lanes") else None
     lane_log: list[list[str] | None] = [None] * (K + 2)
@@ -248,6 +240,7 @@ def _closed_loop(
         dU[0] = 0.0
         return u_cmd + np.cumsum(dU, axis=0)
 
+    t_loop = clock()
     try:
         state = plant.reset()
         view = controller_view(0, state) if indirect else state
@@ -308,15 +301,12 @@ def _closed_loop(
                     )
                 last_fresh = fresh
             t6 = clock()
-            for key, dt_part in (
-                ("reference", t1 - t0),
-                ("mpc", t2 - t1),
-                ("residual", t3 - t2 + t6 - t5),
-                ("actuation", t4 - t3),
-                ("plant", t5 - t4),
-            ):
-                timing[key] += dt_part
-            timing["steps"] += 1
+            sum_ref += t1 - t0
+            sum_mpc += t2 - t1
+            sum_res += t3 - t2 + t6 - t5
+            sum_act += t4 - t3
+            sum_plant += t5 - t4
+            n_steps += 1
             control_s = t6 - t0 - (t5 - t4)  # the control step: all but plant.step
             if control_s > worst_s:
                 worst_s, worst_k = control_s, k
@@ -340,9 +330,12 @@ def _closed_loop(
     except PlantError as exc:
         status = f"aborted: {exc}"
     finally:
+        t_closed = clock()
         plant.close()
 
     t_finish = clock()
+    timing.update(reference=sum_ref, mpc=sum_mpc, residual=sum_res, actuation=sum_act)
+    timing.update(plant=sum_plant, steps=float(n_steps), loop=t_closed - t_loop)
     rows = k + 1
     t = np.arange(rows) * dt
     cols = {

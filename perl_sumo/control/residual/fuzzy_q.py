@@ -119,17 +119,25 @@ class FuzzyQResidual:
         self._pending: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
         self._batch: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._steps = 0
+        # Per-step constants, looked up once (the same arithmetic as memberships()).
+        self._centres = _centres(cfg.labels)
+        self._width = float(self._centres[1] - self._centres[0])
+        self._scale_mps = cfg.error_scale_mps
+        self._shape = (n_followers, cfg.labels)
+        self._n_actions = int(self.actions.size)
 
     def _alpha(self, error: np.ndarray) -> np.ndarray:
-        return memberships(error, self.cfg.labels, self.cfg.error_scale_mps)
+        """:func:`memberships` of ``error`` (a float array), with the constants looked up once."""
+        s = np.abs(np.tanh(error / self._scale_mps))
+        return np.maximum(0.0, 1.0 - np.abs(s[..., None] - self._centres) / self._width)
 
     def command(self, u_mpc: np.ndarray, state: PlatoonState) -> np.ndarray:
         alpha = self._alpha(self.error)  # (I, L)
-        n, L = alpha.shape
-        chosen = np.empty((n, L), dtype=np.intp)
-        chosen[:] = self._greedy
-        explore = self.rng.random((n, L)) >= self.cfg.greedy_prob
-        chosen[explore] = self.rng.integers(0, self.actions.size, size=int(explore.sum()))
+        rng = self.rng
+        chosen = np.repeat(self._greedy[None, :], self._shape[0], axis=0)
+        explore = rng.random(self._shape) >= self.cfg.greedy_prob
+        if explore.any():  # (an empty draw leaves the generator's state as it is)
+            chosen[explore] = rng.integers(0, self._n_actions, size=int(explore.sum()))
         gain = (alpha * self.actions[chosen]).sum(axis=1)
         lo, hi = self._step_bounds
         increment = np.minimum(np.maximum(gain * self.error, lo), hi)
