@@ -120,8 +120,21 @@ class MeasuredLeaderReference:
         )
 
     def horizon(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:
-        p, v, a = constant_acceleration(*state.leader, self._t)
-        return self._followers(p, v, a), p
+        p0, v0, a0 = (float(x) for x in state.leader)
+        t = self._t
+        vel = v0 + a0 * t
+        if self._policy is not None or (a0 < 0 and vel[-1] < 0):  # the general case
+            p, v, a = constant_acceleration(p0, v0, a0, t)
+            return self._followers(p, v, a), p
+        # No stop within the horizon, constant spacing: the same arithmetic, written into one
+        # preallocated block (this runs every step).
+        p = p0 + v0 * t + 0.5 * a0 * t * t
+        n = self.n
+        out = np.empty((t.size, 3 * n))
+        np.subtract(p[:, None], self._shift, out=out[:, :n])
+        out[:, n : 2 * n] = vel[:, None]
+        out[:, 2 * n :] = a0 + 0.0
+        return out, p
 
     def now(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:
         lead = np.asarray(state.leader, dtype=float)
