@@ -71,7 +71,8 @@ def record(cfg, scenario, controller: str, error: str, seed: int, plant=None) ->
     return made[0], recs
 
 
-def _sumo(cfg, root, scenario, controller, error, seed):
+def record_sumo(cfg, root, scenario, controller, error, seed):
+    """The MPC and the QPs it met in one SUMO run of ``scenario`` (see :func:`record`)."""
     from perl_sumo.sim.sumo.command import SumoRun
     from perl_sumo.sim.sumo.plant import SumoPlant
 
@@ -115,12 +116,12 @@ def cases(cfg, root, quick: bool, sizes, horizons, log) -> list[Case]:
     )
     add(
         f"corridor ({len(combos) * len(seeds)} runs)",
-        [_sumo(cfg, root, corridor, c, e, s) for c, e in combos for s in seeds],
+        [record_sumo(cfg, root, corridor, c, e, s) for c, e in combos for s in seeds],
     )
     bad = infeasible_corridor(cfg)
     add(
         f"corridor-infeasible ({len(seeds)} runs)",
-        [_sumo(cfg, root, bad, "mpc", "affine", s) for s in seeds],
+        [record_sumo(cfg, root, bad, "mpc", "affine", s) for s in seeds],
     )
     base = cfg.scenario("paper-s2")
     for n in sizes:

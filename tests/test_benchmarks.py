@@ -67,3 +67,13 @@ def test_recorded_qps_are_solved_alike_by_every_solver(cfg):
         # exact active-set answers to 1e-8; OSQP, PIQP and SLSQP to their tolerances
         assert r["agree_max"] < (1e-8 if name in ("mpc", "daqp") else 1e-4), name
     assert rows["slsqp"]["steps"] == 10 and rows["daqp"]["steps"] == s.steps
+
+
+def test_recording_the_qps_of_a_sumo_run(cfg):
+    # the SUMO path of the QP benchmark: one recorded QP per control step of paper-s2 in SUMO
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import qp as qp_bench
+
+    s = cfg.scenario("paper-s2")
+    _, recs = qp_bench.record_sumo(cfg, ROOT, s, "mpc", "affine", 0)
+    assert len(recs) == s.steps and recs[0].q.shape == (4 * s.mpc.horizon,)
