@@ -159,11 +159,6 @@ def run(
         if scenario.comms.active
         else None
     )
-    if scenario.vehicles and not isinstance(plant, PointMassPlant):
-        raise ConfigError(
-            f"scenarios.{scenario.name}.vehicles: only the point-mass plant has vehicles of "
-            f"their own so far (run with --plant pointmass, or drop vehicles)"
-        )
     limited = getattr(plant, "limits", None) is not None
     if scenario.vehicle_limits.enabled and not hasattr(plant, "limits"):
         raise ConfigError(

@@ -87,7 +87,7 @@ class Observation:
 
     def _subscribe(self) -> None:
         apply_vehicle_attributes(
-            self.backend.api.vehicle, self.ids, self.limits, float(self.lengths_m[0])
+            self.backend.api, self.ids, self.vtype_limits, self.lengths_m, self.own_vtypes
         )
         tc = self.backend.tc
         self._vars = (
@@ -117,7 +117,7 @@ class Observation:
                 self.sumo.signal_lookahead_m,
                 self.stop_offset_m,
                 self.comfortable_decel_mps2,
-                1.0 / self.model.gain,
+                float(np.max(1.0 / np.asarray(self.model.gain))),  # the slowest follower's
             )
 
     @property

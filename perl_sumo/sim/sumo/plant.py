@@ -1,8 +1,10 @@
 """SUMO plant: the platoon driven in SUMO, with the point-mass plant's actuator lag (eq. 1).
 
-SUMO moves the vehicles; the actuator lag is the same
-:class:`~perl_sumo.control.model.VehicleModel` as in
-:class:`~perl_sumo.sim.pointmass.PointMassPlant`. The plant keeps each follower's acceleration
+SUMO moves the vehicles; the actuator lag is the same model as in
+:class:`~perl_sumo.sim.pointmass.PointMassPlant` (:func:`~perl_sumo.control.model.platoon_model`:
+one :class:`~perl_sumo.control.model.VehicleModel`, or a lag per follower in a heterogeneous
+platoon, where each follower also drives with a vType of its own: :mod:`perl_sumo.sim.sumo.limits`).
+The plant keeps each follower's acceleration
 ``a_k`` (the one applied over the coming step). ``step(u)`` commands the speed
 ``v_{k+1} = v_k + a_k dt`` with ``vehicle.setSpeed``, and with SUMO's ballistic update the vehicle
 then moves ``p_{k+1} = p_k + (v_k + v_{k+1}) dt / 2 = p_k + v_k dt + a_k dt^2 / 2``, exactly
@@ -54,11 +56,12 @@ from __future__ import annotations
 import dataclasses
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from perl_sumo.control.model import VehicleModel
+from perl_sumo.control.model import platoon_model
 from perl_sumo.errors import PlantError
 from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import Profile, make_profile
@@ -102,20 +105,25 @@ class SumoPlant(Launch, Placement, Observation):
     dt_s
         Step [s]; SUMO's step length (a whole number of milliseconds).
     dynamics
-        The followers' true actuator lag.
+        The followers' true actuator lag (one for all, or one per follower).
     run
         The run's outputs and SUMO settings (FCD and collision files, seed, GUI, extra
         arguments, the baseline's follower model).
     base_dir
         Folder that a relative ``sumo.sumocfg`` is relative to (the YAML file's folder).
     limits
-        The followers' physical limits (:mod:`perl_sumo.sim.sumo.limits`); off by default.
+        The followers' physical limits (one for all, or one per follower;
+        :mod:`perl_sumo.sim.sumo.limits`); off by default.
     length_m
-        Every platoon vehicle's length [m], set in SUMO; collisions are by gap
-        (:func:`~perl_sumo.sim.plant.check_collision`, status ``collision``).
+        Every platoon vehicle's length [m], or one per vehicle (leader first), set in SUMO;
+        collisions are by gap (:func:`~perl_sumo.sim.plant.check_collision`, status
+        ``collision``).
     stop_offset_m, comfortable_decel_mps2
         Red and yellow lights as stop rows (:mod:`perl_sumo.sim.sumo.signals`): the MPC's
         ``d_min_m`` and the yellow rule's deceleration.
+    own_vtypes
+        Give each follower a vType of its own with its length and ``limits``' accel, decel
+        and emergencyDecel (a heterogeneous platoon, :mod:`perl_sumo.sim.sumo.limits`).
 
     Attributes
     ----------
@@ -139,13 +147,14 @@ class SumoPlant(Launch, Placement, Observation):
         n_followers: int,
         spacing_m: float,
         dt_s: float,
-        dynamics: Dynamics,
+        dynamics: Dynamics | Sequence[Dynamics],
         run: SumoRun | None = None,
         base_dir: Path | str = ".",
-        limits: VehicleLimits | None = None,
-        length_m: float = DEFAULT_LENGTH_M,
+        limits: VehicleLimits | Sequence[VehicleLimits] | None = None,
+        length_m: float | Sequence[float] = DEFAULT_LENGTH_M,
         stop_offset_m: float = 0.0,
         comfortable_decel_mps2: float = 4.5,
+        own_vtypes: bool = False,
     ):
         self.sumo = sumo
         self.run = run = run or SumoRun()
@@ -154,15 +163,31 @@ class SumoPlant(Launch, Placement, Observation):
         self.profile = profile
         self.n = n_followers
         self.spacing_m = spacing_m
-        self.model = VehicleModel(dt_s, dynamics)
-        self.limits = limits if limits is not None and limits.enabled else None
-        """The followers' limits (as in the point-mass plant), ``None`` when off."""
+        if not isinstance(dynamics, Dynamics) and len(dynamics) != n_followers:
+            raise ValueError(f"dynamics: expected {n_followers} followers', got {len(dynamics)}")
+        self.model = platoon_model(dt_s, dynamics)
+        """The followers' true model (a gain per follower when they differ)."""
+        if limits is not None and not isinstance(limits, VehicleLimits):
+            if len(limits) != n_followers:
+                raise ValueError(f"limits: expected {n_followers} followers', got {len(limits)}")
+            limits = limits[0] if len(set(limits)) == 1 else tuple(limits)
+        on = limits is not None and (
+            limits.enabled if isinstance(limits, VehicleLimits) else limits[0].enabled
+        )
+        self.limits = limits if on else None
+        """The followers' limits (as in the point-mass plant; one for all or a tuple per
+        follower), ``None`` when off."""
+        self.own_vtypes = own_vtypes
+        """Whether each follower drives with a vType of its own."""
+        self._own_limits = limits
         self.stop_offset_m = stop_offset_m
         """Where a stop line sits in a follower's ``ahead`` row: line + this (the MPC's
         ``d_min_m``, so that the follower's front stops at the line) [m]."""
         self.comfortable_decel_mps2 = comfortable_decel_mps2
         """The yellow-light rule's deceleration (:mod:`perl_sumo.sim.sumo.signals`) [m/s^2]."""
-        self.lengths_m = np.full(n_followers + 1, float(length_m))
+        self.lengths_m = np.broadcast_to(
+            np.asarray(length_m, dtype=float), (n_followers + 1,)
+        ).copy()
         """Vehicle lengths, leader first [m]: SUMO's and the gap-based collision test's."""
         self.a_demanded = np.zeros(n_followers)
         """The acceleration the last step's command asked for, before the limits [m/s^2]."""
@@ -222,6 +247,12 @@ class SumoPlant(Launch, Placement, Observation):
         }
 
     @property
+    def vtype_limits(self) -> VehicleLimits | tuple[VehicleLimits, ...] | None:
+        """The limits whose accel, decel and emergencyDecel SUMO's followers get: with
+        :attr:`own_vtypes` each follower's own (enabled or not), else :attr:`limits`."""
+        return self._own_limits if self.own_vtypes else self.limits
+
+    @property
     def native_followers(self) -> bool:
         """Whether SUMO drives the followers with their car-following model (not commanded)."""
         run = self.run
@@ -270,13 +301,14 @@ class SumoPlant(Launch, Placement, Observation):
             scenario.followers,
             scenario.spacing_m,
             scenario.dt_s,
-            scenario.vehicle,
+            scenario.follower_dynamics() if scenario.vehicles else scenario.vehicle,
             run,
             base_dir if sumocfg is None else ".",
-            scenario.vehicle_limits,
-            scenario.vehicle_length_m,
+            scenario.follower_limits() if scenario.vehicles else scenario.vehicle_limits,
+            scenario.lengths_m(),
             scenario.mpc.limits.d_min_m,
             scenario.vehicle_limits.decel_mps2,
+            own_vtypes=bool(scenario.vehicles),
         )
 
     # ------------------------------------------------------------------ lifecycle

@@ -1,0 +1,72 @@
+"""A heterogeneous platoon in SUMO: a truck as follower 2 drives as in the point-mass plant."""
+
+from pathlib import Path
+
+import libsumo  # noqa: F401 (SUMO is a hard dependency: fail, not skip)
+import numpy as np
+import pytest
+
+from perl_sumo.experiments.runner import run
+from perl_sumo.scenario.loader import load_config
+from perl_sumo.scenario.schema import ERROR_PRESETS
+from perl_sumo.sim.pointmass import PointMassPlant
+from perl_sumo.sim.sumo.plant import SumoPlant
+
+pytestmark = pytest.mark.sumo
+
+ROOT = Path(__file__).resolve().parents[1]
+STRAIGHT = ROOT / "sumo_scenarios" / "straight" / "straight.sumocfg"
+P_TOL_M = 1e-9  # open loop; the homogeneous platoon agrees to 2e-13 m (test_sumo_plant)
+
+
+@pytest.fixture(scope="module")
+def truck():
+    """Scenario ``truck-s2``: follower 2 is 12 m long, tau 1.0 s, a_max 1.0, decel 3.5 / 6."""
+    return load_config(ROOT / "scenarios.yaml").scenario("truck-s2")
+
+
+def test_truck_open_loop_matches_point_mass_and_sumo_knows_the_truck(truck):
+    dt, n = truck.dt_s, truck.followers
+    sumo = SumoPlant.from_scenario(truck, sumocfg=STRAIGHT)
+    ref = PointMassPlant(
+        sumo.profile,
+        n,
+        truck.spacing_m,
+        dt,
+        truck.follower_dynamics(),
+        truck.follower_limits(),
+        truck.lengths_m(),
+    )
+    try:
+        s, r = sumo.reset(), ref.reset()
+        vehicle = sumo.backend.api.vehicle
+        # SUMO's own view of the truck (follower 2, id f2) and of a car (f1)
+        assert vehicle.getTypeID("f2") == "cav@f2"
+        assert vehicle.getLength("f2") == 12.0
+        assert (vehicle.getAccel("f2"), vehicle.getDecel("f2")) == (1.0, 3.5)
+        assert vehicle.getEmergencyDecel("f2") == 6.0
+        assert (vehicle.getLength("f1"), vehicle.getAccel("f1")) == (5.0, 2.6)
+        assert (vehicle.getDecel("f1"), vehicle.getEmergencyDecel("f1")) == (4.5, 9.0)
+        limited = 0
+        for k in range(100):  # (follower 3 reaches the slow truck at 14 s)
+            t = k * dt
+            v_lead = sumo.profile.state(np.array([t]))[1][0]
+            u = v_lead + 1.5 * np.sin(0.7 * t + np.arange(n))  # the truck cannot follow this
+            s, r = sumo.step(u), ref.step(u)
+            np.testing.assert_allclose(s.p, r.p, rtol=0, atol=P_TOL_M)
+            np.testing.assert_allclose(s.v, r.v, rtol=0, atol=1e-10)
+            np.testing.assert_array_equal(sumo.limited, ref.limited)
+            limited += int(sumo.limited[1])
+        assert limited > 0  # the truck's own a_max / decel bound it, as in the point-mass plant
+        np.testing.assert_array_equal(sumo.lengths_m, [5.0, 5.0, 12.0, 5.0, 5.0])
+    finally:
+        sumo.close()
+
+
+def test_truck_closed_loop_in_sumo_matches_point_mass(truck):
+    plant = SumoPlant.from_scenario(truck, sumocfg=STRAIGHT)
+    sumo = run(truck, "mpc", ERROR_PRESETS["affine"], seed=0, plant=plant)
+    ref = run(truck, "mpc", ERROR_PRESETS["affine"], seed=0)
+    assert sumo.status == ref.status == "ok"
+    for col in ("p_m", "v_mps"):
+        np.testing.assert_allclose(sumo.steps[col], ref.steps[col], rtol=0, atol=1e-6)
