@@ -1,16 +1,21 @@
-"""A heterogeneous platoon in SUMO: a truck as follower 2 drives as in the point-mass plant."""
+"""A heterogeneous platoon in SUMO (a truck as follower 2 drives as in the point-mass plant);
+the inserted platoon's ids refused in the route files."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import libsumo  # noqa: F401 (SUMO is a hard dependency: fail, not skip)
 import numpy as np
 import pytest
 
+from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.runner import run
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.schema import ERROR_PRESETS
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.pointmass import PointMassPlant
 from perl_sumo.sim.sumo.plant import SumoPlant
+from perl_sumo.sim.sumo.setup import sumo_plant
 
 pytestmark = pytest.mark.sumo
 
@@ -70,3 +75,29 @@ def test_truck_closed_loop_in_sumo_matches_point_mass(truck):
     assert sumo.status == ref.status == "ok"
     for col in ("p_m", "v_mps"):
         np.testing.assert_allclose(sumo.steps[col], ref.steps[col], rtol=0, atol=1e-6)
+
+
+def _straight_with(tmp_path, vehicle_id):
+    """The straight road's configuration with one more route file: a car called ``vehicle_id``."""
+    for name in ("straight.net.xml", "straight.rou.xml"):
+        (tmp_path / name).write_text((STRAIGHT.parent / name).read_text())
+    (tmp_path / "own.rou.xml").write_text(
+        f'<routes><vehicle id="{vehicle_id}" type="cav" route="platoon_route" depart="3"/></routes>'
+    )
+    cfg = STRAIGHT.read_text().replace("straight.rou.xml", "straight.rou.xml,own.rou.xml")
+    (tmp_path / "s.sumocfg").write_text(cfg)
+    return tmp_path / "s.sumocfg"
+
+
+def test_route_files_vehicle_with_a_platoon_id_is_refused_before_sumo_starts(truck, tmp_path):
+    # inserted ids are leader, f1..f4: a route file's own `f2` would also drive as traffic
+    scenario = replace(truck, sumo=SumoScenario(sumocfg=str(_straight_with(tmp_path, "f2"))))
+    with pytest.raises(ConfigError) as err:
+        sumo_plant(scenario, tmp_path / "x.yaml", tmp_path / "out" / "run", seed=0)
+    msg = str(err.value)
+    assert "\n" not in msg and "own.rou.xml" in msg and "'f2'" in msg
+    assert msg.startswith(f"{tmp_path / 'x.yaml'}: scenarios.truck-s2.sumo: ")
+    # another id is background traffic as usual
+    ok = replace(truck, sumo=SumoScenario(sumocfg=str(_straight_with(tmp_path, "car1"))))
+    plant = sumo_plant(ok, tmp_path / "x.yaml", tmp_path / "out" / "run", seed=0)
+    assert isinstance(plant, SumoPlant) and plant.ids == ["leader", "f1", "f2", "f3", "f4"]

@@ -33,15 +33,25 @@ and state; :mod:`perl_sumo.sim.sumo.observe` reads the state once the platoon is
   distance along its route to the leader (``vehicle.getDrivingDistance``). The followers'
   initial ``a`` is SUMO's measured acceleration. :attr:`SumoPlant.plant_info` reports when
   control started and how long formation took.
+* The platoon's own ids: in insertion mode the vehicles are ``leader`` and ``f1`` .. ``fI``
+  (:func:`inserted_ids`). A ``<vehicle>`` or ``<trip>`` of the configuration's route or
+  additional files with one of these ids would be loaded by SUMO as well and drive as
+  background traffic beside (or instead of) the inserted one; such files are refused before
+  SUMO starts (:func:`check_ids_unused`, one-line :class:`~perl_sumo.errors.ConfigError`): take
+  that vehicle over (``leader``, ``followers``) or rename it. Flow vehicles are ``<flow>.<k>``
+  and cannot clash.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from perl_sumo.errors import PlantError
+from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.sim.plant import PlatoonState
-from perl_sumo.sim.sumo.files import one_line
+from perl_sumo.sim.sumo.demand import Demand, read_demand
+from perl_sumo.sim.sumo.files import one_line, read_sumocfg
 from perl_sumo.sim.sumo.formation import FORMATION_LANE_CHANGE_MODE, formation_problem
 
 SPEED_MODE = 96
@@ -55,12 +65,36 @@ EPS_S = 1e-9
 """Tolerance of SUMO time comparisons [s]."""
 
 
+def inserted_ids(n_followers: int) -> list[str]:
+    """SUMO ids of an inserted platoon, leader first: ``leader``, ``f1`` .. ``fI``."""
+    return [LEADER_ID] + [f"f{i}" for i in range(1, n_followers + 1)]
+
+
+def check_ids_unused(sumocfg: Path | str, n_followers: int, where: str) -> None:
+    """Insertion mode: raise a one-line :class:`~perl_sumo.errors.ConfigError` (prefixed by
+    ``where``) if the route or additional files of ``sumocfg`` define a vehicle with an id of
+    the inserted platoon (:func:`inserted_ids`)."""
+    key = f"{where}.sumocfg"
+    config = read_sumocfg(sumocfg, key)
+    demand = Demand()
+    for path in config.inputs:
+        read_demand(path, demand, key)
+    for vid in inserted_ids(n_followers):
+        if vid in demand.vehicles:
+            veh = demand.vehicles[vid]
+            raise ConfigError(
+                f"{where}: {veh.file.name} defines {veh.kind} '{vid}', an id of the inserted "
+                f"platoon (leader, f1..f{n_followers}); it would drive as background traffic: "
+                f"take it over (sumo.leader, sumo.followers) or rename it"
+            )
+
+
 class Placement:
     """Insertion and take-over of :class:`~perl_sumo.sim.sumo.plant.SumoPlant` (module doc)."""
 
     def _given_ids(self) -> list[str]:
         if not self.sumo.leader:
-            return [LEADER_ID] + [f"f{i}" for i in range(1, self.n + 1)]
+            return inserted_ids(self.n)
         return [self.sumo.leader, *self.sumo.followers]  # prefix or vType followers: at reset
 
     def _advance(self) -> None:

@@ -13,6 +13,7 @@ from perl_sumo.sim.plant import Plant
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
+from perl_sumo.sim.sumo.placement import check_ids_unused
 from perl_sumo.sim.sumo.plant import SumoPlant
 
 BASELINE_SPEED_FACTOR = 1.2
@@ -59,7 +60,9 @@ def sumo_plant(
 ) -> Plant:
     """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
     validated first, writing FCD and collisions next to ``out_stem``; for a ``sumo:<model>``
-    controller, its followers get that car-following model (:func:`baseline_options`)."""
+    controller, its followers get that car-following model (:func:`baseline_options`). In
+    insertion mode route files that define a vehicle with a platoon id (``leader``, ``f1``..)
+    are refused (:func:`~perl_sumo.sim.sumo.placement.check_ids_unused`)."""
 
     assert scenario.sumo is not None
     out_stem.parent.mkdir(parents=True, exist_ok=True)
@@ -74,6 +77,12 @@ def sumo_plant(
         platoon_length_m=length,
         depart_lane=scenario.sumo.depart_lane,
     )
+    if not scenario.sumo.leader:  # the route files' own `leader`, `f1`..: not also as traffic
+        check_ids_unused(
+            base_dir / scenario.sumo.sumocfg,
+            scenario.followers,
+            f"{config_path}: scenarios.{scenario.name}.sumo",
+        )
     fcd = out_stem.with_name(out_stem.name + ".fcd.xml" + (".gz" if scenario.sumo.fcd_gzip else ""))
     extra = (
         baseline_options(scenario, controller, baseline_params) if is_baseline(controller) else {}
