@@ -3,6 +3,7 @@ the inserted platoon's ids refused in the route files."""
 
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import libsumo  # noqa: F401 (SUMO is a hard dependency: fail, not skip)
 import numpy as np
@@ -14,6 +15,7 @@ from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.schema import ERROR_PRESETS
 from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.pointmass import PointMassPlant
+from perl_sumo.sim.sumo.placement import Placement
 from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.setup import sumo_plant
 
@@ -101,3 +103,40 @@ def test_route_files_vehicle_with_a_platoon_id_is_refused_before_sumo_starts(tru
     ok = replace(truck, sumo=SumoScenario(sumocfg=str(_straight_with(tmp_path, "car1"))))
     plant = sumo_plant(ok, tmp_path / "x.yaml", tmp_path / "out" / "run", seed=0)
     assert isinstance(plant, SumoPlant) and plant.ids == ["leader", "f1", "f2", "f3", "f4"]
+
+
+class _Lanes:
+    """A stand-in for SUMO's API: one car at ``pos`` on lane ``road_1`` of a 2-lane edge."""
+
+    def __init__(self, pos, signals):
+        self.pos, self.signals = pos, signals
+        self.lane = SimpleNamespace(
+            getEdgeID=lambda lane: "road",
+            getLastStepVehicleIDs=lambda lane: ["car"] if lane == "road_1" else [],
+        )
+        self.edge = SimpleNamespace(getLaneNumber=lambda edge: 2)
+        self.vehicle = SimpleNamespace(
+            getSignals=lambda v: self.signals,
+            getLanePosition=lambda v: self.pos,
+            getSpeed=lambda v: 10.0,
+            getLength=lambda v: 5.0,
+        )
+
+
+@pytest.mark.parametrize(
+    ("pos", "signals", "blocks"),
+    [
+        (50.0, 1, True),  # beside the stretch [20, 80] of road_0, blinking right: into it
+        (50.0, 0, False),  # not changing
+        (50.0, 2, False),  # blinking left: away from it
+        (18.5, 1, True),  # its front within one step's reach (10 m/s x 0.1 s + 1 m) of 20 m
+        (18.0, 1, False),  # just out of reach
+        (86.9, 1, True),  # rear at 81.9 m < 80 + 2 m
+        (87.5, 9, False),  # rear at 82.5 m (and brake lights on): out of reach
+    ],
+)
+def test_a_car_signalling_into_the_insertion_stretch_means_no_room(pos, signals, blocks):
+    placement = SimpleNamespace(
+        backend=SimpleNamespace(api=_Lanes(pos, signals)), model=SimpleNamespace(dt_s=0.1)
+    )
+    assert Placement._changing_in(placement, "road_0", 80.0, 20.0) is blocks

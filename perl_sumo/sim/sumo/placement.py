@@ -15,9 +15,12 @@ and state; :mod:`perl_sumo.sim.sumo.observe` reads the state once the platoon is
   inserted at the first step at which its stretch of the lane is clear: no vehicle on it, the
   nearest one ahead a secure gap away (SUMO's ``getSecureGap`` formula with ``tau = dt``, or the
   vType's ``tau`` for a free leader, so that it does not start by braking hard), the nearest
-  one behind its own secure gap away. If SUMO still refuses (a vehicle changed lanes into the
-  stretch in that step) the platoon is removed and the insertion retried later
-  (:attr:`SumoPlant.insert_retries`); with no other vehicle on the edge a refusal is final.
+  one behind its own secure gap away, and no vehicle beside the stretch on a neighbouring lane
+  blinking to change into it (SUMO would refuse the insertion in that step, and a refused
+  attempt's accepted vehicles would stand in the FCD for one step). If SUMO still refuses (a
+  vehicle changed lanes into the stretch without signalling first) the platoon is removed and
+  the insertion retried later (:attr:`SumoPlant.insert_retries`; those vehicles then have one
+  step in the FCD); with no other vehicle on the edge a refusal is final.
   Waiting ends with :class:`~perl_sumo.errors.PlantError` after ``wait_timeout_s``.
 * Take-over (``leader`` set): instead of inserting, the plant waits (from ``depart_s``) until
   the leader and the followers (``followers``, or the first I vehicles, in departure order,
@@ -61,6 +64,8 @@ LANE_CHANGE_MODE = 0
 """TraCI lane-change mode of the platoon vehicles: no lane changes."""
 LEADER_ID = "leader"
 """SUMO id of an inserted leader; inserted followers are ``f1`` .. ``fI``."""
+BLINKER_RIGHT, BLINKER_LEFT = 1, 2
+"""SUMO's signal bits of a vehicle that wants to change lanes to its right or left."""
 EPS_S = 1e-9
 """Tolerance of SUMO time comparisons [s]."""
 
@@ -257,7 +262,25 @@ class Placement:
                     return False
             else:
                 return False
-        return True
+        return not self._changing_in(lane, front, back)
+
+    def _changing_in(self, lane: str, front: float, back: float) -> bool:
+        """Whether a vehicle beside ``[back, front]`` of ``lane`` (on a neighbouring lane,
+        within one step's travel) signals a lane change into it: SUMO would then refuse the
+        insertion in that step (module doc, "Departure time")."""
+        api = self.backend.api
+        edge, index = api.lane.getEdgeID(lane), int(lane.rsplit("_", 1)[1])
+        for side, blinker in ((index - 1, BLINKER_LEFT), (index + 1, BLINKER_RIGHT)):
+            if not 0 <= side < api.edge.getLaneNumber(edge):
+                continue
+            for vid in api.lane.getLastStepVehicleIDs(f"{edge}_{side}"):
+                if not api.vehicle.getSignals(vid) & blinker:
+                    continue
+                pos, reach = api.vehicle.getLanePosition(vid), api.vehicle.getSpeed(vid)
+                reach = reach * self.model.dt_s + 1.0
+                if pos > back - reach and pos - api.vehicle.getLength(vid) < front + reach:
+                    return True
+        return False
 
     def _take_over(self) -> PlatoonState:
         api = self.backend.api
