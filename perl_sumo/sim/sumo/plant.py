@@ -1,14 +1,12 @@
 """SUMO plant: the platoon driven in SUMO, with the point-mass plant's actuator lag (eq. 1).
 
-SUMO moves the vehicles; the actuator lag is the same model as in
-:class:`~perl_sumo.sim.pointmass.PointMassPlant` (:func:`~perl_sumo.control.model.platoon_model`:
-one :class:`~perl_sumo.control.model.VehicleModel`, or a lag per follower in a heterogeneous
-platoon, where each follower also drives with a vType of its own: :mod:`perl_sumo.sim.sumo.limits`).
-The plant keeps each follower's acceleration
-``a_k`` (the one applied over the coming step). ``step(u)`` commands the speed
-``v_{k+1} = v_k + a_k dt`` with ``vehicle.setSpeed``, and with SUMO's ballistic update the vehicle
-then moves ``p_{k+1} = p_k + (v_k + v_{k+1}) dt / 2 = p_k + v_k dt + a_k dt^2 / 2``, exactly
-eq. (1); the new ``a_{k+1} = g (u_k - v_k)`` is computed from the speed SUMO reports.
+SUMO moves the vehicles; the actuator lag is the point-mass plant's (a lag per follower in a
+heterogeneous platoon, each follower with a vType of its own: :mod:`perl_sumo.sim.sumo.limits`).
+The plant keeps each follower's acceleration ``a_k`` (the one applied over the coming step).
+``step(u)`` commands the speed ``v_{k+1} = v_k + a_k dt`` with ``vehicle.setSpeed``, and with
+SUMO's ballistic update the vehicle then moves
+``p_{k+1} = p_k + (v_k + v_{k+1}) dt / 2 = p_k + v_k dt + a_k dt^2 / 2``, exactly eq. (1);
+the new ``a_{k+1} = g (u_k - v_k)`` is computed from the speed SUMO reports.
 
 The leader is either *scripted* (a profile: commanded its profile's speed at ``t_{k+1}``, its
 ``a`` is the profile's) or *free* (``profile=None``, the scenario's leader profile ``sumo``: not
@@ -73,6 +71,7 @@ from perl_sumo.sim.sumo import baselines
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.launch import Launch
+from perl_sumo.sim.sumo.limits import enabled, one_or_each
 from perl_sumo.sim.sumo.observe import Observation
 from perl_sumo.sim.sumo.placement import (  # noqa: F401 (re-exported)
     LANE_CHANGE_MODE,
@@ -112,18 +111,14 @@ class SumoPlant(Launch, Placement, Observation):
     base_dir
         Folder that a relative ``sumo.sumocfg`` is relative to (the YAML file's folder).
     limits
-        The followers' physical limits (one for all, or one per follower;
-        :mod:`perl_sumo.sim.sumo.limits`); off by default.
+        The followers' physical limits (one for all or one each); off by default.
     length_m
-        Every platoon vehicle's length [m], or one per vehicle (leader first), set in SUMO;
-        collisions are by gap (:func:`~perl_sumo.sim.plant.check_collision`, status
-        ``collision``).
+        Every platoon vehicle's length, or one each (leader first) [m]; collisions by gap.
     stop_offset_m, comfortable_decel_mps2
         Red and yellow lights as stop rows (:mod:`perl_sumo.sim.sumo.signals`): the MPC's
         ``d_min_m`` and the yellow rule's deceleration.
     own_vtypes
-        Give each follower a vType of its own with its length and ``limits``' accel, decel
-        and emergencyDecel (a heterogeneous platoon, :mod:`perl_sumo.sim.sumo.limits`).
+        Each follower a vType of its own (:mod:`perl_sumo.sim.sumo.limits`).
 
     Attributes
     ----------
@@ -163,31 +158,19 @@ class SumoPlant(Launch, Placement, Observation):
         self.profile = profile
         self.n = n_followers
         self.spacing_m = spacing_m
-        if not isinstance(dynamics, Dynamics) and len(dynamics) != n_followers:
-            raise ValueError(f"dynamics: expected {n_followers} followers', got {len(dynamics)}")
         self.model = platoon_model(dt_s, dynamics)
         """The followers' true model (a gain per follower when they differ)."""
-        if limits is not None and not isinstance(limits, VehicleLimits):
-            if len(limits) != n_followers:
-                raise ValueError(f"limits: expected {n_followers} followers', got {len(limits)}")
-            limits = limits[0] if len(set(limits)) == 1 else tuple(limits)
-        on = limits is not None and (
-            limits.enabled if isinstance(limits, VehicleLimits) else limits[0].enabled
-        )
-        self.limits = limits if on else None
-        """The followers' limits (as in the point-mass plant; one for all or a tuple per
-        follower), ``None`` when off."""
+        limits = one_or_each(limits, n_followers)
+        self.limits = limits if limits is not None and enabled(limits) else None
+        """The followers' limits (as in the point-mass plant), ``None`` when off."""
         self.own_vtypes = own_vtypes
-        """Whether each follower drives with a vType of its own."""
         self._own_limits = limits
         self.stop_offset_m = stop_offset_m
         """Where a stop line sits in a follower's ``ahead`` row: line + this (the MPC's
         ``d_min_m``, so that the follower's front stops at the line) [m]."""
         self.comfortable_decel_mps2 = comfortable_decel_mps2
         """The yellow-light rule's deceleration (:mod:`perl_sumo.sim.sumo.signals`) [m/s^2]."""
-        self.lengths_m = np.broadcast_to(
-            np.asarray(length_m, dtype=float), (n_followers + 1,)
-        ).copy()
+        self.lengths_m = np.zeros(n_followers + 1) + np.asarray(length_m, dtype=float)
         """Vehicle lengths, leader first [m]: SUMO's and the gap-based collision test's."""
         self.a_demanded = np.zeros(n_followers)
         """The acceleration the last step's command asked for, before the limits [m/s^2]."""
@@ -248,8 +231,7 @@ class SumoPlant(Launch, Placement, Observation):
 
     @property
     def vtype_limits(self) -> VehicleLimits | tuple[VehicleLimits, ...] | None:
-        """The limits whose accel, decel and emergencyDecel SUMO's followers get: with
-        :attr:`own_vtypes` each follower's own (enabled or not), else :attr:`limits`."""
+        """The limits SUMO's followers' vTypes get (own vTypes: even when not enabled)."""
         return self._own_limits if self.own_vtypes else self.limits
 
     @property
