@@ -15,9 +15,12 @@ and state; :mod:`perl_sumo.sim.sumo.observe` reads the state once the platoon is
   inserted at the first step at which its stretch of the lane is clear: no vehicle on it, the
   nearest one ahead a secure gap away (SUMO's ``getSecureGap`` formula with ``tau = dt``, or the
   vType's ``tau`` for a free leader, so that it does not start by braking hard), the nearest
-  one behind its own secure gap away. If SUMO still refuses (a vehicle changed lanes into the
-  stretch in that step) the platoon is removed and the insertion retried later
-  (:attr:`SumoPlant.insert_retries`); with no other vehicle on the edge a refusal is final.
+  one behind its own secure gap away, and no vehicle beside the stretch on a neighbouring lane
+  blinking to change into it (SUMO would refuse the insertion in that step, and a refused
+  attempt's accepted vehicles would stand in the FCD for one step). If SUMO still refuses (a
+  vehicle changed lanes into the stretch without signalling first) the platoon is removed and
+  the insertion retried later (:attr:`SumoPlant.insert_retries`; those vehicles then have one
+  step in the FCD); with no other vehicle on the edge a refusal is final.
   Waiting ends with :class:`~perl_sumo.errors.PlantError` after ``wait_timeout_s``.
 * Take-over (``leader`` set): instead of inserting, the plant waits (from ``depart_s``) until
   the leader and the followers (``followers``, or the first I vehicles, in departure order,
@@ -33,15 +36,25 @@ and state; :mod:`perl_sumo.sim.sumo.observe` reads the state once the platoon is
   distance along its route to the leader (``vehicle.getDrivingDistance``). The followers'
   initial ``a`` is SUMO's measured acceleration. :attr:`SumoPlant.plant_info` reports when
   control started and how long formation took.
+* The platoon's own ids: in insertion mode the vehicles are ``leader`` and ``f1`` .. ``fI``
+  (:func:`inserted_ids`). A ``<vehicle>`` or ``<trip>`` of the configuration's route or
+  additional files with one of these ids would be loaded by SUMO as well and drive as
+  background traffic beside (or instead of) the inserted one; such files are refused before
+  SUMO starts (:func:`check_ids_unused`, one-line :class:`~perl_sumo.errors.ConfigError`): take
+  that vehicle over (``leader``, ``followers``) or rename it. Flow vehicles are ``<flow>.<k>``
+  and cannot clash.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from perl_sumo.errors import PlantError
+from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.sim.plant import PlatoonState
-from perl_sumo.sim.sumo.files import one_line
+from perl_sumo.sim.sumo.demand import Demand, read_demand
+from perl_sumo.sim.sumo.files import one_line, read_sumocfg
 from perl_sumo.sim.sumo.formation import FORMATION_LANE_CHANGE_MODE, formation_problem
 
 SPEED_MODE = 96
@@ -51,8 +64,34 @@ LANE_CHANGE_MODE = 0
 """TraCI lane-change mode of the platoon vehicles: no lane changes."""
 LEADER_ID = "leader"
 """SUMO id of an inserted leader; inserted followers are ``f1`` .. ``fI``."""
+BLINKER_RIGHT, BLINKER_LEFT = 1, 2
+"""SUMO's signal bits of a vehicle that wants to change lanes to its right or left."""
 EPS_S = 1e-9
 """Tolerance of SUMO time comparisons [s]."""
+
+
+def inserted_ids(n_followers: int) -> list[str]:
+    """SUMO ids of an inserted platoon, leader first: ``leader``, ``f1`` .. ``fI``."""
+    return [LEADER_ID] + [f"f{i}" for i in range(1, n_followers + 1)]
+
+
+def check_ids_unused(sumocfg: Path | str, n_followers: int, where: str) -> None:
+    """Insertion mode: raise a one-line :class:`~perl_sumo.errors.ConfigError` (prefixed by
+    ``where``) if the route or additional files of ``sumocfg`` define a vehicle with an id of
+    the inserted platoon (:func:`inserted_ids`)."""
+    key = f"{where}.sumocfg"
+    config = read_sumocfg(sumocfg, key)
+    demand = Demand()
+    for path in config.inputs:
+        read_demand(path, demand, key)
+    for vid in inserted_ids(n_followers):
+        if vid in demand.vehicles:
+            veh = demand.vehicles[vid]
+            raise ConfigError(
+                f"{where}: {veh.file.name} defines {veh.kind} '{vid}', an id of the inserted "
+                f"platoon (leader, f1..f{n_followers}); it would drive as background traffic: "
+                f"take it over (sumo.leader, sumo.followers) or rename it"
+            )
 
 
 class Placement:
@@ -60,7 +99,7 @@ class Placement:
 
     def _given_ids(self) -> list[str]:
         if not self.sumo.leader:
-            return [LEADER_ID] + [f"f{i}" for i in range(1, self.n + 1)]
+            return inserted_ids(self.n)
         return [self.sumo.leader, *self.sumo.followers]  # prefix or vType followers: at reset
 
     def _advance(self) -> None:
@@ -223,7 +262,25 @@ class Placement:
                     return False
             else:
                 return False
-        return True
+        return not self._changing_in(lane, front, back)
+
+    def _changing_in(self, lane: str, front: float, back: float) -> bool:
+        """Whether a vehicle beside ``[back, front]`` of ``lane`` (on a neighbouring lane,
+        within one step's travel) signals a lane change into it: SUMO would then refuse the
+        insertion in that step (module doc, "Departure time")."""
+        api = self.backend.api
+        edge, index = api.lane.getEdgeID(lane), int(lane.rsplit("_", 1)[1])
+        for side, blinker in ((index - 1, BLINKER_LEFT), (index + 1, BLINKER_RIGHT)):
+            if not 0 <= side < api.edge.getLaneNumber(edge):
+                continue
+            for vid in api.lane.getLastStepVehicleIDs(f"{edge}_{side}"):
+                if not api.vehicle.getSignals(vid) & blinker:
+                    continue
+                pos, reach = api.vehicle.getLanePosition(vid), api.vehicle.getSpeed(vid)
+                reach = reach * self.model.dt_s + 1.0
+                if pos > back - reach and pos - api.vehicle.getLength(vid) < front + reach:
+                    return True
+        return False
 
     def _take_over(self) -> PlatoonState:
         api = self.backend.api
