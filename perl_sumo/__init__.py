@@ -7,6 +7,8 @@ Notebook use::
     result = ps.run(cfg.scenario("paper-s2"), "mpc+q", cfg.error("affine"), seed=0)
     result.steps      # pandas DataFrame, one row per vehicle and step
     result.metrics    # dict: CAE_p, CAE_v, MAE_p, MAE_v, min_spacing_m, ...
+    ps.run(cfg, "corridor", "mpc+q", "affine", seed=0)  # by name; in SUMO (a sumo block)
+    runs = ps.load_batch("results/compare")  # one row per run: identity, status, metrics, traffic
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ __version__ = "0.1.0"
 # loop pulls in pandas, scipy and osqp, which `perl-sumo --help` and `import perl_sumo` need not.
 _LAZY = {
     "RunResult": "perl_sumo.experiments.runner",
-    "run": "perl_sumo.experiments.runner",
+    "run": "perl_sumo.experiments.single",
+    "load_batch": "perl_sumo.analysis.saved_runs",
     "load_config": "perl_sumo.scenario.loader",
     "ERROR_PRESETS": "perl_sumo.scenario.schema",
     "Config": "perl_sumo.scenario.schema",
@@ -31,7 +34,9 @@ _LAZY = {
 }
 
 if TYPE_CHECKING:
-    from perl_sumo.experiments.runner import RunResult, run
+    from perl_sumo.analysis.saved_runs import load_batch
+    from perl_sumo.experiments.runner import RunResult
+    from perl_sumo.experiments.single import run
     from perl_sumo.scenario.loader import load_config
     from perl_sumo.scenario.schema import ERROR_PRESETS, Config, ErrorModel, Scenario
 
@@ -58,6 +63,7 @@ __all__ = [
     "RunResult",
     "Scenario",
     "__version__",
+    "load_batch",
     "load_config",
     "run",
 ]

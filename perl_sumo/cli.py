@@ -14,8 +14,10 @@ import sys
 import time
 from pathlib import Path
 
+import perl_sumo
 from perl_sumo.errors import ConfigError, PerlSumoError, clip
 from perl_sumo.experiments import status as st
+from perl_sumo.scenario.controllers import MODELS
 
 # The subcommands import their modules inside their functions, for start-up time: pandas,
 # scipy, osqp and matplotlib are not needed for `perl-sumo --help` or a bad option.
@@ -42,7 +44,9 @@ def _paper(args: argparse.Namespace) -> int:
     from perl_sumo.experiments.paper import run_paper  # heavy: for start-up time
     from perl_sumo.scenario.loader import load_config
 
-    cfg = load_config(args.config)
+    if args.config is not None and args.config_option is not None:
+        raise ConfigError("paper: give the experiment file once (positionally; --config is old)")
+    cfg = load_config(args.config or args.config_option or Path("scenarios.yaml"))
     t0 = time.perf_counter()
     runs = run_paper(
         cfg, args.out, args.seeds, progress=lambda msg: print(msg, flush=True), plant=args.plant
@@ -128,15 +132,24 @@ def _report(args: argparse.Namespace) -> int:
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="perl-sumo", description=__doc__, epilog=st.EXIT_CODES_HELP)
+    p.add_argument("--version", action="version", version=f"perl-sumo {perl_sumo.__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     paper = sub.add_parser(
         "paper", help="reproduce the paper's Table 1 and Figures 4-5", epilog=st.EXIT_CODES_HELP
     )
     paper.add_argument(
-        "--config",
+        "config",
         type=Path,
-        default=Path("scenarios.yaml"),
-        help="experiment file (default: ./scenarios.yaml)",
+        nargs="?",
+        default=None,
+        help="experiment file, as for run and batch (default: ./scenarios.yaml)",
+    )
+    paper.add_argument(
+        "--config",
+        dest="config_option",
+        type=Path,
+        default=None,
+        help="deprecated alias of the positional experiment file (kept working)",
     )
     paper.add_argument("--out", type=Path, required=True, help="output directory")
     paper.add_argument(
@@ -158,16 +171,23 @@ def parser() -> argparse.ArgumentParser:
         "run", help="one scenario x controller x error x seed", epilog=st.EXIT_CODES_HELP
     )
     one.add_argument("config", type=Path, help="experiment file, e.g. scenarios.yaml")
-    one.add_argument("--scenario", required=True)
+    one.add_argument("--scenario", required=True, help="a scenario of the file")
     one.add_argument(
         "--controller",
         default="mpc+q",
         help="mpc, mpc+q (fuzzy Q-learning residual), mpc+nn (MLP residual), mpc+oracle (the "
         "ceiling, not a controller: it knows the injected error) or sumo:<model>[:native] "
-        "(SUMO's car-following, e.g. sumo:idm, sumo:krauss:native) (default: mpc+q)",
+        "(SUMO's car-following, e.g. sumo:idm, sumo:krauss:native; models: "
+        + ", ".join(sorted(MODELS))
+        + ") (default: mpc+q)",
     )
-    one.add_argument("--error", default="affine", help="error name (default: affine)")
-    one.add_argument("--seed", type=int, default=0)
+    one.add_argument(
+        "--error",
+        default="affine",
+        help="error preset: none, affine (0.1 + 1.1 u), quadratic (0.1 + u + 0.01 u^2), both "
+        "with noise std 0.3 m/s, or one defined under errors: in the file (default: affine)",
+    )
+    one.add_argument("--seed", type=int, default=0, help="the run's seed (default: 0)")
     one.add_argument(
         "--out",
         type=Path,

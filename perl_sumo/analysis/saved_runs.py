@@ -184,3 +184,37 @@ def _record_paths(batch_dir: Path) -> list[Path]:
     one a killed batch left)."""
     paths = Path(batch_dir, "runs").glob("*/record.json")
     return sorted(p for p in paths if not p.parent.name.startswith("."))
+
+
+LOAD_IDENTITY = ("run_id", "experiment", "scenario", "controller", "error", "seed", "plant")
+"""The identity columns of :func:`load_batch`, first in every row."""
+
+
+def load_batch(batch_dir: Path | str) -> pd.DataFrame:
+    """A batch folder (``perl-sumo batch``, ``paper``, or a folder of ``runs/``) as a DataFrame,
+    one row per saved run: the identity (:data:`LOAD_IDENTITY`), ``label`` (the swept
+    parameters), ``param:<key>`` per parameter, ``status``, ``message``, every metric of the
+    record (completed from the step log as ``perl-sumo report`` does), the traffic KPIs of
+    SUMO runs as ``traffic:<group>:<kpi>`` (``group`` ``all`` or ``platoon``, the KPIs of
+    :class:`perl_sumo.analysis.traffic.TripKPIs`), ``wall_time_s`` and ``run_dir``. Records
+    that cannot be read are left out (with a logged warning)."""
+    runs, _ = load_runs(Path(batch_dir))
+    rows = []
+    for saved in runs:
+        rec = saved.record
+        row: dict[str, Any] = {key: rec.get(key) for key in LOAD_IDENTITY}
+        row["label"] = saved.label
+        row |= {f"param:{k}": v for k, v in saved.flat_params.items()}
+        row["status"] = rec.get("status")
+        row["message"] = str(rec.get("message") or "").splitlines()[0:1] or [""]
+        row["message"] = row["message"][0]
+        row |= saved.metrics
+        for group, kpis in (rec.get("traffic") or {}).items():
+            if isinstance(kpis, dict):
+                row |= {f"traffic:{group}:{k}": scalar(v) for k, v in kpis.items()}
+        row["wall_time_s"] = scalar(rec.get("wall_time_s"))
+        row["run_dir"] = str(saved.run_dir)
+        rows.append(row)
+    if not rows:
+        return pd.DataFrame(columns=[*LOAD_IDENTITY, "label", "status"])
+    return pd.DataFrame(rows)

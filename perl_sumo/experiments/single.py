@@ -1,4 +1,4 @@
-"""One run as the ``run`` command does it: resolve it, and run it into its output folder.
+"""One run as the ``run`` command does it (resolved, into its output folder), and from Python.
 
 The folder looks like one batch run folder (:mod:`perl_sumo.experiments.execute`):
 ``record.json``, ``steps.parquet`` and, on the SUMO plant, SUMO's own ``fcd.xml[.gz]`` and
@@ -8,12 +8,16 @@ The folder looks like one batch run folder (:mod:`perl_sumo.experiments.execute`
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
-from perl_sumo.errors import ConfigError
+from perl_sumo.errors import ConfigError, did_you_mean, show
 from perl_sumo.experiments.execute import RunSpec, choose_plant, run_into
+from perl_sumo.experiments.runner import RunResult
+from perl_sumo.experiments.runner import run as runner_run
 from perl_sumo.scenario.controllers import check_controller
-from perl_sumo.scenario.schema import Config
+from perl_sumo.scenario.schema import ERROR_PRESETS, Config, ErrorModel, Scenario
+from perl_sumo.sim.sumo.setup import sumo_plant
 
 
 def run_spec(
@@ -71,3 +75,57 @@ def run_one(
     """
     spec = run_spec(cfg, scenario_name, controller, error_name, seed, plant, gui)
     return run_into(spec, Path(out), strict=True)
+
+
+def run(
+    what: Config | Scenario,
+    *args: str | ErrorModel,
+    seed: int = 0,
+    plant: str | None = None,
+    out: Path | None = None,
+    config_path: Path | None = None,
+) -> RunResult:
+    """One run from Python, on the plant the CLI would choose; returns its :class:`RunResult`.
+
+    ``run(cfg, "corridor", "mpc+q", "affine", seed=0)`` (a loaded config and names) or
+    ``run(scenario, "mpc+q", error, seed=0)`` (objects; ``error`` an :class:`ErrorModel` or a
+    preset name of :data:`~perl_sumo.scenario.schema.ERROR_PRESETS`). ``plant``: ``sumo`` when
+    the scenario has a ``sumo`` block, else ``pointmass`` (as ``perl-sumo run --plant``).
+    In SUMO, SUMO's own outputs go to ``out`` (default: a new temporary folder) and the
+    scenario's SUMO paths are relative to ``config_path``'s folder (with a ``Config``: its
+    file; else the current folder).
+    """
+    if isinstance(what, Config):
+        if len(args) != 3:
+            raise ConfigError("run(cfg, scenario, controller, error, seed=...): three names")
+        scenario_name, controller, error = args
+        scenario = what.scenario(str(scenario_name))
+        config_path = Path(what.path)
+    else:
+        if len(args) != 2:
+            raise ConfigError("run(scenario, controller, error, seed=...): two arguments")
+        scenario, (controller, error) = what, args
+    controller = str(controller)
+    check_controller(controller, "controller")
+    if isinstance(error, ErrorModel):
+        error_name = "custom"
+        for name, model in ERROR_PRESETS.items():
+            if model == error:
+                error_name = name
+        if isinstance(what, Config):
+            error_name = next((n for n, m in what.errors.items() if m == error), error_name)
+    else:
+        error_name = str(error)
+        presets = what.errors if isinstance(what, Config) else ERROR_PRESETS
+        if error_name not in presets:
+            raise ConfigError(
+                f"unknown error {show(error_name)}{did_you_mean(error_name, presets)}"
+            )
+        error = presets[error_name]
+    chosen = choose_plant(scenario, plant)
+    sim = None
+    if chosen == "sumo":
+        folder = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="perl-sumo-"))
+        base = Path(config_path) if config_path is not None else Path.cwd() / "scenarios.yaml"
+        sim = sumo_plant(scenario, base, folder / "run", seed, controller=controller)
+    return runner_run(scenario, controller, error, seed, error_name, plant=sim)
