@@ -265,3 +265,46 @@ def test_bad_requests_give_one_line(kwargs, message):
     with pytest.raises(ConfigError, match=message) as info:
         TrafficOutputs(**kwargs)
     assert "\n" not in str(info.value)
+
+
+STRAIGHT_CFG = Path(__file__).resolve().parents[1] / "sumo_scenarios/straight/straight.sumocfg"
+
+
+@pytest.mark.sumo
+def test_a_run_writes_tripinfo_and_edgedata_and_records_their_kpis(tmp_path):
+    """`perl-sumo run` on the straight road: tripinfo.xml and edgedata.xml in the run folder,
+    and record["traffic"] equal to sums read from SUMO's XML by hand (ElementTree)."""
+    import json
+
+    from perl_sumo.cli import main
+
+    cfg = tmp_path / "s.yaml"
+    cfg.write_text(f"""scenarios:
+  s2:
+    duration_s: 15.0
+    leader: {{profile: constant, speed_mps: 15.0}}
+    sumo: {{sumocfg: {STRAIGHT_CFG}, kpi_edges: [road]}}
+""")
+    out = tmp_path / "run"
+    assert (
+        main(["run", str(cfg), "--scenario", "s2", "--controller", "mpc", "--out", str(out)]) == 0
+    )
+    record = json.loads((out / "record.json").read_text())
+    assert record["outputs"]["tripinfo"] == "tripinfo.xml"
+    assert record["outputs"]["edgedata"] == "edgedata.xml"
+    assert not (out / "run.traffic.add.xml").exists()
+    trips = ET.parse(out / "tripinfo.xml").getroot().findall("tripinfo")
+    assert len(trips) == 5  # leader and 4 followers, still driving at the end (unfinished)
+    traffic = record["traffic"]
+    assert traffic["all"]["vehicles"] == 5 and traffic["platoon"]["vehicles"] == 5
+    co2_g = sum(float(t.find("emissions").get("CO2_abs")) for t in trips) / 1000.0
+    loss_s = sum(float(t.get("timeLoss")) for t in trips)
+    km = sum(float(t.get("routeLength")) for t in trips) / 1000.0
+    assert traffic["all"]["co2_g"] == pytest.approx(co2_g, rel=1e-12) and co2_g > 0
+    assert traffic["all"]["total_time_loss_s"] == pytest.approx(loss_s, abs=1e-9)
+    # 5 vehicles at about 15 m/s for 15 s (the leader starts 4 x 20 m ahead): ~1.1 km in all
+    assert km == pytest.approx(traffic["all"]["distance_km"]) and 0.9 < km < 1.3
+    edges = ET.parse(out / "edgedata.xml").getroot().findall("interval/edge")
+    assert [e.get("id") for e in edges] == ["road"]
+    assert traffic["edges"][0]["edge"] == "road"
+    assert traffic["edges"][0]["flow_veh_per_h"] == pytest.approx(float(edges[0].get("flow")))

@@ -10,7 +10,9 @@ so every run leaves the same files, whichever command started it:
   last;
 - ``steps.parquet``: the step log of :mod:`perl_sumo.experiments.runner`, with the run's status
   under the key ``status`` of the file's metadata;
-- in SUMO, SUMO's own ``fcd.xml[.gz]`` and ``collisions.xml``.
+- in SUMO, SUMO's own ``fcd.xml[.gz]``, ``collisions.xml``, ``tripinfo.xml`` (emissions device
+  on every vehicle) and, for a scenario's ``kpi_edges``, ``edgedata.xml``; the record's
+  ``traffic`` holds their KPIs (:func:`traffic_summary`).
 
 :func:`execute` runs into ``runs/.<id>.partial`` and renames it to ``runs/<id>`` when the run
 has ended, so an interrupted run never leaves a half-written result;
@@ -37,6 +39,7 @@ import pandas as pd
 
 from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
+from perl_sumo.analysis.traffic import mean_data_table, trip_kpis
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import status as st
 from perl_sumo.experiments.run_files import RECORD, STEPS, read_record, write_steps
@@ -46,7 +49,13 @@ from perl_sumo.sim.sumo.setup import sumo_plant
 
 PLANTS = ("sumo", "pointmass")
 PLANT_COUNTS = ("collisions", "emergency_brakes", "cutins")
-SUMO_OUTPUTS = {"fcd.xml": "fcd", "fcd.xml.gz": "fcd", "collisions.xml": "collisions"}
+SUMO_OUTPUTS = {
+    "fcd.xml": "fcd",
+    "fcd.xml.gz": "fcd",
+    "collisions.xml": "collisions",
+    "tripinfo.xml": "tripinfo",
+    "edgedata.xml": "edgedata",
+}
 """SUMO's output files in a run's folder, and their key in the record's ``outputs``."""
 VERSIONS = ("perl-sumo", "eclipse-sumo", "libsumo", "numpy", "osqp")
 
@@ -255,16 +264,39 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     finally:
         if plant is not None:  # runner.run closes it too; this covers a failure before that
             plant.close()
-    record["wall_time_s"] = time.perf_counter() - t0
-    record["peak_rss_mb"] = peak_rss_mb()
     for name, key in SUMO_OUTPUTS.items():
         if (folder / f"run.{name}").exists():
             (folder / f"run.{name}").rename(folder / name)
             record["outputs"][key] = name
+    (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
+    if "tripinfo" in record["outputs"]:
+        platoon = [str(i) for i in getattr(plant, "ids", None) or []]
+        record["traffic"] = traffic_summary(folder, record["outputs"], platoon)
+    record["wall_time_s"] = time.perf_counter() - t0
+    record["peak_rss_mb"] = peak_rss_mb()
     io.write_text(folder / RECORD, json.dumps(record, indent=1, default=str))
     if bad_input is not None:
         raise bad_input
     return record
+
+
+def traffic_summary(folder: Path, outputs: dict, platoon_ids: list[str]) -> dict:
+    """The record's ``traffic``: :func:`~perl_sumo.analysis.traffic.trip_kpis` of ``all``
+    vehicles and of the ``platoon`` (its SUMO ids; left out when unknown or without tripinfo),
+    and ``edges``, the edgeData rows (one per edge, the whole run) when written. A file SUMO did
+    not finish gives ``error`` instead of a failed run."""
+    out: dict = {}
+    try:
+        tripinfo = folder / outputs["tripinfo"]
+        out["all"] = trip_kpis(tripinfo).as_dict()
+        if platoon_ids:
+            out["platoon"] = trip_kpis(tripinfo, platoon_ids).as_dict()
+        if "edgedata" in outputs:
+            table = mean_data_table(folder / outputs["edgedata"])
+            out["edges"] = table.to_dict(orient="records")
+    except Exception as exc:  # the run's numbers stand; the KPIs say why they are missing
+        out["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
+    return out
 
 
 def partial_dir(runs_dir: Path, spec: RunSpec) -> Path:

@@ -53,6 +53,10 @@ class SumoScenario:
     """How far ahead of each follower a red or yellow traffic light is a stop constraint for the
     MPC (its stop line as a standing obstacle) [m]."""
 
+    kpi_edges: tuple[str, ...] = ()
+    """Edges whose SUMO edgeData (flow, speed, density over the run) each run writes to
+    ``edgedata.xml``; empty: none (tripinfo with emissions is written in every SUMO run)."""
+
     def __post_init__(self) -> None:
         if not self.sumocfg:
             raise ValueError("sumocfg is required in a sumo block")

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from perl_sumo.scenario.controllers import sumo_model
 from perl_sumo.sim.sumo.files import read_sumocfg
+from perl_sumo.sim.sumo.traffic_outputs import TrafficFiles, TrafficOutputs, sumo_options
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,16 @@ class SumoRun:
     them speed-commanded (see :meth:`~perl_sumo.sim.sumo.plant.SumoPlant.follow_speeds`);
     ``None``: native unless the model is in :data:`perl_sumo.sim.sumo.baselines.INTERCEPTED`."""
 
+    traffic: TrafficOutputs | None = None
+    """SUMO's traffic-level outputs to request (tripinfo with the emissions device, edge/lane
+    data: :mod:`perl_sumo.sim.sumo.traffic_outputs`); ``None``: none."""
+    traffic_files: TrafficFiles | None = None
+    """Where ``traffic`` is written (its additional file already written by the caller:
+    :func:`~perl_sumo.sim.sumo.traffic_outputs.write_additional`); needed with ``traffic``."""
+
     def __post_init__(self) -> None:
+        if (self.traffic is None) != (self.traffic_files is None):
+            raise ValueError("SumoRun: traffic and traffic_files go together")
         params = self.follower_model_params
         pairs = params.items() if isinstance(params, Mapping) else params
         object.__setattr__(self, "follower_model_params", tuple((str(k), str(v)) for k, v in pairs))
@@ -71,7 +81,8 @@ def sumo_args(
     replaces ours. ``vtype_file`` (the baseline's vType) is loaded after the configuration's own
     additional files, or appended to an ``--additional-files`` / ``-a`` of ``extra_args``.
     ``fcd_vehicles``: the FCD output holds only these vehicles (SUMO's fcd device given to
-    them alone, ``--device.fcd.explicit``); ``None``: every vehicle."""
+    them alone, ``--device.fcd.explicit``); ``None``: every vehicle. ``run.traffic``'s options
+    (tripinfo, emissions device) are added, its additional file after the vType file."""
     ours = [
         ("-c", str(sumocfg)),
         ("--step-length", repr(float(step_length_s))),
@@ -89,12 +100,18 @@ def sumo_args(
             ours.append(("--device.fcd.explicit", ",".join(fcd_vehicles)))
     if run.collision_output is not None:
         ours.append(("--collision-output", str(run.collision_output)))
+    added = [] if vtype_file is None else [str(vtype_file)]
+    if run.traffic is not None and run.traffic_files is not None:
+        opts = sumo_options(run.traffic, run.traffic_files)
+        ours += list(zip(opts[::2], opts[1::2], strict=True))
+        if run.traffic_files.additional is not None:
+            added.append(str(run.traffic_files.additional))
     extra = list(run.extra_args)
-    if vtype_file is not None:
-        extra, merged = append_additional(extra, str(vtype_file))
+    if added:
+        extra, merged = append_additional(extra, ",".join(added))
         if not merged:  # the configuration's own additional files, then ours
             files = read_sumocfg(sumocfg).additional_files
-            ours.append(("--additional-files", ",".join([*map(str, files), str(vtype_file)])))
+            ours.append(("--additional-files", ",".join([*map(str, files), *added])))
     given = {a.split("=")[0] for a in extra if a.startswith("-")}
     return [a for pair in ours if pair[0] not in given for a in pair] + extra
 

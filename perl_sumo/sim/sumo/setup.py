@@ -1,7 +1,8 @@
 """Setting up a scenario's SUMO plant: validate its files, choose the baseline's vType, open it.
 
 :func:`sumo_plant` is what every command calls to get a :class:`SumoPlant` for a scenario; its
-outputs (SUMO's FCD and collision output) are written next to a given file stem.
+outputs (SUMO's FCD, collision, tripinfo and edgeData output) are written next to a given file
+stem.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native,
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.plant import SumoPlant
+from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
 
 BASELINE_SPEED_FACTOR = 1.2
 """Desired speed of SUMO baseline followers relative to the reference speed, so that they can
@@ -58,7 +60,8 @@ def sumo_plant(
     baseline_params: tuple[tuple[str, str, float], ...] = (),
 ) -> Plant:
     """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
-    validated first, writing FCD and collisions next to ``out_stem``; for a ``sumo:<model>``
+    validated first, writing FCD, collisions, tripinfo (emissions device on) and the
+    ``kpi_edges``' edgeData next to ``out_stem``; for a ``sumo:<model>``
     controller, its followers get that car-following model (:func:`baseline_options`)."""
 
     assert scenario.sumo is not None
@@ -78,7 +81,12 @@ def sumo_plant(
     extra = (
         baseline_options(scenario, controller, baseline_params) if is_baseline(controller) else {}
     )
+    traffic = TrafficOutputs(edges=tuple(scenario.sumo.kpi_edges))
+    files = traffic_files(out_stem, traffic)
+    write_additional(traffic, files)
     run = SumoRun(
+        traffic=traffic,
+        traffic_files=files,
         fcd_output=fcd,
         collision_output=out_stem.with_name(out_stem.name + ".collisions.xml"),
         seed=seed,
