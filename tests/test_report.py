@@ -303,3 +303,71 @@ def test_metrics_recomputed_from_a_hand_made_step_log(tmp_path):
     assert row["rms_jerk_mps3"] == pytest.approx(np.sqrt(26.0))
     assert row["collisions_log"] == 0 and row["solver_failures"] == 0
     assert row["solve_time_median_s"] == pytest.approx(0.02)
+
+
+def _traffic_record(controller, seed, travel_s, co2_g, throughput, status="ok"):
+    return {
+        "run_id": f"s__affine__{controller.replace(':', '-')}__seed{seed}",
+        "experiment": "e",
+        "scenario": "s",
+        "controller": controller,
+        "error": "none" if controller == "reference" else "affine",
+        "seed": seed,
+        "plant": "sumo",
+        "params": {},
+        "status": status,
+        "message": "",
+        "metrics": {},
+        "traffic": {
+            "all": {
+                "mean_travel_time_s": travel_s,
+                "mean_time_loss_s": travel_s - 100.0,
+                "total_time_loss_s": 10 * (travel_s - 100.0),
+                "throughput_veh_per_h": throughput,
+                "co2_g": co2_g,
+            }
+        },
+    }
+
+
+TRAFFIC_RECORDS = [
+    _traffic_record("reference", 0, 120.0, 1000.0, 1800.0),
+    _traffic_record("reference", 1, 130.0, 1100.0, 1700.0),
+    _traffic_record("mpc+q", 0, 118.0, 950.0, 1810.0),
+    _traffic_record("mpc+q", 1, 124.0, 1045.0, 1730.0),
+    _traffic_record("sumo:idm", 0, 125.0, 1010.0, 1800.0),
+    _traffic_record("sumo:idm", 1, 999.0, 9999.0, 0.0, status="collision"),  # not counted
+]
+
+
+def test_reference_differences_by_hand():
+    from perl_sumo.analysis.traffic import reference_differences
+
+    table = reference_differences(TRAFFIC_RECORDS).set_index(["controller", "kpi"])
+    q_travel = table.loc[("mpc+q", "mean_travel_time_s")]
+    # seed 0: 118 - 120 = -2; seed 1: 124 - 130 = -6 -> mean -4, std sqrt(8) (ddof 1)
+    assert q_travel["seeds"] == 2
+    assert q_travel["mean_difference"] == pytest.approx(-4.0)
+    assert q_travel["std_difference"] == pytest.approx(np.sqrt(8.0))
+    # relative: -2/120 and -6/130 -> mean of -1.6667 % and -4.6154 %
+    assert q_travel["mean_relative_pct"] == pytest.approx((-200 / 120 - 600 / 130) / 2)
+    q_co2 = table.loc[("mpc+q", "co2_g")]
+    assert q_co2["mean_difference"] == pytest.approx((-50.0 - 55.0) / 2)
+    q_flow = table.loc[("mpc+q", "throughput_veh_per_h")]
+    assert q_flow["mean_difference"] == pytest.approx((10.0 + 30.0) / 2)
+    idm = table.loc[("sumo:idm", "mean_time_loss_s")]  # only its ok seed 0: 25 - 20
+    assert idm["seeds"] == 1 and idm["mean_difference"] == pytest.approx(5.0)
+    assert np.isnan(idm["std_difference"])
+    assert "reference" not in table.index.get_level_values("controller")
+
+
+def test_report_writes_the_traffic_comparison(tmp_path):
+    for rec in TRAFFIC_RECORDS:
+        folder = tmp_path / "runs" / rec["run_id"]
+        folder.mkdir(parents=True)
+        (folder / "record.json").write_text(json.dumps(rec))
+    write_report(tmp_path, figures=False)
+    text = (tmp_path / "report" / "traffic.md").read_text()
+    assert "| mpc+q | mean_travel_time_s | 2 | -4 ± 2.828 |" in text
+    frame = pd.read_csv(tmp_path / "report" / "traffic.csv")
+    assert set(frame["controller"]) == {"mpc+q", "sumo:idm"}

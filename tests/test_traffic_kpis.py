@@ -308,3 +308,36 @@ def test_a_run_writes_tripinfo_and_edgedata_and_records_their_kpis(tmp_path):
     assert [e.get("id") for e in edges] == ["road"]
     assert traffic["edges"][0]["edge"] == "road"
     assert traffic["edges"][0]["flow_veh_per_h"] == pytest.approx(float(edges[0].get("flow")))
+
+
+@pytest.mark.sumo
+def test_batch_with_reference_run(tmp_path):
+    """reference_run: true adds one no-platoon reference per seed: the followers driven by
+    SUMO's Krauss natively (no command ever sent), its tripinfo KPIs in the record."""
+    import json
+
+    from perl_sumo.cli import main
+
+    cfg = tmp_path / "s.yaml"
+    cfg.write_text(f"""scenarios:
+  s2:
+    duration_s: 10.0
+    leader: {{profile: constant, speed_mps: 15.0}}
+    sumo: {{sumocfg: {STRAIGHT_CFG}}}
+experiments:
+  ref: {{scenarios: [s2], controllers: [mpc], errors: [affine], seeds: [0, 1], reference_run: true}}
+""")
+    out = tmp_path / "out"
+    assert main(["batch", str(cfg), "--out", str(out)]) == 0
+    records = [json.loads(p.read_text()) for p in sorted(out.glob("runs/*/record.json"))]
+    refs = [r for r in records if r["controller"] == "reference"]
+    assert sorted(r["seed"] for r in refs) == [0, 1] and len(records) == 4
+    for ref in refs:
+        assert ref["status"] == "ok" and ref["error"] == "none"
+        assert ref["baseline_vtype"] == {"carFollowModel": "Krauss"}  # SUMO's defaults
+        trips = ET.parse(out / "runs" / ref["run_id"] / "tripinfo.xml").getroot()
+        vtypes = {t.get("id"): t.get("vType") for t in trips.findall("tripinfo")}
+        assert len(vtypes) == 5 and sum(v == "perl_Krauss" for v in vtypes.values()) == 4
+        assert ref["traffic"]["all"]["vehicles"] == 5
+    assert main(["report", str(out)]) == 0
+    assert (out / "report" / "traffic.md").exists()

@@ -15,6 +15,10 @@ into ``DIR/report/``:
   seed where the test has it, otherwise against the test's first controller;
 - ``controllers.md``, ``controllers.csv``: per controller over all tests: runs by status,
   collisions, solver failures and the mean of every metric over its ok runs;
+- ``traffic.md``, ``traffic.csv`` (when the batch has reference runs, ``reference_run: true``):
+  each controller's corridor KPIs (travel time, delay, throughput, CO2 of all vehicles, from
+  SUMO's tripinfo) minus those of the no-platoon reference run of the same seed, mean and std
+  over seeds (:func:`perl_sumo.analysis.traffic.reference_differences`);
 - ``figures/<test>__time_space.png``, ``__errors.png``, ``__string_stability.png`` per test.
 
 Swept parameters: a key of the runs' ``params`` (nested keys joined with '.') whose value differs
@@ -40,10 +44,12 @@ from perl_sumo.analysis.tables import (
     TEST,
     controller_order,
     md_table,
+    md_value,
     report_table1_markdown,
     table1_stats,
     test_title,
 )
+from perl_sumo.analysis.traffic import reference_differences
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import status as st
 from perl_sumo.scenario.controllers import LABELS
@@ -292,9 +298,42 @@ def write_report(
         io.write_csv(out / "controllers.csv", controllers),
         io.write_text(out / "controllers.md", controllers_markdown(controllers, batch_dir)),
     ]
+    traffic = reference_differences([run.record for run in runs])
+    if len(traffic):
+        written.append(io.write_csv(out / "traffic.csv", traffic))
+        written.append(io.write_text(out / "traffic.md", traffic_markdown(traffic, batch_dir)))
     if figures:
         written += write_figures(runs, out / "figures")
     return written
+
+
+def traffic_markdown(frame: pd.DataFrame, batch_dir: Path) -> str:
+    """The corridor KPI differences against the reference run, one table per test."""
+    lines = [
+        f"# Corridor KPIs against the no-platoon reference: {batch_dir.name}",
+        "",
+        "Each controller's KPI of all vehicles (SUMO's tripinfo) minus the reference run's "
+        "(the platoon's vehicles driven by SUMO's default model, same seed), mean ± std over "
+        "seeds, and the mean relative difference [%]. Negative travel time, delay, CO2: better "
+        "than the reference; positive throughput: better.",
+    ]
+    for (scen, err, params), group in frame.groupby(["scenario", "error", "params"], sort=False):
+        label = "" if params == "{}" else f", {params}"
+        lines += ["", f"## {scen}, error {err}{label}", ""]
+        table = pd.DataFrame(
+            {
+                "controller": group["controller"],
+                "kpi": group["kpi"],
+                "seeds": group["seeds"],
+                "difference": [
+                    f"{md_value(m)} ± {md_value(sd)}" if not math.isnan(sd) else md_value(m)
+                    for m, sd in zip(group["mean_difference"], group["std_difference"], strict=True)
+                ],
+                "relative_pct": group["mean_relative_pct"],
+            }
+        )
+        lines += md_table(table)
+    return "\n".join(lines) + "\n"
 
 
 def report_main(batch_dir: Path | str) -> int:
@@ -304,6 +343,8 @@ def report_main(batch_dir: Path | str) -> int:
     pngs = sum(p.suffix == ".png" for p in written)
     print(
         f"wrote {batch_dir / 'report'}/: summary.csv, summary.md, table1.md, table1.csv, "
-        f"controllers.md, controllers.csv and {pngs} figures"
+        f"controllers.md, controllers.csv"
+        + (", traffic.md, traffic.csv" if any(p.name == "traffic.md" for p in written) else "")
+        + f" and {pngs} figures"
     )
     return 0

@@ -13,6 +13,7 @@ throughput and flow [veh/h], density [veh/km], speed [m/s].
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass
@@ -238,3 +239,81 @@ def compare_kpis(run: Mapping[str, float], reference: Mapping[str, float]) -> pd
             }
         )
     return pd.DataFrame(rows).set_index("kpi")
+
+
+REFERENCE_CONTROLLER = "reference"
+"""The controller name of the no-platoon reference run (see
+:func:`perl_sumo.experiments.execute.reference_spec`)."""
+
+REFERENCE_KPIS = (
+    "mean_travel_time_s",
+    "mean_time_loss_s",
+    "total_time_loss_s",
+    "throughput_veh_per_h",
+    "co2_g",
+)
+"""The KPIs of all vehicles (``traffic.all`` of a record) compared against the reference run:
+travel time, delay (mean of the arrived, total of all), throughput, CO2."""
+
+
+def reference_differences(
+    records: Iterable[Mapping], kpis: tuple[str, ...] = REFERENCE_KPIS
+) -> pd.DataFrame:
+    """Each controller's traffic KPIs against the reference run of the same scenario, sweep
+    values and seed, over seeds: one row per (scenario, error, params, controller, kpi) with
+    ``seeds`` (pairs found), ``mean_difference`` and ``std_difference`` (value - reference, in
+    the KPI's unit; std over seeds, ddof 1, NaN for one seed), ``mean_relative_pct`` (mean of
+    100 x difference / |reference|). Records are ``record.json`` objects; only those with
+    status ``ok`` and ``traffic.all`` count; a run without a reference of its seed is left
+    out."""
+
+    def key(rec: Mapping) -> tuple:
+        params = json_key(rec.get("params") or {})
+        return (rec.get("scenario"), params, rec.get("seed"))
+
+    usable = [
+        r
+        for r in records
+        if r.get("status") == "ok" and isinstance((r.get("traffic") or {}).get("all"), Mapping)
+    ]
+    refs = {
+        key(r): r["traffic"]["all"] for r in usable if r.get("controller") == REFERENCE_CONTROLLER
+    }
+    pairs: dict[tuple, list[tuple[float, float]]] = {}
+    for rec in usable:
+        ref = refs.get(key(rec))
+        if rec.get("controller") == REFERENCE_CONTROLLER or ref is None:
+            continue
+        scenario, params, _ = key(rec)
+        for kpi in kpis:
+            group = (scenario, rec.get("error"), params, rec.get("controller"), kpi)
+            pairs.setdefault(group, []).append(
+                (_number(rec["traffic"]["all"].get(kpi)), _number(ref.get(kpi)))
+            )
+    rows = []
+    for (scenario, error, params, controller, kpi), values in pairs.items():
+        diffs = pd.Series([v - r for v, r in values], dtype=float)
+        rel = pd.Series(
+            [100.0 * (v - r) / abs(r) if r != 0 else math.nan for v, r in values], dtype=float
+        )
+        rows.append(
+            {
+                "scenario": scenario,
+                "error": error,
+                "params": params,
+                "controller": controller,
+                "kpi": kpi,
+                "seeds": len(values),
+                "mean_difference": float(diffs.mean()),
+                "std_difference": float(diffs.std()) if len(diffs) > 1 else math.nan,
+                "mean_relative_pct": float(rel.mean()),
+            }
+        )
+    columns = ["scenario", "error", "params", "controller", "kpi", "seeds"]
+    columns += ["mean_difference", "std_difference", "mean_relative_pct"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def json_key(value: object) -> str:
+    """``value`` as canonical JSON text (sorted keys): a hashable key of a run's params."""
+    return json.dumps(value, sort_keys=True, default=str)

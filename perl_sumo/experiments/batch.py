@@ -45,6 +45,7 @@ from perl_sumo.experiments.execute import (
     execute,
     failed_record,
     final_dir,
+    reference_spec,
     summarize,
 )
 from perl_sumo.experiments.run_files import is_complete, read_record
@@ -72,6 +73,16 @@ def expand(cfg: Config, name: str) -> list[RunSpec]:
                     scenario, key, f"{cfg.path}: experiments.{name}.sweep", value
                 )
             plant = choose_plant(scenario, exp.plant or None)
+            params = tuple(zip(keys, combo, strict=True))
+            if exp.reference_run:
+                if plant != "sumo":
+                    raise ConfigError(
+                        f"{cfg.path}: experiments.{name}.reference_run: scenario "
+                        f"{show(scen_name)} runs on the point-mass plant; the reference run "
+                        "needs SUMO (a sumo block)"
+                    )
+                for seed in exp.seeds:
+                    specs.append(reference_spec(name, scenario, seed, params, cfg.path))
             for err in exp.errors:
                 for ctrl in exp.controllers:
                     for seed in exp.seeds:

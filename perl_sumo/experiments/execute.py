@@ -44,7 +44,7 @@ from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import status as st
 from perl_sumo.experiments.run_files import RECORD, STEPS, read_record, write_steps
 from perl_sumo.experiments.runner import run
-from perl_sumo.scenario.schema import ErrorModel, Scenario
+from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, Scenario
 from perl_sumo.sim.sumo.setup import sumo_plant
 
 PLANTS = ("sumo", "pointmass")
@@ -57,6 +57,10 @@ SUMO_OUTPUTS = {
     "edgedata.xml": "edgedata",
 }
 """SUMO's output files in a run's folder, and their key in the record's ``outputs``."""
+REFERENCE = "reference"
+"""The controller name of the no-platoon reference run (:func:`reference_spec`)."""
+REFERENCE_LOOP = "sumo:krauss:native"
+"""What the loop runs for it: SUMO drives the followers natively with its default model."""
 VERSIONS = ("perl-sumo", "eclipse-sumo", "libsumo", "numpy", "osqp")
 
 
@@ -98,7 +102,7 @@ class RunSpec:
             "seed": self.seed,
             "plant": self.plant,
         }
-        if self.controller.startswith("sumo:"):
+        if self.controller.startswith("sumo:"):  # not the reference: SUMO's defaults
             out["baseline_params"] = [list(t) for t in self.baseline_params]
         return out
 
@@ -115,6 +119,30 @@ class RunSpec:
 def run_name(scenario: str, error: str, controller: str, seed: int) -> str:
     """A run's readable name: ``<scenario>__<error>__<controller>__seed<S>``."""
     return f"{scenario}__{error}__{controller.replace('+', '-').replace(':', '-')}__seed{seed}"
+
+
+def reference_spec(
+    experiment: str,
+    scenario: Scenario,
+    seed: int,
+    params: tuple[tuple[str, float], ...],
+    config_path: str,
+) -> RunSpec:
+    """The no-platoon reference run of ``scenario`` and ``seed``: the same SUMO configuration,
+    seed and platoon vehicles (same departure or take-over, same leader), the followers driven
+    by SUMO's default car-following model (Krauss with the scenario vType's own parameters, no
+    control, no injected error); controller ``reference``, error ``none``."""
+    return RunSpec(
+        experiment,
+        scenario,
+        REFERENCE,
+        "none",
+        ERROR_PRESETS["none"],
+        seed,
+        "sumo",
+        params,
+        config_path,
+    )
 
 
 def choose_plant(scenario: Scenario, plant: str | None) -> str:
@@ -216,6 +244,10 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     plant = None
     bad_input: ConfigError | None = None
     try:
+        reference = spec.controller == REFERENCE
+        controller = REFERENCE_LOOP if reference else spec.controller
+        if reference and spec.plant != "sumo":
+            raise ConfigError("the reference run needs the SUMO plant (a sumo block)")
         if spec.plant == "sumo":
             plant = sumo_plant(
                 spec.scenario,
@@ -223,13 +255,12 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
                 folder / "run",
                 spec.seed,
                 gui=spec.gui,
-                controller=spec.controller,
+                controller=controller,
                 baseline_params=spec.baseline_params,
+                reference=reference,
             )
         t_loop = time.perf_counter()
-        result = run(
-            spec.scenario, spec.controller, spec.error, spec.seed, spec.error_name, plant=plant
-        )
+        result = run(spec.scenario, controller, spec.error, spec.seed, spec.error_name, plant=plant)
         loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)
         counts = plant_counts(plant, st.from_loop(result.status))
         status = st.with_plant_collisions(st.from_loop(result.status), counts.get("collisions", 0))

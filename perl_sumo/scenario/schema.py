@@ -285,6 +285,11 @@ class Experiment:
     """vType parameters of the SUMO car-following baselines: [model, attribute, value] triples,
     e.g. [["idm", "delta", 4], ["krauss", "tau", 1.0]]; replace the defaults matched to the
     reference spacing."""
+    reference_run: bool = False
+    """Also run, per scenario, sweep value and seed, the no-platoon reference (controller
+    ``reference``, error ``none``; SUMO plant only): the platoon's vehicles driven by SUMO's
+    default model (Krauss, the scenario's vType otherwise unchanged, no control, no injected
+    error), so ``perl-sumo report`` gives each controller's traffic KPIs as differences."""
 
     def __post_init__(self) -> None:
         if not self.scenarios:

@@ -58,11 +58,14 @@ def sumo_plant(
     gui: bool = False,
     controller: str = "mpc",
     baseline_params: tuple[tuple[str, str, float], ...] = (),
+    reference: bool = False,
 ) -> Plant:
     """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
     validated first, writing FCD, collisions, tripinfo (emissions device on) and the
     ``kpi_edges``' edgeData next to ``out_stem``; for a ``sumo:<model>``
-    controller, its followers get that car-following model (:func:`baseline_options`)."""
+    controller, its followers get that car-following model (:func:`baseline_options`); with
+    ``reference`` (the no-platoon reference run), SUMO's default model Krauss, natively, with
+    the scenario vType's own parameters (none tuned)."""
 
     assert scenario.sumo is not None
     out_stem.parent.mkdir(parents=True, exist_ok=True)
@@ -81,6 +84,8 @@ def sumo_plant(
     extra = (
         baseline_options(scenario, controller, baseline_params) if is_baseline(controller) else {}
     )
+    if reference:
+        extra = {"follower_model": "Krauss", "follower_native": True}
     traffic = TrafficOutputs(edges=tuple(scenario.sumo.kpi_edges))
     files = traffic_files(out_stem, traffic)
     write_additional(traffic, files)
