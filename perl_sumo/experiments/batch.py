@@ -46,9 +46,9 @@ from perl_sumo.experiments.execute import (
     failed_record,
     final_dir,
     reference_spec,
-    summarize,
 )
 from perl_sumo.experiments.run_files import is_complete, read_record
+from perl_sumo.experiments.summary import summarize
 from perl_sumo.scenario.loader import resolve_sweep
 from perl_sumo.scenario.schema import Config, Experiment
 

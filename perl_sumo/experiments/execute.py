@@ -35,14 +35,12 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
-import pandas as pd
-
 from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.analysis.traffic import mean_data_table, trip_kpis
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import status as st
-from perl_sumo.experiments.run_files import RECORD, STEPS, read_record, write_steps
+from perl_sumo.experiments.run_files import RECORD, STEPS, write_steps
 from perl_sumo.experiments.runner import run
 from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, Scenario
 from perl_sumo.sim.sumo.setup import sumo_plant
@@ -388,42 +386,3 @@ def failed_record(
     io.write_text(final / RECORD, json.dumps(record, indent=1, default=str))
     shutil.rmtree(partial_dir(runs_dir, spec), ignore_errors=True)
     return record
-
-
-SUMMARY_IDENTITY = ("run_id", "experiment", "scenario", "controller", "error", "seed", "plant")
-"""The first columns of a batch summary, before the parameters, status and metrics."""
-
-
-def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
-    """One row per recorded run (identity, params, status, metrics, wall time, real-time
-    factor, peak memory of the process that ran it; NaN in records written before it was
-    recorded). A run folder whose record is missing or unreadable has no row."""
-    ids = (
-        run_ids
-        if run_ids is not None
-        else sorted(
-            p.name
-            for p in runs_dir.iterdir()
-            if not p.name.startswith(".") and (p / RECORD).exists()
-        )
-    )
-    rows = []
-    for rid in ids:
-        rec = read_record(runs_dir / rid)
-        if rec is None:
-            continue
-        rows.append(
-            {
-                "run_id": rid,
-                **{k: rec[k] for k in SUMMARY_IDENTITY[1:]},
-                **{f"param:{k}": v for k, v in rec["params"].items()},
-                "status": rec["status"],
-                **rec["metrics"],
-                "wall_time_s": rec["wall_time_s"],
-                "realtime_factor": rec.get("realtime_factor", float("nan")),
-                "peak_rss_mb": rec.get("peak_rss_mb", float("nan")),
-            }
-        )
-    if not rows:  # nothing finished yet: the header alone, so the CSV stays readable
-        return pd.DataFrame(columns=[*SUMMARY_IDENTITY, "status"])
-    return pd.DataFrame(rows)

@@ -20,7 +20,8 @@ from perl_sumo.analysis.tables import REFERENCE, paper_table1_markdown, table1_s
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import lock
 from perl_sumo.experiments import status as st
-from perl_sumo.experiments.execute import STEPS, RunSpec, choose_plant, execute, summarize
+from perl_sumo.experiments.execute import STEPS, RunSpec, choose_plant, execute
+from perl_sumo.experiments.summary import summarize
 from perl_sumo.scenario.schema import Config, PaperExperiment
 
 log = logging.getLogger(__name__)
