@@ -17,6 +17,7 @@ from perl_sumo.experiments.runner import RunResult
 from perl_sumo.experiments.runner import run as runner_run
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.schema import ERROR_PRESETS, Config, ErrorModel, Scenario
+from perl_sumo.sim.plant import Plant
 from perl_sumo.sim.sumo.setup import sumo_plant
 
 
@@ -79,11 +80,12 @@ def run_one(
 
 def run(
     what: Config | Scenario,
-    *args: str | ErrorModel,
+    *args: str | ErrorModel | int,
     seed: int = 0,
-    plant: str | None = None,
+    plant: str | Plant | None = None,
     out: Path | None = None,
     config_path: Path | None = None,
+    error_name: str | None = None,
 ) -> RunResult:
     """One run from Python, on the plant the CLI would choose; returns its :class:`RunResult`.
 
@@ -93,7 +95,8 @@ def run(
     the scenario has a ``sumo`` block, else ``pointmass`` (as ``perl-sumo run --plant``).
     In SUMO, SUMO's own outputs go to ``out`` (default: a new temporary folder) and the
     scenario's SUMO paths are relative to ``config_path``'s folder (with a ``Config``: its
-    file; else the current folder).
+    file; else the current folder). The older form ``run(scenario, controller, error, seed,
+    error_name, plant=<a Plant object>)`` still works: a plant object is used as it is.
     """
     if isinstance(what, Config):
         if len(args) != 3:
@@ -102,18 +105,19 @@ def run(
         scenario = what.scenario(str(scenario_name))
         config_path = Path(what.path)
     else:
-        if len(args) != 2:
+        if not 2 <= len(args) <= 4:
             raise ConfigError("run(scenario, controller, error, seed=...): two arguments")
-        scenario, (controller, error) = what, args
+        scenario, (controller, error) = what, args[:2]
+        if len(args) > 2:
+            seed = int(args[2])
+        if len(args) > 3:
+            error_name = str(args[3])
     controller = str(controller)
     check_controller(controller, "controller")
     if isinstance(error, ErrorModel):
-        error_name = "custom"
-        for name, model in ERROR_PRESETS.items():
-            if model == error:
-                error_name = name
-        if isinstance(what, Config):
-            error_name = next((n for n, m in what.errors.items() if m == error), error_name)
+        if error_name is None:
+            known = what.errors if isinstance(what, Config) else ERROR_PRESETS
+            error_name = next((n for n, m in known.items() if m == error), "custom")
     else:
         error_name = str(error)
         presets = what.errors if isinstance(what, Config) else ERROR_PRESETS
@@ -122,6 +126,8 @@ def run(
                 f"unknown error {show(error_name)}{did_you_mean(error_name, presets)}"
             )
         error = presets[error_name]
+    if plant is not None and not isinstance(plant, str):  # a plant object, as runner.run takes
+        return runner_run(scenario, controller, error, seed, error_name, plant=plant)
     chosen = choose_plant(scenario, plant)
     sim = None
     if chosen == "sumo":
