@@ -75,4 +75,4 @@ def test_free_leader_needs_the_sumo_plant(cfg):
         sumo=SumoScenario(sumocfg="x.sumocfg"),
     )
     with pytest.raises(ConfigError, match="needs the SUMO plant"):
-        run(s, "mpc", cfg.error("none"))
+        run(s, "mpc", cfg.error("none"), plant="pointmass")  # ps.run would choose SUMO
