@@ -10,7 +10,9 @@ so every run leaves the same files, whichever command started it:
   last;
 - ``steps.parquet``: the step log of :mod:`perl_sumo.experiments.runner`, with the run's status
   under the key ``status`` of the file's metadata;
-- in SUMO, SUMO's own ``fcd.xml[.gz]`` and ``collisions.xml``.
+- in SUMO, SUMO's own ``fcd.xml[.gz]``, ``collisions.xml``, ``tripinfo.xml`` (emissions device
+  on every vehicle) and, for a scenario's ``kpi_edges``, ``edgedata.xml``; the record's
+  ``traffic`` holds their KPIs (:func:`traffic_summary`).
 
 :func:`execute` runs into ``runs/.<id>.partial`` and renames it to ``runs/<id>`` when the run
 has ended, so an interrupted run never leaves a half-written result;
@@ -33,21 +35,30 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
-import pandas as pd
-
 from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
+from perl_sumo.analysis.traffic import mean_data_table, trip_kpis
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import status as st
-from perl_sumo.experiments.run_files import RECORD, STEPS, read_record, write_steps
+from perl_sumo.experiments.run_files import RECORD, STEPS, write_steps
 from perl_sumo.experiments.runner import run
-from perl_sumo.scenario.schema import ErrorModel, Scenario
+from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, Scenario
 from perl_sumo.sim.sumo.setup import sumo_plant
 
 PLANTS = ("sumo", "pointmass")
 PLANT_COUNTS = ("collisions", "emergency_brakes", "cutins")
-SUMO_OUTPUTS = {"fcd.xml": "fcd", "fcd.xml.gz": "fcd", "collisions.xml": "collisions"}
+SUMO_OUTPUTS = {
+    "fcd.xml": "fcd",
+    "fcd.xml.gz": "fcd",
+    "collisions.xml": "collisions",
+    "tripinfo.xml": "tripinfo",
+    "edgedata.xml": "edgedata",
+}
 """SUMO's output files in a run's folder, and their key in the record's ``outputs``."""
+REFERENCE = "reference"
+"""The controller name of the no-platoon reference run (:func:`reference_spec`)."""
+REFERENCE_LOOP = "sumo:krauss:native"
+"""What the loop runs for it: SUMO drives the followers natively with its default model."""
 VERSIONS = ("perl-sumo", "eclipse-sumo", "libsumo", "numpy", "osqp")
 
 
@@ -89,7 +100,7 @@ class RunSpec:
             "seed": self.seed,
             "plant": self.plant,
         }
-        if self.controller.startswith("sumo:"):
+        if self.controller.startswith("sumo:"):  # not the reference: SUMO's defaults
             out["baseline_params"] = [list(t) for t in self.baseline_params]
         return out
 
@@ -106,6 +117,30 @@ class RunSpec:
 def run_name(scenario: str, error: str, controller: str, seed: int) -> str:
     """A run's readable name: ``<scenario>__<error>__<controller>__seed<S>``."""
     return f"{scenario}__{error}__{controller.replace('+', '-').replace(':', '-')}__seed{seed}"
+
+
+def reference_spec(
+    experiment: str,
+    scenario: Scenario,
+    seed: int,
+    params: tuple[tuple[str, float], ...],
+    config_path: str,
+) -> RunSpec:
+    """The no-platoon reference run of ``scenario`` and ``seed``: the same SUMO configuration,
+    seed and platoon vehicles (same departure or take-over, same leader), the followers driven
+    by SUMO's default car-following model (Krauss with the scenario vType's own parameters, no
+    control, no injected error); controller ``reference``, error ``none``."""
+    return RunSpec(
+        experiment,
+        scenario,
+        REFERENCE,
+        "none",
+        ERROR_PRESETS["none"],
+        seed,
+        "sumo",
+        params,
+        config_path,
+    )
 
 
 def choose_plant(scenario: Scenario, plant: str | None) -> str:
@@ -207,6 +242,10 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     plant = None
     bad_input: ConfigError | None = None
     try:
+        reference = spec.controller == REFERENCE
+        controller = REFERENCE_LOOP if reference else spec.controller
+        if reference and spec.plant != "sumo":
+            raise ConfigError("the reference run needs the SUMO plant (a sumo block)")
         if spec.plant == "sumo":
             plant = sumo_plant(
                 spec.scenario,
@@ -214,13 +253,12 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
                 folder / "run",
                 spec.seed,
                 gui=spec.gui,
-                controller=spec.controller,
+                controller=controller,
                 baseline_params=spec.baseline_params,
+                reference=reference,
             )
         t_loop = time.perf_counter()
-        result = run(
-            spec.scenario, spec.controller, spec.error, spec.seed, spec.error_name, plant=plant
-        )
+        result = run(spec.scenario, controller, spec.error, spec.seed, spec.error_name, plant=plant)
         loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)
         counts = plant_counts(plant, st.from_loop(result.status))
         status = st.with_plant_collisions(st.from_loop(result.status), counts.get("collisions", 0))
@@ -255,16 +293,39 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     finally:
         if plant is not None:  # runner.run closes it too; this covers a failure before that
             plant.close()
-    record["wall_time_s"] = time.perf_counter() - t0
-    record["peak_rss_mb"] = peak_rss_mb()
     for name, key in SUMO_OUTPUTS.items():
         if (folder / f"run.{name}").exists():
             (folder / f"run.{name}").rename(folder / name)
             record["outputs"][key] = name
+    (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
+    if "tripinfo" in record["outputs"]:
+        platoon = [str(i) for i in getattr(plant, "ids", None) or []]
+        record["traffic"] = traffic_summary(folder, record["outputs"], platoon)
+    record["wall_time_s"] = time.perf_counter() - t0
+    record["peak_rss_mb"] = peak_rss_mb()
     io.write_text(folder / RECORD, json.dumps(record, indent=1, default=str))
     if bad_input is not None:
         raise bad_input
     return record
+
+
+def traffic_summary(folder: Path, outputs: dict, platoon_ids: list[str]) -> dict:
+    """The record's ``traffic``: :func:`~perl_sumo.analysis.traffic.trip_kpis` of ``all``
+    vehicles and of the ``platoon`` (its SUMO ids; left out when unknown or without tripinfo),
+    and ``edges``, the edgeData rows (one per edge, the whole run) when written. A file SUMO did
+    not finish gives ``error`` instead of a failed run."""
+    out: dict = {}
+    try:
+        tripinfo = folder / outputs["tripinfo"]
+        out["all"] = trip_kpis(tripinfo).as_dict()
+        if platoon_ids:
+            out["platoon"] = trip_kpis(tripinfo, platoon_ids).as_dict()
+        if "edgedata" in outputs:
+            table = mean_data_table(folder / outputs["edgedata"])
+            out["edges"] = table.to_dict(orient="records")
+    except Exception as exc:  # the run's numbers stand; the KPIs say why they are missing
+        out["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
+    return out
 
 
 def partial_dir(runs_dir: Path, spec: RunSpec) -> Path:
@@ -325,42 +386,3 @@ def failed_record(
     io.write_text(final / RECORD, json.dumps(record, indent=1, default=str))
     shutil.rmtree(partial_dir(runs_dir, spec), ignore_errors=True)
     return record
-
-
-SUMMARY_IDENTITY = ("run_id", "experiment", "scenario", "controller", "error", "seed", "plant")
-"""The first columns of a batch summary, before the parameters, status and metrics."""
-
-
-def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
-    """One row per recorded run (identity, params, status, metrics, wall time, real-time
-    factor, peak memory of the process that ran it; NaN in records written before it was
-    recorded). A run folder whose record is missing or unreadable has no row."""
-    ids = (
-        run_ids
-        if run_ids is not None
-        else sorted(
-            p.name
-            for p in runs_dir.iterdir()
-            if not p.name.startswith(".") and (p / RECORD).exists()
-        )
-    )
-    rows = []
-    for rid in ids:
-        rec = read_record(runs_dir / rid)
-        if rec is None:
-            continue
-        rows.append(
-            {
-                "run_id": rid,
-                **{k: rec[k] for k in SUMMARY_IDENTITY[1:]},
-                **{f"param:{k}": v for k, v in rec["params"].items()},
-                "status": rec["status"],
-                **rec["metrics"],
-                "wall_time_s": rec["wall_time_s"],
-                "realtime_factor": rec.get("realtime_factor", float("nan")),
-                "peak_rss_mb": rec.get("peak_rss_mb", float("nan")),
-            }
-        )
-    if not rows:  # nothing finished yet: the header alone, so the CSV stays readable
-        return pd.DataFrame(columns=[*SUMMARY_IDENTITY, "status"])
-    return pd.DataFrame(rows)

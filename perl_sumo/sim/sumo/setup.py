@@ -1,7 +1,8 @@
 """Setting up a scenario's SUMO plant: validate its files, choose the baseline's vType, open it.
 
 :func:`sumo_plant` is what every command calls to get a :class:`SumoPlant` for a scenario; its
-outputs (SUMO's FCD and collision output) are written next to a given file stem.
+outputs (SUMO's FCD, collision, tripinfo and edgeData output) are written next to a given file
+stem.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.placement import check_ids_unused
 from perl_sumo.sim.sumo.plant import SumoPlant
+from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
 
 BASELINE_SPEED_FACTOR = 1.2
 """Desired speed of SUMO baseline followers relative to the reference speed, so that they can
@@ -57,12 +59,16 @@ def sumo_plant(
     gui: bool = False,
     controller: str = "mpc",
     baseline_params: tuple[tuple[str, str, float], ...] = (),
+    reference: bool = False,
 ) -> Plant:
     """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
-    validated first, writing FCD and collisions next to ``out_stem``; for a ``sumo:<model>``
-    controller, its followers get that car-following model (:func:`baseline_options`). In
-    insertion mode route files that define a vehicle with a platoon id (``leader``, ``f1``..)
-    are refused (:func:`~perl_sumo.sim.sumo.placement.check_ids_unused`)."""
+    validated first, writing FCD, collisions, tripinfo (emissions device on) and the
+    ``kpi_edges``' edgeData next to ``out_stem``; for a ``sumo:<model>``
+    controller, its followers get that car-following model (:func:`baseline_options`); with
+    ``reference`` (the no-platoon reference run), SUMO's default model Krauss, natively, with
+    the scenario vType's own parameters (none tuned). In insertion mode route files that define
+    a vehicle with a platoon id (``leader``, ``f1``..) are refused
+    (:func:`~perl_sumo.sim.sumo.placement.check_ids_unused`)."""
 
     assert scenario.sumo is not None
     out_stem.parent.mkdir(parents=True, exist_ok=True)
@@ -87,7 +93,14 @@ def sumo_plant(
     extra = (
         baseline_options(scenario, controller, baseline_params) if is_baseline(controller) else {}
     )
+    if reference:
+        extra = {"follower_model": "Krauss", "follower_native": True}
+    traffic = TrafficOutputs(edges=tuple(scenario.sumo.kpi_edges))
+    files = traffic_files(out_stem, traffic)
+    write_additional(traffic, files)
     run = SumoRun(
+        traffic=traffic,
+        traffic_files=files,
         fcd_output=fcd,
         collision_output=out_stem.with_name(out_stem.name + ".collisions.xml"),
         seed=seed,
