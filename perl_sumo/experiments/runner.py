@@ -53,15 +53,26 @@ class RunResult:
     """What a run leaves: its identity, the step log and the metrics."""
 
     scenario: str
+    """The scenario's name."""
     controller: str
+    """The controller (``mpc``, ``mpc+q``, ``mpc+nn``, ``mpc+oracle``, ``sumo:<model>``)."""
     error: str
+    """The injected error's name."""
     seed: int
+    """The run's seed (actuation noise, learners, sensors, links and SUMO's ``--seed``)."""
     status: str
     """The vocabulary of :mod:`perl_sumo.experiments.status`: ``ok``; ``collision`` when a
     follower's gap to its predecessor's rear went below 0; ``diverged``; ``aborted: <reason>``
     when the plant ended the run early otherwise."""
     steps: pd.DataFrame
+    """The step log: one row per vehicle (0 leader, 1..I followers) and logged time t_0..t_K
+    (plant time ``time_s`` and ``sumo_time_s``, SUMO ids, lane, edge, road position; measured
+    and reference p/v/a, spacing; MPC, sent and applied commands, residual; solver status and
+    times; limits, link losses and fallback where active)."""
     metrics: dict[str, float]
+    """The run's metrics, keyed by name with unit: Table 1's (``CAE_p`` [m], ``CAE_v`` [m/s],
+    ``MAE_p``, ``MAE_v``), minimum spacing, violations, solver counts, both spacing policies'
+    ``CAE_s_*``, limit and link counts (:mod:`perl_sumo.analysis`)."""
     timing: dict[str, float] = field(default_factory=dict)
     """Wall time [s] of the run's parts, summed over its steps: ``reference`` (references and
     predictions of the leader and cut-ins), ``mpc`` (or the SUMO baseline's speed), ``residual``
