@@ -91,3 +91,13 @@ def test_only_the_bridge_imports_libsumo_and_traci():
         if target.split(".")[0] in ("libsumo", "traci")
     )
     assert set(users) <= {"perl_sumo.sim.sumo.bridge"}, users
+
+
+def test_sumo_tests_fail_rather_than_skip_without_sumo():
+    """SUMO is a hard dependency: a broken install must fail the tests, not skip them."""
+    users = [
+        p.name
+        for p in sorted((ROOT / "tests").glob("*.py"))
+        if 'importorskip("sumolib")' in p.read_text() or 'importorskip("libsumo")' in p.read_text()
+    ]
+    assert users == []

@@ -6,6 +6,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+import sumolib
 
 from perl_sumo.analysis.traffic import compare_kpis, mean_data_table, trip_kpis, trip_table
 from perl_sumo.errors import ConfigError
@@ -15,8 +16,6 @@ from perl_sumo.sim.sumo.traffic_outputs import (
     traffic_files,
     write_additional,
 )
-
-sumolib = pytest.importorskip("sumolib")
 
 pytestmark = pytest.mark.sumo
 
