@@ -98,6 +98,7 @@ def test_sumo_tests_fail_rather_than_skip_without_sumo():
     users = [
         p.name
         for p in sorted((ROOT / "tests").glob("*.py"))
+        if p.name != Path(__file__).name
         if 'importorskip("sumolib")' in p.read_text() or 'importorskip("libsumo")' in p.read_text()
     ]
     assert users == []
