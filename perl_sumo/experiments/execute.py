@@ -262,7 +262,9 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)
         counts = plant_counts(plant, st.from_loop(result.status))
         status = st.with_plant_collisions(st.from_loop(result.status), counts.get("collisions", 0))
-        metrics = result.metrics | extended_metrics(result.steps, spec.scenario.dt_s) | counts
+        scen = spec.scenario
+        safety = extended_metrics(result.steps, scen.dt_s, scen.vehicle_length_m)
+        metrics = result.metrics | safety | counts
         write_steps(folder / STEPS, result.steps, status)
         record["outputs"]["steps"] = STEPS
         record["status"] = status
