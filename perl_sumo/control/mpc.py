@@ -154,6 +154,8 @@ class PlatoonMPC:
         self._y: np.ndarray | None = None
         self._last_soft = False
         self._active = ActiveSet.empty()
+        self._is_accel = np.zeros(qp.is_soft.size, dtype=bool)
+        self._is_accel[qp.accel_in] = True
         self.u_prev = np.zeros(n_followers)
         self.plan: np.ndarray | None = None
 
@@ -216,6 +218,7 @@ class PlatoonMPC:
             qp = self.qp
             F = qp.free(x, self.u_prev)
             lo, hi = qp.bounds_at(leader_p, ahead_p)
+            cond = None  # the condensed q, l, u: computed once, for the dense solver and record
             shortcut = self.cfg.shortcut and self.active_set_shortcut
             if shortcut:
                 found = self._exact(F, ref, lo, hi)
@@ -226,8 +229,10 @@ class PlatoonMPC:
             if found is not None:
                 (dU, self._active), status = found, "solved"
             else:
+                if self._dense is not None:
+                    cond = qp.condensed_vectors(F, ref, lo, hi)
                 if not self._last_soft:  # else infeasible last step: likely again, go soft
-                    dU, qp_time, iters = self._solve_hard(x, ref, F, lo, hi)
+                    dU, qp_time, iters = self._solve_hard(x, ref, F, lo, hi, cond)
                     if dU is not None:
                         status = "solved"
                         if self.active_set_shortcut:  # the next step's guess
@@ -235,7 +240,7 @@ class PlatoonMPC:
                 if dU is None:
                     found = self._exact(F, ref, lo, hi, soft=True) if shortcut else None
                     if found is None:
-                        dU, t_soft, it_soft = self._solve_soft(x, ref, F, lo, hi)
+                        dU, t_soft, it_soft = self._solve_soft(x, ref, F, lo, hi, cond)
                         qp_time, iters = qp_time + t_soft, iters + it_soft
                         self._active = (
                             ActiveSet.empty()
@@ -259,7 +264,7 @@ class PlatoonMPC:
         u = self.u_prev + dU[:n]
         wall = time.perf_counter() - t0
         if self.record is not None and finite:
-            q, lo_c, hi_c = self.qp.condensed_vectors(F, ref, lo, hi)
+            q, lo_c, hi_c = cond if cond is not None else qp.condensed_vectors(F, ref, lo, hi)
             lo_s = self.qp.soft_lo(lo) - (lo - lo_c)
             self.record.append(RecordedQP(q, lo_c, hi_c, lo_s, status, dU.copy(), wall))
         self.u_prev = u
@@ -268,17 +273,22 @@ class PlatoonMPC:
     def _soft_used(self, active: ActiveSet) -> bool:
         """Whether a soft solution leaves the hard QP: a row violated, or braking held at the
         emergency deceleration (beyond a_min)."""
-        return bool(
-            active.violated.any() or np.isin(active.rows[active.side < 0], self.qp.accel_in).any()
-        )
+        return bool(active.violated.any() or self._is_accel[active.rows[active.side < 0]].any())
 
     def _solve_hard(
-        self, x: np.ndarray, ref: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray
+        self,
+        x: np.ndarray,
+        ref: np.ndarray,
+        F: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        cond: tuple | None = None,
     ) -> tuple[np.ndarray | None, float, int]:
-        """The hard QP through the step's solver: (dU or None, solver time, iterations)."""
+        """The hard QP through the step's solver: (dU or None, solver time, iterations);
+        ``cond``: the step's condensed q, l, u (the dense solver's data)."""
         qp = self.qp
         if self._dense is not None:
-            return self._dense.hard(*qp.condensed_vectors(F, ref, lo, hi))
+            return self._dense.hard(*(cond or qp.condensed_vectors(F, ref, lo, hi)))
         q, l_all, u_all = qp.vectors(x, self.u_prev, ref, F, lo, hi)
         prob = self._hard
         prob.update(q=q, l=l_all, u=u_all)
@@ -305,13 +315,19 @@ class PlatoonMPC:
         self._hard.warm_start(x=qp.warm_point(x, self.u_prev, self.plan), y=y)
 
     def _solve_soft(
-        self, x: np.ndarray, ref: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray
+        self,
+        x: np.ndarray,
+        ref: np.ndarray,
+        F: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        cond: tuple | None = None,
     ) -> tuple[np.ndarray | None, float, int]:
         """The soft QP (module docstring, step 3) solved to optimality through the step's
-        solver: (dU or None, solver time, iterations)."""
+        solver: (dU or None, solver time, iterations); ``cond`` as in :meth:`_solve_hard`."""
         qp = self.qp
         if self._dense is not None:
-            q, lo_c, hi_c = qp.condensed_vectors(F, ref, lo, hi)
+            q, lo_c, hi_c = cond or qp.condensed_vectors(F, ref, lo, hi)
             dU, t, it = self._dense.soft(q, qp.soft_lo(lo) - (lo - lo_c), hi_c)
             return dU, t, it
         q, lo, hi = qp.vectors(x, self.u_prev, ref, F, lo, hi)
