@@ -23,8 +23,9 @@ OPTIMAL = (1, 2)
 
 
 class DenseQP:
-    """The condensed hard and soft QPs of ``qp`` in DAQP workspaces (the soft one built on
-    first use)."""
+    """The condensed hard and soft QPs of ``qp`` in DAQP workspaces, both built here: building
+    the soft one on its first use put its set-up (about 1 ms at I = 4, N = 20) inside that
+    step's solve, the corridor's slowest step on a quiet machine."""
 
     def __init__(self, qp: PlatoonQP, rho: float):
         self.qp = qp
@@ -39,9 +40,9 @@ class DenseQP:
         )
         if flag < 0:
             raise RuntimeError(f"DAQP set-up failed (exit flag {flag})")
-        self._soft: daqp.Model | None = None
         self.soft_idx = np.flatnonzero(qp.is_soft)
         self.hard_idx = np.flatnonzero(~qp.is_soft)
+        self._soft = self._setup_soft()
 
     def hard(
         self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -72,8 +73,6 @@ class DenseQP:
     ) -> tuple[np.ndarray | None, float, int]:
         """The soft QP's minimiser dU (None if DAQP failed), DAQP's time and iterations;
         ``lo`` already allows emergency braking (:meth:`PlatoonQP.soft_lo`)."""
-        if self._soft is None:
-            self._soft = self._setup_soft()
         self._soft.update(f=q, bupper=hi, blower=lo)
         x, _, flag, info = self._soft.solve()
         return (x if flag in OPTIMAL else None), info["solve_time"], int(info["iterations"])

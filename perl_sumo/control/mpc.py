@@ -150,7 +150,7 @@ class PlatoonMPC:
             self._hard.setup(
                 qp.P, np.zeros(qp.P.shape[0]), qp.A, *qp.initial_bounds(), **self._settings
             )
-        self._soft: osqp.OSQP | None = None
+        self._soft = None if self._dense is not None else self._setup_osqp_soft()
         self._y: np.ndarray | None = None
         self._last_soft = False
         self._active = ActiveSet.empty()
@@ -314,6 +314,31 @@ class PlatoonMPC:
                 y[: ne - 4 * n] = self._y[4 * n : ne]
         self._hard.warm_start(x=qp.warm_point(x, self.u_prev, self.plan), y=y)
 
+    def _setup_osqp_soft(self) -> osqp.OSQP:
+        """OSQP's soft QP (variables [w, s], module docstring step 3), set up once in
+        ``__init__``: on the first soft step its set-up and factorisation would lie inside that
+        step."""
+        qp = self.qp
+        soft_rows, hard_rows = qp.soft_rows, qp.hard_rows
+        ns, nw = soft_rows.size, qp.P.shape[0]
+        A = qp.A.tocsr()
+        self._A_soft = A[soft_rows]
+        I_s = sp.identity(ns, format="csr")
+        A = sp.vstack(
+            [
+                sp.hstack([A[soft_rows], I_s]),  # A w + s >= lo
+                sp.hstack([A[soft_rows], -I_s]),  # A w - s <= hi
+                sp.hstack([A[hard_rows], sp.csr_matrix((hard_rows.size, ns))]),
+                sp.hstack([sp.csr_matrix((ns, nw)), I_s]),  # s >= 0
+            ],
+            format="csc",
+        )
+        P = sp.block_diag([qp.P, 2.0 * self.cfg.slack_weight * sp.identity(ns)], format="csc")
+        soft = osqp.OSQP()
+        m = A.shape[0]
+        soft.setup(P, np.zeros(nw + ns), A, np.full(m, -INF), np.full(m, INF), **self._settings)
+        return soft
+
     def _solve_soft(
         self,
         x: np.ndarray,
@@ -332,27 +357,8 @@ class PlatoonMPC:
             return dU, t, it
         q, lo, hi = qp.vectors(x, self.u_prev, ref, F, lo, hi)
         soft_rows, hard_rows = qp.soft_rows, qp.hard_rows
-        ns, nw = soft_rows.size, qp.P.shape[0]
+        ns = soft_rows.size
         rho = self.cfg.slack_weight
-        if self._soft is None:
-            A = qp.A.tocsr()
-            self._A_soft = A[soft_rows]
-            I_s = sp.identity(ns, format="csr")
-            A = sp.vstack(
-                [
-                    sp.hstack([A[soft_rows], I_s]),  # A w + s >= lo
-                    sp.hstack([A[soft_rows], -I_s]),  # A w - s <= hi
-                    sp.hstack([A[hard_rows], sp.csr_matrix((hard_rows.size, ns))]),
-                    sp.hstack([sp.csr_matrix((ns, nw)), I_s]),  # s >= 0
-                ],
-                format="csc",
-            )
-            P = sp.block_diag([qp.P, 2.0 * rho * sp.identity(ns)], format="csc")
-            self._soft = osqp.OSQP()
-            m = A.shape[0]
-            self._soft.setup(
-                P, np.zeros(nw + ns), A, np.full(m, -INF), np.full(m, INF), **self._settings
-            )
         inf = np.full(ns, INF)
         lo_braking = lo.copy()
         lo_braking[qp.accel_rows] += qp.emergency_mps2  # emergency braking allowed
