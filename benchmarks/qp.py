@@ -9,7 +9,8 @@ is infeasible on about half of the steps, in long stretches); and ``paper-s2`` (
 for platoon sizes I and horizons N. Each step's condensed QP is recorded by the MPC itself
 (``PlatoonMPC(record=...)``) and solved again, in order, by:
 
-* ``mpc``: the project's MPC as it ran (its own wall time per step, from the closed loop);
+* ``mpc``: the project's MPC as it ran (its own wall time per step, from the closed loop; its
+  row's ``cpu_*`` keys: the same steps' CPU time, the wall time less any wait for a core);
 * ``osqp``: plain OSQP on the condensed QP, set up once, warm-started from its last solution,
   tolerance 1e-6; the soft QP with explicit slacks;
 * ``daqp``: DAQP, set up once, f and bounds updated (its own warm start), soft rows through its
@@ -332,6 +333,12 @@ def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> lis
 
     mpc_moves = {int(k): recs[k].du[: pb.n] for k in sample}
     row("mpc", [r.solve_time_s for r in recs], mpc_moves, 0, len(recs))
+    cpu = _stats(np.array([r.cpu_time_s for r in recs]))  # the same steps' CPU time
+    rows[-1] |= {f"cpu_{k}": v for k, v in cpu.items()}
+    log(
+        f"  {case.name} mpc CPU time: median {cpu['median_us']:.0f}, "
+        f"p99 {cpu['p99_us']:.0f}, max {cpu['max_us']:.0f} us"
+    )
     size = pb.nu
     for name, cls in SOLVERS.items():
         limit = {"daqp": DENSE_MAX, "piqp": PIQP_MAX, "slsqp": SLSQP_MAX}.get(name)

@@ -95,6 +95,9 @@ class RecordedQP:
     """The MPC's plan dU_{k..k+N-1} (its first I entries are the applied move) [m/s]."""
     solve_time_s: float
     """The MPC's wall time of the step [s]."""
+    cpu_time_s: float = float("nan")
+    """The CPU time this thread spent in the step [s]: below ``solve_time_s`` by the time the
+    process waited for a core (a shared machine's load), which no solver can shorten."""
 
 
 class PlatoonMPC:
@@ -211,6 +214,7 @@ class PlatoonMPC:
         """Solve at measured state ``x`` and return the command; updates U_{k-1}. The order of
         the paths is the module docstring's."""
         t0 = time.perf_counter()
+        c0 = time.thread_time() if self.record is not None else 0.0
         n = self.n
         dU, status, qp_time, iters = None, "fallback", 0.0, 0
         finite = np.isfinite(x.sum() + ref.sum() + leader_p.sum() + self.u_prev.sum())
@@ -266,7 +270,8 @@ class PlatoonMPC:
         if self.record is not None and finite:
             q, lo_c, hi_c = cond if cond is not None else qp.condensed_vectors(F, ref, lo, hi)
             lo_s = self.qp.soft_lo(lo) - (lo - lo_c)
-            self.record.append(RecordedQP(q, lo_c, hi_c, lo_s, status, dU.copy(), wall))
+            cpu = time.thread_time() - c0
+            self.record.append(RecordedQP(q, lo_c, hi_c, lo_s, status, dU.copy(), wall, cpu))
         self.u_prev = u
         return MPCStep(u, status, wall, qp_time, iters)
 
