@@ -267,10 +267,10 @@ class PlatoonMPC:
         self.plan = dU
         u = self.u_prev + dU[:n]
         wall = time.perf_counter() - t0
+        cpu = time.thread_time() - c0 if self.record is not None else 0.0
         if self.record is not None and finite:
             q, lo_c, hi_c = cond if cond is not None else qp.condensed_vectors(F, ref, lo, hi)
             lo_s = self.qp.soft_lo(lo) - (lo - lo_c)
-            cpu = time.thread_time() - c0
             self.record.append(RecordedQP(q, lo_c, hi_c, lo_s, status, dU.copy(), wall, cpu))
         self.u_prev = u
         return MPCStep(u, status, wall, qp_time, iters)
