@@ -95,6 +95,9 @@ class RecordedQP:
     """The MPC's plan dU_{k..k+N-1} (its first I entries are the applied move) [m/s]."""
     solve_time_s: float
     """The MPC's wall time of the step [s]."""
+    cpu_time_s: float = float("nan")
+    """The CPU time this thread spent in the step [s]: below ``solve_time_s`` by the time the
+    process waited for a core (a shared machine's load), which no solver can shorten."""
 
 
 class PlatoonMPC:
@@ -150,10 +153,12 @@ class PlatoonMPC:
             self._hard.setup(
                 qp.P, np.zeros(qp.P.shape[0]), qp.A, *qp.initial_bounds(), **self._settings
             )
-        self._soft: osqp.OSQP | None = None
+        self._soft = None if self._dense is not None else self._setup_osqp_soft()
         self._y: np.ndarray | None = None
         self._last_soft = False
         self._active = ActiveSet.empty()
+        self._is_accel = np.zeros(qp.is_soft.size, dtype=bool)
+        self._is_accel[qp.accel_in] = True
         self.u_prev = np.zeros(n_followers)
         self.plan: np.ndarray | None = None
 
@@ -209,6 +214,7 @@ class PlatoonMPC:
         """Solve at measured state ``x`` and return the command; updates U_{k-1}. The order of
         the paths is the module docstring's."""
         t0 = time.perf_counter()
+        c0 = time.thread_time() if self.record is not None else 0.0
         n = self.n
         dU, status, qp_time, iters = None, "fallback", 0.0, 0
         finite = np.isfinite(x.sum() + ref.sum() + leader_p.sum() + self.u_prev.sum())
@@ -216,6 +222,7 @@ class PlatoonMPC:
             qp = self.qp
             F = qp.free(x, self.u_prev)
             lo, hi = qp.bounds_at(leader_p, ahead_p)
+            cond = None  # the condensed q, l, u: computed once, for the dense solver and record
             shortcut = self.cfg.shortcut and self.active_set_shortcut
             if shortcut:
                 found = self._exact(F, ref, lo, hi)
@@ -226,8 +233,10 @@ class PlatoonMPC:
             if found is not None:
                 (dU, self._active), status = found, "solved"
             else:
+                if self._dense is not None:
+                    cond = qp.condensed_vectors(F, ref, lo, hi)
                 if not self._last_soft:  # else infeasible last step: likely again, go soft
-                    dU, qp_time, iters = self._solve_hard(x, ref, F, lo, hi)
+                    dU, qp_time, iters = self._solve_hard(x, ref, F, lo, hi, cond)
                     if dU is not None:
                         status = "solved"
                         if self.active_set_shortcut:  # the next step's guess
@@ -235,7 +244,7 @@ class PlatoonMPC:
                 if dU is None:
                     found = self._exact(F, ref, lo, hi, soft=True) if shortcut else None
                     if found is None:
-                        dU, t_soft, it_soft = self._solve_soft(x, ref, F, lo, hi)
+                        dU, t_soft, it_soft = self._solve_soft(x, ref, F, lo, hi, cond)
                         qp_time, iters = qp_time + t_soft, iters + it_soft
                         self._active = (
                             ActiveSet.empty()
@@ -258,27 +267,33 @@ class PlatoonMPC:
         self.plan = dU
         u = self.u_prev + dU[:n]
         wall = time.perf_counter() - t0
+        cpu = time.thread_time() - c0 if self.record is not None else 0.0
         if self.record is not None and finite:
-            q, lo_c, hi_c = self.qp.condensed_vectors(F, ref, lo, hi)
+            q, lo_c, hi_c = cond if cond is not None else qp.condensed_vectors(F, ref, lo, hi)
             lo_s = self.qp.soft_lo(lo) - (lo - lo_c)
-            self.record.append(RecordedQP(q, lo_c, hi_c, lo_s, status, dU.copy(), wall))
+            self.record.append(RecordedQP(q, lo_c, hi_c, lo_s, status, dU.copy(), wall, cpu))
         self.u_prev = u
         return MPCStep(u, status, wall, qp_time, iters)
 
     def _soft_used(self, active: ActiveSet) -> bool:
         """Whether a soft solution leaves the hard QP: a row violated, or braking held at the
         emergency deceleration (beyond a_min)."""
-        return bool(
-            active.violated.any() or np.isin(active.rows[active.side < 0], self.qp.accel_in).any()
-        )
+        return bool(active.violated.any() or self._is_accel[active.rows[active.side < 0]].any())
 
     def _solve_hard(
-        self, x: np.ndarray, ref: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray
+        self,
+        x: np.ndarray,
+        ref: np.ndarray,
+        F: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        cond: tuple | None = None,
     ) -> tuple[np.ndarray | None, float, int]:
-        """The hard QP through the step's solver: (dU or None, solver time, iterations)."""
+        """The hard QP through the step's solver: (dU or None, solver time, iterations);
+        ``cond``: the step's condensed q, l, u (the dense solver's data)."""
         qp = self.qp
         if self._dense is not None:
-            return self._dense.hard(*qp.condensed_vectors(F, ref, lo, hi))
+            return self._dense.hard(*(cond or qp.condensed_vectors(F, ref, lo, hi)))
         q, l_all, u_all = qp.vectors(x, self.u_prev, ref, F, lo, hi)
         prob = self._hard
         prob.update(q=q, l=l_all, u=u_all)
@@ -304,39 +319,51 @@ class PlatoonMPC:
                 y[: ne - 4 * n] = self._y[4 * n : ne]
         self._hard.warm_start(x=qp.warm_point(x, self.u_prev, self.plan), y=y)
 
+    def _setup_osqp_soft(self) -> osqp.OSQP:
+        """OSQP's soft QP (variables [w, s], module docstring step 3), set up once in
+        ``__init__``: on the first soft step its set-up and factorisation would lie inside that
+        step."""
+        qp = self.qp
+        soft_rows, hard_rows = qp.soft_rows, qp.hard_rows
+        ns, nw = soft_rows.size, qp.P.shape[0]
+        A = qp.A.tocsr()
+        self._A_soft = A[soft_rows]
+        I_s = sp.identity(ns, format="csr")
+        A = sp.vstack(
+            [
+                sp.hstack([A[soft_rows], I_s]),  # A w + s >= lo
+                sp.hstack([A[soft_rows], -I_s]),  # A w - s <= hi
+                sp.hstack([A[hard_rows], sp.csr_matrix((hard_rows.size, ns))]),
+                sp.hstack([sp.csr_matrix((ns, nw)), I_s]),  # s >= 0
+            ],
+            format="csc",
+        )
+        P = sp.block_diag([qp.P, 2.0 * self.cfg.slack_weight * sp.identity(ns)], format="csc")
+        soft = osqp.OSQP()
+        m = A.shape[0]
+        soft.setup(P, np.zeros(nw + ns), A, np.full(m, -INF), np.full(m, INF), **self._settings)
+        return soft
+
     def _solve_soft(
-        self, x: np.ndarray, ref: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray
+        self,
+        x: np.ndarray,
+        ref: np.ndarray,
+        F: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        cond: tuple | None = None,
     ) -> tuple[np.ndarray | None, float, int]:
         """The soft QP (module docstring, step 3) solved to optimality through the step's
-        solver: (dU or None, solver time, iterations)."""
+        solver: (dU or None, solver time, iterations); ``cond`` as in :meth:`_solve_hard`."""
         qp = self.qp
         if self._dense is not None:
-            q, lo_c, hi_c = qp.condensed_vectors(F, ref, lo, hi)
+            q, lo_c, hi_c = cond or qp.condensed_vectors(F, ref, lo, hi)
             dU, t, it = self._dense.soft(q, qp.soft_lo(lo) - (lo - lo_c), hi_c)
             return dU, t, it
         q, lo, hi = qp.vectors(x, self.u_prev, ref, F, lo, hi)
         soft_rows, hard_rows = qp.soft_rows, qp.hard_rows
-        ns, nw = soft_rows.size, qp.P.shape[0]
+        ns = soft_rows.size
         rho = self.cfg.slack_weight
-        if self._soft is None:
-            A = qp.A.tocsr()
-            self._A_soft = A[soft_rows]
-            I_s = sp.identity(ns, format="csr")
-            A = sp.vstack(
-                [
-                    sp.hstack([A[soft_rows], I_s]),  # A w + s >= lo
-                    sp.hstack([A[soft_rows], -I_s]),  # A w - s <= hi
-                    sp.hstack([A[hard_rows], sp.csr_matrix((hard_rows.size, ns))]),
-                    sp.hstack([sp.csr_matrix((ns, nw)), I_s]),  # s >= 0
-                ],
-                format="csc",
-            )
-            P = sp.block_diag([qp.P, 2.0 * rho * sp.identity(ns)], format="csc")
-            self._soft = osqp.OSQP()
-            m = A.shape[0]
-            self._soft.setup(
-                P, np.zeros(nw + ns), A, np.full(m, -INF), np.full(m, INF), **self._settings
-            )
         inf = np.full(ns, INF)
         lo_braking = lo.copy()
         lo_braking[qp.accel_rows] += qp.emergency_mps2  # emergency braking allowed
