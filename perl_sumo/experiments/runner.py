@@ -36,6 +36,7 @@ from perl_sumo.control.reference import MeasuredLeaderReference, ProfileReferenc
 from perl_sumo.control.residual import make_residual
 from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.experiments import status as run_status
+from perl_sumo.experiments.step_log import step_table
 from perl_sumo.experiments.threads import run_threads
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.profiles import make_profile
@@ -343,43 +344,14 @@ def run(
     timing.update(reference=sum_ref, mpc=sum_mpc, residual=sum_res, actuation=sum_act)
     timing.update(plant=sum_plant, steps=float(n_steps), loop=t_closed - t_loop)
     rows = k + 1
-    t = np.arange(rows) * dt
-    cols = {
-        "p_ref": "p_ref_m",
-        "v_ref": "v_ref_mps",
-        "a_ref": "a_ref_mps2",
-        "p": "p_m",
-        "v": "v_mps",
-        "a": "a_mps2",
-        "spacing": "spacing_m",
-        "u_mpc": "u_mpc_mps",
-        "u_cmd": "u_cmd_mps",
-        "u_applied": "u_applied_mps",
+    per_follower = {"limited": limited_log, **(network.log if network is not None else {})}
+    solver = {
+        "solver_status": status_log,
+        "solve_time_s": solve_log,
+        "qp_time_s": qp_log,
+        "qp_iterations": iter_log,
     }
-    frame = {"time_s": np.repeat(t, n + 1), "vehicle": np.tile(np.arange(n + 1), rows)}
-    for key, name in cols.items():
-        frame[name] = log[key][:rows].ravel()
-    frame["residual_mps"] = frame["u_cmd_mps"] - frame["u_mpc_mps"]
-    frame["solver_status"] = np.repeat(status_log[:rows], n + 1)
-    frame["solve_time_s"] = np.repeat(solve_log[:rows], n + 1)
-    frame["qp_time_s"] = np.repeat(qp_log[:rows], n + 1)
-    frame["qp_iterations"] = np.repeat(iter_log[:rows], n + 1)
-    frame["a_demanded_mps2"] = log["a_demanded"][:rows].ravel()
-    per_follower = {"limited": limited_log}
-    if network is not None:
-        per_follower.update(network.log)
-    for key, values in per_follower.items():
-        full = np.zeros((rows, n + 1), dtype=values.dtype)  # the leader's column: 0 / False
-        full[:, 1:] = values[:rows]
-        frame[key] = full.ravel()
-    ids = list(getattr(plant, "ids", None) or ["leader", *(f"f{i}" for i in range(1, n + 1))])
-    frame["sumo_time_s"] = np.repeat(np.round(t + getattr(plant, "t0_sumo_s", 0.0), 9), n + 1)
-    frame["vehicle_id"] = np.tile(np.array(ids, dtype=object), rows)
-    lanes = [row or [""] * (n + 1) for row in lane_log[:rows]]
-    frame["lane"] = np.array([lane for row in lanes for lane in row], dtype=object)
-    frame["edge"] = np.array([lane.rpartition("_")[0] for lane in frame["lane"]], dtype=object)
-    frame["road_pos_m"] = frame["p_m"] + getattr(plant, "road_offset_m", 0.0)
-    steps = pd.DataFrame(frame)
+    steps = step_table(rows, n, dt, log, solver, per_follower, lane_log, plant)
     metrics = run_metrics(steps, scenario.mpc.limits)
     metrics |= policy_metrics(steps, *common_rules(scenario))  # both policies, side by side
     metrics["limited_steps"] = int(limited_log[:rows].sum())
