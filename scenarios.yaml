@@ -201,9 +201,11 @@ errors:
 # Batches: `perl-sumo batch scenarios.yaml --experiment NAME --jobs 2`.
 experiments:
   # PERL against SUMO's built-in car-following on both corridors, under both spacing policies
-  # (results/compare/): 4 scenarios x 7 controllers x 3 errors x 5 seeds = 420 runs.
+  # (results/compare/): 4 scenarios x 7 controllers x 3 errors x 5 seeds = 420 runs, plus the
+  # no-platoon reference run of each scenario and seed (SUMO's default model drives the platoon).
   compare:
     scenarios: [corridor, corridor-tg, arterial, arterial-tg]
+    reference_run: true
     # sumo:<model> runs through the injected error and lag (sumo:<model>:native: SUMO's as it is).
     controllers: [mpc, mpc+q, mpc+nn, sumo:krauss, sumo:idm, sumo:acc, sumo:cacc]
     errors: [none, affine, quadratic]   # the paper's two errors, and none as a reference
