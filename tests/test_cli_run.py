@@ -61,6 +61,11 @@ def test_run_writes_fcd_steps_and_summary(tmp_path, capsys):
     }
     assert record["timing"]["run"]["steps"] == 150 == record["timing"]["plant"]["steps"]
     assert record["wall_time_s"] > 0 and record["peak_rss_mb"] > 0
+    # when control started in SUMO time, and the waits for it (inserted at depart_s 0: none)
+    placement = record["placement"]
+    assert placement["t0_sumo_s"] == placement["start_wait_s"] == 0.0
+    assert placement["formation_wait_s"] == 0.0 and placement["insert_retries"] == 0
+    assert placement["sumo_collisions"] == 0 == placement["red_light_violations"]
     steps = pd.read_parquet(out / "steps.parquet")
     assert steps["time_s"].max() == pytest.approx(15.0)
     assert (out / "collisions.xml").exists()

@@ -6,8 +6,10 @@ so every run leaves the same files, whichever command started it:
 - ``record.json``: identity, resolved config (what the run id hashes), versions, status (one of
   :mod:`perl_sumo.experiments.status`: ``ok``, ``collision``, ``diverged``, ``aborted: ...``,
   ``failed: ...``), metrics (Table 1's, :mod:`perl_sumo.analysis.safety`'s and the plant's
-  counts), part timings, output files, wall time, real-time factor and peak memory; written
-  last;
+  counts), in SUMO ``placement`` (:attr:`perl_sumo.sim.sumo.plant.SumoPlant.plant_info`: the
+  SUMO time at which control started, ``t0_sumo_s``, its wait after ``depart_s``, the take-over's
+  formation wait, insertion retries, SUMO's collision and red-light counts), part timings,
+  output files, wall time, real-time factor and peak memory; written last;
 - ``steps.parquet``: the step log of :mod:`perl_sumo.experiments.runner`, with the run's status
   under the key ``status`` of the file's metadata;
 - in SUMO, SUMO's own ``fcd.xml[.gz]``, ``collisions.xml``, ``tripinfo.xml`` (emissions device
@@ -280,6 +282,8 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
                 **dict(plant.run.follower_model_params),
             }
         record["metrics"] = metrics
+        if result.plant_info:  # SUMO: when control started, the waits, SUMO's own counts
+            record["placement"] = dict(result.plant_info)
         record["timing"] = {"run": dict(result.timing)}
         if isinstance(getattr(plant, "timing", None), dict):
             record["timing"]["plant"] = dict(plant.timing)

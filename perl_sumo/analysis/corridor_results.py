@@ -1,0 +1,173 @@
+"""The tables of results/README.md's corridor comparison, re-read from a saved batch folder.
+
+Usage: ``python -m perl_sumo.analysis.corridor_results DIR`` (a batch folder of the ``compare``
+experiment, with its no-platoon reference runs); prints, per scenario, one Markdown table with a
+row per (error, controller): the runs by status (ok / collision / aborted), the SUMO collisions
+and red-light violations summed over the runs, the smallest gap over the runs (spacing minus the
+predecessor's length), the CAE of the spacing under the constant and the time-gap policy (mean ±
+std over the ok runs, see :mod:`perl_sumo.analysis.spacing`), and the corridor KPIs of all
+traffic against the no-platoon reference run of the same seed (SUMO's tripinfo: mean travel
+time, total time loss, throughput, CO2; mean ± std over the ok runs' seeds of run - reference,
+relative in per cent of the reference; :func:`perl_sumo.analysis.traffic.reference_differences`).
+Then the platoon's formation per scenario: the runs in which control started (status other than
+``aborted``) over all runs, and the start times. Nothing is simulated.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections import defaultdict
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from perl_sumo.analysis.tables import controller_order
+from perl_sumo.analysis.traffic import REFERENCE_CONTROLLER, reference_differences
+from perl_sumo.scenario.controllers import LABELS
+
+KPIS = (
+    ("mean_travel_time_s", "travel time"),
+    ("total_time_loss_s", "time loss"),
+    ("throughput_veh_per_h", "throughput"),
+    ("co2_g", "CO2"),
+)
+
+
+def read_records(batch_dir: Path) -> list[dict]:
+    """Every ``runs/<run_id>/record.json`` of a batch folder, in file-name order."""
+    return [json.loads(p.read_text()) for p in sorted(Path(batch_dir).glob("runs/*/record.json"))]
+
+
+def _mean_std(values: list[float], digits: int = 0) -> str:
+    x = np.array([v for v in values if v is not None and math.isfinite(v)], float)
+    if not x.size:
+        return "-"
+    std = f" ± {np.std(x, ddof=1):.{digits}f}" if x.size > 1 else ""
+    return f"{np.mean(x):.{digits}f}{std}"
+
+
+def _length(rec: Mapping) -> float:
+    return float(rec.get("config", {}).get("scenario", {}).get("vehicle_length_m", 5.0))
+
+
+def _traffic_cells(diffs: pd.DataFrame, scenario: str, error: str, controller: str) -> list[str]:
+    cells = []
+    for kpi, _ in KPIS:
+        row = diffs[
+            (diffs["scenario"] == scenario)
+            & (diffs["error"] == error)
+            & (diffs["controller"] == controller)
+            & (diffs["kpi"] == kpi)
+        ]
+        if row.empty or not math.isfinite(float(row["mean_relative_pct"].iloc[0])):
+            cells.append("-")
+            continue
+        r = row.iloc[0]
+        std = r["std_relative_pct"]
+        spread = f" ± {std:.1f}" if math.isfinite(std) else ""
+        cells.append(f"{r['mean_relative_pct']:+.1f}{spread} ({int(r['seeds'])})")
+    return cells
+
+
+def relative_differences(records: list[dict]) -> pd.DataFrame:
+    """:func:`reference_differences` with the spread of the relative difference as well
+    (``std_relative_pct``, over seeds, ddof 1)."""
+    diffs = reference_differences(records)
+    refs = {
+        (r.get("scenario"), r.get("seed")): r["traffic"]["all"]
+        for r in records
+        if r.get("controller") == REFERENCE_CONTROLLER and r.get("status") == "ok"
+    }
+    spread = defaultdict(list)
+    for r in records:
+        ref = refs.get((r.get("scenario"), r.get("seed")))
+        if r.get("status") != "ok" or ref is None or r.get("controller") == REFERENCE_CONTROLLER:
+            continue
+        for kpi, _ in KPIS:
+            v, base = float(r["traffic"]["all"].get(kpi, math.nan)), float(ref.get(kpi, math.nan))
+            if base:
+                spread[(r["scenario"], r["error"], r["controller"], kpi)].append(
+                    100.0 * (v - base) / abs(base)
+                )
+    diffs["std_relative_pct"] = [
+        float(np.std(spread[key], ddof=1)) if len(spread[key]) > 1 else math.nan
+        for key in zip(diffs["scenario"], diffs["error"], diffs["controller"], diffs["kpi"])
+    ]
+    return diffs
+
+
+def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> str:
+    """The Markdown table of one scenario (see the module docstring)."""
+    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for r in records:
+        if r.get("scenario") == scenario and r.get("controller") != REFERENCE_CONTROLLER:
+            groups[(r.get("error"), r.get("controller"))].append(r)
+    head = ["error", "controller", "ok / collision / aborted", "SUMO collisions"]
+    head += ["red-light violations", "min gap [m]", "CAE_s constant [m]", "CAE_s time gap [m]"]
+    head += [f"{label} vs reference [%]" for _, label in KPIS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    errors = list(dict.fromkeys(e for e, _ in groups))
+    for error in errors:
+        ctrls = sorted((c for e, c in groups if e == error), key=controller_order)
+        for ctrl in ctrls:
+            group = groups[(error, ctrl)]
+            status = [r.get("status") for r in group]
+            ok = [r for r in group if r.get("status") == "ok"]
+            metrics = [r.get("metrics") or {} for r in group]
+            gaps = [m.get("min_spacing_m", math.nan) - _length(r) for m, r in zip(metrics, group)]
+            gaps = [g for g in gaps if math.isfinite(g)]
+            row = [
+                str(error),
+                LABELS.get(ctrl, ctrl),
+                f"{status.count('ok')} / {status.count('collision')} / {status.count('aborted')}",
+                str(int(sum(m.get("collisions", 0) or 0 for m in metrics))),
+                str(int(sum(m.get("red_light_violations", 0) or 0 for m in metrics))),
+                f"{min(gaps):.2f}" if gaps else "-",
+                _mean_std([r["metrics"].get("CAE_s_constant", math.nan) for r in ok]),
+                _mean_std([r["metrics"].get("CAE_s_time_gap", math.nan) for r in ok]),
+                *_traffic_cells(diffs, scenario, error, ctrl),
+            ]
+            lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def formation_table(records: list[dict]) -> str:
+    """Per scenario: runs in which control started over all runs, and the SUMO start times."""
+    lines = [
+        "| scenario | control started | aborted before control | t0 SUMO [s] min - max |",
+        "|---|---|---|---|",
+    ]
+    by_scenario: dict[str, list[dict]] = defaultdict(list)
+    for r in records:
+        by_scenario[r.get("scenario")].append(r)
+    for scenario, group in by_scenario.items():
+        started = [r for r in group if r.get("status") != "aborted"]
+        t0 = [
+            float((r.get("placement") or {}).get("t0_sumo_s", math.nan))
+            for r in started
+        ]
+        t0 = [t for t in t0 if math.isfinite(t)]
+        span = f"{min(t0):.1f} - {max(t0):.1f}" if t0 else "-"
+        lines.append(
+            f"| {scenario} | {len(started)} / {len(group)} | {len(group) - len(started)} | {span} |"
+        )
+    return "\n".join(lines)
+
+
+def batch_tables(batch_dir: Path) -> str:
+    """Every table of one batch folder, as Markdown."""
+    records = read_records(batch_dir)
+    diffs = relative_differences(records)
+    scenarios = list(dict.fromkeys(r.get("scenario") for r in records))
+    parts = [f"### {s}\n\n{scenario_table(records, s, diffs)}" for s in scenarios]
+    parts.append(f"### Platoon formation\n\n{formation_table(records)}")
+    return "\n\n".join(parts)
+
+
+if __name__ == "__main__":
+    for folder in sys.argv[1:]:
+        print(batch_tables(Path(folder)))
