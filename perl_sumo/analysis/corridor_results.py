@@ -95,7 +95,9 @@ def relative_differences(records: list[dict]) -> pd.DataFrame:
                 )
     diffs["std_relative_pct"] = [
         float(np.std(spread[key], ddof=1)) if len(spread[key]) > 1 else math.nan
-        for key in zip(diffs["scenario"], diffs["error"], diffs["controller"], diffs["kpi"])
+        for key in zip(
+            diffs["scenario"], diffs["error"], diffs["controller"], diffs["kpi"], strict=True
+        )
     ]
     return diffs
 
@@ -118,7 +120,10 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
             status = [r.get("status") for r in group]
             ok = [r for r in group if r.get("status") == "ok"]
             metrics = [r.get("metrics") or {} for r in group]
-            gaps = [m.get("min_spacing_m", math.nan) - _length(r) for m, r in zip(metrics, group)]
+            gaps = [
+                m.get("min_spacing_m", math.nan) - _length(r)
+                for m, r in zip(metrics, group, strict=True)
+            ]
             gaps = [g for g in gaps if math.isfinite(g)]
             row = [
                 str(error),
@@ -146,10 +151,7 @@ def formation_table(records: list[dict]) -> str:
         by_scenario[r.get("scenario")].append(r)
     for scenario, group in by_scenario.items():
         started = [r for r in group if r.get("status") != "aborted"]
-        t0 = [
-            float((r.get("placement") or {}).get("t0_sumo_s", math.nan))
-            for r in started
-        ]
+        t0 = [float((r.get("placement") or {}).get("t0_sumo_s", math.nan)) for r in started]
         t0 = [t for t in t0 if math.isfinite(t)]
         span = f"{min(t0):.1f} - {max(t0):.1f}" if t0 else "-"
         lines.append(
