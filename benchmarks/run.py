@@ -25,9 +25,14 @@ measured in this process run on this machine; ratios compare runs of the same ru
   CPU-bound pure-Python processes over one, measured just before (a virtual machine's second
   core is not always a whole core).
 
+* ``realtime``: the real-time factor, worst step and soft-QP share of SUMO corridor runs (one
+  whose hard QP is infeasible in long stretches, one where it is infeasible on most steps), on
+  the machine as it is and with ``--burners`` busy processes loading it
+  (``benchmarks/realtime.py``).
+
 The load average (1, 5, 15 min) is noted at the start and after each section.
 
-    python benchmarks/run.py [--sections mpc qp cosim batch] [--quick] [--repeat 2]
+    python benchmarks/run.py [--sections mpc qp cosim batch realtime] [--quick] [--repeat 2]
                              [--json results/bench/bench.json]
 """
 
@@ -45,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 import qp as qp_bench  # benchmarks/qp.py, beside this script
+import realtime  # benchmarks/realtime.py
 from tables import log, machine, table
 
 from perl_sumo import load_config, run
@@ -327,8 +333,14 @@ def main() -> None:
     ap.add_argument(
         "--sections",
         nargs="+",
-        default=["mpc", "qp", "cosim", "batch"],
-        choices=["mpc", "qp", "cosim", "batch"],
+        default=["mpc", "qp", "cosim", "batch", "realtime"],
+        choices=["mpc", "qp", "cosim", "batch", "realtime"],
+    )
+    ap.add_argument(
+        "--burners",
+        type=int,
+        default=4,
+        help="busy processes that load the machine in the realtime section (default: 4)",
     )
     ap.add_argument(
         "--quick",
@@ -378,6 +390,14 @@ def main() -> None:
             f"\n## Batch throughput ({batch_runs} {args.batch_scenario} runs, mpc+q, affine)\n"
             + table(out["batch"], BATCH_COLS)
         )
+    if "realtime" in args.sections:
+        seeds = [0] if quick else list(range(repeat))
+        out["realtime"] = realtime.realtime_section(cfg, ROOT, args.burners, seeds)
+        print(
+            f"\n## Real-time factor, quiet and with {args.burners} busy processes\n"
+            + table(out["realtime"], realtime.REALTIME_COLS)
+        )
+        out["load_avg"].append(("after realtime", os.getloadavg()))
     print(
         "\nload average (1, 5, 15 min): "
         + "; ".join(f"{k} {a:.2f} {b:.2f} {c:.2f}" for k, (a, b, c) in out["load_avg"])

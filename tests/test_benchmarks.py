@@ -77,3 +77,21 @@ def test_recording_the_qps_of_a_sumo_run(cfg):
     s = cfg.scenario("paper-s2")
     _, recs = qp_bench.record_sumo(cfg, ROOT, s, "mpc", "affine", 0)
     assert len(recs) == s.steps and recs[0].q.shape == (4 * s.mpc.horizon,)
+
+
+def test_realtime_section_reports_each_case_quiet_and_loaded(cfg):
+    # short runs: the section's rows, the load it makes, and a case that is mostly soft
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import realtime
+
+    rows = realtime.realtime_section(cfg, ROOT, burners=1, seeds=[0], duration_s=5.0)
+    assert [(r["scenario"], r["burners"]) for r in rows] == [
+        (name, load)
+        for load in (0, 1)
+        for name in ("corridor", "corridor-infeasible", "corridor-infeasible-most")
+    ]
+    for r in rows:
+        assert r["status"] == "ok" and r["steps"] == 50
+        assert r["realtime_factor"] > 0 and r["worst_step_ms"] > 0 and r["cpu_per_wall"] > 0
+    most = [r for r in rows if r["scenario"] == "corridor-infeasible-most"]
+    assert all(r["soft_share"] > 0.5 for r in most)  # the hard QP infeasible on most steps
