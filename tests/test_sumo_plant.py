@@ -158,6 +158,24 @@ def test_collision_ends_the_run_by_gap_and_is_counted_by_sumo(plant, tmp_path):
     assert listed == sumo.collisions
 
 
+def test_a_gap_below_min_gap_is_not_a_collision(plant):
+    # f1 closes in to a 6.0 m spacing (gap 1.0 m, below its vType's minGap of 2.5 m) and falls
+    # back: no contact, so SUMO registers no collision (--collision.mingap-factor 0, ours) and
+    # the run goes on; SUMO's own default (the factor 1, given back through extra_args) would
+    # have registered one for the same trajectory.
+    counts = []
+    for extra in ((), ("--collision.mingap-factor", "1")):
+        sumo = plant(dynamics=Dynamics(tau_s=0.1), extra_args=extra)
+        s, spacings = sumo.reset(), []
+        for k in range(19):
+            s = sumo.step(np.r_[25.0 if k < 13 else 15.0, s.v[1:]])
+            spacings.append(s.spacing[0])
+        assert min(spacings) == pytest.approx(6.0, abs=1e-9)
+        counts.append(sumo.collisions)
+        sumo.close()
+    assert counts == [0, 1]
+
+
 def test_extra_args_replace_ours_and_teleport_ends_the_run(plant):
     sumo = plant(dynamics=Dynamics(tau_s=0.1), extra_args=("--collision.action", "teleport"))
     assert sumo.sumo_args().count("--collision.action") == 1

@@ -90,6 +90,10 @@ def sumo_args(
         ("--seed", str(run.seed)),
         ("--collision.action", "warn"),
         ("--collision.check-junctions", "true"),
+        # only physical collisions (bumpers meet), as the project's own gap < 0; SUMO's default
+        # also registers a gap below the vType's minGap (a Krauss car at standstill exactly at
+        # its minGap counted as a collision)
+        ("--collision.mingap-factor", "0"),
         ("--no-step-log", "true"),
         ("--no-warnings", "true"),
         ("--duration-log.disable", "true"),
