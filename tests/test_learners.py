@@ -272,6 +272,41 @@ def test_mlp_leaves_out_the_steps_the_vehicle_limits_clipped():
         measured=np.array([True, True]),
         limited=np.array([True, False]),
     )
-    assert [x.size for x in m._x] == [0, 1]
+    assert (m._filled, m._seen) == (1, 1)  # the second step's follower 2 alone
     # the pair kept: realised 10 + 1 x 0.5 = 10.5 m/s -> sent 12 m/s, scaled by (u - 20) / 20
-    assert m._x[1][0] == pytest.approx(-0.475) and m._y[1][0] == pytest.approx(-0.4)
+    assert m._x[0] == pytest.approx(-0.475) and m._y[0] == pytest.approx(-0.4)
+
+
+def _fed_mlp(max_pairs, steps, followers=3, seed=0):
+    # one update every 10 steps; the command sent at step k by follower i is 100 k + i [m/s]
+    # (before scaling): each pair names its step and follower
+    cfg = MLPConfig(max_pairs=max_pairs, epochs_per_update=1)
+    m = MLPResidual(cfg, VehicleModel(0.1, Dynamics()), -1.0, 1.0, 10, np.random.default_rng(seed))
+    fits = []
+    m.net.fit = lambda x, y, iterations, lr: fits.append(y.copy())
+    state = _state(np.zeros(followers), np.zeros(followers))
+    for k in range(steps):
+        sent = 100.0 * k + np.arange(followers)
+        m.observe(state, sent, sent, state)
+    return fits
+
+
+def test_mlp_fits_on_every_pair_in_arrival_order_until_the_set_is_full():
+    fits = _fed_mlp(max_pairs=100, steps=30)  # 90 pairs: never full
+    assert len(fits) == 3
+    np.testing.assert_array_equal(fits[-1], (100.0 * np.arange(30)[:, None] + np.arange(3)).ravel())
+    np.testing.assert_array_equal(_fed_mlp(None, 30)[-1], fits[-1])
+
+
+def test_mlp_training_set_is_a_bounded_uniform_sample_of_the_whole_run():
+    fits = _fed_mlp(max_pairs=100, steps=1000)  # 3000 pairs seen, 100 kept
+    kept = fits[-1]
+    assert kept.size == 100 and np.unique(kept).size == 100
+    step, follower = np.divmod(kept, 100.0)
+    assert set(follower) <= {0.0, 1.0, 2.0} and step.min() >= 0 and step.max() <= 999
+    # uniform over the run (algorithm R): the kept steps' mean is near the run's middle, and
+    # the sample reaches both ends (a sliding window or no replacement would not)
+    assert 400 <= step.mean() <= 600 and step.min() < 200 and step.max() > 800
+    np.testing.assert_array_equal(_fed_mlp(100, 1000)[-1], kept)  # seeded: the same sample
+    assert not np.array_equal(_fed_mlp(100, 1000, seed=1)[-1], kept)
+    assert _fed_mlp(None, 1000)[-1].size == 3000  # no limit: every pair

@@ -184,10 +184,18 @@ class MLPConfig:
     """Full-batch Adam iterations at each online update [-]."""
     pretrain_epochs: int = 3000
     """Full-batch Adam iterations of the identity pre-training [-]."""
+    max_pairs: int | None = 1000
+    """Largest training set: every measured pair until there are ``max_pairs``, then a uniform
+    random sample of ``max_pairs`` of all the run's pairs (reservoir sampling, drawn from the
+    learner's own generator), so that an update's cost stays bounded on long runs while the
+    sample still covers the whole run; null: every pair. The paper's 15 s tests (at most 560
+    pairs at an update) never reach the default [-]."""
 
     def __post_init__(self) -> None:
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"hidden must list positive widths, got {show(self.hidden)}")
+        if self.max_pairs is not None and self.max_pairs < 1:
+            raise ValueError(f"max_pairs must be >= 1 or null, got {show(self.max_pairs)}")
         if not (self.learning_rate > 0 and self.epochs_per_update > 0 and self.pretrain_epochs > 0):
             raise ValueError("learning_rate, epochs_per_update and pretrain_epochs must be > 0")
 

@@ -2,7 +2,8 @@
 
 The network maps the speed the MPC wants realised to the command to send. It learns that
 inverse from measured pairs (realised command -> command sent), pooled over the followers and
-refitted with full-batch Adam every ``update_every_steps`` on everything collected in the run.
+refitted with full-batch Adam every ``update_every_steps`` on everything collected in the run,
+up to ``max_pairs`` pairs; beyond, on a uniform random sample of them all (reservoir sampling).
 Inputs and outputs are scaled by the speed limits to about [-1, 1]. Over a real link the pairs
 are (realised command -> the command the vehicle acted on), and only measured transitions count
 (see :meth:`perl_sumo.control.residual.base.Residual.observe`); steps whose acceleration the
@@ -112,8 +113,12 @@ class MLPResidual:
         self.net = MLP(cfg.hidden, rng)
         grid = np.linspace(-1.0, 1.0, 201)
         self.pretrain_loss = self.net.fit(grid, grid, cfg.pretrain_epochs, cfg.learning_rate)
-        self._x: list[np.ndarray] = []
-        self._y: list[np.ndarray] = []
+        self.rng = rng
+        cap = cfg.max_pairs
+        self._x = np.empty(cap if cap is not None else 256)  # the training set, in arrival order
+        self._y = np.empty_like(self._x)
+        self._filled = 0  # pairs in the training set
+        self._seen = 0  # pairs measured in the run
         self._steps = 0
 
     def _scale(self, u: np.ndarray) -> np.ndarray:
@@ -143,19 +148,41 @@ class MLPResidual:
             if limited is not None:  # a clipped acceleration is not the actuator's inverse
                 keep = keep & ~np.asarray(limited, bool)
             realised, sent = realised[keep], np.asarray(sent)[keep]
-        self._x.append(self._scale(realised))
-        self._y.append(self._scale(sent))
+        self._add(self._scale(realised), self._scale(sent))
         self._steps += 1
         if self._steps % self.update_every == 0:
             self.update()
 
+    def _add(self, x: np.ndarray, y: np.ndarray) -> None:
+        """Append one step's pairs; once the set holds ``max_pairs``, each new pair (the n-th
+        of the run, from 0) replaces a uniformly drawn slot j of 0..n if j < max_pairs
+        (Vitter's algorithm R, in arrival order within the step)."""
+        m, cap = x.size, self.cfg.max_pairs
+        room = (self._x.size if cap is None else cap) - self._filled
+        if cap is None and m > room:  # no limit: grow
+            grown = max(2 * self._x.size, self._filled + m)
+            self._x = np.concatenate([self._x[: self._filled], np.empty(grown - self._filled)])
+            self._y = np.concatenate([self._y[: self._filled], np.empty(grown - self._filled)])
+            room = grown - self._filled
+        k = min(m, room)
+        self._x[self._filled : self._filled + k] = x[:k]
+        self._y[self._filled : self._filled + k] = y[:k]
+        self._filled += k
+        if k < m:
+            seen = self._seen + k + np.arange(m - k)  # each later pair's index in the run
+            slot = self.rng.integers(0, seen + 1)
+            hit = slot < cap
+            self._x[slot[hit]] = x[k:][hit]  # in order: a later pair wins a shared slot
+            self._y[slot[hit]] = y[k:][hit]
+        self._seen += m
+
     def update(self) -> None:
-        """Refit on every pair collected so far (none yet: nothing to fit)."""
-        if not sum(x.size for x in self._x):
+        """Refit on the training set (none yet: nothing to fit)."""
+        if not self._filled:
             return
         self.net.fit(
-            np.concatenate(self._x),
-            np.concatenate(self._y),
+            self._x[: self._filled],
+            self._y[: self._filled],
             self.cfg.epochs_per_update,
             self.cfg.learning_rate,
         )
