@@ -76,3 +76,17 @@ def test_cells_against_hand_computed_values(tmp_path):
     assert cells[11] == "+0.0 ± 14.1 (2)"  # CO2 -10% and +10%
     formation = text.split("### Platoon formation")[1]
     assert "| c | 5 / 6 | 1 | 60.0 - 62.0 |" in formation  # the reference runs count too
+
+
+def test_edge_table_is_each_edge_against_the_same_seed_reference(tmp_path):
+    def edges(speed, flow):
+        return [{"edge": "e1", "speed_mps": speed, "flow_veh_per_h": flow}]
+
+    records = [_record("reference", s) for s in (0, 1)] + [_record("mpc", s) for s in (0, 1)]
+    for rec, (speed, flow) in zip(
+        records, [(20, 1000), (22, 1100), (19, 1010), (22.5, 1130)], strict=True
+    ):
+        rec["traffic"]["edges"] = edges(speed, flow)
+    text = cr.batch_tables(_batch(tmp_path, records))
+    # speed -1 and +0.5 m/s, flow +10 and +30 veh/h: means -0.25 and +20
+    assert "| affine | M | 2 | -0.25 / +20 |" in text

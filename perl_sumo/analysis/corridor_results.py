@@ -9,8 +9,11 @@ std over the ok runs, see :mod:`perl_sumo.analysis.spacing`), and the corridor K
 traffic against the no-platoon reference run of the same seed (SUMO's tripinfo: mean travel
 time, total time loss, throughput, CO2; mean ± std over the ok runs' seeds of run - reference,
 relative in per cent of the reference; :func:`perl_sumo.analysis.traffic.reference_differences`).
-Then the platoon's formation per scenario: the runs in which control started (status other than
-``aborted``) over all runs, and the start times. Nothing is simulated.
+Where the runs wrote SUMO's edgeData (the scenario's ``kpi_edges``), per scenario a table of each
+chosen edge's mean speed and flow over the run minus the reference run's of the same seed (mean
+over the ok runs' seeds). Then the platoon's formation per scenario: the runs in which control
+started (status other than ``aborted``) over all runs, and the start times. Nothing is
+simulated.
 """
 
 from __future__ import annotations
@@ -140,6 +143,48 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
     return "\n".join(lines)
 
 
+def edge_table(records: list[dict], scenario: str) -> str:
+    """Per (error, controller): each kpi edge's speed [m/s] and flow [veh/h] minus the
+    reference run's of the same seed, mean over the ok runs' seeds; empty without edgeData."""
+
+    def edges(rec: Mapping) -> dict[str, Mapping]:
+        return {row["edge"]: row for row in (rec.get("traffic") or {}).get("edges") or []}
+
+    mine = [r for r in records if r.get("scenario") == scenario and r.get("status") == "ok"]
+    refs = {r.get("seed"): edges(r) for r in mine if r.get("controller") == REFERENCE_CONTROLLER}
+    names = list(dict.fromkeys(e for ref in refs.values() for e in ref))
+    if not names:
+        return ""
+    diffs: dict[tuple[str, str], list[list[tuple[float, float]]]] = defaultdict(list)
+    for r in mine:
+        ref = refs.get(r.get("seed"))
+        if r.get("controller") == REFERENCE_CONTROLLER or not ref:
+            continue
+        own = edges(r)
+        diffs[(r.get("error"), r.get("controller"))].append(
+            [
+                (
+                    float(own[e]["speed_mps"]) - float(ref[e]["speed_mps"]),
+                    float(own[e]["flow_veh_per_h"]) - float(ref[e]["flow_veh_per_h"]),
+                )
+                if e in own and e in ref
+                else (math.nan, math.nan)
+                for e in names
+            ]
+        )
+    head = ["error", "controller", "seeds"] + [f"{e}: speed / flow" for e in names]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for (error, ctrl), per_seed in sorted(
+        diffs.items(), key=lambda kv: (str(kv[0][0]), controller_order(str(kv[0][1])))
+    ):
+        d = np.nanmean(np.array(per_seed, float), axis=0)  # (edges, 2)
+        cells = [f"{v:+.2f} / {q:+.0f}" for v, q in d]
+        lines.append(
+            f"| {error} | {LABELS.get(ctrl, ctrl)} | {len(per_seed)} | " + " | ".join(cells) + " |"
+        )
+    return "\n".join(lines)
+
+
 def formation_table(records: list[dict]) -> str:
     """Per scenario: runs in which control started over all runs, and the SUMO start times."""
     lines = [
@@ -165,7 +210,15 @@ def batch_tables(batch_dir: Path) -> str:
     records = read_records(batch_dir)
     diffs = relative_differences(records)
     scenarios = list(dict.fromkeys(r.get("scenario") for r in records))
-    parts = [f"### {s}\n\n{scenario_table(records, s, diffs)}" for s in scenarios]
+    parts = []
+    for s in scenarios:
+        parts.append(f"### {s}\n\n{scenario_table(records, s, diffs)}")
+        edge = edge_table(records, s)
+        if edge:
+            parts.append(
+                f"Edges of {s} (SUMO edgeData over the run): mean speed [m/s] / flow [veh/h] "
+                f"minus the reference run's, mean over seeds\n\n{edge}"
+            )
     parts.append(f"### Platoon formation\n\n{formation_table(records)}")
     return "\n\n".join(parts)
 
