@@ -19,7 +19,13 @@ into ``DIR/report/``:
   each controller's corridor KPIs (travel time, delay, throughput, CO2 of all vehicles, from
   SUMO's tripinfo) minus those of the no-platoon reference run of the same seed, mean and std
   over seeds (:func:`perl_sumo.analysis.traffic.reference_differences`);
-- ``figures/<test>__time_space.png``, ``__errors.png``, ``__string_stability.png`` per test.
+- ``figures/<test>__time_space.png``, ``__errors.png``, ``__string_stability.png`` per test,
+  and for a test run in SUMO ``figures/<test>__road_time_space.png``: road position along the
+  leader's route against SUMO time, the background traffic of the runs' FCD output (recorded
+  with ``fcd: all``) in grey, the platoon coloured, the road's marks (on-/off-ramps, lane drops
+  and gains, traffic lights; :mod:`perl_sumo.analysis.road`). The runs' ``sumo.sumocfg`` is
+  looked for as recorded: absolute, or relative to the working folder, the batch folder or one
+  of its parents; a test whose configuration is not found gets no road figure (a warning).
 
 Swept parameters: a key of the runs' ``params`` (nested keys joined with '.') whose value differs
 between runs of the same scenario, error and controller (seed aside) labels the test, for
@@ -230,9 +236,11 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._=+-]+", "-", text).strip("-") or "test"
 
 
-def write_figures(runs: list[SavedRun], out: Path) -> list[Path]:
-    """Per test: time-space diagram and error traces (first ok seed of each controller) and the
-    spacing-error amplification (all ok seeds). Only ok runs with a step log are drawn."""
+def write_figures(runs: list[SavedRun], out: Path, bases: tuple[Path, ...] = ()) -> list[Path]:
+    """Per test: time-space diagram and error traces (first ok seed of each controller), the
+    road time-space diagram of its SUMO runs (their ``sumo.sumocfg`` looked for under
+    ``bases``) and the spacing-error amplification (all ok seeds). Only ok runs with a step
+    log are drawn."""
     from perl_sumo.analysis import report_figures  # matplotlib, heavy: only to draw figures
 
     tests: dict[tuple, list[SavedRun]] = defaultdict(list)
@@ -256,6 +264,14 @@ def write_figures(runs: list[SavedRun], out: Path) -> list[Path]:
         logs = {c: pd.read_parquet(first[c].steps_path) for c in ctrls}
         written.append(report_figures.time_space(logs, title, out / f"{stem}__time_space.png"))
         written.append(report_figures.errors_over_time(logs, title, out / f"{stem}__errors.png"))
+        in_sumo = {c: (first[c].run_dir, first[c].record, logs[c]) for c in ctrls}
+        in_sumo = {c: r for c, r in in_sumo.items() if r[1].get("plant") == "sumo"}
+        if in_sumo:
+            path = out / f"{stem}__road_time_space.png"
+            try:
+                written.append(report_figures.road_time_space_of_runs(in_sumo, title, path, bases))
+            except ConfigError as exc:
+                log.warning("%s: no road time-space diagram: %s", stem, exc)
         del logs
         max_errors = {c: pd.DataFrame([r.max_spacing_errors for r in by_ctrl[c]]) for c in ctrls}
         written.append(
@@ -303,7 +319,8 @@ def write_report(
         written.append(io.write_csv(out / "traffic.csv", traffic))
         written.append(io.write_text(out / "traffic.md", traffic_markdown(traffic, batch_dir)))
     if figures:
-        written += write_figures(runs, out / "figures")
+        bases = (Path.cwd(), batch_dir.resolve(), *batch_dir.resolve().parents)
+        written += write_figures(runs, out / "figures", bases)
     return written
 
 

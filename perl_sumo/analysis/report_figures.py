@@ -2,23 +2,28 @@
 
 Per test (scenario, error [, parameters]): the time-space diagram (one panel per controller),
 the velocity and spacing errors over time per vehicle, and the spacing-error amplification along
-the platoon (string stability).
+the platoon (string stability); for SUMO runs the time-space diagram in road position with the
+background traffic of the FCD output and the road's marks (:func:`road_time_space`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import matplotlib.transforms as mtransforms
 import numpy as np
 import pandas as pd
+from matplotlib.collections import LineCollection
 
 from perl_sumo import io
 from perl_sumo.analysis import figures, safety
+from perl_sumo.analysis.fcd import fcd_on_road, run_fcd
+from perl_sumo.analysis.road import Road, run_road
 from perl_sumo.scenario.controllers import LABELS
 
 
@@ -97,3 +102,134 @@ def spacing_amplification(max_errors: Mapping[str, pd.DataFrame], title: str, pa
     fig.tight_layout()
     _save(fig, path)
     return path
+
+
+MARK_COLORS = {
+    "on-ramp": "tab:green",
+    "off-ramp": "tab:purple",
+    "lane drop": "tab:orange",
+    "lane gain": "tab:cyan",
+    "traffic light": "tab:red",
+}
+"""Line colour of each kind of road mark."""
+
+NOT_RECORDED = "background traffic not recorded (fcd: all records it)"
+"""Title note of a road time-space diagram whose FCD output holds only the platoon."""
+
+
+def _background_segments(frame: pd.DataFrame) -> np.ndarray:
+    """(N, 2, 2) segments joining each vehicle's consecutive records (no gap longer than 1.5
+    times the FCD's period)."""
+    if len(frame) < 2:
+        return np.zeros((0, 2, 2))
+    f = frame.sort_values(["vehicle_id", "sumo_time_s"], kind="stable")
+    t, y = f["sumo_time_s"].to_numpy(float), f["road_pos_m"].to_numpy(float)
+    ids = f["vehicle_id"].astype(str).to_numpy()
+    dt = np.diff(t)
+    period = np.median(dt[dt > 0]) if (dt > 0).any() else 0.0
+    keep = (ids[1:] == ids[:-1]) & (dt > 0) & (dt <= 1.5 * period + 1e-9)
+    return np.stack([np.c_[t[:-1], y[:-1]], np.c_[t[1:], y[1:]]], axis=1)[keep]
+
+
+def _draw_marks(ax: plt.Axes, road: Road, lo: float, hi: float) -> None:
+    """The marks within [lo, hi] as horizontal lines, labels joined where they would overlap."""
+    shown = [m for m in road.marks if lo <= m.road_pos_m <= hi]
+    groups: list[list] = []
+    for m in shown:
+        if groups and m.road_pos_m - groups[-1][0].road_pos_m < 0.025 * (hi - lo):
+            groups[-1].append(m)
+        else:
+            groups.append([m])
+    trans = mtransforms.blended_transform_factory(ax.transAxes, ax.transData)
+    for group in groups:
+        for m in group:
+            ax.axhline(m.road_pos_m, color=MARK_COLORS[m.kind], lw=0.9, ls="--", zorder=1)
+        text = "; ".join(f"{m.kind} ({m.detail})" for m in group)
+        ax.text(
+            0.995,
+            group[0].road_pos_m,
+            text,
+            transform=trans,
+            ha="right",
+            va="bottom",
+            fontsize=6.5,
+            color=MARK_COLORS[group[0].kind],
+            bbox={"facecolor": "white", "alpha": 0.7, "lw": 0, "pad": 0.5},
+            zorder=4,
+        )
+
+
+def road_time_space(
+    logs: Mapping[str, pd.DataFrame],
+    roads: Mapping[str, Road],
+    background: Mapping[str, pd.DataFrame | None],
+    title: str,
+    path: Path,
+) -> Path:
+    """Road position (:mod:`perl_sumo.analysis.road`) against SUMO time, one panel per
+    controller: the background vehicles of ``background[ctrl]`` (FCD records on the road,
+    :func:`perl_sumo.analysis.fcd.fcd_on_road`; ``None`` or no row: not recorded) as thin grey
+    lines, the platoon of the step log ``logs[ctrl]`` coloured and labelled by SUMO id, and the
+    marks of ``roads[ctrl]`` as dashed horizontal lines."""
+    fig, axes = plt.subplots(
+        1, len(logs), figsize=(6.5 * len(logs), 5.5), sharey=True, squeeze=False
+    )
+    recorded = False
+    for ax, (ctrl, steps) in zip(axes[0], logs.items(), strict=True):
+        ids = list(dict.fromkeys(steps.sort_values("vehicle", kind="stable")["vehicle_id"]))
+        spans = [steps["road_pos_m"].to_numpy(float)]
+        others = background.get(ctrl)
+        if others is not None:
+            others = others[~others["vehicle_id"].astype(str).isin(ids)]
+        if others is not None and len(others):
+            recorded = True
+            segments = _background_segments(others)
+            ax.add_collection(LineCollection(segments, colors="0.6", linewidths=0.5, zorder=2))
+            spans.append(others["road_pos_m"].to_numpy(float))
+        for k, vid in enumerate(ids):
+            car = steps[steps["vehicle_id"] == vid]
+            label = f"{vid} (leader)" if k == 0 and vid != "leader" else str(vid)
+            ax.plot(car["sumo_time_s"], car["road_pos_m"], color=f"C{k}", lw=1.3, label=label)
+        values = np.concatenate(spans)
+        lo, hi = float(np.nanmin(values)), float(np.nanmax(values))
+        pad = 0.03 * max(hi - lo, 1.0)
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.set_xlim(float(steps["sumo_time_s"].min()), float(steps["sumo_time_s"].max()))
+        _draw_marks(ax, roads[ctrl], lo - pad, hi + pad)
+        n_bg = 0 if others is None else others["vehicle_id"].nunique()
+        ax.set_title(f"{_label(ctrl)}: {n_bg} background vehicles" if n_bg else _label(ctrl))
+        ax.set_xlabel("SUMO time [s]")
+        ax.legend(fontsize=7, loc="upper left")
+    lows, highs = zip(*(ax.get_ylim() for ax in axes[0]), strict=True)
+    axes[0, 0].set_ylim(min(lows), max(highs))
+    axes[0, 0].set_ylabel("road position along the leader's route [m]")
+    fig.suptitle(title if recorded else f"{title}: {NOT_RECORDED}")
+    fig.tight_layout()
+    _save(fig, path)
+    return path
+
+
+def road_time_space_of_runs(
+    runs: Mapping[str, tuple[Path, dict, pd.DataFrame]],
+    title: str,
+    path: Path,
+    bases: Sequence[Path],
+) -> Path:
+    """:func:`road_time_space` of saved SUMO runs: ``runs[ctrl] = (run_dir, record, steps)``;
+    each run's road from its configuration found under ``bases``
+    (:func:`perl_sumo.analysis.road.run_road`), its background from its FCD output over the
+    step log's SUMO times. ConfigError if a run's configuration or network is not found."""
+    roads, background = {}, {}
+    for ctrl, (run_dir, record, steps) in runs.items():
+        roads[ctrl] = run_road(record, steps, bases)
+        fcd = run_fcd(run_dir, record)
+        t = steps["sumo_time_s"]
+        background[ctrl] = (
+            None
+            if fcd is None
+            else fcd_on_road(
+                fcd, roads[ctrl], float(t.min()), float(t.max()), set(steps["vehicle_id"])
+            ).frame
+        )
+    logs = {ctrl: steps for ctrl, (_, _, steps) in runs.items()}
+    return road_time_space(logs, roads, background, title, path)
