@@ -4,7 +4,9 @@ A script with ``# %%`` cells (run it whole, or cell by cell in VS Code / Jupyter
 it runs a small comparison through the Python API (2 seeds, a short duration, the
 no-platoon reference run), loads the batch with ``ps.load_batch``, prints the comparison
 table and the corridor KPIs against the reference, and draws the speed and spacing profiles
-and a time-space diagram in road position into a folder.
+and a time-space diagram in road position (the background traffic in grey: the study records
+every vehicle in SUMO's FCD output, ``fcd: all``; the on-ramp, lane drop and off-ramp marked)
+into a folder.
 
     python examples/corridor_study.py [OUT] [DURATION_S]     # default: results/corridor_study 60
 """
@@ -22,6 +24,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 import perl_sumo as ps
+from perl_sumo.analysis.report_figures import road_time_space_of_runs
 from perl_sumo.experiments.batch import expand
 from perl_sumo.experiments.execute import execute
 from perl_sumo.scenario.schema import Experiment
@@ -33,7 +36,12 @@ CONTROLLERS = ("mpc+q", "sumo:idm")
 SEEDS = (0, 1)
 
 cfg = ps.load_config(ROOT / "scenarios.yaml")
-corridor = dataclasses.replace(cfg.scenario("corridor"), duration_s=DURATION_S)
+corridor = cfg.scenario("corridor")
+corridor = dataclasses.replace(
+    corridor,
+    duration_s=DURATION_S,
+    sumo=dataclasses.replace(corridor.sumo, fcd="all"),  # every vehicle in fcd.xml
+)
 study = Experiment(
     scenarios=("corridor",),
     controllers=CONTROLLERS,
@@ -73,6 +81,7 @@ figures = OUT / "figures"
 figures.mkdir(parents=True, exist_ok=True)
 first = ok[ok["controller"] != "reference"].sort_values("seed").groupby("controller").first()
 logs = {c: pd.read_parquet(Path(row["run_dir"]) / "steps.parquet") for c, row in first.iterrows()}
+records_by_dir = dict(zip(runs["run_dir"], records, strict=True))
 
 fig, axes = plt.subplots(2, len(logs), figsize=(6 * len(logs), 6), sharex=True, squeeze=False)
 for j, (controller, steps) in enumerate(logs.items()):
@@ -87,14 +96,12 @@ fig.tight_layout()
 fig.savefig(figures / "speed_spacing.png", dpi=120)
 plt.close(fig)
 
-fig, axes = plt.subplots(1, len(logs), figsize=(6 * len(logs), 4), sharey=True, squeeze=False)
-for j, (controller, steps) in enumerate(logs.items()):
-    for vid, car in steps.groupby("vehicle_id", sort=False):
-        axes[0, j].plot(car["sumo_time_s"], car["road_pos_m"], label=vid, lw=1)
-    axes[0, j].set(title=f"{controller}: time-space", xlabel="SUMO time [s]")
-axes[0, 0].set_ylabel("road position [m]")
-axes[0, 0].legend(fontsize=7)
-fig.tight_layout()
-fig.savefig(figures / "time_space.png", dpi=120)
-plt.close(fig)
+# the time-space diagram in road position along the leader's route, with the background
+# traffic of the FCD output and the road's marks (the same figure as `perl-sumo report`'s
+# figures/<test>__road_time_space.png); the runs' sumocfg is relative to ROOT
+saved = {}
+for controller, steps in logs.items():
+    run_dir = first.loc[controller, "run_dir"]
+    saved[controller] = (Path(run_dir), records_by_dir[run_dir], steps)
+road_time_space_of_runs(saved, "corridor, first seed", figures / "time_space.png", [ROOT])
 print(f"figures in {figures}")

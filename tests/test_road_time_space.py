@@ -1,0 +1,248 @@
+"""The road along the leader's route (edge starts, marks), FCD records placed on it, and the
+time-space diagram in road position drawn by ``perl-sumo report`` and the corridor example."""
+
+import dataclasses
+import gzip
+import math
+import subprocess
+from pathlib import Path
+
+import libsumo  # noqa: F401 (SUMO is a hard dependency: fail, not skip)
+import pandas as pd
+import pytest
+import sumolib
+
+from perl_sumo.analysis import report_figures
+from perl_sumo.analysis.fcd import fcd_on_road, run_fcd
+from perl_sumo.analysis.report import write_report
+from perl_sumo.analysis.road import Mark, leader_edges, read_network, road_along, run_road
+from perl_sumo.errors import ConfigError
+from perl_sumo.experiments.batch import expand
+from perl_sumo.experiments.execute import execute
+from perl_sumo.scenario.loader import load_config
+from perl_sumo.scenario.schema import Experiment
+
+pytestmark = pytest.mark.sumo
+
+ROOT = Path(__file__).resolve().parents[1]
+CORRIDOR = ROOT / "sumo_scenarios" / "corridor"
+ROUTE = ("a", "b", "c", "d", "e")
+
+
+@pytest.fixture(scope="module")
+def tiny_net(tmp_path_factory):
+    """A road a-b-c-d-e of given lengths 500, 400, 300, 300, 300 m (no internal lanes, so the
+    edge starts are the sums of the lengths): 2 lanes, a 1-lane on-ramp joining at the start
+    of b (3 lanes), b drops to 2 lanes at its end, an off-ramp leaves at the end of c, and a
+    traffic light (L) stands at the end of d."""
+    folder = tmp_path_factory.mktemp("tiny")
+    (folder / "t.nod.xml").write_text(
+        '<nodes><node id="A" x="0" y="0"/><node id="M" x="500" y="0"/>'
+        '<node id="D" x="900" y="0"/><node id="K" x="1200" y="0"/>'
+        '<node id="L" x="1500" y="0" type="traffic_light"/><node id="E" x="1800" y="0"/>'
+        '<node id="R" x="200" y="-100"/><node id="Y" x="1400" y="-100"/></nodes>'
+    )
+    edge = '<edge id="{}" from="{}" to="{}" numLanes="{}" length="{}" speed="30"/>'
+    (folder / "t.edg.xml").write_text(
+        "<edges>"
+        + edge.format("a", "A", "M", 2, 500)
+        + edge.format("ramp", "R", "M", 1, 320)
+        + edge.format("b", "M", "D", 3, 400)
+        + edge.format("c", "D", "K", 2, 300)
+        + edge.format("exit", "K", "Y", 1, 250)
+        + edge.format("d", "K", "L", 2, 300)
+        + edge.format("e", "L", "E", 2, 300)
+        + "</edges>"
+    )
+    (folder / "t.con.xml").write_text(
+        '<connections><connection from="c" to="exit" fromLane="0" toLane="0"/>'
+        '<connection from="c" to="d" fromLane="0" toLane="0"/>'
+        '<connection from="c" to="d" fromLane="1" toLane="1"/></connections>'
+    )
+    subprocess.run(
+        [
+            sumolib.checkBinary("netconvert"),
+            "-n", "t.nod.xml", "-e", "t.edg.xml", "-x", "t.con.xml", "-o", "t.net.xml",
+            "--no-internal-links", "--no-turnarounds",
+        ],
+        cwd=folder,
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )  # fmt: skip
+    return folder / "t.net.xml"
+
+
+def test_edge_starts_and_marks_of_a_tiny_network(tiny_net):
+    road = road_along(read_network(tiny_net), ROUTE)
+    assert road.starts_m == pytest.approx((0.0, 500.0, 900.0, 1200.0, 1500.0))
+    assert road.end_m == pytest.approx(1800.0)
+    assert road.marks == (
+        Mark("on-ramp", pytest.approx(500.0), "b", "from ramp"),
+        Mark("lane gain", pytest.approx(500.0), "a", "2 -> 3 lanes"),
+        Mark("lane drop", pytest.approx(900.0), "b", "3 -> 2 lanes"),
+        Mark("off-ramp", pytest.approx(1200.0), "c", "to exit"),
+        Mark("traffic light", pytest.approx(1500.0), "d", "tls L"),
+    )
+    assert road.road_pos("b_2", 12.5) == pytest.approx(512.5)
+    assert math.isnan(road.road_pos("ramp_0", 12.5))
+    # the edges before the leader's first one count by their lane 0, as the plant counts them
+    later = road_along(read_network(tiny_net), ROUTE, start_index=2, first_start_m=-7.0)
+    assert later.starts_m == pytest.approx((-7.0, 493.0, 893.0, 1193.0, 1493.0))
+
+
+def test_bad_routes_name_the_edge(tiny_net):
+    net = read_network(tiny_net)
+    with pytest.raises(ConfigError, match=r"edge 'bb' is not in the network.*'b'"):
+        road_along(net, ("a", "bb"))
+    with pytest.raises(ConfigError, match="edge 'a' has no connection to the next edge 'c'"):
+        road_along(net, ("a", "c"))
+    with pytest.raises(ConfigError, match="network not found"):
+        read_network(tiny_net.with_name("missing.net.xml"))
+
+
+def test_corridor_counts_the_junction_lanes():
+    """The shipped corridor (lane lengths from its net file): each edge start adds the edge's
+    length and its connection's internal lane (3.0, 8.0, 8.2, 3.0 m)."""
+    road = road_along(read_network(CORRIDOR / "corridor.net.xml"), _CORRIDOR_ROUTE)
+    assert road.starts_m == pytest.approx((0.0, 1001.5, 1304.0, 2754.2, 3001.7))
+    assert [(m.kind, m.road_pos_m) for m in road.marks] == [
+        ("lane gain", pytest.approx(998.5)),
+        ("on-ramp", pytest.approx(1001.5)),
+        ("lane drop", pytest.approx(1296.0)),
+        ("lane gain", pytest.approx(2746.0)),
+        ("off-ramp", pytest.approx(2998.7)),
+    ]
+    assert road.road_pos(":merge_0_1", 1.25) == pytest.approx(999.75)
+    assert road.road_pos("main_1_2", 0.0) == pytest.approx(1304.0)
+
+
+_CORRIDOR_ROUTE = ("main_0", "main_accel", "main_1", "main_decel", "main_2")
+
+_FCD = """<fcd-export>
+<timestep time="1.00">
+  <vehicle id="x" speed="20.0" pos="10.00" lane="b_1"/>
+  <vehicle id="y" speed="15.0" pos="12.00" lane="ramp_0"/>
+  <vehicle id="leader" speed="25.0" pos="3.00" lane="a_0"/>
+</timestep>
+<timestep time="1.10">
+  <vehicle id="x" speed="20.0" pos="12.00" lane="b_1"/>
+  <vehicle id="y" speed="15.0" pos="13.50" lane="ramp_0"/>
+  <person id="p" pos="1.00" edge="a"/>
+</timestep>
+<timestep time="1.20">
+  <vehicle id="x" speed="20.0" pos="5.50" lane="e_0"/>
+</timestep>
+</fcd-export>
+"""
+
+
+@pytest.mark.parametrize("gzipped", [False, True])
+def test_fcd_records_on_the_road(tiny_net, tmp_path, gzipped):
+    path = tmp_path / "fcd.xml"
+    with gzip.open(path, "wt") if gzipped else open(path, "w") as fh:
+        fh.write(_FCD)
+    road = road_along(read_network(tiny_net), ROUTE)
+    on = fcd_on_road(path, road, t_from_s=1.0, t_to_s=1.2, exclude={"leader"})
+    assert on.frame["road_pos_m"].tolist() == pytest.approx([510.0, 512.0, 1505.5])
+    assert on.frame["sumo_time_s"].tolist() == pytest.approx([1.0, 1.1, 1.2])
+    assert list(on.frame["vehicle_id"].astype(str)) == ["x", "x", "x"]
+    assert (on.vehicles, on.off_route_records, on.off_route_vehicles) == (2, 2, 1)
+    window = fcd_on_road(path, road, t_from_s=1.05, t_to_s=1.15)
+    assert window.frame["road_pos_m"].tolist() == pytest.approx([512.0])
+
+
+def test_bad_fcd_names_the_culprit(tiny_net, tmp_path):
+    road = road_along(read_network(tiny_net), ROUTE)
+    with pytest.raises(ConfigError, match="fcd: file not found"):
+        fcd_on_road(tmp_path / "none.xml", road)
+    (tmp_path / "bad.xml").write_text(_FCD.replace('pos="10.00"', 'pos="ten"'))
+    with pytest.raises(ConfigError, match="vehicle 'x' pos: 'ten' is not a number"):
+        fcd_on_road(tmp_path / "bad.xml", road)
+
+
+def test_figure_without_background_says_so(tiny_net, tmp_path):
+    road = road_along(read_network(tiny_net), ROUTE)
+    steps = pd.DataFrame(
+        {
+            "vehicle": [0, 1, 0, 1],
+            "vehicle_id": ["leader", "f1", "leader", "f1"],
+            "sumo_time_s": [0.0, 0.0, 10.0, 10.0],
+            "road_pos_m": [450.0, 430.0, 750.0, 730.0],
+        }
+    )
+    path = report_figures.road_time_space(
+        {"mpc": steps}, {"mpc": road}, {"mpc": None}, "t", tmp_path / "f.png"
+    )
+    assert path.stat().st_size > 10_000
+
+
+@pytest.fixture(scope="module")
+def corridor_batch(tmp_path_factory):
+    """One 15 s run of the shipped corridor with every vehicle in the FCD (fcd: all), the
+    leader inserted at 950 m on main_0: the platoon drives through the merge and the end of
+    the acceleration lane (junction lanes of 3 and 8 m)."""
+    cfg = load_config(ROOT / "scenarios.yaml")
+    corridor = cfg.scenario("corridor")
+    corridor = dataclasses.replace(
+        corridor,
+        duration_s=15.0,
+        sumo=dataclasses.replace(corridor.sumo, fcd="all", depart_pos_m=950.0),
+    )
+    study = Experiment(scenarios=("corridor",), controllers=("mpc",), errors=("none",), seeds=(0,))
+    cfg = dataclasses.replace(
+        cfg, scenarios={**cfg.scenarios, "corridor": corridor}, experiments={"ts": study}
+    )
+    out = tmp_path_factory.mktemp("ts")
+    (spec,) = expand(cfg, "ts")
+    record = execute(spec, out / "runs")
+    assert record["status"] == "ok"
+    return out, out / "runs" / record["run_id"], record
+
+
+def test_fcd_road_positions_match_the_step_log(corridor_batch, monkeypatch):
+    monkeypatch.chdir(ROOT)  # the record's sumocfg is relative to the project's folder
+    _, run_dir, record = corridor_batch
+    steps = pd.read_parquet(run_dir / "steps.parquet")
+    road = run_road(record, steps, [ROOT])
+    assert road.edges == _CORRIDOR_ROUTE  # the step log's edges, extended to the whole route
+    assert leader_edges(steps)[0][0] == "main_0"
+    t = steps["sumo_time_s"]
+    on = fcd_on_road(run_fcd(run_dir, record), road, float(t.min()), float(t.max()))
+    both = steps.merge(on.frame, on=["sumo_time_s", "vehicle_id"], suffixes=("", "_fcd"))
+    assert len(both) == len(steps)  # every platoon record is on the road
+    assert set(steps["edge"]) >= {"main_0", ":merge_0", "main_accel", ":accel_end_0", "main_1"}
+    # the FCD writes positions to 0.01 m
+    assert (both["road_pos_m"] - both["road_pos_m_fcd"]).abs().max() <= 0.0051
+    assert on.frame["vehicle_id"].nunique() > 20  # background traffic recorded
+    assert on.off_route_records > 0  # the on-ramp's vehicles before they merge
+
+
+def test_report_draws_the_road_time_space_diagram(corridor_batch, monkeypatch):
+    out, _, _ = corridor_batch
+    monkeypatch.chdir(ROOT)
+    written = write_report(out)
+    figure = out / "report" / "figures" / "corridor__none__road_time_space.png"
+    assert figure in written and figure.stat().st_size > 20_000
+    monkeypatch.chdir(out)  # the configuration cannot be found: the other figures still come
+    figure.unlink()
+    written = write_report(out)
+    assert not figure.exists()
+    assert (out / "report" / "figures" / "corridor__none__time_space.png") in written
+
+
+def test_run_road_names_a_missing_configuration(tmp_path):
+    record = {"run_id": "r1", "config": {"scenario": {"sumo": {"sumocfg": "no/where.sumocfg"}}}}
+    steps = pd.DataFrame({"vehicle": [0], "edge": ["a"], "lane": ["a_0"]})
+    with pytest.raises(ConfigError, match=r"run r1: sumo\.sumocfg: 'no/where\.sumocfg' not found"):
+        run_road(record, steps, [tmp_path])
+
+
+def test_leader_edges_in_order_of_first_appearance():
+    steps = pd.DataFrame(
+        {
+            "vehicle": [0, 1, 0, 0, 0, 0],
+            "edge": ["a", "z", "a", ":j_0", "b", "b"],
+            "lane": ["a_0", "z_0", "a_1", ":j_0_0", "b_0", "b_2"],
+        }
+    )
+    assert leader_edges(steps) == (("a", "b"), {"a": 1, "b": 2})
