@@ -246,3 +246,40 @@ def test_leader_edges_in_order_of_first_appearance():
         }
     )
     assert leader_edges(steps) == (("a", "b"), {"a": 1, "b": 2})
+
+
+def test_a_taken_over_leader_puts_the_road_on_the_step_log(tiny_net, tmp_path):
+    """Take-over: the edges the leader drove before are unknown, so the road from its step-log
+    edges (c, d) is shifted onto the step log's road_pos_m by the leader's FCD records."""
+    cfg = tmp_path / "t.sumocfg"
+    cfg.write_text(f'<configuration><input><net-file value="{tiny_net}"/></input></configuration>')
+    (tmp_path / "fcd.xml").write_text(
+        '<fcd-export><timestep time="1.00"><vehicle id="veh" pos="10.00" lane="c_0"/>'
+        '<vehicle id="x" pos="40.00" lane="d_1"/></timestep>'
+        '<timestep time="1.10"><vehicle id="veh" pos="290.00" lane="c_0"/></timestep>'
+        '<timestep time="1.20"><vehicle id="veh" pos="1.00" lane="d_0"/></timestep></fcd-export>'
+    )
+    record = {
+        "run_id": "r2",
+        "config": {"scenario": {"sumo": {"sumocfg": str(cfg), "leader": "veh"}}},
+        "outputs": {"fcd": "fcd.xml"},
+    }
+    steps = pd.DataFrame(
+        {
+            "vehicle": [0, 0, 0],
+            "vehicle_id": ["veh"] * 3,
+            "sumo_time_s": [1.0, 1.1, 1.2],
+            "edge": ["c", "c", "d"],
+            "lane": ["c_0", "c_0", "d_0"],
+            "road_pos_m": [1010.0, 1290.0, 1301.0],  # the plant counted 1000 m before c
+        }
+    )
+    assert not run_road(record, steps, [tmp_path]).on_plant_count
+    roads, background = report_figures.runs_on_road({"m": (tmp_path, record, steps)}, [])
+    assert roads["m"].starts_m == pytest.approx((1000.0, 1300.0))
+    assert [(m.kind, m.road_pos_m) for m in roads["m"].marks] == [
+        ("off-ramp", pytest.approx(1300.0)),
+        ("traffic light", pytest.approx(1600.0)),
+    ]
+    frame = background["m"]
+    assert frame.loc[frame["vehicle_id"] == "x", "road_pos_m"].tolist() == pytest.approx([1340.0])

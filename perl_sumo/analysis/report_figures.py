@@ -209,27 +209,45 @@ def road_time_space(
     return path
 
 
+def runs_on_road(
+    runs: Mapping[str, tuple[Path, dict, pd.DataFrame]], bases: Sequence[Path]
+) -> tuple[dict[str, Road], dict[str, pd.DataFrame | None]]:
+    """Each saved SUMO run's road and background traffic: ``runs[ctrl] = (run_dir, record,
+    steps)``; the road from the run's configuration found under ``bases``
+    (:func:`perl_sumo.analysis.road.run_road`), the FCD records on it over the step log's SUMO
+    times (``None``: no FCD output), the platoon's among them. A road not known to be on the
+    plant's count (a leader taken over) is shifted by the median difference between the
+    leader's step-log ``road_pos_m`` and its FCD records. ConfigError if a run's configuration
+    or network is not found."""
+    roads, background = {}, {}
+    for ctrl, (run_dir, record, steps) in runs.items():
+        road = run_road(record, steps, bases)
+        fcd = run_fcd(run_dir, record)
+        t = steps["sumo_time_s"]
+        frame = None
+        if fcd is not None:
+            frame = fcd_on_road(fcd, road, float(t.min()), float(t.max())).frame
+        if frame is not None and not road.on_plant_count:
+            lead = steps.loc[steps["vehicle"] == 0, ["sumo_time_s", "vehicle_id", "road_pos_m"]]
+            both = lead.merge(
+                frame.astype({"vehicle_id": str}), on=["sumo_time_s", "vehicle_id"], how="inner"
+            )
+            if len(both):
+                shift = float(np.median(both["road_pos_m_x"] - both["road_pos_m_y"]))
+                road = road.shifted(shift)
+                frame = frame.assign(road_pos_m=frame["road_pos_m"] + shift)
+        roads[ctrl], background[ctrl] = road, frame
+    return roads, background
+
+
 def road_time_space_of_runs(
     runs: Mapping[str, tuple[Path, dict, pd.DataFrame]],
     title: str,
     path: Path,
     bases: Sequence[Path],
 ) -> Path:
-    """:func:`road_time_space` of saved SUMO runs: ``runs[ctrl] = (run_dir, record, steps)``;
-    each run's road from its configuration found under ``bases``
-    (:func:`perl_sumo.analysis.road.run_road`), its background from its FCD output over the
-    step log's SUMO times. ConfigError if a run's configuration or network is not found."""
-    roads, background = {}, {}
-    for ctrl, (run_dir, record, steps) in runs.items():
-        roads[ctrl] = run_road(record, steps, bases)
-        fcd = run_fcd(run_dir, record)
-        t = steps["sumo_time_s"]
-        background[ctrl] = (
-            None
-            if fcd is None
-            else fcd_on_road(
-                fcd, roads[ctrl], float(t.min()), float(t.max()), set(steps["vehicle_id"])
-            ).frame
-        )
+    """:func:`road_time_space` of saved SUMO runs (:func:`runs_on_road`):
+    ``runs[ctrl] = (run_dir, record, steps)``, their configurations found under ``bases``."""
+    roads, background = runs_on_road(runs, bases)
     logs = {ctrl: steps for ctrl, (_, _, steps) in runs.items()}
     return road_time_space(logs, roads, background, title, path)

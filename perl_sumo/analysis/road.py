@@ -27,6 +27,7 @@ and route files through :mod:`perl_sumo.sim.sumo.files` and :mod:`perl_sumo.sim.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,11 +73,26 @@ class Road:
     """The marks along the route, by road position."""
     end_m: float
     """Road position of the end of the last edge [m]."""
+    on_plant_count: bool = True
+    """Whether the edge starts are known to count as the plant counts (the platoon inserted on a
+    route of the files); if not (a leader taken over: the edges it drove before are unknown),
+    the first edge starts at ``first_start_m`` and the road wants :meth:`shifted` onto the step
+    log's ``road_pos_m``."""
 
     def road_pos(self, lane: str, pos_m: float) -> float:
         """Road position of lane position ``pos_m`` on ``lane``; NaN off the route."""
         start = self.lane_starts_m.get(lane)
         return float("nan") if start is None else start + float(pos_m)
+
+    def shifted(self, by_m: float) -> Road:
+        """The same road with every road position ``by_m`` further (then on the plant's count)."""
+        return Road(
+            self.edges,
+            tuple(s + by_m for s in self.starts_m),
+            {lane: s + by_m for lane, s in self.lane_starts_m.items()},
+            tuple(Mark(m.kind, m.road_pos_m + by_m, m.edge, m.detail) for m in self.marks),
+            self.end_m + by_m,
+        )
 
 
 def read_network(path: Path | str, key: str = "net-file") -> Any:
@@ -256,7 +272,8 @@ def run_road(record: dict, steps: pd.DataFrame, bases: Sequence[Path], net: Any 
     """The road of a saved SUMO run: its record's ``sumo.sumocfg`` (found under ``bases``),
     the leader's edges from the step log ``steps``, extended to the whole ``sumo.route`` when
     the platoon was inserted on it (no ``sumo.leader``) and the step log's edges are a stretch
-    of it. ``net``: the network already read, if the caller has it. ConfigError when the
+    of it (otherwise the road starts at the leader's first edge, :attr:`Road.on_plant_count`
+    false). ``net``: the network already read, if the caller has it. ConfigError when the
     configuration or the network cannot be found or read."""
     sumo = record.get("config", {}).get("scenario", {}).get("sumo") or {}
     name = str(sumo.get("sumocfg") or "")
@@ -274,9 +291,10 @@ def run_road(record: dict, steps: pd.DataFrame, bases: Sequence[Path], net: Any 
     route = (
         route_edges(cfg, str(sumo.get("route") or ""), where) if not sumo.get("leader") else None
     )
-    start = 0
+    start, known = 0, False
     if route and edges and edges[0] in route:
         k = route.index(edges[0])
         if tuple(route[k : k + len(edges)]) == edges:
-            edges, start = tuple(route), k
-    return road_along(net, edges, start, lanes, key=f"run {record.get('run_id')}: leader route")
+            edges, start, known = tuple(route), k, True
+    road = road_along(net, edges, start, lanes, key=f"run {record.get('run_id')}: leader route")
+    return road if known else dataclasses.replace(road, on_plant_count=False)
