@@ -5,15 +5,18 @@ import dataclasses
 import gzip
 import math
 import subprocess
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import libsumo  # noqa: F401 (SUMO is a hard dependency: fail, not skip)
+import numpy as np
 import pandas as pd
 import pytest
 import sumolib
 
 from perl_sumo.analysis import report_figures
 from perl_sumo.analysis.fcd import fcd_on_road, run_fcd
+from perl_sumo.analysis.lights import redefined_lights, route_signals
 from perl_sumo.analysis.report import write_report
 from perl_sumo.analysis.road import Mark, leader_edges, read_network, road_along, run_road
 from perl_sumo.errors import ConfigError
@@ -21,6 +24,7 @@ from perl_sumo.experiments.batch import expand
 from perl_sumo.experiments.execute import execute
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.schema import Experiment
+from perl_sumo.sim.sumo.files import read_sumocfg
 
 pytestmark = pytest.mark.sumo
 
@@ -275,7 +279,7 @@ def test_a_taken_over_leader_puts_the_road_on_the_step_log(tiny_net, tmp_path):
         }
     )
     assert not run_road(record, steps, [tmp_path]).on_plant_count
-    roads, background = report_figures.runs_on_road({"m": (tmp_path, record, steps)}, [])
+    roads, background, _ = report_figures.runs_on_road({"m": (tmp_path, record, steps)}, [])
     assert roads["m"].starts_m == pytest.approx((1000.0, 1300.0))
     assert [(m.kind, m.road_pos_m) for m in roads["m"].marks] == [
         ("off-ramp", pytest.approx(1300.0)),
@@ -283,3 +287,60 @@ def test_a_taken_over_leader_puts_the_road_on_the_step_log(tiny_net, tmp_path):
     ]
     frame = background["m"]
     assert frame.loc[frame["vehicle_id"] == "x", "road_pos_m"].tolist() == pytest.approx([1340.0])
+
+
+def test_fixed_time_signal_states_agree_with_sumo(tmp_path):
+    """A light L with phases Gr 10 s, yr 3 s, rG 12 s and offset 7 s at the end of d: the
+    route's link (from lane 0) is green from t = 7 (mod 25) s for 10 s, yellow 3 s, red 12 s,
+    as SUMO switches it (its SaveTLSStates output)."""
+    (tmp_path / "n.nod.xml").write_text(
+        '<nodes><node id="A" x="0" y="0"/><node id="L" x="300" y="0" type="traffic_light"/>'
+        '<node id="E" x="600" y="0"/></nodes>'
+    )
+    (tmp_path / "n.edg.xml").write_text(
+        '<edges><edge id="d" from="A" to="L" numLanes="2" speed="20"/>'
+        '<edge id="e" from="L" to="E" numLanes="2" speed="20"/></edges>'
+    )
+    (tmp_path / "n.tll.xml").write_text(
+        '<tlLogics><tlLogic id="L" type="static" programID="0" offset="7">'
+        '<phase duration="10" state="Gr"/><phase duration="3" state="yr"/>'
+        '<phase duration="12" state="rG"/></tlLogic></tlLogics>'
+    )
+    netconvert = sumolib.checkBinary("netconvert")
+    subprocess.run(
+        [netconvert, "-n", "n.nod.xml", "-e", "n.edg.xml", "-i", "n.tll.xml", "-o", "n.net.xml",
+         "--no-turnarounds"],
+        cwd=tmp_path, check=True, stdout=subprocess.DEVNULL,
+    )  # fmt: skip
+    net = read_network(tmp_path / "n.net.xml")
+    road = road_along(net, ("d", "e"))
+    (signal,) = route_signals(net, road, {})
+    assert (signal.tls, signal.link_index, signal.offset_s) == ("L", 0, 7.0)
+    assert signal.road_pos_m == pytest.approx(net.getLane("d_0").getLength())  # the stop line
+    assert signal.phases == ((10.0, "G"), (3.0, "y"), (12.0, "r"))
+    at = signal.states(np.array([5.0, 7.0, 16.9, 17.5, 20.5, 32.0, 45.0]))
+    assert "".join(at) == "rGGyrGr"
+    (tmp_path / "save.add.xml").write_text(
+        '<additional><timedEvent type="SaveTLSStates" source="L" dest="tls.xml"/></additional>'
+    )
+    subprocess.run(
+        [sumolib.checkBinary("sumo"), "-n", "n.net.xml", "-a", "save.add.xml", "--end", "80",
+         "--no-step-log"],
+        cwd=tmp_path, check=True, stdout=subprocess.DEVNULL,
+    )  # fmt: skip
+    switches = [
+        (float(e.get("time")), e.get("state")[signal.link_index])
+        for e in ET.parse(tmp_path / "tls.xml").getroot()
+        if e.tag == "tlsState"
+    ]
+    assert len(switches) >= 6
+    for t, state in switches:
+        assert signal.states(np.array([t, t + 0.5]))[0] == state, t
+    # a program an additional file loads over the network's: no schedule (it is the run's)
+    (tmp_path / "n.sumocfg").write_text(
+        '<configuration><input><net-file value="n.net.xml"/>'
+        '<additional-files value="n.tll.xml"/></input></configuration>'
+    )
+    skip = redefined_lights(read_sumocfg(tmp_path / "n.sumocfg"))
+    assert skip == {"L"}
+    assert route_signals(net, road, {}, skip) == ()

@@ -319,7 +319,9 @@ def write_report(
         written.append(io.write_csv(out / "traffic.csv", traffic))
         written.append(io.write_text(out / "traffic.md", traffic_markdown(traffic, batch_dir)))
     if figures:
-        bases = (Path.cwd(), batch_dir.resolve(), *batch_dir.resolve().parents)
+        bases = tuple(
+            dict.fromkeys((Path.cwd(), batch_dir.resolve(), *batch_dir.resolve().parents))
+        )
         written += write_figures(runs, out / "figures", bases)
     return written
 

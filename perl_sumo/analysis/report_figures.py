@@ -23,7 +23,8 @@ from matplotlib.collections import LineCollection
 from perl_sumo import io
 from perl_sumo.analysis import figures, safety
 from perl_sumo.analysis.fcd import fcd_on_road, run_fcd
-from perl_sumo.analysis.road import Road, run_road
+from perl_sumo.analysis.lights import Signal, redefined_lights, route_signals
+from perl_sumo.analysis.road import Road, leader_edges, run_files, run_road
 from perl_sumo.scenario.controllers import LABELS
 
 
@@ -159,49 +160,73 @@ def _draw_marks(ax: plt.Axes, road: Road, lo: float, hi: float) -> None:
         )
 
 
+STATE_COLORS = {"G": "tab:green", "g": "tab:green", "y": "gold", "Y": "gold", "u": "gold"}
+"""Colour of a signal's state character (the others, red and off: red / grey)."""
+
+
+def _draw_signals(ax: plt.Axes, signals: Sequence[Signal], t0: float, t1: float) -> None:
+    """Each signal's state over [t0, t1] as a thick line on its stop line."""
+    times = np.linspace(t0, t1, max(int((t1 - t0) / 0.1) + 1, 2))
+    for signal in signals:
+        states = signal.states(times)
+        cuts = np.flatnonzero(states[1:] != states[:-1]) + 1
+        for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(times) - 1], strict=True):
+            color = STATE_COLORS.get(states[lo], "0.5" if states[lo] in "oO" else "tab:red")
+            ax.hlines(signal.road_pos_m, times[lo], times[hi], colors=color, lw=3.0, zorder=3)
+
+
 def road_time_space(
     logs: Mapping[str, pd.DataFrame],
     roads: Mapping[str, Road],
     background: Mapping[str, pd.DataFrame | None],
     title: str,
     path: Path,
+    signals: Mapping[str, Sequence[Signal]] | None = None,
 ) -> Path:
     """Road position (:mod:`perl_sumo.analysis.road`) against SUMO time, one panel per
     controller: the background vehicles of ``background[ctrl]`` (FCD records on the road,
     :func:`perl_sumo.analysis.fcd.fcd_on_road`; ``None`` or no row: not recorded) as thin grey
-    lines, the platoon of the step log ``logs[ctrl]`` coloured and labelled by SUMO id, and the
-    marks of ``roads[ctrl]`` as dashed horizontal lines."""
+    lines, the platoon of the step log ``logs[ctrl]`` coloured and labelled by SUMO id, the
+    marks of ``roads[ctrl]`` as dashed horizontal lines and, on the stop lines of
+    ``signals[ctrl]`` (fixed-time lights, :mod:`perl_sumo.analysis.lights`), the light's state
+    over time (green, yellow, red)."""
+    signals = signals or {}
     fig, axes = plt.subplots(
         1, len(logs), figsize=(6.5 * len(logs), 5.5), sharey=True, squeeze=False
     )
-    recorded = False
-    for ax, (ctrl, steps) in zip(axes[0], logs.items(), strict=True):
+    panels, values = [], []
+    for ctrl, steps in logs.items():
         ids = list(dict.fromkeys(steps.sort_values("vehicle", kind="stable")["vehicle_id"]))
-        spans = [steps["road_pos_m"].to_numpy(float)]
         others = background.get(ctrl)
         if others is not None:
             others = others[~others["vehicle_id"].astype(str).isin(ids)]
-        if others is not None and len(others):
+            values.append(others["road_pos_m"].to_numpy(float))
+        values.append(steps["road_pos_m"].to_numpy(float))
+        panels.append((ctrl, steps, ids, others))
+    every = np.concatenate(values)
+    lo, hi = float(np.nanmin(every)), float(np.nanmax(every))
+    pad = 0.03 * max(hi - lo, 1.0)
+    lo, hi = lo - pad, hi + pad
+    recorded = False
+    for ax, (ctrl, steps, ids, others) in zip(axes[0], panels, strict=True):
+        n_bg = 0 if others is None else others["vehicle_id"].nunique()
+        if n_bg:
             recorded = True
             segments = _background_segments(others)
             ax.add_collection(LineCollection(segments, colors="0.6", linewidths=0.5, zorder=2))
-            spans.append(others["road_pos_m"].to_numpy(float))
         for k, vid in enumerate(ids):
             car = steps[steps["vehicle_id"] == vid]
             label = f"{vid} (leader)" if k == 0 and vid != "leader" else str(vid)
             ax.plot(car["sumo_time_s"], car["road_pos_m"], color=f"C{k}", lw=1.3, label=label)
-        values = np.concatenate(spans)
-        lo, hi = float(np.nanmin(values)), float(np.nanmax(values))
-        pad = 0.03 * max(hi - lo, 1.0)
-        ax.set_ylim(lo - pad, hi + pad)
-        ax.set_xlim(float(steps["sumo_time_s"].min()), float(steps["sumo_time_s"].max()))
-        _draw_marks(ax, roads[ctrl], lo - pad, hi + pad)
-        n_bg = 0 if others is None else others["vehicle_id"].nunique()
+        t0, t1 = float(steps["sumo_time_s"].min()), float(steps["sumo_time_s"].max())
+        ax.set_xlim(t0, t1)
+        _draw_marks(ax, roads[ctrl], lo, hi)
+        shown = [s for s in signals.get(ctrl, ()) if lo <= s.road_pos_m <= hi]
+        _draw_signals(ax, shown, t0, t1)
         ax.set_title(f"{_label(ctrl)}: {n_bg} background vehicles" if n_bg else _label(ctrl))
         ax.set_xlabel("SUMO time [s]")
         ax.legend(fontsize=7, loc="upper left")
-    lows, highs = zip(*(ax.get_ylim() for ax in axes[0]), strict=True)
-    axes[0, 0].set_ylim(min(lows), max(highs))
+    axes[0, 0].set_ylim(lo, hi)
     axes[0, 0].set_ylabel("road position along the leader's route [m]")
     fig.suptitle(title if recorded else f"{title}: {NOT_RECORDED}")
     fig.tight_layout()
@@ -211,17 +236,19 @@ def road_time_space(
 
 def runs_on_road(
     runs: Mapping[str, tuple[Path, dict, pd.DataFrame]], bases: Sequence[Path]
-) -> tuple[dict[str, Road], dict[str, pd.DataFrame | None]]:
-    """Each saved SUMO run's road and background traffic: ``runs[ctrl] = (run_dir, record,
-    steps)``; the road from the run's configuration found under ``bases``
-    (:func:`perl_sumo.analysis.road.run_road`), the FCD records on it over the step log's SUMO
-    times (``None``: no FCD output), the platoon's among them. A road not known to be on the
-    plant's count (a leader taken over) is shifted by the median difference between the
-    leader's step-log ``road_pos_m`` and its FCD records. ConfigError if a run's configuration
-    or network is not found."""
-    roads, background = {}, {}
+) -> tuple[dict[str, Road], dict[str, pd.DataFrame | None], dict[str, tuple[Signal, ...]]]:
+    """Each saved SUMO run's road, background traffic and fixed-time signals:
+    ``runs[ctrl] = (run_dir, record, steps)``; the road from the run's configuration found under
+    ``bases`` (:func:`perl_sumo.analysis.road.run_road`), the FCD records on it over the step
+    log's SUMO times (``None``: no FCD output), the platoon's among them, the signals of
+    :func:`perl_sumo.analysis.lights.route_signals`. A road not known to be on the plant's count
+    (a leader taken over) is shifted by the median difference between the leader's step-log
+    ``road_pos_m`` and its FCD records. ConfigError if a run's configuration or network is not
+    found."""
+    roads, background, signals = {}, {}, {}
     for ctrl, (run_dir, record, steps) in runs.items():
-        road = run_road(record, steps, bases)
+        files = run_files(record, bases)
+        road = run_road(record, steps, bases, files)
         fcd = run_fcd(run_dir, record)
         t = steps["sumo_time_s"]
         frame = None
@@ -236,8 +263,10 @@ def runs_on_road(
                 shift = float(np.median(both["road_pos_m_x"] - both["road_pos_m_y"]))
                 road = road.shifted(shift)
                 frame = frame.assign(road_pos_m=frame["road_pos_m"] + shift)
+        skip = redefined_lights(files.config, f"run {record.get('run_id')}: sumo.sumocfg")
+        signals[ctrl] = route_signals(files.net, road, leader_edges(steps)[1], skip)
         roads[ctrl], background[ctrl] = road, frame
-    return roads, background
+    return roads, background, signals
 
 
 def road_time_space_of_runs(
@@ -248,6 +277,6 @@ def road_time_space_of_runs(
 ) -> Path:
     """:func:`road_time_space` of saved SUMO runs (:func:`runs_on_road`):
     ``runs[ctrl] = (run_dir, record, steps)``, their configurations found under ``bases``."""
-    roads, background = runs_on_road(runs, bases)
+    roads, background, signals = runs_on_road(runs, bases)
     logs = {ctrl: steps for ctrl, (_, _, steps) in runs.items()}
-    return road_time_space(logs, roads, background, title, path)
+    return road_time_space(logs, roads, background, title, path, signals)

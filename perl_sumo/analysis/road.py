@@ -38,7 +38,7 @@ import sumolib
 
 from perl_sumo.errors import ConfigError
 from perl_sumo.sim.sumo.demand import Demand, read_demand
-from perl_sumo.sim.sumo.files import hint, one_line, read_sumocfg
+from perl_sumo.sim.sumo.files import SumoConfig, hint, one_line, read_sumocfg
 
 KINDS = ("on-ramp", "off-ramp", "lane drop", "lane gain", "traffic light")
 """The kinds of :class:`Mark`."""
@@ -96,13 +96,13 @@ class Road:
 
 
 def read_network(path: Path | str, key: str = "net-file") -> Any:
-    """The SUMO network ``path`` with its internal lanes (``sumolib.net.Net``); ConfigError
-    ``"<key>: ..."`` if it cannot be read."""
+    """The SUMO network ``path`` with its internal lanes and traffic-light programs
+    (``sumolib.net.Net``); ConfigError ``"<key>: ..."`` if it cannot be read."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{key}: network not found: {path}")
     try:
-        return sumolib.net.readNet(str(path), withInternal=True, withFoes=False)
+        return sumolib.net.readNet(str(path), withInternal=True, withFoes=False, withPrograms=True)
     except Exception as exc:  # a broken network: sumolib raises whatever its parser raises
         raise ConfigError(f"{key}: cannot read the network {path} ({one_line(exc)})") from None
 
@@ -268,13 +268,22 @@ def find_input(name: str, bases: Sequence[Path]) -> Path | None:
     return next((Path(b) / path for b in bases if (Path(b) / path).is_file()), None)
 
 
-def run_road(record: dict, steps: pd.DataFrame, bases: Sequence[Path], net: Any = None) -> Road:
-    """The road of a saved SUMO run: its record's ``sumo.sumocfg`` (found under ``bases``),
-    the leader's edges from the step log ``steps``, extended to the whole ``sumo.route`` when
-    the platoon was inserted on it (no ``sumo.leader``) and the step log's edges are a stretch
-    of it (otherwise the road starts at the leader's first edge, :attr:`Road.on_plant_count`
-    false). ``net``: the network already read, if the caller has it. ConfigError when the
-    configuration or the network cannot be found or read."""
+@dataclass(frozen=True)
+class RunFiles:
+    """The SUMO inputs of a saved run."""
+
+    sumocfg: Path
+    """Its configuration, as found."""
+    config: SumoConfig
+    """What the configuration names."""
+    net: Any
+    """Its network (:func:`read_network`)."""
+
+
+def run_files(record: dict, bases: Sequence[Path]) -> RunFiles:
+    """The inputs of a saved SUMO run: its record's ``sumo.sumocfg``, absolute or relative to
+    the first of ``bases`` that has it, and its network. ConfigError ``"run <id>: ..."`` when
+    the configuration or the network cannot be found or read."""
     sumo = record.get("config", {}).get("scenario", {}).get("sumo") or {}
     name = str(sumo.get("sumocfg") or "")
     where = f"run {record.get('run_id')}: sumo.sumocfg"
@@ -282,19 +291,32 @@ def run_road(record: dict, steps: pd.DataFrame, bases: Sequence[Path], net: Any 
     if cfg is None:
         looked = ", ".join(str(b) for b in bases)
         raise ConfigError(f"{where}: '{name}' not found (looked under {looked})")
-    if net is None:
-        config = read_sumocfg(cfg, where)
-        if config.net is None:
-            raise ConfigError(f"{where}: {cfg} names no net-file")
-        net = read_network(config.net, where)
+    config = read_sumocfg(cfg, where)
+    if config.net is None:
+        raise ConfigError(f"{where}: {cfg} names no net-file")
+    return RunFiles(cfg, config, read_network(config.net, where))
+
+
+def run_road(
+    record: dict, steps: pd.DataFrame, bases: Sequence[Path], files: RunFiles | None = None
+) -> Road:
+    """The road of a saved SUMO run (its inputs: ``files``, or :func:`run_files` under
+    ``bases``): the leader's edges from the step log ``steps``, extended to the whole
+    ``sumo.route`` when the platoon was inserted on it (no ``sumo.leader``) and the step log's
+    edges are a stretch of it (otherwise the road starts at the leader's first edge,
+    :attr:`Road.on_plant_count` false). ConfigError as :func:`run_files`."""
+    files = files or run_files(record, bases)
+    sumo = record.get("config", {}).get("scenario", {}).get("sumo") or {}
+    where = f"run {record.get('run_id')}: sumo.sumocfg"
     edges, lanes = leader_edges(steps)
-    route = (
-        route_edges(cfg, str(sumo.get("route") or ""), where) if not sumo.get("leader") else None
-    )
+    route = None
+    if not sumo.get("leader"):
+        route = route_edges(files.sumocfg, str(sumo.get("route") or ""), where)
     start, known = 0, False
     if route and edges and edges[0] in route:
         k = route.index(edges[0])
         if tuple(route[k : k + len(edges)]) == edges:
             edges, start, known = tuple(route), k, True
-    road = road_along(net, edges, start, lanes, key=f"run {record.get('run_id')}: leader route")
+    key = f"run {record.get('run_id')}: leader route"
+    road = road_along(files.net, edges, start, lanes, key=key)
     return road if known else dataclasses.replace(road, on_plant_count=False)
