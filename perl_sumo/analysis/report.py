@@ -23,7 +23,8 @@ into ``DIR/report/``:
   and for a test run in SUMO ``figures/<test>__road_time_space.png``: road position along the
   leader's route against SUMO time, the background traffic of the runs' FCD output (recorded
   with ``fcd: all``) in grey, the platoon coloured, the road's marks (on-/off-ramps, lane drops
-  and gains, traffic lights; :mod:`perl_sumo.analysis.road`). The runs' ``sumo.sumocfg`` is
+  and gains, traffic lights; :mod:`perl_sumo.analysis.road`), fixed-time lights in their state
+  over time (:mod:`perl_sumo.analysis.lights`). The runs' ``sumo.sumocfg`` is
   looked for as recorded: absolute, or relative to the working folder, the batch folder or one
   of its parents; a test whose configuration is not found gets no road figure (a warning).
 
