@@ -250,6 +250,8 @@ def test_leader_edges_in_order_of_first_appearance():
         }
     )
     assert leader_edges(steps) == (("a", "b"), {"a": 1, "b": 2})
+    with pytest.raises(ConfigError, match="step log: no edge, lane column"):
+        leader_edges(steps[["vehicle"]])
 
 
 def test_a_taken_over_leader_puts_the_road_on_the_step_log(tiny_net, tmp_path):

@@ -240,7 +240,11 @@ def _marks(
 
 def leader_edges(steps: pd.DataFrame) -> tuple[tuple[str, ...], dict[str, int]]:
     """The leader's (vehicle 0's) non-internal edges in the step log, in order of first
-    appearance, and the index of the lane it was last on in each."""
+    appearance, and the index of the lane it was last on in each. ConfigError if the step log
+    has no ``edge`` or ``lane`` column (not a SUMO run's)."""
+    missing = [c for c in ("vehicle", "edge", "lane") if c not in steps.columns]
+    if missing:
+        raise ConfigError(f"step log: no {', '.join(missing)} column (not a SUMO run's)")
     lead = steps[steps["vehicle"] == 0]
     last_lane: dict[str, int] = {}
     for edge, lane in zip(lead["edge"], lead["lane"], strict=True):
