@@ -2,23 +2,29 @@
 
 Per test (scenario, error [, parameters]): the time-space diagram (one panel per controller),
 the velocity and spacing errors over time per vehicle, and the spacing-error amplification along
-the platoon (string stability).
+the platoon (string stability); for SUMO runs the time-space diagram in road position with the
+background traffic of the FCD output and the road's marks (:func:`road_time_space`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import matplotlib.transforms as mtransforms
 import numpy as np
 import pandas as pd
+from matplotlib.collections import LineCollection
 
 from perl_sumo import io
 from perl_sumo.analysis import figures, safety
+from perl_sumo.analysis.fcd import fcd_on_road, run_fcd
+from perl_sumo.analysis.lights import Signal, redefined_lights, route_signals
+from perl_sumo.analysis.road import Road, leader_edges, run_files, run_road
 from perl_sumo.scenario.controllers import LABELS
 
 
@@ -97,3 +103,180 @@ def spacing_amplification(max_errors: Mapping[str, pd.DataFrame], title: str, pa
     fig.tight_layout()
     _save(fig, path)
     return path
+
+
+MARK_COLORS = {
+    "on-ramp": "tab:green",
+    "off-ramp": "tab:purple",
+    "lane drop": "tab:orange",
+    "lane gain": "tab:cyan",
+    "traffic light": "tab:red",
+}
+"""Line colour of each kind of road mark."""
+
+NOT_RECORDED = "background traffic not recorded (fcd: all records it)"
+"""Title note of a road time-space diagram whose FCD output holds only the platoon."""
+
+
+def _background_segments(frame: pd.DataFrame) -> np.ndarray:
+    """(N, 2, 2) segments joining each vehicle's consecutive records (no gap longer than 1.5
+    times the FCD's period)."""
+    if len(frame) < 2:
+        return np.zeros((0, 2, 2))
+    f = frame.sort_values(["vehicle_id", "sumo_time_s"], kind="stable")
+    t, y = f["sumo_time_s"].to_numpy(float), f["road_pos_m"].to_numpy(float)
+    ids = f["vehicle_id"].astype(str).to_numpy()
+    dt = np.diff(t)
+    period = np.median(dt[dt > 0]) if (dt > 0).any() else 0.0
+    keep = (ids[1:] == ids[:-1]) & (dt > 0) & (dt <= 1.5 * period + 1e-9)
+    return np.stack([np.c_[t[:-1], y[:-1]], np.c_[t[1:], y[1:]]], axis=1)[keep]
+
+
+def _draw_marks(ax: plt.Axes, road: Road, lo: float, hi: float) -> None:
+    """The marks within [lo, hi] as horizontal lines, labels joined where they would overlap."""
+    shown = [m for m in road.marks if lo <= m.road_pos_m <= hi]
+    groups: list[list] = []
+    for m in shown:
+        if groups and m.road_pos_m - groups[-1][0].road_pos_m < 0.025 * (hi - lo):
+            groups[-1].append(m)
+        else:
+            groups.append([m])
+    trans = mtransforms.blended_transform_factory(ax.transAxes, ax.transData)
+    for group in groups:
+        for m in group:
+            ax.axhline(m.road_pos_m, color=MARK_COLORS[m.kind], lw=0.9, ls="--", zorder=1)
+        text = "; ".join(f"{m.kind} ({m.detail})" for m in group)
+        ax.text(
+            0.995,
+            group[0].road_pos_m,
+            text,
+            transform=trans,
+            ha="right",
+            va="bottom",
+            fontsize=6.5,
+            color=MARK_COLORS[group[0].kind],
+            bbox={"facecolor": "white", "alpha": 0.7, "lw": 0, "pad": 0.5},
+            zorder=4,
+        )
+
+
+STATE_COLORS = {"G": "tab:green", "g": "tab:green", "y": "gold", "Y": "gold", "u": "gold"}
+"""Colour of a signal's state character (the others, red and off: red / grey)."""
+
+
+def _draw_signals(ax: plt.Axes, signals: Sequence[Signal], t0: float, t1: float) -> None:
+    """Each signal's state over [t0, t1] as a thick line on its stop line."""
+    times = np.linspace(t0, t1, max(int((t1 - t0) / 0.1) + 1, 2))
+    for signal in signals:
+        states = signal.states(times)
+        cuts = np.flatnonzero(states[1:] != states[:-1]) + 1
+        for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(times) - 1], strict=True):
+            color = STATE_COLORS.get(states[lo], "0.5" if states[lo] in "oO" else "tab:red")
+            ax.hlines(signal.road_pos_m, times[lo], times[hi], colors=color, lw=3.0, zorder=3)
+
+
+def road_time_space(
+    logs: Mapping[str, pd.DataFrame],
+    roads: Mapping[str, Road],
+    background: Mapping[str, pd.DataFrame | None],
+    title: str,
+    path: Path,
+    signals: Mapping[str, Sequence[Signal]] | None = None,
+) -> Path:
+    """Road position (:mod:`perl_sumo.analysis.road`) against SUMO time, one panel per
+    controller: the background vehicles of ``background[ctrl]`` (FCD records on the road,
+    :func:`perl_sumo.analysis.fcd.fcd_on_road`; ``None`` or no row: not recorded) as thin grey
+    lines, the platoon of the step log ``logs[ctrl]`` coloured and labelled by SUMO id, the
+    marks of ``roads[ctrl]`` as dashed horizontal lines and, on the stop lines of
+    ``signals[ctrl]`` (fixed-time lights, :mod:`perl_sumo.analysis.lights`), the light's state
+    over time (green, yellow, red)."""
+    signals = signals or {}
+    fig, axes = plt.subplots(
+        1, len(logs), figsize=(6.5 * len(logs), 5.5), sharey=True, squeeze=False
+    )
+    panels, values = [], []
+    for ctrl, steps in logs.items():
+        ids = list(dict.fromkeys(steps.sort_values("vehicle", kind="stable")["vehicle_id"]))
+        others = background.get(ctrl)
+        if others is not None:
+            others = others[~others["vehicle_id"].astype(str).isin(ids)]
+            values.append(others["road_pos_m"].to_numpy(float))
+        values.append(steps["road_pos_m"].to_numpy(float))
+        panels.append((ctrl, steps, ids, others))
+    every = np.concatenate(values)
+    lo, hi = float(np.nanmin(every)), float(np.nanmax(every))
+    pad = 0.03 * max(hi - lo, 1.0)
+    lo, hi = lo - pad, hi + pad
+    recorded = False
+    for ax, (ctrl, steps, ids, others) in zip(axes[0], panels, strict=True):
+        n_bg = 0 if others is None else others["vehicle_id"].nunique()
+        if n_bg:
+            recorded = True
+            segments = _background_segments(others)
+            ax.add_collection(LineCollection(segments, colors="0.6", linewidths=0.5, zorder=2))
+        for k, vid in enumerate(ids):
+            car = steps[steps["vehicle_id"] == vid]
+            label = f"{vid} (leader)" if k == 0 and vid != "leader" else str(vid)
+            ax.plot(car["sumo_time_s"], car["road_pos_m"], color=f"C{k}", lw=1.3, label=label)
+        t0, t1 = float(steps["sumo_time_s"].min()), float(steps["sumo_time_s"].max())
+        ax.set_xlim(t0, t1)
+        _draw_marks(ax, roads[ctrl], lo, hi)
+        shown = [s for s in signals.get(ctrl, ()) if lo <= s.road_pos_m <= hi]
+        _draw_signals(ax, shown, t0, t1)
+        ax.set_title(f"{_label(ctrl)}: {n_bg} background vehicles" if n_bg else _label(ctrl))
+        ax.set_xlabel("SUMO time [s]")
+        ax.legend(fontsize=7, loc="upper left")
+    axes[0, 0].set_ylim(lo, hi)
+    axes[0, 0].set_ylabel("road position along the leader's route [m]")
+    fig.suptitle(title if recorded else f"{title}: {NOT_RECORDED}")
+    fig.tight_layout()
+    _save(fig, path)
+    return path
+
+
+def runs_on_road(
+    runs: Mapping[str, tuple[Path, dict, pd.DataFrame]], bases: Sequence[Path]
+) -> tuple[dict[str, Road], dict[str, pd.DataFrame | None], dict[str, tuple[Signal, ...]]]:
+    """Each saved SUMO run's road, background traffic and fixed-time signals:
+    ``runs[ctrl] = (run_dir, record, steps)``; the road from the run's configuration found under
+    ``bases`` (:func:`perl_sumo.analysis.road.run_road`), the FCD records on it over the step
+    log's SUMO times (``None``: no FCD output), the platoon's among them, the signals of
+    :func:`perl_sumo.analysis.lights.route_signals`. A road not known to be on the plant's count
+    (a leader taken over) is shifted by the median difference between the leader's step-log
+    ``road_pos_m`` and its FCD records. ConfigError if a run's configuration or network is not
+    found."""
+    roads, background, signals = {}, {}, {}
+    for ctrl, (run_dir, record, steps) in runs.items():
+        files = run_files(record, bases)
+        road = run_road(record, steps, bases, files)
+        fcd = run_fcd(run_dir, record)
+        t = steps["sumo_time_s"]
+        frame = None
+        if fcd is not None:
+            frame = fcd_on_road(fcd, road, float(t.min()), float(t.max())).frame
+        if frame is not None and not road.on_plant_count:
+            lead = steps.loc[steps["vehicle"] == 0, ["sumo_time_s", "vehicle_id", "road_pos_m"]]
+            both = lead.merge(
+                frame.astype({"vehicle_id": str}), on=["sumo_time_s", "vehicle_id"], how="inner"
+            )
+            if len(both):
+                shift = float(np.median(both["road_pos_m_x"] - both["road_pos_m_y"]))
+                road = road.shifted(shift)
+                frame = frame.assign(road_pos_m=frame["road_pos_m"] + shift)
+        skip = redefined_lights(files.config, f"run {record.get('run_id')}: sumo.sumocfg")
+        signals[ctrl] = route_signals(files.net, road, leader_edges(steps)[1], skip)
+        roads[ctrl], background[ctrl] = road, frame
+    return roads, background, signals
+
+
+def road_time_space_of_runs(
+    runs: Mapping[str, tuple[Path, dict, pd.DataFrame]],
+    title: str,
+    path: Path,
+    bases: Sequence[Path],
+) -> Path:
+    """:func:`road_time_space` of saved SUMO runs (:func:`runs_on_road`):
+    ``runs[ctrl] = (run_dir, record, steps)``, their configurations found under ``bases``."""
+    roads, background, signals = runs_on_road(runs, bases)
+    logs = {ctrl: steps for ctrl, (_, _, steps) in runs.items()}
+    return road_time_space(logs, roads, background, title, path, signals)
