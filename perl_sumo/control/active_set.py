@@ -48,7 +48,8 @@ class ActiveSet:
 
     @classmethod
     def empty(cls) -> ActiveSet:
-        return cls(np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0, dtype=bool))
+        """The empty set (:data:`EMPTY`: one shared instance, its arrays read-only)."""
+        return EMPTY
 
     def moved(
         self, dst: np.ndarray, keep_violated: bool = True, extend: np.ndarray | None = None
@@ -69,6 +70,19 @@ class ActiveSet:
             side = np.concatenate([side, side[more]])
             viol = np.concatenate([viol, viol[more]])
         return ActiveSet(rows, side, viol)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+EMPTY = ActiveSet(
+    _frozen(np.zeros(0, dtype=int)),
+    _frozen(np.zeros(0, dtype=int)),
+    _frozen(np.zeros(0, dtype=bool)),
+)
+"""The empty active set (no row held): the unconstrained minimiser's."""
 
 
 def _one_per_twin(

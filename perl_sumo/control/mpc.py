@@ -30,6 +30,7 @@ Only converged solutions are used: no unconverged iterate is ever accepted.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -217,7 +218,7 @@ class PlatoonMPC:
         c0 = time.thread_time() if self.record is not None else 0.0
         n = self.n
         dU, status, qp_time, iters = None, "fallback", 0.0, 0
-        finite = np.isfinite(x.sum() + ref.sum() + leader_p.sum() + self.u_prev.sum())
+        finite = math.isfinite(x.sum() + ref.sum() + leader_p.sum() + self.u_prev.sum())
         if finite:
             qp = self.qp
             F = qp.free(x, self.u_prev)

@@ -49,6 +49,9 @@ class Homogeneous:
         self.Phi1, self.lam1, self.Gamma1, self.H1 = Phi1, lam1, Gamma1, H1
         self.W1, self.K, self.M1, self.L1 = W1, K2, M1, L1
         """``K`` = (2 H_1)^-1 (N x N): (2H)^-1 = K (x) E_I."""
+        self._ML1 = np.vstack([M1, L1])
+        """M_1 over L_1: both products in one (each row's sum the same as alone; checked
+        bit for bit by ``tests/test_mpc_fast.py``)."""
         self._Az1, self._Bz1 = _z_matrices(model)
 
     def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
@@ -71,6 +74,12 @@ class Homogeneous:
     def minimiser_response(self, E: np.ndarray) -> np.ndarray:
         """Gamma times the unconstrained minimiser, as (N, 3, I)."""
         return (self.L1 @ E).reshape(self.N, 3, self.n)
+
+    def minimiser_and_response(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`minimiser` and :meth:`minimiser_response` from one product."""
+        N = self.N
+        Y = self._ML1 @ E
+        return Y[:N].ravel(), Y[N:].reshape(N, 3, self.n)
 
     def reach(self) -> np.ndarray:
         """(N, 3): whether the state at step n depends on some dU."""
@@ -135,6 +144,9 @@ class PerVehicle:
 
     def minimiser_response(self, E: np.ndarray) -> np.ndarray:
         return np.einsum("isr,ri->si", self.L, E).reshape(self.N, 3, self.n)
+
+    def minimiser_and_response(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.minimiser(E), self.minimiser_response(E)
 
     def reach(self) -> np.ndarray:
         return np.abs(self.Gamma).max(axis=(0, 2)).reshape(self.N, 3) > 1e-12

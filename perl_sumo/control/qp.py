@@ -102,7 +102,19 @@ class PlatoonQP:
         keep = np.repeat(reach[:, [state_of[k] for k in kinds]], n, axis=1).ravel()
         self._keep = keep
         self._keep_idx = np.flatnonzero(keep)
-        self._buf = np.empty((N, len(kinds), n))
+        # Row expressions from the states (N, 3, I) flattened: which state, its sign, and the
+        # predecessor's position added in the spacing rows of followers 2..I.
+        state_idx = np.arange(N * 3 * n).reshape(N, 3, n)[:, [state_of[k] for k in kinds]]
+        self._row_state = state_idx.reshape(-1)[self._keep_idx]
+        sign = np.tile(np.repeat([1.0 if state_of[k] else -1.0 for k in kinds], n), N)
+        self._row_sign = sign[self._keep_idx]
+        has_pred = np.tile(
+            np.r_[False, np.ones(n - 1, bool), np.zeros((len(kinds) - 1) * n, bool)], N
+        )
+        pred_idx = np.zeros((N, len(kinds), n), dtype=np.intp)
+        pred_idx[:, 0, 1:] = state_idx[:, 0, :-1]
+        self._pred_rows = np.flatnonzero(has_pred[self._keep_idx])
+        self._pred_state = pred_idx.reshape(-1)[self._keep_idx][self._pred_rows]
         # Row r at step s takes, one step later, the place of its row at step s + 1.
         row_of = np.full(N * len(kinds) * n, -1)
         row_of[self._keep_idx] = np.arange(self._keep_idx.size)
@@ -138,6 +150,7 @@ class PlatoonQP:
         self._lo = np.tile(np.concatenate(lo), N)[keep]
         self._hi = np.tile(np.concatenate(hi), N)[keep]
         self._lead_rows = np.flatnonzero((kind == "spacing") & (self._row_follower == 0))
+        self._lo_lead, self._hi_lead = self._lo[self._lead_rows], self._hi[self._lead_rows]
         # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
         # (-p_1, the intruder in its bound) are the same expression: twins.
         self.twin = np.arange(kind.size)
@@ -230,27 +243,30 @@ class PlatoonQP:
         and the cut-in rows set from ``ahead_p``."""
         lead = leader_p[self._lead_steps]
         lo, hi = self._lo.copy(), self._hi.copy()
-        lo[self._lead_rows] -= lead
-        hi[self._lead_rows] -= lead
-        if ahead_p is not None and self._cutin.size:
-            rows = self._cutin
-            p_ahead = ahead_p[self._row_step[rows], self._row_follower[rows]]
-            lo[rows] = np.where(np.isfinite(p_ahead), self.cfg.limits.d_min_m - p_ahead, -INF)
-            cut = np.isfinite(ahead_p).any(axis=0)  # followers with a cut-in this step
-            lifted = self._cutin_spacing[cut[self._row_follower[self._cutin_spacing]]]
-            hi[lifted] = INF
+        lo[self._lead_rows] = self._lo_lead - lead
+        hi[self._lead_rows] = self._hi_lead - lead
+        if ahead_p is None or not self._cutin.size:
+            return lo, hi
+        seen = np.isfinite(ahead_p)
+        if not seen.any():  # no cut-in: its rows keep their limits (none), d_max holds
+            return lo, hi
+        rows = self._cutin
+        at = (self._row_step[rows], self._row_follower[rows])
+        lo[rows] = np.where(seen[at], self.cfg.limits.d_min_m - ahead_p[at], -INF)
+        cut = seen.any(axis=0)  # followers with a cut-in this step
+        lifted = self._cutin_spacing[cut[self._row_follower[self._cutin_spacing]]]
+        hi[lifted] = INF
         return lo, hi
 
     def rows(self, X: np.ndarray) -> np.ndarray:
-        """The inequality rows' expressions of predicted states X (N, 3, I), in row order."""
-        b = self._buf
-        p = X[:, 0]
-        np.negative(p, out=b[:, 0])
-        b[:, 0, 1:] += p[:, :-1]
-        b[:, 1:3] = X[:, 1:3]
-        if self._n_kinds == 4:
-            np.negative(p, out=b[:, 3])
-        return b.reshape(-1).take(self._keep_idx)
+        """The inequality rows' expressions of predicted states X (N, 3, I), in row order:
+        each row's state (``-p_i`` for spacing and cut-in rows), plus ``p_{i-1}`` in the
+        spacing rows of followers i >= 2."""
+        flat = X.reshape(-1)
+        r = flat.take(self._row_state)
+        r *= self._row_sign
+        r[self._pred_rows] += flat.take(self._pred_state)
+        return r
 
     def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The free response F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
@@ -294,9 +310,10 @@ class PlatoonQP:
         it is the QP's exact solution; else None."""
         n, N = self.n, self.N
         E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
-        r = self.rows(self.pred.minimiser_response(E) + F)
+        du, response = self.pred.minimiser_and_response(E)
+        r = self.rows(response + F)
         if (r >= lo).all() and (r <= hi).all():
-            return self.pred.minimiser(E), ActiveSet.empty()
+            return du, active_set.EMPTY
         return None
 
     def exact(
@@ -314,13 +331,13 @@ class PlatoonQP:
         n, N = self.n, self.N
         E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
         pred = self.pred
-        du_unc = pred.minimiser(E)
+        du_unc, response = pred.minimiser_and_response(E)
 
         def rows_of(dU: np.ndarray) -> np.ndarray:
             return self.rows(pred.response(dU) + F)
 
         if not soft and guess.rows.size == 0:  # the common case, kept cheap
-            r = self.rows(pred.minimiser_response(E) + F)
+            r = self.rows(response + F)
             if (r >= lo).all() and (r <= hi).all():
                 return du_unc, guess
         if not soft:
