@@ -110,6 +110,7 @@ class Observation:
         api = self.backend.api
         self._min_gap = np.array([api.vehicle.getMinGap(vid) for vid in self.ids])
         self.emergency_decel = np.array([api.vehicle.getEmergencyDecel(vid) for vid in self.ids])
+        self._brake_limit = self.emergency_decel + 1e-9
         self._platoon = set(self.ids)
         if api.trafficlight.getIDCount() > 0:
             self._signals = SignalWatch(
@@ -200,38 +201,37 @@ class Observation:
     def _read(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions, speeds and SUMO's accelerations (leader first); raise if one is gone."""
         results = self.backend.api.vehicle.getAllSubscriptionResults()
-        speed, distance, road, accel = self._vars[:4]
-        lane_var = self._vars[5]
-        p, v, a = (np.empty(self.n + 1) for _ in range(3))
-        self._results = []
-        lanes = []
-        for j, vid in enumerate(self.ids):
-            r = results.get(vid)
+        speed, distance, road, accel, _, lane_var = self._vars
+        invalid = self._invalid
+        rows = [results.get(vid) for vid in self.ids]
+        odometer, v, a, lanes = [], [], [], []
+        for vid, r in zip(self.ids, rows, strict=True):
             if r is None:
                 arrived = vid in self.backend.api.simulation.getArrivedIDList()
                 raise PlantError(
                     f"vehicle '{vid}' left the simulation at t={t:.2f} s"
                     + (" (arrived at the end of its route)" if arrived else "")
                 )
-            if not r[road] or r[distance] == self._invalid:
+            d = r[distance]
+            if not r[road] or d == invalid:
                 raise PlantError(f"vehicle '{vid}' left the road (teleported) at t={t:.2f} s")
-            p[j] = r[distance] + self.p0[j]
-            v[j] = r[speed]
-            a[j] = r[accel]
+            odometer.append(d)
+            v.append(r[speed])
+            a.append(r[accel])
             lanes.append(r[lane_var])
-            self._results.append(r)
+        self._results = rows
         self.lanes = lanes
-        return p, v, a
+        return np.array(odometer) + self.p0, np.array(v), np.array(a)
 
     def _ahead(self, t: float, p: np.ndarray) -> np.ndarray:
         """Rows [p front, v, a] of the vehicle directly ahead of each follower when it is not
         its predecessor (NaN rows otherwise); counts the cut-ins."""
-        api, var = self.backend.api, self._vars[4]
+        api, var, ids = self.backend.api, self._vars[4], self.ids
         ahead = np.full((self.n, 3), np.nan)
         intrusions = set()
-        for i in range(self.n):
-            leader = self._results[i + 1].get(var)
-            if not leader or not leader[0] or leader[0] == self.ids[i]:
+        for i, r in enumerate(self._results[1:]):
+            leader = r.get(var)
+            if not leader or not leader[0] or leader[0] == ids[i]:
                 continue
             vid, gap = leader
             length = api.vehicle.getLength(vid)
@@ -254,11 +254,15 @@ class Observation:
         """Update the collision, emergency-braking and emergency-stop counters."""
         api = self.backend.api
         decel = (v_prev - v) / self.model.dt_s
-        self.emergency_brakes += int(np.sum(decel > self.emergency_decel + 1e-9))
+        self.emergency_brakes += int(np.count_nonzero(decel > self._brake_limit))
         stops = api.simulation.getSubscriptionResults().get(self._estop_var, ())
-        self.emergency_stops += sum(vid in self._platoon for vid in stops)
+        if stops:
+            self.emergency_stops += sum(vid in self._platoon for vid in stops)
+        collisions = api.simulation.getCollisions()
+        if not (collisions or self._contacts):
+            return
         contacts = set()
-        for c in api.simulation.getCollisions():
+        for c in collisions:
             if c.collider in self._platoon or c.victim in self._platoon:
                 pair = (c.collider, c.victim)
                 contacts.add(pair)
