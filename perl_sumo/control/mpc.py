@@ -46,6 +46,7 @@ from perl_sumo.control.qp import INF, PlatoonQP, choose_formulation  # noqa: F40
 from perl_sumo.scenario.settings import Dynamics, MPCConfig
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+_sum = np.add.reduce  # ndarray.sum without its Python wrapper (the same reduction)
 DAQP_MAX_VARIABLES = 320
 """``auto`` solver: DAQP up to this many condensed variables I N, OSQP beyond. Measured by
 ``benchmarks/run.py`` (section ``mpc``, paper-s2, affine, the solver on every step, median per
@@ -218,7 +219,7 @@ class PlatoonMPC:
         c0 = time.thread_time() if self.record is not None else 0.0
         n = self.n
         dU, status, qp_time, iters = None, "fallback", 0.0, 0
-        finite = math.isfinite(x.sum() + ref.sum() + leader_p.sum() + self.u_prev.sum())
+        finite = math.isfinite(_sum(x) + _sum(ref, None) + _sum(leader_p) + _sum(self.u_prev))
         if finite:
             qp = self.qp
             F = qp.free(x, self.u_prev)

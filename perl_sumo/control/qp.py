@@ -37,6 +37,7 @@ from perl_sumo.scenario.settings import MPCConfig
 
 INF = 1e30
 """OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent."""
+_all = np.logical_and.reduce  # ndarray.all without its Python wrapper
 
 
 def spacing_matrix(n: int) -> np.ndarray:
@@ -312,7 +313,7 @@ class PlatoonQP:
         E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
         du, response = self.pred.minimiser_and_response(E)
         r = self.rows(response + F)
-        if (r >= lo).all() and (r <= hi).all():
+        if _all(r >= lo) and _all(r <= hi):
             return du, active_set.EMPTY
         return None
 
@@ -338,7 +339,7 @@ class PlatoonQP:
 
         if not soft and guess.rows.size == 0:  # the common case, kept cheap
             r = self.rows(response + F)
-            if (r >= lo).all() and (r <= hi).all():
+            if _all(r >= lo) and _all(r <= hi):
                 return du_unc, guess
         if not soft:
             return active_set.solve(guess, du_unc, rows_of, self.A_rows, pred.K, lo, hi, self.twin)
