@@ -134,6 +134,8 @@ class Observation:
         api = self.backend.api
         now = self.t0_sumo_s + t if np.isfinite(self.t0_sumo_s) else api.simulation.getTime()
         stops = self._signals.update(api.vehicle, api.trafficlight, now, p[1:], v[1:])
+        if not self._signals.stopping:  # no stop row: the cut-in rows stand as they are
+            return ahead
         nearer = np.isnan(ahead[:, 0]) | (stops[:, 0] < ahead[:, 0])
         ahead[nearer] = stops[nearer]
         return ahead

@@ -81,6 +81,8 @@ class SignalWatch:
         self._decided: dict[tuple[str, str, int], bool] = {}
         self._virtual: dict[tuple[str, str, int], tuple[float, float, float, float]] = {}
         self._next: dict[str, tuple[str, int] | None] = {}
+        self.stopping = False
+        """Whether the last :meth:`update` gave a follower a stop row."""
 
     def stop_row(self, p_m: float, v_mps: float, distance_m: float) -> tuple[float, float, float]:
         """The obstacle [p front, v, a] that stops a follower at ``p_m`` driving ``v_mps`` with
@@ -107,6 +109,7 @@ class SignalWatch:
         """The stop rows (I, 3) for followers with positions ``p`` and speeds ``v`` (NaN rows:
         no stop), counting the violations since the last call."""
         rows = np.full((len(self.ids) - 1, 3), np.nan)
+        self.stopping = False
         for j, vid in enumerate(self.ids):
             upcoming = vehicle_api.getNextTLS(vid)
             first = upcoming[0] if upcoming else None
@@ -136,4 +139,5 @@ class SignalWatch:
                 stop = False
             if stop:
                 rows[j - 1] = self._moved(key, now_s)
+                self.stopping = True
         return rows
