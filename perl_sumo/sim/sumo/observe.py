@@ -84,6 +84,7 @@ class Observation:
         """With ``follower_vtype``: the vType of each departed vehicle."""
         self.insert_retries = 0
         self._signals: SignalWatch | None = None
+        self._follow_limits: list[tuple[float, float, float]] | None = None
 
     def _subscribe(self) -> None:
         apply_vehicle_attributes(
@@ -150,10 +151,12 @@ class Observation:
         ``vehicle.getFollowSpeed(follower, v, gap, v_ahead, apparentDecel_ahead, id_ahead)``,
         with no vehicle within ``lookahead_m`` a free road (gap 1e6 m). Then SUMO's
         ``moveHelper`` bounds: at most ``min(lane speed limit x speedFactor, maxSpeed,
-        v + accel dt)``, at least ``v - emergencyDecel dt`` (and 0). The model is the
-        followers' vType's (``follower_model``, else ``vtype``'s own). This is the speed the
-        model wants at the next step; :func:`perl_sumo.sim.sumo.baselines.speed_command` makes it a
-        command for the lagged vehicle. Stateful models (ACC/CACC control-mode hysteresis)
+        v + accel dt)``, at least ``v - emergencyDecel dt`` (and 0); ``maxSpeed``, ``accel``
+        and ``emergencyDecel`` (the vTypes', set before the run) are read once per run. The
+        model is the followers' vType's (``follower_model``, else ``vtype``'s own). This is the
+        speed the model wants at the next step;
+        :func:`perl_sumo.sim.sumo.baselines.speed_command` makes it a command for the lagged
+        vehicle. Stateful models (ACC/CACC control-mode hysteresis)
         update their state on the first call in a time step, as SUMO's own call would; call
         it at most once per step.
         """
@@ -164,36 +167,28 @@ class Observation:
         start = time.perf_counter()
         s = self._state if state is None else state
         api, dt, var = self.backend.api, self.model.dt_s, self._vars[4]
+        veh = api.vehicle
         out = np.empty(self.n)
         try:
+            if self._follow_limits is None:  # the vTypes' constants, read once per run
+                self._follow_limits = [
+                    (veh.getMaxSpeed(vid), veh.getAccel(vid), veh.getEmergencyDecel(vid))
+                    for vid in self.ids[1:]
+                ]
             for i in range(self.n):
                 vid, v = self.ids[i + 1], max(float(s.v[i]), 0.0)
+                max_speed, accel, emergency = self._follow_limits[i]
+                allowed = veh.getAllowedSpeed(vid)
                 leader = self._results[i + 1].get(var)
                 if leader and leader[0]:
                     lid, gap = leader
-                    speed = api.vehicle.getFollowSpeed(
-                        vid,
-                        v,
-                        gap,
-                        api.vehicle.getSpeed(lid),
-                        api.vehicle.getApparentDecel(lid),
-                        lid,
+                    speed = veh.getFollowSpeed(
+                        vid, v, gap, veh.getSpeed(lid), veh.getApparentDecel(lid), lid
                     )
                 else:
-                    speed = api.vehicle.getFollowSpeed(
-                        vid,
-                        v,
-                        FREE_GAP_M,
-                        api.vehicle.getAllowedSpeed(vid),
-                        api.vehicle.getDecel(vid),
-                        "",
-                    )
-                v_max = min(
-                    api.vehicle.getAllowedSpeed(vid),
-                    api.vehicle.getMaxSpeed(vid),
-                    v + api.vehicle.getAccel(vid) * dt,
-                )
-                v_min = min(v - api.vehicle.getEmergencyDecel(vid) * dt, v_max)
+                    speed = veh.getFollowSpeed(vid, v, FREE_GAP_M, allowed, veh.getDecel(vid), "")
+                v_max = min(allowed, max_speed, v + accel * dt)
+                v_min = min(v - emergency * dt, v_max)
                 out[i] = max(min(speed, v_max), v_min, 0.0)
         except self.backend.errors as exc:
             raise self._lost(exc, s.time_s) from None
