@@ -1,6 +1,7 @@
 """The state the SUMO plant reads through its subscriptions is, step by step and to the last bit,
 what SUMO's own getters say: positions, speeds, accelerations, lanes, the vehicle directly ahead
-of each follower (cut-ins included) and the emergency-braking count."""
+of each follower (cut-ins included) and the emergency-braking count; and the baselines' speeds
+with the vTypes' limits read once are those with every getter asked each step."""
 
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pytest
 from perl_sumo import load_config, run
 from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.plant import SumoPlant
+from perl_sumo.sim.sumo.setup import baseline_options
 
 pytestmark = pytest.mark.sumo
 
@@ -62,3 +64,41 @@ def test_subscribed_state_is_the_getters_state_step_by_step():
     assert plant.checked == round(scenario.duration_s / scenario.dt_s)
     assert plant.foreign_ahead > 0  # a vehicle cut in: the ahead rows were compared too
     assert plant.cutins >= 1
+
+
+class FollowCheckedPlant(SumoPlant):
+    """A SUMO plant whose baseline speeds are recomputed with every getter called each step."""
+
+    checked = 0
+
+    def follow_speeds(self, state=None):
+        out = super().follow_speeds(state)
+        s = self._state if state is None else state
+        veh, dt = self.backend.api.vehicle, self.model.dt_s
+        want = []
+        for i, vid in enumerate(self.ids[1:]):
+            v = max(float(s.v[i]), 0.0)
+            leader = veh.getLeader(vid, self.sumo.lookahead_m)
+            if leader and leader[0]:
+                lid, gap = leader
+                args = (gap, veh.getSpeed(lid), veh.getApparentDecel(lid), lid)
+            else:
+                args = (1.0e6, veh.getAllowedSpeed(vid), veh.getDecel(vid), "")
+            speed = veh.getFollowSpeed(vid, v, *args)
+            v_max = min(veh.getAllowedSpeed(vid), veh.getMaxSpeed(vid), v + veh.getAccel(vid) * dt)
+            v_min = min(v - veh.getEmergencyDecel(vid) * dt, v_max)
+            want.append(max(min(speed, v_max), v_min, 0.0))
+        assert out.tobytes() == np.array(want).tobytes()
+        self.checked += 1
+        return out
+
+
+def test_baseline_speeds_with_cached_vtype_limits_are_the_getters_speeds():
+    """IDM (no state of its own in getFollowSpeed, so asking twice is harmless)."""
+    cfg = load_config(ROOT / "scenarios.yaml")
+    scenario = cfg.scenario("corridor")
+    run_opts = SumoRun(seed=0, **baseline_options(scenario, "sumo:idm"))
+    plant = FollowCheckedPlant.from_scenario(scenario, ROOT, run_opts)
+    result = run(scenario, "sumo:idm", cfg.error("none"), 0, "none", plant=plant)
+    assert result.status == "ok"
+    assert plant.checked == round(scenario.duration_s / scenario.dt_s)
