@@ -84,6 +84,7 @@ class Observation:
         """With ``follower_vtype``: the vType of each departed vehicle."""
         self.insert_retries = 0
         self._signals: SignalWatch | None = None
+        self._follow_limits: list[tuple[float, float, float]] | None = None
 
     def _subscribe(self) -> None:
         apply_vehicle_attributes(
@@ -110,6 +111,7 @@ class Observation:
         api = self.backend.api
         self._min_gap = np.array([api.vehicle.getMinGap(vid) for vid in self.ids])
         self.emergency_decel = np.array([api.vehicle.getEmergencyDecel(vid) for vid in self.ids])
+        self._brake_limit = self.emergency_decel + 1e-9
         self._platoon = set(self.ids)
         if api.trafficlight.getIDCount() > 0:
             self._signals = SignalWatch(
@@ -133,6 +135,8 @@ class Observation:
         api = self.backend.api
         now = self.t0_sumo_s + t if np.isfinite(self.t0_sumo_s) else api.simulation.getTime()
         stops = self._signals.update(api.vehicle, api.trafficlight, now, p[1:], v[1:])
+        if not self._signals.stopping:  # no stop row: the cut-in rows stand as they are
+            return ahead
         nearer = np.isnan(ahead[:, 0]) | (stops[:, 0] < ahead[:, 0])
         ahead[nearer] = stops[nearer]
         return ahead
@@ -147,10 +151,12 @@ class Observation:
         ``vehicle.getFollowSpeed(follower, v, gap, v_ahead, apparentDecel_ahead, id_ahead)``,
         with no vehicle within ``lookahead_m`` a free road (gap 1e6 m). Then SUMO's
         ``moveHelper`` bounds: at most ``min(lane speed limit x speedFactor, maxSpeed,
-        v + accel dt)``, at least ``v - emergencyDecel dt`` (and 0). The model is the
-        followers' vType's (``follower_model``, else ``vtype``'s own). This is the speed the
-        model wants at the next step; :func:`perl_sumo.sim.sumo.baselines.speed_command` makes it a
-        command for the lagged vehicle. Stateful models (ACC/CACC control-mode hysteresis)
+        v + accel dt)``, at least ``v - emergencyDecel dt`` (and 0); ``maxSpeed``, ``accel``
+        and ``emergencyDecel`` (the vTypes', set before the run) are read once per run. The
+        model is the followers' vType's (``follower_model``, else ``vtype``'s own). This is the
+        speed the model wants at the next step;
+        :func:`perl_sumo.sim.sumo.baselines.speed_command` makes it a command for the lagged
+        vehicle. Stateful models (ACC/CACC control-mode hysteresis)
         update their state on the first call in a time step, as SUMO's own call would; call
         it at most once per step.
         """
@@ -161,36 +167,28 @@ class Observation:
         start = time.perf_counter()
         s = self._state if state is None else state
         api, dt, var = self.backend.api, self.model.dt_s, self._vars[4]
+        veh = api.vehicle
         out = np.empty(self.n)
         try:
+            if self._follow_limits is None:  # the vTypes' constants, read once per run
+                self._follow_limits = [
+                    (veh.getMaxSpeed(vid), veh.getAccel(vid), veh.getEmergencyDecel(vid))
+                    for vid in self.ids[1:]
+                ]
             for i in range(self.n):
                 vid, v = self.ids[i + 1], max(float(s.v[i]), 0.0)
+                max_speed, accel, emergency = self._follow_limits[i]
+                allowed = veh.getAllowedSpeed(vid)
                 leader = self._results[i + 1].get(var)
                 if leader and leader[0]:
                     lid, gap = leader
-                    speed = api.vehicle.getFollowSpeed(
-                        vid,
-                        v,
-                        gap,
-                        api.vehicle.getSpeed(lid),
-                        api.vehicle.getApparentDecel(lid),
-                        lid,
+                    speed = veh.getFollowSpeed(
+                        vid, v, gap, veh.getSpeed(lid), veh.getApparentDecel(lid), lid
                     )
                 else:
-                    speed = api.vehicle.getFollowSpeed(
-                        vid,
-                        v,
-                        FREE_GAP_M,
-                        api.vehicle.getAllowedSpeed(vid),
-                        api.vehicle.getDecel(vid),
-                        "",
-                    )
-                v_max = min(
-                    api.vehicle.getAllowedSpeed(vid),
-                    api.vehicle.getMaxSpeed(vid),
-                    v + api.vehicle.getAccel(vid) * dt,
-                )
-                v_min = min(v - api.vehicle.getEmergencyDecel(vid) * dt, v_max)
+                    speed = veh.getFollowSpeed(vid, v, FREE_GAP_M, allowed, veh.getDecel(vid), "")
+                v_max = min(allowed, max_speed, v + accel * dt)
+                v_min = min(v - emergency * dt, v_max)
                 out[i] = max(min(speed, v_max), v_min, 0.0)
         except self.backend.errors as exc:
             raise self._lost(exc, s.time_s) from None
@@ -200,38 +198,37 @@ class Observation:
     def _read(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions, speeds and SUMO's accelerations (leader first); raise if one is gone."""
         results = self.backend.api.vehicle.getAllSubscriptionResults()
-        speed, distance, road, accel = self._vars[:4]
-        lane_var = self._vars[5]
-        p, v, a = (np.empty(self.n + 1) for _ in range(3))
-        self._results = []
-        lanes = []
-        for j, vid in enumerate(self.ids):
-            r = results.get(vid)
+        speed, distance, road, accel, _, lane_var = self._vars
+        invalid = self._invalid
+        rows = [results.get(vid) for vid in self.ids]
+        odometer, v, a, lanes = [], [], [], []
+        for vid, r in zip(self.ids, rows, strict=True):
             if r is None:
                 arrived = vid in self.backend.api.simulation.getArrivedIDList()
                 raise PlantError(
                     f"vehicle '{vid}' left the simulation at t={t:.2f} s"
                     + (" (arrived at the end of its route)" if arrived else "")
                 )
-            if not r[road] or r[distance] == self._invalid:
+            d = r[distance]
+            if not r[road] or d == invalid:
                 raise PlantError(f"vehicle '{vid}' left the road (teleported) at t={t:.2f} s")
-            p[j] = r[distance] + self.p0[j]
-            v[j] = r[speed]
-            a[j] = r[accel]
+            odometer.append(d)
+            v.append(r[speed])
+            a.append(r[accel])
             lanes.append(r[lane_var])
-            self._results.append(r)
+        self._results = rows
         self.lanes = lanes
-        return p, v, a
+        return np.array(odometer) + self.p0, np.array(v), np.array(a)
 
     def _ahead(self, t: float, p: np.ndarray) -> np.ndarray:
         """Rows [p front, v, a] of the vehicle directly ahead of each follower when it is not
         its predecessor (NaN rows otherwise); counts the cut-ins."""
-        api, var = self.backend.api, self._vars[4]
+        api, var, ids = self.backend.api, self._vars[4], self.ids
         ahead = np.full((self.n, 3), np.nan)
         intrusions = set()
-        for i in range(self.n):
-            leader = self._results[i + 1].get(var)
-            if not leader or not leader[0] or leader[0] == self.ids[i]:
+        for i, r in enumerate(self._results[1:]):
+            leader = r.get(var)
+            if not leader or not leader[0] or leader[0] == ids[i]:
                 continue
             vid, gap = leader
             length = api.vehicle.getLength(vid)
@@ -254,11 +251,15 @@ class Observation:
         """Update the collision, emergency-braking and emergency-stop counters."""
         api = self.backend.api
         decel = (v_prev - v) / self.model.dt_s
-        self.emergency_brakes += int(np.sum(decel > self.emergency_decel + 1e-9))
+        self.emergency_brakes += int(np.count_nonzero(decel > self._brake_limit))
         stops = api.simulation.getSubscriptionResults().get(self._estop_var, ())
-        self.emergency_stops += sum(vid in self._platoon for vid in stops)
+        if stops:
+            self.emergency_stops += sum(vid in self._platoon for vid in stops)
+        collisions = api.simulation.getCollisions()
+        if not (collisions or self._contacts):
+            return
         contacts = set()
-        for c in api.simulation.getCollisions():
+        for c in collisions:
             if c.collider in self._platoon or c.victim in self._platoon:
                 pair = (c.collider, c.victim)
                 contacts.add(pair)
