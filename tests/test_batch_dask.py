@@ -56,7 +56,14 @@ def _files(out):
     }
 
 
-TIMINGS = ("solve_time", "wall_time_s", "realtime_factor", "loop_wall_s", "peak_rss_mb")
+TIMINGS = (
+    "solve_time",
+    "wall_time_s",
+    "realtime_factor",
+    "loop_wall_s",
+    "startup_s",
+    "peak_rss_mb",
+)
 """Measured on the machine, not computed: they differ between any two runs."""
 
 

@@ -61,6 +61,13 @@ def test_run_writes_fcd_steps_and_summary(tmp_path, capsys):
     }
     assert record["timing"]["run"]["steps"] == 150 == record["timing"]["plant"]["steps"]
     assert record["wall_time_s"] > 0 and record["peak_rss_mb"] > 0
+    # the real-time factor of the control loop alone: SUMO's start-up and the insertion before
+    timing = record["timing"]
+    control_s = timing["run"]["loop"] - timing["plant"]["reset"]
+    assert record["realtime_factor"] == pytest.approx(record["simulated_s"] / control_s)
+    assert record["simulated_s"] == pytest.approx(15.0)
+    assert record["startup_s"] == pytest.approx(record["loop_wall_s"] - control_s)
+    assert record["startup_s"] >= timing["plant"]["reset"] > 0
     # when control started in SUMO time, and the waits for it (inserted at depart_s 0: none)
     placement = record["placement"]
     assert placement["t0_sumo_s"] == placement["start_wait_s"] == 0.0

@@ -6,7 +6,10 @@ so every run leaves the same files, whichever command started it:
 - ``record.json``: identity, resolved config (what the run id hashes), versions, status (one of
   :mod:`perl_sumo.experiments.status`: ``ok``, ``collision``, ``diverged``, ``aborted: ...``,
   ``failed: ...``), metrics (Table 1's, :mod:`perl_sumo.analysis.safety`'s and the plant's
-  counts), in SUMO ``placement`` (:attr:`perl_sumo.sim.sumo.plant.SumoPlant.plant_info`: the
+  counts), ``realtime_factor`` (simulated seconds per wall second of the control loop, from
+  the first control step to the last) beside ``startup_s`` (what came before it: the learners'
+  set-up and, in SUMO, start-up, warm-up and the platoon's insertion or formation), in SUMO
+  ``placement`` (:attr:`perl_sumo.sim.sumo.plant.SumoPlant.plant_info`: the
   SUMO time at which control started, ``t0_sumo_s``, its wait after ``depart_s``, the take-over's
   formation wait, insertion retries, SUMO's collision and red-light counts), part timings,
   output files, wall time, real-time factor and peak memory; written last;
@@ -207,6 +210,7 @@ def base_record(spec: RunSpec) -> dict:
         "wall_time_s": float("nan"),
         "simulated_s": float("nan"),
         "loop_wall_s": float("nan"),
+        "startup_s": float("nan"),
         "realtime_factor": float("nan"),
         "peak_rss_mb": float("nan"),
     }
@@ -288,9 +292,14 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         if isinstance(getattr(plant, "timing", None), dict):
             record["timing"]["plant"] = dict(plant.timing)
         simulated_s = float(result.timing.get("steps", 0)) * spec.scenario.dt_s
+        # the control loop alone: SUMO's start-up, warm-up and the platoon's insertion or
+        # formation (the plant's reset) and the learners' set-up are the run's start-up
+        reset_s = float(getattr(plant, "timing", {}).get("reset", 0.0)) if plant else 0.0
+        control_wall_s = float(result.timing.get("loop", loop_wall_s)) - reset_s
         record["simulated_s"] = simulated_s
         record["loop_wall_s"] = loop_wall_s
-        record["realtime_factor"] = simulated_s / loop_wall_s if loop_wall_s > 0 else math.nan
+        record["startup_s"] = loop_wall_s - control_wall_s
+        record["realtime_factor"] = simulated_s / control_wall_s if control_wall_s > 0 else math.nan
     except Exception as exc:  # recorded, and the other runs go on
         if strict and isinstance(exc, ConfigError):
             bad_input = exc

@@ -14,7 +14,7 @@ SUMMARY_IDENTITY = ("run_id", "experiment", "scenario", "controller", "error", "
 
 def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
     """One row per recorded run (identity, params, status, metrics, wall time, real-time
-    factor, peak memory of the process that ran it; NaN in records written before it was
+    factor of the control loop and the start-up before it, peak memory of the process that ran it; NaN in records written before it was
     recorded). A run folder whose record is missing or unreadable has no row."""
     ids = (
         run_ids
@@ -39,6 +39,7 @@ def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
                 **rec["metrics"],
                 "wall_time_s": rec["wall_time_s"],
                 "realtime_factor": rec.get("realtime_factor", float("nan")),
+                "startup_s": rec.get("startup_s", float("nan")),
                 "peak_rss_mb": rec.get("peak_rss_mb", float("nan")),
             }
         )
