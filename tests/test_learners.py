@@ -51,6 +51,11 @@ def test_one_fuzzy_q_update_by_hand():
     assert q[0, 0] == 0.0 and q[0, 1] == 1.0 and q[1, 1] == -1.0 and q[1, 2] == 0.0
 
 
+def _sparse(alpha: np.ndarray) -> list:
+    """Dense memberships (I, L) as the learner keeps them: (label, weight) of the active rules."""
+    return [tuple((j, w) for j, w in enumerate(row) if w != 0.0) for row in alpha.tolist()]
+
+
 def test_batched_fuzzy_q_update_equals_the_rule_applied_in_turn():
     """The learner's update (only the active rules, in floats) is the rule, to rounding."""
     rng = np.random.default_rng(3)
@@ -64,7 +69,9 @@ def test_batched_fuzzy_q_update_equals_the_rule_applied_in_turn():
         alpha_next = memberships(rng.normal(scale=2.0, size=4), 7, 1.0)
         chosen = rng.integers(0, learner.actions.size, size=(4, 7))
         reward = -np.abs(rng.normal(size=4))
-        learner._batch.append((alpha, chosen, reward, alpha_next))
+        learner._batch.append(
+            (_sparse(alpha), chosen.tolist(), reward.tolist(), _sparse(alpha_next))
+        )
         for i in range(4):
             fuzzy_q_update(
                 reference, alpha[i], chosen[i], float(reward[i]), alpha_next[i], eta=0.5, gamma=0.9
@@ -263,6 +270,7 @@ def test_mlp_leaves_out_the_steps_the_vehicle_limits_clipped():
         measured=np.array([True, False]),
         limited=np.array([True, False]),
     )
+    assert m.pairs()[0].size == 0
     m.observe(
         before,
         u,
@@ -272,6 +280,7 @@ def test_mlp_leaves_out_the_steps_the_vehicle_limits_clipped():
         measured=np.array([True, True]),
         limited=np.array([True, False]),
     )
-    assert [x.size for x in m._x] == [0, 1]
+    x, y = m.pairs()
+    assert x.size == y.size == 1  # none from the first step, one from the second
     # the pair kept: realised 10 + 1 x 0.5 = 10.5 m/s -> sent 12 m/s, scaled by (u - 20) / 20
-    assert m._x[1][0] == pytest.approx(-0.475) and m._y[1][0] == pytest.approx(-0.4)
+    assert x[0] == pytest.approx(-0.475) and y[0] == pytest.approx(-0.4)

@@ -56,6 +56,42 @@ def memberships(error: np.ndarray, labels: int, scale: float) -> np.ndarray:
     return np.maximum(0.0, 1.0 - np.abs(s[..., None] - centres) / width)
 
 
+def sparse_memberships(
+    error: np.ndarray, labels: int, scale: float
+) -> list[tuple[tuple[int, float], ...]]:
+    """:func:`memberships` of each element of ``error`` (a 1-D array) as its nonzero
+    ``(label, weight)`` pairs in label order, element by element the same arithmetic.
+
+    Only the (at most two) labels next to ``|tanh(error/scale)|`` can be nonzero; a NaN error
+    has every label NaN, as :func:`memberships` gives it.
+    """
+    centres = _centres(labels).tolist()
+    return _rows(np.tanh(error / scale).tolist(), centres, centres[1] - centres[0])
+
+
+def _rows(squashed: list[float], centres: list[float], width: float) -> list[tuple]:
+    """The nonzero memberships of each ``tanh(error/scale)`` of ``squashed`` (see above)."""
+    labels, out = len(centres), []
+    for s in squashed:
+        s = abs(s)
+        if s != s:
+            out.append(tuple((j, s) for j in range(labels)))
+            continue
+        t = s / width
+        j0 = int(t)
+        frac = t - j0
+        # s lies between centres j0 and j0+1; a third label can be active only when s is
+        # within rounding of a centre (then look one further either way).
+        window = (j0, j0 + 2) if 1e-9 < frac < 1.0 - 1e-9 else (j0 - 1, j0 + 3)
+        row = []
+        for j in range(max(window[0], 0), min(window[1], labels)):
+            m = 1.0 - abs(s - centres[j]) / width
+            if m > 0.0:  # np.maximum(0.0, m) is 0 otherwise (m is never NaN or -0 here)
+                row.append((j, m))
+        out.append(tuple(row))
+    return out
+
+
 @functools.lru_cache(maxsize=8)
 def _centres(labels: int) -> np.ndarray:
     """The labels' centres on [0, 1] (computed once: memberships are evaluated every step)."""
@@ -92,7 +128,15 @@ def fuzzy_q_update(
 
 
 class FuzzyQResidual:
-    """See the module docstring."""
+    """See the module docstring.
+
+    The per-step work is in Python floats on the (at most two) active rules of each follower:
+    for a few followers that is cheaper than NumPy's per-call cost, and it is the same IEEE
+    arithmetic in the same order as the vectorised form (the memberships' sum is sequential
+    over the labels, the inactive ones adding exact zeros; NaN propagates as in
+    ``np.maximum``/``np.minimum``). ``tests/test_learners_fast.py`` pins it to that form bit for
+    bit.
+    """
 
     def __init__(
         self,
@@ -113,40 +157,57 @@ class FuzzyQResidual:
         self.q = np.zeros((cfg.labels, self.actions.size))
         self._tie = -1e-9 * self.actions  # ties go to the smallest gain
         self._greedy = np.argmax(self.q + self._tie, axis=1)  # recomputed after each update
-        self.residual = np.zeros(n_followers)
-        self.error = np.zeros(n_followers)
-        self._stale: np.ndarray | None = None  # (I,) True: no measured error since last step
-        self._pending: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
-        self._batch: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.residual = [0.0] * n_followers
+        """The residual of each follower [m/s] (Python floats)."""
+        self.error = [0.0] * n_followers
+        """The last measured speed-tracking error of each follower [m/s] (Python floats)."""
+        self._mem = sparse_memberships(np.zeros(n_followers), cfg.labels, cfg.error_scale_mps)
+        # (always the memberships of self.error)
+        self._stale: list[bool] | None = None  # True: no measured error since last step
+        self._pending: tuple[list, list, list[bool] | None] | None = None
+        self._batch: list[tuple[list, list, list, list]] = []
         self._steps = 0
-        # Per-step constants, looked up once (the same arithmetic as memberships()).
-        self._centres = _centres(cfg.labels)
-        self._width = float(self._centres[1] - self._centres[0])
-        self._scale_mps = cfg.error_scale_mps
+        self._n = n_followers
+        self._labels = cfg.labels
         self._shape = (n_followers, cfg.labels)
         self._n_actions = int(self.actions.size)
-
-    def _alpha(self, error: np.ndarray) -> np.ndarray:
-        """:func:`memberships` of ``error`` (a float array), with the constants looked up once."""
-        s = np.abs(np.tanh(error / self._scale_mps))
-        return np.maximum(0.0, 1.0 - np.abs(s[..., None] - self._centres) / self._width)
+        self._gains = self.actions.tolist()
+        self._centres_list = _centres(cfg.labels).tolist()
+        self._width = self._centres_list[1] - self._centres_list[0]
 
     def command(self, u_mpc: np.ndarray, state: PlatoonState) -> np.ndarray:
-        alpha = self._alpha(self.error)  # (I, L)
-        rng = self.rng
-        chosen = np.repeat(self._greedy[None, :], self._shape[0], axis=0)
-        explore = rng.random(self._shape) >= self.cfg.greedy_prob
-        if explore.any():  # (an empty draw leaves the generator's state as it is)
-            chosen[explore] = rng.integers(0, self._n_actions, size=int(explore.sum()))
-        gain = (alpha * self.actions[chosen]).sum(axis=1)
+        rng, labels = self.rng, self._labels
+        greedy = self._greedy.tolist()
+        chosen = [greedy.copy() for _ in range(self._n)]
+        p = self.cfg.greedy_prob  # each rule explores where its draw is >= p (row-major)
+        at = [f for f, x in enumerate(rng.random(self._shape).ravel().tolist()) if x >= p]
+        if at:  # (an empty draw leaves the generator's state as it is)
+            for f, pick in zip(
+                at, rng.integers(0, self._n_actions, size=len(at)).tolist(), strict=True
+            ):
+                chosen[f // labels][f % labels] = pick
+        gains, mem, error, stale = self._gains, self._mem, self.error, self._stale
         lo, hi = self._step_bounds
-        increment = np.minimum(np.maximum(gain * self.error, lo), hi)
-        if self._stale is not None:  # no measured error since the last step: hold
-            increment = np.where(self._stale, 0.0, increment)
         bound = self.cfg.max_residual_mps
-        self.residual = np.minimum(np.maximum(self.residual + increment, -bound), bound)
-        self._pending = (alpha, chosen, self._stale)
-        return np.maximum(np.asarray(u_mpc, dtype=float) + self.residual, 0.0)
+        residual = self.residual
+        out = np.asarray(u_mpc, dtype=float).tolist()
+        for i, c in enumerate(chosen):
+            if stale is not None and stale[i]:  # no measured error since the last step: hold
+                x = 0.0
+            else:
+                gain = 0.0
+                for j, w in mem[i]:
+                    gain += w * gains[c[j]]
+                x = gain * error[i]
+                x = x if x > lo or x != x else lo  # np.maximum(x, lo), NaN kept
+                x = x if x < hi or x != x else hi  # np.minimum(x, hi)
+            r = residual[i] + x
+            r = r if r > -bound or r != r else -bound
+            residual[i] = r = r if r < bound or r != r else bound
+            y = out[i] + r
+            out[i] = y if y > 0.0 or y != y else 0.0  # np.maximum(y, 0.0)
+        self._pending = (mem, chosen, stale)
+        return np.array(out)
 
     def observe(
         self,
@@ -161,21 +222,38 @@ class FuzzyQResidual:
         if self._pending is None:
             return
         realised = self.model.realised_command(state.v, next_state.a)
-        alpha, chosen, stale = self._pending
+        mem, chosen, stale = self._pending
+        centres, width, scale = self._centres_list, self._width, self.cfg.error_scale_mps
         if executed is None and measured is None:  # the ideal loop
-            error = np.asarray(u_mpc, dtype=float) - realised
-            self._batch.append((alpha, chosen, -np.abs(error), self._alpha(error)))
+            err = np.asarray(u_mpc, dtype=float) - realised
+            error = err.tolist()
+            mem_next = _rows(np.tanh(err / scale).tolist(), centres, width)
+            self._batch.append((mem, chosen, [-abs(e) for e in error], mem_next))
+            self._mem = mem_next
         else:
             if executed is not None:  # what u_cmd would have realised, the slope taken as 1
                 realised = realised + (np.asarray(u_cmd, float) - np.asarray(executed, float))
-            error = np.asarray(u_mpc, dtype=float) - realised
-            fresh = np.ones(error.shape, bool) if measured is None else np.asarray(measured, bool)
-            keep = fresh if stale is None else fresh & ~stale
-            self._batch.append(
-                (alpha[keep], chosen[keep], -np.abs(error[keep]), self._alpha(error[keep]))
+            err = np.asarray(u_mpc, dtype=float) - realised
+            new = err.tolist()
+            mem_new = _rows(np.tanh(err / scale).tolist(), centres, width)
+            fresh = [True] * len(new) if measured is None else np.asarray(measured, bool).tolist()
+            keep = (
+                fresh if stale is None else [f and not s for f, s in zip(fresh, stale, strict=True)]
             )
-            error = np.where(fresh, error, self.error)
-            self._stale = None if fresh.all() else ~fresh
+            kept = [i for i, k in enumerate(keep) if k]
+            self._batch.append(
+                (
+                    [mem[i] for i in kept],
+                    [chosen[i] for i in kept],
+                    [-abs(new[i]) for i in kept],
+                    [mem_new[i] for i in kept],
+                )
+            )
+            error = [e if f else old for e, f, old in zip(new, fresh, self.error, strict=True)]
+            self._mem = [
+                m if f else old for m, f, old in zip(mem_new, fresh, self._mem, strict=True)
+            ]
+            self._stale = None if all(fresh) else [not f for f in fresh]
         self.error = error
         self._pending = None
         self._steps += 1
@@ -192,22 +270,18 @@ class FuzzyQResidual:
         eta, gamma = self.cfg.learning_rate, self.cfg.discount
         q = self.q.tolist()
         best = [max(row) for row in q]
-        for alpha, chosen, reward, alpha_next in self._batch:
-            for a, c, r, a_next in zip(
-                alpha.tolist(), chosen.tolist(), reward.tolist(), alpha_next.tolist(), strict=True
-            ):
-                active = [j for j, w in enumerate(a) if w != 0.0]
+        for mem, chosen, reward, mem_next in self._batch:
+            for a, c, r, a_next in zip(mem, chosen, reward, mem_next, strict=True):
                 q_sa = 0.0
-                for j in active:
-                    q_sa += a[j] * q[j][c[j]]
+                for j, w in a:
+                    q_sa += w * q[j][c[j]]
                 v_next = 0.0
-                for j, w in enumerate(a_next):
-                    if w != 0.0:
-                        v_next += w * best[j]
+                for j, w in a_next:
+                    v_next += w * best[j]
                 delta = r + gamma * v_next - q_sa
-                for j in active:
+                for j, w in a:
                     row = q[j]
-                    row[c[j]] += eta * delta * a[j]
+                    row[c[j]] += eta * delta * w
                     best[j] = max(row)
         self.q = np.array(q)
         self._greedy = np.argmax(self.q + self._tie, axis=1)

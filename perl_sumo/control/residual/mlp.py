@@ -76,19 +76,65 @@ class MLP:
         return diff, grads
 
     def fit(self, x: np.ndarray, y: np.ndarray, iterations: int, lr: float) -> float:
-        """Full-batch Adam for ``iterations`` steps; returns the final loss."""
+        """Full-batch Adam for ``iterations`` steps; returns the final loss.
+
+        The arithmetic of :meth:`loss_and_grad` and Adam, operation by operation, written into
+        buffers allocated once per call (the gradient straight into one flat vector laid out
+        as the parameters): no allocation inside the iterations.
+        """
+        if iterations < 1:
+            return float("nan")  # no step: no loss measured, as before
         b1, b2, eps = 0.9, 0.999, 1e-8
-        diff = np.full(1, np.nan)
         p, m, v = self._flat, self._m, self._v
+        n, weights, biases = x.size, self.params[0::2], self.params[1::2]
+        layers = len(weights)
+        g = np.empty_like(p)
+        g_parts, start = [], 0
+        for q in self.params:
+            g_parts.append(g[start : start + q.size].reshape(q.shape))
+            start += q.size
+        acts = [x[:, None], *(np.empty((n, w.shape[1])) for w in weights)]
+        back = [np.empty((n, w.shape[0])) for w in weights]  # the loss's gradient at each input
+        mask = [np.empty((n, w.shape[0]), bool) for w in weights]
+        diff, out_grad, tmp, tmp2 = np.empty(n), np.empty(n), np.empty_like(p), np.empty_like(p)
         for _ in range(iterations):
-            diff, grads = self._residual_and_grad(x, y)
-            g = np.concatenate([gj.ravel() for gj in grads])
+            for j in range(layers):  # h @ W + b, ReLU on the hidden layers
+                z = acts[j + 1]
+                if weights[j].shape[0] == 1:  # a 1-wide input: each entry one product, exactly
+                    np.multiply(acts[j], weights[j], out=z)  # as the matmul's
+                else:
+                    np.matmul(acts[j], weights[j], out=z)
+                z += biases[j]
+                if j < layers - 1:
+                    np.maximum(z, 0.0, out=z)
+            np.subtract(acts[-1][:, 0], y, out=diff)
+            grad = np.divide(diff, n, out=out_grad)[:, None]  # as (diff / n)[:, None]
+            for j in reversed(range(layers)):
+                np.matmul(acts[j].T, grad, out=g_parts[2 * j])
+                np.sum(grad, axis=0, out=g_parts[2 * j + 1])
+                if j > 0:
+                    nxt = back[j]
+                    if weights[j].shape[1] == 1:  # a 1-wide output: one product each, as above
+                        np.multiply(grad, weights[j].T, out=nxt)
+                    else:
+                        np.matmul(grad, weights[j].T, out=nxt)
+                    np.greater(acts[j], 0, out=mask[j])
+                    np.multiply(nxt, mask[j], out=nxt)
+                    grad = nxt
             self._t += 1
             m *= b1
-            m += (1 - b1) * g
+            m += np.multiply(1 - b1, g, out=tmp)
             v *= b2
-            v += (1 - b2) * g * g
-            p -= lr * (m / (1 - b1**self._t)) / (np.sqrt(v / (1 - b2**self._t)) + eps)
+            np.multiply(1 - b2, g, out=tmp)
+            tmp *= g
+            v += tmp
+            np.divide(m, 1 - b1**self._t, out=tmp)
+            tmp *= lr
+            np.divide(v, 1 - b2**self._t, out=tmp2)
+            np.sqrt(tmp2, out=tmp2)
+            tmp2 += eps
+            tmp /= tmp2
+            p -= tmp
         return 0.5 * float(np.mean(diff * diff))  # the loss before the last step, as before
 
 
@@ -112,8 +158,11 @@ class MLPResidual:
         self.net = MLP(cfg.hidden, rng)
         grid = np.linspace(-1.0, 1.0, 201)
         self.pretrain_loss = self.net.fit(grid, grid, cfg.pretrain_epochs, cfg.learning_rate)
-        self._x: list[np.ndarray] = []
-        self._y: list[np.ndarray] = []
+        # Every pair collected in the run, appended into buffers that grow by doubling (the
+        # values the refit sees are those a concatenation of the steps' pairs would give).
+        self._x = np.empty(64)
+        self._y = np.empty(64)
+        self._pairs = 0
         self._steps = 0
 
     def _scale(self, u: np.ndarray) -> np.ndarray:
@@ -143,19 +192,27 @@ class MLPResidual:
             if limited is not None:  # a clipped acceleration is not the actuator's inverse
                 keep = keep & ~np.asarray(limited, bool)
             realised, sent = realised[keep], np.asarray(sent)[keep]
-        self._x.append(self._scale(realised))
-        self._y.append(self._scale(sent))
+        self._append(self._scale(realised), self._scale(sent))
         self._steps += 1
         if self._steps % self.update_every == 0:
             self.update()
 
+    def _append(self, x: np.ndarray, y: np.ndarray) -> None:
+        start, end = self._pairs, self._pairs + x.size
+        if end > self._x.size:
+            size = max(2 * self._x.size, end)
+            self._x = np.concatenate([self._x[:start], np.empty(size - start)])
+            self._y = np.concatenate([self._y[:start], np.empty(size - start)])
+        self._x[start:end], self._y[start:end] = x, y
+        self._pairs = end
+
+    def pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (scaled) pairs collected so far: realised commands and the commands sent."""
+        return self._x[: self._pairs], self._y[: self._pairs]
+
     def update(self) -> None:
         """Refit on every pair collected so far (none yet: nothing to fit)."""
-        if not sum(x.size for x in self._x):
+        if not self._pairs:
             return
-        self.net.fit(
-            np.concatenate(self._x),
-            np.concatenate(self._y),
-            self.cfg.epochs_per_update,
-            self.cfg.learning_rate,
-        )
+        x, y = self.pairs()
+        self.net.fit(x, y, self.cfg.epochs_per_update, self.cfg.learning_rate)
