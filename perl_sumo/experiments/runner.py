@@ -37,6 +37,7 @@ from perl_sumo.control.residual import make_residual
 from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.experiments import status as run_status
 from perl_sumo.experiments.step_log import step_table
+from perl_sumo.experiments.step_timing import loop_timing
 from perl_sumo.experiments.threads import run_threads
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.profiles import make_profile
@@ -86,6 +87,10 @@ class RunResult:
     message: str = ""
     """What ended the run early, in the loop's words (where and when it collided, which vehicle
     left); empty for ``ok``."""
+    step_timing: dict[str, np.ndarray] = field(default_factory=dict)
+    """The parts of :attr:`timing` per control step [s], arrays of length ``steps``:
+    ``reference``, ``mpc``, ``residual``, ``actuation``, ``plant`` and ``other`` (the rest of
+    the step's iteration: logging the new state and the loop's bookkeeping)."""
     plant_info: dict = field(default_factory=dict)
     """What the plant reports beyond the step log (SUMO: ``t0_sumo_s``, the SUMO time at which
     control started, ``start_wait_s``, ``formation_wait_s``, ``insert_retries``,
@@ -189,22 +194,11 @@ def run(
     last_fresh: PlatoonState | None = None
     executed = np.full((K + 1, n), np.nan)  # the command each vehicle acted on, per step
 
-    log = {
-        key: np.full((K + 1, n + 1), np.nan)
-        for key in (
-            "p",
-            "v",
-            "a",
-            "spacing",
-            "u_mpc",
-            "u_cmd",
-            "u_applied",
-            "p_ref",
-            "v_ref",
-            "a_ref",
-            "a_demanded",
-        )
-    }
+    # One preallocated block per logged time (the state and its reference rows adjacent, so a
+    # step writes them in a few slices); log[key] is a (K+1, I+1) view of one of its rows.
+    keys = ("p", "v", "a", "p_ref", "v_ref", "a_ref", "spacing", "u_mpc", "u_cmd", "u_applied")
+    block = np.full((K + 1, len(keys) + 1, n + 1), np.nan)
+    log = {key: block[:, i] for i, key in enumerate((*keys, "a_demanded"))}
     limited_log = np.zeros((K + 1, n), dtype=bool)
     status_log = np.full(K + 1, "", dtype=object)
     solve_log = np.full(K + 1, np.nan)
@@ -215,9 +209,7 @@ def run(
     speed_bound = 3.0 * scenario.mpc.limits.v_max_mps
     clock = time.perf_counter
     timing: dict[str, float] = {}
-    worst_s, worst_k = 0.0, -1
-    sum_ref = sum_mpc = sum_res = sum_act = sum_plant = 0.0  # the parts, summed over the steps
-    n_steps = 0
+    stamps: list = [None] * K  # the clock stamps of each step (experiments/step_timing.py)
 
     lanes_of = plant if hasattr(plant, "lanes") else None
     lane_log: list[list[str] | None] = [None] * (K + 2)
@@ -226,13 +218,11 @@ def run(
         if lanes_of is not None:
             lane_log[k] = list(lanes_of.lanes)  # type: ignore[attr-defined]
         lead_now, x_now = reference.now(k, state)
-        for j, (key, ref_key, now) in enumerate(
-            (("p", "p_ref", state.p), ("v", "v_ref", state.v), ("a", "a_ref", state.a))
-        ):
-            row, ref_row = log[key][k], log[ref_key][k]
-            row[0], row[1:] = state.leader[j], now
-            ref_row[0], ref_row[1:] = lead_now[j], x_now[j * n : (j + 1) * n]
-        log["spacing"][k, 1:] = state.spacing
+        rows = block[k]  # p, v, a, p_ref, v_ref, a_ref, spacing, ...: leader in column 0
+        rows[:3, 0], rows[3:6, 0] = state.leader, lead_now
+        rows[0, 1:], rows[1, 1:], rows[2, 1:] = state.p, state.v, state.a
+        rows[3:6, 1:] = x_now.reshape(3, n)
+        rows[6, 1:] = state.spacing
 
     def controller_view(k: int, state: PlatoonState) -> PlatoonState:
         """What the controller knows at step k: measured, then sent over the uplink."""
@@ -277,8 +267,8 @@ def run(
             t3 = clock()
             u_vehicle = u_cmd if network is None else network.downlink(k, u_cmd, plan(u_cmd), state)
             u_applied = actuator.apply(u_vehicle, state.time_s)
-            log["u_mpc"][k, 1:], log["u_cmd"][k, 1:] = step.u, u_cmd
-            log["u_applied"][k, 1:] = u_applied
+            rows = block[k]
+            rows[7, 1:], rows[8, 1:], rows[9, 1:] = step.u, u_cmd, u_applied
             status_log[k], solve_log[k] = step.status, step.solve_time_s
             qp_log[k], iter_log[k] = step.qp_time_s, step.iterations
             t4 = clock()
@@ -307,16 +297,7 @@ def run(
                         limited=limited_log[j + 1] if limited else None,
                     )
                 last_fresh = fresh
-            t6 = clock()
-            sum_ref += t1 - t0
-            sum_mpc += t2 - t1
-            sum_res += t3 - t2 + t6 - t5
-            sum_act += t4 - t3
-            sum_plant += t5 - t4
-            n_steps += 1
-            control_s = t6 - t0 - (t5 - t4)  # the control step: all but plant.step
-            if control_s > worst_s:
-                worst_s, worst_k = control_s, k
+            stamps[k] = (t0, t1, t2, t3, t4, t5, clock())
             state, view = next_state, next_view
             k += 1
             fastest = float(np.max(state.v))
@@ -341,8 +322,9 @@ def run(
         plant.close()
 
     t_finish = clock()
-    timing.update(reference=sum_ref, mpc=sum_mpc, residual=sum_res, actuation=sum_act)
-    timing.update(plant=sum_plant, steps=float(n_steps), loop=t_closed - t_loop)
+    sums, step_timing = loop_timing([t for t in stamps if t is not None], t_closed, dt)
+    worst = {key: sums.pop(key) for key in ("worst_step_s", "worst_step_time_s")}
+    timing.update(sums, loop=t_closed - t_loop)
     rows = k + 1
     per_follower = {"limited": limited_log, **(network.log if network is not None else {})}
     solver = {
@@ -359,8 +341,7 @@ def run(
         metrics.update(network.counts(rows))
     # 0 where SUMO drove the followers itself (a native baseline): no error, no lag applied.
     metrics["error_applied"] = float(not getattr(plant, "native_followers", False))
-    timing["worst_step_s"] = worst_s
-    timing["worst_step_time_s"] = max(worst_k, 0) * dt
+    timing.update(worst)  # (the keys in the order they always had)
     timing["finish"] = clock() - t_finish
     info = dict(getattr(plant, "plant_info", {}))
     if "red_light_violations" in info:
@@ -375,5 +356,6 @@ def run(
         metrics,
         timing,
         message="" if status == run_status.OK else status,
+        step_timing=step_timing,
         plant_info=info,
     )
