@@ -19,6 +19,14 @@ measured in this process run on this machine; ratios compare runs of the same ru
   next to the same scenario with every follower driven by SUMO's CACC (``sumo:cacc:native``,
   SUMO alone), as a ratio of the loop's time per step; SUMO's start-up and the step log's
   DataFrame and metrics (once per run) are left out of the per-step figures.
+* ``step``: the per-step work outside the MPC on the point-mass plant (``paper-s2``, I = 4,
+  affine error), from the runner's per-step part timings (``RunResult.step_timing``, the split of
+  ``RunResult.timing``): ``overhead`` = references + residual (command and learning) + the
+  injected error + logging and bookkeeping (a step's iteration minus the MPC and
+  ``plant.step``), ``controller`` the same without the injected error (the simulation's, not
+  the controller's), and the residual alone, for ``mpc``, ``mpc+q`` and ``mpc+nn``: median, p99
+  and mean over the steps of ``--repeat`` seeds (the first 10 steps of each run left out); the
+  mean of the residual is its cost with the learner's training amortised over the steps.
 * ``batch``: a whole batch of corridor runs with 1 and 2 local workers (and 2 dask workers when
   dask is installed): runs per minute, and the peak resident memory of the processes that ran
   them (``peak_rss_mb`` of each run's record); beside each, the machine's own speed-up of two
@@ -27,7 +35,7 @@ measured in this process run on this machine; ratios compare runs of the same ru
 
 The load average (1, 5, 15 min) is noted at the start and after each section.
 
-    python benchmarks/run.py [--sections mpc qp cosim batch] [--quick] [--repeat 2]
+    python benchmarks/run.py [--sections mpc qp cosim step batch] [--quick] [--repeat 2]
                              [--json results/bench/bench.json]
 """
 
@@ -230,6 +238,64 @@ COSIM_COLS = [
 ]
 
 
+# --- per-step work outside the MPC -------------------------------------------------------------
+
+
+def step_section(cfg, repeat: int) -> list[dict]:
+    from perl_sumo.experiments.runner import run as run_loop  # the point-mass plant
+
+    scenario = cfg.scenario("paper-s2")
+    rows = []
+    for controller in ("mpc", "mpc+q", "mpc+nn"):
+        parts: dict[str, list[np.ndarray]] = {}
+        for seed in range(repeat):
+            result = run_loop(scenario, controller, cfg.error("affine"), seed, "affine")
+            for key, values in result.step_timing.items():
+                parts.setdefault(key, []).append(values[WARMUP:])
+        t = {key: 1e6 * np.concatenate(v) for key, v in parts.items()}  # [us]
+        figures = {
+            "controller_": t["reference"] + t["residual"] + t["other"],
+            "overhead_": t["reference"] + t["residual"] + t["actuation"] + t["other"],
+            "residual_": t["residual"],
+            "reference_": t["reference"],
+            "actuation_": t["actuation"],
+            "other_": t["other"],
+        }
+        row: dict = {"scenario": "paper-s2", "I": scenario.followers, "controller": controller}
+        row["steps"] = int(t["mpc"].size)
+        for name, x in figures.items():
+            row[name + "median_us"] = float(np.median(x))
+            row[name + "p99_us"] = float(np.percentile(x, 99))
+            row[name + "mean_us"] = float(np.mean(x))
+        row["mpc_median_us"] = float(np.median(t["mpc"]))
+        rows.append(row)
+        print(
+            f"  {controller}: overhead median {row['overhead_median_us']:.1f} us, residual "
+            f"mean {row['residual_mean_us']:.1f} us",
+            file=sys.stderr,
+            flush=True,
+        )
+    return rows
+
+
+STEP_COLS = [
+    ("controller", "controller", "s"),
+    ("steps", "steps", "d"),
+    ("overhead_median_us", "overhead med", ".1f"),
+    ("overhead_p99_us", "overhead p99", ".1f"),
+    ("overhead_mean_us", "overhead mean", ".1f"),
+    ("controller_median_us", "no error med", ".1f"),
+    ("controller_p99_us", "no error p99", ".1f"),
+    ("reference_median_us", "reference med", ".1f"),
+    ("residual_median_us", "residual med", ".1f"),
+    ("residual_p99_us", "residual p99", ".1f"),
+    ("residual_mean_us", "residual mean", ".1f"),
+    ("actuation_median_us", "error med", ".1f"),
+    ("other_median_us", "log+rest med", ".1f"),
+    ("mpc_median_us", "MPC med", ".1f"),
+]
+
+
 # --- batch ------------------------------------------------------------------------------------
 
 
@@ -327,8 +393,8 @@ def main() -> None:
     ap.add_argument(
         "--sections",
         nargs="+",
-        default=["mpc", "qp", "cosim", "batch"],
-        choices=["mpc", "qp", "cosim", "batch"],
+        default=["mpc", "qp", "cosim", "step", "batch"],
+        choices=["mpc", "qp", "cosim", "step", "batch"],
     )
     ap.add_argument(
         "--quick",
@@ -372,6 +438,13 @@ def main() -> None:
     if "cosim" in args.sections:
         out["cosim"] = cosim_section(cfg, args.controller, ["none", "affine"], repeat)
         print("\n## Co-simulation step in SUMO [us per step]\n" + table(out["cosim"], COSIM_COLS))
+    if "step" in args.sections:
+        out["step"] = step_section(cfg, max(repeat, 3))
+        print(
+            "\n## Per-step work outside the MPC (paper-s2, I = 4, affine, point-mass) [us]\n"
+            + table(out["step"], STEP_COLS)
+        )
+        out["load_avg"].append(("after step", os.getloadavg()))
     if "batch" in args.sections:
         out["batch"] = batch_section(cfg, batch_runs, args.batch_scenario)
         print(
