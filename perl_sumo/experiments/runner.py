@@ -222,7 +222,9 @@ def run(
         rows[:3, 0], rows[3:6, 0] = state.leader, lead_now
         rows[0, 1:], rows[1, 1:], rows[2, 1:] = state.p, state.v, state.a
         rows[3:6, 1:] = x_now.reshape(3, n)
-        rows[6, 1:] = state.spacing
+        p = state.p  # the spacing p_{i-1} - p_i (PlatoonState.spacing), written in place
+        rows[6, 1] = state.leader[0] - p[0]
+        np.subtract(p[:-1], p[1:], out=rows[6, 2:])
 
     def controller_view(k: int, state: PlatoonState) -> PlatoonState:
         """What the controller knows at step k: measured, then sent over the uplink."""
@@ -300,7 +302,7 @@ def run(
             stamps[k] = (t0, t1, t2, t3, t4, t5, clock())
             state, view = next_state, next_view
             k += 1
-            fastest = float(np.max(state.v))
+            fastest = float(state.v.max())
             if not fastest <= speed_bound:  # also catches NaN
                 i = int(np.nanargmax(state.v)) + 1 if np.isfinite(fastest) else 1
                 raise PlantError(

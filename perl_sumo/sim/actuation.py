@@ -15,6 +15,7 @@ from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.schema import ErrorModel
 
 _EPS_S = 1e-9  # a segment starting at t_start_s is in force at t_start_s despite rounding
+_FEW = 16  # up to this many vehicles, a command's polynomial is cheaper in Python floats
 
 
 class ActuationError:
@@ -83,7 +84,12 @@ class ActuationError:
         """The actuated command: polynomial plus one noise draw per vehicle [m/s]."""
         u = np.asarray(u, dtype=float)
         if self.constant:
-            out = self.deterministic(u)
+            m = self.model
+            if u.ndim == 1 and u.size <= _FEW:  # the same arithmetic per element, in floats
+                c0, c1, c2 = m.c0, m.c1, m.c2
+                out = np.array([c0 + c1 * x + c2 * x * x for x in u.tolist()])
+            else:
+                out = self.deterministic(u)
             if self.model.noise_std_mps > 0:
                 out = out + self.rng.normal(0.0, self.model.noise_std_mps, size=u.shape)
             return out
