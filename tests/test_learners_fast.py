@@ -132,10 +132,11 @@ def _state(v, a, t=0.0):
     return PlatoonState(t, np.array([0.0, 15.0, 0.0]), -20.0 * np.arange(1, v.size + 1), v, a)
 
 
-@pytest.mark.parametrize("link", [False, True])
-def test_fuzzy_q_command_observe_update_equal_the_vectorised_form(link):
-    """Hundreds of random transitions (noisy errors, stale and lost messages over a link): the
-    same commands, residuals, errors, Q table and generator state, bit for bit."""
+@pytest.mark.parametrize("link, nan_at", [(False, None), (True, None), (False, 300), (True, 300)])
+def test_fuzzy_q_command_observe_update_equal_the_vectorised_form(link, nan_at):
+    """Hundreds of random transitions (noisy errors, stale and lost messages over a link, a NaN
+    measurement): the same commands, residuals, errors, Q table and generator state, bit for
+    bit."""
     cfg = FuzzyQConfig(greedy_prob=0.7)  # many exploring rules: many integer draws
     n, model = 4, VehicleModel(0.1, Dynamics())
     fast = FuzzyQResidual(cfg, n, model, -5.0, 3.0, 7, np.random.default_rng(11))
@@ -146,20 +147,25 @@ def test_fuzzy_q_command_observe_update_equal_the_vectorised_form(link):
         u[0] = 0.0 if k % 50 == 0 else u[0]  # the command clipped at 0
         state = _state(data.uniform(0.0, 30.0, n), data.normal(size=n), 0.1 * k)
         out_fast, out_slow = fast.command(u, state), slow.command(u)
-        assert np.array_equal(out_fast, out_slow)
-        assert np.array_equal(np.array(fast.residual), slow.residual)
+        assert np.array_equal(out_fast, out_slow, equal_nan=True)
+        assert np.array_equal(np.array(fast.residual), slow.residual, equal_nan=True)
         nxt = _state(state.v, data.normal(scale=3.0, size=n), 0.1 * (k + 1))
+        if k == nan_at:
+            nxt.a[1] = np.nan  # from here on NaN spreads through the learner, alike in both
         if link:
             executed = np.where(data.random(n) < 0.2, data.uniform(0.0, 30.0, n), out_fast)
             measured = data.random(n) < 0.7
+            measured[1] |= k == nan_at  # the NaN is measured
             fast.observe(state, u, out_fast, nxt, executed=executed, measured=measured)
             slow.observe(state, u, out_slow, nxt, executed=executed, measured=measured)
         else:
             fast.observe(state, u, out_fast, nxt)
             slow.observe(state, u, out_slow, nxt)
-        assert np.array_equal(np.array(fast.error), slow.error)
-        assert np.array_equal(fast.q, slow.q)
-    assert np.abs(fast.q).max() > 0.1  # the table did learn
+        assert np.array_equal(np.array(fast.error), slow.error, equal_nan=True)
+        assert np.array_equal(fast.q, slow.q, equal_nan=True)
+        if k == 299:
+            assert np.abs(fast.q).max() > 0.1  # the table did learn
+    assert np.isnan(fast.q).any() == (nan_at is not None)
     assert fast.rng.random() == slow.rng.random()  # the same draws were made
 
 

@@ -74,20 +74,23 @@ def _rows(squashed: list[float], centres: list[float], width: float) -> list[tup
     labels, out = len(centres), []
     for s in squashed:
         s = abs(s)
-        if s != s:
-            out.append(tuple((j, s) for j in range(labels)))
-            continue
         t = s / width
-        j0 = int(t)
-        frac = t - j0
-        # s lies between centres j0 and j0+1; a third label can be active only when s is
-        # within rounding of a centre (then look one further either way).
-        window = (j0, j0 + 2) if 1e-9 < frac < 1.0 - 1e-9 else (j0 - 1, j0 + 3)
-        row = []
-        for j in range(max(window[0], 0), min(window[1], labels)):
-            m = 1.0 - abs(s - centres[j]) / width
-            if m > 0.0:  # np.maximum(0.0, m) is 0 otherwise (m is never NaN or -0 here)
-                row.append((j, m))
+        j = int(t) if t == t else -1
+        frac = t - j
+        if 1e-9 < frac < 1.0 - 1e-9:  # between centres j and j+1, not within rounding of one
+            m0 = 1.0 - abs(s - centres[j]) / width
+            m1 = 1.0 - abs(s - centres[j + 1]) / width
+            if m0 > 0.0 and m1 > 0.0:  # (np.maximum(0.0, m) is 0 otherwise: never NaN or -0)
+                out.append(((j, m0), (j + 1, m1)))
+                continue
+        if j < 0:  # NaN: every label NaN, as np.maximum(0.0, NaN) gives
+            out.append(tuple((i, s) for i in range(labels)))
+            continue
+        row = []  # near a centre a third label may be active: look one further either way
+        for i in range(max(j - 1, 0), min(j + 3, labels)):
+            m = 1.0 - abs(s - centres[i]) / width
+            if m > 0.0:
+                row.append((i, m))
         out.append(tuple(row))
     return out
 
@@ -178,14 +181,17 @@ class FuzzyQResidual:
     def command(self, u_mpc: np.ndarray, state: PlatoonState) -> np.ndarray:
         rng, labels = self.rng, self._labels
         greedy = self._greedy.tolist()
-        chosen = [greedy.copy() for _ in range(self._n)]
+        chosen = [greedy] * self._n  # (read only: a follower that explores gets its own copy)
         p = self.cfg.greedy_prob  # each rule explores where its draw is >= p (row-major)
         at = [f for f, x in enumerate(rng.random(self._shape).ravel().tolist()) if x >= p]
         if at:  # (an empty draw leaves the generator's state as it is)
             for f, pick in zip(
                 at, rng.integers(0, self._n_actions, size=len(at)).tolist(), strict=True
             ):
-                chosen[f // labels][f % labels] = pick
+                i = f // labels
+                if chosen[i] is greedy:
+                    chosen[i] = greedy.copy()
+                chosen[i][f % labels] = pick
         gains, mem, error, stale = self._gains, self._mem, self.error, self._stale
         lo, hi = self._step_bounds
         bound = self.cfg.max_residual_mps
@@ -265,7 +271,10 @@ class FuzzyQResidual:
 
         The same rule as :func:`fuzzy_q_update`, on the (at most two) rules each state
         activates, in Python floats: the table is tiny and the updates are sequential (equal
-        to it up to rounding: NumPy's dot may fuse multiply and add).
+        to it up to rounding: NumPy's dot may fuse multiply and add). Each row's maximum is
+        kept up to date and looked for again only when its maximum decreased (or a NaN came
+        in): the value ``max(row)`` would give (a tie between 0 and -0 aside, which adds
+        nothing to ``V``).
         """
         eta, gamma = self.cfg.learning_rate, self.cfg.discount
         q = self.q.tolist()
@@ -279,10 +288,15 @@ class FuzzyQResidual:
                 for j, w in a_next:
                     v_next += w * best[j]
                 delta = r + gamma * v_next - q_sa
+                step = eta * delta  # (eta * delta * w, evaluated left to right)
                 for j, w in a:
-                    row = q[j]
-                    row[c[j]] += eta * delta * w
-                    best[j] = max(row)
+                    row, k = q[j], c[j]
+                    old, b = row[k], best[j]
+                    row[k] = new = old + step * w
+                    if new >= b:  # the row's maximum is the new value
+                        best[j] = new
+                    elif old == b or new != new or b != b:  # it was, or NaN: look again
+                        best[j] = max(row)
         self.q = np.array(q)
         self._greedy = np.argmax(self.q + self._tie, axis=1)
         self._batch.clear()
