@@ -39,8 +39,8 @@ class MLP:
         for p in drawn:
             self.params.append(self._flat[start : start + p.size].reshape(p.shape))
             start += p.size
-        self._m = np.zeros_like(self._flat)
-        self._v = np.zeros_like(self._flat)
+        self._mv = np.zeros((2, self._flat.size))  # Adam's first and second moments
+        self._m, self._v = self._mv
         self._t = 0
 
     def forward(self, x: np.ndarray) -> np.ndarray:
@@ -80,61 +80,76 @@ class MLP:
 
         The arithmetic of :meth:`loss_and_grad` and Adam, operation by operation, written into
         buffers allocated once per call (the gradient straight into one flat vector laid out
-        as the parameters): no allocation inside the iterations.
+        as the parameters; Adam's two moments as the two rows of one array, each row its own
+        coefficients): no allocation inside the iterations.
         """
         if iterations < 1:
             return float("nan")  # no step: no loss measured, as before
         b1, b2, eps = 0.9, 0.999, 1e-8
-        p, m, v = self._flat, self._m, self._v
-        n, weights, biases = x.size, self.params[0::2], self.params[1::2]
-        layers = len(weights)
+        p, mv = self._flat, self._mv
+        n = x.size
         g = np.empty_like(p)
         g_parts, start = [], 0
         for q in self.params:
             g_parts.append(g[start : start + q.size].reshape(q.shape))
             start += q.size
+        weights, biases = self.params[0::2], self.params[1::2]
+        layers = len(weights)
         acts = [x[:, None], *(np.empty((n, w.shape[1])) for w in weights)]
-        back = [np.empty((n, w.shape[0])) for w in weights]  # the loss's gradient at each input
-        mask = [np.empty((n, w.shape[0]), bool) for w in weights]
-        diff, out_grad, tmp, tmp2 = np.empty(n), np.empty(n), np.empty_like(p), np.empty_like(p)
+        # Per layer: input, weights, bias, output, whether 1-wide in (an outer product: each
+        # entry one product, exactly as the matmul's) and whether ReLU follows.
+        forward = [
+            (acts[j], w, biases[j], acts[j + 1], w.shape[0] == 1, j < layers - 1)
+            for j, w in enumerate(weights)
+        ]
+        # Backward, last layer first: input, the gradient's parts, and (but for the first
+        # layer) the weights' transpose, whether 1-wide out, buffers for the gradient at the
+        # input and for ReLU's mask.
+        backward = [
+            (
+                acts[j],
+                g_parts[2 * j],
+                g_parts[2 * j + 1],
+                weights[j].T,
+                weights[j].shape[1] == 1,
+                np.empty((n, weights[j].shape[0])) if j else None,
+                np.empty((n, weights[j].shape[0]), bool) if j else None,
+            )
+            for j in reversed(range(layers))
+        ]
+        diff, out_grad = np.empty(n), np.empty(n)
+        coef, decay = np.array([[1 - b1], [1 - b2]]), np.array([[b1], [b2]])
+        step = np.empty_like(mv)
+        step_m, step_v = step
         for _ in range(iterations):
-            for j in range(layers):  # h @ W + b, ReLU on the hidden layers
-                z = acts[j + 1]
-                if weights[j].shape[0] == 1:  # a 1-wide input: each entry one product, exactly
-                    np.multiply(acts[j], weights[j], out=z)  # as the matmul's
-                else:
-                    np.matmul(acts[j], weights[j], out=z)
-                z += biases[j]
-                if j < layers - 1:
+            for h, w, b, z, outer, relu in forward:  # h @ W + b, ReLU on the hidden layers
+                (np.multiply if outer else np.matmul)(h, w, out=z)
+                z += b
+                if relu:
                     np.maximum(z, 0.0, out=z)
             np.subtract(acts[-1][:, 0], y, out=diff)
             grad = np.divide(diff, n, out=out_grad)[:, None]  # as (diff / n)[:, None]
-            for j in reversed(range(layers)):
-                np.matmul(acts[j].T, grad, out=g_parts[2 * j])
-                np.sum(grad, axis=0, out=g_parts[2 * j + 1])
-                if j > 0:
-                    nxt = back[j]
-                    if weights[j].shape[1] == 1:  # a 1-wide output: one product each, as above
-                        np.multiply(grad, weights[j].T, out=nxt)
-                    else:
-                        np.matmul(grad, weights[j].T, out=nxt)
-                    np.greater(acts[j], 0, out=mask[j])
-                    np.multiply(nxt, mask[j], out=nxt)
+            for h, g_w, g_b, w_t, outer, nxt, mask in backward:
+                np.matmul(h.T, grad, out=g_w)
+                np.sum(grad, axis=0, out=g_b)
+                if nxt is not None:  # (g @ W.T) * (h > 0)
+                    (np.multiply if outer else np.matmul)(grad, w_t, out=nxt)
+                    np.greater(h, 0, out=mask)
+                    np.multiply(nxt, mask, out=nxt)
                     grad = nxt
             self._t += 1
-            m *= b1
-            m += np.multiply(1 - b1, g, out=tmp)
-            v *= b2
-            np.multiply(1 - b2, g, out=tmp)
-            tmp *= g
-            v += tmp
-            np.divide(m, 1 - b1**self._t, out=tmp)
-            tmp *= lr
-            np.divide(v, 1 - b2**self._t, out=tmp2)
-            np.sqrt(tmp2, out=tmp2)
-            tmp2 += eps
-            tmp /= tmp2
-            p -= tmp
+            # m = b1 m + (1 - b1) g and v = b2 v + ((1 - b2) g) g, both rows at once
+            np.multiply(coef, g, out=step)
+            step_v *= g
+            mv *= decay
+            mv += step
+            # p -= lr (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)
+            np.divide(mv, np.array([[1 - b1**self._t], [1 - b2**self._t]]), out=step)
+            step_m *= lr
+            np.sqrt(step_v, out=step_v)
+            step_v += eps
+            step_m /= step_v
+            p -= step_m
         return 0.5 * float(np.mean(diff * diff))  # the loss before the last step, as before
 
 
