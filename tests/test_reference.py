@@ -76,3 +76,23 @@ def test_free_leader_needs_the_sumo_plant(cfg):
     )
     with pytest.raises(ConfigError, match="needs the SUMO plant"):
         run(s, "mpc", cfg.error("none"), plant="pointmass")  # ps.run would choose SUMO
+
+
+def test_predict_ahead_without_any_cut_in_is_all_nan_as_the_formula_gives():
+    """The shortcut for a step without cut-ins equals the formula (NaN everywhere); with one
+    vehicle ahead the formula runs as before."""
+    rng = np.random.default_rng(0)
+    for n in (1, 4, 9):
+        ahead = np.full((n, 3), np.nan)
+        state = PlatoonState(0.0, np.zeros(3), np.zeros(n), np.zeros(n), np.zeros(n), ahead=ahead)
+        t = 0.1 * np.arange(1, 21)
+        with np.errstate(invalid="ignore"):
+            formula = constant_acceleration(ahead[:, 0], ahead[:, 1], ahead[:, 2], t)[0]
+        got = predict_ahead(state, 0.1, 20)
+        assert got.shape == formula.shape == (20, n) and np.isnan(got).all()
+        assert np.isnan(formula).all()
+        ahead[-1] = [rng.uniform(0, 100), rng.uniform(0, 30), rng.uniform(-3, 2)]
+        state = PlatoonState(0.0, np.zeros(3), np.zeros(n), np.zeros(n), np.zeros(n), ahead=ahead)
+        got = predict_ahead(state, 0.1, 20)
+        formula = constant_acceleration(ahead[:, 0], ahead[:, 1], ahead[:, 2], t)[0]
+        assert np.array_equal(got, formula, equal_nan=True) and np.isfinite(got[:, -1]).all()

@@ -161,6 +161,8 @@ def predict_ahead(state: PlatoonState, dt_s: float, horizon: int) -> np.ndarray 
     if state.ahead is None:
         return None
     ahead = np.asarray(state.ahead, dtype=float)
+    if np.isnan(ahead).all():  # no cut-in (the usual step): every prediction NaN
+        return np.full((horizon, ahead.shape[0]), np.nan)
     return constant_acceleration(
         ahead[:, 0], ahead[:, 1], ahead[:, 2], dt_s * np.arange(1, horizon + 1)
     )[0]
