@@ -53,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 import qp as qp_bench  # benchmarks/qp.py, beside this script
+import step as step_bench  # benchmarks/step.py
 from tables import log, machine, table
 
 from perl_sumo import load_config, run
@@ -238,64 +239,6 @@ COSIM_COLS = [
 ]
 
 
-# --- per-step work outside the MPC -------------------------------------------------------------
-
-
-def step_section(cfg, repeat: int) -> list[dict]:
-    from perl_sumo.experiments.runner import run as run_loop  # the point-mass plant
-
-    scenario = cfg.scenario("paper-s2")
-    rows = []
-    for controller in ("mpc", "mpc+q", "mpc+nn"):
-        parts: dict[str, list[np.ndarray]] = {}
-        for seed in range(repeat):
-            result = run_loop(scenario, controller, cfg.error("affine"), seed, "affine")
-            for key, values in result.step_timing.items():
-                parts.setdefault(key, []).append(values[WARMUP:])
-        t = {key: 1e6 * np.concatenate(v) for key, v in parts.items()}  # [us]
-        figures = {
-            "controller_": t["reference"] + t["residual"] + t["other"],
-            "overhead_": t["reference"] + t["residual"] + t["actuation"] + t["other"],
-            "residual_": t["residual"],
-            "reference_": t["reference"],
-            "actuation_": t["actuation"],
-            "other_": t["other"],
-        }
-        row: dict = {"scenario": "paper-s2", "I": scenario.followers, "controller": controller}
-        row["steps"] = int(t["mpc"].size)
-        for name, x in figures.items():
-            row[name + "median_us"] = float(np.median(x))
-            row[name + "p99_us"] = float(np.percentile(x, 99))
-            row[name + "mean_us"] = float(np.mean(x))
-        row["mpc_median_us"] = float(np.median(t["mpc"]))
-        rows.append(row)
-        print(
-            f"  {controller}: overhead median {row['overhead_median_us']:.1f} us, residual "
-            f"mean {row['residual_mean_us']:.1f} us",
-            file=sys.stderr,
-            flush=True,
-        )
-    return rows
-
-
-STEP_COLS = [
-    ("controller", "controller", "s"),
-    ("steps", "steps", "d"),
-    ("overhead_median_us", "overhead med", ".1f"),
-    ("overhead_p99_us", "overhead p99", ".1f"),
-    ("overhead_mean_us", "overhead mean", ".1f"),
-    ("controller_median_us", "no error med", ".1f"),
-    ("controller_p99_us", "no error p99", ".1f"),
-    ("reference_median_us", "reference med", ".1f"),
-    ("residual_median_us", "residual med", ".1f"),
-    ("residual_p99_us", "residual p99", ".1f"),
-    ("residual_mean_us", "residual mean", ".1f"),
-    ("actuation_median_us", "error med", ".1f"),
-    ("other_median_us", "log+rest med", ".1f"),
-    ("mpc_median_us", "MPC med", ".1f"),
-]
-
-
 # --- batch ------------------------------------------------------------------------------------
 
 
@@ -439,10 +382,10 @@ def main() -> None:
         out["cosim"] = cosim_section(cfg, args.controller, ["none", "affine"], repeat)
         print("\n## Co-simulation step in SUMO [us per step]\n" + table(out["cosim"], COSIM_COLS))
     if "step" in args.sections:
-        out["step"] = step_section(cfg, max(repeat, 3))
+        out["step"] = step_bench.step_section(cfg, max(repeat, 3))
         print(
             "\n## Per-step work outside the MPC (paper-s2, I = 4, affine, point-mass) [us]\n"
-            + table(out["step"], STEP_COLS)
+            + table(out["step"], step_bench.STEP_COLS)
         )
         out["load_avg"].append(("after step", os.getloadavg()))
     if "batch" in args.sections:

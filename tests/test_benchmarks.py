@@ -77,3 +77,28 @@ def test_recording_the_qps_of_a_sumo_run(cfg):
     s = cfg.scenario("paper-s2")
     _, recs = qp_bench.record_sumo(cfg, ROOT, s, "mpc", "affine", 0)
     assert len(recs) == s.steps and recs[0].q.shape == (4 * s.mpc.horizon,)
+
+
+def test_benchmark_step_section_reports_the_per_step_work_outside_the_mpc(tmp_path):
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "run.py"),
+            *("--sections", "step", "--repeat", "1", "--json", str(out)),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "Per-step work outside the MPC" in proc.stdout and "residual mean" in proc.stdout
+    rows = {r["controller"]: r for r in json.loads(out.read_text())["step"]}
+    assert set(rows) == {"mpc", "mpc+q", "mpc+nn"}
+    for r in rows.values():
+        assert r["I"] == 4 and r["steps"] == 3 * 140  # three seeds at least, 10 warm-up steps out
+        for name in ("overhead", "controller", "residual", "reference", "actuation", "other"):
+            assert 0 < r[f"{name}_median_us"] <= r[f"{name}_p99_us"]
+        assert r["controller_median_us"] < r["overhead_median_us"]
+    # the MLP's refits every 20 steps: its mean per step is far above its median
+    assert rows["mpc+nn"]["residual_mean_us"] > 3 * rows["mpc+nn"]["residual_median_us"]
