@@ -96,3 +96,19 @@ def test_predict_ahead_without_any_cut_in_is_all_nan_as_the_formula_gives():
         got = predict_ahead(state, 0.1, 20)
         formula = constant_acceleration(ahead[:, 0], ahead[:, 1], ahead[:, 2], t)[0]
         assert np.array_equal(got, formula, equal_nan=True) and np.isfinite(got[:, -1]).all()
+
+
+def test_predict_ahead_equals_the_constant_acceleration_positions_bit_for_bit():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        n = int(rng.integers(1, 9))
+        ahead = np.column_stack(
+            [rng.uniform(0, 200, n), rng.uniform(0, 30, n), rng.uniform(-6, 3, n)]
+        )
+        ahead[rng.random(n) < 0.3] = np.nan  # followers without a cut-in
+        state = PlatoonState(0.0, np.zeros(3), np.zeros(n), np.zeros(n), np.zeros(n), ahead=ahead)
+        t = 0.1 * np.arange(1, 31)
+        with np.errstate(invalid="ignore"):
+            formula = constant_acceleration(ahead[:, 0], ahead[:, 1], ahead[:, 2], t)[0]
+            got = predict_ahead(state, 0.1, 30)
+        assert np.array_equal(got, formula, equal_nan=True)
