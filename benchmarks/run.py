@@ -19,6 +19,14 @@ measured in this process run on this machine; ratios compare runs of the same ru
   next to the same scenario with every follower driven by SUMO's CACC (``sumo:cacc:native``,
   SUMO alone), as a ratio of the loop's time per step; SUMO's start-up and the step log's
   DataFrame and metrics (once per run) are left out of the per-step figures.
+* ``step``: the per-step work outside the MPC on the point-mass plant (``paper-s2``, I = 4,
+  affine error), from the runner's per-step part timings (``RunResult.step_timing``, the split of
+  ``RunResult.timing``): ``overhead`` = references + residual (command and learning) + the
+  injected error + logging and bookkeeping (a step's iteration minus the MPC and
+  ``plant.step``), ``controller`` the same without the injected error (the simulation's, not
+  the controller's), and the residual alone, for ``mpc``, ``mpc+q`` and ``mpc+nn``: median, p99
+  and mean over the steps of ``--repeat`` seeds (the first 10 steps of each run left out); the
+  mean of the residual is its cost with the learner's training amortised over the steps.
 * ``batch``: a whole batch of corridor runs with 1 and 2 local workers (and 2 dask workers when
   dask is installed): runs per minute, and the peak resident memory of the processes that ran
   them (``peak_rss_mb`` of each run's record); beside each, the machine's own speed-up of two
@@ -32,7 +40,8 @@ measured in this process run on this machine; ratios compare runs of the same ru
 
 The load average (1, 5, 15 min) is noted at the start and after each section.
 
-    python benchmarks/run.py [--sections mpc qp cosim batch realtime] [--quick] [--repeat 2]
+    python benchmarks/run.py [--sections mpc qp cosim step batch realtime] [--quick]
+                             [--repeat 2] [--burners 4]
                              [--json results/bench/bench.json]
 """
 
@@ -51,6 +60,7 @@ from pathlib import Path
 import numpy as np
 import qp as qp_bench  # benchmarks/qp.py, beside this script
 import realtime  # benchmarks/realtime.py
+import step as step_bench  # benchmarks/step.py
 from tables import log, machine, table
 
 from perl_sumo import load_config, run
@@ -333,8 +343,8 @@ def main() -> None:
     ap.add_argument(
         "--sections",
         nargs="+",
-        default=["mpc", "qp", "cosim", "batch", "realtime"],
-        choices=["mpc", "qp", "cosim", "batch", "realtime"],
+        default=["mpc", "qp", "cosim", "step", "batch", "realtime"],
+        choices=["mpc", "qp", "cosim", "step", "batch", "realtime"],
     )
     ap.add_argument(
         "--burners",
@@ -384,6 +394,13 @@ def main() -> None:
     if "cosim" in args.sections:
         out["cosim"] = cosim_section(cfg, args.controller, ["none", "affine"], repeat)
         print("\n## Co-simulation step in SUMO [us per step]\n" + table(out["cosim"], COSIM_COLS))
+    if "step" in args.sections:
+        out["step"] = step_bench.step_section(cfg, max(repeat, 3))
+        print(
+            "\n## Per-step work outside the MPC (paper-s2, I = 4, affine, point-mass) [us]\n"
+            + table(out["step"], step_bench.STEP_COLS)
+        )
+        out["load_avg"].append(("after step", os.getloadavg()))
     if "batch" in args.sections:
         out["batch"] = batch_section(cfg, batch_runs, args.batch_scenario)
         print(

@@ -95,3 +95,28 @@ def test_realtime_section_reports_each_case_quiet_and_loaded(cfg):
         assert r["realtime_factor"] > 0 and r["worst_step_ms"] > 0 and r["cpu_per_wall"] > 0
     most = [r for r in rows if r["scenario"] == "corridor-infeasible-most"]
     assert all(r["soft_share"] > 0.5 for r in most)  # the hard QP infeasible on most steps
+
+
+def test_benchmark_step_section_reports_the_per_step_work_outside_the_mpc(tmp_path):
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "run.py"),
+            *("--sections", "step", "--repeat", "1", "--json", str(out)),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "Per-step work outside the MPC" in proc.stdout and "residual mean" in proc.stdout
+    rows = {r["controller"]: r for r in json.loads(out.read_text())["step"]}
+    assert set(rows) == {"mpc", "mpc+q", "mpc+nn"}
+    for r in rows.values():
+        assert r["I"] == 4 and r["steps"] == 3 * 140  # three seeds at least, 10 warm-up steps out
+        for name in ("overhead", "controller", "residual", "reference", "actuation", "other"):
+            assert 0 < r[f"{name}_median_us"] <= r[f"{name}_p99_us"]
+        assert r["controller_median_us"] < r["overhead_median_us"]
+    # the MLP's refits every 20 steps: its mean per step is far above its median
+    assert rows["mpc+nn"]["residual_mean_us"] > 3 * rows["mpc+nn"]["residual_median_us"]

@@ -14,8 +14,9 @@ SUMMARY_IDENTITY = ("run_id", "experiment", "scenario", "controller", "error", "
 
 def summarize(runs_dir: Path, run_ids: list[str] | None = None) -> pd.DataFrame:
     """One row per recorded run (identity, params, status, metrics, wall time, real-time
-    factor of the control loop and the start-up before it, peak memory of the process that ran it; NaN in records written before it was
-    recorded). A run folder whose record is missing or unreadable has no row."""
+    factor of the control loop and the start-up before it, peak memory of the process that ran
+    it; NaN in records written before it was recorded). A run folder whose record is missing
+    or unreadable has no row."""
     ids = (
         run_ids
         if run_ids is not None

@@ -40,8 +40,8 @@ class MLP:
         for p in drawn:
             self.params.append(self._flat[start : start + p.size].reshape(p.shape))
             start += p.size
-        self._m = np.zeros_like(self._flat)
-        self._v = np.zeros_like(self._flat)
+        self._mv = np.zeros((2, self._flat.size))  # Adam's first and second moments
+        self._m, self._v = self._mv
         self._t = 0
 
     def forward(self, x: np.ndarray) -> np.ndarray:
@@ -77,19 +77,80 @@ class MLP:
         return diff, grads
 
     def fit(self, x: np.ndarray, y: np.ndarray, iterations: int, lr: float) -> float:
-        """Full-batch Adam for ``iterations`` steps; returns the final loss."""
+        """Full-batch Adam for ``iterations`` steps; returns the final loss.
+
+        The arithmetic of :meth:`loss_and_grad` and Adam, operation by operation, written into
+        buffers allocated once per call (the gradient straight into one flat vector laid out
+        as the parameters; Adam's two moments as the two rows of one array, each row its own
+        coefficients): no allocation inside the iterations.
+        """
+        if iterations < 1:
+            return float("nan")  # no step: no loss measured, as before
         b1, b2, eps = 0.9, 0.999, 1e-8
-        diff = np.full(1, np.nan)
-        p, m, v = self._flat, self._m, self._v
+        p, mv = self._flat, self._mv
+        n = x.size
+        g = np.empty_like(p)
+        g_parts, start = [], 0
+        for q in self.params:
+            g_parts.append(g[start : start + q.size].reshape(q.shape))
+            start += q.size
+        weights, biases = self.params[0::2], self.params[1::2]
+        layers = len(weights)
+        acts = [x[:, None], *(np.empty((n, w.shape[1])) for w in weights)]
+        # Per layer: input, weights, bias, output, whether 1-wide in (an outer product: each
+        # entry one product, exactly as the matmul's) and whether ReLU follows.
+        forward = [
+            (acts[j], w, biases[j], acts[j + 1], w.shape[0] == 1, j < layers - 1)
+            for j, w in enumerate(weights)
+        ]
+        # Backward, last layer first: input, the gradient's parts, and (but for the first
+        # layer) the weights' transpose, whether 1-wide out, buffers for the gradient at the
+        # input and for ReLU's mask.
+        backward = [
+            (
+                acts[j],
+                g_parts[2 * j],
+                g_parts[2 * j + 1],
+                weights[j].T,
+                weights[j].shape[1] == 1,
+                np.empty((n, weights[j].shape[0])) if j else None,
+                np.empty((n, weights[j].shape[0]), bool) if j else None,
+            )
+            for j in reversed(range(layers))
+        ]
+        diff, out_grad = np.empty(n), np.empty(n)
+        coef, decay = np.array([[1 - b1], [1 - b2]]), np.array([[b1], [b2]])
+        step = np.empty_like(mv)
+        step_m, step_v = step
         for _ in range(iterations):
-            diff, grads = self._residual_and_grad(x, y)
-            g = np.concatenate([gj.ravel() for gj in grads])
+            for h, w, b, z, outer, relu in forward:  # h @ W + b, ReLU on the hidden layers
+                (np.multiply if outer else np.matmul)(h, w, out=z)
+                z += b
+                if relu:
+                    np.maximum(z, 0.0, out=z)
+            np.subtract(acts[-1][:, 0], y, out=diff)
+            grad = np.divide(diff, n, out=out_grad)[:, None]  # as (diff / n)[:, None]
+            for h, g_w, g_b, w_t, outer, nxt, mask in backward:
+                np.matmul(h.T, grad, out=g_w)
+                np.sum(grad, axis=0, out=g_b)
+                if nxt is not None:  # (g @ W.T) * (h > 0)
+                    (np.multiply if outer else np.matmul)(grad, w_t, out=nxt)
+                    np.greater(h, 0, out=mask)
+                    np.multiply(nxt, mask, out=nxt)
+                    grad = nxt
             self._t += 1
-            m *= b1
-            m += (1 - b1) * g
-            v *= b2
-            v += (1 - b2) * g * g
-            p -= lr * (m / (1 - b1**self._t)) / (np.sqrt(v / (1 - b2**self._t)) + eps)
+            # m = b1 m + (1 - b1) g and v = b2 v + ((1 - b2) g) g, both rows at once
+            np.multiply(coef, g, out=step)
+            step_v *= g
+            mv *= decay
+            mv += step
+            # p -= lr (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)
+            np.divide(mv, np.array([[1 - b1**self._t], [1 - b2**self._t]]), out=step)
+            step_m *= lr
+            np.sqrt(step_v, out=step_v)
+            step_v += eps
+            step_m /= step_v
+            p -= step_m
         return 0.5 * float(np.mean(diff * diff))  # the loss before the last step, as before
 
 
@@ -176,13 +237,14 @@ class MLPResidual:
             self._y[slot[hit]] = y[k:][hit]
         self._seen += m
 
+    def pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (scaled) training set: realised commands and the commands sent, in arrival
+        order until ``max_pairs`` (then the reservoir's slots)."""
+        return self._x[: self._filled], self._y[: self._filled]
+
     def update(self) -> None:
         """Refit on the training set (none yet: nothing to fit)."""
         if not self._filled:
             return
-        self.net.fit(
-            self._x[: self._filled],
-            self._y[: self._filled],
-            self.cfg.epochs_per_update,
-            self.cfg.learning_rate,
-        )
+        x, y = self.pairs()
+        self.net.fit(x, y, self.cfg.epochs_per_update, self.cfg.learning_rate)
