@@ -204,6 +204,7 @@ def test_solver_stats(log_a):
     assert safety.solver_stats(log_a) == {
         "solver_failures": 1,
         "fallback_steps": 0,
+        "soft_steps": 0,
         "solve_time_median_s": pytest.approx(0.02),
         "solve_time_p95_s": pytest.approx(0.029),
         "solve_time_max_s": pytest.approx(0.03),
@@ -241,6 +242,7 @@ def test_extended_metrics(log_a):
         "control_effort_m2ps3": pytest.approx(1.375),
         "solver_failures": 1,
         "fallback_steps": 0,
+        "soft_steps": 0,
         "solve_time_median_s": pytest.approx(0.02),
         "solve_time_p95_s": pytest.approx(0.029),
         "solve_time_max_s": pytest.approx(0.03),
@@ -248,7 +250,7 @@ def test_extended_metrics(log_a):
     assert safety.log_dt_s(log_a) == DT
 
 
-def test_fallback_steps_are_failures_counted_apart():
+def test_fallback_steps_are_failures_and_soft_steps_are_counted_apart():
     log = make_log(
         DT,
         p=[[0, -20]] * 4,
@@ -258,7 +260,9 @@ def test_fallback_steps_are_failures_counted_apart():
         solve=[0.01, 0.02, 0.03, NAN],
     )
     stats = safety.solver_stats(log)
-    assert (stats["solver_failures"], stats["fallback_steps"]) == (2, 1)  # fallback and soft
+    # a fallback has no solver's plan: a failure; a soft step is the soft QP's optimum: counted,
+    # not a failure
+    assert (stats["solver_failures"], stats["fallback_steps"], stats["soft_steps"]) == (1, 1, 1)
 
 
 def test_spacing_violations():

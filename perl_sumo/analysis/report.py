@@ -174,6 +174,8 @@ def controllers_frame(summary: pd.DataFrame) -> pd.DataFrame:
             row["runs_with_collision"] = int((g["collisions_log"].fillna(0) > 0).sum())
         if "solver_failures" in g:
             row["solver_failures"] = int(g["solver_failures"].fillna(0).sum())
+        if "soft_steps" in g:
+            row["soft_steps"] = int(g["soft_steps"].fillna(0).sum())
         if "collisions" in g:  # the plant's own count (SUMO's, or the point-mass plant's abort)
             row["collisions_plant"] = int(g["collisions"].fillna(0).sum())
         if "error_applied" in g:  # 0 where SUMO drove the followers itself (no error, no lag)
@@ -205,7 +207,8 @@ def controllers_markdown(frame: pd.DataFrame, batch_dir: Path) -> str:
         "pairs with a bumper gap <= 0 in the step log (runs ended by a collision "
         "before it is logged: see collision). collisions_plant: the plant's own count "
         "(SUMO's collision detection; the point-mass plant ends a run at its first contact). "
-        "solver_failures: steps whose solver status is not solved/inaccurate. "
+        "solver_failures: steps without a solver's plan (the previous plan or command held). "
+        "soft_steps: steps whose hard QP was infeasible (the soft QP's optimum applied). "
         "actuation_error: whether the injected error and lag stood between the "
         "controller's command and the vehicle (SUMO models driven natively: not applied).",
         "",

@@ -19,7 +19,7 @@ import itertools
 import numpy as np
 import pandas as pd
 
-OK_STATUSES = ("solved", "inaccurate")
+OK_STATUSES = ("solved", "inaccurate", "soft")
 """Solver statuses that are not failures."""
 SPACING_TOL_M = 1e-9
 """A spacing this close to a bound [m] is not a violation (rounding)."""
@@ -225,9 +225,11 @@ def solver_stats(steps: pd.DataFrame) -> dict[str, float]:
     """Solver failures and solve-time statistics, one sample per step (not per vehicle).
 
     A step where no problem was solved (empty or missing status, e.g. at t_K or for a baseline
-    without an MPC) is not a sample. ``solver_failures`` counts steps whose status is not
-    ``solved`` or ``inaccurate``, ``fallback_steps`` those whose status is ``fallback`` (the
-    previous plan shifted); ``solve_time_median_s``, ``solve_time_p95_s`` (linear
+    without an MPC) is not a sample. ``solver_failures`` counts steps without a solver's plan
+    (status not ``solved``, ``inaccurate`` or ``soft``), ``fallback_steps`` those whose status
+    is ``fallback`` (the previous plan shifted), ``soft_steps`` those whose hard QP was
+    infeasible (spacing, speed or cut-in rows could not all hold: the soft QP's optimum, which
+    relaxes them, was applied); ``solve_time_median_s``, ``solve_time_p95_s`` (linear
     interpolation) and ``solve_time_max_s`` are over the steps' logged solve times [s] (NaN if
     none).
     """
@@ -248,6 +250,7 @@ def solver_stats(steps: pd.DataFrame) -> dict[str, float]:
     return {
         "solver_failures": failures,
         "fallback_steps": int((solved == "fallback").sum()),
+        "soft_steps": int((solved == "soft").sum()),
         "solve_time_median_s": median,
         "solve_time_p95_s": p95,
         "solve_time_max_s": top,
