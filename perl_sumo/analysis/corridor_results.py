@@ -207,7 +207,11 @@ def formation_table(records: list[dict]) -> str:
 
 def batch_tables(batch_dir: Path) -> str:
     """Every table of one batch folder, as Markdown."""
-    records = read_records(batch_dir)
+    return records_tables(read_records(batch_dir))
+
+
+def records_tables(records: list[dict]) -> str:
+    """Every table of these run records (``record.json`` objects), as Markdown."""
     diffs = relative_differences(records)
     scenarios = list(dict.fromkeys(r.get("scenario") for r in records))
     parts = []

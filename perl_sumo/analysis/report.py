@@ -19,6 +19,12 @@ into ``DIR/report/``:
   each controller's corridor KPIs (travel time, delay, throughput, CO2 of all vehicles, from
   SUMO's tripinfo) minus those of the no-platoon reference run of the same seed, mean and std
   over seeds (:func:`perl_sumo.analysis.traffic.reference_differences`);
+- ``corridor.md`` (when the batch has SUMO runs): per scenario and (error, controller) the
+  runs by status, SUMO's collisions and red-light violations, the smallest gap, the spacing
+  error under the constant and under the time-gap policy side by side (every controller
+  against both: its own and the common one), the corridor KPIs against the reference run and
+  the chosen edges' speed and flow, and the platoon's formation
+  (:mod:`perl_sumo.analysis.corridor_results`);
 - ``figures/<test>__time_space.png``, ``__errors.png``, ``__string_stability.png`` per test,
   and for a test run in SUMO ``figures/<test>__road_time_space.png``: road position along the
   leader's route against SUMO time, the background traffic of the runs' FCD output (recorded
@@ -46,6 +52,7 @@ import numpy as np
 import pandas as pd
 
 from perl_sumo import io
+from perl_sumo.analysis.corridor_results import records_tables
 from perl_sumo.analysis.saved_runs import SavedRun, has_runs, load_runs, scalar
 from perl_sumo.analysis.tables import (
     TEST,
@@ -322,6 +329,13 @@ def write_report(
     if len(traffic):
         written.append(io.write_csv(out / "traffic.csv", traffic))
         written.append(io.write_text(out / "traffic.md", traffic_markdown(traffic, batch_dir)))
+    sumo_records = [run.record for run in runs if run.get("plant") == "sumo"]
+    if sumo_records:
+        head = (
+            f"# Corridor study: {batch_dir.name}\n\nSUMO runs only; "
+            "see perl_sumo.analysis.corridor_results for every column.\n\n"
+        )
+        written.append(io.write_text(out / "corridor.md", head + records_tables(sumo_records)))
     if figures:
         bases = tuple(
             dict.fromkeys((Path.cwd(), batch_dir.resolve(), *batch_dir.resolve().parents))
@@ -368,6 +382,7 @@ def report_main(batch_dir: Path | str) -> int:
         f"wrote {batch_dir / 'report'}/: summary.csv, summary.md, table1.md, table1.csv, "
         f"controllers.md, controllers.csv"
         + (", traffic.md, traffic.csv" if any(p.name == "traffic.md" for p in written) else "")
+        + (", corridor.md" if any(p.name == "corridor.md" for p in written) else "")
         + f" and {pngs} figures"
     )
     return 0
