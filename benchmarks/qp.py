@@ -66,7 +66,9 @@ def record(cfg, scenario, controller: str, error: str, seed: int, plant=None) ->
     saved = runner.PlatoonMPC
     runner.PlatoonMPC = factory  # the runner builds its MPC; the benchmark hands it a recorder
     try:
-        run(scenario, controller, cfg.error(error), seed, error, plant=plant)
+        # the point-mass plant unless a plant is given (a scenario's sumo block would else
+        # choose SUMO)
+        run(scenario, controller, cfg.error(error), seed, error, plant=plant or "pointmass")
     finally:
         runner.PlatoonMPC = saved
     return made[0], recs

@@ -99,7 +99,7 @@ def mpc_section(cfg, sizes: list[int], horizons: list[int], repeat: int) -> list
                 setup = time.perf_counter() - t0
                 wall, qp, iters = [], [], []
                 for seed in range(repeat):
-                    steps = run(s, "mpc", cfg.error("affine"), seed=seed).steps
+                    steps = run(s, "mpc", cfg.error("affine"), seed=seed, plant="pointmass").steps
                     f = steps[(steps.vehicle == 1) & (steps.solver_status != "")].iloc[WARMUP:]
                     wall.append(f.solve_time_s.to_numpy())
                     qp.append(f.qp_time_s.to_numpy())

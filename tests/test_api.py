@@ -43,6 +43,19 @@ def test_run_uses_sumo_for_a_sumo_scenario_and_names(tmp_path):
     assert flat.steps["spacing_m"].dropna().sub(20.0).abs().max() < 1e-6
 
 
+@pytest.mark.sumo
+def test_run_in_sumo_without_out_leaves_no_folder_behind(tmp_path, monkeypatch):
+    import tempfile
+
+    cfg = ps.load_config(_yaml(tmp_path))
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    result = ps.run(cfg, "road", "mpc", "none", seed=0)  # SUMO's outputs to a temporary folder
+    assert result.status == "ok" and result.plant_info["t0_sumo_s"] >= 0
+    assert list(scratch.iterdir()) == []  # removed with SUMO's outputs once the run ended
+
+
 def test_run_with_objects_and_bad_names(tmp_path):
     cfg = ps.load_config(_yaml(tmp_path))
     result = ps.run(cfg.scenario("flat"), "mpc+q", "affine", seed=1)

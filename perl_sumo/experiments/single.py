@@ -93,7 +93,8 @@ def run(
     ``run(scenario, "mpc+q", error, seed=0)`` (objects; ``error`` an :class:`ErrorModel` or a
     preset name of :data:`~perl_sumo.scenario.schema.ERROR_PRESETS`). ``plant``: ``sumo`` when
     the scenario has a ``sumo`` block, else ``pointmass`` (as ``perl-sumo run --plant``).
-    In SUMO, SUMO's own outputs go to ``out`` (default: a new temporary folder) and the
+    In SUMO, SUMO's own outputs go to ``out`` (default: a temporary folder, removed when the
+    run has ended: pass ``out`` to keep them) and the
     scenario's SUMO paths are relative to ``config_path``'s folder (with a ``Config``: its
     file; else the current folder). The older form ``run(scenario, controller, error, seed,
     error_name, plant=<a Plant object>)`` still works: a plant object is used as it is.
@@ -129,9 +130,12 @@ def run(
     if plant is not None and not isinstance(plant, str):  # a plant object, as runner.run takes
         return runner_run(scenario, controller, error, seed, error_name, plant=plant)
     chosen = choose_plant(scenario, plant)
-    sim = None
-    if chosen == "sumo":
-        folder = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="perl-sumo-"))
-        base = Path(config_path) if config_path is not None else Path.cwd() / "scenarios.yaml"
-        sim = sumo_plant(scenario, base, folder / "run", seed, controller=controller)
-    return runner_run(scenario, controller, error, seed, error_name, plant=sim)
+    if chosen != "sumo":
+        return runner_run(scenario, controller, error, seed, error_name, plant=None)
+    base = Path(config_path) if config_path is not None else Path.cwd() / "scenarios.yaml"
+    if out is not None:
+        sim = sumo_plant(scenario, base, Path(out) / "run", seed, controller=controller)
+        return runner_run(scenario, controller, error, seed, error_name, plant=sim)
+    with tempfile.TemporaryDirectory(prefix="perl-sumo-") as tmp:  # removed with SUMO's outputs
+        sim = sumo_plant(scenario, base, Path(tmp) / "run", seed, controller=controller)
+        return runner_run(scenario, controller, error, seed, error_name, plant=sim)
