@@ -3,6 +3,7 @@ time-space diagram in road position drawn by ``perl-sumo report`` and the corrid
 
 import dataclasses
 import gzip
+import json
 import math
 import subprocess
 import xml.etree.ElementTree as ET
@@ -227,8 +228,14 @@ def test_report_draws_the_road_time_space_diagram(corridor_batch, monkeypatch):
     written = write_report(out)
     figure = out / "report" / "figures" / "corridor__none__road_time_space.png"
     assert figure in written and figure.stat().st_size > 20_000
-    monkeypatch.chdir(out)  # the configuration cannot be found: the other figures still come
+    monkeypatch.chdir(out)  # elsewhere: the record's config_file still finds the inputs
     figure.unlink()
+    assert figure in write_report(out) and figure.exists()
+    for path in (out / "runs").glob("*/record.json"):  # a record without it (before 12-17)
+        record = json.loads(path.read_text())
+        del record["config_file"]
+        path.write_text(json.dumps(record))
+    figure.unlink()  # the configuration cannot be found: the other figures still come
     written = write_report(out)
     assert not figure.exists()
     assert (out / "report" / "figures" / "corridor__none__time_space.png") in written

@@ -286,11 +286,14 @@ class RunFiles:
 
 def run_files(record: dict, bases: Sequence[Path]) -> RunFiles:
     """The inputs of a saved SUMO run: its record's ``sumo.sumocfg``, absolute or relative to
-    the first of ``bases`` that has it, and its network. ConfigError ``"run <id>: ..."`` when
+    the folder of the record's ``config_file`` (the experiment file it came from) or else the
+    first of ``bases`` that has it, and its network. ConfigError ``"run <id>: ..."`` when
     the configuration or the network cannot be found or read."""
     sumo = record.get("config", {}).get("scenario", {}).get("sumo") or {}
     name = str(sumo.get("sumocfg") or "")
     where = f"run {record.get('run_id')}: sumo.sumocfg"
+    if record.get("config_file"):  # the experiment file's folder first (records since 12-17)
+        bases = (Path(record["config_file"]).parent, *bases)
     cfg = find_input(name, bases) if name else None
     if cfg is None:
         looked = ", ".join(str(b) for b in bases)

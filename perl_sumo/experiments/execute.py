@@ -199,6 +199,9 @@ def base_record(spec: RunSpec) -> dict:
         "error": spec.error_name,
         "seed": spec.seed,
         "plant": spec.plant,
+        # the experiment file the run came from: its scenario's relative paths (sumo.sumocfg)
+        # are relative to this file's folder, so the report finds the run's SUMO inputs
+        "config_file": str(Path(spec.config_path).resolve()),
         "params": dict(spec.params),
         "config": spec.resolved,
         "versions": versions(),
