@@ -24,6 +24,12 @@ from perl_sumo.scenario.settings import Dynamics, MPCConfig, ResidualConfig, Spa
 from perl_sumo.scenario.spacing import SpacingRule
 from perl_sumo.scenario.sumo_block import SumoScenario
 
+MAX_FOLLOWERS = 500
+"""Largest platoon a scenario may hold: the condensed QP of 500 followers over N = 20 has a
+10000 x 10000 Hessian (0.8 GB)."""
+MAX_STEPS = 10_000_000
+"""Longest run in control steps (11.6 days at dt 0.1 s)."""
+
 
 @dataclass(frozen=True)
 class LeaderConfig:
@@ -75,7 +81,7 @@ class Scenario:
     dt_s: float = 0.1
     """Control and simulation step [s]."""
     followers: int = 4
-    """Number of followers I [-]."""
+    """Number of followers I, 1..500 (:data:`MAX_FOLLOWERS`) [-]."""
     spacing_m: float = 20.0
     """Initial and reference spacing (front-to-front) [m]."""
     leader: LeaderConfig = field(default_factory=LeaderConfig)
@@ -116,8 +122,16 @@ class Scenario:
                 f"dt_s ({self.dt_s:g}) does not divide duration_s ({self.duration_s:g}): "
                 f"the nearest valid durations are {lo:.10g} and {hi:.10g}"
             )
-        if self.followers < 1:
-            raise ValueError(f"followers must be >= 1, got {self.followers}")
+        if not 1 <= self.followers <= MAX_FOLLOWERS:
+            raise ValueError(
+                f"followers must be 1..{MAX_FOLLOWERS} (the centralised MPC's QP grows with "
+                f"the square of I x N), got {self.followers}"
+            )
+        if self.steps > MAX_STEPS:
+            raise ValueError(
+                f"duration_s / dt_s is {self.steps} steps, more than {MAX_STEPS} (a step log "
+                "of that length would not fit in memory): shorten the run or enlarge dt_s"
+            )
         if not self.vehicle_length_m > 0:
             raise ValueError(f"vehicle_length_m must be > 0, got {self.vehicle_length_m}")
         if self.leader.profile == "sumo" and self.sumo is None:

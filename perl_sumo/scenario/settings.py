@@ -73,7 +73,7 @@ class MPCConfig:
     """The centralised MPC of eqs. (12)-(28)."""
 
     horizon: int = 20
-    """Prediction horizon N [steps]."""
+    """Prediction horizon N, 1..1000 [steps]."""
     q_position: float = 1.0
     """q1: weight on position error [1/m^2]."""
     q_velocity: float = 1.0
@@ -112,8 +112,8 @@ class MPCConfig:
     ``perl_sumo.control.qp``). Both give the same commands; DAQP always uses the condensed QP."""
 
     def __post_init__(self) -> None:
-        if self.horizon < 1:
-            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if not 1 <= self.horizon <= 1000:
+            raise ValueError(f"horizon must be 1..1000 steps, got {self.horizon}")
         for name in ("q_position", "q_velocity", "q_acceleration"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
