@@ -29,7 +29,11 @@ import numpy as np
 import pandas as pd
 
 from perl_sumo.analysis.tables import controller_order
-from perl_sumo.analysis.traffic import REFERENCE_CONTROLLER, reference_differences
+from perl_sumo.analysis.traffic import (
+    REFERENCE_CONTROLLER,
+    reference_differences,
+    reference_key,
+)
 from perl_sumo.scenario.controllers import LABELS
 
 KPIS = (
@@ -74,35 +78,6 @@ def _traffic_cells(diffs: pd.DataFrame, scenario: str, error: str, controller: s
         spread = f" ± {std:.1f}" if math.isfinite(std) else ""
         cells.append(f"{r['mean_relative_pct']:+.1f}{spread} ({int(r['seeds'])})")
     return cells
-
-
-def relative_differences(records: list[dict]) -> pd.DataFrame:
-    """:func:`reference_differences` with the spread of the relative difference as well
-    (``std_relative_pct``, over seeds, ddof 1)."""
-    diffs = reference_differences(records)
-    refs = {
-        (r.get("scenario"), r.get("seed")): r["traffic"]["all"]
-        for r in records
-        if r.get("controller") == REFERENCE_CONTROLLER and r.get("status") == "ok"
-    }
-    spread = defaultdict(list)
-    for r in records:
-        ref = refs.get((r.get("scenario"), r.get("seed")))
-        if r.get("status") != "ok" or ref is None or r.get("controller") == REFERENCE_CONTROLLER:
-            continue
-        for kpi, _ in KPIS:
-            v, base = float(r["traffic"]["all"].get(kpi, math.nan)), float(ref.get(kpi, math.nan))
-            if base:
-                spread[(r["scenario"], r["error"], r["controller"], kpi)].append(
-                    100.0 * (v - base) / abs(base)
-                )
-    diffs["std_relative_pct"] = [
-        float(np.std(spread[key], ddof=1)) if len(spread[key]) > 1 else math.nan
-        for key in zip(
-            diffs["scenario"], diffs["error"], diffs["controller"], diffs["kpi"], strict=True
-        )
-    ]
-    return diffs
 
 
 def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> str:
@@ -151,13 +126,13 @@ def edge_table(records: list[dict], scenario: str) -> str:
         return {row["edge"]: row for row in (rec.get("traffic") or {}).get("edges") or []}
 
     mine = [r for r in records if r.get("scenario") == scenario and r.get("status") == "ok"]
-    refs = {r.get("seed"): edges(r) for r in mine if r.get("controller") == REFERENCE_CONTROLLER}
+    refs = {reference_key(r): edges(r) for r in mine if r.get("controller") == REFERENCE_CONTROLLER}
     names = list(dict.fromkeys(e for ref in refs.values() for e in ref))
     if not names:
         return ""
     diffs: dict[tuple[str, str], list[list[tuple[float, float]]]] = defaultdict(list)
     for r in mine:
-        ref = refs.get(r.get("seed"))
+        ref = refs.get(reference_key(r))
         if r.get("controller") == REFERENCE_CONTROLLER or not ref:
             continue
         own = edges(r)
@@ -212,7 +187,7 @@ def batch_tables(batch_dir: Path) -> str:
 
 def records_tables(records: list[dict]) -> str:
     """Every table of these run records (``record.json`` objects), as Markdown."""
-    diffs = relative_differences(records)
+    diffs = reference_differences(records)
     scenarios = list(dict.fromkeys(r.get("scenario") for r in records))
     parts = []
     for s in scenarios:

@@ -34,11 +34,11 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-import sumolib
 
 from perl_sumo.errors import ConfigError
 from perl_sumo.sim.sumo.demand import Demand, read_demand
-from perl_sumo.sim.sumo.files import SumoConfig, hint, one_line, read_sumocfg
+from perl_sumo.sim.sumo.files import SumoConfig, hint, read_sumocfg
+from perl_sumo.sim.sumo.network import read_net
 
 KINDS = ("on-ramp", "off-ramp", "lane drop", "lane gain", "traffic light")
 """The kinds of :class:`Mark`."""
@@ -101,10 +101,7 @@ def read_network(path: Path | str, key: str = "net-file") -> Any:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{key}: network not found: {path}")
-    try:
-        return sumolib.net.readNet(str(path), withInternal=True, withFoes=False, withPrograms=True)
-    except Exception as exc:  # a broken network: sumolib raises whatever its parser raises
-        raise ConfigError(f"{key}: cannot read the network {path} ({one_line(exc)})") from None
+    return read_net(path, key, withInternal=True, withPrograms=True)
 
 
 def _internal(edge: Any) -> bool:

@@ -4,7 +4,8 @@ Nothing here re-computes what SUMO measured: travel time is tripinfo's ``duratio
 ``timeLoss``, emissions its ``<emissions>`` (the emissions device), flow, speed and density the
 edgeData's; this module selects, sums, averages and converts units. The files are those
 requested by :mod:`perl_sumo.sim.sumo.traffic_outputs`; every function is a pure function of
-files (read with :func:`sumolib.xml.parse`).
+files (read with :func:`sumolib.xml.parse`). :func:`traffic_summary` is a run record's
+``traffic``; :func:`reference_differences` compares runs with their no-platoon reference run.
 
 Units: times [s], distances [m] (``distance_km`` [km]), CO2 and fuel [g] (SUMO writes mg; fuel
 as mass, SUMO's default since 1.14, not with ``--emissions.volumetric-fuel``), electricity [Wh],
@@ -256,20 +257,22 @@ REFERENCE_KPIS = (
 travel time, delay (mean of the arrived, total of all), throughput, CO2."""
 
 
+def reference_key(rec: Mapping) -> tuple:
+    """What pairs a run with its no-platoon reference run: scenario, sweep values, seed."""
+    return (rec.get("scenario"), json_key(rec.get("params") or {}), rec.get("seed"))
+
+
 def reference_differences(
     records: Iterable[Mapping], kpis: tuple[str, ...] = REFERENCE_KPIS
 ) -> pd.DataFrame:
     """Each controller's traffic KPIs against the reference run of the same scenario, sweep
     values and seed, over seeds: one row per (scenario, error, params, controller, kpi) with
     ``seeds`` (pairs found), ``mean_difference`` and ``std_difference`` (value - reference, in
-    the KPI's unit; std over seeds, ddof 1, NaN for one seed), ``mean_relative_pct`` (mean of
-    100 x difference / |reference|). Records are ``record.json`` objects; only those with
-    status ``ok`` and ``traffic.all`` count; a run without a reference of its seed is left
-    out."""
-
-    def key(rec: Mapping) -> tuple:
-        params = json_key(rec.get("params") or {})
-        return (rec.get("scenario"), params, rec.get("seed"))
+    the KPI's unit; std over seeds, ddof 1, NaN for one seed), ``mean_relative_pct`` and
+    ``std_relative_pct`` (mean and std of 100 x difference / |reference|). Records are
+    ``record.json`` objects; only those with status ``ok`` and ``traffic.all`` count; a run
+    without a reference of its seed is left out."""
+    key = reference_key
 
     usable = [
         r
@@ -307,13 +310,33 @@ def reference_differences(
                 "mean_difference": float(diffs.mean()),
                 "std_difference": float(diffs.std()) if len(diffs) > 1 else math.nan,
                 "mean_relative_pct": float(rel.mean()),
+                "std_relative_pct": float(rel.std()) if len(rel) > 1 else math.nan,
             }
         )
     columns = ["scenario", "error", "params", "controller", "kpi", "seeds"]
-    columns += ["mean_difference", "std_difference", "mean_relative_pct"]
+    columns += ["mean_difference", "std_difference", "mean_relative_pct", "std_relative_pct"]
     return pd.DataFrame(rows, columns=columns)
 
 
 def json_key(value: object) -> str:
     """``value`` as canonical JSON text (sorted keys): a hashable key of a run's params."""
     return json.dumps(value, sort_keys=True, default=str)
+
+
+def traffic_summary(folder: Path, outputs: dict, platoon_ids: list[str]) -> dict:
+    """The record's ``traffic``: :func:`trip_kpis` of ``all``
+    vehicles and of the ``platoon`` (its SUMO ids; left out when unknown or without tripinfo),
+    and ``edges``, the edgeData rows (one per edge, the whole run) when written. A file SUMO did
+    not finish gives ``error`` instead of a failed run."""
+    out: dict = {}
+    try:
+        tripinfo = folder / outputs["tripinfo"]
+        out["all"] = trip_kpis(tripinfo).as_dict()
+        if platoon_ids:
+            out["platoon"] = trip_kpis(tripinfo, platoon_ids).as_dict()
+        if "edgedata" in outputs:
+            table = mean_data_table(folder / outputs["edgedata"])
+            out["edges"] = table.to_dict(orient="records")
+    except Exception as exc:  # the run's numbers stand; the KPIs say why they are missing
+        out["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
+    return out

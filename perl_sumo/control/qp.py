@@ -1,10 +1,10 @@
 """The MPC's QP: its rows, its two formulations, its data at each step, and exact solutions.
 
 The QP of eqs. (12)-(28) over the command changes dU (the indexing: :mod:`perl_sumo.control.mpc`).
-Its inequality rows, per horizon step: the spacing to the predecessor (the first follower's against
-the leader's predicted position), speed, acceleration and, with traffic, the distance to a
-vehicle that cut in ahead. Rows no command can reach (spacing and speed at k+1 follow from the
-measured state alone) are left out: they could only make the QP infeasible.
+Its inequality rows (spacing, speed, acceleration and, with traffic, cut-in rows; which exist,
+their bounds and expressions) are laid out by :mod:`perl_sumo.control.qp_rows`. Rows no command
+can reach (spacing and speed at k+1 follow from the measured state alone) are left out: they
+could only make the QP infeasible.
 
 Two formulations of the same QP (same minimiser; ``mpc.formulation``):
 
@@ -33,10 +33,9 @@ from perl_sumo.control import active_set
 from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.prediction import Homogeneous, make_prediction
+from perl_sumo.control.qp_rows import INF, QPRows  # noqa: F401 (INF re-exported)
 from perl_sumo.scenario.settings import MPCConfig
 
-INF = 1e30
-"""OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent."""
 _all = np.logical_and.reduce  # ndarray.all without its Python wrapper
 
 
@@ -57,14 +56,12 @@ def choose_formulation(n_followers: int, horizon: int) -> str:
     return "sparse" if horizon > 20 else "condensed"
 
 
-class PlatoonQP:
+class PlatoonQP(QPRows):
     """The QP of a platoon of ``n_followers``: its fixed matrices and its per-step data.
 
     ``models`` (one per follower) gives each follower the MPC's own model of it; by default all
     are ``model``. When they are all equal the QP is the homogeneous one, arithmetic and all,
     unless ``per_vehicle`` is True (:func:`~perl_sumo.control.prediction.make_prediction`)."""
-
-    KINDS = ("spacing", "speed", "accel", "cutin")
 
     def __init__(
         self,
@@ -95,74 +92,10 @@ class PlatoonQP:
             self.H1 = pred.H1
             """Per-vehicle condensed Hessian of a homogeneous platoon: H = H_1 (x) E_I."""
         self._step_model = pred.step_model()
-        kinds = self.KINDS if cutin_rows else self.KINDS[:3]
-        self._n_kinds = len(kinds)
-        state_of = {"spacing": 0, "speed": 1, "accel": 2, "cutin": 0}
-        # A row at step n is kept if its state there depends on some dU.
-        reach = pred.reach()
-        keep = np.repeat(reach[:, [state_of[k] for k in kinds]], n, axis=1).ravel()
-        self._keep = keep
-        self._keep_idx = np.flatnonzero(keep)
-        # Row expressions from the states (N, 3, I) flattened: which state, its sign, and the
-        # predecessor's position added in the spacing rows of followers 2..I.
-        state_idx = np.arange(N * 3 * n).reshape(N, 3, n)[:, [state_of[k] for k in kinds]]
-        self._row_state = state_idx.reshape(-1)[self._keep_idx]
-        sign = np.tile(np.repeat([1.0 if state_of[k] else -1.0 for k in kinds], n), N)
-        self._row_sign = sign[self._keep_idx]
-        has_pred = np.tile(
-            np.r_[False, np.ones(n - 1, bool), np.zeros((len(kinds) - 1) * n, bool)], N
-        )
-        pred_idx = np.zeros((N, len(kinds), n), dtype=np.intp)
-        pred_idx[:, 0, 1:] = state_idx[:, 0, :-1]
-        self._pred_rows = np.flatnonzero(has_pred[self._keep_idx])
-        self._pred_state = pred_idx.reshape(-1)[self._keep_idx][self._pred_rows]
-        # Row r at step s takes, one step later, the place of its row at step s + 1.
-        row_of = np.full(N * len(kinds) * n, -1)
-        row_of[self._keep_idx] = np.arange(self._keep_idx.size)
-        row_of = row_of.reshape(N, len(kinds) * n)
-        nxt = np.vstack([row_of[1:], np.full((1, len(kinds) * n), -1)])
-        self.shift_src = nxt.reshape(-1)[self._keep_idx]
-        self.shift_dst = np.full(self._keep_idx.size, -1)
-        has_src = self.shift_src >= 0
-        self.shift_dst[self.shift_src[has_src]] = np.flatnonzero(has_src)
-        # A row on the last-but-one step and its row on the last step.
-        self.extend = np.full(self._keep_idx.size, -1)
-        if N > 1:
-            pairs = np.stack([row_of[N - 2], row_of[N - 1]])
-            both = (pairs >= 0).all(axis=0)
-            self.extend[pairs[0, both]] = pairs[1, both]
-        m = len(kinds) * n
-        kind = np.tile(np.repeat(np.array(kinds), n), N)[keep]
-        self.row_kind = kind
-        """Which inequality each QP row is: ``spacing``, ``speed``, ``accel`` or ``cutin``."""
-        self.is_soft = kind != "accel"
-        self.emergency_mps2 = cfg.limits.a_emergency_mps2 - cfg.limits.a_min_mps2
-        """How much further the soft QP may brake than a_min (to the emergency deceleration)."""
-        self.accel_in = np.flatnonzero(kind == "accel")
-        self._row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
-        self._row_step = np.repeat(np.arange(N), m)[keep]
-        lim = cfg.limits
-        ones = np.ones(n)
-        lo = [lim.d_min_m * ones, lim.v_min_mps * ones, lim.a_min_mps2 * ones]
-        hi = [lim.d_max_m * ones, lim.v_max_mps * ones, lim.a_max_mps2 * ones]
-        if cutin_rows:  # inactive until a vehicle cuts in
-            lo.append(-INF * ones)
-            hi.append(INF * ones)
-        self._lo = np.tile(np.concatenate(lo), N)[keep]
-        self._hi = np.tile(np.concatenate(hi), N)[keep]
-        self._lead_rows = np.flatnonzero((kind == "spacing") & (self._row_follower == 0))
-        self._lo_lead, self._hi_lead = self._lo[self._lead_rows], self._hi[self._lead_rows]
-        # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
-        # (-p_1, the intruder in its bound) are the same expression: twins.
-        self.twin = np.arange(kind.size)
-        cut_1 = np.flatnonzero((kind == "cutin") & (self._row_follower == 0))
-        by_step = dict(zip(self._row_step[self._lead_rows], self._lead_rows, strict=True))
-        self.twin[cut_1] = [by_step[k] for k in self._row_step[cut_1]]
-        self._lead_steps = self._row_step[self._lead_rows]
-        self._cutin = np.flatnonzero(kind == "cutin")
-        self._cutin_spacing = np.flatnonzero(kind == "spacing")
+        self._layout(cfg, pred.reach(), n, N, cutin_rows)
+        kind, keep, m = self.row_kind, self._keep, self._n_kinds * n
         # The QP's constraint matrix over its variables: first n_eq dynamics rows (sparse only),
-        # then the inequality rows above.
+        # then the inequality rows (QPRows).
         G = sp.lil_matrix((m, 3 * n))
         G[:n, :n] = spacing_matrix(n)
         G[n : 3 * n, n:] = sp.eye(2 * n)
@@ -235,39 +168,6 @@ class PlatoonQP:
     @staticmethod
     def _bounds(eq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.concatenate([eq, lo]), np.concatenate([eq, hi])
-
-    def bounds_at(
-        self, leader_p: np.ndarray, ahead_p: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds on the inequality rows' expressions (spacing without the leader's term, v, a,
-        -p of the predicted states): the limits, the leader's predicted positions moved in,
-        and the cut-in rows set from ``ahead_p``."""
-        lead = leader_p[self._lead_steps]
-        lo, hi = self._lo.copy(), self._hi.copy()
-        lo[self._lead_rows] = self._lo_lead - lead
-        hi[self._lead_rows] = self._hi_lead - lead
-        if ahead_p is None or not self._cutin.size:
-            return lo, hi
-        seen = np.isfinite(ahead_p)
-        if not seen.any():  # no cut-in: its rows keep their limits (none), d_max holds
-            return lo, hi
-        rows = self._cutin
-        at = (self._row_step[rows], self._row_follower[rows])
-        lo[rows] = np.where(seen[at], self.cfg.limits.d_min_m - ahead_p[at], -INF)
-        cut = seen.any(axis=0)  # followers with a cut-in this step
-        lifted = self._cutin_spacing[cut[self._row_follower[self._cutin_spacing]]]
-        hi[lifted] = INF
-        return lo, hi
-
-    def rows(self, X: np.ndarray) -> np.ndarray:
-        """The inequality rows' expressions of predicted states X (N, 3, I), in row order:
-        each row's state (``-p_i`` for spacing and cut-in rows), plus ``p_{i-1}`` in the
-        spacing rows of followers i >= 2."""
-        flat = X.reshape(-1)
-        r = flat.take(self._row_state)
-        r *= self._row_sign
-        r[self._pred_rows] += flat.take(self._pred_state)
-        return r
 
     def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The free response F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
@@ -355,12 +255,6 @@ class PlatoonQP:
             self.is_soft,
             self.cfg.slack_weight,
         )
-
-    def soft_lo(self, lo: np.ndarray) -> np.ndarray:
-        """Lower bounds of the soft QP: braking allowed down to the emergency deceleration."""
-        out = lo.copy()
-        out[self.accel_in] += self.emergency_mps2
-        return out
 
     def A_rows(self, S: np.ndarray) -> np.ndarray:
         """Rows S of the condensed constraint matrix (on dU), dense."""

@@ -163,12 +163,6 @@ def predict_ahead(state: PlatoonState, dt_s: float, horizon: int) -> np.ndarray 
     ahead = np.asarray(state.ahead, dtype=float)
     if np.isnan(ahead).all():  # no cut-in (the usual step): every prediction NaN
         return np.full((horizon, ahead.shape[0]), np.nan)
-    # constant_acceleration(p, v, a, t)[0] of the rows [p, v, a], positions alone (the same
-    # arithmetic, without the speeds and accelerations nobody reads)
-    p, v, a = ahead.T[:, None, :]  # each (1, I)
-    t = (dt_s * np.arange(1, horizon + 1))[:, None]
-    pos = p + v * t + 0.5 * a * t * t
-    stops = (a < 0) & (v + a * t < 0)
-    if stops.any():
-        pos = np.where(stops, p - v * v / (2.0 * np.where(a < 0, a, -1.0)), pos)
-    return pos
+    return constant_acceleration(
+        ahead[:, 0], ahead[:, 1], ahead[:, 2], dt_s * np.arange(1, horizon + 1)
+    )[0]

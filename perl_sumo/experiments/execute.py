@@ -17,7 +17,7 @@ so every run leaves the same files, whichever command started it:
   under the key ``status`` of the file's metadata;
 - in SUMO, SUMO's own ``fcd.xml[.gz]``, ``collisions.xml``, ``tripinfo.xml`` (emissions device
   on every vehicle) and, for a scenario's ``kpi_edges``, ``edgedata.xml``; the record's
-  ``traffic`` holds their KPIs (:func:`traffic_summary`).
+  ``traffic`` holds their KPIs (:func:`perl_sumo.analysis.traffic.traffic_summary`).
 
 :func:`execute` runs into ``runs/.<id>.partial`` and renames it to ``runs/<id>`` when the run
 has ended, so an interrupted run never leaves a half-written result;
@@ -42,7 +42,7 @@ from pathlib import Path
 
 from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
-from perl_sumo.analysis.traffic import mean_data_table, trip_kpis
+from perl_sumo.analysis.traffic import traffic_summary
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import status as st
 from perl_sumo.experiments.run_files import RECORD, STEPS, write_steps
@@ -297,7 +297,7 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         simulated_s = float(result.timing.get("steps", 0)) * spec.scenario.dt_s
         # the control loop alone: SUMO's start-up, warm-up and the platoon's insertion or
         # formation (the plant's reset) and the learners' set-up are the run's start-up
-        reset_s = float(getattr(plant, "timing", {}).get("reset", 0.0)) if plant else 0.0
+        reset_s = float(record["timing"].get("plant", {}).get("reset", 0.0))
         control_wall_s = float(result.timing.get("loop", loop_wall_s)) - reset_s
         record["simulated_s"] = simulated_s
         record["loop_wall_s"] = loop_wall_s
@@ -325,25 +325,6 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     if bad_input is not None:
         raise bad_input
     return record
-
-
-def traffic_summary(folder: Path, outputs: dict, platoon_ids: list[str]) -> dict:
-    """The record's ``traffic``: :func:`~perl_sumo.analysis.traffic.trip_kpis` of ``all``
-    vehicles and of the ``platoon`` (its SUMO ids; left out when unknown or without tripinfo),
-    and ``edges``, the edgeData rows (one per edge, the whole run) when written. A file SUMO did
-    not finish gives ``error`` instead of a failed run."""
-    out: dict = {}
-    try:
-        tripinfo = folder / outputs["tripinfo"]
-        out["all"] = trip_kpis(tripinfo).as_dict()
-        if platoon_ids:
-            out["platoon"] = trip_kpis(tripinfo, platoon_ids).as_dict()
-        if "edgedata" in outputs:
-            table = mean_data_table(folder / outputs["edgedata"])
-            out["edges"] = table.to_dict(orient="records")
-    except Exception as exc:  # the run's numbers stand; the KPIs say why they are missing
-        out["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
-    return out
 
 
 def partial_dir(runs_dir: Path, spec: RunSpec) -> Path:

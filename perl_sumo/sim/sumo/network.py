@@ -15,10 +15,11 @@ from perl_sumo.errors import ConfigError
 from perl_sumo.sim.sumo.files import one_line
 
 
-def read_net(path: Path, key: str):
-    """The network ``path`` (``sumolib.net.Net``); ConfigError if it cannot be read."""
+def read_net(path: Path, key: str, **options: bool):
+    """The network ``path`` (``sumolib.net.Net``; ``options`` are ``readNet``'s, e.g.
+    ``withInternal``, ``withPrograms``); ConfigError if it cannot be read."""
     try:
-        return sumolib.net.readNet(str(path), withFoes=False)
+        return sumolib.net.readNet(str(path), withFoes=False, **options)
     except Exception as exc:  # a broken network: sumolib raises whatever its parser raises
         raise ConfigError(f"{key}: cannot read the network {path} ({one_line(exc)})") from None
 

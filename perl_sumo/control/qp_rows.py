@@ -1,0 +1,134 @@
+"""The MPC's QP rows: which inequality rows exist, what each one is, its bounds, its expression.
+
+Per horizon step and follower, in this order: the spacing to the predecessor (the first
+follower's against the leader's predicted position), speed, acceleration and, with traffic, the
+distance to a vehicle that cut in ahead. A row no command can reach (its state at that step does
+not depend on any dU) is left out. :class:`QPRows` lays them out once (which rows, their kind,
+follower and step, limits, how a row moves one step on, the twin rows that are one expression)
+and, per step, gives their bounds (:meth:`QPRows.bounds_at`) and their expressions of predicted
+states (:meth:`QPRows.rows`). :class:`perl_sumo.control.qp.PlatoonQP` builds the QP on them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perl_sumo.scenario.settings import MPCConfig
+
+INF = 1e30
+"""OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent."""
+
+
+class QPRows:
+    """The inequality rows of a platoon's QP (see the module docstring); a base of
+    :class:`~perl_sumo.control.qp.PlatoonQP`."""
+
+    KINDS = ("spacing", "speed", "accel", "cutin")
+    cfg: MPCConfig
+
+    def _layout(self, cfg: MPCConfig, reach: np.ndarray, n: int, N: int, cutin_rows: bool) -> None:
+        """Lay the rows out for ``n`` followers over ``N`` steps; ``reach`` (N, 3): whether
+        the state at step n depends on some dU (the prediction's ``reach()``)."""
+        kinds = self.KINDS if cutin_rows else self.KINDS[:3]
+        self._n_kinds = len(kinds)
+        state_of = {"spacing": 0, "speed": 1, "accel": 2, "cutin": 0}
+        # A row at step n is kept if its state there depends on some dU.
+        keep = np.repeat(reach[:, [state_of[k] for k in kinds]], n, axis=1).ravel()
+        self._keep = keep
+        self._keep_idx = np.flatnonzero(keep)
+        # Row expressions from the states (N, 3, I) flattened: which state, its sign, and the
+        # predecessor's position added in the spacing rows of followers 2..I.
+        state_idx = np.arange(N * 3 * n).reshape(N, 3, n)[:, [state_of[k] for k in kinds]]
+        self._row_state = state_idx.reshape(-1)[self._keep_idx]
+        sign = np.tile(np.repeat([1.0 if state_of[k] else -1.0 for k in kinds], n), N)
+        self._row_sign = sign[self._keep_idx]
+        has_pred = np.tile(
+            np.r_[False, np.ones(n - 1, bool), np.zeros((len(kinds) - 1) * n, bool)], N
+        )
+        pred_idx = np.zeros((N, len(kinds), n), dtype=np.intp)
+        pred_idx[:, 0, 1:] = state_idx[:, 0, :-1]
+        self._pred_rows = np.flatnonzero(has_pred[self._keep_idx])
+        self._pred_state = pred_idx.reshape(-1)[self._keep_idx][self._pred_rows]
+        # Row r at step s takes, one step later, the place of its row at step s + 1.
+        row_of = np.full(N * len(kinds) * n, -1)
+        row_of[self._keep_idx] = np.arange(self._keep_idx.size)
+        row_of = row_of.reshape(N, len(kinds) * n)
+        nxt = np.vstack([row_of[1:], np.full((1, len(kinds) * n), -1)])
+        self.shift_src = nxt.reshape(-1)[self._keep_idx]
+        self.shift_dst = np.full(self._keep_idx.size, -1)
+        has_src = self.shift_src >= 0
+        self.shift_dst[self.shift_src[has_src]] = np.flatnonzero(has_src)
+        # A row on the last-but-one step and its row on the last step.
+        self.extend = np.full(self._keep_idx.size, -1)
+        if N > 1:
+            pairs = np.stack([row_of[N - 2], row_of[N - 1]])
+            both = (pairs >= 0).all(axis=0)
+            self.extend[pairs[0, both]] = pairs[1, both]
+        kind = np.tile(np.repeat(np.array(kinds), n), N)[keep]
+        self.row_kind = kind
+        """Which inequality each QP row is: ``spacing``, ``speed``, ``accel`` or ``cutin``."""
+        self.is_soft = kind != "accel"
+        self.emergency_mps2 = cfg.limits.a_emergency_mps2 - cfg.limits.a_min_mps2
+        """How much further the soft QP may brake than a_min (to the emergency deceleration)."""
+        self.accel_in = np.flatnonzero(kind == "accel")
+        self._row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
+        self._row_step = np.repeat(np.arange(N), len(kinds) * n)[keep]
+        lim = cfg.limits
+        ones = np.ones(n)
+        lo = [lim.d_min_m * ones, lim.v_min_mps * ones, lim.a_min_mps2 * ones]
+        hi = [lim.d_max_m * ones, lim.v_max_mps * ones, lim.a_max_mps2 * ones]
+        if cutin_rows:  # inactive until a vehicle cuts in
+            lo.append(-INF * ones)
+            hi.append(INF * ones)
+        self._lo = np.tile(np.concatenate(lo), N)[keep]
+        self._hi = np.tile(np.concatenate(hi), N)[keep]
+        self._lead_rows = np.flatnonzero((kind == "spacing") & (self._row_follower == 0))
+        self._lo_lead, self._hi_lead = self._lo[self._lead_rows], self._hi[self._lead_rows]
+        # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
+        # (-p_1, the intruder in its bound) are the same expression: twins.
+        self.twin = np.arange(kind.size)
+        cut_1 = np.flatnonzero((kind == "cutin") & (self._row_follower == 0))
+        by_step = dict(zip(self._row_step[self._lead_rows], self._lead_rows, strict=True))
+        self.twin[cut_1] = [by_step[k] for k in self._row_step[cut_1]]
+        self._lead_steps = self._row_step[self._lead_rows]
+        self._cutin = np.flatnonzero(kind == "cutin")
+        self._cutin_spacing = np.flatnonzero(kind == "spacing")
+
+    def bounds_at(
+        self, leader_p: np.ndarray, ahead_p: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on the inequality rows' expressions (spacing without the leader's term, v, a,
+        -p of the predicted states): the limits, the leader's predicted positions moved in,
+        and the cut-in rows set from ``ahead_p``."""
+        lead = leader_p[self._lead_steps]
+        lo, hi = self._lo.copy(), self._hi.copy()
+        lo[self._lead_rows] = self._lo_lead - lead
+        hi[self._lead_rows] = self._hi_lead - lead
+        if ahead_p is None or not self._cutin.size:
+            return lo, hi
+        seen = np.isfinite(ahead_p)
+        if not seen.any():  # no cut-in: its rows keep their limits (none), d_max holds
+            return lo, hi
+        rows = self._cutin
+        at = (self._row_step[rows], self._row_follower[rows])
+        lo[rows] = np.where(seen[at], self.cfg.limits.d_min_m - ahead_p[at], -INF)
+        cut = seen.any(axis=0)  # followers with a cut-in this step
+        lifted = self._cutin_spacing[cut[self._row_follower[self._cutin_spacing]]]
+        hi[lifted] = INF
+        return lo, hi
+
+    def rows(self, X: np.ndarray) -> np.ndarray:
+        """The inequality rows' expressions of predicted states X (N, 3, I), in row order:
+        each row's state (``-p_i`` for spacing and cut-in rows), plus ``p_{i-1}`` in the
+        spacing rows of followers i >= 2."""
+        flat = X.reshape(-1)
+        r = flat.take(self._row_state)
+        r *= self._row_sign
+        r[self._pred_rows] += flat.take(self._pred_state)
+        return r
+
+    def soft_lo(self, lo: np.ndarray) -> np.ndarray:
+        """Lower bounds of the soft QP: braking allowed down to the emergency deceleration."""
+        out = lo.copy()
+        out[self.accel_in] += self.emergency_mps2
+        return out
