@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
+from tables import log  # benchmarks/tables.py, beside this script
 
 WARMUP = 10
 """The first steps of each run left out (as in ``run.py``'s MPC section)."""
@@ -42,11 +41,9 @@ def step_section(cfg, repeat: int) -> list[dict]:
             row[name + "mean_us"] = float(np.mean(x))
         row["mpc_median_us"] = float(np.median(t["mpc"]))
         rows.append(row)
-        print(
+        log(
             f"  {controller}: overhead median {row['overhead_median_us']:.1f} us, residual "
-            f"mean {row['residual_mean_us']:.1f} us",
-            file=sys.stderr,
-            flush=True,
+            f"mean {row['residual_mean_us']:.1f} us"
         )
     return rows
 
