@@ -203,7 +203,7 @@ def _q_learner(n=2):
         np.random.default_rng(0),
     )
     learner.q[:, -1] = 1.0  # every rule picks the largest gain, 1
-    learner._greedy = np.argmax(learner.q, axis=1)
+    learner._greedy = np.argmax(learner.q, axis=1).tolist()
     return learner
 
 

@@ -93,6 +93,12 @@ class ProfileReference:
         """The leader's [p, v, a] and X*_k (3I,) at t_k, for the log."""
         return self._lead[k], self._x[k]
 
+    def logged(self, leader: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`now` at t_0 .. t_{m-1} for the m logged leader states ``leader`` (m, 3):
+        (m, 3) and (m, 3I)."""
+        m = leader.shape[0]
+        return self._lead[:m], self._x[:m]
+
 
 class MeasuredLeaderReference:
     """References of a free leader: its measured state, predicted at constant acceleration."""
@@ -139,6 +145,11 @@ class MeasuredLeaderReference:
     def now(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:
         lead = np.asarray(state.leader, dtype=float)
         return lead, self._followers(*lead)
+
+    def logged(self, leader: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`now` for the m logged leader states ``leader`` (m, 3) at once (the same
+        arithmetic, element by element): (m, 3) and (m, 3I)."""
+        return leader, self._followers(*leader.T)
 
 
 def make_reference(

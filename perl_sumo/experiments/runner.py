@@ -214,17 +214,17 @@ def run(
     lanes_of = plant if hasattr(plant, "lanes") else None
     lane_log: list[list[str] | None] = [None] * (K + 2)
 
+    logged = [0]  # the times logged so far (a prefix of the block's rows)
+
     def log_state(k: int, state: PlatoonState) -> None:
+        """The measured state at t_k; its references and spacings follow from the logged
+        states and are written once after the loop (:func:`_log_derived`)."""
         if lanes_of is not None:
             lane_log[k] = list(lanes_of.lanes)  # type: ignore[attr-defined]
-        lead_now, x_now = reference.now(k, state)
         rows = block[k]  # p, v, a, p_ref, v_ref, a_ref, spacing, ...: leader in column 0
-        rows[:3, 0], rows[3:6, 0] = state.leader, lead_now
+        rows[:3, 0] = state.leader
         rows[0, 1:], rows[1, 1:], rows[2, 1:] = state.p, state.v, state.a
-        rows[3:6, 1:] = x_now.reshape(3, n)
-        p = state.p  # the spacing p_{i-1} - p_i (PlatoonState.spacing), written in place
-        rows[6, 1] = state.leader[0] - p[0]
-        np.subtract(p[:-1], p[1:], out=rows[6, 2:])
+        logged[0] = k + 1
 
     def controller_view(k: int, state: PlatoonState) -> PlatoonState:
         """What the controller knows at step k: measured, then sent over the uplink."""
@@ -324,6 +324,7 @@ def run(
         plant.close()
 
     t_finish = clock()
+    _log_derived(block[: logged[0]], reference)
     sums, step_timing = loop_timing([t for t in stamps if t is not None], t_closed, dt)
     worst = {key: sums.pop(key) for key in ("worst_step_s", "worst_step_time_s")}
     timing.update(sums, loop=t_closed - t_loop)
@@ -361,3 +362,15 @@ def run(
         step_timing=step_timing,
         plant_info=info,
     )
+
+
+def _log_derived(block: np.ndarray, reference) -> None:
+    """Fill the logged times' reference rows (``reference.logged``, from the logged leader
+    states) and spacings ``p_{i-1} - p_i`` (:attr:`PlatoonState.spacing`, the leader's position
+    in column 0) into ``block`` (times, rows, I+1) in place: the arithmetic of each step's,
+    for all steps at once."""
+    n = block.shape[2] - 1
+    lead_ref, x_ref = reference.logged(block[:, :3, 0])
+    block[:, 3:6, 0] = lead_ref
+    block[:, 3:6, 1:] = x_ref.reshape(-1, 3, n)
+    np.subtract(block[:, 0, :-1], block[:, 0, 1:], out=block[:, 6, 1:])

@@ -159,7 +159,8 @@ class FuzzyQResidual:
         self._step_bounds = (a_min_mps2 * model.dt_s, a_max_mps2 * model.dt_s)
         self.q = np.zeros((cfg.labels, self.actions.size))
         self._tie = -1e-9 * self.actions  # ties go to the smallest gain
-        self._greedy = np.argmax(self.q + self._tie, axis=1)  # recomputed after each update
+        self._greedy = np.argmax(self.q + self._tie, axis=1).tolist()  # each rule's greedy gain
+        # (recomputed after each update)
         self.residual = [0.0] * n_followers
         """The residual of each follower [m/s] (Python floats)."""
         self.error = [0.0] * n_followers
@@ -172,22 +173,29 @@ class FuzzyQResidual:
         self._steps = 0
         self._n = n_followers
         self._labels = cfg.labels
-        self._shape = (n_followers, cfg.labels)
+        self._draws = n_followers * cfg.labels  # one exploration draw per follower and rule
         self._n_actions = int(self.actions.size)
         self._gains = self.actions.tolist()
         self._centres_list = _centres(cfg.labels).tolist()
         self._width = self._centres_list[1] - self._centres_list[0]
 
     def command(self, u_mpc: np.ndarray, state: PlatoonState) -> np.ndarray:
-        rng, labels = self.rng, self._labels
-        greedy = self._greedy.tolist()
+        rng, labels, greedy = self.rng, self._labels, self._greedy
         chosen = [greedy] * self._n  # (read only: a follower that explores gets its own copy)
         p = self.cfg.greedy_prob  # each rule explores where its draw is >= p (row-major)
-        at = [f for f, x in enumerate(rng.random(self._shape).ravel().tolist()) if x >= p]
+        at = [f for f, x in enumerate(rng.random(self._draws).tolist()) if x >= p]
         if at:  # (an empty draw leaves the generator's state as it is)
-            for f, pick in zip(
-                at, rng.integers(0, self._n_actions, size=len(at)).tolist(), strict=True
-            ):
+            # k scalar draws are the draws of one integers(0, n, size=k) (the generator keeps
+            # its spare 32 bits between calls; tests/test_learners_fast.py pins it) and cost
+            # 1.5 us each against 6.4 us for the call with size: cheaper for up to 3 (the
+            # mean is 2.8 of 28 at greedy_prob 0.9)
+            n_actions = self._n_actions
+            picks = (
+                [int(rng.integers(n_actions)) for _ in at]
+                if len(at) <= 3
+                else rng.integers(0, n_actions, size=len(at)).tolist()
+            )
+            for f, pick in zip(at, picks, strict=True):
                 i = f // labels
                 if chosen[i] is greedy:
                     chosen[i] = greedy.copy()
@@ -196,7 +204,7 @@ class FuzzyQResidual:
         lo, hi = self._step_bounds
         bound = self.cfg.max_residual_mps
         residual = self.residual
-        out = np.asarray(u_mpc, dtype=float).tolist()
+        out = u_mpc.tolist()
         for i, c in enumerate(chosen):
             if stale is not None and stale[i]:  # no measured error since the last step: hold
                 x = 0.0
@@ -298,5 +306,5 @@ class FuzzyQResidual:
                     elif old == b or new != new or b != b:  # it was, or NaN: look again
                         best[j] = max(row)
         self.q = np.array(q)
-        self._greedy = np.argmax(self.q + self._tie, axis=1)
+        self._greedy = np.argmax(self.q + self._tie, axis=1).tolist()
         self._batch.clear()
