@@ -132,12 +132,14 @@ def _state(v, a, t=0.0):
     return PlatoonState(t, np.array([0.0, 15.0, 0.0]), -20.0 * np.arange(1, v.size + 1), v, a)
 
 
+@pytest.mark.parametrize("greedy_prob", [0.7, 0.93])
 @pytest.mark.parametrize("link, nan_at", [(False, None), (True, None), (False, 300), (True, 300)])
-def test_fuzzy_q_command_observe_update_equal_the_vectorised_form(link, nan_at):
+def test_fuzzy_q_command_observe_update_equal_the_vectorised_form(link, nan_at, greedy_prob):
     """Hundreds of random transitions (noisy errors, stale and lost messages over a link, a NaN
     measurement): the same commands, residuals, errors, Q table and generator state, bit for
-    bit."""
-    cfg = FuzzyQConfig(greedy_prob=0.7)  # many exploring rules: many integer draws
+    bit. At greedy_prob 0.7 most steps draw more than 3 exploring gains (one call with size),
+    at 0.93 most draw 3 or fewer (scalar calls): both must draw what the vectorised form does."""
+    cfg = FuzzyQConfig(greedy_prob=greedy_prob)
     n, model = 4, VehicleModel(0.1, Dynamics())
     fast = FuzzyQResidual(cfg, n, model, -5.0, 3.0, 7, np.random.default_rng(11))
     slow = _VectorisedFuzzyQ(cfg, n, model, -5.0, 3.0, 7, np.random.default_rng(11))

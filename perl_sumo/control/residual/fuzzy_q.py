@@ -186,9 +186,9 @@ class FuzzyQResidual:
         at = [f for f, x in enumerate(rng.random(self._draws).tolist()) if x >= p]
         if at:  # (an empty draw leaves the generator's state as it is)
             # k scalar draws are the draws of one integers(0, n, size=k) (the generator keeps
-            # its spare 32 bits between calls; tests/test_learners_fast.py pins it) and cost
-            # 1.5 us each against 6.4 us for the call with size: cheaper for up to 3 (the
-            # mean is 2.8 of 28 at greedy_prob 0.9)
+            # its spare 32 bits between calls; tests/test_learners_fast.py pins it) and are
+            # cheaper for k <= 3 (the mean is 2.8 of 28 at greedy_prob 0.9): alone 1.5 us
+            # each against 6.4 us with size; in the run loop about 10 against 14 us for k = 3
             n_actions = self._n_actions
             picks = (
                 [int(rng.integers(n_actions)) for _ in at]
