@@ -2,12 +2,13 @@
 
 Cases: the paper's tests (``paper-s1``/``paper-s2``, affine and quadratic error, ``mpc+q``,
 point-mass plant); the shipped SUMO corridor (``mpc`` and ``mpc+q``, errors none and affine,
-seeds 0-2; cut-ins and soft-QP steps); an infeasible corridor (the same corridor with a spacing
-band of 1 m, [25, 26] m around a 25.5 m reference, and accelerations limited to [-1, 1] m/s^2:
-the free leader's speed changes in traffic cannot be followed inside that band, so the hard QP
-is infeasible on about half of the steps, in long stretches); and ``paper-s2`` (affine, ``mpc``)
-for platoon sizes I and horizons N. Each step's condensed QP is recorded by the MPC itself
-(``PlatoonMPC(record=...)``) and solved again, in order, by:
+seeds 0-2; cut-ins and soft-QP steps); the shipped arterial (the same runs: 240 s through
+signalised junctions and side-street traffic); an infeasible corridor (the same corridor with a
+spacing band of 1 m, [25, 26] m around a 25.5 m reference, and accelerations limited to [-1, 1]
+m/s^2: the free leader's speed changes in traffic cannot be followed inside that band, so the
+hard QP is infeasible on about half of the steps, in long stretches); and ``paper-s2`` (affine,
+``mpc``) for platoon sizes I and horizons N. Each step's condensed QP is recorded by the MPC
+itself (``PlatoonMPC(record=...)``) and solved again, in order, by:
 
 * ``mpc``: the project's MPC as it ran (its own wall time per step, from the closed loop; its
   row's ``cpu_*`` keys: the same steps' CPU time, the wall time less any wait for a core);
@@ -120,6 +121,11 @@ def cases(cfg, root, quick: bool, sizes, horizons, log) -> list[Case]:
     add(
         f"corridor ({len(combos) * len(seeds)} runs)",
         [record_sumo(cfg, root, corridor, c, e, s) for c, e in combos for s in seeds],
+    )
+    arterial = cfg.scenario("arterial")
+    add(
+        f"arterial ({len(combos) * len(seeds)} runs)",
+        [record_sumo(cfg, root, arterial, c, e, s) for c, e in combos for s in seeds],
     )
     bad = infeasible_corridor(cfg)
     add(
