@@ -25,13 +25,15 @@ def step_section(cfg, repeat: int) -> list[dict]:
             for key, values in result.step_timing.items():
                 parts.setdefault(key, []).append(values[WARMUP:])
         t = {key: 1e6 * np.concatenate(v) for key, v in parts.items()}  # [us]
+        logging = t["log"] + t["other"]  # the step's commands, then the new state
         figures = {
-            "controller_": t["reference"] + t["residual"] + t["other"],
-            "overhead_": t["reference"] + t["residual"] + t["actuation"] + t["other"],
+            "controller_": t["reference"] + t["residual"] + logging,
+            "overhead_": t["reference"] + t["residual"] + t["actuation"] + logging,
             "residual_": t["residual"],
             "reference_": t["reference"],
             "actuation_": t["actuation"],
             "other_": t["other"],
+            "log_": t["log"],
         }
         row: dict = {"scenario": "paper-s2", "I": scenario.followers, "controller": controller}
         row["steps"] = int(t["mpc"].size)
@@ -61,6 +63,7 @@ STEP_COLS = [
     ("residual_p99_us", "residual p99", ".1f"),
     ("residual_mean_us", "residual mean", ".1f"),
     ("actuation_median_us", "error med", ".1f"),
+    ("log_median_us", "log cmd med", ".1f"),
     ("other_median_us", "log+rest med", ".1f"),
     ("mpc_median_us", "MPC med", ".1f"),
 ]

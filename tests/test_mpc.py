@@ -360,7 +360,7 @@ def test_runner_logs_solver_effort_and_times_its_parts(cfg):
     r = run(s, "mpc+q", cfg.error("affine"))
     wall = time.perf_counter() - t0
     assert r.timing["steps"] == s.steps
-    parts = [r.timing[k] for k in ("reference", "mpc", "residual", "actuation", "plant")]
+    parts = [r.timing[k] for k in ("reference", "mpc", "residual", "actuation", "log", "plant")]
     assert all(p > 0 for p in parts) and sum(parts) < wall
     f = r.steps[(r.steps.vehicle == 1) & (r.steps.solver_status != "")]
     shortcut = f.qp_iterations == 0

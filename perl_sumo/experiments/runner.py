@@ -78,19 +78,20 @@ class RunResult:
     timing: dict[str, float] = field(default_factory=dict)
     """Wall time [s] of the run's parts, summed over its steps: ``reference`` (references and
     predictions of the leader and cut-ins), ``mpc`` (or the SUMO baseline's speed), ``residual``
-    (command and learning), ``actuation`` (the injected error), ``plant`` (``plant.step``),
-    ``steps`` (their number), ``loop`` (the whole loop from ``plant.reset`` to the last step:
-    the parts plus logging and bookkeeping), ``worst_step_s`` (the wall time of the slowest
-    control step: all of a step but ``plant.step``), ``worst_step_time_s`` (the simulated time
-    at which it began; 0 if no step ran) and ``finish`` (the step log's DataFrame and the
-    metrics, once)."""
+    (command and learning), ``actuation`` (the link's downlink and the injected error), ``log``
+    (the step log's writes of the step's commands and solver figures), ``plant``
+    (``plant.step``), ``steps`` (their number), ``loop`` (the whole loop from ``plant.reset`` to
+    the last step: the parts plus logging the new state and bookkeeping), ``worst_step_s`` (the
+    wall time of the slowest control step: all of a step but ``plant.step``),
+    ``worst_step_time_s`` (the simulated time at which it began; 0 if no step ran) and
+    ``finish`` (the step log's DataFrame and the metrics, once)."""
     message: str = ""
     """What ended the run early, in the loop's words (where and when it collided, which vehicle
     left); empty for ``ok``."""
     step_timing: dict[str, np.ndarray] = field(default_factory=dict)
     """The parts of :attr:`timing` per control step [s], arrays of length ``steps``:
-    ``reference``, ``mpc``, ``residual``, ``actuation``, ``plant`` and ``other`` (the rest of
-    the step's iteration: logging the new state and the loop's bookkeeping)."""
+    ``reference``, ``mpc``, ``residual``, ``actuation``, ``log``, ``plant`` and ``other`` (the
+    rest of the step's iteration: logging the new state and the loop's bookkeeping)."""
     plant_info: dict = field(default_factory=dict)
     """What the plant reports beyond the step log (SUMO: ``t0_sumo_s``, the SUMO time at which
     control started, ``start_wait_s``, ``formation_wait_s``, ``insert_retries``,
@@ -269,13 +270,14 @@ def run(
             t3 = clock()
             u_vehicle = u_cmd if network is None else network.downlink(k, u_cmd, plan(u_cmd), state)
             u_applied = actuator.apply(u_vehicle, state.time_s)
+            t4 = clock()
             rows = block[k]
             rows[7, 1:], rows[8, 1:], rows[9, 1:] = step.u, u_cmd, u_applied
             status_log[k], solve_log[k] = step.status, step.solve_time_s
             qp_log[k], iter_log[k] = step.qp_time_s, step.iterations
-            t4 = clock()
-            next_state = plant.step(u_applied)
             t5 = clock()
+            next_state = plant.step(u_applied)
+            t6 = clock()
             if limited:
                 log["a_demanded"][k + 1, 1:] = plant.a_demanded  # type: ignore[attr-defined]
                 limited_log[k + 1] = plant.limited  # type: ignore[attr-defined]
@@ -299,7 +301,7 @@ def run(
                         limited=limited_log[j + 1] if limited else None,
                     )
                 last_fresh = fresh
-            stamps[k] = (t0, t1, t2, t3, t4, t5, clock())
+            stamps[k] = (t0, t1, t2, t3, t4, t5, t6, clock())
             state, view = next_state, next_view
             k += 1
             fastest = float(state.v.max())
