@@ -160,6 +160,28 @@ def test_failed_solves_shift_the_last_plan_and_are_counted(cfg):
     assert result.metrics["solver_failures"] == len(steps) - 1 > 50
 
 
+@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+@pytest.mark.parametrize("where", ["x", "ref", "leader_p", "u_prev"])
+def test_a_nan_or_inf_anywhere_in_the_data_falls_back(solver, where):
+    # one finite check covers all four inputs, whichever entry (even leader_p[0], in no row)
+    mpc = PlatoonMPC(MPCConfig(solver=solver), 0.1, N_F)
+    ref, lead = _refs(mpc)
+    x = np.concatenate([-20.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
+    for at in (0, -1):
+        for bad in (np.nan, np.inf, -np.inf):
+            mpc.reset(np.full(N_F, 15.0))
+            assert mpc.step(x, ref, lead).status == "solved"
+            data = {
+                "x": x.copy(),
+                "ref": ref.copy(),
+                "leader_p": lead.copy(),
+                "u_prev": mpc.u_prev.copy(),
+            }
+            data[where].flat[at] = bad
+            mpc.u_prev = data["u_prev"]
+            assert mpc.step(data["x"], data["ref"], data["leader_p"]).status == "fallback"
+
+
 def test_mpc_model_may_differ_from_plant(cfg):
     s = cfg.scenario("miscalibrated-s2")
     assert s.vehicle.tau_s == 0.7 and s.mpc.model.tau_s == 0.5

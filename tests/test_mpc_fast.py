@@ -85,3 +85,72 @@ def test_the_empty_active_set_is_shared_and_read_only():
         EMPTY.rows[...] = 1
     moved = EMPTY.moved(np.arange(5), extend=np.full(5, -1))
     assert moved.rows.size == 0 and moved.rows.flags.writeable
+
+
+def _states_near_the_limits(qp: PlatoonQP, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    """Predicted states (N, 3, I) and leader positions on a grid of whole metres that holds
+    the limits (15..30 m gaps, 0..40 m/s, -5..3 m/s^2) with many rows exactly at a bound; then
+    one state moved by a metre or by the least a float can move, or NaN, or left."""
+    lim, N, n = qp.cfg.limits, qp.N, qp.n
+    lead = 300.0 + rng.integers(0, 50, N).astype(float)
+    gaps = rng.integers(lim.d_min_m, lim.d_max_m + 1, (N, n)).astype(float)
+    X = np.empty((N, 3, n))
+    X[:, 0] = lead[:, None] - np.cumsum(gaps, axis=1)
+    X[:, 1] = rng.integers(lim.v_min_mps, lim.v_max_mps + 1, (N, n))
+    X[:, 2] = rng.integers(lim.a_min_mps2, lim.a_max_mps2 + 1, (N, n))
+    s, k, i = rng.integers(N), rng.integers(3), rng.integers(n)
+    y = X[s, k, i]
+    X[s, k, i] = rng.choice(
+        [y, y - 1.0, y + 1.0, np.nextafter(y, -INF), np.nextafter(y, INF), np.nan]
+    )
+    return X, lead
+
+
+@pytest.mark.parametrize(
+    "n, cutin_rows, per_vehicle",
+    [(1, False, False), (4, False, False), (4, True, True), (7, True, False)],
+)
+def test_within_answers_as_the_plain_rows_and_bounds(n, cutin_rows, per_vehicle):
+    qp = _qp(n, cutin_rows, per_vehicle=per_vehicle)
+    rng = np.random.default_rng(11)
+    answers = []
+    for j in range(400):
+        if j % 2:
+            X, lead = _states_near_the_limits(qp, rng)
+        else:  # anywhere: most such states break a row
+            X, lead = rng.normal(0.0, 30.0, (qp.N, 3, n)), rng.normal(0.0, 30.0, qp.N)
+        lo, hi = qp.bounds_at(lead, None)
+        r = _rows_plain(qp, X)
+        want = bool(np.all(lo <= r) and np.all(r <= hi))
+        assert qp.within(X, np.zeros_like(X), lead) is want
+        answers.append(want)
+        # R as response + F: the rows of that sum (which rounds), as unconstrained() sees them
+        F = rng.normal(0.0, 1.0, X.shape)
+        r = qp.rows((X - F) + F)
+        assert qp.within(X - F, F, lead) is bool(np.all(lo <= r) and np.all(r <= hi))
+    assert 0.2 < np.mean(answers) < 0.8  # both answers, often
+
+
+@pytest.mark.parametrize("per_vehicle", [False, True])
+def test_free_flow_is_the_unconstrained_shortcut_bit_for_bit(per_vehicle):
+    qp = _qp(4, True, per_vehicle=per_vehicle)
+    rng = np.random.default_rng(7)
+    t = 0.1 * np.arange(1, qp.N + 1)
+    behind = 20.0 * np.arange(1, 5)
+    found = []
+    for _ in range(300):  # a platoon on its 20 m references, then disturbed
+        scale = rng.choice([0.01, 0.3, 3.0])
+        x = np.concatenate([300.0 - behind, np.full(4, 15.0), np.zeros(4)])
+        x += rng.normal(0.0, scale, 12)
+        u_prev = 15.0 + rng.normal(0.0, scale, 4)
+        lead = 300.0 + 15.0 * t
+        p = lead[:, None] - behind
+        ref = np.hstack([p, np.full((qp.N, 4), 15.0), np.zeros((qp.N, 4))])
+        F = qp.free(x, u_prev)
+        want = qp.unconstrained(F, ref, *qp.bounds_at(lead, None))
+        got = qp.free_flow(F, ref.reshape(qp.N, 3, 4), lead)
+        assert (got is None) == (want is None)
+        if got is not None:
+            assert got[0].tobytes() == want[0].tobytes() and got[1] is want[1] is EMPTY
+        found.append(got is not None)
+    assert 0.2 < np.mean(found) < 0.95

@@ -30,7 +30,6 @@ Only converged solutions are used: no unconverged iterate is ever accepted.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -43,10 +42,10 @@ from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.control.dense_qp import DenseQP
 from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.qp import INF, PlatoonQP, choose_formulation  # noqa: F401 (re-exported)
+from perl_sumo.control.step_data import StepData
 from perl_sumo.scenario.settings import Dynamics, MPCConfig
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
-_sum = np.add.reduce  # ndarray.sum without its Python wrapper (the same reduction)
 DAQP_MAX_VARIABLES = 320
 """``auto`` solver: DAQP up to this many condensed variables I N, OSQP beyond. Measured by
 ``benchmarks/run.py`` (section ``mpc``, paper-s2, affine, the solver on every step, median per
@@ -163,6 +162,10 @@ class PlatoonMPC:
         self._is_accel[qp.accel_in] = True
         self.u_prev = np.zeros(n_followers)
         self.plan: np.ndarray | None = None
+        self._data = StepData(n_followers, cfg.horizon)
+        self._free_flow = cfg.shortcut and not self.active_set_shortcut
+        """DAQP's shortcut, the unconstrained minimiser, tried first by :meth:`PlatoonQP.free_flow`
+        (steps without a cut-in): it needs no bounds when it holds, most steps in free flow."""
 
     def reset(self, u_prev: np.ndarray) -> None:
         """Start a run with U_{-1} = ``u_prev`` and no previous plan."""
@@ -219,19 +222,21 @@ class PlatoonMPC:
         c0 = time.thread_time() if self.record is not None else 0.0
         n = self.n
         dU, status, qp_time, iters = None, "fallback", 0.0, 0
-        finite = math.isfinite(_sum(x) + _sum(ref, None) + _sum(leader_p) + _sum(self.u_prev))
+        data = self._data
+        finite = data.load(x, self.u_prev, ref, leader_p)  # one check of all four
         if finite:
             qp = self.qp
-            F = qp.free(x, self.u_prev)
-            lo, hi = qp.bounds_at(leader_p, ahead_p)
+            F = qp.free(data.x, data.u_prev)
             cond = None  # the condensed q, l, u: computed once, for the dense solver and record
             shortcut = self.cfg.shortcut and self.active_set_shortcut
+            free_flow = self._free_flow and not qp.cut_in(ahead_p)
+            found = qp.free_flow(F, data.ref, data.leader_p) if free_flow else None
+            if found is None or self.record is not None:  # (qp.free_flow needs no bounds)
+                lo, hi = qp.bounds_at(leader_p, ahead_p)
             if shortcut:
                 found = self._exact(F, ref, lo, hi)
-            elif self.cfg.shortcut:
+            elif self.cfg.shortcut and not free_flow:  # DAQP's shortcut on a cut-in step
                 found = qp.unconstrained(F, ref, lo, hi)
-            else:
-                found = None
             if found is not None:
                 (dU, self._active), status = found, "solved"
             else:

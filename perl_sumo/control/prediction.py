@@ -57,7 +57,9 @@ class Homogeneous:
     def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
         n = self.n
-        return (self.Phi1 @ x.reshape(3, n) + self.lam1 * u_prev).reshape(self.N, 3, n)
+        F = self.Phi1 @ x.reshape(3, n)
+        F += self.lam1 * u_prev  # in place: the same sum, one array fewer
+        return F.reshape(self.N, 3, n)
 
     def response(self, dU: np.ndarray) -> np.ndarray:
         """Gamma dU as (N, 3, I)."""

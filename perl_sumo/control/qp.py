@@ -121,6 +121,8 @@ class PlatoonQP(QPRows):
         self.soft_rows = ineq[kind != "accel"]
         self.hard_rows = np.concatenate([np.arange(self.n_eq), ineq[kind == "accel"]])
         self.accel_rows = ineq[kind == "accel"]
+        self._E = np.empty((N, 3, n))  # free_flow's F - R
+        self._E_rows = self._E.reshape(3 * N, n)
 
     # --- the two formulations --------------------------------------------------------------
 
@@ -216,6 +218,15 @@ class PlatoonQP(QPRows):
         if _all(r >= lo) and _all(r <= hi):
             return du, active_set.EMPTY
         return None
+
+    def free_flow(
+        self, F: np.ndarray, ref: np.ndarray, leader_p: np.ndarray
+    ) -> tuple[np.ndarray, ActiveSet] | None:
+        """:meth:`unconstrained` on a step without a cut-in, its bounds never built (the rows'
+        test is :meth:`within`); ``ref`` as (N, 3, I)."""
+        np.subtract(F, ref, out=self._E)  # E = F - R into a buffer seen as (3N, I) by _E_rows
+        du, response = self.pred.minimiser_and_response(self._E_rows)
+        return (du, active_set.EMPTY) if self.within(response, F, leader_p) else None
 
     def exact(
         self,

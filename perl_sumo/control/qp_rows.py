@@ -6,7 +6,9 @@ distance to a vehicle that cut in ahead. A row no command can reach (its state a
 not depend on any dU) is left out. :class:`QPRows` lays them out once (which rows, their kind,
 follower and step, limits, how a row moves one step on, the twin rows that are one expression)
 and, per step, gives their bounds (:meth:`QPRows.bounds_at`) and their expressions of predicted
-states (:meth:`QPRows.rows`). :class:`perl_sumo.control.qp.PlatoonQP` builds the QP on them.
+states (:meth:`QPRows.rows`), or tests predicted states against them in one comparison
+(:meth:`QPRows.within`, the MPC's common step). :class:`perl_sumo.control.qp.PlatoonQP` builds
+the QP on them.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from perl_sumo.scenario.settings import MPCConfig
+
+_all = np.logical_and.reduce  # ndarray.all without its Python wrapper
 
 INF = 1e30
 """OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent."""
@@ -93,6 +97,34 @@ class QPRows:
         self._lead_steps = self._row_step[self._lead_rows]
         self._cutin = np.flatnonzero(kind == "cutin")
         self._cutin_spacing = np.flatnonzero(kind == "spacing")
+        self._layout_within(n, N)
+
+    def _layout_within(self, n: int, N: int) -> None:
+        """Lay out :meth:`within`'s one comparison of the predicted states: each row's
+        lower test r >= lo, then its upper one as -r >= -hi, on values gathered from [R, -R, 0]
+        (R the predicted states; 0 the term of a row without a predecessor); the leader's rows
+        first, as theirs are the only bounds that move."""
+        m, L, M = self._keep_idx.size, self._lead_rows.size, N * 3 * n
+        order = np.concatenate([self._lead_rows, np.setdiff1d(np.arange(m), self._lead_rows)])
+        pred = np.full(m, -1)
+        pred[self._pred_rows] = self._pred_state
+        s, neg, p = self._row_state[order], self._row_sign[order] < 0, pred[order]
+        value_lo = (s + np.where(neg, M, 0), np.where(p >= 0, p, 2 * M))
+        value_hi = (s + np.where(neg, 0, M), np.where(p >= 0, p + M, 2 * M))
+        lead, rest = slice(None, L), slice(L, None)
+        self._within_state, self._within_pred = (
+            np.concatenate(
+                [value_lo[j][lead], value_hi[j][lead], value_lo[j][rest], value_hi[j][rest]]
+            )
+            for j in (0, 1)
+        )
+        self._within_bound = np.concatenate(
+            [np.zeros(2 * L), self._lo[order[rest]], -self._hi[order[rest]]]
+        )
+        self._within_lo, self._within_hi = self._within_bound[:L], self._within_bound[L : 2 * L]
+        self._values = np.zeros(2 * M + 1)  # [R, -R, 0]
+        self._values_R = self._values[:M].reshape(N, 3, n)  # views: R and -R land in place
+        self._values_negR = self._values[M : 2 * M].reshape(N, 3, n)
 
     def bounds_at(
         self, leader_p: np.ndarray, ahead_p: np.ndarray | None
@@ -104,11 +136,9 @@ class QPRows:
         lo, hi = self._lo.copy(), self._hi.copy()
         lo[self._lead_rows] = self._lo_lead - lead
         hi[self._lead_rows] = self._hi_lead - lead
-        if ahead_p is None or not self._cutin.size:
+        if not self.cut_in(ahead_p):  # its rows keep their limits (none), d_max holds
             return lo, hi
         seen = np.isfinite(ahead_p)
-        if not seen.any():  # no cut-in: its rows keep their limits (none), d_max holds
-            return lo, hi
         rows = self._cutin
         at = (self._row_step[rows], self._row_follower[rows])
         lo[rows] = np.where(seen[at], self.cfg.limits.d_min_m - ahead_p[at], -INF)
@@ -116,6 +146,27 @@ class QPRows:
         lifted = self._cutin_spacing[cut[self._row_follower[self._cutin_spacing]]]
         hi[lifted] = INF
         return lo, hi
+
+    def cut_in(self, ahead_p: np.ndarray | None) -> bool:
+        """Whether ``ahead_p`` (:meth:`bounds_at`) moves a bound: a vehicle cut in ahead of some
+        follower, and the QP has cut-in rows."""
+        return ahead_p is not None and self._cutin.size > 0 and bool(np.isfinite(ahead_p).any())
+
+    def within(self, response: np.ndarray, F: np.ndarray, leader_p: np.ndarray) -> bool:
+        """Whether the predicted states R = ``response`` + ``F`` (N, 3, I) meet every row's
+        bounds, the leader at ``leader_p`` and no cut-in: lo <= rows(R) <= hi with
+        :meth:`bounds_at` (``leader_p``, None), the same answer (``tests/test_mpc_fast.py``) in
+        10 NumPy calls where :meth:`bounds_at`, :meth:`rows` and two tests take 17, on buffers
+        laid out once. Each value is the one :meth:`rows` computes, or its exact negative, up to
+        the sign of a zero (which no test sees)."""
+        np.add(response, F, out=self._values_R)
+        np.negative(self._values_R, out=self._values_negR)
+        v = self._values.take(self._within_state)
+        v += self._values.take(self._within_pred)  # + p_{i-1} in spacing rows, else + 0
+        lead = leader_p.take(self._lead_steps)
+        np.subtract(self._lo_lead, lead, out=self._within_lo)  # bound lo - lead, as bounds_at
+        np.subtract(lead, self._hi_lead, out=self._within_hi)  # -(hi - lead), up to a zero's sign
+        return bool(_all(v >= self._within_bound))
 
     def rows(self, X: np.ndarray) -> np.ndarray:
         """The inequality rows' expressions of predicted states X (N, 3, I), in row order:
