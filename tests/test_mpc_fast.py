@@ -154,3 +154,14 @@ def test_free_flow_is_the_unconstrained_shortcut_bit_for_bit(per_vehicle):
             assert got[0].tobytes() == want[0].tobytes() and got[1] is want[1] is EMPTY
         found.append(got is not None)
     assert 0.2 < np.mean(found) < 0.95
+
+
+@pytest.mark.parametrize("n", [1, 4, 7])
+def test_free_response_is_the_plain_products_bit_for_bit(n):
+    qp = _qp(n, False)
+    pred = qp.pred
+    rng = np.random.default_rng(2)
+    for _ in range(100):
+        x, u_prev = rng.normal(0.0, 100.0, 3 * n), rng.normal(0.0, 20.0, n)
+        plain = (pred.Phi1 @ x.reshape(3, n) + pred.lam1 * u_prev).reshape(qp.N, 3, n)
+        assert qp.free(x, u_prev).tobytes() == plain.tobytes()

@@ -100,31 +100,26 @@ class QPRows:
         self._layout_within(n, N)
 
     def _layout_within(self, n: int, N: int) -> None:
-        """Lay out :meth:`within`'s one comparison of the predicted states: each row's
-        lower test r >= lo, then its upper one as -r >= -hi, on values gathered from [R, -R, 0]
-        (R the predicted states; 0 the term of a row without a predecessor); the leader's rows
-        first, as theirs are the only bounds that move."""
+        """Lay out :meth:`within`'s one comparison of the predicted states R: each row as a
+        difference a - b of two entries of [R, 0] (``p_{i-1} - p_i``, ``0 - p_1``, ``v - 0``),
+        its lower test a - b >= lo, then its upper one b - a >= -hi; the leader's rows first,
+        as theirs are the only bounds that move."""
         m, L, M = self._keep_idx.size, self._lead_rows.size, N * 3 * n
         order = np.concatenate([self._lead_rows, np.setdiff1d(np.arange(m), self._lead_rows)])
-        pred = np.full(m, -1)
+        pred = np.full(m, M)  # M: the zero
         pred[self._pred_rows] = self._pred_state
-        s, neg, p = self._row_state[order], self._row_sign[order] < 0, pred[order]
-        value_lo = (s + np.where(neg, M, 0), np.where(p >= 0, p, 2 * M))
-        value_hi = (s + np.where(neg, 0, M), np.where(p >= 0, p + M, 2 * M))
+        state, neg = self._row_state[order], self._row_sign[order] < 0
+        a = np.where(neg, pred[order], state)  # r = a - b, the sign's -1 as a subtraction
+        b = np.where(neg, state, M)
         lead, rest = slice(None, L), slice(L, None)
-        self._within_state, self._within_pred = (
-            np.concatenate(
-                [value_lo[j][lead], value_hi[j][lead], value_lo[j][rest], value_hi[j][rest]]
-            )
-            for j in (0, 1)
-        )
+        self._within_a = np.concatenate([a[lead], b[lead], a[rest], b[rest]])
+        self._within_b = np.concatenate([b[lead], a[lead], b[rest], a[rest]])
         self._within_bound = np.concatenate(
             [np.zeros(2 * L), self._lo[order[rest]], -self._hi[order[rest]]]
         )
         self._within_lo, self._within_hi = self._within_bound[:L], self._within_bound[L : 2 * L]
-        self._values = np.zeros(2 * M + 1)  # [R, -R, 0]
-        self._values_R = self._values[:M].reshape(N, 3, n)  # views: R and -R land in place
-        self._values_negR = self._values[M : 2 * M].reshape(N, 3, n)
+        self._values = np.zeros(M + 1)  # [R, 0]
+        self._values_R = self._values[:M].reshape(N, 3, n)  # a view: R lands in place
 
     def bounds_at(
         self, leader_p: np.ndarray, ahead_p: np.ndarray | None
@@ -156,13 +151,12 @@ class QPRows:
         """Whether the predicted states R = ``response`` + ``F`` (N, 3, I) meet every row's
         bounds, the leader at ``leader_p`` and no cut-in: lo <= rows(R) <= hi with
         :meth:`bounds_at` (``leader_p``, None), the same answer (``tests/test_mpc_fast.py``) in
-        10 NumPy calls where :meth:`bounds_at`, :meth:`rows` and two tests take 17, on buffers
-        laid out once. Each value is the one :meth:`rows` computes, or its exact negative, up to
-        the sign of a zero (which no test sees)."""
+        9 NumPy calls where :meth:`bounds_at`, :meth:`rows` and two tests take 17, on buffers
+        laid out once. Each value is the one :meth:`rows` computes (x - y is x + (-y)), or its
+        exact negative, up to the sign of a zero (which no test sees)."""
         np.add(response, F, out=self._values_R)
-        np.negative(self._values_R, out=self._values_negR)
-        v = self._values.take(self._within_state)
-        v += self._values.take(self._within_pred)  # + p_{i-1} in spacing rows, else + 0
+        v = self._values.take(self._within_a)
+        v -= self._values.take(self._within_b)  # r, or -r for the upper tests
         lead = leader_p.take(self._lead_steps)
         np.subtract(self._lo_lead, lead, out=self._within_lo)  # bound lo - lead, as bounds_at
         np.subtract(lead, self._hi_lead, out=self._within_hi)  # -(hi - lead), up to a zero's sign
