@@ -1,9 +1,9 @@
 """The MPC step's data (X_k, U_{k-1}, the references, the leader's positions) in one buffer.
 
 At I = 4, N = 20 a NumPy call costs 0.5-1.5 us whatever its size, about as much as the step's
-arithmetic. Checking the four inputs one by one took four reductions (4.4 us); one copy into a
-buffer and one reduction over it take about half that, and the buffer's views hand the data on
-in the shapes the QP's arithmetic uses, without a reshape each step.
+arithmetic. Checking the four inputs one by one took four reductions (4.3 us, timeit); one copy
+into a buffer and one reduction over it take 2.8 us, call included, and the buffer's views hand
+the data on in the shapes the QP's arithmetic uses.
 """
 
 from __future__ import annotations
