@@ -7,6 +7,7 @@ exactly the same numbers, random draws included.
 
 import numpy as np
 import pytest
+import threadpoolctl
 
 from perl_sumo.control.model import Dynamics, VehicleModel
 from perl_sumo.control.residual.fuzzy_q import FuzzyQResidual, memberships, sparse_memberships
@@ -221,3 +222,108 @@ def test_mlp_residual_on_its_growing_buffer_equals_refits_on_the_concatenated_pa
             assert np.array_equal(fast.net._flat, slow._flat)
     assert np.array_equal(fast.pairs()[0], np.concatenate(xs))
     assert np.array_equal(fast.pairs()[1], np.concatenate(ys))
+
+
+def _bits(a):
+    return np.asarray(a, dtype=float).view(np.uint64)
+
+
+def _textbook_adam(net: MLP, x, y, iterations, lr):
+    """Full-batch Adam on :meth:`MLP.loss_and_grad`, one parameter array at a time."""
+    b1, b2, eps = 0.9, 0.999, 1e-8
+    sizes = np.cumsum([0] + [q.size for q in net.params])
+    loss = np.nan
+    for _ in range(iterations):
+        loss, grads = net.loss_and_grad(x, y)
+        net._t += 1
+        for q, g, i, j in zip(net.params, grads, sizes[:-1], sizes[1:], strict=True):
+            m, v = net._m[i:j].reshape(q.shape), net._v[i:j].reshape(q.shape)
+            m[...] = b1 * m + (1 - b1) * g
+            v[...] = b2 * v + (1 - b2) * g * g
+            q -= lr * (m / (1 - b1**net._t)) / (np.sqrt(v / (1 - b2**net._t)) + eps)
+    return loss
+
+
+@pytest.mark.parametrize("hidden", [(16, 16), (8,), (5, 7, 3), (2,), (1,), (16, 16, 16)])
+def test_mlp_fit_equals_textbook_adam_bit_for_bit(hidden):
+    """Whichever gradient `fit` takes (the fused products or the buffered ones), its parameters,
+    Adam's moments and the loss are the textbook's, bit for bit, on growing sets of odd sizes."""
+    data = np.random.default_rng(5)
+    fast, slow = MLP(hidden, np.random.default_rng(3)), MLP(hidden, np.random.default_rng(3))
+    grid = np.linspace(-1.0, 1.0, 201)
+    assert _bits(fast.fit(grid, grid, 40, 0.01)) == _bits(
+        _textbook_adam(slow, grid, grid, 40, 0.01)
+    )
+    for n in (1, 2, 3, 17, 63, 64, 81, 333, 561, 1000):
+        x = data.uniform(-1.0, 1.0, n)
+        y = 1.1 * x + data.normal(scale=0.05, size=n)
+        assert _bits(fast.fit(x, y, 7, 0.01)) == _bits(_textbook_adam(slow, x, y, 7, 0.01))
+        assert np.array_equal(_bits(fast._flat), _bits(slow._flat))
+        assert np.array_equal(_bits(fast._mv), _bits(slow._mv))
+    assert np.array_equal(_bits(fast.forward(x)), _bits(slow.forward(x)))
+
+
+def _numpy_blas_architecture():
+    """The kernel family numpy's OpenBLAS runs (None: another BLAS)."""
+    return next(
+        (
+            i.get("architecture")
+            for i in threadpoolctl.threadpool_info()
+            if i["internal_api"] == "openblas" and "numpy" in i["filepath"]
+        ),
+        None,
+    )
+
+
+class _CountedBufferedGradient:
+    """MLP._buffered_gradient, recording the training-set size of each call."""
+
+    def __init__(self, monkeypatch):
+        self.sizes, real = [], MLP._buffered_gradient
+
+        def counted(net, x, y):
+            self.sizes.append(x.size)
+            return real(net, x, y)
+
+        monkeypatch.setattr(MLP, "_buffered_gradient", counted)
+
+
+@pytest.mark.skipif(
+    _numpy_blas_architecture() != "SkylakeX",
+    reason="verified on OpenBLAS's SkylakeX kernels; its Haswell and Zen ones round otherwise",
+)
+def test_mlp_fit_takes_the_fast_gradient_for_the_papers_network(monkeypatch):
+    """Where the results were made (OpenBLAS 0.3.31, AVX-512 kernels) the paper's 1 -> 16 -> 16
+    -> 1 network refits the fast way from 64 pairs on (elsewhere it takes the buffered
+    gradient: the same bits, slower)."""
+    counted = _CountedBufferedGradient(monkeypatch)
+    for n in (64, 80, 201, 561, 1000):
+        MLP((16, 16), np.random.default_rng(0)).fit(np.linspace(-1.0, 1.0, n), np.zeros(n), 2, 0.01)
+    assert counted.sizes == []
+
+
+def test_mlp_fit_takes_the_buffered_gradient_where_the_fast_one_may_round_otherwise(monkeypatch):
+    """Fewer than 64 pairs or a one-wide layer take the buffered gradient, and so does a fast
+    gradient one rounding off, caught by the check against the plain one."""
+    counted = _CountedBufferedGradient(monkeypatch)
+    for hidden, n in [((16, 16), 63), ((16, 16), 1), ((1,), 80), ((16, 1, 16), 80)]:
+        MLP(hidden, np.random.default_rng(0)).fit(np.linspace(-1.0, 1.0, n), np.zeros(n), 2, 0.01)
+    assert counted.sizes == [63, 1, 80, 80]
+
+    exact = MLP._fast_gradient
+
+    def one_ulp_off(self, x, y):  # the fast gradient, one ulp off in one weight's entry
+        g, diff, gradient = exact(self, x, y)
+
+        def off():
+            gradient()
+            g[5] = np.nextafter(g[5], np.inf)
+
+        return g, diff, off
+
+    monkeypatch.setattr(MLP, "_fast_gradient", one_ulp_off)
+    fast, slow = MLP((16, 16), np.random.default_rng(1)), MLP((16, 16), np.random.default_rng(1))
+    x = np.linspace(-1.0, 1.0, 80)
+    assert fast.fit(x, x, 5, 0.01) == _textbook_adam(slow, x, x, 5, 0.01)
+    assert np.array_equal(_bits(fast._flat), _bits(slow._flat))
+    assert counted.sizes == [63, 1, 80, 80, 80]

@@ -15,6 +15,7 @@ about 300 to 77712).
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 
 import numpy as np
 
@@ -79,17 +80,143 @@ class MLP:
     def fit(self, x: np.ndarray, y: np.ndarray, iterations: int, lr: float) -> float:
         """Full-batch Adam for ``iterations`` steps; returns the final loss.
 
-        The arithmetic of :meth:`loss_and_grad` and Adam, operation by operation, written into
-        buffers allocated once per call (the gradient straight into one flat vector laid out
-        as the parameters; Adam's two moments as the two rows of one array, each row its own
-        coefficients): no allocation inside the iterations.
+        The arithmetic of :meth:`loss_and_grad` and Adam, bit for bit. The gradient comes the
+        fast way (:meth:`_fast_gradient`) if its first one equals the plain one, else as
+        :meth:`loss_and_grad` computes it (:meth:`_buffered_gradient`): the fast way
+        rounds as the plain one only where BLAS adds each inner product's terms one after
+        another, and which kernel BLAS takes depends on the machine and the shapes (OpenBLAS
+        0.3.31's AVX-512 kernels do for the paper's 16-wide layers from 2 to 3676 pairs, its
+        Haswell kernels beyond 2 pairs do not). Only the zeros' signs may differ, and they reach
+        no parameter: a product with a zero is a zero, a sum with a nonzero term ignores them,
+        and Adam's moments, from +0, never hold a -0. A one-wide layer makes products
+        matrix-vector ones, which round otherwise, and below 64 pairs a sum in another order
+        often rounds alike, so that one gradient need not show another kernel (some fits of
+        8- and 9-wide layers on 3 to 22 pairs passed the check and differed later): those run
+        the buffered way.
         """
         if iterations < 1:
             return float("nan")  # no step: no loss measured, as before
+        wide = min((w.shape[1] for w in self.params[0:-2:2]), default=0) > 1
+        fast = x.size >= 64 and wide
+        if fast:
+            g, diff, gradient = self._fast_gradient(x, y)
+            gradient()
+            plain = np.concatenate([q.ravel() for q in self._residual_and_grad(x, y)[1]])
+            fast = np.array_equal(g, plain)
+        if not fast:
+            g, diff, gradient = self._buffered_gradient(x, y)
+            gradient()
+        return self._adam(g, diff, gradient, iterations, lr)
+
+    def _adam(
+        self,
+        g: np.ndarray,
+        diff: np.ndarray,
+        gradient: Callable[[], None],
+        iterations: int,
+        lr: float,
+    ) -> float:
+        """Adam's steps on the gradient ``gradient()`` writes into ``g`` (already there for the
+        first), its two moments as the two rows of one array, each row its own coefficients:
+        textbook Adam's arithmetic, element by element, without allocating."""
         b1, b2, eps = 0.9, 0.999, 1e-8
         p, mv = self._flat, self._mv
-        n = x.size
+        coef, decay = np.array([[1 - b1], [1 - b2]]), np.array([[b1], [b2]])
+        step = np.empty_like(mv)
+        step_m, step_v = step
+        for k in range(iterations):
+            if k:
+                gradient()
+            self._t += 1
+            # m = b1 m + (1 - b1) g and v = b2 v + ((1 - b2) g) g, both rows at once
+            np.multiply(coef, g, out=step)
+            step_v *= g
+            mv *= decay
+            mv += step
+            # p -= lr (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)
+            np.divide(mv, np.array([[1 - b1**self._t], [1 - b2**self._t]]), out=step)
+            step_m *= lr
+            np.sqrt(step_v, out=step_v)
+            step_v += eps
+            step_m /= step_v
+            p -= step_m
+        return 0.5 * float(np.mean(diff * diff))  # the loss before the last step, as before
+
+    def _fast_gradient(
+        self, x: np.ndarray, y: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, Callable[[], None]]:
+        """The loss's gradient at the current parameters, laid out as they are, and ``f(x) - y``,
+        written by the function returned beside them into buffers allocated here once: the
+        arithmetic of :meth:`loss_and_grad` in fewer and cheaper numpy calls.
+
+        Each layer's weights and bias lie one after the other in the flat parameter vector, so
+        they are one ``(fan_in + 1, fan_out)`` matrix ``[W; b]`` (as are their gradients), and
+        each layer's input carries a column of ones. Then one matmul gives ``h @ W + b`` and
+        one gives ``[h 1].T @ g``, the weights' gradient and the bias's, ``sum(g, axis=0)``:
+        a BLAS kernel that adds the products in order, by fused multiply-adds, adds the bias
+        (``fma(1, b, s) = s + b``) after the products and sums the bias gradient row after
+        row, as numpy's sum over axis 0 does. These replace broadcasting ops that ran one
+        inner loop per pair, and ReLU takes an array of zeros (a scalar 0 runs numpy's slow
+        loop). Kept as in the plain way: the output layer's products on a contiguous input and
+        its bias added after (a matrix-vector kernel sums in another order), the pairwise sum
+        of its bias gradient, and the first layer's weights' gradient, a vector-matrix product
+        there.
+        """
+        p, n = self._flat, x.size
         g = np.empty_like(p)
+        wb, g_wb, start = [], [], 0  # each layer's [W; b], in p and in g
+        for w in self.params[0::2]:
+            shape, stop = (w.shape[0] + 1, w.shape[1]), start + w.size + w.shape[1]
+            wb.append(p[start:stop].reshape(shape))
+            g_wb.append(g[start:stop].reshape(shape))
+            start = stop
+        # Each fused layer's input with its ones column: [x 1], [h_1 1], ...; the last hidden
+        # layer's output without, as the output layer's products take it.
+        ins = [np.ones((n, m.shape[0])) for m in wb[:-1]]
+        ins[0][:, 0] = x
+        outs = [*ins[1:], np.empty((n, wb[-1].shape[0] - 1))]
+        acts = [o[:, : m.shape[1]] for o, m in zip(outs, wb, strict=False)]
+        zeros = [np.zeros_like(o) for o in outs]
+        masks = [np.empty(o.shape, bool) for o in outs]
+        grads = [np.zeros(o.shape) for o in outs]  # [dloss/dh 0]: ReLU's mask keeps the 0s
+        g_acts = [d[:, : m.shape[1]] for d, m in zip(grads, wb, strict=False)]
+        w_out, b_out, g_out = wb[-1][:-1], wb[-1][-1], g_wb[-1]
+        out, diff, grad = np.empty((n, 1)), np.empty(n), np.empty((n, 1))
+        # [grad 0] @ [W_out.T; 0]: the outer product grad W_out.T, each entry fma(0, 0, g w)
+        grad_0, w_out_0 = np.zeros((n, 2)), np.zeros((2, w_out.shape[0]))
+        x_t = x[:, None].T
+
+        def gradient() -> None:
+            for j, o in enumerate(outs):  # [h 1] @ [W; b], then ReLU (the ones stay)
+                np.matmul(ins[j], wb[j], out=acts[j])
+                np.maximum(o, zeros[j], out=o)
+            np.matmul(acts[-1], w_out, out=out)
+            np.add(out, b_out, out=out)
+            np.subtract(out[:, 0], y, out=diff)
+            np.divide(diff, n, out=grad[:, 0])  # as (diff / n)[:, None]
+            np.matmul(acts[-1].T, grad, out=g_out[:-1])
+            np.add.reduce(grad, axis=0, out=g_out[-1])
+            grad_0[:, 0] = grad[:, 0]
+            w_out_0[0] = w_out[:, 0]
+            np.matmul(grad_0, w_out_0, out=g_acts[-1])
+            for j in reversed(range(len(outs))):  # ReLU's mask, [h 1].T @ g, then g @ W.T
+                np.greater(outs[j], 0, out=masks[j])
+                np.multiply(grads[j], masks[j], out=grads[j])
+                np.matmul(ins[j].T, g_acts[j], out=g_wb[j])
+                if j:
+                    np.matmul(g_acts[j], wb[j][:-1].T, out=g_acts[j - 1])
+            np.matmul(x_t, g_acts[0], out=g_wb[0][:1])  # a vector-matrix product, as the plain way
+
+        return g, diff, gradient
+
+    def _buffered_gradient(
+        self, x: np.ndarray, y: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, Callable[[], None]]:
+        """As :meth:`_fast_gradient`, with :meth:`loss_and_grad`'s operations one by one, on
+        its layouts (the products BLAS rounds alike on any machine), into buffers allocated
+        here once: the gradient straight into one flat vector laid out as the parameters."""
+        n = x.size
+        g = np.empty_like(self._flat)
         g_parts, start = [], 0
         for q in self.params:
             g_parts.append(g[start : start + q.size].reshape(q.shape))
@@ -119,10 +246,8 @@ class MLP:
             for j in reversed(range(layers))
         ]
         diff, out_grad = np.empty(n), np.empty(n)
-        coef, decay = np.array([[1 - b1], [1 - b2]]), np.array([[b1], [b2]])
-        step = np.empty_like(mv)
-        step_m, step_v = step
-        for _ in range(iterations):
+
+        def gradient() -> None:
             for h, w, b, z, outer, relu in forward:  # h @ W + b, ReLU on the hidden layers
                 (np.multiply if outer else np.matmul)(h, w, out=z)
                 z += b
@@ -138,20 +263,8 @@ class MLP:
                     np.greater(h, 0, out=mask)
                     np.multiply(nxt, mask, out=nxt)
                     grad = nxt
-            self._t += 1
-            # m = b1 m + (1 - b1) g and v = b2 v + ((1 - b2) g) g, both rows at once
-            np.multiply(coef, g, out=step)
-            step_v *= g
-            mv *= decay
-            mv += step
-            # p -= lr (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)
-            np.divide(mv, np.array([[1 - b1**self._t], [1 - b2**self._t]]), out=step)
-            step_m *= lr
-            np.sqrt(step_v, out=step_v)
-            step_v += eps
-            step_m /= step_v
-            p -= step_m
-        return 0.5 * float(np.mean(diff * diff))  # the loss before the last step, as before
+
+        return g, diff, gradient
 
 
 class MLPResidual:
