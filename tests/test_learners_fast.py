@@ -10,7 +10,12 @@ import pytest
 import threadpoolctl
 
 from perl_sumo.control.model import Dynamics, VehicleModel
-from perl_sumo.control.residual.fuzzy_q import FuzzyQResidual, memberships, sparse_memberships
+from perl_sumo.control.residual.fuzzy_q import (
+    EXPLORE_BLOCK,
+    FuzzyQResidual,
+    memberships,
+    sparse_memberships,
+)
 from perl_sumo.control.residual.mlp import MLP, MLPResidual
 from perl_sumo.scenario.settings import FuzzyQConfig, MLPConfig
 from perl_sumo.sim.plant import PlatoonState
@@ -169,7 +174,12 @@ def test_fuzzy_q_command_observe_update_equal_the_vectorised_form(link, nan_at, 
         if k == 299:
             assert np.abs(fast.q).max() > 0.1  # the table did learn
     assert np.isnan(fast.q).any() == (nan_at is not None)
-    assert fast.rng.random() == slow.rng.random()  # the same draws were made
+    # The same draws were made: the fast learner drew its exploration for whole blocks of
+    # steps; the vectorised one, drawing for those steps too, ends in the same state.
+    assert 0 < len(fast._ahead) < EXPLORE_BLOCK
+    for _ in fast._ahead:
+        slow.command(np.zeros(n))
+    assert fast.rng.random() == slow.rng.random()
 
 
 def _fit_as_first_written(net: MLP, x, y, iterations, lr):

@@ -103,6 +103,11 @@ def _centres(labels: int) -> np.ndarray:
     return out
 
 
+EXPLORE_BLOCK = 128
+"""Steps whose exploration draws are made at once (:meth:`FuzzyQResidual._explorations`): one
+such step costs about 0.8 ms, 1 step in 128 (below the p99 of the steps)."""
+
+
 def action_set(max_gain: float, gain_step: float) -> np.ndarray:
     """Adaptation gains 0, gain_step, ..., max_gain."""
     return np.arange(int(np.floor(max_gain / gain_step + 1e-9)) + 1) * gain_step
@@ -174,32 +179,20 @@ class FuzzyQResidual:
         self._n = n_followers
         self._labels = cfg.labels
         self._draws = n_followers * cfg.labels  # one exploration draw per follower and rule
+        self._ahead: list[tuple[tuple[int, int], ...]] = []  # drawn, next step's last
         self._n_actions = int(self.actions.size)
         self._gains = self.actions.tolist()
         self._centres_list = _centres(cfg.labels).tolist()
         self._width = self._centres_list[1] - self._centres_list[0]
 
     def command(self, u_mpc: np.ndarray, state: PlatoonState) -> np.ndarray:
-        rng, labels, greedy = self.rng, self._labels, self._greedy
+        labels, greedy = self._labels, self._greedy
         chosen = [greedy] * self._n  # (read only: a follower that explores gets its own copy)
-        p = self.cfg.greedy_prob  # each rule explores where its draw is >= p (row-major)
-        at = [f for f, x in enumerate(rng.random(self._draws).tolist()) if x >= p]
-        if at:  # (an empty draw leaves the generator's state as it is)
-            # k scalar draws are the draws of one integers(0, n, size=k) (the generator keeps
-            # its spare 32 bits between calls; tests/test_learners_fast.py pins it) and are
-            # cheaper for k <= 3 (the mean is 2.8 of 28 at greedy_prob 0.9): alone 1.5 us
-            # each against 6.4 us with size; in the run loop about 10 against 14 us for k = 3
-            n_actions = self._n_actions
-            picks = (
-                [int(rng.integers(n_actions)) for _ in at]
-                if len(at) <= 3
-                else rng.integers(0, n_actions, size=len(at)).tolist()
-            )
-            for f, pick in zip(at, picks, strict=True):
-                i = f // labels
-                if chosen[i] is greedy:
-                    chosen[i] = greedy.copy()
-                chosen[i][f % labels] = pick
+        for f, pick in self._explorations():
+            i = f // labels
+            if chosen[i] is greedy:
+                chosen[i] = greedy.copy()
+            chosen[i][f % labels] = pick
         gains, mem, error, stale = self._gains, self._mem, self.error, self._stale
         lo, hi = self._step_bounds
         bound = self.cfg.max_residual_mps
@@ -222,6 +215,37 @@ class FuzzyQResidual:
             out[i] = y if y > 0.0 or y != y else 0.0  # np.maximum(y, 0.0)
         self._pending = (mem, chosen, stale)
         return np.array(out)
+
+    def _explorations(self) -> tuple[tuple[int, int], ...]:
+        """This step's exploring rules and the gains they drew: ``(follower * labels + rule,
+        gain index)`` pairs, row-major. A rule explores where its uniform draw is >=
+        ``greedy_prob``, and then draws its gain uniformly.
+
+        What is drawn depends on the generator alone, never on the learner's state, so the
+        draws of the next :data:`EXPLORE_BLOCK` steps are made at once by the same calls in the
+        same order as step by step (one step's uniforms, then its gains, then the next step's
+        uniforms...): the same numbers (``tests/test_learners_fast.py``). Made in one loop the
+        generator's calls cost about half what they cost spread over the run loop (6 against
+        15 us a step), and the steps in between make none.
+        """
+        if not self._ahead:
+            rng, p, draws, n_actions = self.rng, self.cfg.greedy_prob, self._draws, self._n_actions
+            block: list[tuple[tuple[int, int], ...]] = []
+            for _ in range(EXPLORE_BLOCK):
+                at = [f for f, x in enumerate(rng.random(draws).tolist()) if x >= p]
+                # k scalar draws are the draws of one integers(0, n, size=k) (the generator
+                # keeps its spare 32 bits between calls; tests/test_learners_fast.py pins it)
+                # and cheaper for k <= 3 (1.5 us each against 6.4 us with size; the mean is
+                # 2.8 of 28 at greedy_prob 0.9). No draw where none explores, as before.
+                picks = (
+                    [int(rng.integers(n_actions)) for _ in at]
+                    if len(at) <= 3
+                    else rng.integers(0, n_actions, size=len(at)).tolist()
+                )
+                block.append(tuple(zip(at, picks, strict=True)))
+            block.reverse()  # (popped from the end, in step order)
+            self._ahead = block
+        return self._ahead.pop()
 
     def observe(
         self,
