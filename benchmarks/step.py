@@ -58,6 +58,7 @@ STEP_COLS = [
     ("overhead_mean_us", "overhead mean", ".1f"),
     ("controller_median_us", "no error med", ".1f"),
     ("controller_p99_us", "no error p99", ".1f"),
+    ("controller_mean_us", "no error mean", ".1f"),
     ("reference_median_us", "reference med", ".1f"),
     ("residual_median_us", "residual med", ".1f"),
     ("residual_p99_us", "residual p99", ".1f"),
