@@ -105,7 +105,9 @@ def _centres(labels: int) -> np.ndarray:
 
 EXPLORE_BLOCK = 128
 """Steps whose exploration draws are made at once (:meth:`FuzzyQResidual._explorations`): one
-such step costs about 0.8 ms, 1 step in 128 (below the p99 of the steps)."""
+such step costs about 1.2 ms (I = 4), 1 step in 128: below 1% of the steps, so the p99 stays
+as it was (blocks of 20 or 32 steps kept the max at 0.3-0.4 ms but raised the p99 of
+paper-s2's control step from 166 to 250-363 us)."""
 
 
 def action_set(max_gain: float, gain_step: float) -> np.ndarray:
@@ -225,8 +227,8 @@ class FuzzyQResidual:
         draws of the next :data:`EXPLORE_BLOCK` steps are made at once by the same calls in the
         same order as step by step (one step's uniforms, then its gains, then the next step's
         uniforms...): the same numbers (``tests/test_learners_fast.py``). Made in one loop the
-        generator's calls cost about half what they cost spread over the run loop (6 against
-        15 us a step), and the steps in between make none.
+        generator's calls cost less than spread over the run loop (about 9 against 14 us a step
+        at I = 4), and the steps in between make none.
         """
         if not self._ahead:
             rng, p, draws, n_actions = self.rng, self.cfg.greedy_prob, self._draws, self._n_actions
