@@ -366,7 +366,7 @@ def run(
     )
 
 
-def _log_derived(block: np.ndarray, reference) -> None:
+def _log_derived(block: np.ndarray, reference: ProfileReference | MeasuredLeaderReference) -> None:
     """Fill the logged times' reference rows (``reference.logged``, from the logged leader
     states) and spacings ``p_{i-1} - p_i`` (:attr:`PlatoonState.spacing`, the leader's position
     in column 0) into ``block`` (times, rows, I+1) in place: the arithmetic of each step's,

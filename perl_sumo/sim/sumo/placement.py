@@ -95,7 +95,8 @@ def check_ids_unused(sumocfg: Path | str, n_followers: int, where: str) -> None:
 
 
 class Placement:
-    """Insertion and take-over of :class:`~perl_sumo.sim.sumo.plant.SumoPlant` (module doc)."""
+    """Insertion and take-over of :class:`~perl_sumo.sim.sumo.plant.SumoPlant` (module doc),
+    ending in :meth:`_start`: ``t_0``, the road offset and the state at ``t_0``."""
 
     def _given_ids(self) -> list[str]:
         if not self.sumo.leader:
@@ -344,6 +345,26 @@ class Placement:
         self.p0 = -np.asarray(gaps) - odometer
         a_leader = a[0] if self.free_leader else self._leader(0.0)[2]
         return self._start(odometer + self.p0, v, a_leader, a[1:])
+
+    def _start(self, p: np.ndarray, v: np.ndarray, a_leader: float, a: np.ndarray) -> PlatoonState:
+        """Fix ``t_0`` and return the state at it."""
+        self._k = 0
+        self.t0_sumo_s = round(self.backend.api.simulation.getTime() - self.model.dt_s, 9)
+        if not self.sumo.leader:
+            self.present_sumo_s = self.t0_sumo_s
+        api, lead = self.backend.api, self.ids[0]
+        route, index = api.vehicle.getRoute(lead), api.vehicle.getRouteIndex(lead)
+        before = sum(api.lane.getLength(f"{edge}_0") for edge in route[: max(index, 0)])
+        self.road_offset_m = before + api.vehicle.getLanePosition(lead) - float(p[0])
+        self._state = PlatoonState(
+            0.0,
+            np.array([p[0], v[0], a_leader]),
+            p[1:],
+            v[1:],
+            np.asarray(a, dtype=float),
+            self._ahead_and_lights(0.0, p, v),
+        )
+        return self._state
 
     def _takeover_ids(self) -> list[str]:
         if self.sumo.followers:

@@ -336,26 +336,6 @@ class SumoPlant(Launch, Placement, Observation):
         except Exception:
             pass
 
-    def _start(self, p: np.ndarray, v: np.ndarray, a_leader: float, a: np.ndarray) -> PlatoonState:
-        """Fix ``t_0`` and return the state at it."""
-        self._k = 0
-        self.t0_sumo_s = round(self.backend.api.simulation.getTime() - self.model.dt_s, 9)
-        if not self.sumo.leader:
-            self.present_sumo_s = self.t0_sumo_s
-        api, lead = self.backend.api, self.ids[0]
-        route, index = api.vehicle.getRoute(lead), api.vehicle.getRouteIndex(lead)
-        before = sum(api.lane.getLength(f"{edge}_0") for edge in route[: max(index, 0)])
-        self.road_offset_m = before + api.vehicle.getLanePosition(lead) - float(p[0])
-        self._state = PlatoonState(
-            0.0,
-            np.array([p[0], v[0], a_leader]),
-            p[1:],
-            v[1:],
-            np.asarray(a, dtype=float),
-            self._ahead_and_lights(0.0, p, v),
-        )
-        return self._state
-
     # ------------------------------------------------------------------ stepping
 
     def _leader(self, t: float) -> np.ndarray:
