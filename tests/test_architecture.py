@@ -1,5 +1,6 @@
-"""The package's shape: small modules, no import cycle (function-level imports included), no
-private name imported across modules, and the only libsumo/TraCI importer is the bridge."""
+"""The package's shape: small modules, no import cycle between modules nor between packages
+(function-level imports included), no private name imported across modules, and the only
+libsumo/TraCI importer is the bridge."""
 
 import ast
 from pathlib import Path
@@ -51,13 +52,10 @@ def test_modules_are_small():
     assert {n: k for n, k in long.items() if k > MAX_LINES} == {}
 
 
-def test_no_import_cycle():
-    graph = _graph()
-    # a package's __init__ importing its own modules is not a cycle of roles
-    for name in graph:
-        graph[name] = {d for d in graph[name] if not name.startswith(d + ".")}
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every cycle a depth-first search meets in ``graph`` (each as the path that closes it)."""
     state: dict[str, int] = {}
-    cycles = []
+    cycles: list[list[str]] = []
 
     def visit(node: str, stack: list[str]) -> None:
         state[node] = 1
@@ -71,7 +69,41 @@ def test_no_import_cycle():
     for name in sorted(graph):
         if name not in state:
             visit(name, [name])
-    assert cycles == []
+    return cycles
+
+
+def test_no_import_cycle():
+    graph = _graph()
+    # a package's __init__ importing its own modules is not a cycle of roles
+    for name in graph:
+        graph[name] = {d for d in graph[name] if not name.startswith(d + ".")}
+    assert _cycles(graph) == []
+
+
+def _package(module: str) -> str:
+    """The top-level package of a module: ``perl_sumo.sim.sumo.plant`` -> ``sim``; a module
+    directly in ``perl_sumo`` (``errors``, ``io``, ``cli``) is its own layer."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def test_no_import_cycle_between_packages():
+    """The layers (``scenario``, ``platoon``, ``control``, ``sim``, ``experiments``, ...) import
+    one another one way only: a cycle between two packages hides behind acyclic modules."""
+    packages: dict[str, set[str]] = {}
+    for name, deps in _graph().items():
+        src = _package(name)
+        packages.setdefault(src, set())
+        packages[src] |= {_package(d) for d in deps} - {src, ""}
+    packages.pop("", None)
+    assert _cycles(packages) == []
+
+
+def test_the_bottom_layer_imports_no_loop_package():
+    """``platoon`` (state, plant interface, vehicle model) is shared by plants and controllers:
+    it imports neither of them, nor anything above."""
+    deps = {d for name, ds in _graph().items() if _package(name) == "platoon" for d in ds}
+    assert {_package(d) for d in deps} <= {"platoon", "scenario", "errors"}, sorted(deps)
 
 
 def test_no_private_name_across_modules():

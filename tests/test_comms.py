@@ -6,8 +6,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from perl_sumo.control.model import VehicleModel
 from perl_sumo.experiments.runner import run
+from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.loop_settings import (
     CommsConfig,
     FallbackConfig,
@@ -18,7 +19,6 @@ from perl_sumo.scenario.loop_settings import (
 from perl_sumo.scenario.schema import ERROR_PRESETS, Scenario
 from perl_sumo.scenario.settings import Dynamics
 from perl_sumo.sim.comms import DelayLine, LossProcess, Network
-from perl_sumo.sim.plant import PlatoonState
 
 DT = 0.1
 

@@ -7,16 +7,16 @@ import numpy as np
 import pytest
 
 from perl_sumo import run
-from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.mpc import PlatoonMPC
 from perl_sumo.control.qp import PlatoonQP
 from perl_sumo.errors import ConfigError
+from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.platoon.state import Collision
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.loop_settings import FollowerVehicle, VehicleLimits
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import LeaderConfig
 from perl_sumo.scenario.settings import Dynamics, MPCConfig
-from perl_sumo.sim.plant import Collision
 from perl_sumo.sim.pointmass import PointMassPlant
 
 N_F, DT = 4, 0.1

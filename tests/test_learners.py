@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from perl_sumo import run
-from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.residual import make_residual
 from perl_sumo.control.residual.fuzzy_q import (
     FuzzyQResidual,
@@ -15,9 +14,10 @@ from perl_sumo.control.residual.fuzzy_q import (
     memberships,
 )
 from perl_sumo.control.residual.mlp import MLP, MLPResidual
+from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.loop_settings import CommsConfig, GilbertElliott, LinkConfig
 from perl_sumo.scenario.settings import Dynamics, FuzzyQConfig, MLPConfig
-from perl_sumo.sim.plant import PlatoonState
 
 
 def test_memberships_sum_to_one_and_are_symmetric():

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import threadpoolctl
 
-from perl_sumo.control.model import Dynamics, VehicleModel
 from perl_sumo.control.residual.fuzzy_q import (
     EXPLORE_BLOCK,
     FuzzyQResidual,
@@ -17,8 +16,9 @@ from perl_sumo.control.residual.fuzzy_q import (
     sparse_memberships,
 )
 from perl_sumo.control.residual.mlp import MLP, MLPResidual
+from perl_sumo.platoon.model import Dynamics, VehicleModel
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.settings import FuzzyQConfig, MLPConfig
-from perl_sumo.sim.plant import PlatoonState
 
 
 class _VectorisedFuzzyQ:

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from perl_sumo.experiments.runner import run
+from perl_sumo.platoon.state import Collision, PlatoonState, check_collision, gaps
 from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, LeaderConfig, Scenario
 from perl_sumo.scenario.settings import Dynamics
-from perl_sumo.sim.plant import Collision, PlatoonState, check_collision, gaps
 from perl_sumo.sim.pointmass import PointMassPlant
 from perl_sumo.sim.vehicle_limits import limit_acceleration, sumo_vtype_attributes
 

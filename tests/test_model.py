@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from perl_sumo.control.model import VehicleModel, condensed_prediction, platoon_matrices
+from perl_sumo.control.prediction import condensed_prediction, platoon_matrices
+from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.settings import Dynamics
 
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from perl_sumo import run
-from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.mpc import PlatoonMPC
+from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.settings import Dynamics, Limits, MPCConfig
 
 N_F = 4

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from perl_sumo.control.active_set import EMPTY, ActiveSet
-from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.qp import INF, PlatoonQP
+from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.settings import Dynamics, MPCConfig
 
 

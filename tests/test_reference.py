@@ -8,8 +8,8 @@ from perl_sumo.control.reference import (
     constant_acceleration,
     predict_ahead,
 )
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.spacing import SpacingRule
-from perl_sumo.sim.plant import PlatoonState
 
 
 def test_constant_acceleration_by_hand_and_stopping():

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from perl_sumo.experiments.runner import run
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.loop_settings import SensingConfig
 from perl_sumo.scenario.schema import ERROR_PRESETS, Scenario
-from perl_sumo.sim.plant import PlatoonState
 from perl_sumo.sim.sensing import Sensor
 
 

@@ -10,12 +10,12 @@ import pytest
 from perl_sumo.analysis.spacing import common_rules, policy_metrics, spacing_error_m
 from perl_sumo.control.reference import MeasuredLeaderReference, ProfileReference, make_reference
 from perl_sumo.errors import ConfigError
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import LeaderConfig
 from perl_sumo.scenario.settings import SpacingPolicy
 from perl_sumo.scenario.spacing import SpacingRule
-from perl_sumo.sim.plant import PlatoonState
 
 TG = SpacingRule("time_gap", 20.0, s0_m=2.0, time_gap_s=1.0, vehicle_length_m=5.0)
 

@@ -9,9 +9,9 @@ import pytest
 import sumolib
 from sumo_helpers import sumo_plant_at
 
-from perl_sumo.control.model import VehicleModel
 from perl_sumo.errors import PlantError
 from perl_sumo.experiments.runner import run
+from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from sumo_helpers import sumo_plant_at
 
-from perl_sumo.control.model import VehicleModel
 from perl_sumo.errors import PlantError
 from perl_sumo.experiments.runner import run
+from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.platoon.state import Collision
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig
 from perl_sumo.scenario.settings import Dynamics
-from perl_sumo.sim.plant import Collision
 from perl_sumo.sim.pointmass import PointMassPlant
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.plant import SumoPlant

@@ -40,9 +40,9 @@ import scipy.sparse as sp
 
 from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.control.dense_qp import DenseQP
-from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.qp import INF, PlatoonQP, choose_formulation  # noqa: F401 (re-exported)
 from perl_sumo.control.step_data import StepData
+from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.settings import Dynamics, MPCConfig
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)

@@ -31,9 +31,9 @@ import scipy.sparse as sp
 
 from perl_sumo.control import active_set
 from perl_sumo.control.active_set import ActiveSet
-from perl_sumo.control.model import VehicleModel
 from perl_sumo.control.prediction import Homogeneous, make_prediction
 from perl_sumo.control.qp_rows import INF, QPRows  # noqa: F401 (INF re-exported)
+from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.settings import MPCConfig
 
 _all = np.logical_and.reduce  # ndarray.all without its Python wrapper

@@ -29,10 +29,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.profiles import Profile, make_profile
 from perl_sumo.scenario.schema import Scenario
 from perl_sumo.scenario.spacing import SpacingRule
-from perl_sumo.sim.plant import PlatoonState
 
 
 def constant_acceleration(

@@ -30,7 +30,6 @@ import pandas as pd
 
 from perl_sumo.analysis.metrics import run_metrics
 from perl_sumo.analysis.spacing import common_rules, policy_metrics
-from perl_sumo.control.model import platoon_model
 from perl_sumo.control.mpc import MPCStep, PlatoonMPC
 from perl_sumo.control.reference import MeasuredLeaderReference, ProfileReference, predict_ahead
 from perl_sumo.control.residual import make_residual
@@ -39,12 +38,14 @@ from perl_sumo.experiments import status as run_status
 from perl_sumo.experiments.step_log import step_table
 from perl_sumo.experiments.step_timing import loop_timing
 from perl_sumo.experiments.threads import run_threads
+from perl_sumo.platoon.model import platoon_model
+from perl_sumo.platoon.plant import Plant
+from perl_sumo.platoon.state import Collision, PlatoonState
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import ErrorModel, Scenario
 from perl_sumo.sim.actuation import ActuationError
 from perl_sumo.sim.comms import Network
-from perl_sumo.sim.plant import Collision, Plant, PlatoonState
 from perl_sumo.sim.pointmass import PointMassPlant
 from perl_sumo.sim.sensing import Sensor
 from perl_sumo.sim.sumo.baselines import is_baseline, speed_command

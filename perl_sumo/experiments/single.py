@@ -15,9 +15,9 @@ from perl_sumo.errors import ConfigError, did_you_mean, show
 from perl_sumo.experiments.execute import RunSpec, choose_plant, run_into
 from perl_sumo.experiments.runner import RunResult
 from perl_sumo.experiments.runner import run as runner_run
+from perl_sumo.platoon.plant import Plant
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.schema import ERROR_PRESETS, Config, ErrorModel, Scenario
-from perl_sumo.sim.plant import Plant
 from perl_sumo.sim.sumo.setup import sumo_plant
 
 

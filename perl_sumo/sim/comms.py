@@ -6,7 +6,7 @@ the controller keeps each follower's last received state and predicts it forward
 its own model and the commands it sent since (the leader's state reaches it directly).
 Downlink: a vehicle keeps the last command (and MPC plan) it received and follows it for
 ``fallback.hold_s``; after that it drives on its local ACC law
-(:func:`perl_sumo.control.fallback.acc_command`) until a fresh command arrives. Every loss,
+(:func:`perl_sumo.sim.fallback.acc_command`) until a fresh command arrives. Every loss,
 stale state and fallback step is logged per vehicle and step in :attr:`Network.log`.
 """
 
@@ -16,10 +16,10 @@ from collections import deque
 
 import numpy as np
 
-from perl_sumo.control.fallback import acc_command
-from perl_sumo.control.model import VehicleModel
+from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.platoon.state import PlatoonState, gaps
 from perl_sumo.scenario.loop_settings import CommsConfig, LinkConfig, VehicleLimits
-from perl_sumo.sim.plant import PlatoonState, gaps
+from perl_sumo.sim.fallback import acc_command
 
 
 class LossProcess:

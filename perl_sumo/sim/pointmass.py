@@ -7,8 +7,8 @@ With ``limits`` enabled the acceleration the lag model produces from the actuate
 bounded by the vehicle's capability (:func:`~perl_sumo.sim.vehicle_limits.limit_acceleration`);
 :attr:`PointMassPlant.a_demanded` and :attr:`PointMassPlant.limited` tell what was asked and
 where a bound bound. Point masses can pass through one another, so a follower whose front
-reaches its predecessor's rear (gap below 0, :func:`~perl_sumo.sim.plant.check_collision`) ends
-the run with a :class:`~perl_sumo.sim.plant.Collision`; a non-finite state with a
+reaches its predecessor's rear (gap below 0, :func:`~perl_sumo.platoon.state.check_collision`) ends
+the run with a :class:`~perl_sumo.platoon.state.Collision`; a non-finite state with a
 :class:`PlantError`.
 """
 
@@ -18,12 +18,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from perl_sumo.control.model import platoon_model
 from perl_sumo.errors import PlantError
+from perl_sumo.platoon.model import platoon_model
+from perl_sumo.platoon.state import DEFAULT_LENGTH_M, PlatoonState, check_collision
 from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import Profile
 from perl_sumo.scenario.settings import Dynamics
-from perl_sumo.sim.plant import DEFAULT_LENGTH_M, PlatoonState, check_collision
 from perl_sumo.sim.vehicle_limits import limit_acceleration
 
 

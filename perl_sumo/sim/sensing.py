@@ -13,8 +13,8 @@ from collections import deque
 
 import numpy as np
 
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.loop_settings import SensingConfig
-from perl_sumo.sim.plant import PlatoonState
 
 
 class Sensor:

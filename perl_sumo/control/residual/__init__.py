@@ -4,19 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from perl_sumo.control.model import platoon_model
 from perl_sumo.control.residual.base import NoResidual, Residual
 from perl_sumo.control.residual.fuzzy_q import FuzzyQResidual
 from perl_sumo.control.residual.mlp import MLPResidual
-from perl_sumo.control.residual.oracle import OracleResidual
+from perl_sumo.control.residual.oracle import KnownError, OracleResidual
+from perl_sumo.platoon.model import platoon_model
 from perl_sumo.scenario.schema import Scenario
-from perl_sumo.sim.actuation import ActuationError
 
 LEARNERS = ("none", "q", "nn", "oracle")
 
 
 def make_residual(
-    name: str, scenario: Scenario, error: ActuationError, rng: np.random.Generator
+    name: str, scenario: Scenario, error: KnownError, rng: np.random.Generator
 ) -> Residual:
     """The learner ``name`` for ``scenario``. Only ``oracle`` is given the injected ``error``."""
     model = platoon_model(scenario.dt_s, scenario.mpc_dynamics())  # the controller's own model

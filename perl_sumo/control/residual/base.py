@@ -3,7 +3,7 @@
 A learner sees only what a real controller can measure: the platoon state before and after each
 step (positions, speeds, accelerations) and its own commands. The actuator's effect is measured
 as the *realised command* ``v_k + a_{k+1} / g`` through the MPC's own model (see
-:meth:`perl_sumo.control.model.VehicleModel.realised_command`); a learner that drives it to the
+:meth:`perl_sumo.platoon.model.VehicleModel.realised_command`); a learner that drives it to the
 MPC's command makes the vehicles behave as the MPC predicts, which also absorbs a mis-calibrated
 tau.
 """
@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from perl_sumo.sim.plant import PlatoonState
+from perl_sumo.platoon.state import PlatoonState
 
 
 class Residual(Protocol):

@@ -40,9 +40,9 @@ import functools
 
 import numpy as np
 
-from perl_sumo.control.model import VehicleModel
+from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.settings import FuzzyQConfig
-from perl_sumo.sim.plant import PlatoonState
 
 
 def memberships(error: np.ndarray, labels: int, scale: float) -> np.ndarray:

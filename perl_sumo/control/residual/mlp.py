@@ -19,9 +19,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from perl_sumo.control.model import VehicleModel
+from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.settings import MLPConfig
-from perl_sumo.sim.plant import PlatoonState
 
 
 class MLP:

@@ -7,7 +7,7 @@ each platoon follower's ``accel``, ``decel`` and ``emergencyDecel`` in SUMO are 
 ``vehicle.setAccel`` etc., so a taken-over vehicle's own vType is left as it is for others).
 Every platoon vehicle's length is its own (``lengths_m``, leader first; the scenario's
 ``vehicle_length_m`` unless ``vehicles:`` says otherwise): the gap-based collision test
-(:func:`~perl_sumo.sim.plant.check_collision`) and SUMO's own collision detection then see the
+(:func:`~perl_sumo.platoon.state.check_collision`) and SUMO's own collision detection then see the
 same vehicles.
 
 A heterogeneous platoon (``own_vtypes``, the scenario's ``vehicles:``): follower ``i`` gets a

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from perl_sumo.errors import PlantError
-from perl_sumo.sim.plant import PlatoonState
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.sim.sumo.files import one_line
 from perl_sumo.sim.sumo.limits import apply_vehicle_attributes
 from perl_sumo.sim.sumo.signals import SignalWatch

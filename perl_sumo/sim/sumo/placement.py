@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from perl_sumo.errors import ConfigError, PlantError
-from perl_sumo.sim.plant import PlatoonState
+from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.sim.sumo.demand import Demand, read_demand
 from perl_sumo.sim.sumo.files import one_line, read_sumocfg
 from perl_sumo.sim.sumo.formation import FORMATION_LANE_CHANGE_MODE, formation_problem

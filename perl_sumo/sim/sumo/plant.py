@@ -59,14 +59,14 @@ from pathlib import Path
 
 import numpy as np
 
-from perl_sumo.control.model import platoon_model
 from perl_sumo.errors import PlantError
+from perl_sumo.platoon.model import platoon_model
+from perl_sumo.platoon.state import DEFAULT_LENGTH_M, PlatoonState, check_collision
 from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import Profile, make_profile
 from perl_sumo.scenario.schema import Scenario
 from perl_sumo.scenario.settings import Dynamics
 from perl_sumo.scenario.sumo_block import SumoScenario
-from perl_sumo.sim.plant import DEFAULT_LENGTH_M, PlatoonState, check_collision
 from perl_sumo.sim.sumo import baselines
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.command import SumoRun
@@ -83,7 +83,7 @@ from perl_sumo.sim.vehicle_limits import limit_acceleration
 
 
 class SumoPlant(Launch, Placement, Observation):
-    """The platoon in SUMO, behind the :class:`~perl_sumo.sim.plant.Plant` interface.
+    """The platoon in SUMO, behind the :class:`~perl_sumo.platoon.state.Plant` interface.
 
     Inserted, the followers start on their references (``spacing_m`` behind one another, at the
     leader's initial speed and acceleration), like the point-mass plant. ``reset`` starts SUMO

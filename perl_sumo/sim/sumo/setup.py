@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from perl_sumo.platoon.plant import Plant
 from perl_sumo.scenario.schema import Scenario
-from perl_sumo.sim.plant import Plant
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun

@@ -1,9 +1,8 @@
-"""The plant interface shared by the point-mass plant and the SUMO bridge, and its state."""
+"""The platoon's measured state, shared by plants and controllers, and the gap collision test."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
@@ -41,22 +40,6 @@ class PlatoonState:
     def spacing(self) -> np.ndarray:
         """Spacing to the predecessor p_{i-1} - p_i (leader for i = 1) [m], shape ``(I,)``."""
         return np.concatenate([[self.leader[0]], self.p[:-1]]) - self.p
-
-
-class Plant(Protocol):
-    """Something that moves the platoon: ``reset`` once, then ``step`` every dt."""
-
-    def reset(self) -> PlatoonState:
-        """Place the platoon at its initial state and return it."""
-        ...
-
-    def step(self, u_actuated: np.ndarray) -> PlatoonState:
-        """Apply the followers' actuated speed commands [m/s] for one step; return the new state."""
-        ...
-
-    def close(self) -> None:
-        """Release resources (a SUMO process, files)."""
-        ...
 
 
 class Collision(PlantError):

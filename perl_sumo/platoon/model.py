@@ -104,38 +104,3 @@ def platoon_model(
     if len(set(dynamics)) == 1:
         return VehicleModel(dt_s, dynamics[0])
     return PlatoonModel(tuple(VehicleModel(dt_s, d) for d in dynamics))
-
-
-def platoon_matrices(model: VehicleModel, n_followers: int) -> tuple[np.ndarray, np.ndarray]:
-    """A_I = A (x) E_I and B_I = B (x) E_I of eq. (6), state ordered [p..., v..., a...] (eq. 4).
-
-    Returns ``(A_I, B_I)`` with shapes ``(3I, 3I)`` and ``(3I, I)``.
-    """
-    eye = np.eye(n_followers)
-    return np.kron(model.A, eye), np.kron(model.B[:, None], eye)
-
-
-def condensed_prediction(
-    model: VehicleModel, n_followers: int, horizon: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Phi, lambda, Gamma of eqs. (12)-(14) for the stacked prediction X_{k+1..k+N}.
-
-    ``X = Phi X_k + lam U_{k-1} + Gamma dU`` with dU = [dU_{k|k}, ..., dU_{k+N-1|k}].
-    Shapes: Phi ``(3IN, 3I)``, lam ``(3IN, I)``, Gamma ``(3IN, IN)``.
-    """
-    A_I, B_I = platoon_matrices(model, n_followers)
-    nx, nu = A_I.shape[0], B_I.shape[1]
-    powers = [np.eye(nx)]
-    for _ in range(horizon):
-        powers.append(A_I @ powers[-1])
-    # S[n] = sum_{j<n} A^j B: the effect on X_{k+n} of a unit step in U held from k on.
-    S = [np.zeros((nx, nu))]
-    for n in range(1, horizon + 1):
-        S.append(S[-1] + powers[n - 1] @ B_I)
-    Phi = np.vstack(powers[1:])
-    lam = np.vstack(S[1:])
-    Gamma = np.zeros((nx * horizon, nu * horizon))
-    for n in range(1, horizon + 1):
-        for m in range(n):
-            Gamma[(n - 1) * nx : n * nx, m * nu : (m + 1) * nu] = S[n - m]
-    return Phi, lam, Gamma
