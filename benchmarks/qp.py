@@ -7,40 +7,56 @@ signalised junctions and side-street traffic); an infeasible corridor (the same 
 spacing band of 1 m, [25, 26] m around a 25.5 m reference, and accelerations limited to [-1, 1]
 m/s^2: the free leader's speed changes in traffic cannot be followed inside that band, so the
 hard QP is infeasible on about half of the steps, in long stretches); and ``paper-s2`` (affine,
-``mpc``) for platoon sizes I and horizons N. Each step's condensed QP is recorded by the MPC
-itself (``PlatoonMPC(record=...)``) and solved again, in order, by:
+``mpc``) for platoon sizes I and horizons N. Each step's QP is recorded by the MPC itself
+(``PlatoonMPC(record=...)``: its inputs and its condensed vectors,
+:class:`~perl_sumo.control.step_qp.StepQP`) and solved again, in order, in a tight loop, by:
 
-* ``mpc``: the project's MPC as it ran (its own wall time per step, from the closed loop; its
-  row's ``cpu_*`` keys: the same steps' CPU time, the wall time less any wait for a core);
-* ``osqp``: plain OSQP on the condensed QP, set up once, warm-started from its last solution,
-  tolerance 1e-6; the soft QP with explicit slacks;
-* ``daqp``: DAQP, set up once, f and bounds updated (its own warm start), soft rows through its
-  built-in soft constraints weighted to the same exact penalty (the MPC's solver alone);
-* ``piqp``: PIQP's dense interface (interior point), set up once, data updated; explicit slacks;
-  on 50 steps spread evenly over the case (10 with ``--quick``);
+* ``mpc``: the project's MPC step itself, :meth:`PlatoonMPC.step` replayed on the recorded
+  inputs in order on a fresh MPC of the same configuration per run (the same path: ``replay
+  differs`` counts the steps whose status or plan is not the recorded one); vectors, shortcut,
+  solver and command, as the closed loop runs it;
+* ``mpc-loop``: the same steps' wall time as they ran in the closed loop (interleaved with the
+  plant's stepping, a cold cache, the recording's clock and copies); its ``cpu_*`` keys: the
+  same steps' CPU time, the wall time less any wait for a core;
+* ``osqp``, ``daqp``: the library's adapters (:mod:`perl_sumo.control.solvers`, the ones the MPC
+  uses) alone on the condensed QP, set up once: OSQP warm-started as in the MPC (from the last
+  plan shifted and its own multipliers), DAQP from its own last working set, soft rows through
+  its built-in soft constraints weighted to the same exact penalty;
+* ``piqp``: PIQP's dense interface (interior point), set up once, data updated; explicit slacks
+  (:class:`~perl_sumo.control.soft_qp.SoftQP`); on 50 steps spread evenly over the case (10
+  with ``--quick``);
 * ``slsqp``: ``scipy.optimize.minimize(method="SLSQP")``, the solver of the paper authors' code,
   started from the last solution; explicit slacks; on 20 of those steps (10): it is slow.
 
-Every solver first tries the hard QP and, if it reports it infeasible, the soft QP (spacing,
+Every solver alone tries the hard QP and, if it reports it infeasible, the soft QP (spacing,
 speed and cut-in rows relaxed by slacks with the penalty rho s + rho s^2, acceleration rows hard
-down to the emergency deceleration). ``agree`` is the largest deviation of the first move
-dU_{k|k} from a high-accuracy reference (Clarabel, tolerance 1e-10, on the same formulation) over
-the sampled steps. DAQP runs up to I N = 1280 only, PIQP (dense) up to 640 (at 1280 it takes
-seconds a solve), SLSQP up to 320.
+down to the emergency deceleration); the MPC's own order is :mod:`perl_sumo.control.mpc`'s.
+``agree`` is the largest deviation of the first move dU_{k|k} from a high-accuracy reference
+(Clarabel, tolerance 1e-10, on the same condensed QP) over the sampled steps; ``med/daqp`` and
+``p99/daqp`` are a row's median and p99 over DAQP's, in the same run. DAQP runs up to I N = 1280
+only, PIQP (dense) up to 640 (at 1280 it takes seconds a solve), SLSQP up to 320.
+
+The QPs are recorded by handing the run loop a recording MPC in place of its own
+(``runner.PlatoonMPC``, see :func:`record`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
+from collections.abc import Callable
 
 import numpy as np
-import osqp
 import scipy.sparse as sp
 
 from perl_sumo import run
-from perl_sumo.control.dense_qp import DenseQP
-from perl_sumo.control.mpc import PlatoonMPC
+from perl_sumo.control.mpc import PlatoonMPC, RecordedQP
+from perl_sumo.control.qp import PlatoonQP
+from perl_sumo.control.soft_qp import SoftQP
+from perl_sumo.control.solver import Solution
+from perl_sumo.control.solvers import SOLVERS
+from perl_sumo.control.step_qp import StepQP
 from perl_sumo.experiments import runner
 
 DENSE_MAX, PIQP_MAX, SLSQP_MAX = 1280, 640, 320
@@ -48,21 +64,28 @@ DENSE_MAX, PIQP_MAX, SLSQP_MAX = 1280, 640, 320
 
 @dataclasses.dataclass
 class Case:
-    """One benchmark case: recorded QPs of one or more closed-loop runs of the same MPC."""
+    """One benchmark case: the recorded QPs of one or more closed-loop runs of the same MPC."""
 
     name: str
-    mpc: PlatoonMPC
-    records: list
+    make: Callable[..., PlatoonMPC]
+    """A fresh MPC of the runs' configuration (keyword arguments override, e.g. the
+    formulation)."""
+    runs: list[list[RecordedQP]]
+    """Each run's recorded QPs, in order."""
+
+    @property
+    def records(self) -> list[RecordedQP]:
+        return [r for recs in self.runs for r in recs]
 
 
 def record(cfg, scenario, controller: str, error: str, seed: int, plant=None) -> tuple:
-    """Run once with the MPC recording its QPs; (the run's MPC, its records)."""
+    """Run once with the MPC recording its QPs: (a factory of the run's MPC, its records)."""
     recs: list = []
     made: list = []
 
     def factory(*args, **kwargs):
-        made.append(PlatoonMPC(*args, record=recs, **kwargs))
-        return made[-1]
+        made.append(functools.partial(PlatoonMPC, *args, **kwargs))
+        return PlatoonMPC(*args, record=recs, **kwargs)
 
     saved = runner.PlatoonMPC
     runner.PlatoonMPC = factory  # the runner builds its MPC; the benchmark hands it a recorder
@@ -100,9 +123,9 @@ def cases(cfg, root, quick: bool, sizes, horizons, log) -> list[Case]:
     out = []
 
     def add(name, runs):
-        mpc, recs = runs[0][0], [r for _, rs in runs for r in rs]
-        out.append(Case(name, mpc, recs))
-        log(f"  recorded {name}: {len(recs)} QPs")
+        case = Case(name, runs[0][0], [recs for _, recs in runs])
+        out.append(case)
+        log(f"  recorded {name}: {len(case.records)} QPs")
 
     tests = (
         [("paper-s2", "affine")]
@@ -142,38 +165,30 @@ def cases(cfg, root, quick: bool, sizes, horizons, log) -> list[Case]:
     return out
 
 
-# --- the candidate solvers: hard QP, then the soft QP if it is infeasible ---------------------
+# --- the benchmark's own candidates: the library's solver interface on the condensed QP ---------
 
 
-class Problem:
-    """A case's fixed data: 2H, A, the soft rows, rho; the explicit-slack soft QP's matrices."""
+class Dense:
+    """A candidate's fixed data from the condensed ``qp``: 2H, A (dense), the explicit-slack
+    soft QP (:class:`SoftQP`)."""
 
-    def __init__(self, mpc: PlatoonMPC):
-        qp = mpc.qp
-        self.qp, self.n, self.rho = qp, mpc.n, mpc.cfg.slack_weight
-        self.P = sp.kron(2.0 * qp.H1, sp.identity(mpc.n), format="csc")
+    own_active_set = False
+
+    def __init__(self, qp: PlatoonQP):
+        self.qp, self.nu = qp, qp.n * qp.N
+        self.P = sp.csc_matrix(qp.pred.hessian2_dense())
         self.A = qp.A_dU.tocsc()
-        self.soft = qp.is_soft
-        ns, nu = int(self.soft.sum()), self.P.shape[0]
-        self.ns, self.nu = ns, nu
-        As, Ah, eye = self.A[self.soft], self.A[~self.soft], sp.identity(ns)
-        self.Ps = sp.block_diag([self.P, 2.0 * self.rho * sp.identity(ns)], format="csc")
-        self.As = sp.vstack(
-            [
-                sp.hstack([As, eye]),
-                sp.hstack([As, -eye]),
-                sp.hstack([Ah, sp.csr_matrix((Ah.shape[0], ns))]),
-                sp.hstack([sp.csr_matrix((ns, nu)), eye]),
-            ],
-            format="csc",
+        soft = qp.is_soft
+        self.soft_qp = SoftQP(
+            self.P, self.A, np.flatnonzero(soft), np.flatnonzero(~soft), qp.cfg.slack_weight
         )
 
-    def soft_data(self, r) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, l, u of the explicit-slack soft QP of record ``r`` (infinite bounds as inf)."""
-        s, inf = self.soft, np.full(self.ns, np.inf)
-        lo = np.concatenate([r.lo_soft[s], -inf, r.lo_soft[~s], np.zeros(self.ns)])
-        hi = np.concatenate([inf, r.hi[s], r.hi[~s], inf])
-        q = np.concatenate([r.q, np.full(self.ns, self.rho)])
+    def reset(self) -> None:
+        pass
+
+    def soft_data(self, step: StepQP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, l, u of the explicit-slack soft QP of ``step`` (infinite bounds as inf)."""
+        q, lo, hi = self.soft_qp.vectors(step.q, step.lo_soft, step.hi)
         return q, _inf(lo), _inf(hi)
 
 
@@ -181,73 +196,50 @@ def _inf(b: np.ndarray) -> np.ndarray:
     return np.where(b >= 1e29, np.inf, np.where(b <= -1e29, -np.inf, b))
 
 
-class OsqpPlain:
-    def __init__(self, pb: Problem):
-        self.pb = pb
-        opts = dict(verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=False, max_iter=10000)
-        m, ms = pb.A.shape[0], pb.As.shape[0]
-        self.hard = osqp.OSQP()
-        self.hard.setup(pb.P, np.zeros(pb.nu), pb.A, -np.ones(m), np.ones(m), **opts)
-        self.soft = osqp.OSQP()
-        self.soft.setup(pb.Ps, np.zeros(pb.nu + pb.ns), pb.As, -np.ones(ms), np.ones(ms), **opts)
+class Piqp(Dense):
+    """PIQP's dense interface (interior point): set up on the first solve, data updated."""
 
-    def __call__(self, r):
-        self.hard.update(q=r.q, l=np.clip(r.lo, -1e30, 1e30), u=np.clip(r.hi, -1e30, 1e30))
-        res = self.hard.solve(raise_error=False)
-        if res.info.status_val == osqp.SolverStatus.OSQP_SOLVED:
-            return res.x[: self.pb.nu]
-        q, lo, hi = self.pb.soft_data(r)
-        self.soft.update(q=q, l=np.clip(lo, -1e30, 1e30), u=np.clip(hi, -1e30, 1e30))
-        res = self.soft.solve(raise_error=False)
-        ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-        return res.x[: self.pb.nu] if ok else None
-
-
-class Daqp:
-    def __init__(self, pb: Problem):
-        self.d = DenseQP(pb.qp, pb.rho)
-
-    def __call__(self, r):
-        x = self.d.hard(r.q, r.lo, r.hi)[0]
-        return x if x is not None else self.d.soft(r.q, r.lo_soft, r.hi)[0]
-
-
-class Piqp:
-    def __init__(self, pb: Problem):
+    def __init__(self, qp: PlatoonQP):
         import piqp
 
-        self.piqp, self.pb = piqp, pb
-        self.hard, self.soft = piqp.DenseSolver(), piqp.DenseSolver()
-        self.G, self.Gs = np.asfortranarray(pb.A.toarray()), np.asfortranarray(pb.As.toarray())
+        super().__init__(qp)
+        self.piqp = piqp
+        self.solvers = [piqp.DenseSolver(), piqp.DenseSolver()]
+        self.G = np.asfortranarray(self.A.toarray())
+        self.Gs = np.asfortranarray(self.soft_qp.A.toarray())
         self.set = [False, False]
 
-    def _solve(self, which, P, c, G, lo, hi):
-        solver = (self.hard, self.soft)[which]
+    def _solve(self, which, P, c, G, lo, hi) -> Solution:
+        solver = self.solvers[which]
         if not self.set[which]:
             solver.setup(np.asfortranarray(P.toarray()), c, G=G, h_l=lo, h_u=hi)
             self.set[which] = True
         else:
             solver.update(c=c, h_l=lo, h_u=hi)
         status = solver.solve()
-        return solver.result.x if status == self.piqp.PIQP_SOLVED else None
+        info = solver.result.info
+        x = solver.result.x if status == self.piqp.PIQP_SOLVED else None
+        return Solution(None if x is None else x[: self.nu], info.run_time, int(info.iter))
 
-    def __call__(self, r):
-        pb = self.pb
-        x = self._solve(0, pb.P, r.q, self.G, _inf(r.lo), _inf(r.hi))
-        if x is None:
-            q, lo, hi = pb.soft_data(r)
-            x = self._solve(1, pb.Ps, q, self.Gs, lo, hi)
-        return None if x is None else x[: pb.nu]
+    def hard(self, step: StepQP) -> Solution:
+        return self._solve(0, self.P, step.q, self.G, _inf(step.lo), _inf(step.hi))
+
+    def soft(self, step: StepQP) -> Solution:
+        q, lo, hi = self.soft_data(step)
+        return self._solve(1, self.soft_qp.P, q, self.Gs, lo, hi)
 
 
-class Slsqp:
-    def __init__(self, pb: Problem):
+class Slsqp(Dense):
+    """``scipy.optimize.minimize(method="SLSQP")``, started from its last solution."""
+
+    def __init__(self, qp: PlatoonQP):
         from scipy.optimize import minimize  # imported here: never in the MPC's loop
 
-        self.minimize, self.pb = minimize, pb
+        super().__init__(qp)
+        self.minimize = minimize
         self.x = None
 
-    def _solve(self, P, q, A, lo, hi, x0):
+    def _solve(self, P, q, A, lo, hi, x0) -> np.ndarray | None:
         A = A.toarray()
         up, dn = np.isfinite(hi), np.isfinite(lo)
         Au, Ad = A[up], A[dn]
@@ -266,23 +258,34 @@ class Slsqp:
         )
         return res.x if res.success else None
 
-    def __call__(self, r):
-        pb = self.pb
-        x0 = np.zeros(pb.nu) if self.x is None else self.x
-        x = self._solve(pb.P, r.q, pb.A, _inf(r.lo), _inf(r.hi), x0)
-        if x is None:
-            q, lo, hi = pb.soft_data(r)
-            xs = self._solve(pb.Ps, q, pb.As, lo, hi, np.concatenate([x0, np.zeros(pb.ns)]))
-            x = None if xs is None else xs[: pb.nu]
-        self.x = x
-        return x
+    def hard(self, step: StepQP) -> Solution:
+        x0 = np.zeros(self.nu) if self.x is None else self.x
+        x = self._solve(self.P, step.q, self.A, _inf(step.lo), _inf(step.hi), x0)
+        self.x = x if x is not None else self.x
+        return Solution(x, float("nan"), 0)
+
+    def soft(self, step: StepQP) -> Solution:
+        x0 = np.zeros(self.nu) if self.x is None else self.x
+        q, lo, hi = self.soft_data(step)
+        xs = self._solve(
+            self.soft_qp.P,
+            q,
+            self.soft_qp.A,
+            lo,
+            hi,
+            np.concatenate([x0, np.zeros(self.soft_qp.ns)]),
+        )
+        self.x = None if xs is None else xs[: self.nu]
+        return Solution(self.x, float("nan"), 0)
 
 
-def reference(pb: Problem, r) -> np.ndarray | None:
-    """The first move by Clarabel (interior point, tolerance 1e-10): hard QP, else soft."""
-    import clarabel
+class Clarabel(Dense):
+    """The reference: Clarabel (interior point), tolerance 1e-10, set up each solve."""
 
-    def solve(P, q, A, lo, hi):
+    def _solve(self, P, q, A, lo, hi) -> np.ndarray | None:
+        import clarabel
+
+        A = A.tocsr()
         up, dn = np.isfinite(hi), np.isfinite(lo)
         G = sp.vstack([A[up], -A[dn]], format="csc")
         b = np.concatenate([hi[up], -lo[dn]])
@@ -293,14 +296,30 @@ def reference(pb: Problem, r) -> np.ndarray | None:
         ).solve()
         return np.array(sol.x) if str(sol.status) == "Solved" else None
 
-    x = solve(pb.P, r.q, pb.A.tocsr(), _inf(r.lo), _inf(r.hi))
-    if x is None:
-        q, lo, hi = pb.soft_data(r)
-        x = solve(pb.Ps, q, pb.As.tocsr(), lo, hi)
-    return None if x is None else x[: pb.n]
+    def hard(self, step: StepQP) -> Solution:
+        return Solution(self._solve(self.P, step.q, self.A, _inf(step.lo), _inf(step.hi)), 0.0, 0)
+
+    def soft(self, step: StepQP) -> Solution:
+        x = self._solve(self.soft_qp.P, *self._soft_qp_data(step))
+        return Solution(None if x is None else x[: self.nu], 0.0, 0)
+
+    def _soft_qp_data(self, step):
+        q, lo, hi = self.soft_data(step)
+        return q, self.soft_qp.A, lo, hi
 
 
-SOLVERS = {"osqp": OsqpPlain, "daqp": Daqp, "piqp": Piqp, "slsqp": Slsqp}
+CANDIDATES = SOLVERS.copy()
+"""The library's solvers and the benchmark's own candidates, by name."""
+CANDIDATES["piqp"] = Piqp
+CANDIDATES["slsqp"] = Slsqp
+LIMITS = {"daqp": DENSE_MAX, "piqp": PIQP_MAX, "slsqp": SLSQP_MAX}
+"""The largest I N each candidate is run on."""
+
+
+def solve(solver, step: StepQP) -> Solution:
+    """The hard QP, and if the solver reports it infeasible, the soft QP."""
+    sol = solver.hard(step)
+    return sol if sol.du is not None else solver.soft(step)
 
 
 def _stats(t_s: np.ndarray) -> dict:
@@ -313,63 +332,88 @@ def _stats(t_s: np.ndarray) -> dict:
     }
 
 
+def replay(case: Case) -> tuple[list[float], list[np.ndarray], int]:
+    """The MPC's steps replayed in order on the recorded inputs, a fresh MPC of the case's
+    configuration per run, each step timed: (times [s], plans, steps whose status or plan is
+    not the recorded one)."""
+    times, plans, differs = [], [], 0
+    clock = time.perf_counter
+    for recs in case.runs:
+        mpc = case.make()
+        mpc.reset(recs[0].step.u_prev)
+        for r in recs:
+            x, ref, leader_p, ahead_p = r.step.inputs()
+            t0 = clock()
+            out = mpc.step(x, ref, leader_p, ahead_p)
+            times.append(clock() - t0)
+            plans.append(mpc.plan)
+            differs += out.status != r.status or not np.array_equal(mpc.plan, r.du)
+    return times, plans, differs
+
+
 def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> list[dict]:
-    """Every solver on the recorded QPs of ``case``, timed: OSQP and DAQP on all of them in
-    order (their warm starts), PIQP on ``samples`` of them (evenly spread), SLSQP on the first
-    ``slsqp_n`` of those (all by default)."""
-    pb = Problem(case.mpc)
-    recs = case.records
+    """The MPC (replayed, and as it ran) and every candidate on the recorded QPs of ``case``,
+    timed: the MPC, OSQP and DAQP on all of them in order (their warm starts), PIQP on
+    ``samples`` of them (evenly spread), SLSQP on the first ``slsqp_n`` of those (all by
+    default)."""
+    qp = case.make(formulation="condensed").qp  # the recorded QPs' condensed form
+    n, recs = qp.n, case.records
     soft = np.array([r.status == "soft" for r in recs])
     sample = np.unique(np.linspace(0, len(recs) - 1, min(samples, len(recs))).astype(int))
-    ref = {int(k): reference(pb, recs[k]) for k in sample}
-    rows = []
+    reference = Clarabel(qp)
+    ref = {int(k): solve(reference, recs[k].step).du for k in sample}
+    ref = {k: None if x is None else x[:n] for k, x in ref.items()}
+    rows: list[dict] = []
 
-    def row(name, times, moves, failed, steps):
+    def row(name, times, moves, failed, steps, **extra):
         agree = [
             float(np.abs(moves[k] - ref[k]).max())
             for k in ref
             if k in moves and moves[k] is not None and ref[k] is not None
         ]
         out = {"case": case.name, "solver": name, "steps": steps, "soft_share": soft.mean()}
-        out |= _stats(np.asarray(times)) | {"failed": failed}
+        out |= _stats(np.asarray(times)) | {"failed": failed} | extra
         out["agree_max"] = max(agree) if agree else float("nan")
-        if name == "mpc" or soft.any():
+        if name.startswith("mpc") or soft.any():
             st = np.asarray(times)[soft[: len(times)]] if name != "slsqp" else np.zeros(0)
             out["soft_p99_us"] = float(1e6 * np.percentile(st, 99)) if st.size else float("nan")
         rows.append(out)
-        log(f"  {case.name} {name}: median {out['median_us']:.0f} us, max {out['max_us']:.0f} us")
+        log(
+            f"  {case.name} {name}: median {out['median_us']:.0f} us, p99 {out['p99_us']:.0f}"
+            f" us, max {out['max_us']:.0f} us"
+        )
 
-    mpc_moves = {int(k): recs[k].du[: pb.n] for k in sample}
-    row("mpc", [r.solve_time_s for r in recs], mpc_moves, 0, len(recs))
+    times, plans, differs = replay(case)
+    moves = {int(k): plans[k][:n] for k in sample}
+    row("mpc", times, moves, 0, len(recs), replay_differs=differs)
+    loop_moves = {int(k): recs[k].du[:n] for k in sample}
+    row("mpc-loop", [r.solve_time_s for r in recs], loop_moves, 0, len(recs))
     cpu = _stats(np.array([r.cpu_time_s for r in recs]))  # the same steps' CPU time
     rows[-1] |= {f"cpu_{k}": v for k, v in cpu.items()}
-    log(
-        f"  {case.name} mpc CPU time: median {cpu['median_us']:.0f}, "
-        f"p99 {cpu['p99_us']:.0f}, max {cpu['max_us']:.0f} us"
-    )
-    size = pb.nu
-    for name, cls in SOLVERS.items():
-        limit = {"daqp": DENSE_MAX, "piqp": PIQP_MAX, "slsqp": SLSQP_MAX}.get(name)
-        if limit is not None and size > limit:
+    for name, cls in CANDIDATES.items():
+        if qp.n * qp.N > LIMITS.get(name, qp.n * qp.N):
             continue
         try:
-            solver = cls(pb)
+            solver = cls(qp)
         except ImportError:
             continue
         idx = (
-            range(len(recs))
-            if name in ("osqp", "daqp")
-            else sample[: slsqp_n if name == "slsqp" else None]
+            range(len(recs)) if name in SOLVERS else sample[: slsqp_n if name == "slsqp" else None]
         )
         times, moves, failed = [], {}, 0
         clock = time.perf_counter
         for k in idx:
+            step = recs[k].step
             t0 = clock()
-            x = solver(recs[k])
+            x = solve(solver, step).du
             times.append(clock() - t0)
             failed += x is None
-            moves[int(k)] = None if x is None else np.array(x[: pb.n])  # solvers reuse buffers
+            moves[int(k)] = None if x is None else np.array(x[:n])
         row(name, times, moves, failed, len(times))
+    daqp = next((r for r in rows if r["solver"] == "daqp"), None)
+    for r in rows if daqp is not None else []:
+        r["median_over_daqp"] = r["median_us"] / daqp["median_us"]
+        r["p99_over_daqp"] = r["p99_us"] / daqp["p99_us"]
     return rows
 
 
@@ -390,6 +434,9 @@ QP_COLS = [
     ("p99_us", "p99 us", ".1f"),
     ("max_us", "max us", ".1f"),
     ("soft_p99_us", "soft p99 us", ".1f"),
+    ("median_over_daqp", "med/daqp", ".2f"),
+    ("p99_over_daqp", "p99/daqp", ".2f"),
     ("failed", "failed", "d"),
+    ("replay_differs", "replay differs", "d"),
     ("agree_max", "first move vs ref", ".1e"),
 ]

@@ -58,15 +58,18 @@ def test_recorded_qps_are_solved_alike_by_every_solver(cfg):
 
     base = cfg.scenario("paper-s2")
     s = dataclasses.replace(base, mpc=dataclasses.replace(base.mpc, horizon=5))
-    mpc, recs = qp_bench.record(cfg, s, "mpc", "affine", 0)
+    make, recs = qp_bench.record(cfg, s, "mpc", "affine", 0)
     assert len(recs) == s.steps and recs[0].q.shape == (4 * 5,)
-    rows = {r["solver"]: r for r in qp_bench.solve_case(qp_bench.Case("s2", mpc, recs), 10, print)}
-    assert set(rows) == {"mpc", "osqp", "daqp", "piqp", "slsqp"}
+    case = qp_bench.Case("s2", make, [recs])
+    rows = {r["solver"]: r for r in qp_bench.solve_case(case, 10, print)}
+    assert set(rows) == {"mpc", "mpc-loop", "osqp", "daqp", "piqp", "slsqp"}
     for name, r in rows.items():
         assert r["failed"] == 0 and r["median_us"] <= r["p95_us"] <= r["p99_us"] <= r["max_us"]
         # exact active-set answers to 1e-8; OSQP, PIQP and SLSQP to their tolerances
-        assert r["agree_max"] < (1e-8 if name in ("mpc", "daqp") else 1e-4), name
+        assert r["agree_max"] < (1e-8 if name in ("mpc", "mpc-loop", "daqp") else 1e-4), name
+        assert r["median_over_daqp"] > 0 and r["p99_over_daqp"] > 0
     assert rows["slsqp"]["steps"] == 10 and rows["daqp"]["steps"] == s.steps
+    assert rows["mpc"]["replay_differs"] == 0  # the replay takes the recorded path
 
 
 def test_recording_the_qps_of_a_sumo_run(cfg):

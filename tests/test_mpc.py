@@ -5,9 +5,12 @@ import dataclasses
 
 import numpy as np
 import pytest
+from qp_helpers import kkt_gap, soft_kkt_gap
 
 from perl_sumo import run
 from perl_sumo.control.mpc import PlatoonMPC
+from perl_sumo.control.shortcut import LastActiveSet
+from perl_sumo.control.step_qp import StepQP
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.settings import Dynamics, Limits, MPCConfig
 
@@ -226,26 +229,6 @@ def test_a_diverging_platoon_ends_the_run_cleanly(cfg):
     assert r.steps["time_s"].max() < 15.0 and len(r.steps) % 5 == 0
 
 
-def kkt_gap(H, q, A, lo, hi, du, tol_row):
-    """How far ``du`` is from proving itself the minimiser of 1/2 du' H du + q' du subject to
-    lo <= A du <= hi by the KKT conditions: the largest row violation, and the residual of
-    stationarity with multipliers of the right sign on the rows at a bound (non-negative least
-    squares), relative to |q|. An independent check: no solver of the package is used."""
-    from scipy.optimize import nnls
-
-    r = A @ du
-    viol = max(float((lo - r).max()), float((r - hi).max()), 0.0)
-    up, down = r >= hi - tol_row, r <= lo + tol_row
-    S = np.flatnonzero(up | down)
-    sign = np.where(up[S], 1.0, -1.0)
-    g = H @ du + q
-    if S.size:
-        _, resid = nnls((A[S].T * sign).astype(float), -g)
-    else:
-        resid = float(np.linalg.norm(g))
-    return viol, resid / (1.0 + float(np.linalg.norm(q)))
-
-
 PATHS = [  # (formulation, shortcut, solver)
     ("condensed", True, "daqp"),
     ("condensed", False, "daqp"),
@@ -303,7 +286,7 @@ def test_active_set_shortcut_is_the_exact_minimiser_and_follows_the_active_set()
         max_iter=400_000,
         solver="osqp",
     )
-    assert exact.active_set_shortcut
+    assert isinstance(exact.shortcut, LastActiveSet)
     for mpc in (exact, tight):
         mpc.reset(np.full(N_F, 15.0))
     x = np.concatenate([-20.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
@@ -317,7 +300,7 @@ def test_active_set_shortcut_is_the_exact_minimiser_and_follows_the_active_set()
         a = exact.step(x, ref, lead, ahead)
         b = tight.step(x, ref, lead, ahead)
         assert a.status == b.status == "solved"
-        assert exact._active.rows.size > 0  # the intruder's rows hold
+        assert exact.shortcut.active.rows.size > 0  # the intruder's rows hold
         # the minimiser OSQP approaches at 1e-10 (OSQP at 1e-6 is within ~1e-4 of it)
         np.testing.assert_allclose(a.u, b.u, atol=1e-6 if a.iterations == 0 else 1e-3)
         shortcut_steps += a.iterations == 0
@@ -335,40 +318,27 @@ def test_soft_qp_is_solved_to_its_kkt_optimum_by_every_path():
         mpc.reset(np.full(N_F, 25.0))
         ref, lead = _refs(mpc)
         qp = mpc.qp
-        F = qp.free(x, mpc.u_prev)
-        lo, hi = qp.bounds_at(lead, None)
-        q, lo_c, hi_c = qp.condensed_vectors(F, ref, lo, hi)
-        lo_c = qp.soft_lo(lo) - (lo - lo_c)
+        this = StepQP(qp, x, mpc.u_prev, ref, lead)
+        q, lo_c, hi_c = this.q, this.lo_soft, this.hi
         step = mpc.step(x, ref, lead)
         assert step.status == "soft"
         plans[shortcut, solver] = du = mpc.plan
         # The soft QP written out with explicit slacks s >= 0 on the soft rows (penalty
         # rho s + rho s^2), checked by its own KKT conditions.
-        rho, soft = mpc.cfg.slack_weight, qp.is_soft
-        A = qp.A_dU.toarray()
-        r = A @ du
-        slack = np.maximum(0.0, np.maximum(lo_c - r, r - hi_c))[soft]
-        assert slack.max() > 0.1  # the penalty lets rows go
-        ns, nu = slack.size, du.size
-        H = np.zeros((nu + ns, nu + ns))
-        H[:nu, :nu] = np.kron(2.0 * qp.H1, np.eye(N_F))
-        H[nu:, nu:] = 2.0 * rho * np.eye(ns)
-        eye, zero = np.eye(ns), np.zeros((ns, nu))
-        As, Ah = A[soft], A[~soft]
-        big = np.block([[As, eye], [As, -eye], [Ah, np.zeros((Ah.shape[0], ns))], [zero, eye]])
-        inf = np.full(ns, np.inf)
-        lo_all = np.concatenate([lo_c[soft], -inf, lo_c[~soft], np.zeros(ns)])
-        hi_all = np.concatenate([inf, hi_c[soft], hi_c[~soft], inf])
+        H = np.kron(2.0 * qp.H1, np.eye(N_F))
         exact = solver == "daqp"
-        viol, resid = kkt_gap(
+        viol, resid, slack = soft_kkt_gap(
             H,
-            np.concatenate([q, np.full(ns, rho)]),
-            big,
-            lo_all,
-            hi_all,
-            np.concatenate([du, slack]),
+            q,
+            qp.A_dU.toarray(),
+            qp.is_soft,
+            lo_c,
+            hi_c,
+            mpc.cfg.slack_weight,
+            du,
             1e-7 if exact else 1e-4,
         )
+        assert slack > 0.1  # the penalty lets rows go
         assert viol < (1e-8 if exact else 1e-4) and resid < (1e-8 if exact else 1e-3)
     for plan in plans.values():
         np.testing.assert_allclose(plan, plans[True, "daqp"], atol=1e-4)  # OSQP: 1e-6
@@ -407,8 +377,8 @@ def test_a_degenerate_vertex_is_solved_to_its_kkt_optimum():
     mpc.reset(np.full(N_F, 15.0))
     ref, lead = _refs(mpc, spacing=12.0)
     x = np.concatenate([-16.0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
-    F = mpc.qp.free(x, mpc.u_prev)  # the QP's data at this step (before step() moves U_{k-1})
-    q, lo, hi = mpc.qp.condensed_vectors(F, ref, *mpc.qp.bounds_at(lead, None))
+    this = StepQP(mpc.qp, x, mpc.u_prev, ref, lead)  # before step() moves U_{k-1}
+    q, lo, hi = this.q, this.lo, this.hi
     assert mpc.step(x, ref, lead).status == "solved"
     H, A = np.kron(2.0 * mpc.qp.H1, np.eye(N_F)), mpc.qp.A_dU.toarray()
     r = A @ mpc.plan
@@ -424,7 +394,7 @@ def test_active_set_moves_a_step_and_extends_to_the_new_last_step():
     from perl_sumo.control.active_set import ActiveSet
 
     qp = _mpc().qp
-    N, step, fol, kind = qp.N, qp._row_step, qp._row_follower, qp.row_kind
+    N, step, fol, kind = qp.N, qp.row_step, qp.row_follower, qp.row_kind
     last = np.flatnonzero((kind == "spacing") & (fol == 2) & (step == N - 1))
     first = np.flatnonzero((kind == "accel") & (fol == 1) & (step == 0))
     held = ActiveSet(np.r_[last, first], np.array([-1, 1]), np.array([False, False]))

@@ -19,6 +19,10 @@ import scipy.sparse as sp
 
 from perl_sumo.platoon.model import PlatoonModel, VehicleModel
 
+REACH_TOL = 1e-12
+"""A predicted state depends on the command changes if some entry of its row of Gamma exceeds
+this [m, m/s or m/s^2 per m/s of command]: below it, only round-off of zero entries."""
+
 
 def platoon_matrices(model: VehicleModel, n_followers: int) -> tuple[np.ndarray, np.ndarray]:
     """A_I = A (x) E_I and B_I = B (x) E_I of eq. (6), state ordered [p..., v..., a...] (eq. 4).
@@ -85,8 +89,7 @@ class Homogeneous:
         self.W1, self.K, self.M1, self.L1 = W1, K2, M1, L1
         """``K`` = (2 H_1)^-1 (N x N): (2H)^-1 = K (x) E_I."""
         self._ML1 = np.vstack([M1, L1])
-        """M_1 over L_1: both products in one (each row's sum the same as alone; checked
-        bit for bit by ``tests/test_mpc_fast.py``)."""
+        """M_1 over L_1: both products of :meth:`minimiser_and_response` in one."""
         self._Az1, self._Bz1 = _z_matrices(model)
         self._lam1_wide = np.repeat(lam1, n, axis=1)
         """lam_1 once per follower, (3N, I): the products of lam_1 broadcast, in a cheaper call
@@ -95,7 +98,7 @@ class Homogeneous:
     def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
         n = self.n
-        F = np.dot(self.Phi1, x.reshape(3, n))  # np.dot: @'s BLAS product, 0.3 us less per call
+        F = np.dot(self.Phi1, x.reshape(3, n))  # np.dot: @'s BLAS product, a cheaper call
         F += self._lam1_wide * u_prev  # in place: the same sum, one array fewer
         return F.reshape(self.N, 3, n)
 
@@ -118,12 +121,12 @@ class Homogeneous:
     def minimiser_and_response(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`minimiser` and :meth:`minimiser_response` from one product."""
         N = self.N
-        Y = np.dot(self._ML1, E)  # np.dot: @'s BLAS product (checked bit for bit), cheaper
+        Y = np.dot(self._ML1, E)  # np.dot: @'s BLAS product, a cheaper call
         return Y[:N].ravel(), Y[N:].reshape(N, 3, self.n)
 
     def reach(self) -> np.ndarray:
         """(N, 3): whether the state at step n depends on some dU."""
-        return np.abs(self.Gamma1).max(axis=1).reshape(self.N, 3) > 1e-12
+        return np.abs(self.Gamma1).max(axis=1).reshape(self.N, 3) > REACH_TOL
 
     def gamma_matrix(self) -> sp.csc_matrix:
         """Gamma (3 I N x I N), sparse."""
@@ -189,7 +192,7 @@ class PerVehicle:
         return self.minimiser(E), self.minimiser_response(E)
 
     def reach(self) -> np.ndarray:
-        return np.abs(self.Gamma).max(axis=(0, 2)).reshape(self.N, 3) > 1e-12
+        return np.abs(self.Gamma).max(axis=(0, 2)).reshape(self.N, 3) > REACH_TOL
 
     def _blocks(self, stack: np.ndarray) -> np.ndarray:
         """The platoon matrix with entry (r I + i, c I + i) = stack[i, r, c]."""

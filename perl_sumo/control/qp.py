@@ -1,4 +1,4 @@
-"""The MPC's QP: its rows, its two formulations, its data at each step, and exact solutions.
+"""The MPC's QP: its matrices in two formulations, its vectors at a step, its active rows.
 
 The QP of eqs. (12)-(28) over the command changes dU (the indexing: :mod:`perl_sumo.control.mpc`).
 Its inequality rows (spacing, speed, acceleration and, with traffic, cut-in rows; which exist,
@@ -6,7 +6,7 @@ their bounds and expressions) are laid out by :mod:`perl_sumo.control.qp_rows`. 
 can reach (spacing and speed at k+1 follow from the measured state alone) are left out: they
 could only make the QP infeasible.
 
-Two formulations of the same QP (same minimiser; ``mpc.formulation``):
+Two formulations of the same QP (same minimiser; ``mpc.formulation``, for OSQP):
 
 * ``condensed``: the paper's eqs. (12)-(28), the states eliminated (variables dU, I N of them).
   The vehicles' predictions are decoupled, so Gamma is block-diagonal per vehicle (Gamma_1 (x)
@@ -16,10 +16,9 @@ Two formulations of the same QP (same minimiser; ``mpc.formulation``):
   z_k = [X_k, U_{k-1}], 5 I N of them); every row touches one or two steps, so the cost grows
   like I N.
 
-``auto`` picks by the size of the problem (:func:`choose_formulation`, measured by
-``benchmarks/run.py``). Whatever the formulation, :meth:`PlatoonQP.exact` works on the condensed
-form, where (2H)^-1 (block-diagonal per vehicle, (2 H_1)^-1 (x) E_I) is cheap
-(:mod:`perl_sumo.control.active_set`).
+``auto`` picks by the size of the problem (:func:`choose_formulation`). Whatever the
+formulation, a step's QP is also given in condensed form (:class:`~perl_sumo.control.step_qp.
+StepQP`: DAQP's data, and the shortcut's, where (2H)^-1, block-diagonal per vehicle, is cheap).
 """
 
 from __future__ import annotations
@@ -29,14 +28,23 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.sparse as sp
 
-from perl_sumo.control import active_set
 from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.control.prediction import Homogeneous, make_prediction
 from perl_sumo.control.qp_rows import INF, QPRows  # noqa: F401 (INF re-exported)
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.settings import MPCConfig
 
-_all = np.logical_and.reduce  # ndarray.all without its Python wrapper
+SPARSITY_CUT = 1e-14
+"""Entries of the condensed rows A_dU below this in magnitude are round-off of the Kronecker
+products (exact zeros of Gamma), dropped [the row's unit per m/s of command]."""
+DENSE_ROWS_MAX = 400_000
+"""A_dU is also kept dense (the active-set shortcut reads its rows) up to this many entries
+(3.2 MB of float64) [-]."""
+SPARSE_HORIZON = 20
+"""``auto`` formulation: condensed up to this horizon N, sparse beyond [steps]."""
+ACTIVE_TOL = 1e-4
+"""A row of an OSQP solution within this of a bound counts as active (OSQP's tolerance 1e-6
+leaves rows about this far off) [the row's unit: m, m/s or m/s^2]."""
 
 
 def spacing_matrix(n: int) -> np.ndarray:
@@ -45,15 +53,11 @@ def spacing_matrix(n: int) -> np.ndarray:
 
 
 def choose_formulation(n_followers: int, horizon: int) -> str:
-    """``auto``'s choice: the condensed QP up to N = 20, the sparse one beyond.
-
-    Measured by ``benchmarks/run.py`` (OSQP 1.1, paper-s2 with the affine error, every step
-    through OSQP, median per step): up to N = 20 the condensed QP is faster for every I in
-    4..64 (N = 20: I = 4 256 vs 308 us, I = 64 3.7 vs 4.3 ms) and it detects an infeasible QP in
-    far fewer iterations; at N = 40 the sparse one is faster for every I (I = 4 579 vs 780 us,
-    I = 64 10.5 vs 15.5 ms), its cost growing like I N against the condensed one's I N^2.
-    """
-    return "sparse" if horizon > 20 else "condensed"
+    """``auto``'s choice: the condensed QP up to N = :data:`SPARSE_HORIZON`, the sparse one
+    beyond (measured by ``benchmarks/run.py``, section ``mpc``: the condensed QP is the faster
+    for every I up to N = 20 and detects an infeasible QP in fewer iterations; at N = 40 the
+    sparse one is, its cost growing like I N against the condensed one's I N^2)."""
+    return "sparse" if horizon > SPARSE_HORIZON else "condensed"
 
 
 class PlatoonQP(QPRows):
@@ -104,11 +108,11 @@ class PlatoonQP(QPRows):
         self._G = G.tocsr()
         Gbar = sp.kron(sp.identity(N), self._G, format="csr")
         A = (Gbar @ pred.gamma_matrix()).tocsr()[keep]
-        A.data[np.abs(A.data) < 1e-14] = 0.0
+        A.data[np.abs(A.data) < SPARSITY_CUT] = 0.0
         A.eliminate_zeros()
         self.A_dU = A
         """The condensed inequality rows on dU (the condensed QP's A; the shortcut's rows)."""
-        self._A_dense = A.toarray() if A.shape[0] * A.shape[1] <= 400_000 else None
+        self._A_dense = A.toarray() if A.shape[0] * A.shape[1] <= DENSE_ROWS_MAX else None
         if self.formulation == "condensed":
             P, A = self._condensed()
         elif self.formulation == "sparse":
@@ -121,8 +125,6 @@ class PlatoonQP(QPRows):
         self.soft_rows = ineq[kind != "accel"]
         self.hard_rows = np.concatenate([np.arange(self.n_eq), ineq[kind == "accel"]])
         self.accel_rows = ineq[kind == "accel"]
-        self._E = np.empty((N, 3, n))  # free_flow's F - R
-        self._E_rows = self._E.reshape(3 * N, n)
 
     # --- the two formulations --------------------------------------------------------------
 
@@ -165,107 +167,36 @@ class PlatoonQP(QPRows):
 
     def initial_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """l, u for OSQP's set-up: the limits, the dynamics rows (sparse) at zero."""
-        return self._bounds(np.zeros(self.n_eq), self._lo, self._hi)
-
-    @staticmethod
-    def _bounds(eq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return np.concatenate([eq, lo]), np.concatenate([eq, hi])
+        eq = np.zeros(self.n_eq)
+        return np.concatenate([eq, self._lo]), np.concatenate([eq, self._hi])
 
     def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """The free response F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
         return self.pred.free(x, u_prev)
 
-    def vectors(
-        self,
-        x: np.ndarray,
-        u_prev: np.ndarray,
-        ref: np.ndarray,
-        F: np.ndarray,
-        lo: np.ndarray,
-        hi: np.ndarray,
+    def sparse_vectors(
+        self, x: np.ndarray, u_prev: np.ndarray, ref: np.ndarray, bounds: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, l, u of this formulation's QP at state ``x`` with U_{k-1} = ``u_prev``, free
-        response ``F`` (:meth:`free`) and the bounds of :meth:`bounds_at`."""
-        if self.n_eq == 0:  # condensed: the rows' free part moves into the bounds
-            return self.condensed_vectors(F, ref, lo, hi)
+        """q, l, u of the sparse QP at state ``x`` (3I,) with U_{k-1} = ``u_prev``, references
+        ``ref`` (N, 3, I) and the rows' ``bounds`` (2, m): X_k enters the first dynamics rows,
+        the references q."""
         n = self.n
-        # sparse: X_k enters the first dynamics rows, the reference q
         q = self._q0.copy()
         q[self._x_slots] = self._q_ref * ref.ravel()
         eq = self._zeros_eq.copy()
         eq[: 4 * n] = self.pred.z_next(np.vstack([x.reshape(3, n), u_prev]))
-        return (q, *self._bounds(eq, lo, hi))
+        lo, hi = bounds
+        return q, np.concatenate([eq, lo]), np.concatenate([eq, hi])
 
-    def condensed_vectors(
-        self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    def condense(
+        self, F: np.ndarray, E: np.ndarray, bounds: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, l, u of the condensed QP (min 1/2 dU' 2H dU + q' dU, l <= A_dU dU <= u) whatever
-        the formulation: the rows' free part (free response ``F``) moved into the bounds."""
-        n, N = self.n, self.N
+        """The condensed QP (min 1/2 dU' 2H dU + q' dU, lo <= A_dU dU <= hi) whatever the
+        formulation, from the free response ``F`` (N, 3, I), E = F - R (3N, I) and the rows'
+        ``bounds`` (:meth:`bounds_at`): q (I N,), [lo, hi] (2, m) with the rows' free part
+        moved in, and that free part (m,)."""
         free = self.rows(F)
-        q = self.pred.gradient((F - ref.reshape(N, 3, n)).reshape(3 * N, n))
-        return q, lo - free, hi - free
-
-    def unconstrained(
-        self, F: np.ndarray, ref: np.ndarray, lo: np.ndarray, hi: np.ndarray
-    ) -> tuple[np.ndarray, ActiveSet] | None:
-        """The unconstrained minimiser (and the empty active set) if it meets every row: then
-        it is the QP's exact solution; else None."""
-        n, N = self.n, self.N
-        E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
-        du, response = self.pred.minimiser_and_response(E)
-        r = self.rows(response + F)
-        if _all(r >= lo) and _all(r <= hi):
-            return du, active_set.EMPTY
-        return None
-
-    def free_flow(
-        self, F: np.ndarray, ref: np.ndarray, leader_p: np.ndarray
-    ) -> tuple[np.ndarray, ActiveSet] | None:
-        """:meth:`unconstrained` on a step without a cut-in, its bounds never built (the rows'
-        test is :meth:`within`); ``ref`` as (N, 3, I)."""
-        np.subtract(F, ref, out=self._E)  # E = F - R into a buffer seen as (3N, I) by _E_rows
-        du, response = self.pred.minimiser_and_response(self._E_rows)
-        return (du, active_set.EMPTY) if self.within(response, F, leader_p) else None
-
-    def exact(
-        self,
-        F: np.ndarray,
-        ref: np.ndarray,
-        lo: np.ndarray,
-        hi: np.ndarray,
-        guess: ActiveSet,
-        soft: bool = False,
-    ) -> tuple[np.ndarray, ActiveSet] | None:
-        """The hard (or soft) QP's exact minimiser from the active set ``guess``, and its
-        active set, or None; see :mod:`perl_sumo.control.active_set`. ``F`` is the free response,
-        ``lo`` and ``hi`` the bounds of :meth:`bounds_at`."""
-        n, N = self.n, self.N
-        E = (F - ref.reshape(N, 3, n)).reshape(3 * N, n)
-        pred = self.pred
-        du_unc, response = pred.minimiser_and_response(E)
-
-        def rows_of(dU: np.ndarray) -> np.ndarray:
-            return self.rows(pred.response(dU) + F)
-
-        if not soft and guess.rows.size == 0:  # the common case, kept cheap
-            r = self.rows(response + F)
-            if _all(r >= lo) and _all(r <= hi):
-                return du_unc, guess
-        if not soft:
-            return active_set.solve(guess, du_unc, rows_of, self.A_rows, pred.K, lo, hi, self.twin)
-        return active_set.solve(
-            guess,
-            du_unc,
-            rows_of,
-            self.A_rows,
-            pred.K,
-            self.soft_lo(lo),
-            hi,
-            self.twin,
-            self.is_soft,
-            self.cfg.slack_weight,
-        )
+        return self.pred.gradient(E), bounds - free, free
 
     def A_rows(self, S: np.ndarray) -> np.ndarray:
         """Rows S of the condensed constraint matrix (on dU), dense."""
@@ -277,13 +208,15 @@ class PlatoonQP(QPRows):
         self,
         dU: np.ndarray,
         F: np.ndarray,
-        lo: np.ndarray,
-        hi: np.ndarray,
+        bounds: np.ndarray,
         soft: bool,
-        tol: float = 1e-4,
+        tol: float = ACTIVE_TOL,
     ) -> ActiveSet:
-        """The active set an (OSQP) solution shows: rows at or beyond a bound (to ``tol``)."""
+        """The active set a solver's solution ``dU`` shows, with free response ``F`` and the
+        rows' ``bounds`` (:meth:`bounds_at`): rows at or beyond a bound (to ``tol``), and for
+        the soft QP the soft rows beyond it (violated)."""
         r = self.rows(self.pred.response(dU) + F)
+        lo, hi = bounds
         if soft:
             lo = self.soft_lo(lo)
         up, down = r > hi - tol, r < lo + tol

@@ -6,21 +6,23 @@ distance to a vehicle that cut in ahead. A row no command can reach (its state a
 not depend on any dU) is left out. :class:`QPRows` lays them out once (which rows, their kind,
 follower and step, limits, how a row moves one step on, the twin rows that are one expression)
 and, per step, gives their bounds (:meth:`QPRows.bounds_at`) and their expressions of predicted
-states (:meth:`QPRows.rows`), or tests predicted states against them in one comparison
-(:meth:`QPRows.within`, the MPC's common step). :class:`perl_sumo.control.qp.PlatoonQP` builds
-the QP on them.
+states (:meth:`QPRows.rows`), and tests predicted states against the bounds in one comparison
+(:meth:`QPRows.within`: the one row test of the package). :class:`perl_sumo.control.qp.PlatoonQP`
+builds the QP on them.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.scenario.settings import MPCConfig
 
 _all = np.logical_and.reduce  # ndarray.all without its Python wrapper
+_any = np.logical_or.reduce  # ndarray.any without its Python wrapper
 
 INF = 1e30
-"""OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent."""
+"""OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent [the row's unit]."""
 
 
 class QPRows:
@@ -75,8 +77,11 @@ class QPRows:
         self.emergency_mps2 = cfg.limits.a_emergency_mps2 - cfg.limits.a_min_mps2
         """How much further the soft QP may brake than a_min (to the emergency deceleration)."""
         self.accel_in = np.flatnonzero(kind == "accel")
-        self._row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
-        self._row_step = np.repeat(np.arange(N), len(kinds) * n)[keep]
+        self._is_accel = kind == "accel"
+        self.row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
+        """The follower (0-based) each QP row constrains."""
+        self.row_step = np.repeat(np.arange(N), len(kinds) * n)[keep]
+        """The horizon step n (0-based: X_{k+1+n}) of each QP row."""
         lim = cfg.limits
         ones = np.ones(n)
         lo = [lim.d_min_m * ones, lim.v_min_mps * ones, lim.a_min_mps2 * ones]
@@ -86,15 +91,15 @@ class QPRows:
             hi.append(INF * ones)
         self._lo = np.tile(np.concatenate(lo), N)[keep]
         self._hi = np.tile(np.concatenate(hi), N)[keep]
-        self._lead_rows = np.flatnonzero((kind == "spacing") & (self._row_follower == 0))
+        self._lead_rows = np.flatnonzero((kind == "spacing") & (self.row_follower == 0))
         self._lo_lead, self._hi_lead = self._lo[self._lead_rows], self._hi[self._lead_rows]
         # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
         # (-p_1, the intruder in its bound) are the same expression: twins.
         self.twin = np.arange(kind.size)
-        cut_1 = np.flatnonzero((kind == "cutin") & (self._row_follower == 0))
-        by_step = dict(zip(self._row_step[self._lead_rows], self._lead_rows, strict=True))
-        self.twin[cut_1] = [by_step[k] for k in self._row_step[cut_1]]
-        self._lead_steps = self._row_step[self._lead_rows]
+        cut_1 = np.flatnonzero((kind == "cutin") & (self.row_follower == 0))
+        by_step = dict(zip(self.row_step[self._lead_rows], self._lead_rows, strict=True))
+        self.twin[cut_1] = [by_step[k] for k in self.row_step[cut_1]]
+        self._lead_steps = self.row_step[self._lead_rows]
         self._cutin = np.flatnonzero(kind == "cutin")
         self._cutin_spacing = np.flatnonzero(kind == "spacing")
         self._layout_within(n, N)
@@ -103,9 +108,12 @@ class QPRows:
         """Lay out :meth:`within`'s one comparison of the predicted states R: each row as a
         difference a - b of two entries of [R, 0] (``p_{i-1} - p_i``, ``0 - p_1``, ``v - 0``),
         its lower test a - b >= lo, then its upper one b - a >= -hi; the leader's rows first,
-        as theirs are the only bounds that move."""
+        as theirs are the only bounds that move without a cut-in. Also the bounds at rest
+        (the limits) stacked as :meth:`bounds_at` returns them, and where the leader moves
+        them."""
         m, L, M = self._keep_idx.size, self._lead_rows.size, N * 3 * n
-        order = np.concatenate([self._lead_rows, np.setdiff1d(np.arange(m), self._lead_rows)])
+        rest_rows = np.setdiff1d(np.arange(m), self._lead_rows)
+        order = np.concatenate([self._lead_rows, rest_rows])
         pred = np.full(m, M)  # M: the zero
         pred[self._pred_rows] = self._pred_state
         state, neg = self._row_state[order], self._row_sign[order] < 0
@@ -118,49 +126,71 @@ class QPRows:
             [np.zeros(2 * L), self._lo[order[rest]], -self._hi[order[rest]]]
         )
         self._within_lo, self._within_hi = self._within_bound[:L], self._within_bound[L : 2 * L]
+        # where each test's bound sits in the stacked bounds (2, m) of bounds_at, and its sign
+        self._within_at = np.concatenate(
+            [self._lead_rows, m + self._lead_rows, rest_rows, m + rest_rows]
+        )
+        self._within_sign = np.repeat([1.0, -1.0, 1.0, -1.0], [L, L, m - L, m - L])
         self._values = np.zeros(M + 1)  # [R, 0]
         self._values_R = self._values[:M].reshape(N, 3, n)  # a view: R lands in place
+        self._limits = np.stack([self._lo, self._hi])  # (2, m): the bounds at rest
+        self._lead_at = np.concatenate([self._lead_rows, m + self._lead_rows])
+        self._lead_limits = self._limits.ravel()[self._lead_at]
+        self._lead_steps2 = np.tile(self._lead_steps, 2)
 
-    def bounds_at(
-        self, leader_p: np.ndarray, ahead_p: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def bounds_at(self, leader_p: np.ndarray, ahead_p: np.ndarray | None) -> np.ndarray:
         """Bounds on the inequality rows' expressions (spacing without the leader's term, v, a,
-        -p of the predicted states): the limits, the leader's predicted positions moved in,
-        and the cut-in rows set from ``ahead_p``."""
-        lead = leader_p[self._lead_steps]
-        lo, hi = self._lo.copy(), self._hi.copy()
-        lo[self._lead_rows] = self._lo_lead - lead
-        hi[self._lead_rows] = self._hi_lead - lead
+        -p of the predicted states), stacked (2, m): row 0 the lower bounds, row 1 the upper
+        ones (``lo, hi = qp.bounds_at(...)``). The limits, the leader's predicted positions
+        ``leader_p`` (N,) moved in, and the cut-in rows set from ``ahead_p`` (N, I)."""
+        bounds = self._limits.copy()
+        flat = bounds.reshape(-1)  # a view
+        flat[self._lead_at] = self._lead_limits - leader_p.take(self._lead_steps2)
         if not self.cut_in(ahead_p):  # its rows keep their limits (none), d_max holds
-            return lo, hi
+            return bounds
+        lo, hi = bounds
         seen = np.isfinite(ahead_p)
         rows = self._cutin
-        at = (self._row_step[rows], self._row_follower[rows])
+        at = (self.row_step[rows], self.row_follower[rows])
         lo[rows] = np.where(seen[at], self.cfg.limits.d_min_m - ahead_p[at], -INF)
         cut = seen.any(axis=0)  # followers with a cut-in this step
-        lifted = self._cutin_spacing[cut[self._row_follower[self._cutin_spacing]]]
+        lifted = self._cutin_spacing[cut[self.row_follower[self._cutin_spacing]]]
         hi[lifted] = INF
-        return lo, hi
+        return bounds
 
     def cut_in(self, ahead_p: np.ndarray | None) -> bool:
         """Whether ``ahead_p`` (:meth:`bounds_at`) moves a bound: a vehicle cut in ahead of some
         follower, and the QP has cut-in rows."""
-        return ahead_p is not None and self._cutin.size > 0 and bool(np.isfinite(ahead_p).any())
+        return (
+            ahead_p is not None
+            and self._cutin.size > 0
+            and bool(_any(np.isfinite(ahead_p), axis=None))
+        )
 
-    def within(self, response: np.ndarray, F: np.ndarray, leader_p: np.ndarray) -> bool:
+    def within(
+        self,
+        response: np.ndarray,
+        F: np.ndarray,
+        leader_p: np.ndarray,
+        bounds: np.ndarray | None = None,
+    ) -> bool:
         """Whether the predicted states R = ``response`` + ``F`` (N, 3, I) meet every row's
-        bounds, the leader at ``leader_p`` and no cut-in: lo <= rows(R) <= hi with
-        :meth:`bounds_at` (``leader_p``, None), the same answer (``tests/test_mpc_fast.py``) in
-        9 NumPy calls where :meth:`bounds_at`, :meth:`rows` and two tests take 17, on buffers
-        laid out once. Each value is the one :meth:`rows` computes (x - y is x + (-y)), or its
-        exact negative, up to the sign of a zero (which no test sees)."""
+        bounds: lo <= rows(R) <= hi, with ``bounds`` (:meth:`bounds_at`'s (2, m)), or by
+        default those of :meth:`bounds_at` (``leader_p``, None) without building them (the
+        leader's rows first in a buffer laid out once, the other bounds fixed). Each row value
+        is the one :meth:`rows` computes (x - y is x + (-y)), or its exact negative for the
+        upper tests, up to the sign of a zero (which no comparison sees)."""
         np.add(response, F, out=self._values_R)
         v = self._values.take(self._within_a)
         v -= self._values.take(self._within_b)  # r, or -r for the upper tests
-        lead = leader_p.take(self._lead_steps)
-        np.subtract(self._lo_lead, lead, out=self._within_lo)  # bound lo - lead, as bounds_at
-        np.subtract(lead, self._hi_lead, out=self._within_hi)  # -(hi - lead), up to a zero's sign
-        return bool(_all(v >= self._within_bound))
+        if bounds is None:
+            lead = leader_p.take(self._lead_steps)
+            np.subtract(self._lo_lead, lead, out=self._within_lo)  # lo - lead, as bounds_at
+            np.subtract(lead, self._hi_lead, out=self._within_hi)  # -(hi - lead)
+            return bool(_all(v >= self._within_bound))
+        bound = bounds.take(self._within_at)
+        bound *= self._within_sign  # -hi for the upper tests
+        return bool(_all(v >= bound))
 
     def rows(self, X: np.ndarray) -> np.ndarray:
         """The inequality rows' expressions of predicted states X (N, 3, I), in row order:
@@ -177,3 +207,8 @@ class QPRows:
         out = lo.copy()
         out[self.accel_in] += self.emergency_mps2
         return out
+
+    def leaves_hard(self, active: ActiveSet) -> bool:
+        """Whether a soft solution with active set ``active`` leaves the hard QP: a soft row
+        violated, or braking held at the emergency deceleration (beyond a_min)."""
+        return bool(active.violated.any() or self._is_accel[active.rows[active.side < 0]].any())

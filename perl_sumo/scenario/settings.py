@@ -68,6 +68,12 @@ class Limits:
             raise ValueError("d_min_m must be > 0 and v_min_mps >= 0")
 
 
+SOLVER_NAMES = ("daqp", "osqp")
+"""The QP solvers ``mpc.solver`` may name (besides ``auto``): the keys of the registry
+``perl_sumo.control.solvers.SOLVERS`` (``scenario`` lies below ``control``; a test pins the two
+equal)."""
+
+
 @dataclass(frozen=True)
 class MPCConfig:
     """The centralised MPC of eqs. (12)-(28)."""
@@ -128,8 +134,10 @@ class MPCConfig:
             raise ValueError("slack_weight, eps_abs, max_iter must be > 0 and eps_rel >= 0")
         if self.check_termination < 1:
             raise ValueError(f"check_termination must be >= 1, got {self.check_termination}")
-        if self.solver not in ("auto", "daqp", "osqp"):
-            raise ValueError(f"solver must be auto, daqp or osqp, got '{self.solver}'")
+        if self.solver not in ("auto", *SOLVER_NAMES):
+            raise ValueError(
+                f"solver must be auto or one of {', '.join(SOLVER_NAMES)}, got {show(self.solver)}"
+            )
         if self.formulation not in ("auto", "condensed", "sparse"):
             raise ValueError(
                 f"formulation must be auto, condensed or sparse, got {show(self.formulation)}"

@@ -1,0 +1,152 @@
+"""One step's QP: the MPC's data at step k and what the shortcut and the solvers read of it.
+
+A :class:`StepQP` is made once per control step from the measured state, U_{k-1}, the
+references and the leader's (and intruders') predicted positions. Every piece derived from
+them (the unconstrained minimiser, the rows' bounds, the condensed vectors, the soft QP's
+bounds) is computed the first time it is asked for, and kept: a step the shortcut solves never
+builds its bounds. Its arrays are its own (the inputs are copied in), so a recorded step stays
+as it was.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from perl_sumo.control.active_set import ActiveSet
+from perl_sumo.control.qp import ACTIVE_TOL, PlatoonQP
+
+_sum = np.add.reduce  # ndarray.sum without its Python wrapper (the same reduction)
+
+
+class StepQP:
+    """The QP of ``qp`` at one step: measured state ``x`` (3I,), U_{k-1} ``u_prev`` (I,),
+    references ``ref`` (N, 3I) of X_{k+1..k+N}, the leader's predicted positions ``leader_p``
+    (N,) at t_{k+1..k+N}, ``ahead_p`` (N, I) the predicted front positions of vehicles that
+    cut in ahead of a follower (NaN where none; None: no traffic), and ``plan`` the last step's
+    plan dU (I N,) for warm starts (None: none)."""
+
+    __slots__ = (
+        "E",
+        "F",
+        "_bounds",
+        "_cond",
+        "_free",
+        "_lo_soft",
+        "_unconstrained",
+        "ahead_p",
+        "cut_in",
+        "finite",
+        "leader_p",
+        "plan",
+        "qp",
+        "ref",
+        "u_prev",
+        "x",
+    )
+
+    def __init__(
+        self,
+        qp: PlatoonQP,
+        x: np.ndarray,
+        u_prev: np.ndarray,
+        ref: np.ndarray,
+        leader_p: np.ndarray,
+        ahead_p: np.ndarray | None = None,
+        plan: np.ndarray | None = None,
+    ):
+        n, N = qp.n, qp.N
+        data = np.concatenate((x, u_prev, ref.reshape(-1), leader_p))  # one copy of all four
+        self.finite = math.isfinite(_sum(data))
+        """Whether every entry of the four inputs is finite (a NaN or inf makes the sum so)."""
+        self.qp = qp
+        self.x = data[: 3 * n]
+        """X_k (3I,): positions, speeds, accelerations."""
+        self.u_prev = data[3 * n : 4 * n]
+        """U_{k-1} (I,)."""
+        self.ref = data[4 * n : 4 * n + 3 * n * N].reshape(N, 3, n)
+        """The references of X_{k+1..k+N} as (N, 3, I)."""
+        self.leader_p = data[4 * n + 3 * n * N :]
+        """The leader's predicted positions at t_{k+1..k+N} (N,)."""
+        self.ahead_p = ahead_p
+        self.plan = plan
+        self.cut_in = qp.cut_in(ahead_p)
+        """Whether a vehicle cut in ahead of some follower moves a bound this step."""
+        self._unconstrained = self._bounds = self._cond = self._lo_soft = None
+        if self.finite:
+            self.F = qp.free(self.x, self.u_prev)
+            """The free response Phi X_k + lam U_{k-1} as (N, 3, I)."""
+            self.E = np.subtract(self.F, self.ref).reshape(3 * N, n)
+            """F - R as (3N, I): the tracking error without a command change."""
+
+    def inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """The step's inputs as :meth:`PlatoonMPC.step` takes them: x, ref (N, 3I), leader_p,
+        ahead_p (U_{k-1} is :attr:`u_prev`)."""
+        return self.x, self.ref.reshape(self.qp.N, -1), self.leader_p, self.ahead_p
+
+    def vectors(self, soft: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, l, u of the hard (or ``soft``) QP in its QP's formulation
+        (:func:`formulation_vectors`)."""
+        return formulation_vectors(self.qp, self, soft)
+
+    def active_from(self, dU: np.ndarray, soft: bool, tol: float = ACTIVE_TOL) -> ActiveSet:
+        """The active set of a solver's solution ``dU`` (:meth:`PlatoonQP.active_from`)."""
+        return self.qp.active_from(dU, self.F, self.bounds, soft, tol)
+
+    @property
+    def unconstrained(self) -> tuple[np.ndarray, np.ndarray]:
+        """The unconstrained minimiser dU (I N,) and its response Gamma dU (N, 3, I)."""
+        if self._unconstrained is None:
+            self._unconstrained = self.qp.pred.minimiser_and_response(self.E)
+        return self._unconstrained
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """The rows' bounds (2, m): lower, upper (:meth:`PlatoonQP.bounds_at`)."""
+        if self._bounds is None:
+            self._bounds = self.qp.bounds_at(self.leader_p, self.ahead_p)
+        return self._bounds
+
+    def _condensed(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._cond is None:
+            q, lohi, self._free = self.qp.condense(self.F, self.E, self.bounds)
+            self._cond = q, lohi
+        return self._cond
+
+    @property
+    def q(self) -> np.ndarray:
+        """The condensed QP's linear term q (I N,) of 1/2 dU' 2H dU + q' dU."""
+        return self._condensed()[0]
+
+    @property
+    def lo(self) -> np.ndarray:
+        """Lower bounds of the condensed hard QP's rows A_dU dU (m,)."""
+        return self._condensed()[1][0]
+
+    @property
+    def hi(self) -> np.ndarray:
+        """Upper bounds of the condensed rows (m,), hard and soft QP."""
+        return self._condensed()[1][1]
+
+    @property
+    def lo_soft(self) -> np.ndarray:
+        """Lower bounds of the condensed soft QP's rows (m,): emergency braking allowed."""
+        if self._lo_soft is None:
+            self._condensed()
+            self._lo_soft = self.qp.soft_lo(self.bounds[0]) - self._free
+        return self._lo_soft
+
+
+def formulation_vectors(
+    qp: PlatoonQP, step: StepQP, soft: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """q, l, u of ``step``'s hard (or ``soft``) QP in ``qp``'s formulation (OSQP's data): the
+    condensed vectors, or the sparse QP's (the soft one's acceleration rows down to the
+    emergency deceleration)."""
+    if qp.n_eq == 0:
+        return step.q, step.lo_soft if soft else step.lo, step.hi
+    bounds = step.bounds
+    if soft:
+        bounds = np.stack([qp.soft_lo(bounds[0]), bounds[1]])
+    return qp.sparse_vectors(step.x, step.u_prev, step.ref, bounds)
