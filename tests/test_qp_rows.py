@@ -147,10 +147,10 @@ def test_the_condensed_prediction_is_its_plain_products(per_vehicle):
     rng = np.random.default_rng(5)
     for _ in range(50):
         E = rng.normal(0.0, rng.choice([1e-3, 1.0, 30.0]), size=(3 * N, n))
-        du, response = pred.minimiser_and_response(E)
+        du, response, grad = pred.unconstrained(E)
         q = 2.0 * Gamma.T @ (w * E.ravel())  # q = 2 Gamma' Q (F - R)
         scale = 1.0 + np.abs(q).max()
-        np.testing.assert_allclose(pred.gradient(E), q, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(grad, q, rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(du, -np.linalg.solve(H2, q), rtol=0, atol=1e-10 * scale)
         np.testing.assert_allclose(
             response.ravel(), Gamma @ du, rtol=0, atol=1e-10 * (1 + np.abs(Gamma @ du).max())

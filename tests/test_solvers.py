@@ -181,4 +181,4 @@ def test_the_shortcuts_are_exact_or_decline(case):
         soft = last.soft(step)
         if soft is not None:
             _check(step, soft[0], soft=True, exact=True)
-            assert qp.leaves_hard(soft[1]) and last.active is soft[1]
+            assert qp.active_leaves_hard(soft[1]) and last.active is soft[1]

@@ -34,7 +34,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from perl_sumo.control.active_set import EMPTY
 from perl_sumo.control.qp import INF, PlatoonQP, choose_formulation  # noqa: F401 (re-exported)
 from perl_sumo.control.shortcut import make_shortcut
 from perl_sumo.control.solver import Solution
@@ -44,11 +43,8 @@ from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.settings import Dynamics, MPCConfig
 
 SOLVED, SOFT, FALLBACK = "solved", "soft", "fallback"
-"""The statuses of a step (:attr:`MPCStep.status`)."""
-SOFT_TOL = 1e-6
-"""A soft solution's row beyond its bound by more than this is violated, and its acceleration
-row within this of the emergency deceleration is braking beyond a_min (status ``soft``) [the
-row's unit: m, m/s or m/s^2]."""
+"""The statuses of a step (:attr:`MPCStep.status`; ``soft``: the soft QP's solution leaves the
+hard QP, :meth:`QPRows.leaves_hard`)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,21 +205,22 @@ class PlatoonMPC:
         if not self._last_soft:
             dU = self._use(self.solver.hard(step))
             if dU is not None:
-                self.shortcut.solved(step, dU)
+                self.shortcut.solved(step, dU, soft=False)
                 return dU, SOLVED
         return self._solve_soft(step)
 
     def _solve_soft(self, step: StepQP) -> tuple[np.ndarray, str] | None:
         found = self.shortcut.soft(step)
-        if found is None:
+        if found is not None:
+            dU, active = found
+            self._last_soft = self.qp.active_leaves_hard(active)
+        else:
             dU = self._use(self.solver.soft(step))
             if dU is None:
                 self._last_soft = False
                 return None
-            found = dU, step.active_from(dU, soft=True, tol=SOFT_TOL)
-            self.shortcut.learn(found[1])
-        dU, active = found
-        self._last_soft = self.qp.leaves_hard(active)
+            self.shortcut.solved(step, dU, soft=True)
+            self._last_soft = step.leaves_hard(dU)
         return dU, SOFT if self._last_soft else SOLVED
 
     def _use(self, solution: Solution) -> np.ndarray | None:
@@ -234,7 +231,7 @@ class PlatoonMPC:
 
     def _fallback(self) -> np.ndarray:
         """The previous plan shifted by one step (none: zeros, the command held)."""
-        self.shortcut.learn(EMPTY)
+        self.shortcut.reset()
         n = self.n
         if self.plan is None:
             return np.zeros(n * self.N)

@@ -88,41 +88,30 @@ class Homogeneous:
         self.Phi1, self.lam1, self.Gamma1, self.H1 = Phi1, lam1, Gamma1, H1
         self.W1, self.K, self.M1, self.L1 = W1, K2, M1, L1
         """``K`` = (2 H_1)^-1 (N x N): (2H)^-1 = K (x) E_I."""
-        self._ML1 = np.vstack([M1, L1])
-        """M_1 over L_1: both products of :meth:`minimiser_and_response` in one."""
+        self._MLW1 = np.vstack([M1, L1, W1])
+        """M_1, L_1 and W_1 stacked: the three products of :meth:`unconstrained` in one."""
         self._Az1, self._Bz1 = _z_matrices(model)
-        self._lam1_wide = np.repeat(lam1, n, axis=1)
-        """lam_1 once per follower, (3N, I): the products of lam_1 broadcast, in a cheaper call
-        (only U_{k-1} to broadcast)."""
+        self._lam1_col = lam1.reshape(-1, 1)
+        """lam_1 as a column (3N, 1): lam_1 U_{k-1}' as a one-term product (each entry one
+        rounded product, as lam_1 * U_{k-1} broadcast), a cheaper call."""
 
     def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
         n = self.n
         F = np.dot(self.Phi1, x.reshape(3, n))  # np.dot: @'s BLAS product, a cheaper call
-        F += self._lam1_wide * u_prev  # in place: the same sum, one array fewer
+        F += np.dot(self._lam1_col, u_prev.reshape(1, n))  # in place: one array fewer
         return F.reshape(self.N, 3, n)
 
     def response(self, dU: np.ndarray) -> np.ndarray:
         """Gamma dU as (N, 3, I)."""
         return (self.Gamma1 @ dU.reshape(self.N, self.n)).reshape(self.N, 3, self.n)
 
-    def gradient(self, E: np.ndarray) -> np.ndarray:
-        """q = 2 Gamma' Omega (F - R), shape (I N,)."""
-        return (self.W1 @ E).ravel()
-
-    def minimiser(self, E: np.ndarray) -> np.ndarray:
-        """The unconstrained minimiser dU, shape (I N,)."""
-        return (self.M1 @ E).ravel()
-
-    def minimiser_response(self, E: np.ndarray) -> np.ndarray:
-        """Gamma times the unconstrained minimiser, as (N, 3, I)."""
-        return (self.L1 @ E).reshape(self.N, 3, self.n)
-
-    def minimiser_and_response(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`minimiser` and :meth:`minimiser_response` from one product."""
+    def unconstrained(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """From E = F - R (3N, I): the unconstrained minimiser dU (I N,), its response
+        Gamma dU (N, 3, I) and the gradient q = 2 Gamma' Omega E (I N,) of the condensed QP."""
         N = self.N
-        Y = np.dot(self._ML1, E)  # np.dot: @'s BLAS product, a cheaper call
-        return Y[:N].ravel(), Y[N:].reshape(N, 3, self.n)
+        Y = np.dot(self._MLW1, E)  # np.dot: @'s BLAS product, a cheaper call
+        return Y[:N].ravel(), Y[N : 4 * N].reshape(N, 3, self.n), Y[4 * N :].ravel()
 
     def reach(self) -> np.ndarray:
         """(N, 3): whether the state at step n depends on some dU."""
@@ -179,17 +168,10 @@ class PerVehicle:
         G = np.einsum("irj,ji->ri", self.Gamma, dU.reshape(self.N, self.n))
         return G.reshape(self.N, 3, self.n)
 
-    def gradient(self, E: np.ndarray) -> np.ndarray:
-        return np.einsum("ijr,ri->ji", self.W, E).ravel()
-
-    def minimiser(self, E: np.ndarray) -> np.ndarray:
-        return np.einsum("ijr,ri->ji", self.M, E).ravel()
-
-    def minimiser_response(self, E: np.ndarray) -> np.ndarray:
-        return np.einsum("isr,ri->si", self.L, E).reshape(self.N, 3, self.n)
-
-    def minimiser_and_response(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self.minimiser(E), self.minimiser_response(E)
+    def unconstrained(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        du = np.einsum("ijr,ri->ji", self.M, E).ravel()
+        response = np.einsum("isr,ri->si", self.L, E).reshape(self.N, 3, self.n)
+        return du, response, np.einsum("ijr,ri->ji", self.W, E).ravel()
 
     def reach(self) -> np.ndarray:
         return np.abs(self.Gamma).max(axis=(0, 2)).reshape(self.N, 3) > REACH_TOL

@@ -30,7 +30,7 @@ import scipy.sparse as sp
 
 from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.control.prediction import Homogeneous, make_prediction
-from perl_sumo.control.qp_rows import INF, QPRows  # noqa: F401 (INF re-exported)
+from perl_sumo.control.qp_rows import INF, SOFT_TOL, QPRows  # noqa: F401 (re-exported)
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.settings import MPCConfig
 
@@ -188,15 +188,17 @@ class PlatoonQP(QPRows):
         lo, hi = bounds
         return q, np.concatenate([eq, lo]), np.concatenate([eq, hi])
 
-    def condense(
-        self, F: np.ndarray, E: np.ndarray, bounds: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The condensed QP (min 1/2 dU' 2H dU + q' dU, lo <= A_dU dU <= hi) whatever the
-        formulation, from the free response ``F`` (N, 3, I), E = F - R (3N, I) and the rows'
-        ``bounds`` (:meth:`bounds_at`): q (I N,), [lo, hi] (2, m) with the rows' free part
-        moved in, and that free part (m,)."""
+    def condense(self, F: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The condensed QP's bounds (lo <= A_dU dU <= hi, whatever the formulation) from the
+        free response ``F`` (N, 3, I) and the rows' ``bounds`` (:meth:`bounds_at`): [lo, hi]
+        (2, m) with the rows' free part moved in, and that free part (m,). (Its linear term q
+        comes with the unconstrained minimiser, :meth:`Homogeneous.unconstrained`.)"""
         free = self.rows(F)
-        return self.pred.gradient(E), bounds - free, free
+        return bounds - free, free
+
+    def condensed_rows(self, dU: np.ndarray) -> np.ndarray:
+        """A_dU dU (m,): the condensed rows at ``dU`` (without their free part)."""
+        return self._A_dense @ dU if self._A_dense is not None else self.A_dU @ dU
 
     def A_rows(self, S: np.ndarray) -> np.ndarray:
         """Rows S of the condensed constraint matrix (on dU), dense."""

@@ -23,6 +23,10 @@ _any = np.logical_or.reduce  # ndarray.any without its Python wrapper
 
 INF = 1e30
 """OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent [the row's unit]."""
+SOFT_TOL = 1e-6
+"""A soft solution's row beyond its bound by more than this is violated, and its acceleration
+row within this of the emergency deceleration brakes beyond a_min: the solution leaves the hard
+QP (status ``soft``) [the row's unit: m, m/s or m/s^2]."""
 
 
 class QPRows:
@@ -134,38 +138,50 @@ class QPRows:
         self._values = np.zeros(M + 1)  # [R, 0]
         self._values_R = self._values[:M].reshape(N, 3, n)  # a view: R lands in place
         self._limits = np.stack([self._lo, self._hi])  # (2, m): the bounds at rest
+        soft = self.is_soft
+        self._leave_lo = np.where(soft, -SOFT_TOL, SOFT_TOL)  # below lo - tol, or near braking
+        self._leave_hi = np.where(soft, SOFT_TOL, INF)  # above hi + tol (soft rows only)
+        self._emergency = np.where(soft, 0.0, self.emergency_mps2)  # soft_lo's offsets
         self._lead_at = np.concatenate([self._lead_rows, m + self._lead_rows])
         self._lead_limits = self._limits.ravel()[self._lead_at]
         self._lead_steps2 = np.tile(self._lead_steps, 2)
+        # cut-in rows: where each reads ahead_p (flattened), and the spacing rows it lifts
+        self._cutin_at = self.row_step[self._cutin] * n + self.row_follower[self._cutin]
+        self._d_min = self.cfg.limits.d_min_m
+        self._lifted_at = m + self._cutin_spacing  # their upper bounds in the stacked (2, m)
+        self._lifted_follower = self.row_follower[self._cutin_spacing]
 
-    def bounds_at(self, leader_p: np.ndarray, ahead_p: np.ndarray | None) -> np.ndarray:
+    def bounds_at(
+        self,
+        leader_p: np.ndarray,
+        ahead_p: np.ndarray | None,
+        cut: np.ndarray | bool | None = True,
+    ) -> np.ndarray:
         """Bounds on the inequality rows' expressions (spacing without the leader's term, v, a,
         -p of the predicted states), stacked (2, m): row 0 the lower bounds, row 1 the upper
         ones (``lo, hi = qp.bounds_at(...)``). The limits, the leader's predicted positions
-        ``leader_p`` (N,) moved in, and the cut-in rows set from ``ahead_p`` (N, I)."""
+        ``leader_p`` (N,) moved in, and the cut-in rows set from ``ahead_p`` (N, I); ``cut`` is
+        :meth:`cut_in` of ``ahead_p`` if known (by default it is found here)."""
         bounds = self._limits.copy()
         flat = bounds.reshape(-1)  # a view
         flat[self._lead_at] = self._lead_limits - leader_p.take(self._lead_steps2)
-        if not self.cut_in(ahead_p):  # its rows keep their limits (none), d_max holds
+        if cut is True:
+            cut = self.cut_in(ahead_p)
+        if cut is None or cut is False:  # its rows keep their limits (none), d_max holds
             return bounds
-        lo, hi = bounds
-        seen = np.isfinite(ahead_p)
-        rows = self._cutin
-        at = (self.row_step[rows], self.row_follower[rows])
-        lo[rows] = np.where(seen[at], self.cfg.limits.d_min_m - ahead_p[at], -INF)
-        cut = seen.any(axis=0)  # followers with a cut-in this step
-        lifted = self._cutin_spacing[cut[self.row_follower[self._cutin_spacing]]]
-        hi[lifted] = INF
+        # d_min to the vehicle ahead where there is one (fmax: NaN, none, gives -INF)
+        flat.put(self._cutin, np.fmax(self._d_min - ahead_p.take(self._cutin_at), -INF))
+        flat.put(self._lifted_at[cut.take(self._lifted_follower)], INF)  # d_max lifted
         return bounds
 
-    def cut_in(self, ahead_p: np.ndarray | None) -> bool:
-        """Whether ``ahead_p`` (:meth:`bounds_at`) moves a bound: a vehicle cut in ahead of some
-        follower, and the QP has cut-in rows."""
-        return (
-            ahead_p is not None
-            and self._cutin.size > 0
-            and bool(_any(np.isfinite(ahead_p), axis=None))
-        )
+    def cut_in(self, ahead_p: np.ndarray | None) -> np.ndarray | None:
+        """The followers (I,) that a vehicle cut in ahead of (``ahead_p`` finite somewhere in
+        their column, :meth:`bounds_at`), or None if there is none or the QP has no cut-in
+        rows: then ``ahead_p`` moves no bound."""
+        if ahead_p is None or self._cutin.size == 0:
+            return None
+        cut = _any(np.isfinite(ahead_p), axis=0)
+        return cut if _any(cut) else None
 
     def within(
         self,
@@ -203,12 +219,18 @@ class QPRows:
         return r
 
     def soft_lo(self, lo: np.ndarray) -> np.ndarray:
-        """Lower bounds of the soft QP: braking allowed down to the emergency deceleration."""
-        out = lo.copy()
-        out[self.accel_in] += self.emergency_mps2
-        return out
+        """Lower bounds of the soft QP: braking allowed down to the emergency deceleration
+        (``lo`` plus 0 on every other row: the same values there)."""
+        return lo + self._emergency
 
-    def leaves_hard(self, active: ActiveSet) -> bool:
-        """Whether a soft solution with active set ``active`` leaves the hard QP: a soft row
-        violated, or braking held at the emergency deceleration (beyond a_min)."""
+    def leaves_hard(self, r: np.ndarray, lo_soft: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether a solver's soft solution, its rows ``r`` between the soft QP's bounds
+        ``lo_soft`` and ``hi`` (any form, e.g. condensed), leaves the hard QP: a soft row beyond
+        its bound by more than :data:`SOFT_TOL`, or an acceleration row within it of the
+        emergency deceleration."""
+        return bool(_any(r < lo_soft + self._leave_lo) or _any(r > hi + self._leave_hi))
+
+    def active_leaves_hard(self, active: ActiveSet) -> bool:
+        """:meth:`leaves_hard` of an exact solution by its active set ``active``: a soft row
+        violated, or an acceleration row held at the emergency deceleration."""
         return bool(active.violated.any() or self._is_accel[active.rows[active.side < 0]].any())

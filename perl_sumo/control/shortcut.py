@@ -20,7 +20,7 @@ import numpy as np
 
 from perl_sumo.control import active_set
 from perl_sumo.control.active_set import EMPTY, ActiveSet
-from perl_sumo.control.qp import PlatoonQP
+from perl_sumo.control.qp import ACTIVE_TOL, SOFT_TOL, PlatoonQP
 from perl_sumo.control.step_qp import StepQP
 
 Found = tuple[np.ndarray, ActiveSet]
@@ -38,14 +38,11 @@ class NoShortcut:
         """The soft QP's exact minimiser and its active set, or None."""
         return None
 
-    def solved(self, step: StepQP, dU: np.ndarray) -> None:
-        """The solver's minimiser ``dU`` of the hard QP of ``step``."""
-
-    def learn(self, active: ActiveSet) -> None:
-        """This step's active set (a soft solution's, or :data:`EMPTY` after a fallback)."""
+    def solved(self, step: StepQP, dU: np.ndarray, soft: bool) -> None:
+        """The solver's minimiser ``dU`` of the hard (or ``soft``) QP of ``step``."""
 
     def reset(self) -> None:
-        """A new run: forget the last active set."""
+        """Forget the last active set (a new run, or a step that fell back)."""
 
 
 class FreeFlow(NoShortcut):
@@ -56,7 +53,7 @@ class FreeFlow(NoShortcut):
 
     def hard(self, step: StepQP) -> np.ndarray | None:
         du, response = step.unconstrained
-        bounds = step.bounds if step.cut_in else None  # else within needs none built
+        bounds = None if step.cut_in is None else step.bounds  # else within builds none
         return du if self.qp.within(response, step.F, step.leader_p, bounds) else None
 
 
@@ -81,11 +78,8 @@ class LastActiveSet(NoShortcut):
             self.active = found[1]
         return found
 
-    def solved(self, step: StepQP, dU: np.ndarray) -> None:
-        self.active = step.active_from(dU, soft=False)
-
-    def learn(self, active: ActiveSet) -> None:
-        self.active = active
+    def solved(self, step: StepQP, dU: np.ndarray, soft: bool) -> None:
+        self.active = step.active_from(dU, soft, SOFT_TOL if soft else ACTIVE_TOL)
 
     def reset(self) -> None:
         self.active = EMPTY

@@ -72,7 +72,7 @@ class StepQP:
         self.ahead_p = ahead_p
         self.plan = plan
         self.cut_in = qp.cut_in(ahead_p)
-        """Whether a vehicle cut in ahead of some follower moves a bound this step."""
+        """The followers a vehicle cut in ahead of (its bounds move), or None."""
         self._unconstrained = self._bounds = self._cond = self._lo_soft = None
         if self.finite:
             self.F = qp.free(self.x, self.u_prev)
@@ -90,6 +90,11 @@ class StepQP:
         (:func:`formulation_vectors`)."""
         return formulation_vectors(self.qp, self, soft)
 
+    def leaves_hard(self, dU: np.ndarray) -> bool:
+        """Whether a solver's soft solution ``dU`` leaves the hard QP
+        (:meth:`QPRows.leaves_hard`, on the condensed rows)."""
+        return self.qp.leaves_hard(self.qp.condensed_rows(dU), self.lo_soft, self.hi)
+
     def active_from(self, dU: np.ndarray, soft: bool, tol: float = ACTIVE_TOL) -> ActiveSet:
         """The active set of a solver's solution ``dU`` (:meth:`PlatoonQP.active_from`)."""
         return self.qp.active_from(dU, self.F, self.bounds, soft, tol)
@@ -98,36 +103,37 @@ class StepQP:
     def unconstrained(self) -> tuple[np.ndarray, np.ndarray]:
         """The unconstrained minimiser dU (I N,) and its response Gamma dU (N, 3, I)."""
         if self._unconstrained is None:
-            self._unconstrained = self.qp.pred.minimiser_and_response(self.E)
-        return self._unconstrained
+            self._unconstrained = self.qp.pred.unconstrained(self.E)
+        return self._unconstrained[:2]
 
     @property
     def bounds(self) -> np.ndarray:
         """The rows' bounds (2, m): lower, upper (:meth:`PlatoonQP.bounds_at`)."""
         if self._bounds is None:
-            self._bounds = self.qp.bounds_at(self.leader_p, self.ahead_p)
+            self._bounds = self.qp.bounds_at(self.leader_p, self.ahead_p, self.cut_in)
         return self._bounds
 
-    def _condensed(self) -> tuple[np.ndarray, np.ndarray]:
+    def _condensed(self) -> np.ndarray:
         if self._cond is None:
-            q, lohi, self._free = self.qp.condense(self.F, self.E, self.bounds)
-            self._cond = q, lohi
+            self._cond, self._free = self.qp.condense(self.F, self.bounds)
         return self._cond
 
     @property
     def q(self) -> np.ndarray:
         """The condensed QP's linear term q (I N,) of 1/2 dU' 2H dU + q' dU."""
-        return self._condensed()[0]
+        if self._unconstrained is None:
+            self._unconstrained = self.qp.pred.unconstrained(self.E)
+        return self._unconstrained[2]
 
     @property
     def lo(self) -> np.ndarray:
         """Lower bounds of the condensed hard QP's rows A_dU dU (m,)."""
-        return self._condensed()[1][0]
+        return self._condensed()[0]
 
     @property
     def hi(self) -> np.ndarray:
         """Upper bounds of the condensed rows (m,), hard and soft QP."""
-        return self._condensed()[1][1]
+        return self._condensed()[1]
 
     @property
     def lo_soft(self) -> np.ndarray:
