@@ -34,7 +34,19 @@ import scipy.linalg.lapack
 TOL_ROW = 1e-7
 """A row counts as violated beyond this [its unit: m, m/s or m/s^2]."""
 TOL_SIGN = 1e-9
-"""Multipliers within this of a sign (or of rho) count as that sign."""
+"""Multipliers within this of a sign (or of rho) count as that sign [the objective's unit per
+the row's unit]."""
+TOL_HELD = 1e-12
+"""A held row whose multiplier is within this of zero is left out of the active set handed on
+(it holds by chance, not by force) [as TOL_SIGN]."""
+TOL_PIVOT = 1e-7
+"""The KKT matrix's Cholesky factor is degenerate when its smallest diagonal entry is below
+this times its largest (rows at a bound that depend on one another) [-]."""
+TOL_RANK = 1e-10
+"""Pivoted Cholesky's rank tolerance, relative to the KKT matrix's largest diagonal entry [-]."""
+FINITE_BOUND = 1e29
+"""A bound at or beyond this in magnitude is absent (OSQP's infinity, 1e30): its row cannot be
+held [the row's unit]."""
 
 
 @dataclass(frozen=True)
@@ -110,7 +122,7 @@ def _one_per_twin(
 def _independent(M: np.ndarray) -> np.ndarray:
     """Indices of a largest well-conditioned subset of the rows behind the Gram-like matrix
     ``M`` = A_S (2H)^-1 A_S' + D (pivoted Cholesky, LAPACK dpstrf), in order."""
-    _, piv, rank, _ = scipy.linalg.lapack.dpstrf(M, tol=1e-10 * float(np.diag(M).max()), lower=1)
+    _, piv, rank, _ = scipy.linalg.lapack.dpstrf(M, tol=TOL_RANK * float(np.diag(M).max()), lower=1)
     return np.sort(piv[:rank] - 1)
 
 
@@ -154,7 +166,7 @@ def solve(
             M[np.diag_indices_from(M)] += np.where(viol, 0.5 / rho if rho > 0 else 0.0, 0.0)
             try:
                 L = np.linalg.cholesky(M)
-                if np.diag(L).min() < 1e-7 * np.diag(L).max():
+                if np.diag(L).min() < TOL_PIVOT * np.diag(L).max():
                     raise np.linalg.LinAlgError
             except np.linalg.LinAlgError:  # degenerate: more rows at a bound than needed
                 keep = _independent(M)
@@ -179,7 +191,7 @@ def solve(
             to_viol = ~viol & soft[S] & (sl > rho + TOL_SIGN)  # its penalty cannot hold it
         to_held = viol & (sl < rho - TOL_SIGN)  # not violated after all
         if not (outside.any() or leave.any() or to_viol.any() or to_held.any()):
-            held = viol | (np.abs(lam) > 1e-12)
+            held = viol | (np.abs(lam) > TOL_HELD)
             return dU, ActiveSet(S[held], side[held], viol[held])
         viol = (viol | to_viol) & ~to_held
         new = np.flatnonzero(outside)
@@ -188,6 +200,6 @@ def solve(
         side = np.concatenate([side[stay], np.where(r[new] > hi[new], 1, -1)])
         viol = np.concatenate([viol[stay], np.zeros(new.size, dtype=bool)])
         bound = np.where(side > 0, hi[S], lo[S])
-        finite = np.abs(bound) < 1e29  # a row without that bound (OSQP's infinity) cannot hold
+        finite = np.abs(bound) < FINITE_BOUND  # a row without that bound cannot hold
         S, side, viol = _one_per_twin(S[finite], side[finite], viol[finite], twin, lo, hi)
     return None
