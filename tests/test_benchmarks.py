@@ -78,8 +78,10 @@ def test_recording_the_qps_of_a_sumo_run(cfg):
     import qp as qp_bench
 
     s = cfg.scenario("paper-s2")
-    _, recs = qp_bench.record_sumo(cfg, ROOT, s, "mpc", "affine", 0)
+    make, recs = qp_bench.record_sumo(cfg, ROOT, s, "mpc", "affine", 0)
     assert len(recs) == s.steps and recs[0].q.shape == (4 * s.mpc.horizon,)
+    times, _, differs = qp_bench.replay(qp_bench.Case("s2", make, [recs]))
+    assert differs == 0 and len(times) == s.steps  # replayed, the MPC takes the recorded path
 
 
 def test_realtime_section_reports_each_case_quiet_and_loaded(cfg):

@@ -215,10 +215,11 @@ class PlatoonMPC:
             dU, active = found
             self._last_soft = self.qp.active_leaves_hard(active)
         else:
-            dU = self._use(self.solver.soft(step))
-            if dU is None:
+            solved = self._use(self.solver.soft(step))
+            if solved is None:
                 self._last_soft = False
                 return None
+            dU = solved
             self.shortcut.solved(step, dU, soft=True)
             self._last_soft = step.leaves_hard(dU)
         return dU, SOFT if self._last_soft else SOLVED
@@ -238,7 +239,7 @@ class PlatoonMPC:
         return np.concatenate([self.plan[n:], np.zeros(n)])
 
     def _record(self, step: StepQP, status: str, dU: np.ndarray, wall: float, cpu: float) -> None:
-        if step.finite:
+        if step.finite and self.record is not None:
             step.lo_soft  # noqa: B018 (the condensed vectors computed now, outside the timing)
             if step.ahead_p is not None:
                 step.ahead_p = step.ahead_p.copy()  # the caller's array

@@ -87,6 +87,7 @@ class OsqpSolver:
         return Solution(res.x[: self._nu], t, it)
 
     def _warm_point(self, step: StepQP) -> np.ndarray:
+        assert step.plan is not None  # (warm starts only with a last plan)
         return self.qp.warm_point(step.x, step.u_prev, step.plan)
 
     def _shifted_y(self) -> np.ndarray:

@@ -60,9 +60,9 @@ class QPRows:
         self._pred_rows = np.flatnonzero(has_pred[self._keep_idx])
         self._pred_state = pred_idx.reshape(-1)[self._keep_idx][self._pred_rows]
         # Row r at step s takes, one step later, the place of its row at step s + 1.
-        row_of = np.full(N * len(kinds) * n, -1)
-        row_of[self._keep_idx] = np.arange(self._keep_idx.size)
-        row_of = row_of.reshape(N, len(kinds) * n)
+        row_flat = np.full(N * len(kinds) * n, -1)
+        row_flat[self._keep_idx] = np.arange(self._keep_idx.size)
+        row_of = row_flat.reshape(N, len(kinds) * n)
         nxt = np.vstack([row_of[1:], np.full((1, len(kinds) * n), -1)])
         self.shift_src = nxt.reshape(-1)[self._keep_idx]
         self.shift_dst = np.full(self._keep_idx.size, -1)
@@ -151,23 +151,21 @@ class QPRows:
         self._lifted_at = m + self._cutin_spacing  # their upper bounds in the stacked (2, m)
         self._lifted_follower = self.row_follower[self._cutin_spacing]
 
-    def bounds_at(
-        self,
-        leader_p: np.ndarray,
-        ahead_p: np.ndarray | None,
-        cut: np.ndarray | bool | None = True,
-    ) -> np.ndarray:
+    def bounds_at(self, leader_p: np.ndarray, ahead_p: np.ndarray | None) -> np.ndarray:
         """Bounds on the inequality rows' expressions (spacing without the leader's term, v, a,
         -p of the predicted states), stacked (2, m): row 0 the lower bounds, row 1 the upper
         ones (``lo, hi = qp.bounds_at(...)``). The limits, the leader's predicted positions
-        ``leader_p`` (N,) moved in, and the cut-in rows set from ``ahead_p`` (N, I); ``cut`` is
-        :meth:`cut_in` of ``ahead_p`` if known (by default it is found here)."""
+        ``leader_p`` (N,) moved in, and the cut-in rows set from ``ahead_p`` (N, I)."""
+        return self.bounds_for(leader_p, ahead_p, self.cut_in(ahead_p))
+
+    def bounds_for(
+        self, leader_p: np.ndarray, ahead_p: np.ndarray | None, cut: np.ndarray | None
+    ) -> np.ndarray:
+        """:meth:`bounds_at` given ``cut`` = :meth:`cut_in` (``ahead_p``)."""
         bounds = self._limits.copy()
         flat = bounds.reshape(-1)  # a view
         flat[self._lead_at] = self._lead_limits - leader_p.take(self._lead_steps2)
-        if cut is True:
-            cut = self.cut_in(ahead_p)
-        if cut is None or cut is False:  # its rows keep their limits (none), d_max holds
+        if cut is None or ahead_p is None:  # its rows keep their limits (none), d_max holds
             return bounds
         # d_min to the vehicle ahead where there is one (fmax: NaN, none, gives -INF)
         flat.put(self._cutin, np.fmax(self._d_min - ahead_p.take(self._cutin_at), -INF))

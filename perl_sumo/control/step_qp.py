@@ -73,7 +73,11 @@ class StepQP:
         self.plan = plan
         self.cut_in = qp.cut_in(ahead_p)
         """The followers a vehicle cut in ahead of (its bounds move), or None."""
-        self._unconstrained = self._bounds = self._cond = self._lo_soft = None
+        self._unconstrained: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._bounds: np.ndarray | None = None
+        self._cond: np.ndarray | None = None
+        self._free: np.ndarray | None = None
+        self._lo_soft: np.ndarray | None = None
         if self.finite:
             self.F = qp.free(self.x, self.u_prev)
             """The free response Phi X_k + lam U_{k-1} as (N, 3, I)."""
@@ -110,7 +114,7 @@ class StepQP:
     def bounds(self) -> np.ndarray:
         """The rows' bounds (2, m): lower, upper (:meth:`PlatoonQP.bounds_at`)."""
         if self._bounds is None:
-            self._bounds = self.qp.bounds_at(self.leader_p, self.ahead_p, self.cut_in)
+            self._bounds = self.qp.bounds_for(self.leader_p, self.ahead_p, self.cut_in)
         return self._bounds
 
     def _condensed(self) -> np.ndarray:
