@@ -44,25 +44,19 @@ def test_impossible_error_is_refused():
 
 
 @pytest.mark.parametrize("name", ["affine", "quadratic", "none"])
-def test_a_few_vehicles_commands_are_actuated_as_the_vectorised_polynomial(name):
-    """Up to 16 vehicles the polynomial is evaluated in floats: the same numbers bit for bit
-    (NaN, infinities and -0 included) and the same noise draws as c0 + c1 u + c2 u^2 + x."""
+def test_commands_are_actuated_as_the_polynomial_plus_the_seeds_noise(name):
+    """c0 + c1 u + c2 u^2 + x with x drawn from the run's generator, for any number of vehicles;
+    a non-finite command stays non-finite."""
     model, data = ERROR_PRESETS[name], np.random.default_rng(3)
-    fast = ActuationError(model, np.random.default_rng(1))
-    noise = np.random.default_rng(1)
+    err, noise = ActuationError(model, np.random.default_rng(1)), np.random.default_rng(1)
     for size in (0, 1, 4, 16, 17, 64):
-        _actuate_alike(fast, noise, model, data, size)
-
-
-def _actuate_alike(fast, noise, model, data, size):
-    with np.errstate(invalid="ignore", over="ignore"):  # inf * 0: NaN, as intended here
-        u = data.normal(15.0, 10.0, size) * 10.0 ** data.integers(-3, 4, size)
-        if size >= 4:
-            u[:4] = [np.nan, np.inf, -0.0, -np.inf]
-        expected = model.c0 + model.c1 * u + model.c2 * u * u
-        if model.noise_std_mps > 0:
-            expected = expected + noise.normal(0.0, model.noise_std_mps, size=u.shape)
-        got = fast.apply(u)
-    assert got.shape == u.shape and got.dtype == float
-    assert np.array_equal(got, expected, equal_nan=True)
-    assert np.array_equal(np.signbit(got), np.signbit(expected))
+        with np.errstate(invalid="ignore", over="ignore"):  # inf * 0: NaN, as intended here
+            u = data.normal(15.0, 10.0, size) * 10.0 ** data.integers(-3, 4, size)
+            if size >= 4:
+                u[:4] = [np.nan, np.inf, -0.0, -np.inf]
+            expected = model.c0 + model.c1 * u + model.c2 * u * u
+            if model.noise_std_mps > 0:
+                expected = expected + noise.normal(0.0, model.noise_std_mps, size=u.shape)
+            got = err.apply(u)
+        assert got.shape == u.shape and got.dtype == float
+        np.testing.assert_allclose(got, expected, rtol=1e-15, equal_nan=True)

@@ -4,15 +4,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from reference_learners import fuzzy_q_update, memberships
 
 from perl_sumo import run
 from perl_sumo.control.residual import make_residual
-from perl_sumo.control.residual.fuzzy_q import (
-    FuzzyQResidual,
-    action_set,
-    fuzzy_q_update,
-    memberships,
-)
+from perl_sumo.control.residual.fuzzy_q import FuzzyQResidual, action_set
 from perl_sumo.control.residual.mlp import MLP, MLPResidual
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.platoon.state import PlatoonState

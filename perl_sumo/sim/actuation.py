@@ -14,8 +14,9 @@ import numpy as np
 from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.schema import ErrorModel
 
-_EPS_S = 1e-9  # a segment starting at t_start_s is in force at t_start_s despite rounding
-_FEW = 16  # up to this many vehicles, a command's polynomial is cheaper in Python floats
+SEGMENT_TOL_S = 1e-9
+"""A schedule segment starting at ``t_start_s`` is in force from ``t_start_s`` despite the
+rounding of the step times ``k dt`` [s]."""
 
 
 class ActuationError:
@@ -53,7 +54,7 @@ class ActuationError:
         self._segments = [np.array(row[1:], dtype=float)[:, None] for row in m.schedule]
         self._drift = np.array([*m.drift_per_s, 0.0])[:, None]
         # The coefficients are linear in t between changes: check them where each piece ends.
-        for t in [duration_s, *(self._starts - 2 * _EPS_S)]:
+        for t in [duration_s, *(self._starts - 2 * SEGMENT_TOL_S)]:
             c = self.coefficients(max(float(t), 0.0))
             if np.any(c[1] <= 0) or np.any(c[2] < 0):
                 raise ConfigError(
@@ -67,7 +68,7 @@ class ActuationError:
         m = self.model
         if self.constant:
             return np.array([[m.c0], [m.c1], [m.c2], [m.noise_std_mps]])
-        i = int(np.searchsorted(self._starts, time_s + _EPS_S, side="right")) - 1
+        i = int(np.searchsorted(self._starts, time_s + SEGMENT_TOL_S, side="right")) - 1
         c = self._base if i < 0 else np.broadcast_to(self._segments[i], self._base.shape)
         late = time_s - m.drift_start_s
         return c + self._drift * late if late > 0 else c.copy()
@@ -83,18 +84,8 @@ class ActuationError:
     def apply(self, u: np.ndarray, time_s: float = 0.0) -> np.ndarray:
         """The actuated command: polynomial plus one noise draw per vehicle [m/s]."""
         u = np.asarray(u, dtype=float)
-        if self.constant:
-            m = self.model
-            if u.ndim == 1 and u.size <= _FEW:  # the same arithmetic per element, in floats
-                c0, c1, c2 = m.c0, m.c1, m.c2
-                out = np.array([c0 + c1 * x + c2 * x * x for x in u.tolist()])
-            else:
-                out = self.deterministic(u)
-            if self.model.noise_std_mps > 0:
-                out = out + self.rng.normal(0.0, self.model.noise_std_mps, size=u.shape)
-            return out
-        c0, c1, c2, std = self.coefficients(time_s)
-        out = c0 + c1 * u + c2 * u * u
+        out = self.deterministic(u, time_s)
+        std = self.model.noise_std_mps if self.constant else self.coefficients(time_s)[3]
         if np.any(std > 0):
             out = out + self.rng.normal(0.0, std, size=u.shape)
         return out

@@ -37,6 +37,7 @@ residual holds until a measured one arrives.
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -45,25 +46,16 @@ from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.settings import FuzzyQConfig
 
 
-def memberships(error: np.ndarray, labels: int, scale: float) -> np.ndarray:
-    """Complementary triangular memberships of ``|tanh(error/scale)|``, shape ``error.shape+(L,)``.
-
-    Centres are evenly spaced on [0, 1]; each row sums to 1.
-    """
-    s = np.abs(np.tanh(np.asarray(error, dtype=float) / scale))
-    centres = _centres(labels)
-    width = centres[1] - centres[0]
-    return np.maximum(0.0, 1.0 - np.abs(s[..., None] - centres) / width)
-
-
 def sparse_memberships(
     error: np.ndarray, labels: int, scale: float
 ) -> list[tuple[tuple[int, float], ...]]:
-    """:func:`memberships` of each element of ``error`` (a 1-D array) as its nonzero
-    ``(label, weight)`` pairs in label order, element by element the same arithmetic.
+    """The fuzzy memberships of each element of ``error`` (a 1-D array [m/s]): complementary
+    triangular memberships of ``s = |tanh(error/scale)|`` with ``labels`` centres evenly spaced
+    on [0, 1], ``max(0, 1 - |s - c_j| / width)``, as the nonzero ``(label, weight)`` pairs in
+    label order (each element's weights sum to 1).
 
-    Only the (at most two) labels next to ``|tanh(error/scale)|`` can be nonzero; a NaN error
-    has every label NaN, as :func:`memberships` gives it.
+    Only the (at most two) labels next to ``s`` can be nonzero; a NaN error has every label NaN
+    (it propagates into the learner's state instead of vanishing).
     """
     centres = _centres(labels).tolist()
     return _rows(np.tanh(error / scale).tolist(), centres, centres[1] - centres[0])
@@ -77,13 +69,13 @@ def _rows(squashed: list[float], centres: list[float], width: float) -> list[tup
         t = s / width
         j = int(t) if t == t else -1
         frac = t - j
-        if 1e-9 < frac < 1.0 - 1e-9:  # between centres j and j+1, not within rounding of one
+        if CENTRE_TOL < frac < 1.0 - CENTRE_TOL:  # between centres j and j+1, not at one
             m0 = 1.0 - abs(s - centres[j]) / width
             m1 = 1.0 - abs(s - centres[j + 1]) / width
-            if m0 > 0.0 and m1 > 0.0:  # (np.maximum(0.0, m) is 0 otherwise: never NaN or -0)
+            if m0 > 0.0 and m1 > 0.0:  # (max(0, m) is 0 otherwise)
                 out.append(((j, m0), (j + 1, m1)))
                 continue
-        if j < 0:  # NaN: every label NaN, as np.maximum(0.0, NaN) gives
+        if j < 0:  # NaN: every label NaN
             out.append(tuple((i, s) for i in range(labels)))
             continue
         row = []  # near a centre a third label may be active: look one further either way
@@ -103,49 +95,37 @@ def _centres(labels: int) -> np.ndarray:
     return out
 
 
+CENTRE_TOL = 1e-9
+"""A squashed error within this of a membership centre (in units of the centres' spacing) is
+treated as at the centre: up to three labels may then be nonzero by rounding [-]."""
+TIE_BREAK = 1e-9
+"""Each gain's penalty per unit of gain when the greedy gain is chosen, so that ties go to the
+smallest gain (an untrained learner leaves the MPC's command alone) [-]."""
 EXPLORE_BLOCK = 128
-"""Steps whose exploration draws are made at once (:meth:`FuzzyQResidual._explorations`): one
-such step costs about 1.2 ms (I = 4), 1 step in 128: below 1% of the steps, so the p99 stays
-as it was (blocks of 20 or 32 steps kept the max at 0.3-0.4 ms but raised the p99 of
-paper-s2's control step from 166 to 250-363 us)."""
+"""Steps whose exploration draws are made at once (:meth:`FuzzyQResidual._explorations`):
+the draws do not depend on the learner's state, and one block's draws cost less than the same
+draws spread over the run loop (``benchmarks/run.py``, section ``step``)."""
 
 
 def action_set(max_gain: float, gain_step: float) -> np.ndarray:
-    """Adaptation gains 0, gain_step, ..., max_gain."""
-    return np.arange(int(np.floor(max_gain / gain_step + 1e-9)) + 1) * gain_step
+    """Adaptation gains 0, gain_step, ..., max_gain (the last one included despite the rounding
+    of ``max_gain / gain_step``, within :data:`CENTRE_TOL` of a whole number)."""
+    return np.arange(int(np.floor(max_gain / gain_step + CENTRE_TOL)) + 1) * gain_step
 
 
-def fuzzy_q_update(
-    q: np.ndarray,
-    alpha: np.ndarray,
-    chosen: np.ndarray,
-    reward: float,
-    alpha_next: np.ndarray,
-    eta: float,
-    gamma: float,
-) -> float:
-    """Apply one fuzzy-Q update to table ``q`` (rules x actions) in place; return delta.
-
-    ``alpha`` and ``alpha_next`` are the memberships (L,) before and after, ``chosen`` the action
-    index (L,) each rule took.
-    """
-    rules = np.arange(q.shape[0])
-    q_sa = float(alpha @ q[rules, chosen])
-    v_next = float(alpha_next @ q.max(axis=1))
-    delta = reward + gamma * v_next - q_sa
-    q[rules, chosen] += eta * delta * alpha
-    return delta
+def _row_max(row: list[float]) -> float:
+    """The largest entry of ``row``; NaN if any entry is NaN (as NumPy's ``max``)."""
+    return math.nan if any(x != x for x in row) else max(row)
 
 
 class FuzzyQResidual:
     """See the module docstring.
 
     The per-step work is in Python floats on the (at most two) active rules of each follower:
-    for a few followers that is cheaper than NumPy's per-call cost, and it is the same IEEE
-    arithmetic in the same order as the vectorised form (the memberships' sum is sequential
-    over the labels, the inactive ones adding exact zeros; NaN propagates as in
-    ``np.maximum``/``np.minimum``). ``tests/test_learners_fast.py`` pins it to that form bit for
-    bit.
+    for a few followers that is cheaper than NumPy's per-call cost, and Python's float
+    arithmetic is the same IEEE arithmetic on every CPU (``tests/test_learners.py`` checks it
+    against the rule written with NumPy, to rounding). A NaN error propagates into the residual
+    instead of being clipped away.
     """
 
     def __init__(
@@ -165,7 +145,7 @@ class FuzzyQResidual:
         self.actions = action_set(cfg.max_gain, cfg.gain_step)
         self._step_bounds = (a_min_mps2 * model.dt_s, a_max_mps2 * model.dt_s)
         self.q = np.zeros((cfg.labels, self.actions.size))
-        self._tie = -1e-9 * self.actions  # ties go to the smallest gain
+        self._tie = -TIE_BREAK * self.actions  # ties go to the smallest gain
         self._greedy = np.argmax(self.q + self._tie, axis=1).tolist()  # each rule's greedy gain
         # (recomputed after each update)
         self.residual = [0.0] * n_followers
@@ -224,26 +204,15 @@ class FuzzyQResidual:
         ``greedy_prob``, and then draws its gain uniformly.
 
         What is drawn depends on the generator alone, never on the learner's state, so the
-        draws of the next :data:`EXPLORE_BLOCK` steps are made at once by the same calls in the
-        same order as step by step (one step's uniforms, then its gains, then the next step's
-        uniforms...): the same numbers (``tests/test_learners_fast.py``). Made in one loop the
-        generator's calls cost less than spread over the run loop (about 9 against 14 us a step
-        at I = 4), and the steps in between make none.
+        draws of the next :data:`EXPLORE_BLOCK` steps are made at once, in step order (one
+        step's uniforms, then its gains, then the next step's uniforms...).
         """
         if not self._ahead:
             rng, p, draws, n_actions = self.rng, self.cfg.greedy_prob, self._draws, self._n_actions
             block: list[tuple[tuple[int, int], ...]] = []
             for _ in range(EXPLORE_BLOCK):
                 at = [f for f, x in enumerate(rng.random(draws).tolist()) if x >= p]
-                # k scalar draws are the draws of one integers(0, n, size=k) (the generator
-                # keeps its spare 32 bits between calls; tests/test_learners_fast.py pins it)
-                # and cheaper for k <= 3 (1.5 us each against 6.4 us with size; the mean is
-                # 2.8 of 28 at greedy_prob 0.9). No draw where none explores, as before.
-                picks = (
-                    [int(rng.integers(n_actions)) for _ in at]
-                    if len(at) <= 3
-                    else rng.integers(0, n_actions, size=len(at)).tolist()
-                )
+                picks = rng.integers(0, n_actions, size=len(at)).tolist() if at else []
                 block.append(tuple(zip(at, picks, strict=True)))
             block.reverse()  # (popped from the end, in step order)
             self._ahead = block
@@ -301,18 +270,15 @@ class FuzzyQResidual:
             self.update()
 
     def update(self) -> None:
-        """Learn from the transitions collected since the last update, in time order.
-
-        The same rule as :func:`fuzzy_q_update`, on the (at most two) rules each state
-        activates, in Python floats: the table is tiny and the updates are sequential (equal
-        to it up to rounding: NumPy's dot may fuse multiply and add). Each row's maximum is
-        kept up to date and looked for again only when its maximum decreased (or a NaN came
-        in): the value ``max(row)`` would give (a tie between 0 and -0 aside, which adds
-        nothing to ``V``).
+        """Learn from the transitions collected since the last update, in time order, by the
+        fuzzy-Q rule of the module docstring on the (at most two) rules each state activates,
+        in Python floats (the table is tiny and the updates are sequential). Each row's maximum
+        is kept up to date and looked for again only when its maximum decreased (or a NaN came
+        in).
         """
         eta, gamma = self.cfg.learning_rate, self.cfg.discount
         q = self.q.tolist()
-        best = [max(row) for row in q]
+        best = [_row_max(row) for row in q]
         for mem, chosen, reward, mem_next in self._batch:
             for a, c, r, a_next in zip(mem, chosen, reward, mem_next, strict=True):
                 q_sa = 0.0
@@ -330,7 +296,7 @@ class FuzzyQResidual:
                     if new >= b:  # the row's maximum is the new value
                         best[j] = new
                     elif old == b or new != new or b != b:  # it was, or NaN: look again
-                        best[j] = max(row)
+                        best[j] = _row_max(row)
         self.q = np.array(q)
         self._greedy = np.argmax(self.q + self._tie, axis=1).tolist()
         self._batch.clear()

@@ -1,4 +1,5 @@
-"""The ``nn`` residual baseline: a ReLU MLP in plain numpy, pre-trained to the identity.
+"""The ``nn`` residual baseline: a ReLU MLP in plain numpy, pre-trained to the identity, with
+the same arithmetic on every CPU (no BLAS: :class:`MLP`).
 
 The network maps the speed the MPC wants realised to the command to send. It learns that
 inverse from measured pairs (realised command -> command sent), pooled over the followers and
@@ -15,7 +16,7 @@ about 300 to 77712).
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable
+from collections import OrderedDict
 
 import numpy as np
 
@@ -25,7 +26,17 @@ from perl_sumo.scenario.settings import MLPConfig
 
 
 class MLP:
-    """Fully connected 1 -> hidden... -> 1 network with ReLU and a linear output."""
+    """Fully connected 1 -> hidden... -> 1 network with ReLU and a linear output.
+
+    Every sum is taken in an order fixed by this code, not by a BLAS kernel: a layer's product
+    is an elementwise product followed by NumPy's reduction over one axis (``np.add.reduce``:
+    the same additions in the same order on every CPU, no fused multiply-add), and Adam is
+    elementwise. A BLAS matrix product adds its terms in an order (and with fused multiply-adds)
+    that depends on the kernel the CPU selects, and full-batch Adam amplifies those last-bit
+    differences: with BLAS products, one paper run's CAE_p differed by up to 5% between the
+    OpenBLAS kernels of one machine. Activations are kept feature-major, ``(width, n)``, so that
+    each reduction runs over contiguous memory.
+    """
 
     def __init__(self, hidden: tuple[int, ...], rng: np.random.Generator):
         sizes = (1, *hidden, 1)
@@ -42,91 +53,72 @@ class MLP:
             self.params.append(self._flat[start : start + p.size].reshape(p.shape))
             start += p.size
         self._mv = np.zeros((2, self._flat.size))  # Adam's first and second moments
-        self._m, self._v = self._mv
         self._t = 0
+
+    @property
+    def shapes(self) -> tuple[tuple[int, ...], ...]:
+        """Each parameter's shape, in :attr:`params` order."""
+        return tuple(p.shape for p in self.params)
+
+    @property
+    def flat(self) -> np.ndarray:
+        """Every parameter in one vector (the parameters are views into it)."""
+        return self._flat
+
+    @property
+    def moments(self) -> np.ndarray:
+        """Adam's first and second moments of every parameter, shape ``(2, parameters)``."""
+        return self._mv
+
+    @property
+    def adam_steps(self) -> int:
+        """Adam steps taken so far (its bias correction's t)."""
+        return self._t
+
+    def restore(self, flat: np.ndarray, moments: np.ndarray, adam_steps: int) -> None:
+        """Set the parameters, Adam's moments and step count (copied in place)."""
+        self._flat[:] = flat
+        self._mv[:] = moments
+        self._t = int(adam_steps)
+
+    @property
+    def weights(self) -> list[np.ndarray]:
+        """Each layer's weights W (fan_in, fan_out), first layer first (views)."""
+        return self.params[0::2]
+
+    @property
+    def biases(self) -> list[np.ndarray]:
+        """Each layer's bias (fan_out,), first layer first (views)."""
+        return self.params[1::2]
 
     def forward(self, x: np.ndarray) -> np.ndarray:
         """Outputs for inputs ``x`` of shape ``(n,)``; shape ``(n,)``."""
-        h = x[:, None]
-        layers = len(self.params) // 2
-        for j in range(layers):
-            h = h @ self.params[2 * j] + self.params[2 * j + 1]
-            if j < layers - 1:
-                h = np.maximum(h, 0.0)
-        return h[:, 0]
+        return _Pass(self, np.asarray(x, dtype=float)).forward()[0]
 
     def loss_and_grad(self, x: np.ndarray, y: np.ndarray) -> tuple[float, list[np.ndarray]]:
-        """Mean squared error 0.5 mean((f(x) - y)^2) and its gradient w.r.t. every parameter."""
-        diff, grads = self._residual_and_grad(x, y)
+        """Mean squared error 0.5 mean((f(x) - y)^2) and its gradient w.r.t. every parameter
+        (the same layout as :attr:`params`)."""
+        work = _Pass(self, np.asarray(x, dtype=float))
+        diff = work.gradient(np.asarray(y, dtype=float))
+        grads = [g.copy() for g in work.grads]
         return 0.5 * float(np.mean(diff * diff)), grads
 
-    def _residual_and_grad(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, list]:
-        """f(x) - y and the loss's gradient w.r.t. every parameter."""
-        acts = [x[:, None]]
-        layers = len(self.params) // 2
-        for j in range(layers):
-            z = acts[-1] @ self.params[2 * j] + self.params[2 * j + 1]
-            acts.append(np.maximum(z, 0.0) if j < layers - 1 else z)
-        diff = acts[-1][:, 0] - y
-        grads: list[np.ndarray] = [np.empty(0)] * len(self.params)
-        g = (diff / x.size)[:, None]
-        for j in reversed(range(layers)):
-            grads[2 * j] = acts[j].T @ g
-            grads[2 * j + 1] = g.sum(axis=0)
-            if j > 0:
-                g = (g @ self.params[2 * j].T) * (acts[j] > 0)
-        return diff, grads
-
     def fit(self, x: np.ndarray, y: np.ndarray, iterations: int, lr: float) -> float:
-        """Full-batch Adam for ``iterations`` steps; returns the final loss.
-
-        The arithmetic of :meth:`loss_and_grad` and Adam, bit for bit. The gradient comes the
-        fast way (:meth:`_fast_gradient`) if its first one equals the plain one, else as
-        :meth:`loss_and_grad` computes it (:meth:`_buffered_gradient`): the fast way
-        rounds as the plain one only where BLAS adds each inner product's terms one after
-        another, and which kernel BLAS takes depends on the machine and the shapes (OpenBLAS
-        0.3.31's AVX-512 kernels do for the paper's 16-wide layers from 2 to 3676 pairs, its
-        Haswell kernels beyond 2 pairs do not). Only the zeros' signs may differ, and they reach
-        no parameter: a product with a zero is a zero, a sum with a nonzero term ignores them,
-        and Adam's moments, from +0, never hold a -0. A one-wide layer makes products
-        matrix-vector ones, which round otherwise, and below 64 pairs a sum in another order
-        often rounds alike, so that one gradient need not show another kernel (some fits of
-        8- and 9-wide layers on 3 to 22 pairs passed the check and differed later): those run
-        the buffered way.
-        """
+        """Full-batch Adam (:data:`ADAM_BETA1`, :data:`ADAM_BETA2`, :data:`ADAM_EPS`) for
+        ``iterations`` steps on the loss of :meth:`loss_and_grad`; returns the loss before the
+        last step (NaN for no step)."""
         if iterations < 1:
-            return float("nan")  # no step: no loss measured, as before
-        wide = min((w.shape[1] for w in self.params[0:-2:2]), default=0) > 1
-        fast = x.size >= 64 and wide
-        if fast:
-            g, diff, gradient = self._fast_gradient(x, y)
-            gradient()
-            plain = np.concatenate([q.ravel() for q in self._residual_and_grad(x, y)[1]])
-            fast = np.array_equal(g, plain)
-        if not fast:
-            g, diff, gradient = self._buffered_gradient(x, y)
-            gradient()
-        return self._adam(g, diff, gradient, iterations, lr)
-
-    def _adam(
-        self,
-        g: np.ndarray,
-        diff: np.ndarray,
-        gradient: Callable[[], None],
-        iterations: int,
-        lr: float,
-    ) -> float:
-        """Adam's steps on the gradient ``gradient()`` writes into ``g`` (already there for the
-        first), its two moments as the two rows of one array, each row its own coefficients:
-        textbook Adam's arithmetic, element by element, without allocating."""
-        b1, b2, eps = 0.9, 0.999, 1e-8
-        p, mv = self._flat, self._mv
+            return float("nan")
+        work = _Pass(self, np.asarray(x, dtype=float))
+        y = np.asarray(y, dtype=float)
+        b1, b2, eps = ADAM_BETA1, ADAM_BETA2, ADAM_EPS
+        p, mv, g = self._flat, self._mv, work.flat_grad
         coef, decay = np.array([[1 - b1], [1 - b2]]), np.array([[b1], [b2]])
         step = np.empty_like(mv)
         step_m, step_v = step
-        for k in range(iterations):
-            if k:
-                gradient()
+        diff = y
+        for _ in range(iterations):
+            diff = work.gradient(y)
             self._t += 1
             # m = b1 m + (1 - b1) g and v = b2 v + ((1 - b2) g) g, both rows at once
             np.multiply(coef, g, out=step)
@@ -140,131 +132,101 @@ class MLP:
             step_v += eps
             step_m /= step_v
             p -= step_m
-        return 0.5 * float(np.mean(diff * diff))  # the loss before the last step, as before
+        return 0.5 * float(np.mean(diff * diff))
 
-    def _fast_gradient(
-        self, x: np.ndarray, y: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, Callable[[], None]]:
-        """The loss's gradient at the current parameters, laid out as they are, and ``f(x) - y``,
-        written by the function returned beside them into buffers allocated here once: the
-        arithmetic of :meth:`loss_and_grad` in fewer and cheaper numpy calls.
 
-        Each layer's weights and bias lie one after the other in the flat parameter vector, so
-        they are one ``(fan_in + 1, fan_out)`` matrix ``[W; b]`` (as are their gradients), and
-        each layer's input carries a column of ones. Then one matmul gives ``h @ W + b`` and
-        one gives ``[h 1].T @ g``, the weights' gradient and the bias's, ``sum(g, axis=0)``:
-        a BLAS kernel that adds the products in order, by fused multiply-adds, adds the bias
-        (``fma(1, b, s) = s + b``) after the products and sums the bias gradient row after
-        row, as numpy's sum over axis 0 does. These replace broadcasting ops that ran one
-        inner loop per pair, and ReLU takes an array of zeros (a scalar 0 runs numpy's slow
-        loop). Kept as in the plain way: the output layer's products on a contiguous input and
-        its bias added after (a matrix-vector kernel sums in another order), the pairwise sum
-        of its bias gradient, and the first layer's weights' gradient, a vector-matrix product
-        there.
-        """
-        p, n = self._flat, x.size
-        g = np.empty_like(p)
-        wb, g_wb, start = [], [], 0  # each layer's [W; b], in p and in g
-        for w in self.params[0::2]:
-            shape, stop = (w.shape[0] + 1, w.shape[1]), start + w.size + w.shape[1]
-            wb.append(p[start:stop].reshape(shape))
-            g_wb.append(g[start:stop].reshape(shape))
-            start = stop
-        # Each fused layer's input with its ones column: [x 1], [h_1 1], ...; the last hidden
-        # layer's output without, as the output layer's products take it.
-        ins = [np.ones((n, m.shape[0])) for m in wb[:-1]]
-        ins[0][:, 0] = x
-        outs = [*ins[1:], np.empty((n, wb[-1].shape[0] - 1))]
-        acts = [o[:, : m.shape[1]] for o, m in zip(outs, wb, strict=False)]
-        zeros = [np.zeros_like(o) for o in outs]
-        masks = [np.empty(o.shape, bool) for o in outs]
-        grads = [np.zeros(o.shape) for o in outs]  # [dloss/dh 0]: ReLU's mask keeps the 0s
-        g_acts = [d[:, : m.shape[1]] for d, m in zip(grads, wb, strict=False)]
-        w_out, b_out, g_out = wb[-1][:-1], wb[-1][-1], g_wb[-1]
-        out, diff, grad = np.empty((n, 1)), np.empty(n), np.empty((n, 1))
-        # [grad 0] @ [W_out.T; 0]: the outer product grad W_out.T, each entry fma(0, 0, g w)
-        grad_0, w_out_0 = np.zeros((n, 2)), np.zeros((2, w_out.shape[0]))
-        x_t = x[:, None].T
+ADAM_BETA1, ADAM_BETA2, ADAM_EPS = 0.9, 0.999, 1e-8
+"""Adam's decay rates of the first and second moments, and the denominator's epsilon."""
 
-        def gradient() -> None:
-            for j, o in enumerate(outs):  # [h 1] @ [W; b], then ReLU (the ones stay)
-                np.matmul(ins[j], wb[j], out=acts[j])
-                np.maximum(o, zeros[j], out=o)
-            np.matmul(acts[-1], w_out, out=out)
-            np.add(out, b_out, out=out)
-            np.subtract(out[:, 0], y, out=diff)
-            np.divide(diff, n, out=grad[:, 0])  # as (diff / n)[:, None]
-            np.matmul(acts[-1].T, grad, out=g_out[:-1])
-            np.add.reduce(grad, axis=0, out=g_out[-1])
-            grad_0[:, 0] = grad[:, 0]
-            w_out_0[0] = w_out[:, 0]
-            np.matmul(grad_0, w_out_0, out=g_acts[-1])
-            for j in reversed(range(len(outs))):  # ReLU's mask, [h 1].T @ g, then g @ W.T
-                np.greater(outs[j], 0, out=masks[j])
-                np.multiply(grads[j], masks[j], out=grads[j])
-                np.matmul(ins[j].T, g_acts[j], out=g_wb[j])
-                if j:
-                    np.matmul(g_acts[j], wb[j][:-1].T, out=g_acts[j - 1])
-            np.matmul(x_t, g_acts[0], out=g_wb[0][:1])  # a vector-matrix product, as the plain way
 
-        return g, diff, gradient
+class _Pass:
+    """One network's forward and backward pass on ``n`` inputs, into buffers allocated once:
+    activations ``(width, n)``, the products of each layer ``(fan_in, fan_out, n)``, and the
+    gradient laid out as the network's flat parameter vector."""
 
-    def _buffered_gradient(
-        self, x: np.ndarray, y: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, Callable[[], None]]:
-        """As :meth:`_fast_gradient`, with :meth:`loss_and_grad`'s operations one by one, on
-        its layouts (the products BLAS rounds alike on any machine), into buffers allocated
-        here once: the gradient straight into one flat vector laid out as the parameters."""
+    def __init__(self, net: MLP, x: np.ndarray):
         n = x.size
-        g = np.empty_like(self._flat)
-        g_parts, start = [], 0
-        for q in self.params:
-            g_parts.append(g[start : start + q.size].reshape(q.shape))
+        self.net = net
+        self.acts = [x.reshape(1, n)] + [np.empty((w.shape[1], n)) for w in net.weights]
+        """Each layer's input (feature-major), then the network's output (1, n)."""
+        self.prods = [np.empty((w.shape[0], w.shape[1], n)) for w in net.weights]
+        """Products of each layer, forward: W[k, j] h[k, i] at [k, j, i]."""
+        self.backs = [np.empty((w.shape[1], w.shape[0], n)) for w in net.weights]
+        """Products of each layer, backward: W[k, j] g[j, i] at [j, k, i]."""
+        self.masks = [np.empty((w.shape[0], n), dtype=bool) for w in net.weights]
+        self.deltas = [np.empty((w.shape[1], n)) for w in net.weights]
+        """The loss's gradient at each layer's output (feature-major)."""
+        self.flat_grad = np.empty_like(net.flat)
+        self.grads: list[np.ndarray] = []
+        start = 0
+        for q in net.params:
+            self.grads.append(self.flat_grad[start : start + q.size].reshape(q.shape))
             start += q.size
-        weights, biases = self.params[0::2], self.params[1::2]
-        layers = len(weights)
-        acts = [x[:, None], *(np.empty((n, w.shape[1])) for w in weights)]
-        # Per layer: input, weights, bias, output, whether 1-wide in (an outer product: each
-        # entry one product, exactly as the matmul's) and whether ReLU follows.
-        forward = [
-            (acts[j], w, biases[j], acts[j + 1], w.shape[0] == 1, j < layers - 1)
-            for j, w in enumerate(weights)
-        ]
-        # Backward, last layer first: input, the gradient's parts, and (but for the first
-        # layer) the weights' transpose, whether 1-wide out, buffers for the gradient at the
-        # input and for ReLU's mask.
-        backward = [
-            (
-                acts[j],
-                g_parts[2 * j],
-                g_parts[2 * j + 1],
-                weights[j].T,
-                weights[j].shape[1] == 1,
-                np.empty((n, weights[j].shape[0])) if j else None,
-                np.empty((n, weights[j].shape[0]), bool) if j else None,
-            )
-            for j in reversed(range(layers))
-        ]
-        diff, out_grad = np.empty(n), np.empty(n)
+        self.diff = np.empty(n)
 
-        def gradient() -> None:
-            for h, w, b, z, outer, relu in forward:  # h @ W + b, ReLU on the hidden layers
-                (np.multiply if outer else np.matmul)(h, w, out=z)
-                z += b
-                if relu:
-                    np.maximum(z, 0.0, out=z)
-            np.subtract(acts[-1][:, 0], y, out=diff)
-            grad = np.divide(diff, n, out=out_grad)[:, None]  # as (diff / n)[:, None]
-            for h, g_w, g_b, w_t, outer, nxt, mask in backward:
-                np.matmul(h.T, grad, out=g_w)
-                np.sum(grad, axis=0, out=g_b)
-                if nxt is not None:  # (g @ W.T) * (h > 0)
-                    (np.multiply if outer else np.matmul)(grad, w_t, out=nxt)
-                    np.greater(h, 0, out=mask)
-                    np.multiply(nxt, mask, out=nxt)
-                    grad = nxt
+    def forward(self) -> np.ndarray:
+        """The network's output (1, n) at the current parameters; the activations kept."""
+        layers = len(self.prods)
+        for j, (w, b) in enumerate(zip(self.net.weights, self.net.biases, strict=True)):
+            h, z, prod = self.acts[j], self.acts[j + 1], self.prods[j]
+            np.multiply(w[:, :, None], h[:, None, :], out=prod)
+            np.add.reduce(prod, axis=0, out=z)  # sum over the inputs k, in order
+            z += b[:, None]
+            if j < layers - 1:
+                np.maximum(z, 0.0, out=z)
+        return self.acts[-1]
 
-        return g, diff, gradient
+    def gradient(self, y: np.ndarray) -> np.ndarray:
+        """Write the loss's gradient at the current parameters into :attr:`flat_grad`;
+        return ``f(x) - y``."""
+        out = self.forward()
+        n = y.size
+        np.subtract(out[0], y, out=self.diff)
+        delta = self.deltas[-1]
+        np.divide(self.diff, n, out=delta[0])
+        weights = self.net.weights
+        for j in reversed(range(len(weights))):
+            h, delta = self.acts[j], self.deltas[j]
+            g_w, g_b, prod = self.grads[2 * j], self.grads[2 * j + 1], self.prods[j]
+            np.multiply(h[:, None, :], delta[None, :, :], out=prod)
+            np.add.reduce(prod, axis=2, out=g_w)  # sum over the pairs
+            np.add.reduce(delta, axis=1, out=g_b)
+            if j:  # the gradient at this layer's input, through the previous layer's ReLU
+                back, below = self.backs[j], self.deltas[j - 1]
+                np.multiply(weights[j].T[:, :, None], delta[:, None, :], out=back)
+                np.add.reduce(back, axis=0, out=below)  # sum over the outputs j, in order
+                np.greater(h, 0.0, out=self.masks[j])
+                below *= self.masks[j]
+        return self.diff
+
+
+PRETRAIN_POINTS = 201
+"""The identity pre-training's inputs: this many evenly spaced points on [-1, 1] [-]."""
+PRETRAINED_KEPT = 32
+"""Pre-trained networks remembered per process (:func:`pretrain_identity`) [-]."""
+_pretrained: OrderedDict[tuple, tuple[np.ndarray, np.ndarray, int, float]] = OrderedDict()
+
+
+def pretrain_identity(net: MLP, epochs: int, lr: float) -> float:
+    """Fit ``net`` to the identity on :data:`PRETRAIN_POINTS` points of [-1, 1] by ``epochs``
+    Adam steps (:meth:`MLP.fit`); return the loss.
+
+    The result is a function of the network's initial parameters, ``epochs`` and ``lr`` alone,
+    so it is remembered (the last :data:`PRETRAINED_KEPT`): the runs of one seed start from the
+    same drawn network (the learner's generator is the seed's), and a batch or Table 1 runs
+    every scenario and error of a seed. A remembered fit is the fit itself, bit for bit.
+    """
+    key = (net.shapes, net.flat.tobytes(), epochs, lr)
+    if key not in _pretrained:
+        grid = np.linspace(-1.0, 1.0, PRETRAIN_POINTS)
+        loss = net.fit(grid, grid, epochs, lr)
+        _pretrained[key] = (net.flat.copy(), net.moments.copy(), net.adam_steps, loss)
+        if len(_pretrained) > PRETRAINED_KEPT:
+            _pretrained.popitem(last=False)
+    flat, moments, steps, loss = _pretrained[key]
+    _pretrained.move_to_end(key)
+    net.restore(flat, moments, steps)
+    return loss
 
 
 class MLPResidual:
@@ -285,8 +247,7 @@ class MLPResidual:
         self._mid = 0.5 * (v_min_mps + v_max_mps)
         self._half = 0.5 * (v_max_mps - v_min_mps)
         self.net = MLP(cfg.hidden, rng)
-        grid = np.linspace(-1.0, 1.0, 201)
-        self.pretrain_loss = self.net.fit(grid, grid, cfg.pretrain_epochs, cfg.learning_rate)
+        self.pretrain_loss = pretrain_identity(self.net, cfg.pretrain_epochs, cfg.learning_rate)
         self.rng = rng
         cap = cfg.max_pairs
         self._x = np.empty(cap if cap is not None else 256)  # the training set, in arrival order
