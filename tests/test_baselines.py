@@ -35,6 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 STRAIGHT = ROOT / "sumo_scenarios" / "straight" / "straight.sumocfg"
 STRAIGHT_NET = ROOT / "sumo_scenarios" / "straight" / "straight.net.xml"
 N, SPACING, SPEED, DT, LANE_SPEED = 4, 20.0, 15.0, 0.1, 36.0
+CONSTANT = SpacingRule("constant", SPACING)
 GAIN = 1.0 / 0.5  # Dynamics(tau_s=0.5): a+ = (u - v) / tau
 S2 = ((2.0, 0.0), (5.5, -2.0), (5.5, 2.0), (2.0, 0.0))
 # a time-gap policy with a minGap unlike the platoon vType's 2.5 m: 2 + 5 + 1.2 x 15 = 25 m
@@ -78,36 +79,38 @@ def test_unknown_model_is_one_line_with_the_valid_names():
 
 def test_default_params_by_hand():
     gap = SPACING - 5.0 - 2.5  # 12.5 m of SUMO gap (minGap excluded) at 20 m front to front
-    assert float(default_params("krauss", SPACING, SPEED)["tau"]) == pytest.approx(gap / 15)
-    assert float(default_params("KraussPS", 25.0, 10.0)["tau"]) == pytest.approx(1.75)
-    idm = default_params("idm", SPACING, SPEED, desired_speed_mps=LANE_SPEED)
+    assert float(default_params("krauss", CONSTANT, SPEED)["tau"]) == pytest.approx(gap / 15)
+    assert float(
+        default_params("KraussPS", SpacingRule("constant", 25.0), 10.0)["tau"]
+    ) == pytest.approx(1.75)
+    idm = default_params("idm", CONSTANT, SPEED, desired_speed_mps=LANE_SPEED)
     factor = math.sqrt(1 - (15 / 36) ** 4)
     assert float(idm["tau"]) == pytest.approx((15 * factor - 2.5) / 15)
-    assert float(default_params("idm", SPACING, SPEED)["tau"]) == pytest.approx(gap / 15)
-    delta2 = default_params("idm", SPACING, SPEED, desired_speed_mps=30.0, overrides={"delta": 2})
+    assert float(default_params("idm", CONSTANT, SPEED)["tau"]) == pytest.approx(gap / 15)
+    delta2 = default_params("idm", CONSTANT, SPEED, desired_speed_mps=30.0, overrides={"delta": 2})
     assert float(delta2["tau"]) == pytest.approx((15 * math.sqrt(1 - 0.25) - 2.5) / 15)
     assert delta2["delta"] == "2"
     # ACC: d0(v) = max(0, min(75/v - 5, 2)): 0 at 15 m/s, 1.25 m at 12 m/s, 2 m at 10 m/s
-    assert float(default_params("acc", SPACING, 15.0)["tau"]) == pytest.approx(gap / 15)
-    assert float(default_params("acc", SPACING, 12.0)["tau"]) == pytest.approx(11.25 / 12)
-    assert float(default_params("acc", SPACING, 10.0)["tau"]) == pytest.approx(10.5 / 10)
-    cacc = default_params("cacc", SPACING, 10.0)
+    assert float(default_params("acc", CONSTANT, 15.0)["tau"]) == pytest.approx(gap / 15)
+    assert float(default_params("acc", CONSTANT, 12.0)["tau"]) == pytest.approx(11.25 / 12)
+    assert float(default_params("acc", CONSTANT, 10.0)["tau"]) == pytest.approx(10.5 / 10)
+    cacc = default_params("cacc", CONSTANT, 10.0)
     assert float(cacc["tau"]) == pytest.approx(1.25)
     assert float(cacc["tauCACCToACC"]) == pytest.approx(1.05)
-    assert float(default_params("w99", SPACING, SPEED)["cc1"]) == pytest.approx((12.5 - 4) / 15)
-    assert default_params("krauss", SPACING, SPEED, overrides={"tau": 1.2}) == {"tau": "1.2"}
+    assert float(default_params("w99", CONSTANT, SPEED)["cc1"]) == pytest.approx((12.5 - 4) / 15)
+    assert default_params("krauss", CONSTANT, SPEED, overrides={"tau": 1.2}) == {"tau": "1.2"}
     with pytest.raises(ConfigError, match="leaves no positive tau"):
-        default_params("krauss", 7.0, SPEED)
+        default_params("krauss", SpacingRule("constant", 7.0), SPEED)
     with pytest.raises(ConfigError, match="reference speed must be > 0"):
-        default_params("idm", SPACING, 0.0)
+        default_params("idm", CONSTANT, 0.0)
     with pytest.raises(ConfigError, match="equilibrium gap is unbounded"):
-        default_params("idm", SPACING, 30.0, desired_speed_mps=30.0)
+        default_params("idm", CONSTANT, 30.0, desired_speed_mps=30.0)
 
 
 @pytest.mark.parametrize("model", ["krauss", "idm", "eidm", "acc", "cacc", "w99", "kraussps"])
 @pytest.mark.parametrize("speed", [8.0, 15.0, 25.0])
 def test_equilibrium_spacing_inverts_default_params(model, speed):
-    params = default_params(model, SPACING, speed, desired_speed_mps=LANE_SPEED)
+    params = default_params(model, CONSTANT, speed, desired_speed_mps=LANE_SPEED)
     assert equilibrium_spacing(model, params, speed, desired_speed_mps=LANE_SPEED) == pytest.approx(
         SPACING, abs=1e-6
     )
@@ -118,28 +121,24 @@ def test_equilibrium_spacing_inverts_default_params(model, speed):
 
 
 def test_time_gap_params_by_hand():
-    krauss = default_params("krauss", SPACING, SPEED, policy=TIME_GAP)
+    krauss = default_params("krauss", TIME_GAP, SPEED)
     assert krauss == {"minGap": "2", "tau": "1.2"}  # tau = h, minGap = s0
-    cacc = default_params("cacc", SPACING, 10.0, policy=TIME_GAP)
+    cacc = default_params("cacc", TIME_GAP, 10.0)
     # CACC: tau = h; behind a non-CACC vehicle ACC's law with d0(10 m/s) = 2 m: (12 - 2) / 10
     assert (float(cacc["tau"]), float(cacc["tauCACCToACC"])) == pytest.approx((1.2, 1.0))
-    assert float(default_params("acc", SPACING, 15.0, policy=TIME_GAP)["tau"]) == pytest.approx(1.2)
-    idm = default_params("idm", SPACING, SPEED, desired_speed_mps=LANE_SPEED, policy=TIME_GAP)
+    assert float(default_params("acc", TIME_GAP, 15.0)["tau"]) == pytest.approx(1.2)
+    idm = default_params("idm", TIME_GAP, SPEED, desired_speed_mps=LANE_SPEED)
     factor = math.sqrt(1 - (15 / 36) ** 4)  # (s - L) factor = s0 + tau v at 25 m
     assert float(idm["tau"]) == pytest.approx((20.0 * factor - 2.0) / 15)
     # a zero standstill gap is allowed (minGap 0)
     zero = SpacingRule("time_gap", SPACING, s0_m=0.0, time_gap_s=1.0)
-    assert default_params("krauss", SPACING, SPEED, policy=zero) == {"minGap": "0", "tau": "1"}
-    # the constant policy is the spacing_m of the call
-    assert default_params("krauss", SPACING, SPEED, policy=SpacingRule("constant", 99.0)) == (
-        default_params("krauss", SPACING, SPEED)
-    )
+    assert default_params("krauss", zero, SPEED) == {"minGap": "0", "tau": "1"}
 
 
 @pytest.mark.parametrize("model", ["krauss", "idm", "acc", "cacc", "w99"])
 @pytest.mark.parametrize("speed", [8.0, 15.0, 25.0])
 def test_equilibrium_spacing_is_the_time_gap_policy(model, speed):
-    params = default_params(model, SPACING, speed, desired_speed_mps=LANE_SPEED, policy=TIME_GAP)
+    params = default_params(model, TIME_GAP, speed, desired_speed_mps=LANE_SPEED)
     want = 2.0 + 5.0 + 1.2 * speed
     assert equilibrium_spacing(model, params, speed, desired_speed_mps=LANE_SPEED) == pytest.approx(
         want, abs=1e-6
@@ -223,7 +222,7 @@ def _plant(
         else LeaderConfig(profile="constant", speed_mps=SPEED)
     )
     if params is None:
-        params = default_params(model, SPACING, SPEED, desired_speed_mps=LANE_SPEED)
+        params = default_params(model, CONSTANT, SPEED, desired_speed_mps=LANE_SPEED)
     return sumo_plant_at(
         sumocfg,
         make_profile(leader, duration + 1.0),
@@ -265,7 +264,7 @@ def test_model_speed_at_the_reference_is_the_reference_speed(model):
 def test_sumo_keeps_the_time_gap_spacing(model):
     # SUMO's own followSpeed at the time-gap spacing (25 m, minGap 2 m in the vType) is the
     # reference speed: each model's equilibrium is the policy's, as SUMO computes it
-    params = default_params(model, SPACING, SPEED, desired_speed_mps=LANE_SPEED, policy=TIME_GAP)
+    params = default_params(model, TIME_GAP, SPEED, desired_speed_mps=LANE_SPEED)
     with _plant(model, spacing=TG_SPACING, params=params) as plant:
         state = plant.reset()
         np.testing.assert_allclose(state.spacing, TG_SPACING, atol=1e-6)
@@ -276,7 +275,7 @@ def test_sumo_keeps_the_time_gap_spacing(model):
 @pytest.mark.parametrize("model", ["krauss", "cacc"])
 def test_time_gap_followers_settle_on_the_policy(model):
     # tau = h: 60 s driven by the model's own speeds (through the lag inversion) stay at 25 m
-    params = default_params(model, SPACING, SPEED, desired_speed_mps=LANE_SPEED, policy=TIME_GAP)
+    params = default_params(model, TIME_GAP, SPEED, desired_speed_mps=LANE_SPEED)
     with _plant(model, spacing=TG_SPACING, params=params) as plant:
         spacing = _drive(plant, 60.0)
         assert plant.collisions == 0
@@ -284,7 +283,7 @@ def test_time_gap_followers_settle_on_the_policy(model):
 
 
 def test_cacc_uses_tau_cacc_to_acc_behind_the_leader_only():
-    params = default_params("cacc", SPACING, SPEED, overrides={"tauCACCToACC": 1.0})
+    params = default_params("cacc", CONSTANT, SPEED, overrides={"tauCACCToACC": 1.0})
     with _plant("cacc", params=params) as plant:
         follow = plant.follow_speeds(plant.reset())
     # f1 follows the (Krauss) leader with the ACC law and wants 22.5 m: it slows down; f2..f4

@@ -27,7 +27,9 @@ def test_constant_acceleration_by_hand_and_stopping():
     "policy", [None, SpacingRule("constant", 20.0, s0_m=1.0, time_gap_s=3.0)]
 )  # a constant policy ignores s0 and h: 20 m apart at any speed
 def test_measured_leader_reference_shifts_the_prediction(policy):
-    ref = MeasuredLeaderReference(n=2, spacing_m=20.0, dt_s=0.5, horizon=2, policy=policy)
+    ref = MeasuredLeaderReference(
+        n=2, policy=policy or SpacingRule("constant", 20.0), dt_s=0.5, horizon=2
+    )
     state = PlatoonState(
         0.0,
         np.array([100.0, 10.0, 2.0]),

@@ -5,10 +5,11 @@ import types
 import numpy as np
 
 from perl_sumo.control.reference import MeasuredLeaderReference
+from perl_sumo.scenario.spacing import SpacingRule
 
 
 def _horizon(lead):
-    ref = MeasuredLeaderReference(3, 10.0, 0.5, 4)
+    ref = MeasuredLeaderReference(3, SpacingRule("constant", 10.0), 0.5, 4)
     return ref.horizon(0, types.SimpleNamespace(leader=np.array(lead)))
 
 

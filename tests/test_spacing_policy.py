@@ -71,7 +71,7 @@ def test_profile_time_gap_references_by_hand():
     # 15 x 4 - 0.5 x 2 x 2^2 = 56 m past its start, at 11 m/s
     leader = LeaderConfig(profile="phases", speed_mps=15.0, phases=((2.0, 0.0), (5.5, -2.0)))
     profile = make_profile(leader, 20.0)
-    ref = ProfileReference(profile, 2, 20.0, 0.1, horizon=5, steps=100, policy=TG)
+    ref = ProfileReference(profile, 2, TG, 0.1, horizon=5, steps=100)
     lead0, _ = ref.now(0, None)
     lead, x = ref.now(40, None)
     np.testing.assert_allclose(lead, [lead0[0] + 56.0, 11.0, -2.0])
@@ -87,7 +87,7 @@ def test_profile_time_gap_references_by_hand():
 
 
 def test_measured_leader_time_gap_references_by_hand():
-    ref = MeasuredLeaderReference(n=2, spacing_m=20.0, dt_s=0.5, horizon=2, policy=TG)
+    ref = MeasuredLeaderReference(n=2, policy=TG, dt_s=0.5, horizon=2)
     state = PlatoonState(
         0.0, np.array([100.0, 10.0, 2.0]), np.array([80.0, 60.0]), np.full(2, 9.0), np.zeros(2)
     )
@@ -151,3 +151,38 @@ def test_common_rules_score_against_both_policies():
     constant, tg = common_rules(cfg.scenario("arterial-tg"))
     assert (constant.kind, constant.spacing_m) == ("constant", 20.0)
     assert tg.desired_m(10.0) == pytest.approx(18.0)
+
+
+def test_time_gap_references_keep_each_predecessors_own_length():
+    # a 12 m truck as follower 1: follower 2 keeps s0 + 12 + h v behind it, not s0 + 5 + h v
+    truck = SpacingRule("time_gap", 20.0, s0_m=2.0, time_gap_s=1.0, lengths_m=(5.0, 12.0, 5.0))
+    ref = MeasuredLeaderReference(n=2, policy=truck, dt_s=0.5, horizon=1)
+    state = PlatoonState(
+        0.0, np.array([100.0, 10.0, 0.0]), np.array([80.0, 60.0]), np.full(2, 10.0), np.zeros(2)
+    )
+    _, x = ref.now(0, state)
+    np.testing.assert_allclose(x[:2], [100.0 - 17.0, 100.0 - 17.0 - 24.0])
+    np.testing.assert_allclose(truck.desired_m(10.0, np.array([5.0, 12.0])), [17.0, 24.0])
+    # the policy metric scores each follower against its own predecessor's length
+    log = pd.DataFrame(
+        {
+            "vehicle": [0, 1, 2],
+            "v_mps": [10.0, 10.0, 10.0],
+            "spacing_m": [np.nan, 17.0, 25.0],
+        }
+    )
+    np.testing.assert_allclose(spacing_error_m(log, truck), [0.0, 1.0])
+
+
+def test_a_constant_spacing_shorter_than_a_vehicle_is_a_one_line_error(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(
+        "scenarios:\n  x:\n    followers: 3\n    spacing_m: 20.0\n"
+        "    vehicles: [{follower: 1, length_m: 25.0}]\n"
+    )
+    with pytest.raises(ConfigError, match=r"follower 2's predecessor \(25 m\)") as info:
+        load_config(path)
+    assert "\n" not in str(info.value)
+    path.write_text("scenarios:\n  x:\n    spacing_m: 20.0\n    vehicle_length_m: 25.0\n")
+    with pytest.raises(ConfigError, match=r"spacing_m \(20\) must exceed"):
+        load_config(path)

@@ -1,12 +1,12 @@
 """Spacing errors and their CAE/MAE under a given spacing policy: pure functions of a step log.
 
 The error of follower i at t_k is its measured front-to-front spacing to its predecessor minus
-the policy's desired spacing: ``spacing_m`` (constant), or ``s0 + L + h v_i`` with ``v_i`` the
-follower's *measured* speed (time gap). Every controller can so be scored against a common
-policy and against its own, side by side: :func:`policy_metrics` with both rules
-(:func:`common_rules`). CAE sums |error| over followers and logged times, MAE is the maximum, as
-Table 1's metrics (:mod:`perl_sumo.analysis.metrics`); rows without a spacing (NaN, e.g. after a
-run ended early) are left out.
+the policy's desired spacing: ``spacing_m`` (constant), or ``s0 + L + h v_i`` with ``L`` its
+predecessor's length and ``v_i`` the follower's *measured* speed (time gap). Every controller
+can so be scored against a common policy and against its own, side by side:
+:func:`policy_metrics` with both rules (:func:`common_rules`). CAE sums |error| over followers
+and logged times, MAE is the maximum, as Table 1's metrics (:mod:`perl_sumo.analysis.metrics`);
+rows without a spacing (NaN, e.g. after a run ended early) are left out.
 """
 
 from __future__ import annotations
@@ -19,9 +19,13 @@ from perl_sumo.scenario.spacing import SpacingRule
 
 
 def spacing_error_m(steps: pd.DataFrame, policy: SpacingRule) -> np.ndarray:
-    """Each follower row's spacing error under ``policy`` [m] (``vehicle >= 1``, log order)."""
+    """Each follower row's spacing error under ``policy`` [m] (``vehicle >= 1``, log order):
+    its spacing minus :meth:`~perl_sumo.scenario.spacing.SpacingRule.desired_m` at its measured
+    speed behind its own predecessor's length."""
     f = steps[steps["vehicle"] >= 1]
-    desired = policy.desired_m(f["v_mps"].to_numpy(dtype=float))
+    follower = f["vehicle"].to_numpy(dtype=int)
+    lengths = policy.predecessor_lengths_m(int(follower.max()) if follower.size else 0)
+    desired = policy.desired_m(f["v_mps"].to_numpy(dtype=float), lengths[follower - 1])
     return f["spacing_m"].to_numpy(dtype=float) - desired
 
 
@@ -44,7 +48,4 @@ def common_rules(scenario: Scenario) -> tuple[SpacingRule, SpacingRule]:
     ``spacing_policy`` s0 and h (its defaults when the scenario's policy is constant): score
     every run of a comparison against both."""
     rule = scenario.spacing_rule
-    return (
-        SpacingRule("constant", rule.spacing_m, rule.s0_m, rule.time_gap_s, rule.vehicle_length_m),
-        SpacingRule("time_gap", rule.spacing_m, rule.s0_m, rule.time_gap_s, rule.vehicle_length_m),
-    )
+    return rule.with_kind("constant"), rule.with_kind("time_gap")

@@ -1,16 +1,18 @@
 """References for the MPC: from a scripted leader profile, or from the measured free leader.
 
 Scripted leader: the references are the profile's (known ahead), follower ``i`` shifted back by
-``i x spacing``. Free leader (``profile: sumo``): the leader's future is predicted from its
-measured state at constant acceleration (stopping at zero speed rather than reversing), and the
-followers' references are that prediction shifted back; the reference logged at t_k is the
-measured leader state, shifted. Vehicles that cut in are predicted the same way.
+its offset under the spacing policy. Free leader (``profile: sumo``): the leader's future is
+predicted from its measured state at constant acceleration (stopping at zero speed rather than
+reversing), and the followers' references are that prediction shifted back; the reference
+logged at t_k is the measured leader state, shifted. Vehicles that cut in are predicted the same
+way.
 
-Spacing policies (:mod:`perl_sumo.scenario.spacing`). ``constant`` (the paper's): the shift is
-``i x spacing_m``. ``time_gap``: the desired spacing to the predecessor is ``s0 + L + h v`` with
-``v`` the *predecessor's reference speed*, not its measured speed. Every follower's reference
-speed and acceleration are the leader's (reference or prediction), as under the constant
-policy, so follower ``i``'s reference position at time t is ``p0(t) - i (s0 + L + h v0(t))``.
+Spacing policies (:meth:`perl_sumo.scenario.spacing.SpacingRule.offsets_m`). ``constant`` (the
+paper's): the shift is ``i x spacing_m``. ``time_gap``: the desired spacing to the predecessor
+is ``s0 + L + h v`` with ``L`` the predecessor's length and ``v`` the *predecessor's reference
+speed*, not its measured speed. Every follower's reference speed and acceleration are the
+leader's (reference or prediction), as under the constant policy, so follower ``i``'s reference
+position at time t is ``p0(t) - sum_{j <= i} (s0 + L_{j-1}) - i h v0(t)``.
 The consequences: the references stay exogenous (functions of the leader alone, never of the
 followers' states), so the QP keeps its structure (same Hessian and rows, only the reference
 vector changes) and a scripted leader's references are still precomputed once; at a constant
@@ -51,15 +53,17 @@ def constant_acceleration(
     return pos, vel, acc
 
 
-def _time_gap_followers(
-    rule: SpacingRule, n: int, p: np.ndarray, v: np.ndarray, a: np.ndarray
+def followers_behind(
+    policy: SpacingRule, n: int, p: np.ndarray, v: np.ndarray, a: np.ndarray
 ) -> np.ndarray:
-    """[p (..., I), v, a] of the followers behind a leader at (p, v, a) (...) under the time-gap
-    ``rule``: follower i at p - i (s0 + L + h v), at the leader's speed and acceleration."""
-    i = np.arange(1, n + 1)
-    shift = i * (rule.s0_m + rule.vehicle_length_m) + i * rule.time_gap_s * v[..., None]
+    """[p (..., I), v, a] of followers 1..I behind a leader at (p, v, a) (shape (...)) under
+    ``policy``: follower i at ``p - policy.offsets_m(I, v)[i]``, at the leader's speed and
+    acceleration; shape (..., 3I)."""
+    p, v, a = (np.asarray(x, dtype=float) for x in (p, v, a))
     ones = np.ones(n)
-    return np.concatenate([p[..., None] - shift, v[..., None] * ones, a[..., None] * ones], -1)
+    return np.concatenate(
+        [p[..., None] - policy.offsets_m(n, v), v[..., None] * ones, a[..., None] * ones], -1
+    )
 
 
 class ProfileReference:
@@ -69,20 +73,14 @@ class ProfileReference:
         self,
         profile: Profile,
         n: int,
-        spacing_m: float,
+        policy: SpacingRule,
         dt_s: float,
         horizon: int,
         steps: int,
-        policy: SpacingRule | None = None,
     ):
-        """``policy``: the spacing policy; ``None`` or constant: ``spacing_m`` apart."""
         t = np.arange(steps + horizon + 1) * dt_s
         self._lead = np.column_stack(profile.state(t))  # (K+N+1, 3)
-        if policy is None or policy.constant:
-            p, v, a = profile.followers(t, n, spacing_m)
-            self._x = np.hstack([p, v, a])  # (K+N+1, 3I)
-        else:
-            self._x = _time_gap_followers(policy, n, *self._lead.T)
+        self._x = followers_behind(policy, n, *self._lead.T)  # (K+N+1, 3I)
         self.N, self.n = horizon, n
 
     def horizon(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:
@@ -103,53 +101,25 @@ class ProfileReference:
 class MeasuredLeaderReference:
     """References of a free leader: its measured state, predicted at constant acceleration."""
 
-    def __init__(
-        self,
-        n: int,
-        spacing_m: float,
-        dt_s: float,
-        horizon: int,
-        policy: SpacingRule | None = None,
-    ):
-        """``policy``: the spacing policy; ``None`` or constant: ``spacing_m`` apart."""
+    def __init__(self, n: int, policy: SpacingRule, dt_s: float, horizon: int):
         self._t = dt_s * np.arange(1, horizon + 1)
-        self._shift = spacing_m * np.arange(1, n + 1)
+        self._policy = policy
         self.n = n
-        self._policy = None if policy is None or policy.constant else policy
-
-    def _followers(self, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        if self._policy is not None:
-            return _time_gap_followers(self._policy, self.n, p, v, a)
-        ones = np.ones(self.n)
-        return np.concatenate(
-            [p[..., None] - self._shift, v[..., None] * ones, a[..., None] * ones], axis=-1
-        )
 
     def horizon(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:
-        p0, v0, a0 = (float(x) for x in state.leader)
-        t = self._t
-        vel = v0 + a0 * t
-        if self._policy is not None or (a0 < 0 and vel[-1] < 0):  # the general case
-            p, v, a = constant_acceleration(p0, v0, a0, t)
-            return self._followers(p, v, a), p
-        # No stop within the horizon, constant spacing: the same arithmetic, written into one
-        # preallocated block (this runs every step).
-        p = p0 + v0 * t + 0.5 * a0 * t * t
-        n = self.n
-        out = np.empty((t.size, 3 * n))
-        np.subtract(p[:, None], self._shift, out=out[:, :n])
-        out[:, n : 2 * n] = vel[:, None]
-        out[:, 2 * n :] = a0 + 0.0
-        return out, p
+        """X*_{k+1..k+N} (N, 3I) from the leader's state predicted at constant acceleration,
+        and its predicted positions (N,)."""
+        p, v, a = constant_acceleration(*state.leader, self._t)
+        return followers_behind(self._policy, self.n, p, v, a), p
 
     def now(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:
         lead = np.asarray(state.leader, dtype=float)
-        return lead, self._followers(*lead)
+        return lead, followers_behind(self._policy, self.n, *lead)
 
     def logged(self, leader: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`now` for the m logged leader states ``leader`` (m, 3) at once (the same
-        arithmetic, element by element): (m, 3) and (m, 3I)."""
-        return leader, self._followers(*leader.T)
+        """:meth:`now` for the m logged leader states ``leader`` (m, 3) at once: (m, 3) and
+        (m, 3I)."""
+        return leader, followers_behind(self._policy, self.n, *leader.T)
 
 
 def make_reference(
@@ -160,11 +130,11 @@ def make_reference(
     n, dt, N = scenario.followers, scenario.dt_s, scenario.mpc.horizon
     rule = scenario.spacing_rule
     if scenario.leader.profile == "sumo":
-        return MeasuredLeaderReference(n, scenario.spacing_m, dt, N, rule)
+        return MeasuredLeaderReference(n, rule, dt, N)
     if profile is None:
         where = f"scenarios.{scenario.name}.leader"
         profile = make_profile(scenario.leader, scenario.duration_s + dt * N, where)
-    return ProfileReference(profile, n, scenario.spacing_m, dt, N, scenario.steps, rule)
+    return ProfileReference(profile, n, rule, dt, N, scenario.steps)
 
 
 def predict_ahead(state: PlatoonState, dt_s: float, horizon: int) -> np.ndarray | None:

@@ -31,7 +31,12 @@ import pandas as pd
 from perl_sumo.analysis.metrics import run_metrics
 from perl_sumo.analysis.spacing import common_rules, policy_metrics
 from perl_sumo.control.mpc import MPCStep, PlatoonMPC
-from perl_sumo.control.reference import MeasuredLeaderReference, ProfileReference, predict_ahead
+from perl_sumo.control.reference import (
+    MeasuredLeaderReference,
+    ProfileReference,
+    make_reference,
+    predict_ahead,
+)
 from perl_sumo.control.residual import make_residual
 from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.experiments import status as run_status
@@ -129,14 +134,12 @@ def run(
                 f"scenarios.{scenario.name}.leader: profile 'sumo' (a free "
                 f"leader) needs the SUMO plant"
             )
-        reference = MeasuredLeaderReference(n, scenario.spacing_m, dt, N, scenario.spacing_rule)
+        reference = make_reference(scenario)
     else:
         profile = make_profile(
             scenario.leader, scenario.duration_s + dt * N, f"scenarios.{scenario.name}.leader"
         )
-        reference = ProfileReference(
-            profile, n, scenario.spacing_m, dt, N, K, scenario.spacing_rule
-        )
+        reference = make_reference(scenario, profile)
         if plant is None:
             plant = PointMassPlant(
                 profile,

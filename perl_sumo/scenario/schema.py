@@ -13,6 +13,8 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 from perl_sumo.errors import ConfigError, did_you_mean, show
 from perl_sumo.scenario.loop_settings import (
     CommsConfig,
@@ -158,19 +160,27 @@ class Scenario:
                 f"spacing_m ({self.spacing_m}) must lie within "
                 f"[mpc.limits.d_min_m, d_max_m] = [{lim.d_min_m}, {lim.d_max_m}]"
             )
-        if not self.spacing_policy.kind == "constant":
-            desired = float(self.spacing_rule.desired_m(self.leader.speed_mps))
-            if not lim.d_min_m <= desired <= lim.d_max_m:
-                raise ValueError(
-                    f"spacing_policy: the time-gap spacing at the leader's speed_mps "
-                    f"({desired:g} m) must lie within [mpc.limits.d_min_m, d_max_m] = "
-                    f"[{lim.d_min_m}, {lim.d_max_m}]"
-                )
+        rule = self.spacing_rule
+        lengths = rule.predecessor_lengths_m(self.followers)
+        if rule.constant and np.any(self.spacing_m <= lengths):
+            i = int(np.argmax(self.spacing_m <= lengths)) + 1
+            raise ValueError(
+                f"spacing_m ({self.spacing_m:g}) must exceed the length of follower {i}'s "
+                f"predecessor ({lengths[i - 1]:g} m): there is no gap between them"
+            )
+        desired = rule.desired_m(self.leader.speed_mps, lengths)
+        outside = (desired < lim.d_min_m) | (desired > lim.d_max_m)
+        if not rule.constant and outside.any():
+            raise ValueError(
+                f"spacing_policy: the time-gap spacing at the leader's speed_mps "
+                f"({desired[np.argmax(outside)]:g} m) must lie within [mpc.limits.d_min_m, "
+                f"d_max_m] = [{lim.d_min_m}, {lim.d_max_m}]"
+            )
 
     @property
     def spacing_rule(self) -> SpacingRule:
-        """The spacing policy resolved with ``spacing_m`` and ``vehicle_length_m``."""
-        return self.spacing_policy.rule(self.spacing_m, self.vehicle_length_m)
+        """The spacing policy resolved with ``spacing_m`` and every vehicle's length."""
+        return self.spacing_policy.rule(self.spacing_m, self.vehicle_length_m, self.lengths_m())
 
     @property
     def steps(self) -> int:

@@ -231,6 +231,11 @@ class SpacingPolicy:
     def __post_init__(self) -> None:
         check_policy(self.kind, self.s0_m, self.time_gap_s)
 
-    def rule(self, spacing_m: float, vehicle_length_m: float) -> SpacingRule:
-        """This policy resolved with the scenario's ``spacing_m`` and vehicle length."""
-        return SpacingRule(self.kind, spacing_m, self.s0_m, self.time_gap_s, vehicle_length_m)
+    def rule(
+        self, spacing_m: float, vehicle_length_m: float, lengths_m: tuple[float, ...] = ()
+    ) -> SpacingRule:
+        """This policy resolved with the scenario's ``spacing_m`` and vehicle lengths (every
+        vehicle's ``vehicle_length_m``, or each its own, leader first)."""
+        return SpacingRule(
+            self.kind, spacing_m, self.s0_m, self.time_gap_s, vehicle_length_m, lengths_m
+        )

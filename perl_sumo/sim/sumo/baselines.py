@@ -99,7 +99,7 @@ from perl_sumo.scenario.controllers import (  # noqa: F401 (re-exported)
     is_native,
     sumo_model,
 )
-from perl_sumo.scenario.spacing import SpacingRule
+from perl_sumo.scenario.spacing import SUMO_MIN_GAP_M, SpacingRule
 
 INTERCEPTED: frozenset[str] = frozenset(
     {"Krauss", "KraussOrig1", "KraussPS", "KraussX", "IDM", "IDMM", "ACC", "CACC"}
@@ -157,24 +157,22 @@ def _num(params: Mapping[str, str], key: str, default: float) -> float:
 
 def default_params(
     model: str,
-    spacing_m: float,
+    policy: SpacingRule,
     speed_mps: float,
-    vehicle_length_m: float = 5.0,
-    min_gap_m: float = 2.5,
     *,
     desired_speed_mps: float | None = None,
     overrides: Mapping[str, str | float] | None = None,
-    policy: SpacingRule | None = None,
 ) -> dict[str, str]:
     """vType attributes that make ``model``'s equilibrium front-to-front spacing at
-    ``speed_mps`` equal ``spacing_m`` (formulas in the module doc), as strings.
+    ``speed_mps`` equal ``policy``'s desired spacing behind the leader (formulas in the module
+    doc), as strings.
 
-    ``overrides`` (vType attributes) are applied last, and the inputs of the formulas they
-    set (``delta``, ``cc2``) are used. ``desired_speed_mps`` is the followers' desired speed
-    (the IDM family's free-road term only). ``policy`` time-gap: the equilibrium is put on
-    its spacing ``s0 + L + h v`` at ``speed_mps`` instead (``spacing_m``, ``vehicle_length_m``
-    and ``min_gap_m`` are then the policy's) and ``minGap`` = s0 is set as well; ``None`` or
-    constant: ``spacing_m``.
+    The vehicle length is the leader's (``policy``'s first). Constant policy: the equilibrium
+    is ``spacing_m`` with SUMO's default ``minGap`` (:data:`SUMO_MIN_GAP_M`); time gap: it is
+    ``s0 + L + h v`` at ``speed_mps``, and ``minGap`` = s0 is set as well. ``overrides``
+    (vType attributes) are applied last, and the inputs of the formulas they set (``delta``,
+    ``cc2``) are used. ``desired_speed_mps`` is the followers' desired speed (the IDM family's
+    free-road term only).
 
     Raises
     ------
@@ -184,9 +182,10 @@ def default_params(
     sumo_id = sumo_model(model)
     given = {k: str(v) for k, v in (overrides or {}).items()}
     out: dict[str, float] = {}
-    if policy is not None and not policy.constant:
-        spacing_m = float(policy.desired_m(speed_mps))
-        vehicle_length_m, min_gap_m = policy.vehicle_length_m, policy.s0_m
+    spacing_m = float(policy.desired_m(speed_mps))
+    vehicle_length_m = float(policy.predecessor_lengths_m(1)[0])
+    min_gap_m = SUMO_MIN_GAP_M if policy.constant else policy.s0_m
+    if not policy.constant:
         out["minGap"] = min_gap_m
     if not speed_mps > 0:
         raise ConfigError(

@@ -38,11 +38,10 @@ def baseline_options(
     given |= {key: value for name, key, value in overrides if sumo_model(name) == model}
     params = default_params(
         model,
-        scenario.spacing_m,
+        scenario.spacing_rule,
         speed,
         desired_speed_mps=BASELINE_SPEED_FACTOR * speed,
         overrides=given,
-        policy=scenario.spacing_rule,
     )
     return {
         "follower_model": model,
