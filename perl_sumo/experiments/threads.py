@@ -29,7 +29,7 @@ def blas_threads() -> int | None:
 def run_threads() -> Generator[None, None, None]:
     """Limit the BLAS libraries loaded in this process to :func:`blas_threads` threads while
     the block runs (the MPC's matrices are small: a thread pool only adds wake-up latency and,
-    on a shared machine, tail steps of 100 ms and more), and restore them afterwards."""
+    on a shared machine, long tail steps), and restore them afterwards."""
     limit = blas_threads()
     if limit is None:
         yield
