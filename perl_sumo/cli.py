@@ -16,7 +16,7 @@ from pathlib import Path
 
 import perl_sumo
 from perl_sumo.errors import ConfigError, PerlSumoError, clip
-from perl_sumo.experiments import status as st
+from perl_sumo.records import status as st
 from perl_sumo.scenario.controllers import MODELS
 
 # The subcommands import their modules inside their functions, for start-up time: pandas,
@@ -98,7 +98,8 @@ def _batch(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise ConfigError(f"--jobs {args.jobs}: must be >= 1")
     _check_out(args.out)
-    from perl_sumo.experiments.batch import closing_line, run_batch  # heavy: start-up time
+    from perl_sumo.experiments.batch import run_batch  # heavy: start-up time
+    from perl_sumo.experiments.summary import closing_line
     from perl_sumo.scenario.loader import load_config
 
     cfg = load_config(args.config)

@@ -18,8 +18,8 @@ import pytest
 
 from perl_sumo import load_config
 from perl_sumo.cli import main
-from perl_sumo.experiments import status as st
 from perl_sumo.experiments.batch import expand, run_batch
+from perl_sumo.records import status as st
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -18,7 +18,7 @@ simulated.
 
 from __future__ import annotations
 
-import json
+import logging
 import math
 import sys
 from collections import defaultdict
@@ -34,7 +34,11 @@ from perl_sumo.analysis.traffic import (
     reference_differences,
     reference_key,
 )
+from perl_sumo.records.files import read_records, run_folders
+from perl_sumo.records.schema import RECORD
 from perl_sumo.scenario.controllers import LABELS
+
+log = logging.getLogger(__name__)
 
 KPIS = (
     ("mean_travel_time_s", "travel time"),
@@ -44,9 +48,13 @@ KPIS = (
 )
 
 
-def read_records(batch_dir: Path) -> list[dict]:
-    """Every ``runs/<run_id>/record.json`` of a batch folder, in file-name order."""
-    return [json.loads(p.read_text()) for p in sorted(Path(batch_dir).glob("runs/*/record.json"))]
+def batch_records(batch_dir: Path) -> list[dict]:
+    """The records of a batch folder's runs, by run folder name; a record that cannot be read
+    is left out with a logged warning (:func:`perl_sumo.records.files.read_records`)."""
+    found, problems = read_records(run_folders(batch_dir))
+    for problem in problems:
+        log.warning("skipping %s: %s", problem.folder / RECORD, problem.why)
+    return list(found.values())
 
 
 def _mean_std(values: list[float], digits: int = 0) -> str:
@@ -182,7 +190,7 @@ def formation_table(records: list[dict]) -> str:
 
 def batch_tables(batch_dir: Path) -> str:
     """Every table of one batch folder, as Markdown."""
-    return records_tables(read_records(batch_dir))
+    return records_tables(batch_records(batch_dir))
 
 
 def records_tables(records: list[dict]) -> str:

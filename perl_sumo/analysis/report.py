@@ -53,7 +53,7 @@ import pandas as pd
 
 from perl_sumo import io
 from perl_sumo.analysis.corridor_results import records_tables
-from perl_sumo.analysis.saved_runs import SavedRun, has_runs, load_runs, scalar
+from perl_sumo.analysis.saved_runs import SavedRun, has_runs, load_runs
 from perl_sumo.analysis.tables import (
     TEST,
     controller_order,
@@ -65,27 +65,17 @@ from perl_sumo.analysis.tables import (
 )
 from perl_sumo.analysis.traffic import reference_differences
 from perl_sumo.errors import ConfigError
-from perl_sumo.experiments import status as st
+from perl_sumo.records import status as st
+from perl_sumo.records.schema import PARAMS
+from perl_sumo.records.summary import REPORT, STEP_LOG, Row, frame, head
 from perl_sumo.scenario.controllers import LABELS
 
 log = logging.getLogger(__name__)
 
-IDENTITY = (
-    "run_id",
-    "experiment",
-    "scenario",
-    "error",
-    "params",
-    "controller",
-    "seed",
-    "status",
-    "message",
-    "wall_time_s",
-    "step_log",
-)
-"""Identity columns of the summary, before the metrics. ``params`` is the run's label of swept
-parameters (empty when nothing is swept); ``step_log`` is ``ok``, ``missing`` or
-``unreadable: <why>``."""
+IDENTITY = tuple(head(REPORT))
+"""Identity columns of the summary, before the metrics (:data:`perl_sumo.records.summary.REPORT`).
+``params`` is the run's label of swept parameters (empty when nothing is swept); ``step_log`` is
+``ok``, ``missing`` or ``unreadable: <why>``."""
 
 
 # --------------------------------------------------------------------------- summary
@@ -93,27 +83,10 @@ parameters (empty when nothing is swept); ``step_log`` is ``ok``, ``missing`` or
 
 def summary_frame(runs: list[SavedRun]) -> pd.DataFrame:
     """One row per run: :data:`IDENTITY`, then every metric (in order of first appearance)."""
-    metric_cols: dict[str, None] = {}
-    for run in runs:
-        metric_cols.update(dict.fromkeys(run.metrics))
-    rows = []
-    for run in runs:
-        row = {
-            "run_id": run.get("run_id"),
-            "experiment": run.get("experiment"),
-            "scenario": run.get("scenario"),
-            "error": run.get("error"),
-            "params": run.label,
-            "controller": run.get("controller"),
-            "seed": run.get("seed"),
-            "status": run.get("status", ""),
-            "message": run.get("message") or "",
-            "wall_time_s": scalar(run.get("wall_time_s")),
-            "step_log": run.step_log,
-        }
-        row.update({k: run.metrics.get(k, math.nan) for k in metric_cols})
-        rows.append(row)
-    return pd.DataFrame(rows, columns=[*IDENTITY, *metric_cols])
+    return frame(
+        (Row(run.record, run.metrics, {PARAMS: run.label, STEP_LOG: run.step_log}) for run in runs),
+        REPORT,
+    )
 
 
 def _short(text: Any, width: int = 120) -> str:

@@ -6,13 +6,14 @@ never share a run folder. A worker process runs one run at a time (libsumo allow
 simulation per process) inside ``runs/.<run_id>.partial/``, which is renamed to
 ``runs/<run_id>/`` only when the run has ended, so a failed or killed run never leaves a
 half-written result and never touches another run. A rerun skips complete runs
-(:func:`perl_sumo.experiments.execute.is_complete`) and redoes any other; a failed run is
+(:func:`perl_sumo.experiments.run_files.is_complete`) and redoes any other; a failed run is
 recorded (``record.json`` with its error) and is rerun only with ``retry_failed``. The output
 folder is locked while a batch writes it (:mod:`perl_sumo.experiments.lock`).
 
 Per run: ``record.json`` (resolved config, seed, versions, status, wall time, peak memory,
 metrics), ``steps.parquet`` (the step log) and, in SUMO, ``fcd.xml[.gz]`` and
-``collisions.xml``. For the batch: ``summary.csv`` and ``summary.md``.
+``collisions.xml``. For the batch: ``summary.csv`` and ``summary.md``
+(:mod:`perl_sumo.experiments.summary`).
 
 Two executors share :func:`perl_sumo.experiments.execute.run_into` (one run into a folder, the
 executor of every command): ``local`` (default; ``jobs`` spawned processes, reused) and ``dask``
@@ -38,7 +39,6 @@ from tqdm import tqdm
 from perl_sumo import io
 from perl_sumo.errors import ConfigError, did_you_mean, show
 from perl_sumo.experiments import dask_executor, lock
-from perl_sumo.experiments import status as st
 from perl_sumo.experiments.execute import (
     RunSpec,
     choose_plant,
@@ -47,8 +47,11 @@ from perl_sumo.experiments.execute import (
     final_dir,
     reference_spec,
 )
-from perl_sumo.experiments.run_files import is_complete, read_record
-from perl_sumo.experiments.summary import summarize
+from perl_sumo.experiments.run_files import is_complete
+from perl_sumo.experiments.summary import summarize, write_summary
+from perl_sumo.records import status as st
+from perl_sumo.records.files import read_record
+from perl_sumo.records.schema import STATUS
 from perl_sumo.scenario.loader import resolve_sweep
 from perl_sumo.scenario.schema import Config, Experiment
 
@@ -108,8 +111,7 @@ def _done(runs_dir: Path, spec: RunSpec, retry_failed: bool) -> bool:
     folder = final_dir(runs_dir, spec)
     if not is_complete(folder):
         return False  # missing, truncated record, lost or damaged output: redo it
-    record = read_record(folder)
-    return not (retry_failed and record is not None and st.kind(record["status"]) == st.FAILED)
+    return not (retry_failed and st.kind(read_record(folder)[STATUS]) == st.FAILED)
 
 
 def unique(specs: list[RunSpec]) -> list[RunSpec]:
@@ -178,8 +180,7 @@ def run_batch(
                     bar.update()
         finally:  # interrupted or not: the summary of what finished
             summary = summarize(runs_dir, [s.run_id for s in specs])
-            io.write_csv(io.inside(out, "summary.csv"), summary)
-            io.write_text(io.inside(out, "summary.md"), summary_markdown(summary, experiment))
+            write_summary(out, summary, experiment)
     return summary
 
 
@@ -258,50 +259,3 @@ def _single_threaded_children() -> Generator[None, None, None]:
     finally:
         for key in added:
             os.environ.pop(key, None)
-
-
-def summary_markdown(summary: pd.DataFrame, experiment: str) -> str:
-    """The summary as a Markdown table (one row per run)."""
-    cols = [
-        c
-        for c in (
-            "scenario",
-            "error",
-            "controller",
-            "seed",
-            "status",
-            "CAE_p",
-            "CAE_v",
-            "MAE_p",
-            "MAE_v",
-            "min_spacing_m",
-            "collisions",
-            "cutins",
-            "solver_failures",
-            "wall_time_s",
-            "realtime_factor",
-        )
-        if c in summary.columns
-    ]
-    cols[4:4] = [c for c in summary.columns if c.startswith("param:")]
-    lines = [
-        f"# Batch `{experiment}`: {closing_line(summary)}",
-        "",
-        "| " + " | ".join(cols) + " |",
-        "|" + "---|" * len(cols),
-    ]
-    for _, r in summary.iterrows():
-        cells = [f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def closing_line(summary: pd.DataFrame) -> str:
-    """Runs per status and the real-time factor: ``"12 runs: 12 ok, 0 collision, 0 diverged,
-    0 aborted, 0 failed; real-time factor min 31, median 45"``."""
-    line = st.counts_line(summary["status"] if "status" in summary else [])
-    if "realtime_factor" in summary:
-        rtf = pd.to_numeric(summary["realtime_factor"], errors="coerce").dropna()
-        if len(rtf):
-            line += f"; real-time factor min {rtf.min():.3g}, median {rtf.median():.3g}"
-    return line

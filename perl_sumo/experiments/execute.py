@@ -3,16 +3,17 @@
 ``perl-sumo paper``, ``run`` and ``batch`` (local and dask executors) all call :func:`run_into`,
 so every run leaves the same files, whichever command started it:
 
-- ``record.json``: identity, resolved config (what the run id hashes), versions, status (one of
-  :mod:`perl_sumo.experiments.status`: ``ok``, ``collision``, ``diverged``, ``aborted: ...``,
-  ``failed: ...``), metrics (Table 1's, :mod:`perl_sumo.analysis.safety`'s and the plant's
-  counts), ``realtime_factor`` (simulated seconds per wall second of the control loop, from
-  the first control step to the last) beside ``startup_s`` (what came before it: the learners'
-  set-up and, in SUMO, start-up, warm-up and the platoon's insertion or formation), in SUMO
-  ``placement`` (:attr:`perl_sumo.sim.sumo.plant.SumoPlant.plant_info`: the
-  SUMO time at which control started, ``t0_sumo_s``, its wait after ``depart_s``, the take-over's
-  formation wait, insertion retries, SUMO's collision and red-light counts), part timings,
-  output files, wall time, real-time factor and peak memory; written last;
+- ``record.json`` (its keys: :mod:`perl_sumo.records.schema`): identity, resolved config (what the
+  run id hashes), versions, status (one of :mod:`perl_sumo.records.status`: ``ok``, ``collision``,
+  ``diverged``, ``aborted: ...``, ``failed: ...``), metrics (Table 1's,
+  :mod:`perl_sumo.analysis.safety`'s and the plant's counts), ``realtime_factor`` (simulated seconds
+  per wall second of the control loop, from the first control step to the last) beside ``startup_s``
+  (what came before it: the learners' set-up and, in SUMO, start-up, warm-up and the platoon's
+  insertion or formation), in SUMO ``placement``
+  (:attr:`perl_sumo.sim.sumo.plant.SumoPlant.plant_info`: the SUMO time at which control started,
+  ``t0_sumo_s``, its wait after ``depart_s``, the take-over's formation wait, insertion retries,
+  SUMO's collision and red-light counts), part timings, output files, wall time, real-time factor
+  and peak memory; written last;
 - ``steps.parquet``: the step log of :mod:`perl_sumo.experiments.runner`, with the run's status
   under the key ``status`` of the file's metadata;
 - in SUMO, SUMO's own ``fcd.xml[.gz]``, ``collisions.xml``, ``tripinfo.xml`` (emissions device
@@ -44,9 +45,12 @@ from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.analysis.traffic import traffic_summary
 from perl_sumo.errors import ConfigError
-from perl_sumo.experiments import status as st
-from perl_sumo.experiments.run_files import RECORD, STEPS, write_steps
+from perl_sumo.experiments.run_files import write_steps
 from perl_sumo.experiments.runner import run
+from perl_sumo.records import schema
+from perl_sumo.records import status as st
+from perl_sumo.records.files import write_record
+from perl_sumo.records.schema import RECORD, STEPS
 from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, Scenario
 from perl_sumo.sim.sumo.setup import sumo_plant
 
@@ -190,33 +194,23 @@ def peak_rss_mb() -> float:
 
 
 def base_record(spec: RunSpec) -> dict:
-    """The record of ``spec`` before it has run (status ``failed``, no metrics)."""
-    return {
-        "run_id": spec.run_id,
-        "experiment": spec.experiment,
-        "scenario": spec.scenario.name,
-        "controller": spec.controller,
-        "error": spec.error_name,
-        "seed": spec.seed,
-        "plant": spec.plant,
+    """The record of ``spec`` before it has run (:func:`perl_sumo.records.schema.blank`:
+    status ``failed``, no metrics)."""
+    return schema.blank(
+        run_id=spec.run_id,
+        experiment=spec.experiment,
+        scenario=spec.scenario.name,
+        controller=spec.controller,
+        error=spec.error_name,
+        seed=spec.seed,
+        plant=spec.plant,
         # the experiment file the run came from: its scenario's relative paths (sumo.sumocfg)
         # are relative to this file's folder, so the report finds the run's SUMO inputs
-        "config_file": str(Path(spec.config_path).resolve()),
-        "params": dict(spec.params),
-        "config": spec.resolved,
-        "versions": versions(),
-        "status": st.FAILED,
-        "message": "",
-        "metrics": {},
-        "timing": {},
-        "outputs": {},
-        "wall_time_s": float("nan"),
-        "simulated_s": float("nan"),
-        "loop_wall_s": float("nan"),
-        "startup_s": float("nan"),
-        "realtime_factor": float("nan"),
-        "peak_rss_mb": float("nan"),
-    }
+        config_file=str(Path(spec.config_path).resolve()),
+        params=dict(spec.params),
+        config=spec.resolved,
+        versions=versions(),
+    )
 
 
 def plant_counts(plant: object | None, status: str) -> dict[str, int]:
@@ -321,7 +315,7 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         record["traffic"] = traffic_summary(folder, record["outputs"], platoon)
     record["wall_time_s"] = time.perf_counter() - t0
     record["peak_rss_mb"] = peak_rss_mb()
-    io.write_text(folder / RECORD, json.dumps(record, indent=1, default=str))
+    write_record(folder, record)
     if bad_input is not None:
         raise bad_input
     return record
@@ -382,6 +376,6 @@ def failed_record(
     final = final_dir(runs_dir, spec)
     shutil.rmtree(final, ignore_errors=True)  # a half-written earlier attempt must not stay
     final.mkdir(parents=True, exist_ok=True)
-    io.write_text(final / RECORD, json.dumps(record, indent=1, default=str))
+    write_record(final, record)
     shutil.rmtree(partial_dir(runs_dir, spec), ignore_errors=True)
     return record

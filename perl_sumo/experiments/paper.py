@@ -19,12 +19,17 @@ from perl_sumo.analysis.metrics import METRICS
 from perl_sumo.analysis.tables import REFERENCE, paper_table1_markdown, table1_stats
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import lock
-from perl_sumo.experiments import status as st
-from perl_sumo.experiments.execute import STEPS, RunSpec, choose_plant, execute
+from perl_sumo.experiments.execute import RunSpec, choose_plant, execute
 from perl_sumo.experiments.summary import summarize
+from perl_sumo.records import status as st
+from perl_sumo.records.schema import METRICS as METRICS_KEY
+from perl_sumo.records.schema import STATUS, STEPS
 from perl_sumo.scenario.schema import Config, PaperExperiment
 
 log = logging.getLogger(__name__)
+
+STATUS_CHARS = 60
+"""Longest quotation of a run's status in a progress line [characters]."""
 
 #: Table 1 of the paper: (scenario, error) -> controller -> (CAE_p, CAE_v, MAE_p, MAE_v).
 PAPER_TABLE1: dict[tuple[str, str], dict[str, tuple[float, float, float, float]]] = {
@@ -124,13 +129,13 @@ def _run_paper(
     runs_dir.mkdir(parents=True, exist_ok=True)
     for done, spec in enumerate(specs, 1):
         record = execute(spec, runs_dir)
-        m = record["metrics"]
+        m = record[METRICS_KEY]
         what = (
             f"CAE_p {m['CAE_p']:.1f} m, CAE_v {m['CAE_v']:.1f} m/s"
             if "CAE_p" in m
-            else record["status"]
+            else record[STATUS]
         )
-        status = "" if record["status"] == st.OK else f" [{record['status'][:60]}]"
+        status = "" if record[STATUS] == st.OK else f" [{record[STATUS][:STATUS_CHARS]}]"
         progress(f"[{done}/{len(specs)}] {spec.run_id}: {what}{status}")
     runs = summarize(runs_dir, [s.run_id for s in specs])
     io.write_csv(io.inside(out, "runs.csv"), runs)

@@ -1,10 +1,9 @@
-"""A run folder's files: the step log written with its status, the record read back, and the
-check that a folder holds a whole run (what a resume relies on)."""
+"""A run folder's files: the step log written with its status, and the check that a folder holds
+a whole run (what a resume relies on); the record itself is :mod:`perl_sumo.records.files`'s."""
 
 from __future__ import annotations
 
 import gzip
-import json
 from pathlib import Path
 
 import pandas as pd
@@ -12,10 +11,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from perl_sumo import io
-from perl_sumo.experiments import status as st
+from perl_sumo.records import status as st
+from perl_sumo.records.files import RecordError, read_record
+from perl_sumo.records.schema import OUTPUTS, STATUS
 
-RECORD = "record.json"
-STEPS = "steps.parquet"
+TAIL_BYTES = 256
+"""How much of an output's end is read to see that it closes (SUMO's closing tag)."""
+CHUNK_BYTES = 1 << 20
+"""Read size when a gzipped output is read through to its end."""
 
 
 def write_steps(path: Path, steps: pd.DataFrame, status: str) -> None:
@@ -32,18 +35,6 @@ def steps_status(path: Path) -> str | None:
     return meta[b"status"].decode() if b"status" in meta else None
 
 
-def read_record(folder: Path) -> dict | None:
-    """The record of the run folder ``folder``, or None if it is missing, truncated, empty or
-    not a record (a JSON object with a text ``status``)."""
-    try:
-        record = json.loads((Path(folder) / RECORD).read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(record, dict) or not isinstance(record.get("status"), str):
-        return None
-    return record
-
-
 def _output_ok(path: Path) -> bool:
     """Whether the output file ``path`` exists and parses (Parquet by its footer, SUMO's XML by
     its closing tag, gzip by a full read)."""
@@ -54,11 +45,11 @@ def _output_ok(path: Path) -> bool:
         if path.name.endswith(".gz"):
             with gzip.open(path, "rb") as f:
                 tail = b""
-                while chunk := f.read(1 << 20):
-                    tail = (tail + chunk)[-256:]
+                while chunk := f.read(CHUNK_BYTES):
+                    tail = (tail + chunk)[-TAIL_BYTES:]
         else:
             with path.open("rb") as f:
-                f.seek(max(0, path.stat().st_size - 256))
+                f.seek(max(0, path.stat().st_size - TAIL_BYTES))
                 tail = f.read()
         return tail.rstrip().endswith(b">") and b"</" in tail
     except (OSError, ValueError, EOFError, pa.ArrowException):
@@ -66,16 +57,18 @@ def _output_ok(path: Path) -> bool:
 
 
 def is_complete(folder: Path) -> bool:
-    """Whether ``folder`` holds a whole run: ``record.json`` parses and every output it lists
-    exists and parses (``steps.parquet`` readable by pyarrow, SUMO's FCD and collision files
-    whole). A run that ended (``ok``, ``collision``, ...) must list its step log."""
-    record = read_record(folder)
-    if record is None:
+    """Whether ``folder`` holds a whole run: its record reads
+    (:func:`perl_sumo.records.files.read_record`) and every output it lists exists and parses
+    (``steps.parquet`` readable by pyarrow, SUMO's FCD and collision files whole). A run that
+    ended (``ok``, ``collision``, ...) must list its step log."""
+    try:
+        record = read_record(folder)
+    except RecordError:
         return False
-    outputs = record.get("outputs")
+    outputs = record.get(OUTPUTS)
     if not isinstance(outputs, dict):
         return False
-    if st.kind(record["status"]) != st.FAILED and "steps" not in outputs:
+    if st.kind(record[STATUS]) != st.FAILED and "steps" not in outputs:
         return False
     return all(
         isinstance(name, str) and _output_ok(io.child(folder, name)) for name in outputs.values()
