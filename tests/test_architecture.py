@@ -106,6 +106,17 @@ def test_the_bottom_layer_imports_no_loop_package():
     assert {_package(d) for d in deps} <= {"platoon", "scenario", "errors"}, sorted(deps)
 
 
+def test_records_sit_below_experiments_and_analysis():
+    """``records`` (status, record schema, its reader and the summary builder) is what both
+    ``experiments`` and ``analysis`` import; it imports neither, and ``analysis`` imports
+    nothing of ``experiments``."""
+    graph = _graph()
+    records = {d for name, ds in graph.items() if _package(name) == "records" for d in ds}
+    assert {_package(d) for d in records} <= {"records", "errors", "io"}, sorted(records)
+    analysis = {d for name, ds in graph.items() if _package(name) == "analysis" for d in ds}
+    assert not {d for d in analysis if _package(d) == "experiments"}, sorted(analysis)
+
+
 def test_no_private_name_across_modules():
     bad = []
     for name, path in _modules().items():

@@ -90,3 +90,18 @@ def test_edge_table_is_each_edge_against_the_same_seed_reference(tmp_path):
     text = cr.batch_tables(_batch(tmp_path, records))
     # speed -1 and +0.5 m/s, flow +10 and +30 veh/h: means -0.25 and +20
     assert "| affine | M | 2 | -0.25 / +20 |" in text
+
+
+def test_a_truncated_or_foreign_record_is_skipped_with_a_warning(tmp_path, caplog):
+    records = [_record("reference", 0), _record("mpc", 0)]
+    batch = _batch(tmp_path, records)
+    whole = cr.batch_tables(batch)
+    path = batch / "runs" / records[1]["run_id"] / "record.json"
+    path.write_text(path.read_text()[:100])  # cut mid-record, as a full disk leaves it
+    (batch / "runs" / "foreign").mkdir()
+    (batch / "runs" / "foreign" / "record.json").write_text('{"status": "ok"}')
+    text = cr.batch_tables(batch)
+    assert "| affine | M |" in whole and "| affine | M |" not in text
+    skipped = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(skipped) == 2 and all("skipping" in m for m in skipped)
+    assert any("truncated" in m and records[1]["run_id"] in m for m in skipped)

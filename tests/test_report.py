@@ -143,6 +143,16 @@ def test_failed_run_is_reported_without_breaking_the_report(batch):
     assert controllers.loc["mpc", ["runs", "ok", "collisions_log"]].tolist() == [2, 2, 0]
 
 
+def test_a_run_folder_whose_record_is_lost_is_named_not_dropped(batch, tmp_path):
+    root, records, _ = batch
+    copy = copy_batch(root, tmp_path / "lost")
+    (copy / "runs" / "mpc-s1" / "record.json").unlink()
+    write_report(copy, figures=False)
+    md = (copy / "report" / "summary.md").read_text()
+    assert "- mpc-s1: record.json skipped (missing)" in md.split("Skipped (no readable record):")[1]
+    assert len(pd.read_csv(copy / "report" / "summary.csv")) == len(records) - 1
+
+
 def test_second_report_regenerates_the_same_summary(batch, tmp_path):
     root, _, _ = batch
     first = {f: (root / "report" / f).read_bytes() for f in REPORT_FILES}

@@ -35,7 +35,7 @@ from perl_sumo.analysis.traffic import (
     reference_key,
 )
 from perl_sumo.records.files import read_records, run_folders
-from perl_sumo.records.schema import RECORD
+from perl_sumo.records.schema import RECORD, VEHICLE_LENGTH_M
 from perl_sumo.scenario.controllers import LABELS
 
 log = logging.getLogger(__name__)
@@ -66,7 +66,8 @@ def _mean_std(values: list[float], digits: int = 0) -> str:
 
 
 def _length(rec: Mapping) -> float:
-    return float(rec.get("config", {}).get("scenario", {}).get("vehicle_length_m", 5.0))
+    scenario = rec.get("config", {}).get("scenario", {})
+    return float(scenario.get("vehicle_length_m", VEHICLE_LENGTH_M))
 
 
 def _traffic_cells(diffs: pd.DataFrame, scenario: str, error: str, controller: str) -> list[str]:

@@ -66,7 +66,7 @@ from perl_sumo.analysis.tables import (
 from perl_sumo.analysis.traffic import reference_differences
 from perl_sumo.errors import ConfigError
 from perl_sumo.records import status as st
-from perl_sumo.records.schema import PARAMS
+from perl_sumo.records.schema import PARAMS, VEHICLE_LENGTH_M
 from perl_sumo.records.summary import REPORT, STEP_LOG, Row, frame, head
 from perl_sumo.scenario.controllers import LABELS
 
@@ -89,7 +89,11 @@ def summary_frame(runs: list[SavedRun]) -> pd.DataFrame:
     )
 
 
-def _short(text: Any, width: int = 120) -> str:
+MESSAGE_CHARS = 120
+"""Longest message in ``summary.md`` [characters] (the whole message is in ``summary.csv``)."""
+
+
+def _short(text: Any, width: int = MESSAGE_CHARS) -> str:
     lines = str(text or "").strip().splitlines()
     first = lines[0] if lines else ""
     return first if len(first) <= width and len(lines) <= 1 else first[:width] + " ..."
@@ -272,7 +276,7 @@ def write_figures(runs: list[SavedRun], out: Path, bases: tuple[Path, ...] = ())
 
 
 def write_report(
-    batch_dir: Path, vehicle_length_m: float = 5.0, figures: bool = True
+    batch_dir: Path, vehicle_length_m: float = VEHICLE_LENGTH_M, figures: bool = True
 ) -> list[Path]:
     """Re-read the saved runs of ``batch_dir`` and write ``batch_dir/report/`` (see the module
     docstring); return the paths written. ``vehicle_length_m`` [m] turns front-to-front spacing

@@ -26,6 +26,7 @@ from perl_sumo.records.schema import (
     PARAMS,
     RECORD,
     STEPS,
+    VEHICLE_LENGTH_M,
     flatten,
     numbers,
 )
@@ -102,7 +103,9 @@ def _label_sweeps(runs: list[SavedRun]) -> None:
         )
 
 
-def load_runs(batch_dir: Path, vehicle_length_m: float = 5.0) -> tuple[list[SavedRun], list[str]]:
+def load_runs(
+    batch_dir: Path, vehicle_length_m: float = VEHICLE_LENGTH_M
+) -> tuple[list[SavedRun], list[str]]:
     """Every saved run of ``batch_dir`` (sorted by test, controller, seed) with its metrics
     completed from its step log, and the run folders skipped: a record that cannot be read
     (:func:`perl_sumo.records.files.read_records`), each named once, one line, and logged."""

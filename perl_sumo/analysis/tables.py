@@ -24,6 +24,12 @@ ROWS = ("CAE_p", "GapCAE_p", "CAE_v", "GapCAE_v", "MAE_p", "GapMAE_p", "MAE_v", 
 REFERENCE = "mpc+q"
 
 
+BARE_WHOLE_BELOW = 1e9
+"""A whole float below this magnitude is a Markdown cell without decimals (``12``, not
+``12.0``); above it, 4 significant digits."""
+TWO_DECIMALS_BELOW = 10.0
+"""A Table 1 value below this magnitude has two decimals, one otherwise (Gap rows always two)."""
+
 TEST = ("scenario", "error", "params")
 """What identifies a test: scenario, error and the label of its swept parameters."""
 
@@ -41,7 +47,7 @@ def md_value(value: Any) -> str:
     if isinstance(value, float | np.floating):
         if math.isinf(value):
             return "inf" if value > 0 else "-inf"
-        if float(value).is_integer() and abs(value) < 1e9:
+        if float(value).is_integer() and abs(value) < BARE_WHOLE_BELOW:
             return str(int(value))
         return f"{value:.4g}"
     return str(value).replace("|", "\\|").replace("\n", " ")
@@ -58,7 +64,7 @@ def md_table(frame: pd.DataFrame) -> list[str]:
 def cell(mean: float, std: float, n: int, paper: float, is_gap: bool) -> str:
     """One Table 1 cell: ours (± std over seeds when more than one) and the paper's value in
     parentheses (when it has one); Gap rows and values below 10 with two decimals."""
-    fmt = "{:.2f}" if is_gap or abs(mean) < 10 else "{:.1f}"
+    fmt = "{:.2f}" if is_gap or abs(mean) < TWO_DECIMALS_BELOW else "{:.1f}"
     text = fmt.format(mean) + (f" ± {fmt.format(std)}" if n > 1 else "")
     if not np.isnan(paper):
         text += f" ({fmt.format(paper)})"

@@ -42,7 +42,7 @@ def write_record(folder: Path, record: dict[str, Any]) -> Path:
     :func:`read_record` would refuse."""
     unknown = schema.unknown_keys(record)
     if unknown:
-        raise ValueError(f"record keys not in perl_sumo.records.schema: {unknown}")
+        raise ValueError(f"record keys not in the schema (perl_sumo.records.schema): {unknown}")
     why = schema.problem(record)
     if why is not None:
         raise ValueError(f"not a run's record: {why}")

@@ -48,6 +48,9 @@ TRAFFIC = "traffic"
 
 IDENTITY = (RUN_ID, EXPERIMENT, SCENARIO, CONTROLLER, ERROR, SEED, PLANT)
 """What names a run, first in every record and every summary."""
+VEHICLE_LENGTH_M = 5.0
+"""The vehicle length [m] a reader assumes where a record's configuration gives none (the
+default of :attr:`perl_sumo.scenario.schema.Scenario.vehicle_length_m`)."""
 NUMBERS = (WALL_TIME_S, SIMULATED_S, LOOP_WALL_S, STARTUP_S, REALTIME_FACTOR, PEAK_RSS_MB)
 """The record's top-level numbers (NaN where not measured)."""
 
