@@ -3,17 +3,16 @@
 ``perl-sumo paper``, ``run`` and ``batch`` (local and dask executors) all call :func:`run_into`,
 so every run leaves the same files, whichever command started it:
 
-- ``record.json`` (its keys: :mod:`perl_sumo.records.schema`): identity, resolved config (what the
-  run id hashes), versions, status (one of :mod:`perl_sumo.records.status`: ``ok``, ``collision``,
-  ``diverged``, ``aborted: ...``, ``failed: ...``), metrics (Table 1's,
-  :mod:`perl_sumo.analysis.safety`'s and the plant's counts), ``realtime_factor`` (simulated seconds
-  per wall second of the control loop, from the first control step to the last) beside ``startup_s``
-  (what came before it: the learners' set-up and, in SUMO, start-up, warm-up and the platoon's
-  insertion or formation), in SUMO ``placement``
-  (:attr:`perl_sumo.sim.sumo.plant.SumoPlant.plant_info`: the SUMO time at which control started,
-  ``t0_sumo_s``, its wait after ``depart_s``, the take-over's formation wait, insertion retries,
-  SUMO's collision and red-light counts), part timings, output files, wall time, real-time factor
-  and peak memory; written last;
+- ``record.json``: identity, resolved config (what the run id hashes), versions, status (one of
+  :mod:`perl_sumo.records.status`: ``ok``, ``collision``, ``diverged``, ``aborted: ...``,
+  ``failed: ...``), metrics (Table 1's, :mod:`perl_sumo.analysis.safety`'s and the plant's
+  counts), ``realtime_factor`` (simulated seconds per wall second of the control loop, from
+  the first control step to the last) beside ``startup_s`` (what came before it: the learners'
+  set-up and, in SUMO, start-up, warm-up and the platoon's insertion or formation), in SUMO
+  ``placement`` (:attr:`perl_sumo.sim.sumo.plant.SumoPlant.plant_info`: the
+  SUMO time at which control started, ``t0_sumo_s``, its wait after ``depart_s``, the take-over's
+  formation wait, insertion retries, SUMO's collision and red-light counts), part timings,
+  output files, wall time, real-time factor and peak memory; written last;
 - ``steps.parquet``: the step log of :mod:`perl_sumo.experiments.runner`, with the run's status
   under the key ``status`` of the file's metadata;
 - in SUMO, SUMO's own ``fcd.xml[.gz]``, ``collisions.xml``, ``tripinfo.xml`` (emissions device
