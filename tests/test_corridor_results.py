@@ -105,3 +105,15 @@ def test_a_truncated_or_foreign_record_is_skipped_with_a_warning(tmp_path, caplo
     skipped = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
     assert len(skipped) == 2 and all("skipping" in m for m in skipped)
     assert any("truncated" in m and records[1]["run_id"] in m for m in skipped)
+
+
+def test_aborted_runs_are_counted_whatever_their_reason(tmp_path):
+    # statuses carry their reason ("aborted: ..."): counted by kind; a run whose platoon never
+    # formed has no start time and did not start control, one aborted later did
+    never = _record("mpc", 1, status="aborted: platoon did not form (gap 40 m)")
+    never["placement"] = {"t0_sumo_s": None}
+    late = _record("mpc", 2, status="aborted: vehicle 'f2' left the simulation at t=30.00 s")
+    records = [_record("reference", s) for s in (0, 1, 2)] + [_record("mpc", 0), never, late]
+    text = cr.batch_tables(_batch(tmp_path, records))
+    assert "| affine | M | 1 / 0 / 2 |" in text
+    assert "| c | 5 / 6 | 1 | 60.0 - 62.0 |" in text

@@ -12,7 +12,7 @@ relative in per cent of the reference; :func:`perl_sumo.analysis.traffic.referen
 Where the runs wrote SUMO's edgeData (the scenario's ``kpi_edges``), per scenario a table of each
 chosen edge's mean speed and flow over the run minus the reference run's of the same seed (mean
 over the ok runs' seeds). Then the platoon's formation per scenario: the runs in which control
-started (status other than ``aborted``) over all runs, and the start times. Nothing is
+started (the platoon placed: a start time recorded) over all runs, and the start times. Nothing is
 simulated.
 """
 
@@ -34,6 +34,7 @@ from perl_sumo.analysis.traffic import (
     reference_differences,
     reference_key,
 )
+from perl_sumo.records import status as st
 from perl_sumo.records.files import read_records, run_folders
 from perl_sumo.records.schema import RECORD, VEHICLE_LENGTH_M
 from perl_sumo.scenario.controllers import LABELS
@@ -104,7 +105,7 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
         ctrls = sorted((c for e, c in groups if e == error), key=controller_order)
         for ctrl in ctrls:
             group = groups[(error, ctrl)]
-            status = [r.get("status") for r in group]
+            kinds = st.counts(r.get("status") for r in group)
             ok = [r for r in group if r.get("status") == "ok"]
             metrics = [r.get("metrics") or {} for r in group]
             gaps = [
@@ -115,7 +116,7 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
             row = [
                 str(error),
                 LABELS.get(ctrl, ctrl),
-                f"{status.count('ok')} / {status.count('collision')} / {status.count('aborted')}",
+                " / ".join(str(kinds[k]) for k in (st.OK, st.COLLISION, st.ABORTED)),
                 str(int(sum(m.get("collisions", 0) or 0 for m in metrics))),
                 str(int(sum(m.get("red_light_violations", 0) or 0 for m in metrics))),
                 f"{min(gaps):.2f}" if gaps else "-",
@@ -179,9 +180,10 @@ def formation_table(records: list[dict]) -> str:
     for r in records:
         by_scenario[r.get("scenario")].append(r)
     for scenario, group in by_scenario.items():
-        started = [r for r in group if r.get("status") != "aborted"]
-        t0 = [float((r.get("placement") or {}).get("t0_sumo_s", math.nan)) for r in started]
-        t0 = [t for t in t0 if math.isfinite(t)]
+        # control started where the platoon was placed: its start time is known
+        t0 = [(r.get("placement") or {}).get("t0_sumo_s") for r in group]
+        t0 = [float(t) for t in t0 if isinstance(t, int | float) and math.isfinite(t)]
+        started = t0
         span = f"{min(t0):.1f} - {max(t0):.1f}" if t0 else "-"
         lines.append(
             f"| {scenario} | {len(started)} / {len(group)} | {len(group) - len(started)} | {span} |"
