@@ -279,7 +279,7 @@ def test_time_gap_followers_settle_on_the_policy(model):
     params = default_params(model, SPACING, SPEED, desired_speed_mps=LANE_SPEED, policy=TIME_GAP)
     with _plant(model, spacing=TG_SPACING, params=params) as plant:
         spacing = _drive(plant, 60.0)
-        assert plant.collisions == 0
+        assert plant.counters.collisions == 0
     np.testing.assert_allclose(spacing[-1], TG_SPACING, atol=0.05)
 
 
@@ -306,10 +306,10 @@ def test_intercepted_followers_keep_the_reference_spacing(model, command):
         tau = float(plant.run.follower_model_params[0][1])
         assert api.vehicle.getTau(plant.ids[1]) == pytest.approx(tau)
         assert api.vehicletype.getTau("cav") == 1.0  # the leader's type is untouched
-        vtype_file = plant.vtype_file
+        vtype_file = plant.launch.vtype_file
         assert vtype_file.is_file()
         assert f'carFollowModel="{MODELS[model]}"' in vtype_file.read_text()
-        assert plant.collisions == 0
+        assert plant.counters.collisions == 0
     assert not vtype_file.exists()  # removed at close
     np.testing.assert_allclose(spacing, SPACING, atol=1.0)
     np.testing.assert_allclose(spacing[-1], SPACING, atol=0.05)
@@ -319,7 +319,7 @@ def test_intercepted_followers_keep_the_reference_spacing(model, command):
 def test_intercepted_followers_close_up_to_the_reference(model):
     with _plant(model, spacing=24.0) as plant:  # inserted 4 m too far apart
         spacing = _drive(plant, 60.0)
-        assert plant.collisions == 0
+        assert plant.counters.collisions == 0
     assert spacing[0, 0] == pytest.approx(24.0)
     np.testing.assert_allclose(spacing[-1], SPACING, atol=0.1)
 
@@ -332,7 +332,7 @@ def test_acc_cacc_follow_scenario_2_without_collision(model, native):
     with _plant(model, phases=S2, native=native, duration=90.0) as plant:
         assert plant.native_followers == native
         spacing = _drive(plant, 90.0)
-        assert plant.collisions == 0 and plant.emergency_brakes == 0
+        assert plant.counters.collisions == 0 and plant.counters.emergency_brakes == 0
         if model == "cacc" and native:  # f2..f4 follow CACC vehicles: a CACC law
             modes = {
                 plant.backend.api.vehicle.getParameter(v, "caccVehicleMode") for v in plant.ids[2:]
@@ -383,9 +383,9 @@ def test_additional_files_are_merged_and_take_over_switches_types(tmp_path):
     ids = tuple(f"v{j}" for j in range(1, N + 1))
     with _plant("sumo:idm", sumocfg=cfg, leader="v0", followers=ids, gap_tolerance_m=1e3) as plant:
         state = plant.reset()
-        args = plant.sumo_args()
+        args = plant.launch.sumo_args()
         files = args[args.index("--additional-files") + 1].split(",")
-        assert files == [str(tmp_path / "extra.add.xml"), str(plant.vtype_file)]
+        assert files == [str(tmp_path / "extra.add.xml"), str(plant.launch.vtype_file)]
         api = plant.backend.api
         assert {"extra", "perl_IDM", "cav"} <= set(api.vehicletype.getIDList())
         assert [api.vehicle.getTypeID(v) for v in plant.ids] == ["cav"] + ["perl_IDM"] * N
@@ -393,7 +393,9 @@ def test_additional_files_are_merged_and_take_over_switches_types(tmp_path):
         assert plant.follow_speeds(state).shape == (N,)
     with _plant("krauss", extra_args=("-a", str(tmp_path / "extra.add.xml"))) as plant:
         plant.reset()
-        args = plant.sumo_args()
+        args = plant.launch.sumo_args()
         assert args.count("-a") == 1 and "--additional-files" not in args
-        assert args[args.index("-a") + 1] == f"{tmp_path / 'extra.add.xml'},{plant.vtype_file}"
+        assert (
+            args[args.index("-a") + 1] == f"{tmp_path / 'extra.add.xml'},{plant.launch.vtype_file}"
+        )
         assert "extra" in plant.backend.api.vehicletype.getIDList()

@@ -103,28 +103,28 @@ def test_corridor_run_outputs(corridor_run):
     assert result.steps["time_s"].max() == pytest.approx(scenario.duration_s)
     assert plant.t0_sumo_s >= scenario.sumo.depart_s  # inserted once the lane was clear
     # SUMO's FCD (gzipped) holds every platoon vehicle, from the time stamp of t_0
-    assert plant.fcd_path == out / "fcd.xml.gz"
-    first = _fcd_ids(plant.fcd_path)
+    assert plant.launch.fcd_path == out / "fcd.xml.gz"
+    first = _fcd_ids(plant.launch.fcd_path)
     assert plant.ids == ["leader", "f1", "f2", "f3", "f4"]
     assert {vid: first[vid] for vid in plant.ids} == dict.fromkeys(plant.ids, plant.t0_sumo_s)
     assert len(first) > 50  # and the background traffic
     # the collision count is SUMO's own collision output for the platoon
     listed = _platoon_collisions(out / "collisions.xml", set(plant.ids))
-    assert plant.collisions == len(listed)
+    assert plant.counters.collisions == len(listed)
     assert [(round(float(c.time) - plant.t0_sumo_s, 6), c.collider, c.victim) for c in listed] == [
-        (round(t, 6), a, b) for t, a, b in plant.collision_events
+        (round(t, 6), a, b) for t, a, b in plant.counters.collision_events
     ]
     # the on-ramp merge cuts into the platoon (seeded: SUMO --seed 0): the plant counts exactly
     # the cut-ins that SUMO's own FCD output shows (one: ramp_car.9 ahead of f4 at t = 30.2 s)
-    fcd_cutins = _fcd_cutins(plant.fcd_path, plant.ids, plant.t0_sumo_s)
+    fcd_cutins = _fcd_cutins(plant.launch.fcd_path, plant.ids, plant.t0_sumo_s)
     assert len(fcd_cutins) >= 1
-    assert [(round(t, 6), a, b) for t, a, b in plant.cutin_events] == fcd_cutins
-    assert plant.cutins == len(fcd_cutins)
+    assert [(round(t, 6), a, b) for t, a, b in plant.counters.cutin_events] == fcd_cutins
+    assert plant.counters.cutins == len(fcd_cutins)
 
 
 def test_free_leader_references_follow_the_measured_leader(corridor_run):
     _, plant, result, _ = corridor_run
-    assert plant.free_leader
+    assert plant.platoon.free_leader
     steps = result.steps
     lead = steps[steps.vehicle == 0].set_index("time_s")
     assert lead["v_mps"].max() - lead["v_mps"].min() > 1.0  # it drives in traffic
@@ -164,14 +164,14 @@ class _CutIn(SumoPlant):
 
     def step(self, u):
         api = self.backend.api
-        if self._k == self.at:
+        if self.platoon.k == self.at:
             lane, f1 = api.vehicle.getLaneID("f1"), api.vehicle.getLanePosition("f1")
             api.vehicle.moveTo("x", lane, f1 - 10.0)  # front 10 m behind f1's, 10 m ahead of f2
             api.vehicle.setSpeedMode("x", SPEED_MODE)
             api.vehicle.setLaneChangeMode("x", 0)
-        if self.at <= self._k < self.until:
-            api.vehicle.setSpeed("x", float(self._state.v[1]))  # keep pace with f2
-        if self._k == self.until:
+        if self.at <= self.platoon.k < self.until:
+            api.vehicle.setSpeed("x", float(self.platoon.state.v[1]))  # keep pace with f2
+        if self.platoon.k == self.until:
             api.vehicle.remove("x")
         return super().step(u)
 
@@ -182,7 +182,7 @@ def test_cut_in_fills_ahead_until_it_leaves(tmp_path):
     cfg = _config(tmp_path, CORRIDOR_NET, "main_0 main_accel main_1 main_decel main_2", "")
     profile = make_profile(LeaderConfig(profile="constant", speed_mps=15.0), 10.0)
     plant = sumo_plant_at(cfg, profile, N, SPACING, DT, Dynamics(), cls=_CutIn)
-    assert not plant.has_traffic
+    assert not plant.capabilities.traffic
     with plant:
         s = plant.reset()
         api = plant.backend.api
@@ -207,8 +207,8 @@ def test_cut_in_fills_ahead_until_it_leaves(tmp_path):
             plant.until - plant.at
         )
         assert seen[plant.until :] == [[False] * N] * (12 - plant.until)
-        assert plant.cutins == 1
-        assert plant.cutin_events == [(pytest.approx((plant.at + 1) * DT), "x", "f2")]
+        assert plant.counters.cutins == 1
+        assert plant.counters.cutin_events == [(pytest.approx((plant.at + 1) * DT), "x", "f2")]
 
 
 def _config(tmp_path, net, edges, vehicles):
@@ -257,7 +257,7 @@ def test_take_over_by_prefix(tmp_path):
         ),
     )
     plant = SumoPlant.from_scenario(scenario, tmp_path)
-    assert plant.has_traffic
+    assert plant.capabilities.traffic
     with plant:
         s = plant.reset()
         api = plant.backend.api
@@ -416,7 +416,7 @@ def test_depart_time_and_lane_room(tmp_path):
         api = plant.backend.api
         rear = api.vehicle.getLanePosition("slow") - 5.0
         front = api.vehicle.getLanePosition("leader")
-        assert front == pytest.approx(plant.leader_depart_pos_m) == 90.0
+        assert front == pytest.approx(plant.platoon.placement.insertion.depart_pos_m) == 90.0
         # the first step with room (checked before the insertion step, in which slow drove 1 m)
         assert 17.5 + 1.0 <= rear - front < 17.5 + 2.0
         assert plant.t0_sumo_s > 9.0

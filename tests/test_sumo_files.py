@@ -12,6 +12,7 @@ import pytest
 import sumolib
 
 import perl_sumo.experiments.runner as runner
+from perl_sumo.control.mpc import PlatoonMPC
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.schema import ERROR_PRESETS
 from perl_sumo.scenario.sumo_block import SumoScenario
@@ -115,20 +116,20 @@ def test_synonyms_and_gzip_are_read(synonyms):
     assert not defines_traffic(read_sumocfg(STRAIGHT))  # the empty straight road
 
 
-def test_synonym_cfg_with_gzipped_routes_reaches_the_mpc(synonyms, monkeypatch):
+def test_synonym_cfg_with_gzipped_routes_reaches_the_mpc(synonyms):
     scenario = _scenario(synonyms, depart_s=20.0)
     check_sumo_scenario(scenario.sumo, synonyms, scenario.followers, "syn.sumo", 90.0)
     built = []
 
-    class Spy(runner.PlatoonMPC):
-        def __init__(self, *args, **kwargs):
-            built.append(kwargs.get("cutin_rows"))
-            super().__init__(*args, **kwargs)
+    def spy(*args, **kwargs):
+        built.append(kwargs.get("cutin_rows"))
+        return PlatoonMPC(*args, **kwargs)
 
-    monkeypatch.setattr(runner, "PlatoonMPC", Spy)
     plant = SumoPlant.from_scenario(scenario, synonyms)
-    assert plant.has_traffic
-    result = runner.run(scenario, "mpc", ERROR_PRESETS["none"], seed=0, plant=plant)
+    assert plant.capabilities.traffic
+    result = runner.run(
+        scenario, "mpc", ERROR_PRESETS["none"], seed=0, plant=plant, mpc_factory=spy
+    )
     assert result.status == "ok"  # SUMO accepted the configuration and ran it
     assert built == [True]  # the MPC has its cut-in rows
 

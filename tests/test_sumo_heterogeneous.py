@@ -15,7 +15,7 @@ from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.schema import ERROR_PRESETS
 from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.pointmass import PointMassPlant
-from perl_sumo.sim.sumo.placement import Placement
+from perl_sumo.sim.sumo.insertion import Insertion
 from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.setup import sumo_plant
 
@@ -36,7 +36,7 @@ def test_truck_open_loop_matches_point_mass_and_sumo_knows_the_truck(truck):
     dt, n = truck.dt_s, truck.followers
     sumo = SumoPlant.from_scenario(truck, sumocfg=STRAIGHT)
     ref = PointMassPlant(
-        sumo.profile,
+        sumo.platoon.profile,
         n,
         truck.spacing_m,
         dt,
@@ -57,7 +57,7 @@ def test_truck_open_loop_matches_point_mass_and_sumo_knows_the_truck(truck):
         limited = 0
         for k in range(100):  # (follower 3 reaches the slow truck at 14 s)
             t = k * dt
-            v_lead = sumo.profile.state(np.array([t]))[1][0]
+            v_lead = sumo.platoon.profile.state(np.array([t]))[1][0]
             u = v_lead + 1.5 * np.sin(0.7 * t + np.arange(n))  # the truck cannot follow this
             s, r = sumo.step(u), ref.step(u)
             np.testing.assert_allclose(s.p, r.p, rtol=0, atol=P_TOL_M)
@@ -65,7 +65,7 @@ def test_truck_open_loop_matches_point_mass_and_sumo_knows_the_truck(truck):
             np.testing.assert_array_equal(sumo.limited, ref.limited)
             limited += int(sumo.limited[1])
         assert limited > 0  # the truck's own a_max / decel bound it, as in the point-mass plant
-        np.testing.assert_array_equal(sumo.lengths_m, [5.0, 5.0, 12.0, 5.0, 5.0])
+        np.testing.assert_array_equal(sumo.platoon.lengths_m, [5.0, 5.0, 12.0, 5.0, 5.0])
     finally:
         sumo.close()
 
@@ -136,7 +136,8 @@ class _Lanes:
     ],
 )
 def test_a_car_signalling_into_the_insertion_stretch_means_no_room(pos, signals, blocks):
-    placement = SimpleNamespace(
-        backend=SimpleNamespace(api=_Lanes(pos, signals)), model=SimpleNamespace(dt_s=0.1)
-    )
-    assert Placement._changing_in(placement, "road_0", 80.0, 20.0) is blocks
+    backend = SimpleNamespace(api=_Lanes(pos, signals))
+    sumo = SumoScenario(sumocfg="x.sumocfg")
+    offsets = -20.0 * np.arange(4)
+    insertion = Insertion(backend, None, sumo, Path("x"), offsets, 0.1, 80.0, 15.0, False, None)
+    assert insertion.changing_in("road_0", 80.0, 20.0) is blocks

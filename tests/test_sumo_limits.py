@@ -4,12 +4,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sumo_helpers import sumo_plant_at
 
 from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import LeaderConfig
 from perl_sumo.scenario.settings import Dynamics
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.pointmass import PointMassPlant
 from perl_sumo.sim.sumo.plant import SumoPlant
 
@@ -24,8 +24,8 @@ def test_sumo_and_point_mass_limit_a_too_large_command_identically():
     profile = make_profile(LeaderConfig(profile="constant", speed_mps=15.0), 10.0)
     lengths = np.full(N + 1, 4.0)
     pm = PointMassPlant(profile, N, SPACING, DT, Dynamics(), LIMITS, lengths)
-    sumo = sumo_plant_at(STRAIGHT, profile, N, SPACING, DT, Dynamics(), cls=SumoPlant)
-    sumo.limits, sumo.lengths_m = LIMITS, lengths  # as from_scenario sets them
+    block = SumoScenario(sumocfg=str(STRAIGHT))
+    sumo = SumoPlant(block, profile, N, SPACING, DT, Dynamics(), limits=LIMITS, length_m=lengths)
     a, b = pm.reset(), sumo.reset()
     try:
         api = sumo.backend.api

@@ -84,7 +84,11 @@ def test_open_loop_matches_point_mass(plant, s2_profile, tmp_path):
         u = _commands(s2_profile, k * DT)
         _assert_same(sumo.step(u), ref.step(u))
     assert sumo.timing["steps"] == STEPS
-    assert (sumo.collisions, sumo.emergency_brakes, sumo.emergency_stops) == (0, 0, 0)
+    assert (
+        sumo.counters.collisions,
+        sumo.counters.emergency_brakes,
+        sumo.counters.emergency_stops,
+    ) == (0, 0, 0)
     sumo.close()
     with gzip.open(tmp_path / "fcd.xml.gz", "rt") as f:
         fcd = f.read()
@@ -103,7 +107,7 @@ def test_closed_loop_run_matches_point_mass():
     assert len(sumo.steps) == len(ref.steps) == (scenario.steps + 1) * (scenario.followers + 1)
     for col in ("p_m", "v_mps"):
         np.testing.assert_allclose(sumo.steps[col], ref.steps[col], rtol=0, atol=CLOSED_LOOP_TOL)
-    assert plant.collisions == 0
+    assert plant.counters.collisions == 0
 
 
 def test_commands_are_not_clipped(s2_profile):
@@ -121,7 +125,7 @@ def test_commands_are_not_clipped(s2_profile):
         np.testing.assert_allclose(s.v, v, rtol=0, atol=V_TOL_MPS)
         np.testing.assert_allclose(s.p, p, rtol=0, atol=P_TOL_M)
     np.testing.assert_array_equal(s.v, 100.0)
-    assert sumo.emergency_brakes == N  # the last step, -250 m/s^2 < -emergencyDecel (9)
+    assert sumo.counters.emergency_brakes == N  # the last step, -250 m/s^2 < -emergencyDecel (9)
     sumo.close()
 
 
@@ -150,12 +154,12 @@ def test_collision_ends_the_run_by_gap_and_is_counted_by_sumo(plant, tmp_path):
     np.testing.assert_allclose(spacings, [20.0, 17.75, 11.0], atol=1e-9)
     assert info.value.follower == 1 and info.value.time_s == pytest.approx(0.4)
     assert info.value.gap_m == pytest.approx(-3.0, abs=1e-9)
-    assert sumo.collisions == 1  # SUMO saw the same contact in the same step
-    _, collider, victim = sumo.collision_events[0]
+    assert sumo.counters.collisions == 1  # SUMO saw the same contact in the same step
+    _, collider, victim = sumo.counters.collision_events[0]
     assert {collider, victim} == {"f1", "leader"}
     sumo.close()
     listed = (tmp_path / "collisions.xml").read_text().count("<collision ")
-    assert listed == sumo.collisions
+    assert listed == sumo.counters.collisions
 
 
 def test_a_gap_below_min_gap_is_not_a_collision(plant):
@@ -171,14 +175,14 @@ def test_a_gap_below_min_gap_is_not_a_collision(plant):
             s = sumo.step(np.r_[25.0 if k < 13 else 15.0, s.v[1:]])
             spacings.append(s.spacing[0])
         assert min(spacings) == pytest.approx(6.0, abs=1e-9)
-        counts.append(sumo.collisions)
+        counts.append(sumo.counters.collisions)
         sumo.close()
     assert counts == [0, 1]
 
 
 def test_extra_args_replace_ours_and_teleport_ends_the_run(plant):
     sumo = plant(dynamics=Dynamics(tau_s=0.1), extra_args=("--collision.action", "teleport"))
-    assert sumo.sumo_args().count("--collision.action") == 1
+    assert sumo.launch.sumo_args().count("--collision.action") == 1
     s = sumo.reset()
     with pytest.raises(PlantError, match=r"vehicle 'f1' left the simulation"):
         for _ in range(8):  # f1 runs into the leader and is teleported away
@@ -191,7 +195,7 @@ class _Remover(SumoPlant):
     at = 30
 
     def step(self, u):
-        if self._k == self.at:
+        if self.platoon.k == self.at:
             self.backend.api.vehicle.remove("f2")
         return super().step(u)
 
@@ -254,7 +258,7 @@ def test_one_libsumo_simulation_at_a_time(plant):
     with pytest.raises(PlantError, match="another libsumo simulation"):
         second.reset()
     assert first.backend.running and not second.backend.running
-    first.step(first._state.v)  # the first one is undisturbed
+    first.step(first.platoon.state.v)  # the first one is undisturbed
     first.close()
     first.close()  # idempotent
     assert second.reset().time_s == 0.0

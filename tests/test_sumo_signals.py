@@ -92,7 +92,7 @@ def test_followers_stop_at_a_red_light_and_go_on_after_green(tmp_path):
     plant = _Light.from_scenario(scenario, tmp_path)
     line_m = sumolib.net.readNet(str(tmp_path / "s.net.xml")).getLane("AJ_0").getLength()
     plant.line_m = line_m
-    assert plant.has_traffic  # the light needs the MPC's obstacle rows
+    assert plant.capabilities.traffic  # the light needs the MPC's obstacle rows
     result = run(scenario, "mpc", ERROR_PRESETS["none"], plant=plant)
     assert result.status == "ok"
     red = [(t, where) for t, light, where in plant.trace if light == "r"]

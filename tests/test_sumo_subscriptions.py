@@ -26,11 +26,11 @@ class GetterCheckedPlant(SumoPlant):
     brakes = 0
 
     def step(self, u_actuated):
-        before = np.r_[self._state.leader[1], self._state.v]
+        before = np.r_[self.platoon.state.leader[1], self.platoon.state.v]
         state = super().step(u_actuated)
         veh = self.backend.api.vehicle
         ids = self.ids
-        p = np.array([veh.getDistance(vid) for vid in ids]) + self.p0
+        p = np.array([veh.getDistance(vid) for vid in ids]) + self.platoon.p0
         v = np.array([veh.getSpeed(vid) for vid in ids])
         a = np.array([veh.getAcceleration(vid) for vid in ids])
         assert np.r_[state.leader[0], state.p].tobytes() == p.tobytes()
@@ -50,7 +50,7 @@ class GetterCheckedPlant(SumoPlant):
         decel = (before - v) / self.model.dt_s
         limit = np.array([veh.getEmergencyDecel(vid) for vid in ids]) + 1e-9
         self.brakes += int(sum(d > b for d, b in zip(decel.tolist(), limit.tolist(), strict=True)))
-        assert self.emergency_brakes == self.brakes
+        assert self.counters.emergency_brakes == self.brakes
         self.checked += 1
         return state
 
@@ -63,7 +63,7 @@ def test_subscribed_state_is_the_getters_state_step_by_step():
     assert result.status == "ok"
     assert plant.checked == round(scenario.duration_s / scenario.dt_s)
     assert plant.foreign_ahead > 0  # a vehicle cut in: the ahead rows were compared too
-    assert plant.cutins >= 1
+    assert plant.counters.cutins >= 1
 
 
 class FollowCheckedPlant(SumoPlant):
@@ -73,7 +73,7 @@ class FollowCheckedPlant(SumoPlant):
 
     def follow_speeds(self, state=None):
         out = super().follow_speeds(state)
-        s = self._state if state is None else state
+        s = self.platoon.state if state is None else state
         veh, dt = self.backend.api.vehicle, self.model.dt_s
         want = []
         for i, vid in enumerate(self.ids[1:]):

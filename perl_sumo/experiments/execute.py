@@ -47,11 +47,13 @@ from perl_sumo.errors import ConfigError
 from perl_sumo.experiments import status as st
 from perl_sumo.experiments.run_files import RECORD, STEPS, write_steps
 from perl_sumo.experiments.runner import run
+from perl_sumo.platoon.plant import Plant
 from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, Scenario
+from perl_sumo.sim.pointmass import PointMassPlant
+from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.setup import sumo_plant
 
 PLANTS = ("sumo", "pointmass")
-PLANT_COUNTS = ("collisions", "emergency_brakes", "cutins")
 SUMO_OUTPUTS = {
     "fcd.xml": "fcd",
     "fcd.xml.gz": "fcd",
@@ -219,18 +221,6 @@ def base_record(spec: RunSpec) -> dict:
     }
 
 
-def plant_counts(plant: object | None, status: str) -> dict[str, int]:
-    """The plant's safety counts: SUMO's ``collisions``, ``emergency_brakes`` and ``cutins``.
-
-    The point-mass plant (``plant`` None) has no traffic (``cutins`` 0) and ends a run at the
-    first contact of two vehicles (status ``collision``), so ``collisions`` is 0 or 1; it has
-    no emergency deceleration of its own, so no ``emergency_brakes``.
-    """
-    if plant is None:
-        return {"collisions": int(status == st.COLLISION), "cutins": 0}
-    return {k: int(getattr(plant, k)) for k in PLANT_COUNTS if hasattr(plant, k)}
-
-
 def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     """Run ``spec`` with its outputs in ``folder`` (created if missing; an earlier run's
     outputs in it are removed first); return the record.
@@ -248,7 +238,8 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         (folder / name).unlink(missing_ok=True)
     record = base_record(spec)
     t0 = time.perf_counter()
-    plant = None
+    plant: Plant | None = None
+    sim: SumoPlant | None = None  # the same plant, when it is SUMO's
     bad_input: ConfigError | None = None
     try:
         reference = spec.controller == REFERENCE
@@ -256,7 +247,7 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         if reference and spec.plant != "sumo":
             raise ConfigError("the reference run needs the SUMO plant (a sumo block)")
         if spec.plant == "sumo":
-            plant = sumo_plant(
+            plant = sim = sumo_plant(
                 spec.scenario,
                 Path(spec.config_path),
                 folder / "run",
@@ -266,10 +257,12 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
                 baseline_params=spec.baseline_params,
                 reference=reference,
             )
+        else:
+            plant = PointMassPlant.from_scenario(spec.scenario)
         t_loop = time.perf_counter()
         result = run(spec.scenario, controller, spec.error, spec.seed, spec.error_name, plant=plant)
         loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)
-        counts = plant_counts(plant, st.from_loop(result.status))
+        counts = dict(plant.report().counts)  # the plant's safety counts
         status = st.with_plant_collisions(st.from_loop(result.status), counts.get("collisions", 0))
         scen = spec.scenario
         safety = extended_metrics(result.steps, scen.dt_s, scen.vehicle_length_m)
@@ -283,16 +276,16 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
             record["message"] = (
                 f"the plant counted {counts['collisions']} collision(s) of a platoon vehicle"
             )
-        if plant is not None and plant.run.follower_model is not None:
+        if sim is not None and sim.run.follower_model is not None:
             record["baseline_vtype"] = {
-                "carFollowModel": plant.run.follower_model,
-                **dict(plant.run.follower_model_params),
+                "carFollowModel": sim.run.follower_model,
+                **dict(sim.run.follower_model_params),
             }
         record["metrics"] = metrics
         if result.plant_info:  # SUMO: when control started, the waits, SUMO's own counts
             record["placement"] = dict(result.plant_info)
         record["timing"] = {"run": dict(result.timing)}
-        if isinstance(getattr(plant, "timing", None), dict):
+        if plant.timing:  # the plant's own parts (SUMO's step, reads, writes, reset)
             record["timing"]["plant"] = dict(plant.timing)
         simulated_s = float(result.timing.get("steps", 0)) * spec.scenario.dt_s
         # the control loop alone: SUMO's start-up, warm-up and the platoon's insertion or
@@ -317,7 +310,7 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
             record["outputs"][key] = name
     (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
     if "tripinfo" in record["outputs"]:
-        platoon = [str(i) for i in getattr(plant, "ids", None) or []]
+        platoon = [] if plant is None else [str(i) for i in plant.ids]
         record["traffic"] = traffic_summary(folder, record["outputs"], platoon)
     record["wall_time_s"] = time.perf_counter() - t0
     record["peak_rss_mb"] = peak_rss_mb()

@@ -9,14 +9,18 @@ the run.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
+Stamps = tuple[float, float, float, float, float, float, float, float]
+"""One control step's clock stamps [s] (module doc)."""
 PARTS = ("reference", "mpc", "residual", "actuation", "log", "plant")
 """The parts of a control step, in :attr:`perl_sumo.experiments.runner.RunResult.timing`."""
 
 
 def loop_timing(
-    stamps: list[tuple[float, ...]], end_s: float, dt_s: float
+    stamps: Sequence[Stamps], end_s: float, dt_s: float
 ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
     """The parts summed over the steps (plus ``steps``, ``worst_step_s`` and
     ``worst_step_time_s``) and the same parts per step [s], with ``other``: the rest of each

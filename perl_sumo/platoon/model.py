@@ -28,6 +28,12 @@ class VehicleModel:
     """tau and the acceleration-row reading."""
 
     @property
+    def tau_s(self) -> float:
+        """The actuator's time constant tau [s], for either reading of the acceleration row
+        (``1 / gain`` only for ``lag``)."""
+        return self.dynamics.tau_s
+
+    @property
     def gain(self) -> float:
         """g in a_{k+1} = g (u_k - v_k) [1/s for ``lag``; dimensionless for ``paper``]."""
         if self.dynamics.accel_model == "lag":
@@ -76,6 +82,11 @@ class PlatoonModel:
     def dt_s(self) -> float:
         """Step [s]."""
         return self.models[0].dt_s
+
+    @property
+    def tau_s(self) -> np.ndarray:
+        """Each follower's time constant tau [s], shape ``(I,)``."""
+        return np.array([m.tau_s for m in self.models])
 
     @property
     def gain(self) -> np.ndarray:

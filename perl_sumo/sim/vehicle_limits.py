@@ -56,6 +56,23 @@ def _limit_each(
     return out, out != a
 
 
+def one_or_each(
+    limits: VehicleLimits | Sequence[VehicleLimits] | None, n_followers: int
+) -> VehicleLimits | tuple[VehicleLimits, ...] | None:
+    """``limits`` as one for all followers when they are all the same, else a tuple of
+    ``n_followers`` (``ValueError`` for another count)."""
+    if limits is None or isinstance(limits, VehicleLimits):
+        return limits
+    if len(limits) != n_followers:
+        raise ValueError(f"limits: expected {n_followers} followers', got {len(limits)}")
+    return limits[0] if len(set(limits)) == 1 else tuple(limits)
+
+
+def enabled(limits: VehicleLimits | Sequence[VehicleLimits]) -> bool:
+    """Whether the plant applies ``limits`` (one ``enabled`` for the whole platoon)."""
+    return (limits if isinstance(limits, VehicleLimits) else limits[0]).enabled
+
+
 def sumo_vtype_attributes(limits: VehicleLimits, length_m: float) -> dict[str, str]:
     """The vType attributes that give a SUMO vehicle the same limits and length.
 

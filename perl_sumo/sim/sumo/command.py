@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from perl_sumo.scenario.controllers import sumo_model
+from perl_sumo.sim.sumo.baselines import INTERCEPTED
 from perl_sumo.sim.sumo.files import read_sumocfg
 from perl_sumo.sim.sumo.traffic_outputs import TrafficFiles, TrafficOutputs, sumo_options
 
@@ -67,6 +68,17 @@ class SumoRun:
             object.__setattr__(self, "follower_model", model)
         elif self.follower_model_params or self.follower_native:
             raise ValueError("follower_model_params / follower_native need a follower_model")
+
+    @property
+    def native_followers(self) -> bool:
+        """Whether SUMO drives the followers with ``follower_model`` (not speed-commanded):
+        ``follower_native``, by default for the models not in
+        :data:`~perl_sumo.sim.sumo.baselines.INTERCEPTED`; never without a model."""
+        if self.follower_model is None:
+            return False
+        if self.follower_native is None:
+            return self.follower_model not in INTERCEPTED
+        return self.follower_native
 
 
 def sumo_args(

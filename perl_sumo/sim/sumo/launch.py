@@ -1,5 +1,5 @@
-"""Starting SUMO for the SUMO plant: its command line, the FCD selection and the baselines'
-vType file (a mixin of :class:`~perl_sumo.sim.sumo.plant.SumoPlant`).
+"""Starting SUMO for the SUMO plant: its command line, the FCD selection, the baselines' vType
+file and what the configuration's files define (traffic, lights).
 
 * Car-following baselines (``SumoRun.follower_model``, :mod:`perl_sumo.sim.sumo.baselines`): at
   ``reset`` an additional file defining vType ``perl_<model>`` (a copy of ``vtype``'s attributes
@@ -18,17 +18,54 @@ vType file (a mixin of :class:`~perl_sumo.sim.sumo.plant.SumoPlant`).
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 from perl_sumo.errors import ConfigError
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo import baselines
-from perl_sumo.sim.sumo.command import sumo_args
+from perl_sumo.sim.sumo.bridge import SumoBackend
+from perl_sumo.sim.sumo.command import SumoRun, sumo_args
 from perl_sumo.sim.sumo.files import defines_signals, defines_traffic, find_vtype, read_sumocfg
 
 
 class Launch:
-    """How the plant starts SUMO, and what its files define; uses the plant's ``sumo``,
-    ``run``, ``sumocfg``, ``model``, ``vtype_file``, ``_vtype_dir`` and ``_given_ids``."""
+    """How the SUMO plant starts SUMO, and what the configuration's files define.
+
+    Parameters
+    ----------
+    sumocfg
+        The SUMO configuration.
+    sumo
+        The scenario's SUMO block (``vtype``, ``fcd``, ``fcd_gzip``, ``leader``, ``followers``).
+    run
+        The run's outputs and SUMO settings (FCD file, seed, GUI, baseline model).
+    dt_s
+        SUMO's step length [s].
+    platoon_ids
+        The platoon's ids as known before SUMO starts (inserted, or taken over by
+        ``followers``; the leader alone when followers are found by prefix or vType).
+    """
+
+    def __init__(
+        self,
+        sumocfg: Path,
+        sumo: SumoScenario,
+        run: SumoRun,
+        dt_s: float,
+        platoon_ids: Sequence[str],
+    ):
+        self.sumocfg = sumocfg
+        self.sumo = sumo
+        self.run = run
+        self.dt_s = dt_s
+        self.platoon_ids = tuple(platoon_ids)
+        self.vtype_file: Path | None = None
+        """The additional file defining the followers' baseline vType (written at
+        :meth:`start` into a temporary folder removed at :meth:`cleanup`), or ``None`` without
+        ``follower_model``."""
+        self._vtype_dir: tempfile.TemporaryDirectory[str] | None = None
+        self._traffic: bool | None = None
 
     @property
     def follower_vtype_id(self) -> str:
@@ -36,11 +73,17 @@ class Launch:
         model = self.run.follower_model
         return self.sumo.vtype if model is None else baselines.vtype_id(model)
 
+    @property
+    def baseline_vtype_id(self) -> str | None:
+        """The vType the followers are switched to once placed: ``perl_<model>`` with
+        ``follower_model``, else ``None`` (they keep ``vtype``)."""
+        return None if self.run.follower_model is None else self.follower_vtype_id
+
     def sumo_args(self) -> list[str]:
         """SUMO's command line (without the binary); an option in ``extra_args`` replaces ours."""
         return sumo_args(
             self.sumocfg,
-            self.model.dt_s,
+            self.dt_s,
             self.run,
             self.fcd_path,
             self.vtype_file,
@@ -55,7 +98,7 @@ class Launch:
         sumo = self.sumo
         if sumo.fcd == "all" or (sumo.leader and not sumo.followers):
             return None
-        return self._given_ids()
+        return list(self.platoon_ids)
 
     @property
     def fcd_path(self) -> Path | None:
@@ -65,6 +108,18 @@ class Launch:
         if fcd is None or not gzip or str(fcd).endswith(".gz"):
             return fcd
         return Path(f"{fcd}.gz")
+
+    def start(self, backend: SumoBackend) -> None:
+        """Write the baseline's vType file (if any) and start SUMO on ``backend``."""
+        self._write_follower_vtype()
+        backend.start(self.sumo_args())
+
+    def cleanup(self) -> None:
+        """Remove the baseline's vType file (safe to call more than once)."""
+        if self._vtype_dir is not None:
+            self._vtype_dir.cleanup()
+            self._vtype_dir = None
+            self.vtype_file = None
 
     def _write_follower_vtype(self) -> None:
         """Write the additional file with the followers' baseline vType (``follower_model``):

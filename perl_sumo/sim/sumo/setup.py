@@ -9,13 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from perl_sumo.platoon.plant import Plant
 from perl_sumo.scenario.schema import Scenario
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.placement import check_ids_unused
-from perl_sumo.sim.sumo.plant import SumoPlant
+from perl_sumo.sim.sumo.plant import DEPART_MARGIN_M, SumoPlant
 from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
 
 BASELINE_SPEED_FACTOR = 1.2
@@ -60,7 +59,7 @@ def sumo_plant(
     controller: str = "mpc",
     baseline_params: tuple[tuple[str, str, float], ...] = (),
     reference: bool = False,
-) -> Plant:
+) -> SumoPlant:
     """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
     validated first, writing FCD, collisions, tripinfo (emissions device on) and the
     ``kpi_edges``' edgeData next to ``out_stem``; for a ``sumo:<model>``
@@ -73,7 +72,7 @@ def sumo_plant(
     assert scenario.sumo is not None
     out_stem.parent.mkdir(parents=True, exist_ok=True)
     base_dir = Path(config_path).parent
-    room = scenario.followers * scenario.spacing_m + 10.0  # the plant's default insertion point
+    room = scenario.followers * scenario.spacing_m + DEPART_MARGIN_M  # the default insertion point
     length = room if scenario.sumo.depart_pos_m is None else scenario.sumo.depart_pos_m
     check_sumo_scenario(
         scenario.sumo,
