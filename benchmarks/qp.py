@@ -38,7 +38,6 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from perl_sumo import run
 from perl_sumo.control.dense_qp import DenseQP
 from perl_sumo.control.mpc import PlatoonMPC
 from perl_sumo.experiments import runner
@@ -64,14 +63,11 @@ def record(cfg, scenario, controller: str, error: str, seed: int, plant=None) ->
         made.append(PlatoonMPC(*args, record=recs, **kwargs))
         return made[-1]
 
-    saved = runner.PlatoonMPC
-    runner.PlatoonMPC = factory  # the runner builds its MPC; the benchmark hands it a recorder
-    try:
-        # the point-mass plant unless a plant is given (a scenario's sumo block would else
-        # choose SUMO)
-        run(scenario, controller, cfg.error(error), seed, error, plant=plant or "pointmass")
-    finally:
-        runner.PlatoonMPC = saved
+    # the point-mass plant unless a plant is given (a scenario's sumo block would else choose
+    # SUMO); the runner builds its MPC with the factory, which hands it a recorder
+    runner.run(
+        scenario, controller, cfg.error(error), seed, error, plant=plant, mpc_factory=factory
+    )
     return made[0], recs
 
 

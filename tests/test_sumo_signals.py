@@ -10,7 +10,9 @@ import sumolib
 
 from perl_sumo.experiments.runner import run
 from perl_sumo.scenario.loader import load_config
+from perl_sumo.scenario.profiles import make_profile
 from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig
+from perl_sumo.scenario.settings import Dynamics
 from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.plant import SumoPlant
 
@@ -114,3 +116,24 @@ def test_followers_stop_at_a_red_light_and_go_on_after_green(tmp_path):
     assert plant.trace[-1][2][4][0] == "JB"
     assert result.metrics["red_light_violations"] == 0 == result.plant_info["red_light_violations"]
     assert np.isfinite(steps["p_m"]).all()
+
+
+@pytest.mark.parametrize(
+    ("dynamics", "lag_s"),
+    [
+        (Dynamics(tau_s=0.5, accel_model="paper"), 0.5),  # gain dt / tau: 1 / gain is 5 s
+        (Dynamics(tau_s=0.7), 0.7),  # gain 1 / tau
+        ([Dynamics(tau_s=0.5, accel_model="paper"), Dynamics(tau_s=1.0, accel_model="paper")], 1.0),
+    ],
+)
+def test_the_yellow_rule_lag_is_tau_in_seconds_for_either_reading(tmp_path, dynamics, lag_s):
+    """The yellow rule's ``v tau + v^2 / (2 b)`` takes the actuator's time constant in seconds
+    (the slowest follower's), whichever reading of the acceleration row the plant has."""
+    n = 1 if isinstance(dynamics, Dynamics) else len(dynamics)
+    profile = make_profile(LeaderConfig(profile="constant", speed_mps=15.0), 10.0)
+    sumo = SumoScenario(sumocfg=str(_light_network(tmp_path)))
+    with SumoPlant(sumo, profile, n, 20.0, 0.1, dynamics) as plant:
+        plant.reset()
+        signals = plant.platoon.observation.signals
+        assert signals is not None  # the network has a light
+        assert signals.tau_s == lag_s

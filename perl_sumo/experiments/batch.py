@@ -166,7 +166,8 @@ def run_batch(
         bar = tqdm(total=len(todo), desc=experiment, unit="run", disable=not progress)
         results: Generator[tuple[RunSpec, dict], None, None]
         if not todo:
-            results = (r for r in ())
+            nothing: tuple[tuple[RunSpec, dict], ...] = ()
+            results = (r for r in nothing)
         elif executor == "dask":
             results = dask_executor.run_dask(todo, runs_dir, jobs, scheduler)
         else:

@@ -360,8 +360,12 @@ def write_run(runs_dir: Path, spec: RunSpec, files: dict[str, bytes]) -> None:
     for name, data in sorted(files.items(), key=lambda kv: kv[0] == RECORD):  # record last
         path = io.inside(partial, name)
         path.parent.mkdir(parents=True, exist_ok=True)
-        io.atomic_write(path, lambda tmp, data=data: tmp.write_bytes(data))
+        io.atomic_write(path, functools.partial(_write_bytes, data=data))
     publish(runs_dir, spec, partial)
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    path.write_bytes(data)
 
 
 def failed_record(

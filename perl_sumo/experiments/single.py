@@ -110,7 +110,10 @@ def run(
             raise ConfigError("run(scenario, controller, error, seed=...): two arguments")
         scenario, (controller, error) = what, args[:2]
         if len(args) > 2:
-            seed = int(args[2])
+            given = args[2]
+            if isinstance(given, ErrorModel):
+                raise ConfigError("run(scenario, controller, error, seed): a seed, not an error")
+            seed = int(given)
         if len(args) > 3:
             error_name = str(args[3])
     controller = str(controller)

@@ -16,7 +16,7 @@ from collections import deque
 
 import numpy as np
 
-from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.platoon.model import PlatoonModel, VehicleModel
 from perl_sumo.platoon.state import PlatoonState, gaps
 from perl_sumo.scenario.loop_settings import CommsConfig, LinkConfig, VehicleLimits
 from perl_sumo.sim.fallback import acc_command
@@ -74,7 +74,7 @@ class Network:
         cfg: CommsConfig,
         n: int,
         steps: int,
-        model: VehicleModel,
+        model: VehicleModel | PlatoonModel,
         limits: VehicleLimits,
         lengths_m: np.ndarray,
         rngs: tuple[np.random.Generator, np.random.Generator, np.random.Generator],

@@ -19,7 +19,7 @@ def acc_command(
     v_mps: np.ndarray,
     cfg: FallbackConfig,
     limits: VehicleLimits,
-    gain: float,
+    gain: float | np.ndarray,
 ) -> np.ndarray:
     """The ACC law's speed command [m/s] for each vehicle (``gain`` is g of a+ = g (u - v))."""
     a = cfg.k_gap * (gap_m - cfg.standstill_gap_m - cfg.time_gap_s * v_mps) + cfg.k_speed * (

@@ -31,7 +31,8 @@ def limit_acceleration(
     a = np.asarray(a_next, dtype=float)
     if not isinstance(limits, VehicleLimits):
         return _limit_each(a, np.asarray(a_prev, dtype=float), limits, dt_s)
-    lo, hi = -limits.emergency_decel_mps2, limits.a_max_mps2
+    lo: float | np.ndarray = -limits.emergency_decel_mps2
+    hi: float | np.ndarray = limits.a_max_mps2
     if limits.jerk_max_mps3 > 0:
         step = limits.jerk_max_mps3 * dt_s
         lo = np.maximum(lo, np.minimum(a_prev - step, hi))

@@ -272,7 +272,9 @@ def vtype_xml(
     )
 
 
-def speed_command(follow_speeds: np.ndarray, v: np.ndarray, dt_s: float, gain: float) -> np.ndarray:
+def speed_command(
+    follow_speeds: np.ndarray, v: np.ndarray, dt_s: float, gain: float | np.ndarray
+) -> np.ndarray:
     """The speed command that makes a lagged vehicle take the model's acceleration [m/s].
 
     A SUMO model's speed ``v_f`` is the speed it wants one step later, i.e. the acceleration

@@ -114,11 +114,13 @@ def read_sumocfg(path: Path | str, key: str = "sumocfg") -> SumoConfig:
     )
 
 
-def open_xml(path: Path | str) -> IO[bytes]:
+def open_xml(path: Path | str) -> IO[bytes] | gzip.GzipFile:
     """Open ``path`` for reading, gunzipping it if it starts with the gzip magic bytes."""
     with open(path, "rb") as fh:
         gzipped = fh.read(2) == GZIP_MAGIC
-    return gzip.open(path, "rb") if gzipped else open(path, "rb")
+    if gzipped:
+        return gzip.open(path, "rb")
+    return open(path, "rb")
 
 
 def parse_root(path: Path, key: str) -> ET.Element:

@@ -20,6 +20,9 @@ drives with (the platoon's ``vtype``, or a baseline's ``perl_<model>``) with
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
 
 from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.sim.vehicle_limits import sumo_vtype_attributes
@@ -29,10 +32,10 @@ OWN_VTYPE_SEPARATOR = "@"
 
 
 def apply_vehicle_attributes(
-    api,
+    api: Any,
     ids: Sequence[str],
     limits: VehicleLimits | Sequence[VehicleLimits] | None,
-    lengths_m: Sequence[float],
+    lengths_m: Sequence[float] | np.ndarray,
     own_vtypes: bool = False,
 ) -> None:
     """Give the platoon vehicles ``ids`` (leader first) their lengths ``lengths_m`` and, with

@@ -8,6 +8,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import sumolib
 
@@ -15,7 +16,7 @@ from perl_sumo.errors import ConfigError
 from perl_sumo.sim.sumo.files import one_line
 
 
-def read_net(path: Path, key: str, **options: bool):
+def read_net(path: Path, key: str, **options: bool) -> Any:
     """The network ``path`` (``sumolib.net.Net``; ``options`` are ``readNet``'s, e.g.
     ``withInternal``, ``withPrograms``); ConfigError if it cannot be read."""
     try:
@@ -25,7 +26,7 @@ def read_net(path: Path, key: str, **options: bool):
 
 
 def check_edges(
-    net,
+    net: Any,
     net_path: Path,
     edges: tuple[str, ...],
     classes: Iterable[str],
@@ -60,7 +61,7 @@ def check_edges(
 
 
 def check_lanes(
-    edges: tuple[str, ...], net, depart_lane: int, vclass: str, what: str, key: str
+    edges: tuple[str, ...], net: Any, depart_lane: int, vclass: str, what: str, key: str
 ) -> None:
     """Follow the lane connections from ``depart_lane`` of the first edge, lane changes off."""
     first = net.getEdge(edges[0])

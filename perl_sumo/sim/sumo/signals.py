@@ -33,6 +33,8 @@ longer ahead of it (its front crossed the line) while that link's state is red n
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 STOP_MARGIN_M = 1.0
@@ -105,7 +107,9 @@ class SignalWatch:
             return (x0 - v0 * v0 / (2.0 * a0), 0.0, 0.0)
         return (x0 + v0 * dt + 0.5 * a0 * dt * dt, v0 + a0 * dt, a0)
 
-    def update(self, vehicle_api, light_api, now_s: float, p: np.ndarray, v: np.ndarray):
+    def update(
+        self, vehicle_api: Any, light_api: Any, now_s: float, p: np.ndarray, v: np.ndarray
+    ) -> np.ndarray:
         """The stop rows (I, 3) for followers with positions ``p`` and speeds ``v`` (NaN rows:
         no stop), counting the violations since the last call."""
         rows = np.full((len(self.ids) - 1, 3), np.nan)

@@ -11,6 +11,7 @@ import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.sumo_block import SumoScenario
@@ -53,6 +54,7 @@ def check_takeover(
             )
         seen[veh.id] = key
         _check_departure(veh, files, t0, sumo.depart_s, f"{where}.{key}")
+    assert files.net is not None, "check_sumo_scenario refuses a configuration without a net-file"
     net = read_net(files.net, f"{where}.sumocfg")
     for veh, key in zip(platoon, keys, strict=True):
         _check_vehicle_route(veh, demand, net, files.net, f"{where}.{key}")
@@ -175,7 +177,7 @@ def _check_departure(veh: Platoon, files: SumoConfig, t0: float, depart_s: float
         )
 
 
-def _check_vehicle_route(veh: Platoon, demand: Demand, net, net_path: Path, key: str) -> None:
+def _check_vehicle_route(veh: Platoon, demand: Demand, net: Any, net_path: Path, key: str) -> None:
     src = veh.source
     if src.type not in demand.vtypes:
         raise ConfigError(
