@@ -114,7 +114,7 @@ class Network:
             got = self.up.receive(k)
             if got is not None:
                 sent_k, payload, ok = got
-                self._known[:, ok] = payload[:, ok]  # type: ignore[index]
+                self._known[:, ok] = np.asarray(payload)[:, ok]  # the (3, n) states sent
                 self._known_k[ok] = sent_k
         age = k - self._known_k
         self.log["state_age_steps"][k] = age

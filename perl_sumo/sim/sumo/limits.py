@@ -29,6 +29,8 @@ from perl_sumo.sim.vehicle_limits import sumo_vtype_attributes
 
 OWN_VTYPE_SEPARATOR = "@"
 """A follower's own vType id is ``<vType>@<vehicle id>``."""
+LENGTH_TOLERANCE_M = 1e-9
+"""A vehicle whose SUMO length is within this of its own keeps it (no ``setLength``) [m]."""
 
 
 def apply_vehicle_attributes(
@@ -60,7 +62,7 @@ def apply_vehicle_attributes(
             api.vehicletype.setEmergencyDecel(own, float(attrs["emergencyDecel"]))
             vehicle.setType(vid, own)
             continue
-        if abs(vehicle.getLength(vid) - length_m) > 1e-9:
+        if abs(vehicle.getLength(vid) - length_m) > LENGTH_TOLERANCE_M:
             vehicle.setLength(vid, float(attrs["length"]))
         if j and lim is not None:
             vehicle.setAccel(vid, float(attrs["accel"]))

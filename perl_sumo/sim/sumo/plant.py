@@ -56,15 +56,14 @@ from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.counters import SafetyCounters
 from perl_sumo.sim.sumo.launch import Launch
 from perl_sumo.sim.sumo.modes import LANE_CHANGE_MODE, SPEED_MODE
-from perl_sumo.sim.sumo.observe import Observation, lost_vehicle
-from perl_sumo.sim.sumo.placement import LEADER_ID, Placement, given_ids
+from perl_sumo.sim.sumo.observe import lost_vehicle
+from perl_sumo.sim.sumo.placement import LEADER_ID, given_ids
 from perl_sumo.sim.sumo.platoon import SumoPlatoon
 
 __all__ = ["LANE_CHANGE_MODE", "LEADER_ID", "SPEED_MODE", "SumoPlant"]
 
-DEPART_MARGIN_M = 10.0
-"""Inserted without ``depart_pos_m``, the leader starts this far beyond the platoon's length
-(``I spacing``) from the start of the departure lane [m]."""
+TIMING_KEYS = ("sumo_step", "read", "write", "steps", "reset", "follow")
+"""The parts of :attr:`SumoPlant.timing`, in the record's order."""
 STEP_MS_TOLERANCE = 1e-9
 """How far ``dt_s`` in milliseconds may be from a whole number (SUMO's step is whole
 milliseconds) [ms]."""
@@ -140,14 +139,6 @@ class SumoPlant:
             raise ValueError(
                 f"sumo.followers lists {len(sumo.followers)} vehicles for {n_followers} followers"
             )
-        offsets = -spacing_m * np.arange(n_followers + 1)
-        depart = sumo.depart_pos_m
-        depart_pos_m = n_followers * spacing_m + DEPART_MARGIN_M if depart is None else depart
-        if not sumo.leader and depart_pos_m + offsets[-1] < 0:
-            raise ValueError(
-                f"depart_pos_m = {depart_pos_m} m leaves no room "
-                f"for {n_followers} followers {spacing_m} m apart behind the leader"
-            )
         self.sumo = sumo
         self.run = run = run or SumoRun()
         actuators = FollowerActuators(dt_s, dynamics, limits, n_followers)
@@ -158,51 +149,21 @@ class SumoPlant:
         self.backend = SumoBackend(gui=run.gui)
         sumocfg = Path(base_dir) / sumo.sumocfg
         self.launch = Launch(sumocfg, sumo, run, dt_s, given_ids(sumo, n_followers))
-        leader_speed = None if profile is None else float(profile.state(np.zeros(1))[1][0])
-        placement = Placement(
+        self.platoon = SumoPlatoon(
             self.backend,
             sumo,
             sumocfg,
-            offsets,
-            spacing_m,
-            dt_s,
-            depart_pos_m,
-            leader_speed,
-            self.native_followers,
-            self.launch.baseline_vtype_id,
-        )
-        observation = Observation(
-            self.backend,
-            sumo.lookahead_m,
-            sumo.signal_lookahead_m,
-            stop_offset_m,
-            comfortable_decel_mps2,
-            float(np.max(self.model.tau_s)),  # the slowest follower's lag [s]
-        )
-        self.platoon = SumoPlatoon(
-            self.backend,
-            placement,
-            observation,
-            actuators,
             profile,
-            offsets,
+            spacing_m,
+            actuators,
             np.zeros(n_followers + 1) + np.asarray(length_m, dtype=float),
-            actuators.given if own_vtypes else actuators.limits,
             own_vtypes,
             self.native_followers,
+            self.launch.baseline_vtype_id,
+            stop_offset_m,
+            comfortable_decel_mps2,
         )
-        self.timing: dict[str, float] = self._no_timing()
-
-    @staticmethod
-    def _no_timing() -> dict[str, float]:
-        return {
-            "sumo_step": 0.0,
-            "read": 0.0,
-            "write": 0.0,
-            "steps": 0,
-            "reset": 0.0,
-            "follow": 0.0,
-        }
+        self.timing: dict[str, float] = dict.fromkeys(TIMING_KEYS, 0.0) | {"steps": 0}
 
     # ------------------------------------------------------------------ what it declares
 
@@ -325,7 +286,7 @@ class SumoPlant:
         if not self.launch.sumocfg.is_file():
             raise PlantError(f"SUMO configuration not found: {self.launch.sumocfg}")
         self.platoon.forget()
-        self.timing = self._no_timing()
+        self.timing = dict.fromkeys(TIMING_KEYS, 0.0) | {"steps": 0}
         start = time.perf_counter()
         self.launch.start(self.backend)
         try:

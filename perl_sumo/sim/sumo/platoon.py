@@ -24,14 +24,14 @@ brakings and :class:`~perl_sumo.sim.sumo.follow.CarFollowing` gives the baseline
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from perl_sumo.platoon.plant import PlantReport
 from perl_sumo.platoon.state import PlatoonState
-from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.scenario.profiles import Profile
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.followers import FollowerActuators
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.counters import SafetyCounters
@@ -39,6 +39,10 @@ from perl_sumo.sim.sumo.follow import CarFollowing
 from perl_sumo.sim.sumo.limits import apply_vehicle_attributes
 from perl_sumo.sim.sumo.observe import Observation
 from perl_sumo.sim.sumo.placement import Placed, Placement, given_ids, road_position_m
+
+DEPART_MARGIN_M = 10.0
+"""Inserted without ``depart_pos_m``, the leader starts this far beyond the platoon's length
+(``I spacing``) from the start of the departure lane [m]."""
 
 
 class SumoPlatoon:
@@ -48,51 +52,89 @@ class SumoPlatoon:
     ----------
     backend
         The simulation the platoon drives in.
-    placement, observation
-        Its placement at ``t_0`` and its reading every step.
-    actuators
-        The followers' true lag and limits.
+    sumo
+        The scenario's SUMO block (placement, look-aheads).
+    sumocfg
+        The SUMO configuration (named in error messages).
     profile
         The scripted leader's profile; ``None`` for a free leader.
-    offsets_m
-        Inserted: each vehicle's position relative to the leader, leader first, shape
-        ``(I + 1,)`` [m] (taken over: found at ``t_0``).
+    spacing_m
+        Inserted: the front-to-front distance between consecutive vehicles; taken over: the
+        spacing the platoon must have formed [m].
+    actuators
+        The followers' true lag and limits.
     lengths_m
         Every platoon vehicle's length, leader first, shape ``(I + 1,)`` [m].
-    vtype_limits
-        The limits SUMO's followers' vTypes get (:func:`~perl_sumo.sim.sumo.limits.
-        apply_vehicle_attributes`); ``own_vtypes`` gives each follower a vType of its own.
+    own_vtypes
+        Each follower a vType of its own with its limits, enabled or not
+        (:func:`~perl_sumo.sim.sumo.limits.apply_vehicle_attributes`).
     native_followers
         SUMO drives the followers (their commands are ignored).
+    baseline_vtype
+        The vType the followers are switched to once placed (a baseline's), else ``None``.
+    stop_offset_m, comfortable_decel_mps2
+        Red and yellow lights as stop rows (:mod:`perl_sumo.sim.sumo.signals`): the MPC's
+        ``d_min_m`` [m] and the yellow rule's deceleration [m/s^2].
     """
 
     def __init__(
         self,
         backend: SumoBackend,
-        placement: Placement,
-        observation: Observation,
-        actuators: FollowerActuators,
+        sumo: SumoScenario,
+        sumocfg: Path,
         profile: Profile | None,
-        offsets_m: np.ndarray,
+        spacing_m: float,
+        actuators: FollowerActuators,
         lengths_m: np.ndarray,
-        vtype_limits: VehicleLimits | Sequence[VehicleLimits] | None,
         own_vtypes: bool,
         native_followers: bool,
+        baseline_vtype: str | None,
+        stop_offset_m: float,
+        comfortable_decel_mps2: float,
     ):
+        self.n = n = len(lengths_m) - 1
+        offsets = -spacing_m * np.arange(n + 1)
+        depart_pos_m = (
+            n * spacing_m + DEPART_MARGIN_M if sumo.depart_pos_m is None else sumo.depart_pos_m
+        )
+        if not sumo.leader and depart_pos_m + offsets[-1] < 0:
+            raise ValueError(
+                f"depart_pos_m = {depart_pos_m} m leaves no room "
+                f"for {n} followers {spacing_m} m apart behind the leader"
+            )
         self.backend = backend
-        self.placement = placement
-        self.observation = observation
-        self.actuators = actuators
         self.profile = profile
+        self.actuators = actuators
         self.lengths_m = lengths_m
-        self.vtype_limits = vtype_limits
+        self.vtype_limits = actuators.given if own_vtypes else actuators.limits
+        """The limits SUMO's followers' vTypes get (own vTypes: even when not enabled)."""
         self.own_vtypes = own_vtypes
         self.native_followers = native_followers
-        self.n = len(lengths_m) - 1
-        self.dt_s = actuators.model.dt_s
+        self.dt_s = dt_s = actuators.model.dt_s
+        leader_speed = None if profile is None else float(profile.state(np.zeros(1))[1][0])
+        self.placement = Placement(
+            backend,
+            sumo,
+            sumocfg,
+            offsets,
+            spacing_m,
+            dt_s,
+            depart_pos_m,
+            leader_speed,
+            native_followers,
+            baseline_vtype,
+        )
+        self.observation = Observation(
+            backend,
+            sumo.lookahead_m,
+            sumo.signal_lookahead_m,
+            stop_offset_m,
+            comfortable_decel_mps2,
+            float(np.max(actuators.model.tau_s)),  # the slowest follower's lag [s]
+        )
         self.counters = SafetyCounters(backend, self.dt_s)
         self.car_following = CarFollowing(backend, self.dt_s)
-        self.p0 = np.array(offsets_m, dtype=float)
+        self.p0 = offsets.copy()
         """Position offsets (leader first) [m]: ``p = odometer + p0``, fixed at ``t_0``."""
         self.t0_sumo_s = float("nan")
         """SUMO time of the state at ``t_0`` (the time stamp of that state in SUMO's outputs)."""
