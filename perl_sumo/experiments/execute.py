@@ -221,6 +221,20 @@ def base_record(spec: RunSpec) -> dict:
     }
 
 
+def _sumo_plant(spec: RunSpec, folder: Path, controller: str, reference: bool) -> SumoPlant:
+    """The SUMO plant of ``spec``, its outputs next to ``folder / "run"``."""
+    return sumo_plant(
+        spec.scenario,
+        Path(spec.config_path),
+        folder / "run",
+        spec.seed,
+        gui=spec.gui,
+        controller=controller,
+        baseline_params=spec.baseline_params,
+        reference=reference,
+    )
+
+
 def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     """Run ``spec`` with its outputs in ``folder`` (created if missing; an earlier run's
     outputs in it are removed first); return the record.
@@ -246,19 +260,8 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         controller = REFERENCE_LOOP if reference else spec.controller
         if reference and spec.plant != "sumo":
             raise ConfigError("the reference run needs the SUMO plant (a sumo block)")
-        if spec.plant == "sumo":
-            plant = sim = sumo_plant(
-                spec.scenario,
-                Path(spec.config_path),
-                folder / "run",
-                spec.seed,
-                gui=spec.gui,
-                controller=controller,
-                baseline_params=spec.baseline_params,
-                reference=reference,
-            )
-        else:
-            plant = PointMassPlant.from_scenario(spec.scenario)
+        sim = _sumo_plant(spec, folder, controller, reference) if spec.plant == "sumo" else None
+        plant = sim if sim is not None else PointMassPlant.from_scenario(spec.scenario)
         t_loop = time.perf_counter()
         result = run(spec.scenario, controller, spec.error, spec.seed, spec.error_name, plant=plant)
         loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)

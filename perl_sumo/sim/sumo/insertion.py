@@ -95,24 +95,7 @@ class Insertion:
             SUMO cannot add the platoon, refuses it on an empty edge, or waiting was hopeless.
         """
         api = self.backend.api
-        try:
-            first_edge = api.route.getEdges(self.sumo.route)[0]
-            lane = f"{first_edge}_{self.sumo.depart_lane}"
-            lane_speed = api.lane.getMaxSpeed(lane)
-            vt = self.sumo.vtype
-            cav = {
-                "length": api.vehicletype.getLength(vt),
-                "minGap": api.vehicletype.getMinGap(vt),
-                "decel": api.vehicletype.getDecel(vt),
-                "tau": api.vehicletype.getTau(vt),
-            }
-            desired = min(
-                api.vehicletype.getMaxSpeed(vt), lane_speed * api.vehicletype.getSpeedFactor(vt)
-            )
-        except self.backend.errors as exc:
-            raise PlantError(
-                f"cannot add the platoon in SUMO ({self.sumocfg}): {one_line(exc)}"
-            ) from None
+        first_edge, lane, cav, desired = self._departure()
         if self.depart_pos_m > api.lane.getLength(lane):
             raise PlantError(
                 f"depart_pos_m = {self.depart_pos_m:g} m is beyond "
@@ -143,6 +126,31 @@ class Insertion:
                 )
             self.retries += 1
             self.warmup.wait(f"SUMO to accept the platoon on {where}")
+
+    def _departure(self) -> tuple[str, str, dict[str, float], float]:
+        """The route's first edge, the departure lane, the vType's ``length``, ``minGap``,
+        ``decel`` and ``tau``, and its desired speed on that lane [m/s] (what SUMO's
+        ``departSpeed="desired"`` gives)."""
+        api = self.backend.api
+        try:
+            first_edge = api.route.getEdges(self.sumo.route)[0]
+            lane = f"{first_edge}_{self.sumo.depart_lane}"
+            lane_speed = api.lane.getMaxSpeed(lane)
+            vt = self.sumo.vtype
+            cav = {
+                "length": api.vehicletype.getLength(vt),
+                "minGap": api.vehicletype.getMinGap(vt),
+                "decel": api.vehicletype.getDecel(vt),
+                "tau": api.vehicletype.getTau(vt),
+            }
+            desired = min(
+                api.vehicletype.getMaxSpeed(vt), lane_speed * api.vehicletype.getSpeedFactor(vt)
+            )
+        except self.backend.errors as exc:
+            raise PlantError(
+                f"cannot add the platoon in SUMO ({self.sumocfg}): {one_line(exc)}"
+            ) from None
+        return first_edge, lane, cav, desired
 
     def _add_platoon(self, ids: list[str], front: float, v0: float, tau: float) -> list[str]:
         """Add the platoon (leader at ``front``), run the insertion step; the ids SUMO refused."""

@@ -1,13 +1,24 @@
-"""TraCI speed and lane-change modes of the platoon's vehicles in SUMO (see
-:mod:`perl_sumo.sim.sumo.plant`'s design points)."""
+"""TraCI speed and lane-change modes of the platoon's vehicles in SUMO.
+
+* Speed mode :data:`SPEED_MODE` = 96 for the followers and a scripted leader: every "regard" bit
+  off (safe speed, max acceleration, max deceleration, right of way, red lights) and both
+  "disregard" bits on (right of way inside junctions, speed limit), so SUMO applies the commanded
+  speed as it is: it is not capped by the lane's speed limit, the vType's ``maxSpeed``, ``accel``,
+  ``decel`` or ``emergencyDecel``, nor by the traffic ahead (a scripted leader runs into a slower
+  vehicle ahead of it: use a free leader in traffic). A free leader and native followers keep
+  SUMO's speed mode.
+* Lane-change mode :data:`LANE_CHANGE_MODE` = 0 for every platoon vehicle, the free leader too:
+  no lane changes of SUMO's own, so the platoon keeps one lane (the route's best continuation of
+  the departure lane) and the followers can follow. Before a take-over the members have
+  :data:`FORMATION_LANE_CHANGE_MODE`.
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
 SPEED_MODE = 96
-"""TraCI speed mode of the commanded vehicles: bits 0-4 off, bit 5 and bit 6 on (see
-:mod:`perl_sumo.sim.sumo.plant`)."""
+"""TraCI speed mode of the commanded vehicles: bits 0-4 off, bit 5 and bit 6 on (module doc)."""
 LANE_CHANGE_MODE = 0
 """TraCI lane-change mode of the platoon vehicles: no lane changes."""
 FORMATION_LANE_CHANGE_MODE = 1

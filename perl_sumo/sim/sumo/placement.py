@@ -72,6 +72,28 @@ __all__ = ["LANE_CHANGE_MODE", "LEADER_ID", "SPEED_MODE", "Placed", "Placement"]
 
 LEADER_ID = "leader"
 """SUMO id of an inserted leader; inserted followers are ``f1`` .. ``fI``."""
+DEPART_MARGIN_M = 10.0
+"""Inserted without ``depart_pos_m``, the leader starts this far beyond the platoon's length
+(``I spacing``) from the start of the departure lane [m]."""
+
+
+def leader_depart_pos_m(sumo: SumoScenario, n_followers: int, spacing_m: float) -> float:
+    """Where an inserted leader departs on its lane [m]: ``depart_pos_m``, by default the
+    platoon's length plus :data:`DEPART_MARGIN_M`.
+
+    Raises
+    ------
+    ValueError
+        Inserted, the followers would not fit behind the leader on the lane.
+    """
+    depart = sumo.depart_pos_m
+    pos = n_followers * spacing_m + DEPART_MARGIN_M if depart is None else depart
+    if not sumo.leader and pos - n_followers * spacing_m < 0:
+        raise ValueError(
+            f"depart_pos_m = {pos} m leaves no room "
+            f"for {n_followers} followers {spacing_m} m apart behind the leader"
+        )
+    return pos
 
 
 def inserted_ids(n_followers: int) -> list[str]:

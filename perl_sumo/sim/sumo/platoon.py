@@ -38,11 +38,13 @@ from perl_sumo.sim.sumo.counters import SafetyCounters
 from perl_sumo.sim.sumo.follow import CarFollowing
 from perl_sumo.sim.sumo.limits import apply_vehicle_attributes
 from perl_sumo.sim.sumo.observe import Observation
-from perl_sumo.sim.sumo.placement import Placed, Placement, given_ids, road_position_m
-
-DEPART_MARGIN_M = 10.0
-"""Inserted without ``depart_pos_m``, the leader starts this far beyond the platoon's length
-(``I spacing``) from the start of the departure lane [m]."""
+from perl_sumo.sim.sumo.placement import (
+    Placed,
+    Placement,
+    given_ids,
+    leader_depart_pos_m,
+    road_position_m,
+)
 
 
 class SumoPlatoon:
@@ -94,14 +96,7 @@ class SumoPlatoon:
     ):
         self.n = n = len(lengths_m) - 1
         offsets = -spacing_m * np.arange(n + 1)
-        depart_pos_m = (
-            n * spacing_m + DEPART_MARGIN_M if sumo.depart_pos_m is None else sumo.depart_pos_m
-        )
-        if not sumo.leader and depart_pos_m + offsets[-1] < 0:
-            raise ValueError(
-                f"depart_pos_m = {depart_pos_m} m leaves no room "
-                f"for {n} followers {spacing_m} m apart behind the leader"
-            )
+        depart_pos_m = leader_depart_pos_m(sumo, n, spacing_m)
         self.backend = backend
         self.profile = profile
         self.actuators = actuators

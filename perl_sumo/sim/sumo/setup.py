@@ -13,9 +13,8 @@ from perl_sumo.scenario.schema import Scenario
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
-from perl_sumo.sim.sumo.placement import check_ids_unused
+from perl_sumo.sim.sumo.placement import DEPART_MARGIN_M, check_ids_unused
 from perl_sumo.sim.sumo.plant import SumoPlant
-from perl_sumo.sim.sumo.platoon import DEPART_MARGIN_M
 from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
 
 BASELINE_SPEED_FACTOR = 1.2
