@@ -65,6 +65,8 @@ class RunLoop:
         self.steps = steps
         self.dt_s = dt_s
         self.speed_bound_mps = DIVERGED_FACTOR * v_max_mps
+        self.limited = plant.capabilities.vehicle_limits
+        """Whether the plant reports the followers' limits each step."""
         self.k = 0
         """The current step: the platoons' states are at t_k."""
         self.status = run_status.OK
@@ -138,8 +140,9 @@ class RunLoop:
         state = self.plant.step(self.plant_commands())
         t6 = clock()
         plant = self.plant
+        a_demanded, limited = (plant.a_demanded, plant.limited) if self.limited else (None, None)
         for platoon, own in zip(platoons, self.platoon_states(state), strict=True):
-            platoon.learn(k, own, plant.a_demanded, plant.limited)
+            platoon.learn(k, own, a_demanded, limited)
         self.stamps.append((t0, t1, t2, t3, t4, t5, t6, clock()))
         self.k = k + 1
         self._state = state
@@ -151,9 +154,9 @@ class RunLoop:
         (platoon,) = self.platoons
         return platoon.u_applied
 
-    def platoon_states(self, state: PlatoonState) -> list[PlatoonState]:
+    def platoon_states(self, state: PlatoonState) -> tuple[PlatoonState, ...]:
         """The plant's ``state`` as each platoon's own."""
-        return [state]
+        return (state,)
 
     def _check_speeds(self, state: PlatoonState) -> None:
         """End the run if a follower is faster than the bound (or not a number)."""
@@ -173,6 +176,7 @@ class RunLoop:
 
     def _log_limits(self) -> None:
         """The plant's last accelerations asked for and bounds into the logs at t_k."""
+        if not self.limited:
+            return
         for platoon in self.platoons:
-            if platoon.limited:
-                platoon.log.limits(self.k, self.plant.a_demanded, self.plant.limited)
+            platoon.log.limits(self.k, self.plant.a_demanded, self.plant.limited)

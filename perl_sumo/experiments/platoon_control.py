@@ -235,12 +235,17 @@ class ControlledPlatoon:
         self.log.commands(k, self._step, self.u_cmd, self.u_applied)
 
     def learn(
-        self, k: int, state: PlatoonState, a_demanded: np.ndarray, limited: np.ndarray
+        self,
+        k: int,
+        state: PlatoonState,
+        a_demanded: np.ndarray | None = None,
+        limited: np.ndarray | None = None,
     ) -> None:
         """The plant moved the platoon to ``state`` (t_{k+1}), its accelerations asked for
-        ``a_demanded`` and bound where ``limited``: log the limits, see the new state and let
-        the residual learn from the newest measured transition."""
-        if self.limited:
+        ``a_demanded`` [m/s^2] and bound where ``limited`` (both ``None`` without limits): log
+        the limits, see the new state and let the residual learn from the newest measured
+        transition."""
+        if self.limited and a_demanded is not None and limited is not None:
             self.log.limits(k + 1, a_demanded, limited)
         view = self.see(k + 1, state)
         assert self.view is not None, "start the platoon first"

@@ -73,7 +73,8 @@ class StepLog:
 
     def state(self, k: int, state: PlatoonState, lanes: Sequence[str]) -> None:
         """The measured ``state`` at t_k and the vehicles' ``lanes`` (leader first)."""
-        self.lanes[k] = list(lanes)
+        if lanes:
+            self.lanes[k] = list(lanes)
         rows = self.block[k]  # p, v, a, p_ref, v_ref, a_ref, spacing, ...: leader in column 0
         rows[:3, 0] = state.leader
         rows[0, 1:], rows[1, 1:], rows[2, 1:] = state.p, state.v, state.a
