@@ -31,7 +31,8 @@ def limit_acceleration(
     a = np.asarray(a_next, dtype=float)
     if not isinstance(limits, VehicleLimits):
         return _limit_each(a, np.asarray(a_prev, dtype=float), limits, dt_s)
-    lo, hi = -limits.emergency_decel_mps2, limits.a_max_mps2
+    lo: float | np.ndarray = -limits.emergency_decel_mps2
+    hi: float | np.ndarray = limits.a_max_mps2
     if limits.jerk_max_mps3 > 0:
         step = limits.jerk_max_mps3 * dt_s
         lo = np.maximum(lo, np.minimum(a_prev - step, hi))
@@ -54,6 +55,23 @@ def _limit_each(
     hi = np.minimum(hi, np.maximum(a_prev + step, floor))
     out = np.clip(a, lo, hi)
     return out, out != a
+
+
+def one_or_each(
+    limits: VehicleLimits | Sequence[VehicleLimits] | None, n_followers: int
+) -> VehicleLimits | tuple[VehicleLimits, ...] | None:
+    """``limits`` as one for all followers when they are all the same, else a tuple of
+    ``n_followers`` (``ValueError`` for another count)."""
+    if limits is None or isinstance(limits, VehicleLimits):
+        return limits
+    if len(limits) != n_followers:
+        raise ValueError(f"limits: expected {n_followers} followers', got {len(limits)}")
+    return limits[0] if len(set(limits)) == 1 else tuple(limits)
+
+
+def enabled(limits: VehicleLimits | Sequence[VehicleLimits]) -> bool:
+    """Whether the plant applies ``limits`` (one ``enabled`` for the whole platoon)."""
+    return (limits if isinstance(limits, VehicleLimits) else limits[0]).enabled
 
 
 def sumo_vtype_attributes(limits: VehicleLimits, length_m: float) -> dict[str, str]:
