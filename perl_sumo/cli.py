@@ -266,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except PerlSumoError as exc:
-        print(f"perl-sumo: error: {clip(exc, 400)}", file=sys.stderr)
+        print(f"perl-sumo: error: {clip(str(exc), 400)}", file=sys.stderr)
         return st.EXIT_BAD_INPUT
     except OSError as exc:  # files, permissions, a full disk, a file-size limit
         print(f"perl-sumo: error: {clip(_os_error(exc), 400)}", file=sys.stderr)

@@ -44,7 +44,7 @@ def umask() -> int:
     return mask
 
 
-def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
+def atomic_write(path: Path, write: Callable[[Path], object]) -> Path:
     """Call ``write(tmp)`` on a temporary file next to ``path``, then rename it to ``path``;
     the file gets the mode a plain ``open`` would give it (0666 less the umask)."""
     path = Path(path)

@@ -6,9 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
-pytest.importorskip("mypy", reason="mypy is in the test extra: pip install -e '.[test]'")
+import mypy  # noqa: F401 (in the test extra: a missing type checker fails, never skips)
 
 ROOT = Path(__file__).resolve().parents[1]
 

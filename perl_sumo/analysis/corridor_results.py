@@ -95,7 +95,7 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in records:
         if r.get("scenario") == scenario and r.get("controller") != REFERENCE_CONTROLLER:
-            groups[(r.get("error"), r.get("controller"))].append(r)
+            groups[(str(r.get("error")), str(r.get("controller")))].append(r)
     head = ["error", "controller", "ok / collision / aborted", "SUMO collisions"]
     head += ["red-light violations", "min gap [m]", "CAE_s constant [m]", "CAE_s time gap [m]"]
     head += [f"{label} vs reference [%]" for _, label in KPIS]
@@ -146,7 +146,7 @@ def edge_table(records: list[dict], scenario: str) -> str:
         if r.get("controller") == REFERENCE_CONTROLLER or not ref:
             continue
         own = edges(r)
-        diffs[(r.get("error"), r.get("controller"))].append(
+        diffs[(str(r.get("error")), str(r.get("controller")))].append(
             [
                 (
                     float(own[e]["speed_mps"]) - float(ref[e]["speed_mps"]),
@@ -178,11 +178,11 @@ def formation_table(records: list[dict]) -> str:
     ]
     by_scenario: dict[str, list[dict]] = defaultdict(list)
     for r in records:
-        by_scenario[r.get("scenario")].append(r)
+        by_scenario[str(r.get("scenario"))].append(r)
     for scenario, group in by_scenario.items():
         # control started where the platoon was placed: its start time is known
-        t0 = [(r.get("placement") or {}).get("t0_sumo_s") for r in group]
-        t0 = [float(t) for t in t0 if isinstance(t, int | float) and math.isfinite(t)]
+        given = [(r.get("placement") or {}).get("t0_sumo_s") for r in group]
+        t0 = [float(t) for t in given if isinstance(t, int | float) and math.isfinite(t)]
         started = t0
         span = f"{min(t0):.1f} - {max(t0):.1f}" if t0 else "-"
         lines.append(
@@ -199,7 +199,7 @@ def batch_tables(batch_dir: Path) -> str:
 def records_tables(records: list[dict]) -> str:
     """Every table of these run records (``record.json`` objects), as Markdown."""
     diffs = reference_differences(records)
-    scenarios = list(dict.fromkeys(r.get("scenario") for r in records))
+    scenarios = list(dict.fromkeys(str(r.get("scenario")) for r in records))
     parts = []
     for s in scenarios:
         parts.append(f"### {s}\n\n{scenario_table(records, s, diffs)}")

@@ -19,6 +19,7 @@ import matplotlib.transforms as mtransforms
 import numpy as np
 import pandas as pd
 from matplotlib.collections import LineCollection
+from matplotlib.ticker import MaxNLocator
 
 from perl_sumo import io
 from perl_sumo.analysis import figures, safety
@@ -97,7 +98,9 @@ def spacing_amplification(max_errors: Mapping[str, pd.DataFrame], title: str, pa
     ax.set_xlabel("follower index i")
     ax.set_ylabel("max |spacing error| [m]")
     ax.set_ylim(bottom=0.0)
-    ax.xaxis.get_major_locator().set_params(integer=True)
+    locator = ax.xaxis.get_major_locator()  # the axis's AutoLocator, whole followers only
+    if isinstance(locator, MaxNLocator):
+        locator.set_params(integer=True)
     ax.legend(fontsize=8)
     ax.set_title(title)
     fig.tight_layout()
@@ -213,7 +216,8 @@ def road_time_space(
         if n_bg:
             recorded = True
             segments = _background_segments(others)
-            ax.add_collection(LineCollection(segments, colors="0.6", linewidths=0.5, zorder=2))
+            lines = LineCollection(list(segments), colors="0.6", linewidths=0.5, zorder=2)
+            ax.add_collection(lines)
         for k, vid in enumerate(ids):
             car = steps[steps["vehicle_id"] == vid]
             label = f"{vid} (leader)" if k == 0 and vid != "leader" else str(vid)

@@ -110,7 +110,8 @@ def _internal(edge: Any) -> bool:
 
 def _via_chain(net: Any, conn: Any) -> list[Any]:
     """The internal lanes of connection ``conn``, in driving order."""
-    chain, lane_id = [], conn.getViaLaneID()
+    chain: list[Any] = []
+    lane_id = conn.getViaLaneID()
     while lane_id and len(chain) < 16:
         lane = net.getLane(lane_id)
         chain.append(lane)

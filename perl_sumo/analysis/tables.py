@@ -45,11 +45,12 @@ def md_value(value: Any) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return ""
     if isinstance(value, float | np.floating):
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        if float(value).is_integer() and abs(value) < BARE_WHOLE_BELOW:
-            return str(int(value))
-        return f"{value:.4g}"
+        x = float(value)
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        if x.is_integer() and abs(x) < BARE_WHOLE_BELOW:
+            return str(int(x))
+        return f"{x:.4g}"
     return str(value).replace("|", "\\|").replace("\n", " ")
 
 

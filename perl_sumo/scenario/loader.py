@@ -104,7 +104,7 @@ def _convert(tp: typing.Any, value: typing.Any, where: str) -> typing.Any:
     if origin is types.UnionType:  # X | None
         inner = [a for a in typing.get_args(tp) if a is not type(None)]
         return None if value is None else _convert(inner[0], value, where)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return build(tp, value, where)
     if tp is bool:
         if not isinstance(value, bool):

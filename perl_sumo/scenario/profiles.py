@@ -107,7 +107,7 @@ def make_profile(cfg: LeaderConfig, duration_s: float, where: str = "leader") ->
 
 def _check_times(cfg: LeaderConfig, end_s: float) -> np.ndarray:
     """Times in [0, end_s] that include every extreme of the profile's speed."""
-    t = [np.linspace(0.0, end_s, 2001)]
+    t: list[np.ndarray] = [np.linspace(0.0, end_s, 2001)]
     if cfg.profile == "phases":
         t.append(np.cumsum([d for d, _ in cfg.phases]))
     if cfg.profile == "sinusoid":  # the peaks and troughs of sin(w t)

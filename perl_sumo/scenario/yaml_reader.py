@@ -27,12 +27,12 @@ class StrictLoader(yaml.SafeLoader):
         super().__init__(text)
         self.label = label
 
-    def compose_document(self) -> yaml.Node:  # type: ignore[override]
+    def compose_document(self) -> yaml.Node:
         node = super().compose_document()
         _check_size(node, self.label)
         return node
 
-    def construct_mapping(self, node: yaml.Node, deep: bool = False) -> dict:  # type: ignore[override]
+    def construct_mapping(self, node: yaml.Node, deep: bool = False) -> dict:
         if isinstance(node, yaml.MappingNode):
             seen: dict[typing.Any, yaml.Mark] = {}
             for key_node, _ in node.value:
@@ -55,7 +55,7 @@ class StrictLoader(yaml.SafeLoader):
                         f"(first given at {at})"
                     )
                 seen[key] = mark
-        return super().construct_mapping(node, deep)  # type: ignore[arg-type]
+        return super().construct_mapping(node, deep)
 
 
 def _check_size(root: yaml.Node, label: str) -> None:
