@@ -154,6 +154,7 @@ def build(cls: type[T], data: typing.Any, where: str, **fixed: typing.Any) -> T:
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping, got {show(data)}")
     hints = typing.get_type_hints(cls)
+    # (T is any dataclass: typing cannot bound a TypeVar to "a dataclass type")
     names = [f.name for f in dataclasses.fields(cls) if f.name not in fixed]  # type: ignore[arg-type]
     kwargs = dict(fixed)
     for key, value in data.items():
