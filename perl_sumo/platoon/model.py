@@ -18,6 +18,19 @@ import numpy as np
 from perl_sumo.scenario.settings import Dynamics
 
 
+def lag_step(
+    dt_s: float,
+    gain: float | np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. (1) with the lag's acceleration row: ``p + v dt + a dt^2 / 2``, ``v + a dt`` and
+    ``g (u - v)`` (``gain`` one for all or one per vehicle)."""
+    return p + v * dt_s + 0.5 * a * dt_s * dt_s, v + a * dt_s, gain * (u - v)
+
+
 @dataclass(frozen=True)
 class VehicleModel:
     """Discrete single-vehicle model x+ = A x + B u with x = [p, v, a]."""
@@ -55,8 +68,7 @@ class VehicleModel:
         self, p: np.ndarray, v: np.ndarray, a: np.ndarray, u: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance vectors of vehicles one step under speed commands ``u``."""
-        dt = self.dt_s
-        return p + v * dt + 0.5 * a * dt * dt, v + a * dt, self.gain * (u - v)
+        return lag_step(self.dt_s, self.gain, p, v, a, u)
 
     def realised_command(self, v_prev: np.ndarray, a_next: np.ndarray) -> np.ndarray:
         """The speed command that, through this model, explains the measured a_{k+1} from v_k.
@@ -97,8 +109,7 @@ class PlatoonModel:
         self, p: np.ndarray, v: np.ndarray, a: np.ndarray, u: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance the followers one step under speed commands ``u``, each by its own model."""
-        dt = self.dt_s
-        return p + v * dt + 0.5 * a * dt * dt, v + a * dt, self.gain * (u - v)
+        return lag_step(self.dt_s, self.gain, p, v, a, u)
 
     def realised_command(self, v_prev: np.ndarray, a_next: np.ndarray) -> np.ndarray:
         """``v_k + a_{k+1} / g`` per follower (:meth:`VehicleModel.realised_command`)."""
