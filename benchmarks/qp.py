@@ -36,8 +36,8 @@ down to the emergency deceleration); the MPC's own order is :mod:`perl_sumo.cont
 ``p99/daqp`` are a row's median and p99 over DAQP's, in the same run. DAQP runs up to I N = 1280
 only, PIQP (dense) up to 640 (at 1280 it takes seconds a solve), SLSQP up to 320.
 
-The QPs are recorded by handing the run loop a recording MPC in place of its own
-(``runner.PlatoonMPC``, see :func:`record`).
+The QPs are recorded by handing the run loop a recording MPC (``runner.run``'s
+``mpc_factory``, see :func:`record`).
 """
 
 from __future__ import annotations
@@ -50,7 +50,6 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from perl_sumo import run
 from perl_sumo.control.mpc import PlatoonMPC, RecordedQP
 from perl_sumo.control.qp import PlatoonQP
 from perl_sumo.control.soft_qp import SoftQP
@@ -87,14 +86,11 @@ def record(cfg, scenario, controller: str, error: str, seed: int, plant=None) ->
         made.append(functools.partial(PlatoonMPC, *args, **kwargs))
         return PlatoonMPC(*args, record=recs, **kwargs)
 
-    saved = runner.PlatoonMPC
-    runner.PlatoonMPC = factory  # the runner builds its MPC; the benchmark hands it a recorder
-    try:
-        # the point-mass plant unless a plant is given (a scenario's sumo block would else
-        # choose SUMO)
-        run(scenario, controller, cfg.error(error), seed, error, plant=plant or "pointmass")
-    finally:
-        runner.PlatoonMPC = saved
+    # the point-mass plant unless a plant is given (a scenario's sumo block would else choose
+    # SUMO); the runner builds its MPC with the factory, which hands it a recorder
+    runner.run(
+        scenario, controller, cfg.error(error), seed, error, plant=plant, mpc_factory=factory
+    )
     return made[0], recs
 
 

@@ -12,13 +12,13 @@ relative in per cent of the reference; :func:`perl_sumo.analysis.traffic.referen
 Where the runs wrote SUMO's edgeData (the scenario's ``kpi_edges``), per scenario a table of each
 chosen edge's mean speed and flow over the run minus the reference run's of the same seed (mean
 over the ok runs' seeds). Then the platoon's formation per scenario: the runs in which control
-started (status other than ``aborted``) over all runs, and the start times. Nothing is
+started (the platoon placed: a start time recorded) over all runs, and the start times. Nothing is
 simulated.
 """
 
 from __future__ import annotations
 
-import json
+import logging
 import math
 import sys
 from collections import defaultdict
@@ -34,7 +34,12 @@ from perl_sumo.analysis.traffic import (
     reference_differences,
     reference_key,
 )
+from perl_sumo.records import status as st
+from perl_sumo.records.files import read_records, run_folders
+from perl_sumo.records.schema import RECORD, VEHICLE_LENGTH_M
 from perl_sumo.scenario.controllers import LABELS
+
+log = logging.getLogger(__name__)
 
 KPIS = (
     ("mean_travel_time_s", "travel time"),
@@ -44,9 +49,13 @@ KPIS = (
 )
 
 
-def read_records(batch_dir: Path) -> list[dict]:
-    """Every ``runs/<run_id>/record.json`` of a batch folder, in file-name order."""
-    return [json.loads(p.read_text()) for p in sorted(Path(batch_dir).glob("runs/*/record.json"))]
+def batch_records(batch_dir: Path) -> list[dict]:
+    """The records of a batch folder's runs, by run folder name; a record that cannot be read
+    is left out with a logged warning (:func:`perl_sumo.records.files.read_records`)."""
+    found, problems = read_records(run_folders(batch_dir))
+    for problem in problems:
+        log.warning("skipping %s: %s", problem.folder / RECORD, problem.why)
+    return list(found.values())
 
 
 def _mean_std(values: list[float], digits: int = 0) -> str:
@@ -58,7 +67,8 @@ def _mean_std(values: list[float], digits: int = 0) -> str:
 
 
 def _length(rec: Mapping) -> float:
-    return float(rec.get("config", {}).get("scenario", {}).get("vehicle_length_m", 5.0))
+    scenario = rec.get("config", {}).get("scenario", {})
+    return float(scenario.get("vehicle_length_m", VEHICLE_LENGTH_M))
 
 
 def _traffic_cells(diffs: pd.DataFrame, scenario: str, error: str, controller: str) -> list[str]:
@@ -85,7 +95,7 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in records:
         if r.get("scenario") == scenario and r.get("controller") != REFERENCE_CONTROLLER:
-            groups[(r.get("error"), r.get("controller"))].append(r)
+            groups[(str(r.get("error")), str(r.get("controller")))].append(r)
     head = ["error", "controller", "ok / collision / aborted", "SUMO collisions"]
     head += ["red-light violations", "min gap [m]", "CAE_s constant [m]", "CAE_s time gap [m]"]
     head += [f"{label} vs reference [%]" for _, label in KPIS]
@@ -95,7 +105,7 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
         ctrls = sorted((c for e, c in groups if e == error), key=controller_order)
         for ctrl in ctrls:
             group = groups[(error, ctrl)]
-            status = [r.get("status") for r in group]
+            kinds = st.counts(r.get("status") for r in group)
             ok = [r for r in group if r.get("status") == "ok"]
             metrics = [r.get("metrics") or {} for r in group]
             gaps = [
@@ -106,7 +116,7 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
             row = [
                 str(error),
                 LABELS.get(ctrl, ctrl),
-                f"{status.count('ok')} / {status.count('collision')} / {status.count('aborted')}",
+                " / ".join(str(kinds[k]) for k in (st.OK, st.COLLISION, st.ABORTED)),
                 str(int(sum(m.get("collisions", 0) or 0 for m in metrics))),
                 str(int(sum(m.get("red_light_violations", 0) or 0 for m in metrics))),
                 f"{min(gaps):.2f}" if gaps else "-",
@@ -136,7 +146,7 @@ def edge_table(records: list[dict], scenario: str) -> str:
         if r.get("controller") == REFERENCE_CONTROLLER or not ref:
             continue
         own = edges(r)
-        diffs[(r.get("error"), r.get("controller"))].append(
+        diffs[(str(r.get("error")), str(r.get("controller")))].append(
             [
                 (
                     float(own[e]["speed_mps"]) - float(ref[e]["speed_mps"]),
@@ -168,11 +178,12 @@ def formation_table(records: list[dict]) -> str:
     ]
     by_scenario: dict[str, list[dict]] = defaultdict(list)
     for r in records:
-        by_scenario[r.get("scenario")].append(r)
+        by_scenario[str(r.get("scenario"))].append(r)
     for scenario, group in by_scenario.items():
-        started = [r for r in group if r.get("status") != "aborted"]
-        t0 = [float((r.get("placement") or {}).get("t0_sumo_s", math.nan)) for r in started]
-        t0 = [t for t in t0 if math.isfinite(t)]
+        # control started where the platoon was placed: its start time is known
+        given = [(r.get("placement") or {}).get("t0_sumo_s") for r in group]
+        t0 = [float(t) for t in given if isinstance(t, int | float) and math.isfinite(t)]
+        started = t0
         span = f"{min(t0):.1f} - {max(t0):.1f}" if t0 else "-"
         lines.append(
             f"| {scenario} | {len(started)} / {len(group)} | {len(group) - len(started)} | {span} |"
@@ -182,13 +193,13 @@ def formation_table(records: list[dict]) -> str:
 
 def batch_tables(batch_dir: Path) -> str:
     """Every table of one batch folder, as Markdown."""
-    return records_tables(read_records(batch_dir))
+    return records_tables(batch_records(batch_dir))
 
 
 def records_tables(records: list[dict]) -> str:
     """Every table of these run records (``record.json`` objects), as Markdown."""
     diffs = reference_differences(records)
-    scenarios = list(dict.fromkeys(r.get("scenario") for r in records))
+    scenarios = list(dict.fromkeys(str(r.get("scenario")) for r in records))
     parts = []
     for s in scenarios:
         parts.append(f"### {s}\n\n{scenario_table(records, s, diffs)}")

@@ -4,7 +4,7 @@
 so every run leaves the same files, whichever command started it:
 
 - ``record.json``: identity, resolved config (what the run id hashes), versions, status (one of
-  :mod:`perl_sumo.experiments.status`: ``ok``, ``collision``, ``diverged``, ``aborted: ...``,
+  :mod:`perl_sumo.records.status`: ``ok``, ``collision``, ``diverged``, ``aborted: ...``,
   ``failed: ...``), metrics (Table 1's, :mod:`perl_sumo.analysis.safety`'s and the plant's
   counts), ``realtime_factor`` (simulated seconds per wall second of the control loop, from
   the first control step to the last) beside ``startup_s`` (what came before it: the learners'
@@ -44,14 +44,19 @@ from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.analysis.traffic import traffic_summary
 from perl_sumo.errors import ConfigError
-from perl_sumo.experiments import status as st
-from perl_sumo.experiments.run_files import RECORD, STEPS, write_steps
+from perl_sumo.experiments.run_files import write_steps
 from perl_sumo.experiments.runner import run
+from perl_sumo.platoon.plant import Plant
+from perl_sumo.records import schema
+from perl_sumo.records import status as st
+from perl_sumo.records.files import write_record
+from perl_sumo.records.schema import RECORD, STEPS
 from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, Scenario
+from perl_sumo.sim.pointmass import PointMassPlant
+from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.setup import sumo_plant
 
 PLANTS = ("sumo", "pointmass")
-PLANT_COUNTS = ("collisions", "emergency_brakes", "cutins")
 SUMO_OUTPUTS = {
     "fcd.xml": "fcd",
     "fcd.xml.gz": "fcd",
@@ -190,45 +195,37 @@ def peak_rss_mb() -> float:
 
 
 def base_record(spec: RunSpec) -> dict:
-    """The record of ``spec`` before it has run (status ``failed``, no metrics)."""
-    return {
-        "run_id": spec.run_id,
-        "experiment": spec.experiment,
-        "scenario": spec.scenario.name,
-        "controller": spec.controller,
-        "error": spec.error_name,
-        "seed": spec.seed,
-        "plant": spec.plant,
+    """The record of ``spec`` before it has run (:func:`perl_sumo.records.schema.blank`:
+    status ``failed``, no metrics)."""
+    return schema.blank(
+        run_id=spec.run_id,
+        experiment=spec.experiment,
+        scenario=spec.scenario.name,
+        controller=spec.controller,
+        error=spec.error_name,
+        seed=spec.seed,
+        plant=spec.plant,
         # the experiment file the run came from: its scenario's relative paths (sumo.sumocfg)
         # are relative to this file's folder, so the report finds the run's SUMO inputs
-        "config_file": str(Path(spec.config_path).resolve()),
-        "params": dict(spec.params),
-        "config": spec.resolved,
-        "versions": versions(),
-        "status": st.FAILED,
-        "message": "",
-        "metrics": {},
-        "timing": {},
-        "outputs": {},
-        "wall_time_s": float("nan"),
-        "simulated_s": float("nan"),
-        "loop_wall_s": float("nan"),
-        "startup_s": float("nan"),
-        "realtime_factor": float("nan"),
-        "peak_rss_mb": float("nan"),
-    }
+        config_file=str(Path(spec.config_path).resolve()),
+        params=dict(spec.params),
+        config=spec.resolved,
+        versions=versions(),
+    )
 
 
-def plant_counts(plant: object | None, status: str) -> dict[str, int]:
-    """The plant's safety counts: SUMO's ``collisions``, ``emergency_brakes`` and ``cutins``.
-
-    The point-mass plant (``plant`` None) has no traffic (``cutins`` 0) and ends a run at the
-    first contact of two vehicles (status ``collision``), so ``collisions`` is 0 or 1; it has
-    no emergency deceleration of its own, so no ``emergency_brakes``.
-    """
-    if plant is None:
-        return {"collisions": int(status == st.COLLISION), "cutins": 0}
-    return {k: int(getattr(plant, k)) for k in PLANT_COUNTS if hasattr(plant, k)}
+def _sumo_plant(spec: RunSpec, folder: Path, controller: str, reference: bool) -> SumoPlant:
+    """The SUMO plant of ``spec``, its outputs next to ``folder / "run"``."""
+    return sumo_plant(
+        spec.scenario,
+        Path(spec.config_path),
+        folder / "run",
+        spec.seed,
+        gui=spec.gui,
+        controller=controller,
+        baseline_params=spec.baseline_params,
+        reference=reference,
+    )
 
 
 def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
@@ -248,28 +245,20 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         (folder / name).unlink(missing_ok=True)
     record = base_record(spec)
     t0 = time.perf_counter()
-    plant = None
+    plant: Plant | None = None
+    sim: SumoPlant | None = None  # the same plant, when it is SUMO's
     bad_input: ConfigError | None = None
     try:
         reference = spec.controller == REFERENCE
         controller = REFERENCE_LOOP if reference else spec.controller
         if reference and spec.plant != "sumo":
             raise ConfigError("the reference run needs the SUMO plant (a sumo block)")
-        if spec.plant == "sumo":
-            plant = sumo_plant(
-                spec.scenario,
-                Path(spec.config_path),
-                folder / "run",
-                spec.seed,
-                gui=spec.gui,
-                controller=controller,
-                baseline_params=spec.baseline_params,
-                reference=reference,
-            )
+        sim = _sumo_plant(spec, folder, controller, reference) if spec.plant == "sumo" else None
+        plant = sim if sim is not None else PointMassPlant.from_scenario(spec.scenario)
         t_loop = time.perf_counter()
         result = run(spec.scenario, controller, spec.error, spec.seed, spec.error_name, plant=plant)
         loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)
-        counts = plant_counts(plant, st.from_loop(result.status))
+        counts = dict(plant.report().counts)  # the plant's safety counts
         status = st.with_plant_collisions(st.from_loop(result.status), counts.get("collisions", 0))
         scen = spec.scenario
         safety = extended_metrics(result.steps, scen.dt_s, scen.vehicle_length_m)
@@ -283,16 +272,16 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
             record["message"] = (
                 f"the plant counted {counts['collisions']} collision(s) of a platoon vehicle"
             )
-        if plant is not None and plant.run.follower_model is not None:
+        if sim is not None and sim.run.follower_model is not None:
             record["baseline_vtype"] = {
-                "carFollowModel": plant.run.follower_model,
-                **dict(plant.run.follower_model_params),
+                "carFollowModel": sim.run.follower_model,
+                **dict(sim.run.follower_model_params),
             }
         record["metrics"] = metrics
         if result.plant_info:  # SUMO: when control started, the waits, SUMO's own counts
             record["placement"] = dict(result.plant_info)
         record["timing"] = {"run": dict(result.timing)}
-        if isinstance(getattr(plant, "timing", None), dict):
+        if plant.timing:  # the plant's own parts (SUMO's step, reads, writes, reset)
             record["timing"]["plant"] = dict(plant.timing)
         simulated_s = float(result.timing.get("steps", 0)) * spec.scenario.dt_s
         # the control loop alone: SUMO's start-up, warm-up and the platoon's insertion or
@@ -317,11 +306,11 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
             record["outputs"][key] = name
     (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
     if "tripinfo" in record["outputs"]:
-        platoon = [str(i) for i in getattr(plant, "ids", None) or []]
+        platoon = [] if plant is None else [str(i) for i in plant.ids]
         record["traffic"] = traffic_summary(folder, record["outputs"], platoon)
     record["wall_time_s"] = time.perf_counter() - t0
     record["peak_rss_mb"] = peak_rss_mb()
-    io.write_text(folder / RECORD, json.dumps(record, indent=1, default=str))
+    write_record(folder, record)
     if bad_input is not None:
         raise bad_input
     return record
@@ -367,8 +356,12 @@ def write_run(runs_dir: Path, spec: RunSpec, files: dict[str, bytes]) -> None:
     for name, data in sorted(files.items(), key=lambda kv: kv[0] == RECORD):  # record last
         path = io.inside(partial, name)
         path.parent.mkdir(parents=True, exist_ok=True)
-        io.atomic_write(path, lambda tmp, data=data: tmp.write_bytes(data))
+        io.atomic_write(path, functools.partial(_write_bytes, data=data))
     publish(runs_dir, spec, partial)
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    path.write_bytes(data)
 
 
 def failed_record(
@@ -382,6 +375,6 @@ def failed_record(
     final = final_dir(runs_dir, spec)
     shutil.rmtree(final, ignore_errors=True)  # a half-written earlier attempt must not stay
     final.mkdir(parents=True, exist_ok=True)
-    io.write_text(final / RECORD, json.dumps(record, indent=1, default=str))
+    write_record(final, record)
     shutil.rmtree(partial_dir(runs_dir, spec), ignore_errors=True)
     return record

@@ -104,7 +104,7 @@ def _convert(tp: typing.Any, value: typing.Any, where: str) -> typing.Any:
     if origin is types.UnionType:  # X | None
         inner = [a for a in typing.get_args(tp) if a is not type(None)]
         return None if value is None else _convert(inner[0], value, where)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return build(tp, value, where)
     if tp is bool:
         if not isinstance(value, bool):
@@ -154,6 +154,7 @@ def build(cls: type[T], data: typing.Any, where: str, **fixed: typing.Any) -> T:
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping, got {show(data)}")
     hints = typing.get_type_hints(cls)
+    # (T is any dataclass: typing cannot bound a TypeVar to "a dataclass type")
     names = [f.name for f in dataclasses.fields(cls) if f.name not in fixed]  # type: ignore[arg-type]
     kwargs = dict(fixed)
     for key, value in data.items():

@@ -20,36 +20,24 @@ drives with (the platoon's ``vtype``, or a baseline's ``perl_<model>``) with
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
 
 from perl_sumo.scenario.loop_settings import VehicleLimits
 from perl_sumo.sim.vehicle_limits import sumo_vtype_attributes
 
 OWN_VTYPE_SEPARATOR = "@"
 """A follower's own vType id is ``<vType>@<vehicle id>``."""
-
-
-def one_or_each(
-    limits: VehicleLimits | Sequence[VehicleLimits] | None, n_followers: int
-) -> VehicleLimits | tuple[VehicleLimits, ...] | None:
-    """``limits`` as one for all followers when they are all the same, else a tuple of
-    ``n_followers`` (``ValueError`` for another count)."""
-    if limits is None or isinstance(limits, VehicleLimits):
-        return limits
-    if len(limits) != n_followers:
-        raise ValueError(f"limits: expected {n_followers} followers', got {len(limits)}")
-    return limits[0] if len(set(limits)) == 1 else tuple(limits)
-
-
-def enabled(limits: VehicleLimits | Sequence[VehicleLimits]) -> bool:
-    """Whether the plant applies ``limits`` (one ``enabled`` for the whole platoon)."""
-    return (limits if isinstance(limits, VehicleLimits) else limits[0]).enabled
+LENGTH_TOLERANCE_M = 1e-9
+"""A vehicle whose SUMO length is within this of its own keeps it (no ``setLength``) [m]."""
 
 
 def apply_vehicle_attributes(
-    api,
+    api: Any,
     ids: Sequence[str],
     limits: VehicleLimits | Sequence[VehicleLimits] | None,
-    lengths_m: Sequence[float],
+    lengths_m: Sequence[float] | np.ndarray,
     own_vtypes: bool = False,
 ) -> None:
     """Give the platoon vehicles ``ids`` (leader first) their lengths ``lengths_m`` and, with
@@ -74,7 +62,7 @@ def apply_vehicle_attributes(
             api.vehicletype.setEmergencyDecel(own, float(attrs["emergencyDecel"]))
             vehicle.setType(vid, own)
             continue
-        if abs(vehicle.getLength(vid) - length_m) > 1e-9:
+        if abs(vehicle.getLength(vid) - length_m) > LENGTH_TOLERANCE_M:
             vehicle.setLength(vid, float(attrs["length"]))
         if j and lim is not None:
             vehicle.setAccel(vid, float(attrs["accel"]))
