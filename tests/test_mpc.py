@@ -406,3 +406,35 @@ def test_active_set_moves_a_step_and_extends_to_the_new_last_step():
         ("spacing", 2, N - 1),
     ]
     assert list(grown.side) == [-1, -1]
+
+
+def test_the_active_set_shortcut_solves_the_soft_qp_exactly_from_the_last_step():
+    # 25 m/s, 15.5 m behind the leader at 15 m/s: no command keeps d_min for several steps;
+    # from the second step on the last soft step's active set, moved, is the soft QP's optimum
+    mpc = _mpc(("condensed", True), solver="osqp")
+    mpc.reset(np.full(N_F, 25.0))
+    x = np.concatenate([np.array([-15.5, -35.5, -55.5, -75.5]), np.full(N_F, 25.0), np.zeros(N_F)])
+    dt, shortcut_steps = mpc.model.dt_s, 0
+    for k in range(5):
+        ref, lead = _refs(mpc, t0=dt * k)
+        this = StepQP(mpc.qp, x, mpc.u_prev, ref, lead)
+        step = mpc.step(x, ref, lead)
+        assert step.status == "soft"
+        if step.iterations == 0:  # the shortcut's: exact
+            shortcut_steps += 1
+            H = np.kron(2.0 * mpc.qp.H1, np.eye(N_F))
+            viol, resid, slack = soft_kkt_gap(
+                H,
+                this.q,
+                mpc.qp.A_dU.toarray(),
+                mpc.qp.is_soft,
+                this.lo_soft,
+                this.hi,
+                mpc.cfg.slack_weight,
+                mpc.plan,
+                1e-7,
+            )
+            assert viol < 1e-8 and resid < 1e-8 and slack > 0.1
+        p, v, a = mpc.model.step(x[:N_F], x[N_F : 2 * N_F], x[2 * N_F :], step.u)
+        x = np.concatenate([p, v, a])
+    assert shortcut_steps >= 2

@@ -9,7 +9,7 @@ import pytest
 import scipy.sparse as sp
 from qp_helpers import kkt_gap, soft_kkt_gap, soft_qp
 
-from perl_sumo.control.shortcut import FreeFlow, LastActiveSet, NoShortcut
+from perl_sumo.control.shortcut import FreeFlow, NoShortcut
 from perl_sumo.control.soft_qp import SoftQP
 from perl_sumo.control.solvers import SOLVERS, SolverRegistry, choose_solver
 from perl_sumo.control.step_qp import StepQP
@@ -173,12 +173,4 @@ def test_the_shortcuts_are_exact_or_decline(case):
         _check(step, free, soft=False, exact=True)
     else:  # it breaks a row: declined
         assert free is None
-    last = LastActiveSet(qp)
-    found = last.hard(step)  # from no active set: a few corrections find the binding rows
-    if found is not None:
-        _check(step, found, soft=False, exact=True)
-    elif case == "infeasible":
-        soft = last.soft(step)
-        if soft is not None:
-            _check(step, soft[0], soft=True, exact=True)
-            assert qp.active_leaves_hard(soft[1]) and last.active is soft[1]
+    # (the last-active-set shortcut from a solver's last step: tests/test_mpc.py)
