@@ -10,9 +10,10 @@ measured in this process run on this machine; ratios compare runs of the same ru
   set-up (``auto`` formulation and solver, shortcut on). The first 10 steps of each run are
   warm-up and left out; medians over ``--repeat`` seeds. (``osqp_*`` keys: the solver's.)
 * ``qp``: the QPs the MPC meets, recorded in closed loop (paper tests, the SUMO corridor and
-  arterial, an infeasible corridor, I x N) and solved again side by side by the MPC, plain
-  OSQP, DAQP, PIQP and SLSQP (``benchmarks/qp.py``), with each first move against a
-  high-accuracy reference.
+  arterial, an infeasible corridor, I x N) and solved again side by side by the MPC's step
+  (replayed on the recorded inputs), OSQP and DAQP (the library's adapters), PIQP and SLSQP
+  (``benchmarks/qp.py``), with each first move against a high-accuracy reference and each
+  row's median and p99 over DAQP's.
 * ``cosim``: time per co-simulation step in SUMO (libsumo) on ``straight/`` (``paper-s2``) and
   ``corridor/``, split into SUMO's ``simulationStep``, state read, references (and cut-in
   predictions), MPC, residual and speed write (the control step is read + references + MPC +
