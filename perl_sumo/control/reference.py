@@ -109,7 +109,8 @@ class MeasuredLeaderReference:
     def horizon(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:
         """X*_{k+1..k+N} (N, 3I) from the leader's state predicted at constant acceleration,
         and its predicted positions (N,)."""
-        p, v, a = constant_acceleration(*state.leader, self._t)
+        p0, v0, a0 = state.leader
+        p, v, a = constant_acceleration(p0, v0, a0, self._t)
         return followers_behind(self._policy, self.n, p, v, a), p
 
     def now(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:

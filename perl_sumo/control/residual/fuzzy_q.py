@@ -41,14 +41,12 @@ import math
 
 import numpy as np
 
-from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.platoon.model import PlatoonModel, VehicleModel
 from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.settings import FuzzyQConfig
 
 
-def sparse_memberships(
-    error: np.ndarray, labels: int, scale: float
-) -> list[tuple[tuple[int, float], ...]]:
+def sparse_memberships(error: np.ndarray, labels: int, scale: float) -> list[Memberships]:
     """The fuzzy memberships of each element of ``error`` (a 1-D array [m/s]): complementary
     triangular memberships of ``s = |tanh(error/scale)|`` with ``labels`` centres evenly spaced
     on [0, 1], ``max(0, 1 - |s - c_j| / width)``, as the nonzero ``(label, weight)`` pairs in
@@ -61,9 +59,13 @@ def sparse_memberships(
     return _rows(np.tanh(error / scale).tolist(), centres, centres[1] - centres[0])
 
 
-def _rows(squashed: list[float], centres: list[float], width: float) -> list[tuple]:
+Memberships = tuple[tuple[int, float], ...]
+"""One error's nonzero memberships: ``(label, weight)`` pairs in label order."""
+
+
+def _rows(squashed: list[float], centres: list[float], width: float) -> list[Memberships]:
     """The nonzero memberships of each ``tanh(error/scale)`` of ``squashed`` (see above)."""
-    labels, out = len(centres), []
+    labels, out = len(centres), list[Memberships]()
     for s in squashed:
         s = abs(s)
         t = s / width
@@ -132,7 +134,7 @@ class FuzzyQResidual:
         self,
         cfg: FuzzyQConfig,
         n_followers: int,
-        model: VehicleModel,
+        model: VehicleModel | PlatoonModel,
         a_min_mps2: float,
         a_max_mps2: float,
         update_every_steps: int,

@@ -20,7 +20,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.platoon.model import PlatoonModel, VehicleModel
 from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.settings import MLPConfig
 
@@ -235,7 +235,7 @@ class MLPResidual:
     def __init__(
         self,
         cfg: MLPConfig,
-        model: VehicleModel,
+        model: VehicleModel | PlatoonModel,
         v_min_mps: float,
         v_max_mps: float,
         update_every_steps: int,
@@ -303,7 +303,7 @@ class MLPResidual:
         self._x[self._filled : self._filled + k] = x[:k]
         self._y[self._filled : self._filled + k] = y[:k]
         self._filled += k
-        if k < m:
+        if k < m and cap is not None:  # (only a bounded set is ever full)
             seen = self._seen + k + np.arange(m - k)  # each later pair's index in the run
             slot = self.rng.integers(0, seen + 1)
             hit = slot < cap
