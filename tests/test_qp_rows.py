@@ -172,3 +172,27 @@ def test_the_empty_active_set_is_shared_and_read_only():
         EMPTY.rows[...] = 1
     moved = EMPTY.moved(np.arange(5), extend=np.full(5, -1))
     assert moved.rows.size == 0 and moved.rows.flags.writeable
+
+
+def test_a_soft_solution_leaves_the_hard_qp_when_it_brakes_beyond_a_min():
+    """The soft QP's status: it leaves the hard QP where a soft row is beyond its bound or a
+    follower brakes harder than a_min (into the emergency allowance), not only where braking
+    is held at the emergency deceleration."""
+    qp = _qp(2, cutin_rows=False)
+    lim = qp.cfg.limits
+    lo, hi = qp.bounds_at(np.full(qp.N, 100.0), None)
+    lo_soft = qp.soft_lo(lo)
+    accel = np.flatnonzero(qp.row_kind == "accel")
+    spacing = np.flatnonzero(qp.row_kind == "spacing")
+    inside = np.clip(0.5 * (lo + hi), -1e3, 1e3)  # every row within the hard QP
+    inside[accel] = 0.0
+    assert not qp.leaves_hard(inside, lo_soft, hi)
+    between = inside.copy()
+    between[accel[3]] = 0.5 * (lim.a_min_mps2 + lim.a_emergency_mps2)  # -7 of [-9, -5]
+    assert qp.leaves_hard(between, lo_soft, hi)
+    at_a_min = inside.copy()
+    at_a_min[accel[3]] = lim.a_min_mps2  # at the hard bound: still inside
+    assert not qp.leaves_hard(at_a_min, lo_soft, hi)
+    violated = inside.copy()
+    violated[spacing[0]] = lo[spacing[0]] - 0.1  # a spacing row beyond d_min
+    assert qp.leaves_hard(violated, lo_soft, hi)

@@ -14,12 +14,15 @@ Each step, in order (:meth:`PlatoonMPC.step`):
    (with OSQP);
 3. the hard QP through the step's solver (``mpc.solver``, :mod:`perl_sumo.control.solvers`):
    DAQP on the condensed QP for small platoons, OSQP on the ``formulation``'s QP for large ones;
-   if the last step that needed the solver ended soft, it goes straight to 4 (the QP is likely
-   infeasible again; steps the shortcut solved in between do not count);
+   if the last step that needed the solver ended at the soft QP's own limits (a soft row
+   violated, or braking held at the emergency deceleration: :meth:`QPRows.at_soft_limit`), it
+   goes straight to 4 (the QP is likely infeasible again; steps the shortcut solved in between
+   do not count);
 4. if the hard QP is infeasible: the soft QP (spacing, speed and cut-in rows relaxed by slacks
    s >= 0 with the exact penalty rho s + rho s^2, rho = ``slack_weight``; acceleration rows
    hard, braking allowed down to ``a_emergency_mps2``), by the shortcut, then the solver, solved
-   to optimality (status ``soft``, or ``solved`` when it leaves no row of the hard QP);
+   to optimality (status ``soft`` when it leaves the hard QP: a soft row violated or braking
+   beyond ``a_min_mps2``, :meth:`QPRows.leaves_hard`; else ``solved``);
 5. if that fails too, or the data are not finite, the previous plan shifted by one step
    (status ``fallback``), and with no previous plan the previous command held.
 
@@ -144,8 +147,9 @@ class PlatoonMPC:
         self.u_prev = np.zeros(n_followers)
         self.plan: np.ndarray | None = None
         self._last_soft = False
-        """Whether the last step that went to the solver ended soft: the next one then tries
-        the soft QP directly (steps the shortcut solves in between leave it as it is)."""
+        """Whether the last step that went to the solver ended at the soft QP's own limits
+        (:meth:`QPRows.at_soft_limit`): the next one then tries the soft QP directly (steps the
+        shortcut solves in between leave it as it is)."""
         self._time, self._iterations = 0.0, 0
 
     def reset(self, u_prev: np.ndarray) -> None:
@@ -213,7 +217,7 @@ class PlatoonMPC:
         found = self.shortcut.soft(step)
         if found is not None:
             dU, active = found
-            self._last_soft = self.qp.active_leaves_hard(active)
+            self._last_soft = self.qp.active_at_soft_limit(active)
         else:
             solved = self._use(self.solver.soft(step))
             if solved is None:
@@ -221,8 +225,8 @@ class PlatoonMPC:
                 return None
             dU = solved
             self.shortcut.solved(step, dU, soft=True)
-            self._last_soft = step.leaves_hard(dU)
-        return dU, SOFT if self._last_soft else SOLVED
+            self._last_soft = step.at_soft_limit(dU)
+        return dU, SOFT if step.leaves_hard(dU) else SOLVED
 
     def _use(self, solution: Solution) -> np.ndarray | None:
         """A solver's answer: its time and iterations counted into the step's."""

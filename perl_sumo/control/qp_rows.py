@@ -81,7 +81,6 @@ class QPRows:
         self.emergency_mps2 = cfg.limits.a_emergency_mps2 - cfg.limits.a_min_mps2
         """How much further the soft QP may brake than a_min (to the emergency deceleration)."""
         self.accel_in = np.flatnonzero(kind == "accel")
-        self._is_accel = kind == "accel"
         self.row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
         """The follower (0-based) each QP row constrains."""
         self.row_step = np.repeat(np.arange(N), len(kinds) * n)[keep]
@@ -139,7 +138,11 @@ class QPRows:
         self._values_R = self._values[:M].reshape(N, 3, n)  # a view: R lands in place
         self._limits = np.stack([self._lo, self._hi])  # (2, m): the bounds at rest
         soft = self.is_soft
-        self._leave_lo = np.where(soft, -SOFT_TOL, SOFT_TOL)  # below lo - tol, or near braking
+        # below the hard QP's lower bound by more than SOFT_TOL: lo - tol on soft rows, a_min
+        # (the soft QP's bound less its emergency allowance) - tol on acceleration rows
+        self._leave_lo = np.where(soft, -SOFT_TOL, -self.emergency_mps2 - SOFT_TOL)
+        self._limit_lo = np.where(soft, -SOFT_TOL, SOFT_TOL)  # below lo - tol, or at emergency
+        self._is_accel = ~soft
         self._leave_hi = np.where(soft, SOFT_TOL, INF)  # above hi + tol (soft rows only)
         self._emergency = np.where(soft, 0.0, self.emergency_mps2)  # soft_lo's offsets
         self._lead_at = np.concatenate([self._lead_rows, m + self._lead_rows])
@@ -222,13 +225,21 @@ class QPRows:
         return lo + self._emergency
 
     def leaves_hard(self, r: np.ndarray, lo_soft: np.ndarray, hi: np.ndarray) -> bool:
-        """Whether a solver's soft solution, its rows ``r`` between the soft QP's bounds
-        ``lo_soft`` and ``hi`` (any form, e.g. condensed), leaves the hard QP: a soft row beyond
-        its bound by more than :data:`SOFT_TOL`, or an acceleration row within it of the
-        emergency deceleration."""
+        """Whether a soft solution, its rows ``r`` between the soft QP's bounds ``lo_soft`` and
+        ``hi`` (any form, e.g. condensed), leaves the hard QP: a soft row beyond its bound, or
+        an acceleration row braking harder than ``a_min_mps2`` (into the soft QP's emergency
+        allowance), by more than :data:`SOFT_TOL`."""
         return bool(_any(r < lo_soft + self._leave_lo) or _any(r > hi + self._leave_hi))
 
-    def active_leaves_hard(self, active: ActiveSet) -> bool:
-        """:meth:`leaves_hard` of an exact solution by its active set ``active``: a soft row
-        violated, or an acceleration row held at the emergency deceleration."""
+    def at_soft_limit(self, r: np.ndarray, lo_soft: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether a soft solution (rows ``r`` as in :meth:`leaves_hard`) needs the soft QP's
+        own relief: a soft row beyond its bound, or braking held at the emergency deceleration
+        (to :data:`SOFT_TOL`). The hard QP is then likely infeasible on the next step too, and
+        the MPC tries the soft QP first there; a solution that only brakes between a_min and
+        the emergency deceleration leaves the hard QP but does not count."""
+        return bool(_any(r < lo_soft + self._limit_lo) or _any(r > hi + self._leave_hi))
+
+    def active_at_soft_limit(self, active: ActiveSet) -> bool:
+        """:meth:`at_soft_limit` of an exact solution by its active set ``active``: a soft row
+        violated, or an acceleration row held at its lower bound (the emergency deceleration)."""
         return bool(active.violated.any() or self._is_accel[active.rows[active.side < 0]].any())

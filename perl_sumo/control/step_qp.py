@@ -99,6 +99,11 @@ class StepQP:
         (:meth:`QPRows.leaves_hard`, on the condensed rows)."""
         return self.qp.leaves_hard(self.qp.condensed_rows(dU), self.lo_soft, self.hi)
 
+    def at_soft_limit(self, dU: np.ndarray) -> bool:
+        """Whether a solver's soft solution ``dU`` needs the soft QP's own relief
+        (:meth:`QPRows.at_soft_limit`, on the condensed rows)."""
+        return self.qp.at_soft_limit(self.qp.condensed_rows(dU), self.lo_soft, self.hi)
+
     def active_from(self, dU: np.ndarray, soft: bool, tol: float = ACTIVE_TOL) -> ActiveSet:
         """The active set of a solver's solution ``dU`` (:meth:`PlatoonQP.active_from`)."""
         return self.qp.active_from(dU, self.F, self.bounds, soft, tol)
