@@ -84,11 +84,13 @@ class ActuationError:
     def apply(self, u: np.ndarray, time_s: float = 0.0) -> np.ndarray:
         """The actuated command: polynomial plus one noise draw per vehicle [m/s]."""
         u = np.asarray(u, dtype=float)
-        out = self.deterministic(u, time_s)
-        std = self.model.noise_std_mps if self.constant else self.coefficients(time_s)[3]
-        if np.any(std > 0):
-            out = out + self.rng.normal(0.0, std, size=u.shape)
-        return out
+        if self.constant:
+            out = self.deterministic(u)
+            std = self.model.noise_std_mps
+            return out + self.rng.normal(0.0, std, size=u.shape) if std > 0 else out
+        c0, c1, c2, std = self.coefficients(time_s)
+        out = c0 + c1 * u + c2 * u * u
+        return out + self.rng.normal(0.0, std, size=u.shape) if (std > 0).any() else out
 
     def inverse(self, target: np.ndarray, time_s: float = 0.0) -> np.ndarray:
         """The command whose polynomial part at ``time_s`` equals ``target`` (noise excluded).
