@@ -380,6 +380,10 @@ def main() -> None:
         f"# perl-sumo benchmark, {out['date']}\n{m['cpu']}, {m['cores']} cores, Python "
         f"{m['python']}, " + ", ".join(f"{k} {v}" for k, v in m["versions"].items())
     )
+    if "batch" in args.sections:  # first: its workers fork from this process, whose memory
+        # after the qp section (its recorded QPs) they would inherit and report as their own
+        out["batch"] = batch_section(cfg, batch_runs, args.batch_scenario)
+        out["load_avg"].append(("after batch", os.getloadavg()))
     if "mpc" in args.sections:
         out["mpc"] = mpc_section(cfg, sizes, horizons, repeat)
         print("\n## MPC step (paper-s2, affine, point-mass) [us]\n" + table(out["mpc"], MPC_COLS))
@@ -404,7 +408,6 @@ def main() -> None:
         )
         out["load_avg"].append(("after step", os.getloadavg()))
     if "batch" in args.sections:
-        out["batch"] = batch_section(cfg, batch_runs, args.batch_scenario)
         print(
             f"\n## Batch throughput ({batch_runs} {args.batch_scenario} runs, mpc+q, affine)\n"
             + table(out["batch"], BATCH_COLS)

@@ -54,6 +54,7 @@ class MLP:
             start += p.size
         self._mv = np.zeros((2, self._flat.size))  # Adam's first and second moments
         self._t = 0
+        self._weights, self._biases = self.params[0::2], self.params[1::2]
 
     @property
     def shapes(self) -> tuple[tuple[int, ...], ...]:
@@ -84,16 +85,20 @@ class MLP:
     @property
     def weights(self) -> list[np.ndarray]:
         """Each layer's weights W (fan_in, fan_out), first layer first (views)."""
-        return self.params[0::2]
+        return self._weights
 
     @property
     def biases(self) -> list[np.ndarray]:
         """Each layer's bias (fan_out,), first layer first (views)."""
-        return self.params[1::2]
+        return self._biases
 
     def forward(self, x: np.ndarray) -> np.ndarray:
         """Outputs for inputs ``x`` of shape ``(n,)``; shape ``(n,)``."""
-        return _Pass(self, np.asarray(x, dtype=float)).forward()[0]
+        h = np.asarray(x, dtype=float).reshape(1, -1)
+        last = len(self._weights) - 1
+        for j, (w, b) in enumerate(zip(self._weights, self._biases, strict=True)):
+            h = _layer(w, b, h, relu=j < last)
+        return h[0]
 
     def loss_and_grad(self, x: np.ndarray, y: np.ndarray) -> tuple[float, list[np.ndarray]]:
         """Mean squared error 0.5 mean((f(x) - y)^2) and its gradient w.r.t. every parameter
@@ -139,6 +144,25 @@ ADAM_BETA1, ADAM_BETA2, ADAM_EPS = 0.9, 0.999, 1e-8
 """Adam's decay rates of the first and second moments, and the denominator's epsilon."""
 
 
+def _layer(
+    w: np.ndarray,
+    b: np.ndarray,
+    h: np.ndarray,
+    relu: bool,
+    prod: np.ndarray | None = None,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """One layer on inputs ``h`` (fan_in, n): ``relu?(sum_k W[k, j] h[k, i] + b[j])`` as
+    (fan_out, n), the products W[k, j] h[k, i] laid out (fan_in, fan_out, n) and added over k in
+    order (into ``prod`` and ``out`` where given)."""
+    prod = np.multiply(w[:, :, None], h[:, None, :], out=prod)
+    z = np.add.reduce(prod, axis=0, out=out)
+    z += b[:, None]
+    if relu:
+        np.maximum(z, 0.0, out=z)
+    return z
+
+
 class _Pass:
     """One network's forward and backward pass on ``n`` inputs, into buffers allocated once:
     activations ``(width, n)``, the products of each layer ``(fan_in, fan_out, n)``, and the
@@ -166,15 +190,10 @@ class _Pass:
 
     def forward(self) -> np.ndarray:
         """The network's output (1, n) at the current parameters; the activations kept."""
-        layers = len(self.prods)
+        last, acts = len(self.prods) - 1, self.acts
         for j, (w, b) in enumerate(zip(self.net.weights, self.net.biases, strict=True)):
-            h, z, prod = self.acts[j], self.acts[j + 1], self.prods[j]
-            np.multiply(w[:, :, None], h[:, None, :], out=prod)
-            np.add.reduce(prod, axis=0, out=z)  # sum over the inputs k, in order
-            z += b[:, None]
-            if j < layers - 1:
-                np.maximum(z, 0.0, out=z)
-        return self.acts[-1]
+            _layer(w, b, acts[j], j < last, self.prods[j], acts[j + 1])
+        return acts[-1]
 
     def gradient(self, y: np.ndarray) -> np.ndarray:
         """Write the loss's gradient at the current parameters into :attr:`flat_grad`;
