@@ -21,6 +21,9 @@ from perl_sumo.analysis.road import Road
 from perl_sumo.errors import ConfigError
 from perl_sumo.sim.sumo.files import iter_top, tag_name
 
+TIME_TOL_S = 1e-9
+"""A time step within this of the window's ends belongs to the window [s]."""
+
 COLUMNS = ("sumo_time_s", "vehicle_id", "lane", "pos_m", "road_pos_m", "speed_mps")
 """Columns of :attr:`FcdOnRoad.frame`."""
 
@@ -73,9 +76,9 @@ def fcd_on_road(
         if tag_name(step) != "timestep":
             continue
         t = _number(step.get("time"), f"{key}: {path}: timestep time")
-        if t < t_from_s - 1e-9:
+        if t < t_from_s - TIME_TOL_S:
             continue
-        if t > t_to_s + 1e-9:
+        if t > t_to_s + TIME_TOL_S:
             break
         for veh in step:
             vid = veh.get("id", "")

@@ -28,6 +28,12 @@ from perl_sumo.analysis.lights import Signal, redefined_lights, route_signals
 from perl_sumo.analysis.road import Road, leader_edges, run_files, run_road
 from perl_sumo.scenario.controllers import LABELS
 
+GAP_FACTOR = 1.5
+"""Consecutive FCD records of a vehicle further apart than this many periods are not joined
+in the road figure (the vehicle left the recorded area) [-]."""
+TIME_TOL_S = 1e-9
+"""Rounding allowed in FCD time stamps [s]."""
+
 
 def _save(fig: plt.Figure, path: Path) -> None:
     io.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
@@ -131,7 +137,7 @@ def _background_segments(frame: pd.DataFrame) -> np.ndarray:
     ids = f["vehicle_id"].astype(str).to_numpy()
     dt = np.diff(t)
     period = np.median(dt[dt > 0]) if (dt > 0).any() else 0.0
-    keep = (ids[1:] == ids[:-1]) & (dt > 0) & (dt <= 1.5 * period + 1e-9)
+    keep = (ids[1:] == ids[:-1]) & (dt > 0) & (dt <= GAP_FACTOR * period + TIME_TOL_S)
     return np.stack([np.c_[t[:-1], y[:-1]], np.c_[t[1:], y[1:]]], axis=1)[keep]
 
 

@@ -15,6 +15,11 @@ import numpy as np
 from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.schema import LeaderConfig, Scenario
 
+TIME_TOL_S = 1e-9
+"""A time on the step grid within this of a phase's start belongs to that phase [s]."""
+SPEED_TOL_MPS = 1e-9
+"""A profile's speed within this of a limit (scaled by v_max above 1 m/s) meets it [m/s]."""
+
 Kinematics = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
@@ -54,7 +59,7 @@ def _phases(cfg: LeaderConfig) -> Callable[[np.ndarray], Kinematics]:
         t = np.asarray(t, dtype=float)
         # Phase j covers [starts[j], starts[j+1]); a tiny tolerance keeps grid times on the
         # phase they start rather than the one they end.
-        j = np.searchsorted(starts, t + 1e-9, side="right") - 1
+        j = np.searchsorted(starts, t + TIME_TOL_S, side="right") - 1
         j = np.clip(j, 0, len(accels) - 1)
         s = t - starts[j]
         return (
@@ -97,7 +102,7 @@ def make_profile(cfg: LeaderConfig, duration_s: float, where: str = "leader") ->
     profile = Profile(cfg.profile, PROFILES[cfg.profile](cfg))
     t = np.linspace(0.0, duration_s, 2001)
     v = profile.state(t)[1]
-    if v.min() < -1e-9:
+    if v.min() < -SPEED_TOL_MPS:
         raise ConfigError(
             f"{where}: the '{cfg.profile}' profile reaches a negative speed "
             f"({v.min():.2f} m/s at t = {t[v.argmin()]:.1f} s)"
@@ -125,7 +130,7 @@ def check_leader_speeds(scenario: Scenario, where: str) -> None:
     profile = make_profile(cfg, end_s, where)
     t = _check_times(cfg, end_s)
     v = profile.state(t)[1]
-    tol = 1e-9 * max(1.0, lim.v_max_mps)
+    tol = SPEED_TOL_MPS * max(1.0, lim.v_max_mps)
     for k, beyond, bound, name in (
         (int(v.argmax()), v.max() > lim.v_max_mps + tol, lim.v_max_mps, "above mpc.limits.v_max"),
         (int(v.argmin()), v.min() < lim.v_min_mps - tol, lim.v_min_mps, "below mpc.limits.v_min"),

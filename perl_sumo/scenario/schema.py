@@ -26,6 +26,9 @@ from perl_sumo.scenario.settings import Dynamics, MPCConfig, ResidualConfig, Spa
 from perl_sumo.scenario.spacing import SpacingRule
 from perl_sumo.scenario.sumo_block import SumoScenario
 
+STEP_GRID_TOL = 1e-9
+"""``duration_s / dt_s`` counts as a whole number of steps within this relative tolerance [-]."""
+
 MAX_FOLLOWERS = 500
 """Largest platoon a scenario may hold: the condensed QP of 500 followers over N = 20 has a
 10000 x 10000 Hessian (0.8 GB)."""
@@ -118,7 +121,7 @@ class Scenario:
         if not self.duration_s >= self.dt_s:
             raise ValueError(f"duration_s ({self.duration_s}) must be >= dt_s ({self.dt_s})")
         steps = self.duration_s / self.dt_s
-        if abs(steps - round(steps)) > 1e-9 * steps:
+        if abs(steps - round(steps)) > STEP_GRID_TOL * steps:
             lo, hi = math.floor(steps) * self.dt_s, math.ceil(steps) * self.dt_s
             raise ValueError(
                 f"dt_s ({self.dt_s:g}) does not divide duration_s ({self.duration_s:g}): "

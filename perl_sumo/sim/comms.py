@@ -21,6 +21,10 @@ from perl_sumo.platoon.state import PlatoonState, gaps
 from perl_sumo.scenario.loop_settings import CommsConfig, LinkConfig, VehicleLimits
 from perl_sumo.sim.fallback import acc_command
 
+STEP_ROUNDING = 1e-9
+"""A hold time that is a whole number of steps counts as that many despite the rounding of
+``hold_s / dt`` [steps]."""
+
 
 class LossProcess:
     """Which of ``n`` parallel messages are lost, step after step."""
@@ -85,7 +89,7 @@ class Network:
         self.up = DelayLine(cfg.uplink, n, dt, rngs[0])
         self.down = DelayLine(cfg.downlink, n, dt, rngs[1])
         self.radar_rng = rngs[2]
-        self.hold_steps = int(np.floor(cfg.fallback.hold_s / dt + 1e-9))
+        self.hold_steps = int(np.floor(cfg.fallback.hold_s / dt + STEP_ROUNDING))
         shape = (steps + 1, n)
         self.log = {
             "uplink_lost": np.zeros(shape, dtype=bool),
