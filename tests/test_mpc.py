@@ -241,7 +241,7 @@ PATHS = [  # (formulation, shortcut, solver)
 @pytest.mark.parametrize(
     "name, error, controller", [("paper-s2", "affine", "mpc+q"), ("paper-s1", "quadratic", "mpc")]
 )
-def test_every_path_gives_the_kkt_optimal_commands(cfg, monkeypatch, name, error, controller):
+def test_every_path_gives_the_kkt_optimal_commands(cfg, name, error, controller):
     import functools
 
     from perl_sumo.experiments import runner
@@ -251,8 +251,10 @@ def test_every_path_gives_the_kkt_optimal_commands(cfg, monkeypatch, name, error
     for form, shortcut, solver in PATHS:
         mpc_cfg = dataclasses.replace(s.mpc, formulation=form, shortcut=shortcut, solver=solver)
         record: list = []
-        monkeypatch.setattr(runner, "PlatoonMPC", functools.partial(PlatoonMPC, record=record))
-        steps = run(dataclasses.replace(s, mpc=mpc_cfg), controller, cfg.error(error), seed=1).steps
+        recording = functools.partial(PlatoonMPC, record=record)
+        scenario = dataclasses.replace(s, mpc=mpc_cfg)
+        result = runner.run(scenario, controller, cfg.error(error), 1, mpc_factory=recording)
+        steps = result.steps
         commands[form, shortcut, solver] = steps["u_mpc_mps"].to_numpy()
         assert len(record) == s.steps and all(r.status == "solved" for r in record)
         qp = PlatoonMPC(mpc_cfg, s.dt_s, s.followers).qp
