@@ -25,6 +25,10 @@ from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.settings import MLPConfig
 
 
+ADAM_BETA1, ADAM_BETA2, ADAM_EPS = 0.9, 0.999, 1e-8
+"""Adam's decay rates of the first and second moments, and the denominator's epsilon."""
+
+
 class MLP:
     """Fully connected 1 -> hidden... -> 1 network with ReLU and a linear output.
 
@@ -33,8 +37,8 @@ class MLP:
     the same additions in the same order on every CPU, no fused multiply-add), and Adam is
     elementwise. A BLAS matrix product adds its terms in an order (and with fused multiply-adds)
     that depends on the kernel the CPU selects, and full-batch Adam amplifies those last-bit
-    differences: with BLAS products, one paper run's CAE_p differed by up to 5% between the
-    OpenBLAS kernels of one machine. Activations are kept feature-major, ``(width, n)``, so that
+    differences: with BLAS products, a paper run's CAE_p differed by several per cent from
+    one OpenBLAS kernel to another (results/README.md). Activations are kept feature-major, ``(width, n)``, so that
     each reduction runs over contiguous memory.
     """
 
@@ -138,10 +142,6 @@ class MLP:
             step_m /= step_v
             p -= step_m
         return 0.5 * float(np.mean(diff * diff))
-
-
-ADAM_BETA1, ADAM_BETA2, ADAM_EPS = 0.9, 0.999, 1e-8
-"""Adam's decay rates of the first and second moments, and the denominator's epsilon."""
 
 
 def _layer(
