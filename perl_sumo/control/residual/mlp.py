@@ -24,7 +24,6 @@ from perl_sumo.platoon.model import PlatoonModel, VehicleModel
 from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.settings import MLPConfig
 
-
 ADAM_BETA1, ADAM_BETA2, ADAM_EPS = 0.9, 0.999, 1e-8
 """Adam's decay rates of the first and second moments, and the denominator's epsilon."""
 
@@ -38,8 +37,8 @@ class MLP:
     elementwise. A BLAS matrix product adds its terms in an order (and with fused multiply-adds)
     that depends on the kernel the CPU selects, and full-batch Adam amplifies those last-bit
     differences: with BLAS products, a paper run's CAE_p differed by several per cent from
-    one OpenBLAS kernel to another (results/README.md). Activations are kept feature-major, ``(width, n)``, so that
-    each reduction runs over contiguous memory.
+    one OpenBLAS kernel to another (results/README.md). Activations are kept feature-major,
+    ``(width, n)``, so that each reduction runs over contiguous memory.
     """
 
     def __init__(self, hidden: tuple[int, ...], rng: np.random.Generator):
