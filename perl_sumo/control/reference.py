@@ -38,18 +38,20 @@ from perl_sumo.scenario.spacing import SpacingRule
 
 
 def constant_acceleration(
-    p: np.ndarray, v: np.ndarray, a: np.ndarray, t: np.ndarray
+    p: np.ndarray | float, v: np.ndarray | float, a: np.ndarray | float, t: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions, speeds and accelerations at horizons ``t`` (N,) of vehicles (..., ) moving at
     constant acceleration from (p, v, a), halted at zero speed; outputs have shape (N, ...)."""
-    p, v, a = (np.asarray(x, dtype=float)[None, ...] for x in (p, v, a))
-    t = np.asarray(t, dtype=float).reshape((-1,) + (1,) * (p.ndim - 1))
+    p, v, a = (np.asarray(x, dtype=float) for x in (p, v, a))
+    t = np.asarray(t, dtype=float).reshape((-1,) + (1,) * p.ndim)
     pos, vel, acc = p + v * t + 0.5 * a * t * t, v + a * t, a + 0.0 * t
-    stops = (a < 0) & (vel < 0)
-    if stops.any():
-        p_stop = p - v * v / (2.0 * np.where(a < 0, a, -1.0))
-        pos = np.where(stops, p_stop, pos)
-        vel, acc = np.where(stops, 0.0, vel), np.where(stops, 0.0, acc)
+    braking = a < 0
+    if braking.any():  # (a vehicle that does not brake never stops)
+        stops = braking & (vel < 0)
+        if stops.any():
+            p_stop = p - v * v / (2.0 * np.where(braking, a, -1.0))
+            pos = np.where(stops, p_stop, pos)
+            vel, acc = np.where(stops, 0.0, vel), np.where(stops, 0.0, acc)
     return pos, vel, acc
 
 
@@ -60,10 +62,11 @@ def followers_behind(
     ``policy``: follower i at ``p - policy.offsets_m(I, v)[i]``, at the leader's speed and
     acceleration; shape (..., 3I)."""
     p, v, a = (np.asarray(x, dtype=float) for x in (p, v, a))
-    ones = np.ones(n)
-    return np.concatenate(
-        [p[..., None] - policy.offsets_m(n, v), v[..., None] * ones, a[..., None] * ones], -1
-    )
+    out = np.empty((*p.shape, 3 * n))
+    np.subtract(p[..., None], policy.offsets_m(n, v), out=out[..., :n])
+    out[..., n : 2 * n] = v[..., None]
+    out[..., 2 * n :] = a[..., None]
+    return out
 
 
 class ProfileReference:
@@ -109,7 +112,7 @@ class MeasuredLeaderReference:
     def horizon(self, k: int, state: PlatoonState) -> tuple[np.ndarray, np.ndarray]:
         """X*_{k+1..k+N} (N, 3I) from the leader's state predicted at constant acceleration,
         and its predicted positions (N,)."""
-        p0, v0, a0 = state.leader
+        p0, v0, a0 = state.leader.tolist()
         p, v, a = constant_acceleration(p0, v0, a0, self._t)
         return followers_behind(self._policy, self.n, p, v, a), p
 
