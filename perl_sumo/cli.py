@@ -12,12 +12,17 @@ import logging
 import signal
 import sys
 import time
+from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import perl_sumo
 from perl_sumo.errors import ConfigError, PerlSumoError, clip
 from perl_sumo.records import status as st
 from perl_sumo.scenario.controllers import MODELS
+
+if TYPE_CHECKING:
+    from perl_sumo.scenario.schema import Config
 
 # The subcommands import their modules inside their functions, for start-up time: pandas,
 # scipy, osqp and matplotlib are not needed for `perl-sumo --help` or a bad option.
@@ -35,6 +40,26 @@ def _check_out(out: Path | None) -> None:
         raise ConfigError(f"--out {out}: is a file, not a folder")
 
 
+def _overridden(cfg: Config, scenarios: Iterable[str], args: argparse.Namespace) -> Config:
+    """``cfg`` with the command's ``--set KEY=VALUE`` applied to ``scenarios``
+    (:mod:`perl_sumo.scenario.overrides`)."""
+    from perl_sumo.scenario.overrides import apply, parse_sets
+
+    return apply(cfg, scenarios, parse_sets(args.set))
+
+
+def _add_set(sub: argparse.ArgumentParser, which: str) -> None:
+    sub.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="KEY=VALUE",
+        help=f"override a key of {which} as the YAML file would set it, dotted for nested "
+        "keys, the value read as YAML; repeatable (e.g. --set duration_s=60 "
+        "--set sumo.fcd=all --set mpc.horizon=20)",
+    )
+
+
 def _paper(args: argparse.Namespace) -> int:
     _check_out(args.out)
     for seed in args.seeds:
@@ -47,6 +72,7 @@ def _paper(args: argparse.Namespace) -> int:
     if args.config is not None and args.config_option is not None:
         raise ConfigError("paper: give the experiment file once (positionally; --config is old)")
     cfg = load_config(args.config or args.config_option or Path("scenarios.yaml"))
+    cfg = _overridden(cfg, cfg.paper.scenarios if cfg.paper is not None else (), args)
     t0 = time.perf_counter()
     runs = run_paper(
         cfg, args.out, args.seeds, progress=lambda msg: print(msg, flush=True), plant=args.plant
@@ -71,7 +97,7 @@ def _run(args: argparse.Namespace) -> int:
     from perl_sumo.experiments.single import run_one  # heavy: for start-up time
     from perl_sumo.scenario.loader import load_config
 
-    cfg = load_config(args.config)
+    cfg = _overridden(load_config(args.config), [args.scenario], args)
     _check_out(args.out)
     record = run_one(
         cfg,
@@ -111,6 +137,13 @@ def _batch(args: argparse.Namespace) -> int:
                 f"(defined: {', '.join(cfg.experiments) or 'none'})"
             )
         name = next(iter(cfg.experiments))
+    from perl_sumo.scenario.overrides import experiment, with_seeds
+
+    if args.seeds is not None:
+        for seed in args.seeds:
+            _check_seed(seed, "--seeds")
+    cfg = with_seeds(cfg, name, args.seeds)
+    cfg = _overridden(cfg, experiment(cfg, name).scenarios, args)
     out = args.out or Path("results") / name
     summary = run_batch(
         cfg,
@@ -167,6 +200,7 @@ def parser() -> argparse.ArgumentParser:
         default="pointmass",
         help="pointmass (the paper's setting, default) or sumo (the scenarios' SUMO networks)",
     )
+    _add_set(paper, "every paper scenario")
     paper.set_defaults(func=_paper)
     one = sub.add_parser(
         "run", help="one scenario x controller x error x seed", epilog=st.EXIT_CODES_HELP
@@ -202,6 +236,7 @@ def parser() -> argparse.ArgumentParser:
         help="default: sumo when the scenario has a sumo block, else pointmass",
     )
     one.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (TraCI)")
+    _add_set(one, "the scenario")
     one.set_defaults(func=_run)
     bat = sub.add_parser(
         "batch",
@@ -232,6 +267,15 @@ def parser() -> argparse.ArgumentParser:
         help="with --executor dask: the scheduler to use, e.g. tcp://host:8786 "
         "(default: a local cluster of --jobs single-threaded workers)",
     )
+    bat.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="SEED",
+        help="run the experiment for these seeds instead of its own",
+    )
+    _add_set(bat, "every scenario of the experiment")
     bat.set_defaults(func=_batch)
     rep = sub.add_parser(
         "report",
@@ -239,7 +283,9 @@ def parser() -> argparse.ArgumentParser:
         epilog="exit codes: 0 report written; 2 no readable run in DIR, or an output that "
         "cannot be written",
     )
-    rep.add_argument("dir", type=Path, help="a batch output directory")
+    rep.add_argument(
+        "dir", type=Path, help="a batch or paper output folder, or one run's (run --out)"
+    )
     rep.set_defaults(func=_report)
     return p
 

@@ -36,7 +36,25 @@ def test_run_uses_sumo_for_a_sumo_scenario_and_names(tmp_path):
     cfg = ps.load_config(_yaml(tmp_path))
     result = ps.run(cfg, "road", "mpc", "none", seed=0, out=tmp_path / "o")
     assert result.plant_info["t0_sumo_s"] >= 0  # only the SUMO plant reports SUMO time
-    assert (tmp_path / "o" / "run.tripinfo.xml").exists()
+    # the folder perl-sumo run --out writes, under the same names
+    args = ["run", str(cfg.path), "--scenario", "road", "--controller", "mpc", "--error", "none"]
+    assert main([*args, "--out", str(tmp_path / "cli")]) == 0
+    names = sorted(p.name for p in (tmp_path / "o").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "cli").iterdir())
+    assert {"record.json", "steps.parquet", "fcd.xml", "tripinfo.xml"} <= set(names)
+    record = json.loads((tmp_path / "o" / "record.json").read_text())
+    cli = json.loads((tmp_path / "cli" / "record.json").read_text())
+    assert record["run_id"] == cli["run_id"] and record["traffic"] == cli["traffic"]
+    numbers = {k: v for k, v in record["metrics"].items() if "time" not in k}  # not wall times
+    assert numbers == {k: v for k, v in cli["metrics"].items() if "time" not in k}
+    # the record's metrics (the safety metrics among them) and corridor KPIs
+    assert result.metrics == record["metrics"] and "min_ttc_s" in result.metrics
+    assert result.traffic["all"]["vehicles"] == 5 == record["traffic"]["all"]["vehicles"]
+    # one run's folder reads as a batch of one, and reports
+    frame = ps.load_batch(tmp_path / "o")
+    assert list(frame["controller"]) == ["mpc"] and frame["CAE_p"][0] == result.metrics["CAE_p"]
+    assert main(["report", str(tmp_path / "o")]) == 0
+    assert (tmp_path / "o" / "report" / "table1.csv").exists()
     flat = ps.run(cfg.scenario("road"), "mpc", cfg.error("none"), seed=0, plant="pointmass")
     assert flat.plant_info == {} and flat.error == "none"
     # a constant leader, no error: every follower keeps its 20 m from the start
@@ -53,6 +71,7 @@ def test_run_in_sumo_without_out_leaves_no_folder_behind(tmp_path, monkeypatch):
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     result = ps.run(cfg, "road", "mpc", "none", seed=0)  # SUMO's outputs to a temporary folder
     assert result.status == "ok" and result.plant_info["t0_sumo_s"] >= 0
+    assert result.traffic["all"]["vehicles"] == 5  # the KPIs, from the removed tripinfo
     assert list(scratch.iterdir()) == []  # removed with SUMO's outputs once the run ended
 
 
@@ -78,6 +97,24 @@ def test_load_batch_one_row_per_run(tmp_path):
         record = json.loads((Path(row["run_dir"]) / "record.json").read_text())
         assert row["CAE_p"] == record["metrics"]["CAE_p"]
         assert row["traffic:all:vehicles"] == 5 == record["traffic"]["all"]["vehicles"]
+
+
+def test_load_batch_of_a_folder_without_runs_says_so(tmp_path):
+    with pytest.raises(ps.ConfigError, match=r"missing: no saved runs \(no such folder\)"):
+        ps.load_batch(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ps.ConfigError, match=r"empty: no saved runs \(expected"):
+        ps.load_batch(tmp_path / "empty")
+
+
+def test_run_on_the_point_mass_plant_writes_the_cli_folder(tmp_path):
+    cfg = ps.load_config(_yaml(tmp_path))
+    result = ps.run(cfg, "flat", "mpc+q", "affine", seed=1, out=tmp_path / "o")
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["record.json", "steps.parquet"]
+    record = json.loads((tmp_path / "o" / "record.json").read_text())
+    assert result.status == record["status"] == "ok" and result.traffic == {}
+    assert result.metrics == record["metrics"]
+    assert record["controller"] == "mpc+q" and record["seed"] == 1
 
 
 def test_version_and_help():

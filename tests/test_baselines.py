@@ -64,13 +64,13 @@ def test_registry():
 
 def test_unknown_model_is_one_line_with_the_valid_names():
     with pytest.raises(ConfigError) as info:
-        sumo_model("sumo:krausss", "experiments.compare.controllers")
+        sumo_model("sumo:kraus", "experiments.compare.controllers")
     message = str(info.value)
     assert "\n" not in message
     assert message.startswith(
         "experiments.compare.controllers: unknown SUMO car-following "
-        "model 'krausss' (valid: sumo:krauss, sumo:idm, sumo:acc, "
-        "sumo:cacc, "
+        "model 'kraus' (did you mean 'sumo:krauss'? valid: sumo:krauss, sumo:idm, "
+        "sumo:acc, sumo:cacc, "
     )
     assert "sumo:w99" in message and "sumo:kraussps" in message
     with pytest.raises(ConfigError, match="unknown SUMO car-following model 'Rail'"):

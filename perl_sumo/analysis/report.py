@@ -53,7 +53,7 @@ import pandas as pd
 
 from perl_sumo import io
 from perl_sumo.analysis.corridor_results import records_tables
-from perl_sumo.analysis.saved_runs import SavedRun, has_runs, load_runs
+from perl_sumo.analysis.saved_runs import SavedRun, has_runs, load_runs, no_runs
 from perl_sumo.analysis.tables import (
     TEST,
     controller_order,
@@ -284,9 +284,7 @@ def write_report(
     ``batch_dir`` has no saved run."""
     batch_dir = Path(batch_dir)
     if not has_runs(batch_dir):
-        raise ConfigError(
-            f"{batch_dir}: no saved runs (expected {batch_dir}/runs/<run_id>/record.json)"
-        )
+        raise ConfigError(no_runs(batch_dir))
     out = batch_dir / "report"
     runs, skipped = load_runs(batch_dir, vehicle_length_m)
     if not runs:

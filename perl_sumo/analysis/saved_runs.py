@@ -18,6 +18,7 @@ import pandas as pd
 
 from perl_sumo.analysis import safety
 from perl_sumo.analysis.tables import controller_order
+from perl_sumo.errors import ConfigError
 from perl_sumo.records.files import read_records, run_folders
 from perl_sumo.records.schema import (
     IDENTITY,
@@ -135,8 +136,19 @@ def load_runs(
 
 
 def has_runs(batch_dir: Path) -> bool:
-    """Whether ``batch_dir`` holds at least one published run folder (``runs/<run_id>/``)."""
+    """Whether ``batch_dir`` holds at least one published run folder (``runs/<run_id>/``) or
+    is one run's folder."""
     return bool(run_folders(batch_dir))
+
+
+def no_runs(batch_dir: Path) -> str:
+    """The one-line error for a folder without saved runs."""
+    if not Path(batch_dir).is_dir():
+        return f"{batch_dir}: no saved runs (no such folder)"
+    return (
+        f"{batch_dir}: no saved runs (expected {batch_dir}/runs/<run_id>/record.json, "
+        f"or {batch_dir}/record.json for one run's folder)"
+    )
 
 
 LOAD_IDENTITY = IDENTITY
@@ -151,8 +163,13 @@ def load_batch(batch_dir: Path | str) -> pd.DataFrame:
     step log as ``perl-sumo report`` does), the traffic KPIs of SUMO runs as
     ``traffic:<group>:<kpi>`` (``group`` ``all`` or ``platoon``, the KPIs of
     :class:`perl_sumo.analysis.traffic.TripKPIs`), ``wall_time_s`` and ``run_dir``. Records
-    that cannot be read are left out (with a logged warning)."""
-    runs, _ = load_runs(Path(batch_dir))
+    that cannot be read are left out (with a logged warning). A single run's folder
+    (``perl-sumo run --out``, ``ps.run(..., out=...)``) gives one row. Raises
+    :class:`~perl_sumo.errors.ConfigError` when the folder holds no saved run."""
+    batch_dir = Path(batch_dir)
+    if not has_runs(batch_dir):
+        raise ConfigError(no_runs(batch_dir))
+    runs, _ = load_runs(batch_dir)
     rows = []
     for saved in runs:
         message = str(saved.get(MESSAGE) or "").splitlines()

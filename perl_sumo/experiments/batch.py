@@ -34,7 +34,6 @@ from collections.abc import Generator
 from pathlib import Path
 
 import pandas as pd
-from tqdm import tqdm
 
 from perl_sumo import io
 from perl_sumo.errors import ConfigError, did_you_mean, show
@@ -47,6 +46,7 @@ from perl_sumo.experiments.execute import (
     final_dir,
     reference_spec,
 )
+from perl_sumo.experiments.progress import progress as progress_bar
 from perl_sumo.experiments.run_files import is_complete
 from perl_sumo.experiments.summary import summarize, write_summary
 from perl_sumo.records import status as st
@@ -165,7 +165,7 @@ def run_batch(
         for stale in runs_dir.glob(".*.partial"):  # left by a killed batch; we hold the lock
             shutil.rmtree(stale, ignore_errors=True)
         todo = [s for s in specs if not _done(runs_dir, s, retry_failed)]
-        bar = tqdm(total=len(todo), desc=experiment, unit="run", disable=not progress)
+        bar = progress_bar(len(todo), experiment, enabled=progress)
         results: Generator[tuple[RunSpec, dict], None, None]
         if not todo:
             nothing: tuple[tuple[RunSpec, dict], ...] = ()

@@ -45,7 +45,7 @@ from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.analysis.traffic import traffic_summary
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.run_files import write_steps
-from perl_sumo.experiments.runner import run
+from perl_sumo.experiments.runner import RunResult, run
 from perl_sumo.platoon.plant import Plant
 from perl_sumo.records import schema
 from perl_sumo.records import status as st
@@ -239,6 +239,16 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     is closed whatever happens, so that another run can start in the same process (``paper``,
     a reused batch worker and a dask worker run many runs in sequence).
     """
+    record, _, problem = run_into_result(spec, folder)
+    if strict and isinstance(problem, ConfigError):
+        raise problem
+    return record
+
+
+def run_into_result(spec: RunSpec, folder: Path) -> tuple[dict, RunResult | None, Exception | None]:
+    """:func:`run_into` for the Python API: the record, the loop's :class:`RunResult` (``None``
+    when the run failed before it ended) and the exception that failed it (``None`` if none),
+    the record written in every case."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     for name in (RECORD, STEPS, *SUMO_OUTPUTS):  # an earlier run's outputs would mislead
@@ -247,7 +257,8 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     t0 = time.perf_counter()
     plant: Plant | None = None
     sim: SumoPlant | None = None  # the same plant, when it is SUMO's
-    bad_input: ConfigError | None = None
+    result: RunResult | None = None
+    problem: Exception | None = None
     try:
         reference = spec.controller == REFERENCE
         controller = REFERENCE_LOOP if reference else spec.controller
@@ -293,8 +304,7 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         record["startup_s"] = loop_wall_s - control_wall_s
         record["realtime_factor"] = simulated_s / control_wall_s if control_wall_s > 0 else math.nan
     except Exception as exc:  # recorded, and the other runs go on
-        if strict and isinstance(exc, ConfigError):
-            bad_input = exc
+        problem = exc
         record["status"] = st.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
         record["message"] = traceback.format_exc()
     finally:
@@ -311,9 +321,7 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     record["wall_time_s"] = time.perf_counter() - t0
     record["peak_rss_mb"] = peak_rss_mb()
     write_record(folder, record)
-    if bad_input is not None:
-        raise bad_input
-    return record
+    return record, result, problem
 
 
 def partial_dir(runs_dir: Path, spec: RunSpec) -> Path:

@@ -113,6 +113,11 @@ class RunResult:
     control started, ``start_wait_s``, ``formation_wait_s``, ``insert_retries``,
     ``sumo_collisions``, ``red_light_violations``; see
     :attr:`~perl_sumo.sim.sumo.plant.SumoPlant.plant_info`); empty for the point-mass plant."""
+    traffic: dict = field(default_factory=dict)
+    """The corridor KPIs of a SUMO run, as in its record's ``traffic``
+    (:func:`perl_sumo.analysis.traffic.traffic_summary`: ``all`` and ``platoon`` trips, and
+    ``edges``); filled by :func:`perl_sumo.run` (``ps.run``), empty from this module's
+    :func:`run` and for the point-mass plant."""
 
 
 @run_threads()

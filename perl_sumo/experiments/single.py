@@ -7,18 +7,18 @@ The folder looks like one batch run folder (:mod:`perl_sumo.experiments.execute`
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import tempfile
 from pathlib import Path
 
 from perl_sumo.errors import ConfigError, did_you_mean, show
-from perl_sumo.experiments.execute import RunSpec, choose_plant, run_into
+from perl_sumo.experiments.execute import RunSpec, choose_plant, run_into, run_into_result
 from perl_sumo.experiments.runner import RunResult
 from perl_sumo.experiments.runner import run as runner_run
 from perl_sumo.platoon.plant import Plant
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.schema import ERROR_PRESETS, Config, ErrorModel, Scenario
-from perl_sumo.sim.sumo.setup import sumo_plant
 
 
 def run_spec(
@@ -83,21 +83,27 @@ def run(
     *args: str | ErrorModel | int,
     seed: int = 0,
     plant: str | Plant | None = None,
-    out: Path | None = None,
+    out: Path | str | None = None,
     config_path: Path | None = None,
     error_name: str | None = None,
 ) -> RunResult:
-    """One run from Python, on the plant the CLI would choose; returns its :class:`RunResult`.
+    """One run from Python, as ``perl-sumo run`` does it; returns its :class:`RunResult`.
 
     ``run(cfg, "corridor", "mpc+q", "affine", seed=0)`` (a loaded config and names) or
     ``run(scenario, "mpc+q", error, seed=0)`` (objects; ``error`` an :class:`ErrorModel` or a
     preset name of :data:`~perl_sumo.scenario.schema.ERROR_PRESETS`). ``plant``: ``sumo`` when
     the scenario has a ``sumo`` block, else ``pointmass`` (as ``perl-sumo run --plant``).
-    In SUMO, SUMO's own outputs go to ``out`` (default: a temporary folder, removed when the
-    run has ended: pass ``out`` to keep them) and the
-    scenario's SUMO paths are relative to ``config_path``'s folder (with a ``Config``: its
-    file; else the current folder). The older form ``run(scenario, controller, error, seed,
-    error_name, plant=<a Plant object>)`` still works: a plant object is used as it is.
+
+    With ``out``, the run's folder is written exactly as ``perl-sumo run --out`` writes it
+    (``record.json``, ``steps.parquet`` and, in SUMO, SUMO's outputs under the same names:
+    :mod:`perl_sumo.experiments.execute`); without, the same run goes to a temporary folder,
+    removed when the run has ended. Either way the result carries the record's status, metrics
+    and, in SUMO, corridor KPIs (:attr:`RunResult.traffic`). The scenario's SUMO paths are
+    relative to ``config_path``'s folder (with a ``Config``: its file; else the current
+    folder). Bad input raises :class:`ConfigError`; an exception inside the run is raised
+    again once the record is written. The older form ``run(scenario, controller, error, seed,
+    error_name, plant=<a Plant object>)`` still works: a plant object is used as it is (no
+    folder, no record).
     """
     if isinstance(what, Config):
         if len(args) != 3:
@@ -132,13 +138,34 @@ def run(
         error = presets[error_name]
     if plant is not None and not isinstance(plant, str):  # a plant object, as runner.run takes
         return runner_run(scenario, controller, error, seed, error_name, plant=plant)
-    chosen = choose_plant(scenario, plant)
-    if chosen != "sumo":
-        return runner_run(scenario, controller, error, seed, error_name, plant=None)
     base = Path(config_path) if config_path is not None else Path.cwd() / "scenarios.yaml"
+    spec = RunSpec(
+        "run",
+        scenario,
+        controller,
+        error_name,
+        error,
+        seed,
+        choose_plant(scenario, plant),
+        (),
+        str(base),
+    )
     if out is not None:
-        sim = sumo_plant(scenario, base, Path(out) / "run", seed, controller=controller)
-        return runner_run(scenario, controller, error, seed, error_name, plant=sim)
-    with tempfile.TemporaryDirectory(prefix="perl-sumo-") as tmp:  # removed with SUMO's outputs
-        sim = sumo_plant(scenario, base, Path(tmp) / "run", seed, controller=controller)
-        return runner_run(scenario, controller, error, seed, error_name, plant=sim)
+        return _run_folder(spec, Path(out))
+    with tempfile.TemporaryDirectory(prefix="perl-sumo-") as tmp:  # removed with the outputs
+        return _run_folder(spec, Path(tmp))
+
+
+def _run_folder(spec: RunSpec, folder: Path) -> RunResult:
+    """Run ``spec`` into ``folder`` (:func:`run_into_result`); the result with its record's
+    status, metrics and traffic KPIs."""
+    record, result, problem = run_into_result(spec, folder)
+    if problem is not None:
+        raise problem
+    assert result is not None  # no exception: the loop ended
+    return dataclasses.replace(
+        result,
+        status=record["status"],
+        metrics=dict(record["metrics"]),
+        traffic=dict(record.get("traffic") or {}),
+    )

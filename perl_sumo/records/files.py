@@ -108,7 +108,10 @@ def read_records(folders: Iterable[Path]) -> Records:
 
 def run_folders(batch_dir: Path) -> list[Path]:
     """The published run folders of a batch folder (``runs/<run_id>/``, by name): not the
-    ``.<run_id>.partial`` folders of runs in progress or killed; none without ``runs/``."""
+    ``.<run_id>.partial`` folders of runs in progress or killed; none without ``runs/``. A
+    single run's folder (``perl-sumo run --out``: ``record.json`` in it) is its one run."""
+    if (Path(batch_dir) / schema.RECORD).is_file():
+        return [Path(batch_dir)]
     runs = Path(batch_dir) / RUNS
     if not runs.is_dir():
         return []

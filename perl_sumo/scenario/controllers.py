@@ -6,7 +6,9 @@ Names only: the loader checks a scenario file's controllers here without importi
 
 from __future__ import annotations
 
-from perl_sumo.errors import ConfigError
+import difflib
+
+from perl_sumo.errors import SHOW_CHARS, ConfigError, show
 
 CONTROLLERS: dict[str, str] = {
     "mpc": "none",
@@ -78,7 +80,11 @@ def sumo_model(name: str, where: str = "controller") -> str:
     model = MODELS.get(key.lower())
     if model is None:
         valid = ", ".join(PREFIX + m for m in dict.fromkeys(MODELS))
-        raise ConfigError(f"{where}: unknown SUMO car-following model '{key}' (valid: {valid})")
+        close = difflib.get_close_matches(key.lower()[:SHOW_CHARS], list(MODELS), n=1)
+        hint = f"did you mean '{PREFIX}{close[0]}'? " if close else ""
+        raise ConfigError(
+            f"{where}: unknown SUMO car-following model {show(key)} ({hint}valid: {valid})"
+        )
     return model
 
 
@@ -90,7 +96,11 @@ def check_controller(name: str, where: str = "controller") -> str:
         sumo_model(name, where)
         return "none"
     if name not in CONTROLLERS:
+        names = [*CONTROLLERS, *(PREFIX + m for m in MODELS)]
+        close = difflib.get_close_matches(name.lower()[:SHOW_CHARS], names, n=1)
+        hint = f"did you mean '{close[0]}'? " if close else ""
         raise ConfigError(
-            f"{where}: unknown controller '{name}' (valid: {', '.join(CONTROLLERS)}, sumo:<model>)"
+            f"{where}: unknown controller {show(name)} "
+            f"({hint}valid: {', '.join(CONTROLLERS)}, sumo:<model>)"
         )
     return CONTROLLERS[name]

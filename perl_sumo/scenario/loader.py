@@ -179,14 +179,14 @@ def _section(raw: dict, key: str, label: str, what: str) -> dict:
     return body
 
 
-def _check_scenario(scenario: Scenario, where: str) -> Scenario:
+def check_scenario(scenario: Scenario, where: str) -> Scenario:
     """``scenario``, its scripted leader checked within the MPC's speed limits."""
     if scenario.leader.profile != "sumo":
         check_leader_speeds(scenario, f"{where}.leader")
     return scenario
 
 
-def _experiment(
+def check_experiment(
     exp: Experiment, where: str, scenarios: dict[str, Scenario], errors: dict[str, ErrorModel]
 ) -> Experiment:
     """``exp`` with its names, controllers and every swept scenario checked."""
@@ -202,7 +202,7 @@ def _experiment(
             for key, value in zip(keys, combo, strict=True):
                 swept = resolve_sweep(swept, key, f"{where}.sweep", value)
             what = ", ".join(f"{k} = {v:g}" for k, v in zip(keys, combo, strict=True))
-            _check_scenario(swept, f"{where}.sweep ({scen} with {what}): scenarios.{scen}")
+            check_scenario(swept, f"{where}.sweep ({scen} with {what}): scenarios.{scen}")
     return exp
 
 
@@ -239,13 +239,15 @@ def load_config(path: str | Path) -> Config:
     for name, body in _section(raw, "scenarios", label, "scenario").items():
         name = check_name(name, f"{label}: scenarios", "scenario")
         where = f"{label}: scenarios.{name}"
-        scenarios[name] = _check_scenario(build(Scenario, body, where, name=name), where)
+        scenarios[name] = check_scenario(build(Scenario, body, where, name=name), where)
 
     experiments = {}
     for name, body in _section(raw, "experiments", label, "experiment").items():
         name = check_name(name, f"{label}: experiments", "experiment")
         where = f"{label}: experiments.{name}"
-        experiments[name] = _experiment(build(Experiment, body, where), where, scenarios, errors)
+        experiments[name] = check_experiment(
+            build(Experiment, body, where), where, scenarios, errors
+        )
     if "paper" not in raw:
         return Config(
             path=label, scenarios=scenarios, errors=errors, paper=None, experiments=experiments
