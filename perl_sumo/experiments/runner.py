@@ -18,6 +18,9 @@ time stamp of the state; the plant time for the point-mass plant), ``vehicle_id`
 ``leader``, ``f1``..``fI`` for the point-mass plant), ``edge`` and ``lane`` (SUMO's; empty for
 the point-mass plant) and ``road_pos_m``, a position along the road common to all vehicles
 (``p_m`` plus the plant's ``road_offset_m``: along the leader's route from its start in SUMO).
+Its ``a_mps2`` at t is the acceleration applied over the coming step [t, t + dt] (the model's
+a_k, eq. 1), so it equals SUMO's FCD ``acceleration`` at t + dt (SUMO's is over the step that
+ended at t); speeds and positions agree at the same time.
 What the plant can do and report is declared by it (:class:`~perl_sumo.platoon.plant.Plant`).
 """
 
