@@ -25,7 +25,7 @@ scenarios:
       phases: [[2.0, 0.0], [5.5, -2.0], [5.5, 2.0], [2.0, 0.0]]
     sumo: {sumocfg: sumo_scenarios/straight/straight.sumocfg}
 
-  # Scenario 2 with a truck as follower 2 (issue 12 item 5): its own lag (the plant's and the
+  # Scenario 2 with a truck as follower 2: its own lag (the plant's and the
   # MPC's model of it), length and limits; every vehicle's limits on. Point-mass plant only.
   truck-s2:
     description: "Scenario 2 with follower 2 a truck: 12 m, tau 1.0 s, a_max 1.0, decel 3.5/6"
@@ -121,7 +121,7 @@ scenarios:
       speed_mps: 15.0
       phases: [[2.0, 0.0], [5.5, -2.0], [5.5, 2.0], [2.0, 0.0]]
 
-  # A realistic loop (issue 12; results/README.md#a-realistic-control-loop): vehicle limits on
+  # A realistic loop (results/README.md#a-realistic-control-loop): vehicle limits on
   # (a_max 2.6, comfortable 4.5, emergency 9 m/s^2) and 5 m vehicles (a collision is a gap <= 0).
   # The robustness sweep is Scenario 2 with sensing noise (n1) x 0.1 s delay on both links (d1)
   # x 10% bursty loss on both links (l1: Gilbert-Elliott, mean burst 1 / 0.18 = 5.6 steps).
@@ -215,6 +215,15 @@ experiments:
     errors: [none, affine, quadratic]   # the paper's two errors, and none as a reference
     seeds: [0, 1, 2, 3, 4]
 
+  # The worked study of examples/corridor_study.py (perl-sumo batch scenarios.yaml --experiment
+  # corridor-study --set duration_s=60 --set sumo.fcd=all --out results/corridor_study).
+  corridor-study:
+    scenarios: [corridor]
+    reference_run: true
+    controllers: [mpc+q, sumo:idm]
+    errors: [affine]
+    seeds: [0, 1]
+
   corridor-perl:
     scenarios: [corridor]
     controllers: [mpc, mpc+q, mpc+nn]
@@ -229,7 +238,7 @@ experiments:
     sweep: [["vehicle.tau_s", [0.5, 0.7]]]
     plant: pointmass
 
-  # A heterogeneous platoon: a truck as follower 2 (issue 12 item 5).
+  # A heterogeneous platoon: a truck as follower 2.
   truck:
     scenarios: [truck-s2]
     controllers: [mpc, mpc+nn, mpc+q, mpc+oracle]
@@ -237,7 +246,7 @@ experiments:
     seeds: [0, 1, 2, 3, 4]
     plant: pointmass
 
-  # A realistic loop (issue 12), point-mass plant, vehicle limits on; results/README.md.
+  # A realistic loop, point-mass plant, vehicle limits on; results/README.md.
   robustness:
     scenarios: [robust-n0-d0-l0, robust-n1-d0-l0, robust-n0-d1-l0, robust-n1-d1-l0,
                 robust-n0-d0-l1, robust-n1-d0-l1, robust-n0-d1-l1, robust-n1-d1-l1]

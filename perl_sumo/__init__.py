@@ -9,6 +9,9 @@ Notebook use::
     result.metrics    # dict: CAE_p, CAE_v, MAE_p, MAE_v, min_spacing_m, ...
     ps.run(cfg, "corridor", "mpc+q", "affine", seed=0)  # by name; in SUMO (a sumo block)
     runs = ps.load_batch("results/compare")  # one row per run: identity, status, metrics, traffic
+    short = ps.override(cfg, "corridor", {"duration_s": 60, "sumo.fcd": "all"})  # as --set
+    ps.run_batch(short, "corridor-study", "results/study")  # as perl-sumo batch
+    ps.write_report("results/study")  # as perl-sumo report: tables and figures
 """
 
 from __future__ import annotations
@@ -26,6 +29,9 @@ _LAZY = {
     "RunResult": "perl_sumo.experiments.runner",
     "run": "perl_sumo.experiments.single",
     "load_batch": "perl_sumo.analysis.saved_runs",
+    "override": "perl_sumo.scenario.overrides",
+    "run_batch": "perl_sumo.experiments.batch",
+    "write_report": "perl_sumo.analysis.report",
     "load_config": "perl_sumo.scenario.loader",
     "ERROR_PRESETS": "perl_sumo.scenario.schema",
     "Config": "perl_sumo.scenario.schema",
@@ -34,10 +40,13 @@ _LAZY = {
 }
 
 if TYPE_CHECKING:
+    from perl_sumo.analysis.report import write_report
     from perl_sumo.analysis.saved_runs import load_batch
+    from perl_sumo.experiments.batch import run_batch
     from perl_sumo.experiments.runner import RunResult
     from perl_sumo.experiments.single import run
     from perl_sumo.scenario.loader import load_config
+    from perl_sumo.scenario.overrides import override
     from perl_sumo.scenario.schema import ERROR_PRESETS, Config, ErrorModel, Scenario
 
 
@@ -65,5 +74,8 @@ __all__ = [
     "__version__",
     "load_batch",
     "load_config",
+    "override",
     "run",
+    "run_batch",
+    "write_report",
 ]

@@ -29,6 +29,11 @@ def test_corridor_study_runs_and_draws(tmp_path):
         steps = pd.read_parquet(out / "runs" / rec["run_id"] / "steps.parquet")
         assert steps["time_s"].nunique() == 81
         assert rec["traffic"]["all"]["vehicles"] >= 5
-    for name in ("speed_spacing.png", "time_space.png"):
-        assert (out / "figures" / name).stat().st_size > 10_000
+    assert (out / "figures" / "speed_spacing.png").stat().st_size > 10_000
+    for name in ("road_time_space.png", "errors.png"):  # the report's, ps.write_report
+        assert (out / "report" / "figures" / f"corridor__affine__{name}").stat().st_size > 10_000
+    assert (out / "report" / "traffic.csv").exists()
+    source = (ROOT / "examples" / "corridor_study.py").read_text()
+    imports = [ln for ln in source.splitlines() if ln.startswith(("import ", "from "))]
+    assert not [ln for ln in imports if "perl_sumo." in ln]  # the public API only
     assert "total_time_loss_s" in done.stdout and "CAE_p" in done.stdout

@@ -11,7 +11,14 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 from perl_sumo import io
-from perl_sumo.scenario.controllers import LABELS
+from perl_sumo.analysis.plot_style import (
+    PLANT_TIME,
+    controller_label,
+    legend_everywhere,
+    time_axis,
+    vehicle_color,
+    vehicle_label,
+)
 from perl_sumo.scenario.schema import PaperExperiment
 
 Logs = dict[tuple[str, str, str, int], pd.DataFrame]
@@ -23,33 +30,35 @@ def _save(fig: plt.Figure, path: Path) -> None:
 
 
 def time_space(logs: dict[str, pd.DataFrame], title: str, path: Path) -> None:
-    """Top: trajectories (solid) over references (dashed) per controller; bottom: p - p*."""
+    """:func:`time_space_figure` into the PNG file ``path``."""
+    _save(time_space_figure(logs, title), path)
+
+
+def time_space_figure(logs: dict[str, pd.DataFrame], title: str) -> plt.Figure:
+    """Top: trajectories (solid) over references (dashed) per controller; bottom: p - p*.
+    One colour per vehicle (:mod:`perl_sumo.analysis.plot_style`), a legend on every panel."""
     fig, axes = plt.subplots(
         2, len(logs), figsize=(4 * len(logs), 6.5), sharex=True, sharey="row", squeeze=False
     )
     for j, (ctrl, steps) in enumerate(logs.items()):
         top, bottom = axes[0, j], axes[1, j]
+        t_col, t_label = time_axis(steps)
         for vid, veh in steps.groupby("vehicle"):
-            color = f"C{vid}"
-            top.plot(
-                veh["time_s"],
-                veh["p_m"],
-                color=color,
-                lw=1.2,
-                label="leader" if vid == 0 else f"follower {vid}",
-            )
-            top.plot(veh["time_s"], veh["p_ref_m"], color="k", lw=0.7, ls="--")
+            color, label = vehicle_color(vid), vehicle_label(vid)
+            top.plot(veh[t_col], veh["p_m"], color=color, lw=1.2, label=label)
+            top.plot(veh[t_col], veh["p_ref_m"], color="k", lw=0.7, ls="--")
             if vid > 0:
-                bottom.plot(veh["time_s"], veh["p_m"] - veh["p_ref_m"], color=color, lw=1.0)
-        top.set_title(LABELS.get(ctrl, ctrl))
+                error = veh["p_m"] - veh["p_ref_m"]
+                bottom.plot(veh[t_col], error, color=color, lw=1.0, label=label)
+        top.set_title(controller_label(ctrl))
         bottom.axhline(0.0, color="k", lw=0.6, ls="--")
-        bottom.set_xlabel("time [s]")
+        bottom.set_xlabel(t_label)
     axes[0, 0].set_ylabel("position [m] (dashed: reference)")
     axes[1, 0].set_ylabel("position error p - p* [m]")
-    axes[0, 0].legend(fontsize=7, loc="upper left")
+    legend_everywhere(fig, fontsize=7, loc="upper left")
     fig.suptitle(title)
     fig.tight_layout()
-    _save(fig, path)
+    return fig
 
 
 def velocity_error(tests: dict[str, dict[str, pd.DataFrame]], path: Path) -> None:
@@ -57,19 +66,21 @@ def velocity_error(tests: dict[str, dict[str, pd.DataFrame]], path: Path) -> Non
     ncol = 2
     nrow = (len(tests) + 1) // ncol
     fig, axes = plt.subplots(nrow, ncol, figsize=(11, 3.6 * nrow), sharex=True, squeeze=False)
+    t_label = PLANT_TIME[1]
     for ax, (test, logs) in zip(axes.flat, tests.items(), strict=False):
         for ctrl, steps in logs.items():
+            t_col, t_label = time_axis(steps)
             f = steps[steps["vehicle"] >= 1]
-            err = (f["v_mps"] - f["v_ref_mps"]).groupby(f["time_s"]).mean()
-            ax.plot(err.index, err.to_numpy(), lw=1.1, label=LABELS.get(ctrl, ctrl))
+            err = (f["v_mps"] - f["v_ref_mps"]).groupby(f[t_col]).mean()
+            ax.plot(err.index, err.to_numpy(), lw=1.1, label=controller_label(ctrl))
         ax.axhline(0.0, color="k", lw=0.6, ls="--")
         ax.set_title(test)
         ax.set_ylabel("mean v - v* [m/s]")
     for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
+        ax.set_xlabel(t_label)
     for ax in list(axes.flat)[len(tests) :]:
         ax.set_visible(False)
-    axes[0, 0].legend(fontsize=8)
+    legend_everywhere(fig, fontsize=8)
     fig.tight_layout()
     _save(fig, path)
 

@@ -25,8 +25,14 @@ from perl_sumo import io
 from perl_sumo.analysis import figures, safety
 from perl_sumo.analysis.fcd import fcd_on_road, run_fcd
 from perl_sumo.analysis.lights import Signal, redefined_lights, route_signals
+from perl_sumo.analysis.plot_style import (
+    controller_label,
+    legend_everywhere,
+    time_axis,
+    vehicle_color,
+    vehicle_label,
+)
 from perl_sumo.analysis.road import Road, leader_edges, run_files, run_road
-from perl_sumo.scenario.controllers import LABELS
 
 GAP_FACTOR = 1.5
 """Consecutive FCD records of a vehicle further apart than this many periods are not joined
@@ -40,10 +46,6 @@ def _save(fig: plt.Figure, path: Path) -> None:
     plt.close(fig)
 
 
-def _label(ctrl: str) -> str:
-    return LABELS.get(ctrl, ctrl)
-
-
 def time_space(logs: Mapping[str, pd.DataFrame], title: str, path: Path) -> Path:
     """Trajectories over references per controller (top) and p - p* (bottom); one panel per
     controller (:func:`perl_sumo.analysis.figures.time_space`)."""
@@ -52,6 +54,12 @@ def time_space(logs: Mapping[str, pd.DataFrame], title: str, path: Path) -> Path
 
 
 def errors_over_time(logs: Mapping[str, pd.DataFrame], title: str, path: Path) -> Path:
+    """:func:`errors_over_time_figure` into the PNG file ``path``."""
+    _save(errors_over_time_figure(logs, title), path)
+    return path
+
+
+def errors_over_time_figure(logs: Mapping[str, pd.DataFrame], title: str) -> plt.Figure:
     """Velocity error v - v* [m/s] (top) and spacing error s - s* [m] (bottom) against time,
     one line per follower, one column per controller."""
     fig, axes = plt.subplots(
@@ -59,34 +67,32 @@ def errors_over_time(logs: Mapping[str, pd.DataFrame], title: str, path: Path) -
     )
     for j, (ctrl, steps) in enumerate(logs.items()):
         top, bottom = axes[0, j], axes[1, j]
+        t_col, t_label = time_axis(steps)
         spacing_error = safety.spacing_error_m(steps)
+        lead = steps[steps["vehicle"] == 0]
+        times = pd.Series(lead[t_col].to_numpy(), index=lead["time_s"].to_numpy())
         for vid, veh in steps[steps["vehicle"] >= 1].groupby("vehicle"):
-            color = f"C{vid}"
-            top.plot(
-                veh["time_s"],
-                veh["v_mps"] - veh["v_ref_mps"],
-                color=color,
-                lw=1.0,
-                label=f"follower {vid}",
-            )
-            bottom.plot(spacing_error.index, spacing_error[vid].to_numpy(), color=color, lw=1.0)
+            color, label = vehicle_color(vid), vehicle_label(vid)
+            error = veh["v_mps"] - veh["v_ref_mps"]
+            top.plot(veh[t_col], error, color=color, lw=1.0, label=label)
+            t = times.reindex(spacing_error.index).to_numpy()
+            bottom.plot(t, spacing_error[vid].to_numpy(), color=color, lw=1.0, label=label)
         for ax in (top, bottom):
             ax.axhline(0.0, color="k", lw=0.6, ls="--")
-        top.set_title(_label(ctrl))
-        bottom.set_xlabel("time [s]")
+        top.set_title(controller_label(ctrl))
+        bottom.set_xlabel(t_label)
     axes[0, 0].set_ylabel("velocity error v - v* [m/s]")
     axes[1, 0].set_ylabel("spacing error s - s* [m]")
-    axes[0, 0].legend(fontsize=7)
+    legend_everywhere(fig, fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
-    _save(fig, path)
-    return path
+    return fig
 
 
 def spacing_amplification(max_errors: Mapping[str, pd.DataFrame], title: str, path: Path) -> Path:
     """max_t |s_i - s*_i| against follower index i, one line per controller (mean over seeds,
-    bars: min to max over seeds). ``max_errors[ctrl]``: one row per seed, columns 1..I.
-    A line that rises along the platoon is string-unstable."""
+    bars: min to max over seeds, said on the axis). ``max_errors[ctrl]``: one row per seed,
+    columns 1..I. A line that rises along the platoon is string-unstable."""
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for ctrl, frame in max_errors.items():
         idx = np.asarray(frame.columns, float)
@@ -99,10 +105,10 @@ def spacing_amplification(max_errors: Mapping[str, pd.DataFrame], title: str, pa
             marker="o",
             lw=1.2,
             capsize=3,
-            label=f"{_label(ctrl)} ({len(frame)} seed{'s' if len(frame) > 1 else ''})",
+            label=f"{controller_label(ctrl)} ({len(frame)} seed{'s' if len(frame) > 1 else ''})",
         )
     ax.set_xlabel("follower index i")
-    ax.set_ylabel("max |spacing error| [m]")
+    ax.set_ylabel("max |spacing error| [m]\n(mean over seeds; bars: min to max)")
     ax.set_ylim(bottom=0.0)
     locator = ax.xaxis.get_major_locator()  # the axis's AutoLocator, whole followers only
     if isinstance(locator, MaxNLocator):
@@ -224,16 +230,20 @@ def road_time_space(
             segments = _background_segments(others)
             lines = LineCollection(list(segments), colors="0.6", linewidths=0.5, zorder=2)
             ax.add_collection(lines)
-        for k, vid in enumerate(ids):
+        for vid in ids:
             car = steps[steps["vehicle_id"] == vid]
-            label = f"{vid} (leader)" if k == 0 and vid != "leader" else str(vid)
-            ax.plot(car["sumo_time_s"], car["road_pos_m"], color=f"C{k}", lw=1.3, label=label)
+            k = int(car["vehicle"].iloc[0])
+            label = vehicle_label(k, vid)
+            ax.plot(
+                car["sumo_time_s"], car["road_pos_m"], color=vehicle_color(k), lw=1.3, label=label
+            )
         t0, t1 = float(steps["sumo_time_s"].min()), float(steps["sumo_time_s"].max())
         ax.set_xlim(t0, t1)
         _draw_marks(ax, roads[ctrl], lo, hi)
         shown = [s for s in signals.get(ctrl, ()) if lo <= s.road_pos_m <= hi]
         _draw_signals(ax, shown, t0, t1)
-        ax.set_title(f"{_label(ctrl)}: {n_bg} background vehicles" if n_bg else _label(ctrl))
+        name = controller_label(ctrl)
+        ax.set_title(f"{name}: {n_bg} background vehicles" if n_bg else name)
         ax.set_xlabel("SUMO time [s]")
         ax.legend(fontsize=7, loc="upper left")
     axes[0, 0].set_ylim(lo, hi)

@@ -123,7 +123,7 @@ def unique(specs: list[RunSpec]) -> list[RunSpec]:
     return list(seen.values())
 
 
-EXECUTORS = ("local", "dask")
+EXECUTORS = ("local", "dask", "inline")
 
 
 def run_batch(
@@ -143,6 +143,9 @@ def run_batch(
     at a time and reused for the next. ``executor="dask"`` runs on a dask.distributed cluster
     (:mod:`perl_sumo.experiments.dask_executor`): the one at ``scheduler``
     (``tcp://host:8786``), or a local cluster of ``jobs`` single-threaded worker processes.
+    ``executor="inline"`` runs them one after another in this process (``jobs`` unused): for a
+    script without an ``if __name__ == "__main__":`` guard, which spawned workers would import
+    and run again, and for a notebook; a run that crashes the interpreter ends the batch there.
     Either way this process alone writes ``out``, under the folder's lock
     (:mod:`perl_sumo.experiments.lock`), so resuming and ``retry_failed`` behave the same.
 
@@ -172,6 +175,8 @@ def run_batch(
             results = (r for r in nothing)
         elif executor == "dask":
             results = dask_executor.run_dask(todo, runs_dir, jobs, scheduler)
+        elif executor == "inline":
+            results = ((spec, execute(spec, runs_dir)) for spec in todo)
         else:
             results = _run_local(todo, runs_dir, jobs)
         try:

@@ -95,3 +95,12 @@ def with_seeds(cfg: Config, name: str, seeds: Sequence[int] | None) -> Config:
     except ValueError as exc:
         raise ConfigError(f"--seeds {' '.join(map(str, seeds))}: {exc}") from None
     return dataclasses.replace(cfg, experiments={**cfg.experiments, name: new})
+
+
+def override(
+    cfg: Config, scenarios: str | Iterable[str], settings: typing.Mapping[str, typing.Any]
+) -> Config:
+    """``ps.override``: ``cfg`` with the dotted ``settings`` set in the named scenario(s), as
+    ``--set`` does: ``ps.override(cfg, "corridor", {"duration_s": 60, "sumo.fcd": "all"})``."""
+    names = [scenarios] if isinstance(scenarios, str) else list(scenarios)
+    return apply(cfg, names, list(settings.items()))
