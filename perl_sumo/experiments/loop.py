@@ -18,7 +18,7 @@ with status ``collision``, the colliding state logged.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -77,6 +77,7 @@ class RunLoop:
         """Clock times [s] at which the loop started (before ``plant.reset``) and the plant was
         about to be closed."""
         self._state: PlatoonState | None = None
+        self._decided = (-1, 0.0, 0.0, 0.0)  # the step decided, and its first clock stamps
 
     @property
     def rows(self) -> int:
@@ -88,20 +89,30 @@ class RunLoop:
         clock = time.perf_counter
         self.started_s = clock()
         try:
-            self.start()
-            while self.k < self.steps:
-                self.step()
+            if self.guarded(self.start):
+                while self.k < self.steps and self.guarded(self.step):
+                    pass
+        finally:
+            self.closed_s = clock()
+            self.plant.close()
+
+    def guarded(self, phase: Callable[[], None]) -> bool:
+        """Run ``phase`` (:meth:`start`, :meth:`step`, :meth:`decide` or :meth:`advance`);
+        ``False`` if the run ended in it: a collision (:attr:`status` ``collision: ...``, the
+        state that collided logged) or the plant's :class:`PlantError` (``aborted: ...``)."""
+        try:
+            phase()
         except Collision as exc:
             self.status = str(exc)  # "collision: follower i ... at t=..."
             if exc.state is not None:  # log the state that collided
                 self.k += 1
                 self._log_state(exc.state)
                 self._log_limits()
+            return False
         except PlantError as exc:
             self.status = f"aborted: {exc}"
-        finally:
-            self.closed_s = clock()
-            self.plant.close()
+            return False
+        return True
 
     def start(self) -> None:
         """Place the platoons at t_0 and log their states."""
@@ -113,13 +124,20 @@ class RunLoop:
         self._log_state(state)
 
     def step(self) -> None:
-        """One control step of every platoon, one plant step, t_k -> t_{k+1}.
+        """One control step of every platoon, one plant step, t_k -> t_{k+1}:
+        :meth:`decide`, then :meth:`advance`.
 
         Raises
         ------
         Collision, PlantError
             From the plant, or the platoon diverged.
         """
+        self.decide()
+        self.advance()
+
+    def decide(self) -> None:
+        """The first phases of step k: every platoon's references and predictions, and its
+        controller's command (:attr:`ControlledPlatoon.u_mpc`), the residual not yet added."""
         clock, k, platoons = time.perf_counter, self.k, self.platoons
         t0 = clock()
         for platoon in platoons:
@@ -127,7 +145,15 @@ class RunLoop:
         t1 = clock()
         for platoon in platoons:
             platoon.solve()
-        t2 = clock()
+        self._decided = (k, t0, t1, clock())
+
+    def advance(self) -> None:
+        """The rest of step k after :meth:`decide`: the residual, the actuation, the log, one
+        plant step and the learners' update, t_k -> t_{k+1}."""
+        k, t0, t1, t2 = self._decided
+        if k != self.k:
+            raise RuntimeError(f"advance of step {self.k} without its decide")
+        clock, platoons = time.perf_counter, self.platoons
         for platoon in platoons:
             platoon.correct()
         t3 = clock()
@@ -137,6 +163,7 @@ class RunLoop:
         for platoon in platoons:
             platoon.record(k)
         t5 = clock()
+        self._decided = (-1, 0.0, 0.0, 0.0)
         state = self.plant.step(self.plant_commands())
         t6 = clock()
         plant = self.plant

@@ -193,6 +193,11 @@ class ControlledPlatoon:
         """The step's commands [m/s]: sent, acted on (after the downlink), applied (after the
         injected error)."""
 
+    @property
+    def u_mpc(self) -> np.ndarray:
+        """The controller's command of the current step [m/s], before the residual (I,)."""
+        return self._step.u
+
     def see(self, k: int, state: PlatoonState) -> PlatoonState:
         """What the controller knows at step ``k``: measured, then sent over the uplink."""
         if not self.indirect:

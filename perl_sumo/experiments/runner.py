@@ -37,7 +37,7 @@ from perl_sumo.analysis.metrics import run_metrics
 from perl_sumo.analysis.spacing import common_rules, policy_metrics
 from perl_sumo.control.mpc import PlatoonMPC
 from perl_sumo.control.reference import make_reference
-from perl_sumo.control.residual import make_residual
+from perl_sumo.control.residual import Residual, make_residual
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.loop import RunLoop
 from perl_sumo.experiments.platoon_control import (
@@ -143,16 +143,34 @@ def run(
     benchmark's records its QPs). The run uses one BLAS thread (``PERL_SUMO_BLAS_THREADS``
     overrides it: :mod:`perl_sumo.experiments.threads`).
     """
+    loop = assemble(scenario, controller, error, seed, error_name, plant, mpc_factory=mpc_factory)
+    loop.run()
+    return loop_result(scenario, controller, error_name, seed, loop.plant, loop)
+
+
+def assemble(
+    scenario: Scenario,
+    controller: str,
+    error: ErrorModel,
+    seed: int = 0,
+    error_name: str = "custom",
+    plant: Plant | None = None,
+    *,
+    mpc_factory: MPCFactory | None = None,
+    residual: Residual | None = None,
+) -> RunLoop:
+    """The :class:`RunLoop` that :func:`run` runs, not yet started: the plant (the point-mass
+    plant unless given) and the scenario's platoon under ``controller``, its streams split from
+    ``seed`` (:data:`STREAMS`). ``residual`` replaces the controller's residual learner (the
+    Gymnasium environment's agent, :mod:`perl_sumo.envs`)."""
     learner_name = check_controller(controller)
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(STREAMS)]
     if plant is None:
         plant = PointMassPlant.from_scenario(scenario)
     platoon = _platoon(
-        scenario, controller, learner_name, error, error_name, plant, rngs, mpc_factory
+        scenario, controller, learner_name, error, error_name, plant, rngs, mpc_factory, residual
     )
-    loop = RunLoop(plant, [platoon], scenario.steps, scenario.dt_s, scenario.mpc.limits.v_max_mps)
-    loop.run()
-    return _result(scenario, controller, error_name, seed, plant, loop)
+    return RunLoop(plant, [platoon], scenario.steps, scenario.dt_s, scenario.mpc.limits.v_max_mps)
 
 
 def _platoon(
@@ -164,6 +182,7 @@ def _platoon(
     plant: Plant,
     rngs: list[np.random.Generator],
     mpc_factory: MPCFactory | None,
+    residual: Residual | None = None,
 ) -> ControlledPlatoon:
     """The scenario's platoon under ``controller`` on ``plant``: its controller, learner,
     actuation error, sensor, link and step log (the streams of ``rngs`` in their order)."""
@@ -189,7 +208,8 @@ def _platoon(
         make = PlatoonMPC if mpc_factory is None else mpc_factory
         mpc = make(scenario.mpc, dt, n, cutin_rows=caps.traffic, dynamics=scenario.mpc_dynamics())
         chosen = MPCController(mpc, reference, dt, model.gain)
-    residual = make_residual(learner_name, scenario, actuator, learner_rng)
+    if residual is None:
+        residual = make_residual(learner_name, scenario, actuator, learner_rng)
     sensor = Sensor(scenario.sensing, sensor_rng) if scenario.sensing.active else None
     network = None
     if scenario.comms.active:
@@ -206,7 +226,7 @@ def _platoon(
     )
 
 
-def _result(
+def loop_result(
     scenario: Scenario,
     controller: str,
     error_name: str,
@@ -214,7 +234,8 @@ def _result(
     plant: Plant,
     loop: RunLoop,
 ) -> RunResult:
-    """The ended ``loop``'s step log, metrics and timings as a :class:`RunResult`."""
+    """The ended ``loop``'s step log, metrics and timings as a :class:`RunResult` (what
+    :func:`run` returns; the Gymnasium environment's episode too)."""
     clock = time.perf_counter
     t_finish = clock()
     sums, step_timing = loop_timing(loop.stamps, loop.closed_s, scenario.dt_s)
