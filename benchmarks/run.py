@@ -29,6 +29,11 @@ measured in this process run on this machine; ratios compare runs of the same ru
   the controller's), and the residual alone, for ``mpc``, ``mpc+q`` and ``mpc+nn``: median, p99
   and mean over the steps of ``--repeat`` seeds (the first 10 steps of each run left out); the
   mean of the residual is its cost with the learner's training amortised over the steps.
+* ``env``: the Gymnasium environment (``perl_sumo/PlatoonResidual-v0``, ``benchmarks/env.py``)
+  on ``paper-s2`` (I = 4, affine error, point-mass plant, zero action: the MPC alone): the wall
+  time of one ``env.step`` beside that of the run loop's whole control step, median and mean
+  over the steps of ``--repeat`` seeds (at least 3), and their difference, the environment's
+  own cost (observation, reward, info).
 * ``batch``: a whole batch of corridor runs with 1 and 2 local workers (and 2 dask workers when
   dask is installed): runs per minute, and the peak resident memory of the processes that ran
   them (``peak_rss_mb`` of each run's record); beside each, the machine's own speed-up of two
@@ -42,7 +47,7 @@ measured in this process run on this machine; ratios compare runs of the same ru
 
 The load average (1, 5, 15 min) is noted at the start and after each section.
 
-    python benchmarks/run.py [--sections mpc qp cosim step batch realtime] [--quick]
+    python benchmarks/run.py [--sections mpc qp cosim step env batch realtime] [--quick]
                              [--repeat 2] [--burners 4]
                              [--json results/bench/bench.json]
 """
@@ -59,6 +64,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import env as env_bench  # benchmarks/env.py, beside this script
 import numpy as np
 import qp as qp_bench  # benchmarks/qp.py, beside this script
 import realtime  # benchmarks/realtime.py
@@ -345,8 +351,8 @@ def main() -> None:
     ap.add_argument(
         "--sections",
         nargs="+",
-        default=["mpc", "qp", "cosim", "step", "batch", "realtime"],
-        choices=["mpc", "qp", "cosim", "step", "batch", "realtime"],
+        default=["mpc", "qp", "cosim", "step", "env", "batch", "realtime"],
+        choices=["mpc", "qp", "cosim", "step", "env", "batch", "realtime"],
     )
     ap.add_argument(
         "--burners",
@@ -407,6 +413,13 @@ def main() -> None:
             + table(out["step"], step_bench.STEP_COLS)
         )
         out["load_avg"].append(("after step", os.getloadavg()))
+    if "env" in args.sections:
+        out["env"] = env_bench.env_section(cfg, max(repeat, 3))
+        print(
+            "\n## The Gymnasium environment's step over the run loop's (paper-s2, I = 4, "
+            "mpc, point-mass) [us]\n" + table(out["env"], env_bench.ENV_COLS)
+        )
+        out["load_avg"].append(("after env", os.getloadavg()))
     if "batch" in args.sections:
         print(
             f"\n## Batch throughput ({batch_runs} {args.batch_scenario} runs, mpc+q, affine)\n"

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -125,3 +127,26 @@ def test_benchmark_step_section_reports_the_per_step_work_outside_the_mpc(tmp_pa
         assert r["controller_median_us"] < r["overhead_median_us"]
     # the MLP's refits every 20 steps: its mean per step is far above its median
     assert rows["mpc+nn"]["residual_mean_us"] > 3 * rows["mpc+nn"]["residual_median_us"]
+
+
+def test_benchmark_env_section_reports_the_environments_cost_per_step(tmp_path):
+    pytest.importorskip("gymnasium")
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "run.py"),
+            *("--sections", "env", "--repeat", "1", "--json", str(out)),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "Gymnasium environment's step" in proc.stdout
+    (row,) = json.loads(out.read_text())["env"]
+    assert row["I"] == 4 and row["plant"] == "pointmass"
+    assert row["steps"] == 3 * 140  # three seeds at least, 10 warm-up steps out of 150
+    for stat in ("median", "mean"):
+        assert 0 < row[f"loop_{stat}_us"] and 0 < row[f"env_{stat}_us"]
+        assert row[f"overhead_{stat}_us"] == row[f"env_{stat}_us"] - row[f"loop_{stat}_us"]

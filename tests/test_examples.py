@@ -37,3 +37,17 @@ def test_corridor_study_runs_and_draws(tmp_path):
     imports = [ln for ln in source.splitlines() if ln.startswith(("import ", "from "))]
     assert not [ln for ln in imports if "perl_sumo." in ln]  # the public API only
     assert "total_time_loss_s" in done.stdout and "CAE_p" in done.stdout
+
+
+def test_train_residual_trains_and_compares():
+    pytest.importorskip("gymnasium")
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "train_residual.py"), "1", "3"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "trained on 450 environment steps" in done.stdout  # 3 episodes of 150 steps
+    for name in ("mpc (M)", "mpc+q (M+Q)", "trained gain"):
+        assert name in done.stdout
