@@ -116,7 +116,9 @@ def test_corridor_counts_the_junction_lanes():
         ("lane drop", pytest.approx(1296.0)),
         ("lane gain", pytest.approx(2746.0)),
         ("off-ramp", pytest.approx(2998.7)),
+        ("speed limit", pytest.approx(2998.7)),  # main_2: 27.78 m/s after 33.33
     ]
+    assert road.marks[-1].detail == "120 -> 100 km/h"
     assert road.road_pos(":merge_0_1", 1.25) == pytest.approx(999.75)
     assert road.road_pos("main_1_2", 0.0) == pytest.approx(1304.0)
 

@@ -25,6 +25,7 @@ from perl_sumo import io
 from perl_sumo.analysis import figures, safety
 from perl_sumo.analysis.fcd import fcd_on_road, run_fcd
 from perl_sumo.analysis.lights import Signal, redefined_lights, route_signals
+from perl_sumo.analysis.platoon_zoom import draw_zoom, zoom_ticks
 from perl_sumo.analysis.plot_style import (
     controller_label,
     legend_everywhere,
@@ -125,6 +126,7 @@ MARK_COLORS = {
     "off-ramp": "tab:purple",
     "lane drop": "tab:orange",
     "lane gain": "tab:cyan",
+    "speed limit": "tab:brown",
     "traffic light": "tab:red",
 }
 """Line colour of each kind of road mark."""
@@ -147,8 +149,9 @@ def _background_segments(frame: pd.DataFrame) -> np.ndarray:
     return np.stack([np.c_[t[:-1], y[:-1]], np.c_[t[1:], y[1:]]], axis=1)[keep]
 
 
-def _draw_marks(ax: plt.Axes, road: Road, lo: float, hi: float) -> None:
-    """The marks within [lo, hi] as horizontal lines, labels joined where they would overlap."""
+def _draw_marks(ax: plt.Axes, road: Road, lo: float, hi: float, labels: bool = True) -> None:
+    """The marks within [lo, hi] as horizontal lines; with ``labels``, their labels outside the
+    panel on its right (never over the data), joined where they would overlap."""
     shown = [m for m in road.marks if lo <= m.road_pos_m <= hi]
     groups: list[list] = []
     for m in shown:
@@ -160,18 +163,18 @@ def _draw_marks(ax: plt.Axes, road: Road, lo: float, hi: float) -> None:
     for group in groups:
         for m in group:
             ax.axhline(m.road_pos_m, color=MARK_COLORS[m.kind], lw=0.9, ls="--", zorder=1)
-        text = "; ".join(f"{m.kind} ({m.detail})" for m in group)
+        if not labels:
+            continue
         ax.text(
-            0.995,
+            1.01,
             group[0].road_pos_m,
-            text,
+            "\n".join(f"{m.kind} ({m.detail})" for m in group),
             transform=trans,
-            ha="right",
-            va="bottom",
+            ha="left",
+            va="center",
             fontsize=6.5,
             color=MARK_COLORS[group[0].kind],
-            bbox={"facecolor": "white", "alpha": 0.7, "lw": 0, "pad": 0.5},
-            zorder=4,
+            clip_on=False,
         )
 
 
@@ -198,16 +201,35 @@ def road_time_space(
     path: Path,
     signals: Mapping[str, Sequence[Signal]] | None = None,
 ) -> Path:
+    """:func:`road_time_space_figure` into the PNG file ``path``."""
+    _save(road_time_space_figure(logs, roads, background, title, signals), path)
+    return path
+
+
+def road_time_space_figure(
+    logs: Mapping[str, pd.DataFrame],
+    roads: Mapping[str, Road],
+    background: Mapping[str, pd.DataFrame | None],
+    title: str,
+    signals: Mapping[str, Sequence[Signal]] | None = None,
+) -> plt.Figure:
     """Road position (:mod:`perl_sumo.analysis.road`) against SUMO time, one panel per
     controller: the background vehicles of ``background[ctrl]`` (FCD records on the road,
     :func:`perl_sumo.analysis.fcd.fcd_on_road`; ``None`` or no row: not recorded) as thin grey
     lines, the platoon of the step log ``logs[ctrl]`` coloured and labelled by SUMO id, the
     marks of ``roads[ctrl]`` as dashed horizontal lines and, on the stop lines of
     ``signals[ctrl]`` (fixed-time lights, :mod:`perl_sumo.analysis.lights`), the light's state
-    over time (green, yellow, red)."""
+    over time (green, yellow, red), the marks' labels outside the last panel; below each, the
+    platoon zoomed: positions relative to the leader, the background vehicles near it and the
+    cut-ins marked (:mod:`perl_sumo.analysis.platoon_zoom`)."""
     signals = signals or {}
     fig, axes = plt.subplots(
-        1, len(logs), figsize=(6.5 * len(logs), 5.5), sharey=True, squeeze=False
+        2,
+        len(logs),
+        figsize=(6.5 * len(logs) + 1.5, 9.5),
+        sharey="row",
+        squeeze=False,
+        height_ratios=(3, 2),
     )
     panels, values = [], []
     for ctrl, steps in logs.items():
@@ -223,7 +245,9 @@ def road_time_space(
     pad = 0.03 * max(hi - lo, 1.0)
     lo, hi = lo - pad, hi + pad
     recorded = False
-    for ax, (ctrl, steps, ids, others) in zip(axes[0], panels, strict=True):
+    last = len(panels) - 1
+    for j, (ctrl, steps, ids, others) in enumerate(panels):
+        ax, zoom = axes[0, j], axes[1, j]
         n_bg = 0 if others is None else others["vehicle_id"].nunique()
         if n_bg:
             recorded = True
@@ -239,19 +263,24 @@ def road_time_space(
             )
         t0, t1 = float(steps["sumo_time_s"].min()), float(steps["sumo_time_s"].max())
         ax.set_xlim(t0, t1)
-        _draw_marks(ax, roads[ctrl], lo, hi)
+        _draw_marks(ax, roads[ctrl], lo, hi, labels=j == last)
         shown = [s for s in signals.get(ctrl, ()) if lo <= s.road_pos_m <= hi]
         _draw_signals(ax, shown, t0, t1)
         name = controller_label(ctrl)
         ax.set_title(f"{name}: {n_bg} background vehicles" if n_bg else name)
-        ax.set_xlabel("SUMO time [s]")
-        ax.legend(fontsize=7, loc="upper left")
+        ax.legend(fontsize=7, loc="upper left", framealpha=0.85)
+        cuts = draw_zoom(zoom, steps, ids, others)
+        zoom_ticks(zoom)
+        zoom.set_xlim(t0, t1)
+        zoom.set_title(f"{name}: the platoon, zoomed ({cuts} cut-ins)", fontsize=10)
+        zoom.set_xlabel("SUMO time [s]")
+        zoom.legend(fontsize=7, loc="best", framealpha=0.85)
     axes[0, 0].set_ylim(lo, hi)
     axes[0, 0].set_ylabel("road position along the leader's route [m]")
+    axes[1, 0].set_ylabel("position relative to the leader [m]")
     fig.suptitle(title if recorded else f"{title}: {NOT_RECORDED}")
     fig.tight_layout()
-    _save(fig, path)
-    return path
+    return fig
 
 
 def runs_on_road(

@@ -17,6 +17,8 @@ Marks (:class:`Mark`, their kinds in :data:`KINDS`), between consecutive route e
 * ``off-ramp`` at the end of ``a``: ``a`` has a connection to another edge (not a turnaround);
 * ``lane drop`` / ``lane gain`` at the end of ``a``: ``b`` has fewer / more lanes open to the
   vClass than ``a`` has lanes that do not only lead off the route (an exit lane is no drop);
+* ``speed limit`` at the end of ``a``: the fastest lane open to the vClass on ``b`` has another
+  speed limit than on ``a`` (detail ``'120 -> 100 km/h'``);
 * ``traffic light`` at the end of ``a`` (its stop line): a connection ``a -> b`` (on the last
   edge: any connection) is controlled by a traffic light. The side streets of a signalised
   junction are not marked as ramps.
@@ -40,8 +42,10 @@ from perl_sumo.sim.sumo.demand import Demand, read_demand
 from perl_sumo.sim.sumo.files import SumoConfig, hint, read_sumocfg
 from perl_sumo.sim.sumo.network import read_net
 
-KINDS = ("on-ramp", "off-ramp", "lane drop", "lane gain", "traffic light")
+KINDS = ("on-ramp", "off-ramp", "lane drop", "lane gain", "speed limit", "traffic light")
 """The kinds of :class:`Mark`."""
+SPEED_TOL_MPS = 0.01
+"""Speed limits closer than this are the same limit [m/s] (SUMO writes them with two decimals)."""
 
 
 @dataclass(frozen=True)
@@ -185,6 +189,11 @@ def road_along(
     return Road(edges, tuple(starts), lane_starts, marks, end)
 
 
+def _speed_limit_mps(edge: Any, vclass: str) -> float:
+    """The speed limit of the fastest lane of ``edge`` open to ``vclass`` [m/s]."""
+    return max((lane.getSpeed() for lane in _open_lanes(edge, vclass)), default=edge.getSpeed())
+
+
 def _open_lanes(edge: Any, vclass: str) -> list[Any]:
     return [lane for lane in edge.getLanes() if lane.allows(vclass)]
 
@@ -233,6 +242,10 @@ def _marks(
         if after != through:
             kind = "lane drop" if after < through else "lane gain"
             marks.append(Mark(kind, end, e, f"{through} -> {after} lanes"))
+        limits = [_speed_limit_mps(x, vclass) for x in (a, b)]
+        if abs(limits[0] - limits[1]) > SPEED_TOL_MPS:
+            kmh = [round(v * 3.6) for v in limits]
+            marks.append(Mark("speed limit", end, e, f"{kmh[0]} -> {kmh[1]} km/h"))
     return tuple(sorted(marks, key=lambda m: (m.road_pos_m, KINDS.index(m.kind))))
 
 
