@@ -41,7 +41,9 @@ def controller_order(ctrl: str) -> tuple[int, int, str]:
 
 
 def md_value(value: Any) -> str:
-    """A value as a Markdown table cell: 4 significant digits, whole numbers bare, NaN empty."""
+    """A value as a Markdown table cell: 4 significant digits, a number of 10^4 or more without
+    an exponent and without decimals (``225743``, beside ``13.45``; below 10^-4, as solve times,
+    ``4.53e-05``), whole numbers bare, NaN empty."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return ""
     if isinstance(value, float | np.floating):
@@ -50,7 +52,10 @@ def md_value(value: Any) -> str:
             return "inf" if x > 0 else "-inf"
         if x.is_integer() and abs(x) < BARE_WHOLE_BELOW:
             return str(int(x))
-        return f"{x:.4g}"
+        text = f"{x:.4g}"
+        if "e" in text and 1.0 <= abs(x) < BARE_WHOLE_BELOW:
+            return f"{x:.0f}"  # not 2.257e+05 beside 13.45
+        return text
     return str(value).replace("|", "\\|").replace("\n", " ")
 
 
