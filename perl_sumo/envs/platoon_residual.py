@@ -256,14 +256,21 @@ class PlatoonResidualEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     def _reward(self, k: int) -> float:
         """Minus the weighted position and speed errors of the true state logged at t_k."""
+        return float(self.follower_rewards(k).sum())
+
+    def follower_rewards(self, k: int | None = None) -> np.ndarray:
+        """Each follower's share of the reward at t_k (default: now), shape (I,): minus its
+        weighted position and speed errors |p_i - p*_i|, |v_i - v*_i| of the true state."""
+        assert self.loop is not None, "reset() first"
+        k = self.loop.k if k is None else k
         block = self._platoon.log.block[k]  # rows of step_log.ROWS, leader in column 0
         lead = block[:3, 0]
         leader = PlatoonState(0.0, lead, block[0, 1:], block[1, 1:], block[2, 1:])
         _, x_ref = self.reference.now(k, leader)
         n, (w_p, w_v) = self.n, self.reward_weights
-        e_p = np.abs(block[0, 1:] - x_ref[:n]).sum()
-        e_v = np.abs(block[1, 1:] - x_ref[n : 2 * n]).sum()
-        return -float(w_p * e_p + w_v * e_v)
+        e_p = np.abs(block[0, 1:] - x_ref[:n])
+        e_v = np.abs(block[1, 1:] - x_ref[n : 2 * n])
+        return -(w_p * e_p + w_v * e_v)
 
     def _info(self) -> dict[str, Any]:
         """What the controller knows, for a policy that needs more than the array: the seen
