@@ -25,8 +25,15 @@ from perl_sumo import io
 from perl_sumo.analysis import figures, safety
 from perl_sumo.analysis.fcd import fcd_on_road, run_fcd
 from perl_sumo.analysis.lights import Signal, redefined_lights, route_signals
+from perl_sumo.analysis.platoon_zoom import draw_zoom, zoom_ticks
+from perl_sumo.analysis.plot_style import (
+    controller_label,
+    legend_everywhere,
+    time_axis,
+    vehicle_color,
+    vehicle_label,
+)
 from perl_sumo.analysis.road import Road, leader_edges, run_files, run_road
-from perl_sumo.scenario.controllers import LABELS
 
 GAP_FACTOR = 1.5
 """Consecutive FCD records of a vehicle further apart than this many periods are not joined
@@ -40,10 +47,6 @@ def _save(fig: plt.Figure, path: Path) -> None:
     plt.close(fig)
 
 
-def _label(ctrl: str) -> str:
-    return LABELS.get(ctrl, ctrl)
-
-
 def time_space(logs: Mapping[str, pd.DataFrame], title: str, path: Path) -> Path:
     """Trajectories over references per controller (top) and p - p* (bottom); one panel per
     controller (:func:`perl_sumo.analysis.figures.time_space`)."""
@@ -52,6 +55,12 @@ def time_space(logs: Mapping[str, pd.DataFrame], title: str, path: Path) -> Path
 
 
 def errors_over_time(logs: Mapping[str, pd.DataFrame], title: str, path: Path) -> Path:
+    """:func:`errors_over_time_figure` into the PNG file ``path``."""
+    _save(errors_over_time_figure(logs, title), path)
+    return path
+
+
+def errors_over_time_figure(logs: Mapping[str, pd.DataFrame], title: str) -> plt.Figure:
     """Velocity error v - v* [m/s] (top) and spacing error s - s* [m] (bottom) against time,
     one line per follower, one column per controller."""
     fig, axes = plt.subplots(
@@ -59,34 +68,32 @@ def errors_over_time(logs: Mapping[str, pd.DataFrame], title: str, path: Path) -
     )
     for j, (ctrl, steps) in enumerate(logs.items()):
         top, bottom = axes[0, j], axes[1, j]
+        t_col, t_label = time_axis(steps)
         spacing_error = safety.spacing_error_m(steps)
+        lead = steps[steps["vehicle"] == 0]
+        times = pd.Series(lead[t_col].to_numpy(), index=lead["time_s"].to_numpy())
         for vid, veh in steps[steps["vehicle"] >= 1].groupby("vehicle"):
-            color = f"C{vid}"
-            top.plot(
-                veh["time_s"],
-                veh["v_mps"] - veh["v_ref_mps"],
-                color=color,
-                lw=1.0,
-                label=f"follower {vid}",
-            )
-            bottom.plot(spacing_error.index, spacing_error[vid].to_numpy(), color=color, lw=1.0)
+            color, label = vehicle_color(vid), vehicle_label(vid)
+            error = veh["v_mps"] - veh["v_ref_mps"]
+            top.plot(veh[t_col], error, color=color, lw=1.0, label=label)
+            t = times.reindex(spacing_error.index).to_numpy()
+            bottom.plot(t, spacing_error[vid].to_numpy(), color=color, lw=1.0, label=label)
         for ax in (top, bottom):
             ax.axhline(0.0, color="k", lw=0.6, ls="--")
-        top.set_title(_label(ctrl))
-        bottom.set_xlabel("time [s]")
+        top.set_title(controller_label(ctrl))
+        bottom.set_xlabel(t_label)
     axes[0, 0].set_ylabel("velocity error v - v* [m/s]")
     axes[1, 0].set_ylabel("spacing error s - s* [m]")
-    axes[0, 0].legend(fontsize=7)
+    legend_everywhere(fig, fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
-    _save(fig, path)
-    return path
+    return fig
 
 
 def spacing_amplification(max_errors: Mapping[str, pd.DataFrame], title: str, path: Path) -> Path:
     """max_t |s_i - s*_i| against follower index i, one line per controller (mean over seeds,
-    bars: min to max over seeds). ``max_errors[ctrl]``: one row per seed, columns 1..I.
-    A line that rises along the platoon is string-unstable."""
+    bars: min to max over seeds, said on the axis). ``max_errors[ctrl]``: one row per seed,
+    columns 1..I. A line that rises along the platoon is string-unstable."""
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for ctrl, frame in max_errors.items():
         idx = np.asarray(frame.columns, float)
@@ -99,10 +106,10 @@ def spacing_amplification(max_errors: Mapping[str, pd.DataFrame], title: str, pa
             marker="o",
             lw=1.2,
             capsize=3,
-            label=f"{_label(ctrl)} ({len(frame)} seed{'s' if len(frame) > 1 else ''})",
+            label=f"{controller_label(ctrl)} ({len(frame)} seed{'s' if len(frame) > 1 else ''})",
         )
     ax.set_xlabel("follower index i")
-    ax.set_ylabel("max |spacing error| [m]")
+    ax.set_ylabel("max |spacing error| [m]\n(mean over seeds; bars: min to max)")
     ax.set_ylim(bottom=0.0)
     locator = ax.xaxis.get_major_locator()  # the axis's AutoLocator, whole followers only
     if isinstance(locator, MaxNLocator):
@@ -119,6 +126,7 @@ MARK_COLORS = {
     "off-ramp": "tab:purple",
     "lane drop": "tab:orange",
     "lane gain": "tab:cyan",
+    "speed limit": "tab:brown",
     "traffic light": "tab:red",
 }
 """Line colour of each kind of road mark."""
@@ -141,8 +149,9 @@ def _background_segments(frame: pd.DataFrame) -> np.ndarray:
     return np.stack([np.c_[t[:-1], y[:-1]], np.c_[t[1:], y[1:]]], axis=1)[keep]
 
 
-def _draw_marks(ax: plt.Axes, road: Road, lo: float, hi: float) -> None:
-    """The marks within [lo, hi] as horizontal lines, labels joined where they would overlap."""
+def _draw_marks(ax: plt.Axes, road: Road, lo: float, hi: float, labels: bool = True) -> None:
+    """The marks within [lo, hi] as horizontal lines; with ``labels``, their labels outside the
+    panel on its right (never over the data), joined where they would overlap."""
     shown = [m for m in road.marks if lo <= m.road_pos_m <= hi]
     groups: list[list] = []
     for m in shown:
@@ -154,18 +163,18 @@ def _draw_marks(ax: plt.Axes, road: Road, lo: float, hi: float) -> None:
     for group in groups:
         for m in group:
             ax.axhline(m.road_pos_m, color=MARK_COLORS[m.kind], lw=0.9, ls="--", zorder=1)
-        text = "; ".join(f"{m.kind} ({m.detail})" for m in group)
+        if not labels:
+            continue
         ax.text(
-            0.995,
+            1.01,
             group[0].road_pos_m,
-            text,
+            "\n".join(f"{m.kind} ({m.detail})" for m in group),
             transform=trans,
-            ha="right",
-            va="bottom",
+            ha="left",
+            va="center",
             fontsize=6.5,
             color=MARK_COLORS[group[0].kind],
-            bbox={"facecolor": "white", "alpha": 0.7, "lw": 0, "pad": 0.5},
-            zorder=4,
+            clip_on=False,
         )
 
 
@@ -192,16 +201,35 @@ def road_time_space(
     path: Path,
     signals: Mapping[str, Sequence[Signal]] | None = None,
 ) -> Path:
+    """:func:`road_time_space_figure` into the PNG file ``path``."""
+    _save(road_time_space_figure(logs, roads, background, title, signals), path)
+    return path
+
+
+def road_time_space_figure(
+    logs: Mapping[str, pd.DataFrame],
+    roads: Mapping[str, Road],
+    background: Mapping[str, pd.DataFrame | None],
+    title: str,
+    signals: Mapping[str, Sequence[Signal]] | None = None,
+) -> plt.Figure:
     """Road position (:mod:`perl_sumo.analysis.road`) against SUMO time, one panel per
     controller: the background vehicles of ``background[ctrl]`` (FCD records on the road,
     :func:`perl_sumo.analysis.fcd.fcd_on_road`; ``None`` or no row: not recorded) as thin grey
     lines, the platoon of the step log ``logs[ctrl]`` coloured and labelled by SUMO id, the
     marks of ``roads[ctrl]`` as dashed horizontal lines and, on the stop lines of
     ``signals[ctrl]`` (fixed-time lights, :mod:`perl_sumo.analysis.lights`), the light's state
-    over time (green, yellow, red)."""
+    over time (green, yellow, red), the marks' labels outside the last panel; below each, the
+    platoon zoomed: positions relative to the leader, the background vehicles near it and the
+    cut-ins marked (:mod:`perl_sumo.analysis.platoon_zoom`)."""
     signals = signals or {}
     fig, axes = plt.subplots(
-        1, len(logs), figsize=(6.5 * len(logs), 5.5), sharey=True, squeeze=False
+        2,
+        len(logs),
+        figsize=(6.5 * len(logs) + 1.5, 9.5),
+        sharey="row",
+        squeeze=False,
+        height_ratios=(3, 2),
     )
     panels, values = [], []
     for ctrl, steps in logs.items():
@@ -217,31 +245,42 @@ def road_time_space(
     pad = 0.03 * max(hi - lo, 1.0)
     lo, hi = lo - pad, hi + pad
     recorded = False
-    for ax, (ctrl, steps, ids, others) in zip(axes[0], panels, strict=True):
+    last = len(panels) - 1
+    for j, (ctrl, steps, ids, others) in enumerate(panels):
+        ax, zoom = axes[0, j], axes[1, j]
         n_bg = 0 if others is None else others["vehicle_id"].nunique()
         if n_bg:
             recorded = True
             segments = _background_segments(others)
             lines = LineCollection(list(segments), colors="0.6", linewidths=0.5, zorder=2)
             ax.add_collection(lines)
-        for k, vid in enumerate(ids):
+        for vid in ids:
             car = steps[steps["vehicle_id"] == vid]
-            label = f"{vid} (leader)" if k == 0 and vid != "leader" else str(vid)
-            ax.plot(car["sumo_time_s"], car["road_pos_m"], color=f"C{k}", lw=1.3, label=label)
+            k = int(car["vehicle"].iloc[0])
+            label = vehicle_label(k, vid)
+            ax.plot(
+                car["sumo_time_s"], car["road_pos_m"], color=vehicle_color(k), lw=1.3, label=label
+            )
         t0, t1 = float(steps["sumo_time_s"].min()), float(steps["sumo_time_s"].max())
         ax.set_xlim(t0, t1)
-        _draw_marks(ax, roads[ctrl], lo, hi)
+        _draw_marks(ax, roads[ctrl], lo, hi, labels=j == last)
         shown = [s for s in signals.get(ctrl, ()) if lo <= s.road_pos_m <= hi]
         _draw_signals(ax, shown, t0, t1)
-        ax.set_title(f"{_label(ctrl)}: {n_bg} background vehicles" if n_bg else _label(ctrl))
-        ax.set_xlabel("SUMO time [s]")
-        ax.legend(fontsize=7, loc="upper left")
+        name = controller_label(ctrl)
+        ax.set_title(f"{name}: {n_bg} background vehicles" if n_bg else name)
+        ax.legend(fontsize=7, loc="upper left", framealpha=0.85)
+        cuts = draw_zoom(zoom, steps, ids, others)
+        zoom_ticks(zoom)
+        zoom.set_xlim(t0, t1)
+        zoom.set_title(f"{name}: the platoon, zoomed ({cuts} cut-ins)", fontsize=10)
+        zoom.set_xlabel("SUMO time [s]")
+        zoom.legend(fontsize=7, loc="best", framealpha=0.85)
     axes[0, 0].set_ylim(lo, hi)
     axes[0, 0].set_ylabel("road position along the leader's route [m]")
+    axes[1, 0].set_ylabel("position relative to the leader [m]")
     fig.suptitle(title if recorded else f"{title}: {NOT_RECORDED}")
     fig.tight_layout()
-    _save(fig, path)
-    return path
+    return fig
 
 
 def runs_on_road(

@@ -34,7 +34,6 @@ from collections.abc import Generator
 from pathlib import Path
 
 import pandas as pd
-from tqdm import tqdm
 
 from perl_sumo import io
 from perl_sumo.errors import ConfigError, did_you_mean, show
@@ -47,6 +46,7 @@ from perl_sumo.experiments.execute import (
     final_dir,
     reference_spec,
 )
+from perl_sumo.experiments.progress import progress as progress_bar
 from perl_sumo.experiments.run_files import is_complete
 from perl_sumo.experiments.summary import summarize, write_summary
 from perl_sumo.records import status as st
@@ -123,7 +123,7 @@ def unique(specs: list[RunSpec]) -> list[RunSpec]:
     return list(seen.values())
 
 
-EXECUTORS = ("local", "dask")
+EXECUTORS = ("local", "dask", "inline")
 
 
 def run_batch(
@@ -143,6 +143,9 @@ def run_batch(
     at a time and reused for the next. ``executor="dask"`` runs on a dask.distributed cluster
     (:mod:`perl_sumo.experiments.dask_executor`): the one at ``scheduler``
     (``tcp://host:8786``), or a local cluster of ``jobs`` single-threaded worker processes.
+    ``executor="inline"`` runs them one after another in this process (``jobs`` unused): for a
+    script without an ``if __name__ == "__main__":`` guard, which spawned workers would import
+    and run again, and for a notebook; a run that crashes the interpreter ends the batch there.
     Either way this process alone writes ``out``, under the folder's lock
     (:mod:`perl_sumo.experiments.lock`), so resuming and ``retry_failed`` behave the same.
 
@@ -165,13 +168,15 @@ def run_batch(
         for stale in runs_dir.glob(".*.partial"):  # left by a killed batch; we hold the lock
             shutil.rmtree(stale, ignore_errors=True)
         todo = [s for s in specs if not _done(runs_dir, s, retry_failed)]
-        bar = tqdm(total=len(todo), desc=experiment, unit="run", disable=not progress)
+        bar = progress_bar(len(todo), experiment, enabled=progress)
         results: Generator[tuple[RunSpec, dict], None, None]
         if not todo:
             nothing: tuple[tuple[RunSpec, dict], ...] = ()
             results = (r for r in nothing)
         elif executor == "dask":
             results = dask_executor.run_dask(todo, runs_dir, jobs, scheduler)
+        elif executor == "inline":
+            results = ((spec, execute(spec, runs_dir)) for spec in todo)
         else:
             results = _run_local(todo, runs_dir, jobs)
         try:

@@ -18,6 +18,9 @@ time stamp of the state; the plant time for the point-mass plant), ``vehicle_id`
 ``leader``, ``f1``..``fI`` for the point-mass plant), ``edge`` and ``lane`` (SUMO's; empty for
 the point-mass plant) and ``road_pos_m``, a position along the road common to all vehicles
 (``p_m`` plus the plant's ``road_offset_m``: along the leader's route from its start in SUMO).
+Its ``a_mps2`` at t is the acceleration applied over the coming step [t, t + dt] (the model's
+a_k, eq. 1), so it equals SUMO's FCD ``acceleration`` at t + dt (SUMO's is over the step that
+ended at t); speeds and positions agree at the same time.
 What the plant can do and report is declared by it (:class:`~perl_sumo.platoon.plant.Plant`).
 """
 
@@ -34,7 +37,7 @@ from perl_sumo.analysis.metrics import run_metrics
 from perl_sumo.analysis.spacing import common_rules, policy_metrics
 from perl_sumo.control.mpc import PlatoonMPC
 from perl_sumo.control.reference import make_reference
-from perl_sumo.control.residual import make_residual
+from perl_sumo.control.residual import Residual, make_residual
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.loop import RunLoop
 from perl_sumo.experiments.platoon_control import (
@@ -113,6 +116,11 @@ class RunResult:
     control started, ``start_wait_s``, ``formation_wait_s``, ``insert_retries``,
     ``sumo_collisions``, ``red_light_violations``; see
     :attr:`~perl_sumo.sim.sumo.plant.SumoPlant.plant_info`); empty for the point-mass plant."""
+    traffic: dict = field(default_factory=dict)
+    """The corridor KPIs of a SUMO run, as in its record's ``traffic``
+    (:func:`perl_sumo.analysis.traffic.traffic_summary`: ``all`` and ``platoon`` trips, and
+    ``edges``); filled by :func:`perl_sumo.run` (``ps.run``), empty from this module's
+    :func:`run` and for the point-mass plant."""
 
 
 @run_threads()
@@ -135,16 +143,34 @@ def run(
     benchmark's records its QPs). The run uses one BLAS thread (``PERL_SUMO_BLAS_THREADS``
     overrides it: :mod:`perl_sumo.experiments.threads`).
     """
+    loop = assemble(scenario, controller, error, seed, error_name, plant, mpc_factory=mpc_factory)
+    loop.run()
+    return loop_result(scenario, controller, error_name, seed, loop.plant, loop)
+
+
+def assemble(
+    scenario: Scenario,
+    controller: str,
+    error: ErrorModel,
+    seed: int = 0,
+    error_name: str = "custom",
+    plant: Plant | None = None,
+    *,
+    mpc_factory: MPCFactory | None = None,
+    residual: Residual | None = None,
+) -> RunLoop:
+    """The :class:`RunLoop` that :func:`run` runs, not yet started: the plant (the point-mass
+    plant unless given) and the scenario's platoon under ``controller``, its streams split from
+    ``seed`` (:data:`STREAMS`). ``residual`` replaces the controller's residual learner (the
+    Gymnasium environment's agent, :mod:`perl_sumo.envs`)."""
     learner_name = check_controller(controller)
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(STREAMS)]
     if plant is None:
         plant = PointMassPlant.from_scenario(scenario)
     platoon = _platoon(
-        scenario, controller, learner_name, error, error_name, plant, rngs, mpc_factory
+        scenario, controller, learner_name, error, error_name, plant, rngs, mpc_factory, residual
     )
-    loop = RunLoop(plant, [platoon], scenario.steps, scenario.dt_s, scenario.mpc.limits.v_max_mps)
-    loop.run()
-    return _result(scenario, controller, error_name, seed, plant, loop)
+    return RunLoop(plant, [platoon], scenario.steps, scenario.dt_s, scenario.mpc.limits.v_max_mps)
 
 
 def _platoon(
@@ -156,6 +182,7 @@ def _platoon(
     plant: Plant,
     rngs: list[np.random.Generator],
     mpc_factory: MPCFactory | None,
+    residual: Residual | None = None,
 ) -> ControlledPlatoon:
     """The scenario's platoon under ``controller`` on ``plant``: its controller, learner,
     actuation error, sensor, link and step log (the streams of ``rngs`` in their order)."""
@@ -181,7 +208,8 @@ def _platoon(
         make = PlatoonMPC if mpc_factory is None else mpc_factory
         mpc = make(scenario.mpc, dt, n, cutin_rows=caps.traffic, dynamics=scenario.mpc_dynamics())
         chosen = MPCController(mpc, reference, dt, model.gain)
-    residual = make_residual(learner_name, scenario, actuator, learner_rng)
+    if residual is None:
+        residual = make_residual(learner_name, scenario, actuator, learner_rng)
     sensor = Sensor(scenario.sensing, sensor_rng) if scenario.sensing.active else None
     network = None
     if scenario.comms.active:
@@ -198,7 +226,7 @@ def _platoon(
     )
 
 
-def _result(
+def loop_result(
     scenario: Scenario,
     controller: str,
     error_name: str,
@@ -206,7 +234,8 @@ def _result(
     plant: Plant,
     loop: RunLoop,
 ) -> RunResult:
-    """The ended ``loop``'s step log, metrics and timings as a :class:`RunResult`."""
+    """The ended ``loop``'s step log, metrics and timings as a :class:`RunResult` (what
+    :func:`run` returns; the Gymnasium environment's episode too)."""
     clock = time.perf_counter
     t_finish = clock()
     sums, step_timing = loop_timing(loop.stamps, loop.closed_s, scenario.dt_s)
