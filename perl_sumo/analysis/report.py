@@ -287,7 +287,7 @@ def write_report(
         raise ConfigError(
             f"{batch_dir}: no saved runs (expected {batch_dir}/runs/<run_id>/record.json)"
         )
-    out = batch_dir / "report"
+    out = io.inside(batch_dir, "report")  # a link to elsewhere is refused, never followed
     runs, skipped = load_runs(batch_dir, vehicle_length_m)
     if not runs:
         raise ConfigError(f"{batch_dir}: no readable run record ({len(skipped)} unreadable)")
@@ -317,7 +317,7 @@ def write_report(
         bases = tuple(
             dict.fromkeys((Path.cwd(), batch_dir.resolve(), *batch_dir.resolve().parents))
         )
-        written += write_figures(runs, out / "figures", bases)
+        written += write_figures(runs, io.inside(out, "figures"), bases)
     return written
 
 

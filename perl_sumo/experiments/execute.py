@@ -235,14 +235,13 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     Writes ``steps.parquet``, in SUMO ``fcd.xml[.gz]`` and ``collisions.xml`` and, last,
     ``record.json``. An exception inside the run is recorded as ``failed`` (status and
     traceback), not raised; with ``strict``, a :class:`ConfigError` (bad input, e.g. a SUMO
-    file that does not validate) is raised again once the record is written. The SUMO plant
+    file that does not validate) is raised again and no record is written (bad input found
+    before the plant is built leaves an earlier run in ``folder`` untouched). The SUMO plant
     is closed whatever happens, so that another run can start in the same process (``paper``,
     a reused batch worker and a dask worker run many runs in sequence).
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    for name in (RECORD, STEPS, *SUMO_OUTPUTS):  # an earlier run's outputs would mislead
-        (folder / name).unlink(missing_ok=True)
     record = base_record(spec)
     t0 = time.perf_counter()
     plant: Plant | None = None
@@ -255,6 +254,7 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
             raise ConfigError("the reference run needs the SUMO plant (a sumo block)")
         sim = _sumo_plant(spec, folder, controller, reference) if spec.plant == "sumo" else None
         plant = sim if sim is not None else PointMassPlant.from_scenario(spec.scenario)
+        _clear(folder)  # only now: bad input found above leaves an earlier run as it was
         t_loop = time.perf_counter()
         result = run(spec.scenario, controller, spec.error, spec.seed, spec.error_name, plant=plant)
         loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)
@@ -295,11 +295,17 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     except Exception as exc:  # recorded, and the other runs go on
         if strict and isinstance(exc, ConfigError):
             bad_input = exc
+        _clear(folder)
         record["status"] = st.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
         record["message"] = traceback.format_exc()
     finally:
         if plant is not None:  # runner.run closes it too; this covers a failure before that
             plant.close()
+    if bad_input is not None:  # bad input is the user's to fix: no record, no outputs
+        for name in SUMO_OUTPUTS:
+            (folder / f"run.{name}").unlink(missing_ok=True)
+        (folder / "run.traffic.add.xml").unlink(missing_ok=True)
+        raise bad_input
     for name, key in SUMO_OUTPUTS.items():
         if (folder / f"run.{name}").exists():
             (folder / f"run.{name}").rename(folder / name)
@@ -311,9 +317,13 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     record["wall_time_s"] = time.perf_counter() - t0
     record["peak_rss_mb"] = peak_rss_mb()
     write_record(folder, record)
-    if bad_input is not None:
-        raise bad_input
     return record
+
+
+def _clear(folder: Path) -> None:
+    """Remove an earlier run's outputs from ``folder``: they would mislead."""
+    for name in (RECORD, STEPS, *SUMO_OUTPUTS):
+        (folder / name).unlink(missing_ok=True)
 
 
 def partial_dir(runs_dir: Path, spec: RunSpec) -> Path:

@@ -21,8 +21,11 @@ LOCK_FILE = ".perl-sumo.lock"
 
 
 @contextlib.contextmanager
-def holding(out: Path) -> Iterator[Path]:
-    """Hold the lock of the output folder ``out`` (created if missing) while the block runs.
+def holding(out: Path, remove: bool = False) -> Iterator[Path]:
+    """Hold the lock of the output folder ``out`` (created if missing) while the block runs;
+    with ``remove``, the lock file is removed before the lock is released (a single run's
+    folder keeps only the run's files). A lock file removed by its holder after it was opened
+    here is not taken: the lock is on the file that is there.
 
     Raises
     ------
@@ -32,7 +35,15 @@ def holding(out: Path) -> Iterator[Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / LOCK_FILE
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:  # never through a link: its target, outside the folder, would be truncated
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)
+    except OSError:
+        if path.is_symlink():
+            raise ConfigError(
+                f"{path}: is a symbolic link; perl-sumo's lock file must be a plain file "
+                f"(remove the link)"
+            ) from None
+        raise
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -42,8 +53,24 @@ def holding(out: Path) -> Iterator[Path]:
                 f"{out}: another perl-sumo (pid {holder}) is writing this folder; wait for it "
                 f"to end or choose another --out"
             ) from None
+        if not _same_file(fd, path):  # its holder removed it after our open: it just ended
+            raise ConfigError(
+                f"{out}: another perl-sumo has just finished writing this folder; run again"
+            )
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        yield path
+        try:
+            yield path
+        finally:
+            if remove:
+                path.unlink(missing_ok=True)
     finally:
         os.close(fd)  # releases the lock
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        here, there = os.fstat(fd), os.stat(path, follow_symlinks=False)
+    except FileNotFoundError:
+        return False
+    return (here.st_dev, here.st_ino) == (there.st_dev, there.st_ino)

@@ -7,11 +7,13 @@ The folder looks like one batch run folder (:mod:`perl_sumo.experiments.execute`
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
 
 from perl_sumo.errors import ConfigError, did_you_mean, show
+from perl_sumo.experiments import lock
 from perl_sumo.experiments.execute import RunSpec, choose_plant, run_into
 from perl_sumo.experiments.runner import RunResult
 from perl_sumo.experiments.runner import run as runner_run
@@ -72,10 +74,22 @@ def run_one(
     """Run one configuration into the folder ``out``; return its record.
 
     Bad input (an unknown scenario, error, controller or plant, a SUMO file that does not
-    validate) raises :class:`ConfigError`; any other failure is in the record.
+    validate) raises :class:`ConfigError` and writes no record; any other failure is in the
+    record. ``out`` is locked while the run writes it
+    (:mod:`perl_sumo.experiments.lock`): a second run into it is refused with a
+    :class:`ConfigError` naming the holder.
     """
     spec = run_spec(cfg, scenario_name, controller, error_name, seed, plant, gui)
-    return run_into(spec, Path(out), strict=True)
+    out = Path(out)
+    created = not out.exists()
+    try:
+        with lock.holding(out, remove=True):  # a second run into it is refused, not lost
+            return run_into(spec, out, strict=True)
+    except ConfigError:
+        if created:  # bad input leaves no folder behind
+            with contextlib.suppress(OSError):
+                out.rmdir()
+        raise
 
 
 def run(

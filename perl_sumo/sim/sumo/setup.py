@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.schema import Scenario
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
@@ -47,6 +48,16 @@ def baseline_options(
         "follower_model_params": tuple(sorted(params.items())),
         "follower_native": True if is_native(controller) else None,
     }
+
+
+def clear_outputs(*paths: Path) -> None:
+    """Remove whatever is at each of ``paths`` (an earlier run's file, or a symbolic link that
+    SUMO would otherwise follow and write through, outside the output folder) before SUMO
+    writes them; a :class:`ConfigError` naming a path that is a folder."""
+    for path in paths:
+        if path.is_dir() and not path.is_symlink():
+            raise ConfigError(f"{path}: is a folder where SUMO writes an output file")
+        path.unlink(missing_ok=True)  # a link itself, never its target
 
 
 def sumo_plant(
@@ -95,12 +106,14 @@ def sumo_plant(
         extra = {"follower_model": "Krauss", "follower_native": True}
     traffic = TrafficOutputs(edges=tuple(scenario.sumo.kpi_edges))
     files = traffic_files(out_stem, traffic)
+    collisions = out_stem.with_name(out_stem.name + ".collisions.xml")
+    clear_outputs(fcd, collisions, *files.outputs(), *filter(None, [files.additional]))
     write_additional(traffic, files)
     run = SumoRun(
         traffic=traffic,
         traffic_files=files,
         fcd_output=fcd,
-        collision_output=out_stem.with_name(out_stem.name + ".collisions.xml"),
+        collision_output=collisions,
         seed=seed,
         gui=gui,
         **extra,
