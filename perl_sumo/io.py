@@ -3,6 +3,7 @@ umask, and only inside the output folder the user named."""
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 from collections.abc import Callable
@@ -76,3 +77,37 @@ def write_text(path: Path, text: str) -> Path:
 def write_csv(path: Path, frame: pd.DataFrame) -> Path:
     """Atomically write ``frame`` as CSV (10 significant digits, no index)."""
     return atomic_write(path, lambda tmp: frame.to_csv(tmp, index=False, float_format="%.10g"))
+
+
+NO_ROOM = frozenset({errno.EFBIG, errno.ENOSPC, errno.EDQUOT})
+"""The errors of a write that found no room: a file-size limit, a full disk, a quota."""
+
+
+def no_room(exc: BaseException) -> bool:
+    """Whether ``exc`` is a write that found no room (:data:`NO_ROOM`): the output folder's
+    problem, not the run's."""
+    return isinstance(exc, OSError) and exc.errno in NO_ROOM
+
+
+def why_cut(path: Path) -> OSError | None:
+    """Why the file ``path`` (written by another program, e.g. SUMO, that does not report a
+    failed write) may have been cut short: an :class:`OSError` for a file-size limit it
+    reached (``EFBIG``) or a full file system (``ENOSPC``), naming it; ``None`` otherwise."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        vfs = os.statvfs(path.parent)
+    except OSError:
+        return None
+    try:
+        import resource  # POSIX only: an optional module, imported where used
+    except ImportError:
+        limit = -1
+    else:
+        limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+        limit = -1 if limit == resource.RLIM_INFINITY else limit
+    if 0 <= limit <= size:
+        return OSError(errno.EFBIG, os.strerror(errno.EFBIG), str(path))
+    if vfs.f_bfree == 0 or (os.geteuid() != 0 and vfs.f_bavail == 0):
+        return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+    return None

@@ -339,23 +339,7 @@ def _limited(limit_bytes):
     return pre
 
 
-@pytest.mark.parametrize("command", ["run", "batch"])
-def test_a_file_size_limit_is_one_line_naming_the_file(tmp_path, command):
-    cfg, out = _file(tmp_path, BASE.replace("duration_s: 1.0", "duration_s: 10.0")), tmp_path / "o"
-    argv = (
-        ["run", cfg, "--scenario", "s", "--controller", "mpc", "--out", out]
-        if command == "run"
-        else ["batch", cfg, "--out", out]
-    )
-    proc = _cli(*argv, env={"PYTHONDONTWRITEBYTECODE": "1"}, preexec_fn=_limited(2000))
-    assert proc.returncode in (2, 3), proc.stderr
-    if proc.returncode == 2:
-        _one_line(proc.stderr, r"file too large|record\.json|steps\.parquet")
-    else:  # the batch recorded its runs as failed (a record fits, its step log does not)
-        assert re.search(r"\d+ failed", proc.stdout) and "Traceback" not in proc.stderr
-    assert {p.name for p in tmp_path.iterdir()} == {"f.yaml", "o"}
-    for rec_path in _records(out) if out.is_dir() else []:
-        assert json.loads(rec_path.read_text())["status"] != "ok"  # never a false ok
+# A file-size limit: test_faults_escapes.py (our own files and SUMO's, run and batch).
 
 
 @pytest.mark.parametrize("command", ["run", "batch", "paper"])

@@ -30,6 +30,8 @@ import multiprocessing
 import os
 import shutil
 import signal
+import threading
+import time
 from collections.abc import Generator
 from pathlib import Path
 
@@ -185,11 +187,39 @@ def run_batch(
     return summary
 
 
-def _worker_init() -> None:
+PARENT_POLL_S = 0.2
+"""How often a local worker checks that its batch process is still there [s]."""
+
+_parent_pid: int | None = None
+"""In a local worker: the pid of the batch process that started it."""
+
+
+def _worker_init(parent_pid: int) -> None:
     """A local worker ignores SIGINT (the batch process handles Ctrl-C and terminates it) and
-    SIGXFSZ (a file-size limit raises in the write instead of killing the process)."""
+    SIGXFSZ (a file-size limit raises in the write instead of killing the process), and exits
+    at once when its batch process is gone (``kill -9`` of the parent alone): the output
+    folder's lock went with it, so the worker must not publish a run unlocked."""
+    global _parent_pid
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    _parent_pid = parent_pid
+    threading.Thread(target=_exit_when_orphaned, daemon=True, name="perl-sumo-parent").start()
+
+
+def _parent_alive() -> bool:
+    return _parent_pid is None or os.getppid() == _parent_pid
+
+
+def _exit_when_orphaned() -> None:
+    while _parent_alive():
+        time.sleep(PARENT_POLL_S)
+    os._exit(st.EXIT_INTERRUPTED)  # mid-run: its .partial folder is removed by the next batch
+
+
+def _execute(spec: RunSpec, runs_dir: Path) -> dict:
+    """:func:`execute` in a local worker: a run finished after the batch process died is not
+    published."""
+    return execute(spec, runs_dir, publishing=_parent_alive)
 
 
 def _run_local(
@@ -210,9 +240,12 @@ def _run_local(
     try:
         with _single_threaded_children():
             pool = cf.ProcessPoolExecutor(
-                max_workers=min(jobs, len(todo)), mp_context=ctx, initializer=_worker_init
+                max_workers=min(jobs, len(todo)),
+                mp_context=ctx,
+                initializer=_worker_init,
+                initargs=(os.getpid(),),
             )
-            futures = {pool.submit(execute, s, runs_dir): s for s in todo}
+            futures = {pool.submit(_execute, s, runs_dir): s for s in todo}
     finally:
         signal.signal(signal.SIGINT, old_sigint)
     try:
@@ -221,6 +254,8 @@ def _run_local(
             try:
                 rec = fut.result()
             except Exception as exc:  # the worker process itself died
+                if io.no_room(exc):  # a file-size limit, a full disk: the batch stops (exit 2)
+                    raise
                 rec = failed_record(runs_dir, spec, exc)
             yield spec, rec
         finished = True

@@ -34,6 +34,7 @@ from collections.abc import Generator, Iterator
 from pathlib import Path
 from typing import Any
 
+from perl_sumo import io
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.execute import RunSpec, failed_record, run_into, write_run
 
@@ -98,6 +99,8 @@ def run_dask(
             except distributed.KilledWorker as exc:
                 record = failed_record(runs_dir, spec, exc)
             except Exception as exc:  # lost result, cancelled task, scheduler gone
+                if io.no_room(exc):  # a file-size limit, a full disk: the batch stops (exit 2)
+                    raise
                 record = failed_record(runs_dir, spec, exc, why=f"on dask: {type(exc).__name__}")
             else:
                 write_run(runs_dir, spec, files)

@@ -36,6 +36,7 @@ import shutil
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -44,7 +45,7 @@ from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.analysis.traffic import traffic_summary
 from perl_sumo.errors import ConfigError
-from perl_sumo.experiments.run_files import write_steps
+from perl_sumo.experiments.run_files import output_whole, write_steps
 from perl_sumo.experiments.runner import run
 from perl_sumo.platoon.plant import Plant
 from perl_sumo.records import schema
@@ -246,7 +247,7 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     t0 = time.perf_counter()
     plant: Plant | None = None
     sim: SumoPlant | None = None  # the same plant, when it is SUMO's
-    bad_input: ConfigError | None = None
+    stop: Exception | None = None  # bad input (strict), or an output folder without room
     try:
         reference = spec.controller == REFERENCE
         controller = REFERENCE_LOOP if reference else spec.controller
@@ -293,23 +294,22 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         record["startup_s"] = loop_wall_s - control_wall_s
         record["realtime_factor"] = simulated_s / control_wall_s if control_wall_s > 0 else math.nan
     except Exception as exc:  # recorded, and the other runs go on
-        if strict and isinstance(exc, ConfigError):
-            bad_input = exc
+        if (strict and isinstance(exc, ConfigError)) or io.no_room(exc):
+            stop = exc
         _clear(folder)
         record["status"] = st.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
         record["message"] = traceback.format_exc()
     finally:
         if plant is not None:  # runner.run closes it too; this covers a failure before that
             plant.close()
-    if bad_input is not None:  # bad input is the user's to fix: no record, no outputs
+    if stop is None:
+        stop = _publish_sumo_outputs(folder, record)
+    if stop is not None:  # the user's to fix (input, or room): no record, no outputs
+        _clear(folder)
         for name in SUMO_OUTPUTS:
             (folder / f"run.{name}").unlink(missing_ok=True)
         (folder / "run.traffic.add.xml").unlink(missing_ok=True)
-        raise bad_input
-    for name, key in SUMO_OUTPUTS.items():
-        if (folder / f"run.{name}").exists():
-            (folder / f"run.{name}").rename(folder / name)
-            record["outputs"][key] = name
+        raise stop
     (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
     if "tripinfo" in record["outputs"]:
         platoon = [] if plant is None else [str(i) for i in plant.ids]
@@ -318,6 +318,28 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     record["peak_rss_mb"] = peak_rss_mb()
     write_record(folder, record)
     return record
+
+
+def _publish_sumo_outputs(folder: Path, record: dict) -> OSError | None:
+    """Rename SUMO's outputs ``run.<name>`` to ``<name>`` and list each that is whole in
+    ``record["outputs"]``. One cut short (SUMO does not report a failed write) is not listed
+    and makes the run ``failed``, never ``ok``; when a file-size limit or a full disk cut it,
+    that error is returned instead (the output folder's problem: no record is written)."""
+    for name, key in SUMO_OUTPUTS.items():
+        path = folder / f"run.{name}"
+        if not path.exists():
+            continue
+        if not output_whole(path):
+            cut = io.why_cut(path)
+            if cut is not None:
+                return OSError(cut.errno, cut.strerror, str(folder / name))
+            record["status"] = st.failed(f"SUMO's output {name} is incomplete (cut short)")
+            record["message"] = f"{name}: SUMO's output does not end with its closing tag"
+            path.unlink()
+            continue
+        path.rename(folder / name)
+        record["outputs"][key] = name
+    return None
 
 
 def _clear(folder: Path) -> None:
@@ -343,8 +365,10 @@ def publish(runs_dir: Path, spec: RunSpec, partial: Path) -> None:
     partial.rename(final)
 
 
-def execute(spec: RunSpec, runs_dir: Path) -> dict:
-    """Run ``spec`` into ``runs_dir/.<id>.partial`` and move it to ``runs_dir/<id>`` when done.
+def execute(spec: RunSpec, runs_dir: Path, publishing: Callable[[], bool] = lambda: True) -> dict:
+    """Run ``spec`` into ``runs_dir/.<id>.partial`` and move it to ``runs_dir/<id>`` when done,
+    if ``publishing()`` still says so then (else the partial folder is removed and
+    :class:`Unpublished` raised: a local worker whose batch process died).
 
     Returns the record; an exception is recorded as ``failed``.
     """
@@ -352,8 +376,15 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
     record = run_into(spec, partial)
+    if not publishing():
+        shutil.rmtree(partial, ignore_errors=True)
+        raise Unpublished(f"{spec.run_id}: not published (its batch process is gone)")
     publish(runs_dir, spec, partial)
     return record
+
+
+class Unpublished(RuntimeError):
+    """A finished run that was not published (:func:`execute`'s ``publishing`` said no)."""
 
 
 def write_run(runs_dir: Path, spec: RunSpec, files: dict[str, bytes]) -> None:

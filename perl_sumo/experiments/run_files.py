@@ -35,7 +35,7 @@ def steps_status(path: Path) -> str | None:
     return meta[b"status"].decode() if b"status" in meta else None
 
 
-def _output_ok(path: Path) -> bool:
+def output_whole(path: Path) -> bool:
     """Whether the output file ``path`` exists and parses (Parquet by its footer, SUMO's XML by
     its closing tag, gzip by a full read)."""
     try:
@@ -71,5 +71,5 @@ def is_complete(folder: Path) -> bool:
     if st.kind(record[STATUS]) != st.FAILED and "steps" not in outputs:
         return False
     return all(
-        isinstance(name, str) and _output_ok(io.child(folder, name)) for name in outputs.values()
+        isinstance(name, str) and output_whole(io.child(folder, name)) for name in outputs.values()
     )

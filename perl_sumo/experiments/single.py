@@ -85,8 +85,8 @@ def run_one(
     try:
         with lock.holding(out, remove=True):  # a second run into it is refused, not lost
             return run_into(spec, out, strict=True)
-    except ConfigError:
-        if created:  # bad input leaves no folder behind
+    except (ConfigError, OSError):
+        if created:  # bad input (or no room to write) leaves no folder behind
             with contextlib.suppress(OSError):
                 out.rmdir()
         raise
