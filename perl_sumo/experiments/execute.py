@@ -248,6 +248,7 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     plant: Plant | None = None
     sim: SumoPlant | None = None  # the same plant, when it is SUMO's
     stop: Exception | None = None  # bad input (strict), or an output folder without room
+    cleared = False  # whether an earlier run's outputs have been removed
     try:
         reference = spec.controller == REFERENCE
         controller = REFERENCE_LOOP if reference else spec.controller
@@ -255,7 +256,7 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
             raise ConfigError("the reference run needs the SUMO plant (a sumo block)")
         sim = _sumo_plant(spec, folder, controller, reference) if spec.plant == "sumo" else None
         plant = sim if sim is not None else PointMassPlant.from_scenario(spec.scenario)
-        _clear(folder)  # only now: bad input found above leaves an earlier run as it was
+        cleared = _clear(folder)  # only now: bad input found above leaves an earlier run as it was
         t_loop = time.perf_counter()
         result = run(spec.scenario, controller, spec.error, spec.seed, spec.error_name, plant=plant)
         loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)
@@ -296,7 +297,8 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     except Exception as exc:  # recorded, and the other runs go on
         if (strict and isinstance(exc, ConfigError)) or io.no_room(exc):
             stop = exc
-        _clear(folder)
+        if stop is None or cleared:  # bad input found before the plant: the folder as it was
+            cleared = _clear(folder)
         record["status"] = st.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
         record["message"] = traceback.format_exc()
     finally:
@@ -305,7 +307,8 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     if stop is None:
         stop = _publish_sumo_outputs(folder, record)
     if stop is not None:  # the user's to fix (input, or room): no record, no outputs
-        _clear(folder)
+        if cleared:
+            _clear(folder)
         for name in SUMO_OUTPUTS:
             (folder / f"run.{name}").unlink(missing_ok=True)
         (folder / "run.traffic.add.xml").unlink(missing_ok=True)
@@ -342,10 +345,11 @@ def _publish_sumo_outputs(folder: Path, record: dict) -> OSError | None:
     return None
 
 
-def _clear(folder: Path) -> None:
-    """Remove an earlier run's outputs from ``folder``: they would mislead."""
+def _clear(folder: Path) -> bool:
+    """Remove an earlier run's outputs from ``folder`` (they would mislead); ``True``."""
     for name in (RECORD, STEPS, *SUMO_OUTPUTS):
         (folder / name).unlink(missing_ok=True)
+    return True
 
 
 def partial_dir(runs_dir: Path, spec: RunSpec) -> Path:

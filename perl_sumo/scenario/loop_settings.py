@@ -102,6 +102,10 @@ class GilbertElliott:
         return (1.0 - pb) * self.loss_good + pb * self.loss_bad
 
 
+DELAY_ROUNDING = 1e-9
+"""``delay_s / dt_s`` within this (relative) tolerance of a half step rounds up [-]."""
+
+
 @dataclass(frozen=True)
 class LinkConfig:
     """One direction of the radio link between the vehicles and the central controller."""
@@ -126,8 +130,13 @@ class LinkConfig:
             raise ValueError("give loss_prob (Bernoulli) or burst (Gilbert-Elliott), not both")
 
     def delay(self, dt_s: float) -> int:
-        """The delay in whole steps [steps]."""
-        return self.delay_steps or math.floor(self.delay_s / dt_s + 0.5)
+        """The delay in whole steps, ``delay_s / dt_s`` rounded half up (a half step within
+        :data:`DELAY_ROUNDING` counts as one: 0.15, 0.25 and 0.35 s at dt 0.1 s are 2, 3 and 4
+        steps, whatever the floating-point quotient) [steps]."""
+        if self.delay_steps or not self.delay_s:
+            return self.delay_steps
+        steps = self.delay_s / dt_s
+        return math.floor(steps + 0.5 + DELAY_ROUNDING * max(1.0, steps))
 
     @property
     def lossy(self) -> bool:

@@ -165,12 +165,13 @@ class Scenario:
             )
         rule = self.spacing_rule
         lengths = rule.predecessor_lengths_m(self.followers)
-        if rule.constant and np.any(self.spacing_m <= lengths):
+        if np.any(self.spacing_m <= lengths):  # the initial spacing, whatever the policy
             i = int(np.argmax(self.spacing_m <= lengths)) + 1
             raise ValueError(
                 f"spacing_m ({self.spacing_m:g}) must exceed the length of follower {i}'s "
                 f"predecessor ({lengths[i - 1]:g} m): there is no gap between them"
             )
+        self._check_delays()
         desired = rule.desired_m(self.leader.speed_mps, lengths)
         outside = (desired < lim.d_min_m) | (desired > lim.d_max_m)
         if not rule.constant and outside.any():
@@ -179,6 +180,28 @@ class Scenario:
                 f"({desired[np.argmax(outside)]:g} m) must lie within [mpc.limits.d_min_m, "
                 f"d_max_m] = [{lim.d_min_m}, {lim.d_max_m}]"
             )
+
+    def _check_delays(self) -> None:
+        """Each delay is at least one step and shorter than the run."""
+        steps, dt = self.steps, self.dt_s
+        if self.sensing.delay_steps >= steps:
+            raise ValueError(
+                f"sensing.delay_steps ({self.sensing.delay_steps}) must be shorter than the run "
+                f"({steps} steps): no measurement would ever arrive"
+            )
+        for name, link in (("uplink", self.comms.uplink), ("downlink", self.comms.downlink)):
+            key = f"comms.{name}.delay_{'s' if link.delay_s else 'steps'}"
+            given = f"{link.delay_s:g} s" if link.delay_s else f"{link.delay_steps} steps"
+            if not (link.delay_s / dt if link.delay_s else link.delay_steps) < steps - 0.5:
+                raise ValueError(
+                    f"{key} ({given}) must be shorter than the run ({steps} steps of "
+                    f"{dt:g} s): no message would ever arrive"
+                )
+            if link.delay_s and link.delay(dt) == 0:
+                raise ValueError(
+                    f"{key} ({given}) rounds to 0 steps of dt_s {dt:g} s: give 0 for no "
+                    f"delay, or at least half a step ({dt / 2:g} s)"
+                )
 
     @property
     def spacing_rule(self) -> SpacingRule:

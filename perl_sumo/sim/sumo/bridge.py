@@ -12,9 +12,13 @@ libsumo simulation and refuses to start another until it is closed.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
-from collections.abc import Sequence
-from typing import Any
+import os
+import sys
+import tempfile
+from collections.abc import Iterator, Sequence
+from typing import IO, Any
 
 from perl_sumo.errors import PlantError
 
@@ -84,12 +88,16 @@ class SumoBackend:
             )
         import libsumo
 
-        try:
-            libsumo.start(cmd)
-        except libsumo.TraCIException as exc:
-            if libsumo.isLoaded():
-                libsumo.close()
-            raise PlantError(f"SUMO did not start: {_one_line(exc)}") from None
+        with tempfile.TemporaryFile() as said:
+            try:
+                with _stderr_into(said):  # SUMO's own message, for the record
+                    libsumo.start(cmd)
+            except libsumo.TraCIException as exc:
+                if libsumo.isLoaded():
+                    libsumo.close()
+                words = _sumo_said(said)
+                raise PlantError(f"SUMO did not start: {words or _one_line(exc)}") from None
+            _replay(said)  # what SUMO said on a good start (a warning) stays on stderr
         self.api = libsumo
         self.errors = (libsumo.TraCIException,)
         self.tc = libsumo.constants
@@ -127,6 +135,37 @@ class SumoBackend:
         finally:
             if _libsumo_owner is self:
                 _libsumo_owner = None
+
+
+@contextlib.contextmanager
+def _stderr_into(file: IO[bytes]) -> Iterator[None]:
+    """Send this process's standard error (file descriptor 2, where SUMO writes) to ``file``
+    while the block runs."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        os.dup2(file.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def _sumo_said(file: IO[bytes]) -> str:
+    """SUMO's error lines in ``file`` on one line (``Error: ...; Error: ...``), without its
+    closing ``Quitting (on error).``."""
+    file.seek(0)
+    lines = file.read().decode(errors="replace").splitlines()
+    keep = [" ".join(ln.split()) for ln in lines if ln.strip() and "Quitting" not in ln]
+    return "; ".join(keep)
+
+
+def _replay(file: IO[bytes]) -> None:
+    file.seek(0)
+    text = file.read().decode(errors="replace")
+    if text:
+        sys.stderr.write(text)
+        sys.stderr.flush()
 
 
 def _one_line(exc: BaseException) -> str:

@@ -32,6 +32,10 @@ taken over). Its route's edges exist, allow its vType's vClass and are connected
 ``from``/``via``/``to`` edges must be joined by a path for that vClass). When the vehicles of a
 ``<flow>`` depart is modelled in :mod:`perl_sumo.sim.sumo.demand` (its module doc).
 
+Against the network (read once): every ``kpi_edges`` entry is an edge; every ``<tlLogic>`` of
+the additional files programmes a light of the network; every detector (``inductionLoop``,
+``e2Detector``, ...) of the additional files sits on a lane of it.
+
 Not checked: ``<include>`` elements, TAZ-, junction- and position-based trips (``fromTaz``,
 ``fromJunction``, ``fromXY``...), the order of vehicles on the road, and whether the route files
 are sorted by departure (SUMO ignores out-of-order entries that are loaded too late), and, for
@@ -40,13 +44,23 @@ are sorted by departure (SUMO ignores out-of-order entries that are loaded too l
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.demand import Demand, read_demand
-from perl_sumo.sim.sumo.files import fmt_s, hint, read_sumocfg
+from perl_sumo.sim.sumo.files import (
+    SumoConfig,
+    fmt_s,
+    hint,
+    iter_top,
+    read_sumocfg,
+    split_list,
+    tag_name,
+)
 from perl_sumo.sim.sumo.network import check_edges, check_lanes, read_net
 from perl_sumo.sim.sumo.takeover import check_takeover
 
@@ -144,8 +158,11 @@ def check_sumo_scenario(
         config.begin_s,
         config.end_s,
     )
+    net = read_net(files.net, key) if _needs_net(sumo, config) else None
+    if net is not None:
+        check_against_net(sumo, config, net, where)
     if not sumo.leader:
-        return _check_insertion(sumo, demand, files, where, platoon_length_m, depart_lane)
+        return _check_insertion(sumo, demand, files, where, platoon_length_m, depart_lane, net)
     followers = check_takeover(sumo, demand, config, n_followers, where)
     return SumoFiles(
         config.path,
@@ -159,6 +176,60 @@ def check_sumo_scenario(
     )
 
 
+DETECTOR_TAGS = frozenset(
+    {"inductionLoop", "e1Detector", "instantInductionLoop", "e2Detector", "laneAreaDetector"}
+)
+"""Elements of an additional file that sit on a lane (``lane``, or ``lanes`` for an e2)."""
+
+
+def _needs_net(sumo: SumoScenario, config: SumoConfig) -> bool:
+    return not sumo.leader or bool(sumo.kpi_edges) or bool(_on_the_net(config, ""))
+
+
+def _on_the_net(config: SumoConfig, key: str) -> list[tuple[Path, ET.Element]]:
+    """The additional files' traffic-light programmes and detectors, with their file."""
+    return [
+        (path, elem)
+        for path in config.additional_files
+        for elem in iter_top(path, key)
+        if tag_name(elem) == "tlLogic" or tag_name(elem) in DETECTOR_TAGS
+    ]
+
+
+def check_against_net(sumo: SumoScenario, config: SumoConfig, net: Any, where: str) -> None:
+    """What SUMO would refuse at its start, found first: a ``kpi_edges`` entry that is no edge of
+    the network, a traffic-light programme (``<tlLogic>``) of an additional file for a light the
+    network does not have, a detector on a lane the network does not have."""
+    for edge in sumo.kpi_edges:
+        if not net.hasEdge(edge):
+            names = [e.getID() for e in net.getEdges()]
+            raise ConfigError(
+                f"{where}.kpi_edges: edge '{edge}' is not in the network {config.net}"
+                f"{hint(edge, names)}"
+            )
+    lights = {t.getID() for t in net.getTrafficLights()}
+    for path, elem in _on_the_net(config, f"{where}.sumocfg"):
+        ident = elem.get("id", "")
+        if tag_name(elem) == "tlLogic":
+            if ident not in lights:
+                raise ConfigError(
+                    f"{where}.sumocfg: {path}: <tlLogic id='{ident}'> programmes a traffic "
+                    f"light that is not in the network {config.net}{hint(ident, lights)}"
+                )
+            continue
+        for lane in split_list(elem.get("lane", "") or elem.get("lanes", "")):
+            if not net.hasEdge(lane.rpartition("_")[0]) or not _has_lane(net, lane):
+                raise ConfigError(
+                    f"{where}.sumocfg: {path}: <{tag_name(elem)} id='{ident}'> is on lane "
+                    f"'{lane}', which is not in the network {config.net}"
+                )
+
+
+def _has_lane(net: Any, lane: str) -> bool:
+    edge, _, index = lane.rpartition("_")
+    return index.isdigit() and int(index) < net.getEdge(edge).getLaneNumber()
+
+
 def _check_insertion(
     sumo: SumoScenario,
     demand: Demand,
@@ -166,6 +237,7 @@ def _check_insertion(
     where: str,
     platoon_length_m: float,
     depart_lane: int | None,
+    net: Any = None,
 ) -> SumoFiles:
     if sumo.route not in demand.routes:
         raise ConfigError(
@@ -178,7 +250,8 @@ def _check_insertion(
             f"{demand.names()}{hint(sumo.vtype, demand.user_vtypes)}"
         )
     classes = demand.vtypes[sumo.vtype]
-    net = read_net(files.net, f"{where}.sumocfg")
+    if net is None:
+        net = read_net(files.net, f"{where}.sumocfg")
     what = f"route '{sumo.route}'"
     for edges in demand.routes[sumo.route]:
         check_edges(
