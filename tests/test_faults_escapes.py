@@ -172,3 +172,20 @@ def test_a_sumo_output_cut_by_a_file_size_limit_is_exit_2_never_ok(tmp_path):
     _one_line(proc.stderr, r"fcd\.xml: file too large \(a file-size limit")
     assert not (out / "record.json").exists()  # no record claims a run it could not keep
     assert {p.name for p in tmp_path.iterdir()} <= {"f.yaml", "o"}
+
+
+# ------------------------------------------------------------------ Ctrl-C of a dask batch
+
+
+@pytest.mark.slow
+def test_ctrl_c_of_a_dask_batch_is_exit_130_one_line_and_no_worker_traceback(tmp_path):
+    cfg, out = _file(tmp_path, SLOW), tmp_path / "o"
+    proc = _start(cfg, out, "--executor", "dask", "--jobs", "2")
+    assert _wait_for(lambda: len(_records(out)) >= 1, 120)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C does: the whole process group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    _one_line(err, r"interrupted.*resume")  # no traceback, no warning of dask's
+    again = _cli("batch", cfg, "--out", out)
+    assert again.returncode == 0, again.stderr
+    assert "6 runs: 6 ok" in again.stdout

@@ -27,6 +27,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import os
+import signal
 import tempfile
 import threading
 import uuid
@@ -84,7 +86,7 @@ def run_dask(
     quiet = logging.getLogger("distributed")  # its INFO lines would bury the progress bar
     if quiet.getEffectiveLevel() < logging.WARNING:
         quiet.setLevel(logging.WARNING)
-    with _client(distributed, jobs, scheduler) as client:
+    with _client(distributed, jobs, scheduler) as client, _quiet_when_stopped(quiet):
         futures = {}
         for spec in todo:
             sent = dataclasses.replace(spec, config_path=str(Path(spec.config_path).resolve()))
@@ -119,11 +121,12 @@ def _client(distributed: Any, jobs: int, scheduler: str | None) -> Iterator[Any]
         # on 3 more workers, and a run that crashes SUMO would take them all down).
         with (
             dask.config.set({"distributed.scheduler.allowed-failures": 0}),
-            distributed.LocalCluster(
-                n_workers=max(1, jobs), threads_per_worker=1, processes=True
-            ) as cluster,
-            distributed.Client(cluster) as client,
+            _quiet_workers(),
         ):
+            cluster = distributed.LocalCluster(
+                n_workers=max(1, jobs), threads_per_worker=1, processes=True
+            )
+        with cluster, distributed.Client(cluster) as client:
             yield client
         return
     try:
@@ -150,6 +153,41 @@ def _client(distributed: Any, jobs: int, scheduler: str | None) -> Iterator[Any]
                 ", ".join(sorted(threaded)),
             )
         yield client
+
+
+WORKER_LOGGING = {"DASK_LOGGING__DISTRIBUTED": "critical"}
+"""The local cluster's workers log only critical errors: a run that fails is in its record
+(``failed``), and what they say while the cluster closes under them (Ctrl-C) is noise."""
+
+
+@contextlib.contextmanager
+def _quiet_workers() -> Iterator[None]:
+    """Start the local cluster's processes with SIGINT ignored (they inherit it, and neither
+    Python nor asyncio then installs a handler) and :data:`WORKER_LOGGING`: a terminal's Ctrl-C
+    reaches the whole process group, and only this process must handle it (it closes the
+    cluster), as the local executor's workers do. Restored right after."""
+    added = {k: v for k, v in WORKER_LOGGING.items() if k not in os.environ}
+    os.environ.update(added)
+    main = threading.current_thread() is threading.main_thread()  # where handlers can change
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        yield
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old)
+        for key in added:
+            os.environ.pop(key, None)
+
+
+@contextlib.contextmanager
+def _quiet_when_stopped(log: logging.Logger) -> Iterator[None]:
+    """When the batch stops early (Ctrl-C, an error), dask's warnings about the runs it
+    cancels and the workers it kills are not the user's news: silenced while it closes."""
+    try:
+        yield
+    except BaseException:
+        log.setLevel(logging.CRITICAL)
+        raise
 
 
 def _one_line(exc: BaseException) -> str:
