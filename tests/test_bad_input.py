@@ -1,8 +1,11 @@
 """The bad-input battery: every case through the CLI gives exit code 2 and one line naming the
 culprit, with no traceback and no file written under --out or outside the test's folder."""
 
+import logging
 import os
 import re
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -230,6 +233,17 @@ def _listing(folder):
     return sorted(p.name for p in folder.iterdir())
 
 
+class _Noted(logging.Handler):
+    """The log records of a call, as the CLI's stderr would show them."""
+
+    def __init__(self, level):
+        super().__init__(level)
+        self.lines = []
+
+    def emit(self, record):
+        self.lines.append(f"{record.levelname} {record.name}: {record.getMessage()}")
+
+
 def _check(capsys, tmp_path, argv, culprit, path):
     """Run ``argv`` and assert the one-line error naming the file and the culprit."""
     out = tmp_path / "o"
@@ -238,10 +252,18 @@ def _check(capsys, tmp_path, argv, culprit, path):
     before = (_listing(tmp_path), _listing(tmp_path.parent))
     old = os.getcwd()
     os.chdir(cwd)  # a default output folder (batch: results/<name>) would land here
+    # In-process, logging and warnings go to pytest's handlers, not stderr: what the real CLI
+    # would print as more lines (a WARNING, a warning) is caught here and must be nothing.
+    noted = _Noted(logging.WARNING)
+    logging.getLogger().addHandler(noted)
     try:
-        code = main(argv)
+        with warnings.catch_warnings(record=True) as warned:
+            warnings.simplefilter("always")
+            code = main(argv)
     finally:
+        logging.getLogger().removeHandler(noted)
         os.chdir(old)
+    assert noted.lines == [] and [str(w.message) for w in warned] == []
     captured = capsys.readouterr()
     lines = captured.err.splitlines()
     assert code == 2, captured
@@ -291,11 +313,18 @@ def test_unreadable_file(tmp_path, capsys):
     path.write_text(BASE)
     path.chmod(0)
     try:
-        if os.access(path, os.R_OK):
-            pytest.skip("running as root: a chmod 000 file stays readable")
+        if os.access(path, os.R_OK):  # root: a chmod 000 file stays readable
+            return test_a_file_that_fails_to_read(tmp_path, capsys)
         _check(capsys, tmp_path, _argv("run", path, tmp_path / "o", ""), r"denied", path)
     finally:
         path.chmod(0o644)
+
+
+def test_a_file_that_fails_to_read(tmp_path, capsys):
+    # Unreadable for root too: reading /proc/self/mem from offset 0 fails (EIO).
+    path = Path("/proc/self/mem")
+    line = _check(capsys, tmp_path, _argv("run", path, tmp_path / "o", ""), r"cannot read", path)
+    assert "Input/output error" in line
 
 
 def test_a_file_too_large(tmp_path, capsys):

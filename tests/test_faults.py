@@ -17,7 +17,6 @@ import pyarrow.parquet as pq
 import pytest
 
 from perl_sumo import load_config
-from perl_sumo.cli import main
 from perl_sumo.experiments.batch import expand, run_batch
 from perl_sumo.records import status as st
 
@@ -361,17 +360,19 @@ def test_out_that_is_a_file_is_one_line(tmp_path, command):
     ]
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
 def test_a_read_only_out_is_one_line(tmp_path):
     out = tmp_path / "ro"
     out.mkdir()
     out.chmod(0o555)
+    if os.access(out, os.W_OK):  # root writes into read-only folders, not into sysfs
+        out = Path("/sys/perl_sumo_read_only_out")
     try:
         proc = _cli("batch", _file(tmp_path), "--out", out)
     finally:
-        out.chmod(0o755)
+        (tmp_path / "ro").chmod(0o755)
     assert proc.returncode == 2
-    _one_line(proc.stderr, r"Permission denied")
+    line = _one_line(proc.stderr, r"Permission denied|Operation not permitted|Read-only file")
+    assert str(out) in line and not out.exists()
 
 
 def test_files_get_the_users_umask(tmp_path):
@@ -437,12 +438,12 @@ def test_an_output_path_outside_out_is_refused(tmp_path):
     ],
     ids=["seed-minus-1", "paper-seed-minus-1", "jobs-0", "jobs-minus-3"],
 )
-def test_bad_options_are_one_line(tmp_path, capsys, argv, culprit):
+def test_bad_options_are_one_line(tmp_path, argv, culprit):
     out = tmp_path / "o"
     cfg = _file(tmp_path, BASE + "paper: {scenarios: [s], errors: [none], controllers: [mpc]}\n")
-    code = main([a.format(cfg=cfg, out=out) for a in argv])
-    assert code == 2
-    _one_line(capsys.readouterr().err, culprit)
+    proc = _cli(*[a.format(cfg=cfg, out=out) for a in argv])  # what a user sees, logging too
+    assert proc.returncode == 2 and proc.stdout == ""
+    _one_line(proc.stderr, culprit)
     assert not out.exists()
 
 
