@@ -189,3 +189,22 @@ def test_ctrl_c_of_a_dask_batch_is_exit_130_one_line_and_no_worker_traceback(tmp
     again = _cli("batch", cfg, "--out", out)
     assert again.returncode == 0, again.stderr
     assert "6 runs: 6 ok" in again.stdout
+
+
+# ------------------------------------------------------------------ report on an empty step log
+
+
+def test_report_names_an_empty_step_log_once_and_draws_nothing_from_it(tmp_path):
+    import pyarrow.parquet as pq
+
+    out = _saved_batch(tmp_path)
+    runs = sorted(p for p in (out / "runs").iterdir())
+    for run in runs:  # valid Parquet files without a row
+        steps = run / "steps.parquet"
+        pq.write_table(pq.read_table(steps).slice(0, 0), steps)
+    proc = _cli("report", out)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.splitlines()
+    assert len(lines) == len(runs) and "Warning" not in proc.stderr  # no matplotlib warning
+    assert all("no rows (an empty step log)" in ln for ln in lines)
+    assert "and 0 figures" in proc.stdout

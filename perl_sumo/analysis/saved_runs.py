@@ -119,6 +119,8 @@ def load_runs(
         if run.steps_path.exists():
             try:
                 steps = pd.read_parquet(run.steps_path)
+                if steps.empty:  # valid Parquet, but no step: nothing to measure or draw
+                    raise ValueError("no rows (an empty step log)")
                 extended = safety.extended_metrics(steps, safety.log_dt_s(steps), vehicle_length_m)
                 run.max_spacing_errors = safety.max_spacing_errors_m(steps)
                 run.step_log = "ok"

@@ -339,6 +339,8 @@ def _publish_sumo_outputs(folder: Path, record: dict) -> OSError | None:
             record["status"] = st.failed(f"SUMO's output {name} is incomplete (cut short)")
             record["message"] = f"{name}: SUMO's output does not end with its closing tag"
             path.unlink()
+            if record["outputs"].pop("steps", None):  # its metadata says how the loop ended
+                (folder / STEPS).unlink(missing_ok=True)
             continue
         path.rename(folder / name)
         record["outputs"][key] = name
