@@ -45,7 +45,12 @@ from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.analysis.traffic import traffic_summary
 from perl_sumo.errors import ConfigError
-from perl_sumo.experiments.run_files import output_whole, write_steps
+from perl_sumo.experiments.run_files import (
+    SUMO_OUTPUTS,
+    clear_run,
+    publish_sumo_outputs,
+    write_steps,
+)
 from perl_sumo.experiments.runner import run
 from perl_sumo.platoon.plant import Plant
 from perl_sumo.records import schema
@@ -58,14 +63,6 @@ from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.setup import sumo_plant
 
 PLANTS = ("sumo", "pointmass")
-SUMO_OUTPUTS = {
-    "fcd.xml": "fcd",
-    "fcd.xml.gz": "fcd",
-    "collisions.xml": "collisions",
-    "tripinfo.xml": "tripinfo",
-    "edgedata.xml": "edgedata",
-}
-"""SUMO's output files in a run's folder, and their key in the record's ``outputs``."""
 REFERENCE = "reference"
 """The controller name of the no-platoon reference run (:func:`reference_spec`)."""
 REFERENCE_LOOP = "sumo:krauss:native"
@@ -256,7 +253,8 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
             raise ConfigError("the reference run needs the SUMO plant (a sumo block)")
         sim = _sumo_plant(spec, folder, controller, reference) if spec.plant == "sumo" else None
         plant = sim if sim is not None else PointMassPlant.from_scenario(spec.scenario)
-        cleared = _clear(folder)  # only now: bad input found above leaves an earlier run as it was
+        # only now: bad input found above leaves an earlier run in the folder as it was
+        cleared = clear_run(folder)
         t_loop = time.perf_counter()
         result = run(spec.scenario, controller, spec.error, spec.seed, spec.error_name, plant=plant)
         loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)
@@ -298,17 +296,17 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         if (strict and isinstance(exc, ConfigError)) or io.no_room(exc):
             stop = exc
         if stop is None or cleared:  # bad input found before the plant: the folder as it was
-            cleared = _clear(folder)
+            cleared = clear_run(folder)
         record["status"] = st.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
         record["message"] = traceback.format_exc()
     finally:
         if plant is not None:  # runner.run closes it too; this covers a failure before that
             plant.close()
     if stop is None:
-        stop = _publish_sumo_outputs(folder, record)
+        stop = publish_sumo_outputs(folder, record)
     if stop is not None:  # the user's to fix (input, or room): no record, no outputs
         if cleared:
-            _clear(folder)
+            clear_run(folder)
         for name in SUMO_OUTPUTS:
             (folder / f"run.{name}").unlink(missing_ok=True)
         (folder / "run.traffic.add.xml").unlink(missing_ok=True)
@@ -321,37 +319,6 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     record["peak_rss_mb"] = peak_rss_mb()
     write_record(folder, record)
     return record
-
-
-def _publish_sumo_outputs(folder: Path, record: dict) -> OSError | None:
-    """Rename SUMO's outputs ``run.<name>`` to ``<name>`` and list each that is whole in
-    ``record["outputs"]``. One cut short (SUMO does not report a failed write) is not listed
-    and makes the run ``failed``, never ``ok``; when a file-size limit or a full disk cut it,
-    that error is returned instead (the output folder's problem: no record is written)."""
-    for name, key in SUMO_OUTPUTS.items():
-        path = folder / f"run.{name}"
-        if not path.exists():
-            continue
-        if not output_whole(path):
-            cut = io.why_cut(path)
-            if cut is not None:
-                return OSError(cut.errno, cut.strerror, str(folder / name))
-            record["status"] = st.failed(f"SUMO's output {name} is incomplete (cut short)")
-            record["message"] = f"{name}: SUMO's output does not end with its closing tag"
-            path.unlink()
-            if record["outputs"].pop("steps", None):  # its metadata says how the loop ended
-                (folder / STEPS).unlink(missing_ok=True)
-            continue
-        path.rename(folder / name)
-        record["outputs"][key] = name
-    return None
-
-
-def _clear(folder: Path) -> bool:
-    """Remove an earlier run's outputs from ``folder`` (they would mislead); ``True``."""
-    for name in (RECORD, STEPS, *SUMO_OUTPUTS):
-        (folder / name).unlink(missing_ok=True)
-    return True
 
 
 def partial_dir(runs_dir: Path, spec: RunSpec) -> Path:

@@ -1,5 +1,6 @@
-"""A run folder's files: the step log written with its status, and the check that a folder holds
-a whole run (what a resume relies on); the record itself is :mod:`perl_sumo.records.files`'s."""
+"""A run folder's files: the step log written with its status, SUMO's outputs published only
+when whole, and the check that a folder holds a whole run (what a resume relies on); the record
+itself is :mod:`perl_sumo.records.files`'s."""
 
 from __future__ import annotations
 
@@ -13,7 +14,16 @@ import pyarrow.parquet as pq
 from perl_sumo import io
 from perl_sumo.records import status as st
 from perl_sumo.records.files import RecordError, read_record
-from perl_sumo.records.schema import OUTPUTS, STATUS
+from perl_sumo.records.schema import OUTPUTS, RECORD, STATUS, STEPS
+
+SUMO_OUTPUTS = {
+    "fcd.xml": "fcd",
+    "fcd.xml.gz": "fcd",
+    "collisions.xml": "collisions",
+    "tripinfo.xml": "tripinfo",
+    "edgedata.xml": "edgedata",
+}
+"""SUMO's output files in a run's folder, and their key in the record's ``outputs``."""
 
 TAIL_BYTES = 256
 """How much of an output's end is read to see that it closes (SUMO's closing tag)."""
@@ -73,3 +83,34 @@ def is_complete(folder: Path) -> bool:
     return all(
         isinstance(name, str) and output_whole(io.child(folder, name)) for name in outputs.values()
     )
+
+
+def publish_sumo_outputs(folder: Path, record: dict) -> OSError | None:
+    """Rename SUMO's outputs ``run.<name>`` to ``<name>`` and list each that is whole in
+    ``record["outputs"]``. One cut short (SUMO does not report a failed write) is not listed
+    and makes the run ``failed``, never ``ok``; when a file-size limit or a full disk cut it,
+    that error is returned instead (the output folder's problem: no record is written)."""
+    for name, key in SUMO_OUTPUTS.items():
+        path = folder / f"run.{name}"
+        if not path.exists():
+            continue
+        if not output_whole(path):
+            cut = io.why_cut(path)
+            if cut is not None:
+                return OSError(cut.errno, cut.strerror, str(folder / name))
+            record["status"] = st.failed(f"SUMO's output {name} is incomplete (cut short)")
+            record["message"] = f"{name}: SUMO's output does not end with its closing tag"
+            path.unlink()
+            if record["outputs"].pop("steps", None):  # its metadata says how the loop ended
+                (folder / STEPS).unlink(missing_ok=True)
+            continue
+        path.rename(folder / name)
+        record["outputs"][key] = name
+    return None
+
+
+def clear_run(folder: Path) -> bool:
+    """Remove an earlier run's outputs from ``folder`` (they would mislead); ``True``."""
+    for name in (RECORD, STEPS, *SUMO_OUTPUTS):
+        (folder / name).unlink(missing_ok=True)
+    return True
