@@ -285,7 +285,7 @@ def write_report(
     batch_dir = Path(batch_dir)
     if not has_runs(batch_dir):
         raise ConfigError(no_runs(batch_dir))
-    out = batch_dir / "report"
+    out = io.inside(batch_dir, "report")  # a link to elsewhere is refused, never followed
     runs, skipped = load_runs(batch_dir, vehicle_length_m)
     if not runs:
         raise ConfigError(f"{batch_dir}: no readable run record ({len(skipped)} unreadable)")
@@ -315,7 +315,7 @@ def write_report(
         bases = tuple(
             dict.fromkeys((Path.cwd(), batch_dir.resolve(), *batch_dir.resolve().parents))
         )
-        written += write_figures(runs, out / "figures", bases)
+        written += write_figures(runs, io.inside(out, "figures"), bases)
     return written
 
 
