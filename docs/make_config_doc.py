@@ -32,6 +32,7 @@ SECTIONS = [  # (class, where it sits in scenarios.yaml)
     (loop_settings.GilbertElliott, "scenarios.<name>.comms.uplink.burst (and downlink)"),
     (loop_settings.FallbackConfig, "scenarios.<name>.comms.fallback"),
     (sumo_block.SumoScenario, "scenarios.<name>.sumo"),
+    (sumo_block.CavConfig, "scenarios.<name>.sumo.cavs"),
     (schema.ErrorModel, "errors.<name>"),
     (schema.PaperExperiment, "paper"),
     (schema.Experiment, "experiments.<name>"),

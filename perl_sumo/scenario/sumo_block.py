@@ -7,6 +7,57 @@ from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
+class CavConfig:
+    """Connected automated vehicles (CAVs) in the background demand, and how they platoon
+    (:mod:`perl_sumo.platoons`): the ``sumo.cavs`` block."""
+
+    share: float = 0.0
+    """Share of the background vehicles that are CAVs (0..1): each vehicle is drawn a CAV, in
+    SUMO's departure order, from a seeded stream of its own (the run's seed; no other draw
+    changes); ``0``: none drawn (the reference run)."""
+    vtypes: tuple[str, ...] = ()
+    """Vehicles of these route-file vTypes are CAVs whatever the draw (a route-file platoon)."""
+    vtype: str = "cav"
+    """The vType a drawn CAV is switched to when it departs (defined in the route files)."""
+    max_platoon_size: int = 10
+    """Most vehicles of one platoon, the leader counted (simpla's ``maxVehicles``)."""
+    catchup_dist_m: float = 50.0
+    """A CAV joins the platoon (or free CAV) directly ahead of it on its lane when the gap to
+    its tail is at most this (simpla's ``catchupDist``) [m]."""
+    join_gap_m: float = 15.0
+    """A joining CAV counts as a follower once its gap to its predecessor is at most this
+    (simpla's ``maxPlatoonGap``) [m]."""
+    split_gap_m: float = 30.0
+    """A follower whose gap to its predecessor stays above this for ``split_time_s`` splits
+    off with the vehicles behind it [m]."""
+    split_time_s: float = 3.0
+    """How long a gap above ``split_gap_m``, a foreign vehicle inside the platoon, or a joining
+    CAV not yet within ``join_gap_m`` must last before the platoon splits (simpla's
+    ``platoonSplitTime``) [s]."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.share <= 1.0:
+            raise ValueError(f"share must be within 0..1, got {self.share}")
+        if not self.vtype:
+            raise ValueError("vtype must name the CAV vType")
+        if self.max_platoon_size < 2:
+            raise ValueError(f"max_platoon_size must be >= 2, got {self.max_platoon_size}")
+        for key in ("catchup_dist_m", "join_gap_m", "split_gap_m", "split_time_s"):
+            if not getattr(self, key) > 0:
+                raise ValueError(f"{key} must be > 0, got {getattr(self, key)}")
+        if self.join_gap_m > self.catchup_dist_m:
+            raise ValueError(
+                f"join_gap_m ({self.join_gap_m:g}) must be <= catchup_dist_m "
+                f"({self.catchup_dist_m:g})"
+            )
+        if self.split_gap_m < self.join_gap_m:
+            raise ValueError(
+                f"split_gap_m ({self.split_gap_m:g}) must be >= join_gap_m "
+                f"({self.join_gap_m:g}): a joined follower would split at once"
+            )
+
+
+@dataclass(frozen=True)
 class SumoScenario:
     """Where and how the platoon runs in SUMO. Paths are relative to the YAML file's folder."""
 
@@ -53,6 +104,9 @@ class SumoScenario:
     """How far ahead of each follower a red or yellow traffic light is a stop constraint for the
     MPC (its stop line as a standing obstacle) [m]."""
 
+    cavs: CavConfig | None = None
+    """CAVs in the background demand that form platoons, each under PERL (the ``cavs`` keys);
+    null: none, the scenario's one platoon alone."""
     kpi_edges: tuple[str, ...] = ()
     """Edges whose SUMO edgeData (flow, speed, density over the run) each run writes to
     ``edgedata.xml``; empty: none (tripinfo with emissions is written in every SUMO run)."""

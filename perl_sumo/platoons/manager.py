@@ -1,0 +1,339 @@
+"""The platoon manager: forms and maintains platoons of CAVs from what is observed of them.
+
+Pure logic, fed each step by one :class:`Seen` per CAV in the simulation (lane, speed, the
+vehicle directly ahead on its lane and the gap to it, the next edges of its route) through
+:meth:`PlatoonManager.update`, which returns the step's :class:`Event` s. What it decides, in
+this order every step:
+
+1. A member that left the simulation leaves its platoon (``exit``); a platoon whose leader
+   left is led by the next member.
+2. A follower whose route diverges from its predecessor's within the next
+   :data:`ROUTE_EDGES` edges (an off-ramp, a turn) leaves (``leave``, role ``leaving`` until it
+   is off its former predecessor's edge or that one is gone); the members behind it go on as a
+   platoon of their own (``split``).
+3. A follower with a foreign vehicle (or none) directly ahead instead of its predecessor, for
+   ``split_time_s`` on end, splits off with the members behind it (``split``, reason
+   ``intruder``; a part of one vehicle is free, the event's platoon empty); so does a
+   follower whose gap stays above ``split_gap_m`` (``gap``) and a joining CAV that falls back
+   beyond ``catchup_dist_m`` for ``split_time_s`` (``abandon``).
+4. A joining CAV within ``join_gap_m`` of its predecessor is a follower (``joined``).
+5. Tail joins: a free CAV or a platoon's leader (with its followers) whose vehicle directly
+   ahead on the same lane is a CAV within ``catchup_dist_m``, on a compatible route, joins at
+   the tail if the joined platoon stays within ``max_platoon_size`` (``join``; a free CAV ahead
+   forms a new platoon with it, ``form``). The joiner is ``joining`` until step 4. A vehicle
+   split off does not join at a tail for ``split_time_s`` (no split-join flicker).
+
+A platoon of one vehicle is dissolved (``dissolve``): the vehicle is free. Vehicles are taken in
+their id order, so the decisions do not depend on the order SUMO lists them in.
+
+Refusal: nothing here is refused; CAVs that never come within ``catchup_dist_m`` of one another
+on one lane and route simply stay free (and are logged ``free``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+from perl_sumo.scenario.sumo_block import CavConfig
+
+ROUTE_EDGES = 3
+"""How many edges of two vehicles' routes (from their current edges on) must agree for them to
+platoon [-]."""
+TIME_EPS_S = 1e-9
+"""Times within this are the same [s] (the steps are whole milliseconds)."""
+ROLES = ("leader", "follower", "joining", "leaving", "free")
+"""A CAV's role at a step (the step log's ``role``)."""
+KINDS = ("form", "join", "joined", "split", "leave", "exit", "dissolve")
+"""The manager's event kinds."""
+
+
+@dataclass(frozen=True)
+class Seen:
+    """One CAV as observed at a step."""
+
+    lane: str
+    """Its SUMO lane."""
+    speed_mps: float
+    """Its speed [m/s]."""
+    ahead: str
+    """The vehicle directly ahead on its lane (any vehicle); empty: none within range."""
+    gap_m: float
+    """Bumper gap to ``ahead`` [m] (``inf``: none)."""
+    route: tuple[str, ...]
+    """Its route's edges from its current edge on (at least :data:`ROUTE_EDGES` where the route
+    has them)."""
+
+    @property
+    def edge(self) -> str:
+        """Its current edge (SUMO's lane id without the index)."""
+        return self.lane.rpartition("_")[0]
+
+
+@dataclass(frozen=True)
+class Event:
+    """One manoeuvre: a row of ``events.parquet``."""
+
+    time_s: float
+    """Simulation time [s]."""
+    vehicle: str
+    """The CAV it concerns."""
+    platoon: str
+    """The platoon it concerns (the new one for ``form``, ``split``; empty for none)."""
+    kind: str
+    """One of :data:`KINDS`."""
+    reason: str = ""
+    """Why (``split``: ``intruder``, ``gap``, ``abandon``, ``leave``, ``exit``)."""
+
+
+def routes_agree(a: Sequence[str], b: Sequence[str], edges: int = ROUTE_EDGES) -> bool:
+    """Whether routes ``a`` (the follower's, from its current edge) and ``b`` (its
+    predecessor's) agree over the next ``edges`` edges: ``a``'s first edges, from the first one
+    on ``b``, are ``b``'s, up to the end of the shorter route."""
+    if not a or not b:
+        return False
+    try:
+        start = b.index(a[0])  # the follower may still be an edge behind its predecessor
+    except ValueError:
+        try:
+            start = -a.index(b[0])
+        except ValueError:
+            return False
+    if start >= 0:
+        a_part, b_part = a[:edges], b[start : start + edges]
+    else:
+        a_part, b_part = a[-start : -start + edges], b[:edges]
+    m = min(len(a_part), len(b_part))
+    return m > 0 and a_part[:m] == b_part[:m]
+
+
+class PlatoonManager:
+    """Platoons of CAVs formed and maintained from observations (module doc).
+
+    Parameters
+    ----------
+    cfg
+        The scenario's ``sumo.cavs`` block (max size, catch-up distance, join and split gaps
+        and time).
+    dt_s
+        The step [s] (timers count steps).
+    """
+
+    def __init__(self, cfg: CavConfig, dt_s: float):
+        self.cfg = cfg
+        self.dt_s = dt_s
+        self.platoons: dict[str, list[str]] = {}
+        """Platoon id -> its members, leader first."""
+        self.of: dict[str, str] = {}
+        """CAV -> its platoon id (members only)."""
+        self.joining: set[str] = set()
+        """Members still catching up."""
+        self.leaving: dict[str, str] = {}
+        """CAVs that left a platoon -> their former predecessor."""
+        self.events: list[Event] = []
+        """Every event so far."""
+        self._ids = itertools.count()
+        self._timers: dict[tuple[str, str], int] = {}
+        self._persist = max(1, math.ceil(cfg.split_time_s / dt_s - 1e-9))
+        self._barred: dict[str, float] = {}  # split off: the time from which it may join
+
+    # ------------------------------------------------------------------ reading
+
+    def role(self, vid: str) -> str:
+        """``vid``'s role (:data:`ROLES`)."""
+        pid = self.of.get(vid)
+        if pid is None:
+            return "leaving" if vid in self.leaving else "free"
+        if self.platoons[pid][0] == vid:
+            return "leader"
+        return "joining" if vid in self.joining else "follower"
+
+    def predecessor(self, vid: str) -> str:
+        """The member ahead of follower ``vid`` in its platoon (empty: a leader or free)."""
+        pid = self.of.get(vid)
+        if pid is None:
+            return ""
+        members = self.platoons[pid]
+        i = members.index(vid)
+        return members[i - 1] if i else ""
+
+    # ------------------------------------------------------------------ the step
+
+    def update(self, time_s: float, seen: Mapping[str, Seen]) -> list[Event]:
+        """Apply a step's observations ``seen`` (every CAV in the simulation) at ``time_s``;
+        the step's events (module doc)."""
+        start = len(self.events)
+        self._exits(time_s, seen)
+        self._leaves(time_s, seen)
+        self._splits(time_s, seen)
+        self._joined(time_s, seen)
+        self._tail_joins(time_s, seen)
+        live = set(self.of) | set(self.leaving)
+        self._timers = {key: n for key, n in self._timers.items() if key[0] in live}
+        return self.events[start:]
+
+    def _event(self, time_s: float, vid: str, pid: str, kind: str, reason: str = "") -> None:
+        self.events.append(Event(time_s, vid, pid, kind, reason))
+
+    def _exits(self, time_s: float, seen: Mapping[str, Seen]) -> None:
+        for vid in sorted(v for v in self.leaving if v not in seen):
+            del self.leaving[vid]
+        for vid, pid in sorted(self.of.items()):
+            if vid not in seen:
+                self._event(time_s, vid, pid, "exit")
+                self._remove(time_s, vid)
+        for vid, before in sorted(self.leaving.items()):
+            if before not in seen or seen[before].edge != seen[vid].edge:
+                del self.leaving[vid]
+
+    def _leaves(self, time_s: float, seen: Mapping[str, Seen]) -> None:
+        for vid in sorted(self.of):
+            if vid not in self.of:
+                continue
+            ahead = self.predecessor(vid)
+            if ahead and not routes_agree(seen[vid].route, seen[ahead].route):
+                pid = self.of.pop(vid)
+                members = self.platoons[pid]
+                i = members.index(vid)
+                back = members[i + 1 :]
+                del members[i:]
+                self.joining.discard(vid)
+                self._event(time_s, vid, pid, "leave")
+                self.leaving[vid] = ahead
+                if back:  # the members behind go on as a platoon of their own
+                    self._cut(time_s, back, "leave")
+                self._dissolve_if_alone(time_s, pid)
+
+    def _splits(self, time_s: float, seen: Mapping[str, Seen]) -> None:
+        cfg = self.cfg
+        for vid in sorted(self.of):
+            ahead = self.predecessor(vid)
+            if not ahead:
+                continue
+            s = seen[vid]
+            reasons = []
+            if s.ahead != ahead or s.lane != seen[ahead].lane:
+                reasons.append("intruder")
+            elif vid in self.joining:
+                if s.gap_m > cfg.catchup_dist_m:
+                    reasons.append("abandon")
+            elif s.gap_m > cfg.split_gap_m:
+                reasons.append("gap")
+            for reason in ("intruder", "gap", "abandon"):
+                key = (vid, reason)
+                if reason in reasons:
+                    self._timers[key] = self._timers.get(key, 0) + 1
+                else:
+                    self._timers.pop(key, None)
+            due = [r for r in reasons if self._timers[(vid, r)] >= self._persist]
+            if due:
+                self._split(time_s, vid, due[0])
+
+    def _joined(self, time_s: float, seen: Mapping[str, Seen]) -> None:
+        for vid in sorted(self.joining):
+            if seen[vid].gap_m <= self.cfg.join_gap_m and seen[vid].ahead == self.predecessor(vid):
+                self.joining.discard(vid)
+                self._event(time_s, vid, self.of[vid], "joined")
+
+    def _tail_joins(self, time_s: float, seen: Mapping[str, Seen]) -> None:
+        cfg = self.cfg
+        self._barred = {v: t for v, t in self._barred.items() if t > time_s and v in seen}
+        for vid in sorted(seen):
+            if (
+                vid in self._barred
+                or vid in self.leaving
+                or (vid in self.of and self.platoons[self.of[vid]][0] != vid)
+            ):
+                continue  # only free CAVs and leaders join
+            s = seen[vid]
+            ahead = s.ahead
+            if (
+                not ahead
+                or ahead not in seen
+                or ahead in self.leaving
+                or s.gap_m > cfg.catchup_dist_m
+            ):
+                continue
+            front = seen[ahead]
+            if front.lane != s.lane or not routes_agree(s.route, front.route):
+                continue
+            pid = self.of.get(ahead)
+            if pid is not None and self.platoons[pid][-1] != ahead:
+                continue  # ahead is inside a platoon: no middle joins
+            own = self.platoons[self.of[vid]] if vid in self.of else [vid]
+            size = len(own) + (len(self.platoons[pid]) if pid is not None else 1)
+            if size > cfg.max_platoon_size or (pid is not None and pid == self.of.get(vid)):
+                continue
+            if pid is None:
+                pid = self._new([ahead])
+                self._event(time_s, ahead, pid, "form")
+            old = self.of.get(vid)
+            if old is not None:
+                del self.platoons[old]
+            for member in own:
+                self.of[member] = pid
+            self.platoons[pid].extend(own)
+            self.joining.add(vid)
+            self._event(time_s, vid, pid, "join")
+            for key in [key for key in self._timers if key[0] in own]:
+                del self._timers[key]
+
+    # ------------------------------------------------------------------ membership
+
+    def _new(self, members: list[str]) -> str:
+        pid = f"cp{next(self._ids)}"
+        self.platoons[pid] = members
+        for vid in members:
+            self.of[vid] = pid
+        return pid
+
+    def _split(self, time_s: float, vid: str, reason: str) -> None:
+        """Cut ``vid``'s platoon ahead of ``vid``: it leads the part behind as a new platoon."""
+        pid = self.of[vid]
+        members = self.platoons[pid]
+        i = members.index(vid)
+        back = members[i:]
+        del members[i:]
+        self._cut(time_s, back, reason)
+        self._dissolve_if_alone(time_s, pid)
+
+    def _cut(self, time_s: float, back: list[str], reason: str) -> None:
+        """``back``, cut off its platoon, goes on as a platoon of its own (one vehicle: free),
+        and may not join at a tail for ``split_time_s``."""
+        head = back[0]
+        self.joining.discard(head)
+        self._barred[head] = time_s + self.cfg.split_time_s - TIME_EPS_S
+        if len(back) == 1:
+            self.of.pop(head, None)
+            self._event(time_s, head, "", "split", reason)
+            return
+        self._event(time_s, head, self._new(back), "split", reason)
+
+    def _drop_leader(self, time_s: float, vid: str) -> None:
+        """Take ``vid`` (a leader or, dissolved, free) out of its platoon."""
+        pid = self.of.pop(vid, None)
+        if pid is None:
+            return
+        members = self.platoons[pid]
+        members.remove(vid)
+        if members:
+            self.joining.discard(members[0])  # the new leader is not joining anything
+        self._dissolve_if_alone(time_s, pid)
+
+    def _remove(self, time_s: float, vid: str) -> None:
+        """``vid`` is gone: out of its platoon, the next member leading where it led."""
+        self.joining.discard(vid)
+        self._drop_leader(time_s, vid)
+
+    def _dissolve_if_alone(self, time_s: float, pid: str) -> None:
+        members = self.platoons.get(pid)
+        if members is None:
+            return
+        if len(members) <= 1:
+            for vid in members:
+                self.of.pop(vid, None)
+                self.joining.discard(vid)
+                self._event(time_s, vid, pid, "dissolve")
+            del self.platoons[pid]
