@@ -1,0 +1,156 @@
+"""The CAVs of a running SUMO simulation: tagged at departure, read every step, commanded while
+they are platoon followers.
+
+:class:`CavFleet` is the SUMO side of CAV traffic (:mod:`perl_sumo.experiments.cav_traffic`):
+each step it tags the vehicles that departed (:class:`~perl_sumo.platoons.draw.CavDraw`; a
+drawn CAV is switched to the CAV vType with ``vehicle.setType``), forgets those that arrived,
+and reads every CAV (:class:`CavReading`: lane, odometer, speed, acceleration, the vehicle
+directly ahead within the look-ahead and its gap, its route from its current edge). A CAV
+under control (a platoon follower or joiner) gets speed mode
+:data:`~perl_sumo.sim.sumo.modes.SPEED_MODE` and lane-change mode
+:data:`~perl_sumo.sim.sumo.modes.LANE_CHANGE_MODE` and is commanded its speed each step; a
+platoon leader keeps SUMO's speed mode and changes lanes only strategically
+(:data:`~perl_sumo.sim.sumo.modes.FORMATION_LANE_CHANGE_MODE`); a free CAV has SUMO's default
+modes (:data:`FREE_SPEED_MODE`, :data:`FREE_LANE_CHANGE_MODE`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from perl_sumo.platoons.draw import CavDraw
+from perl_sumo.platoons.manager import ROUTE_EDGES, Seen
+from perl_sumo.sim.sumo.bridge import SumoBackend
+from perl_sumo.sim.sumo.modes import FORMATION_LANE_CHANGE_MODE, LANE_CHANGE_MODE, SPEED_MODE
+
+FREE_SPEED_MODE = 31
+"""SUMO's default speed mode (every check on), given back to a CAV released from control."""
+FREE_LANE_CHANGE_MODE = 1621
+"""SUMO's default lane-change mode, given back to a free CAV."""
+
+
+@dataclass(frozen=True)
+class CavReading:
+    """One CAV at one step, as SUMO reports it."""
+
+    seen: Seen
+    """What the platoon manager needs (lane, speed, vehicle ahead and gap, route)."""
+    odometer_m: float
+    """Distance driven along its route (``vehicle.getDistance``) [m]."""
+    a_mps2: float
+    """SUMO's acceleration over the last step [m/s^2]."""
+    length_m: float
+    """Its length [m]."""
+
+
+def _leader(api: object, vid: str, dist_m: float) -> tuple[str, float]:
+    """The vehicle directly ahead of ``vid`` within ``dist_m`` and SUMO's distance to it
+    (from ``vid``'s front plus its minGap to the other's rear); ``("", inf)``: none (libsumo
+    gives ``("", -1)``, TraCI ``None``)."""
+    found = api.vehicle.getLeader(vid, dist_m)  # type: ignore[attr-defined]
+    if not found or not found[0]:
+        return "", math.inf
+    return str(found[0]), float(found[1])
+
+
+class CavFleet:
+    """The CAVs in one SUMO simulation (module doc).
+
+    Parameters
+    ----------
+    backend
+        The running simulation.
+    draw
+        Which departing vehicles are CAVs.
+    lookahead_m
+        How far ahead the vehicle directly ahead is looked for [m].
+    """
+
+    def __init__(self, backend: SumoBackend, draw: CavDraw, lookahead_m: float):
+        self.backend = backend
+        self.draw = draw
+        self.lookahead_m = lookahead_m
+        self.ids: list[str] = []
+        """The CAVs in the simulation, in departure order."""
+        self.drawn_ids: set[str] = set()
+        """The CAVs switched to the CAV vType (drawn, not named by vType)."""
+        self.departed = 0
+        """Vehicles that departed so far (all, CAVs or not)."""
+        self.mode: dict[str, str] = {}
+        """Each CAV's modes: ``controlled``, ``leader`` or ``free``."""
+        self._routes: dict[str, tuple[str, ...]] = {}
+        self._min_gap: dict[str, float] = {}
+
+    def update(self) -> None:
+        """Tag the step's departures, forget the arrivals."""
+        api, cfg = self.backend.api, self.draw.cfg
+        departed = list(api.simulation.getDepartedIDList())
+        self.departed += len(departed)
+        pairs = [(vid, api.vehicle.getTypeID(vid)) for vid in departed]
+        for vid, drawn in self.draw.pick(pairs):
+            if drawn:
+                api.vehicle.setType(vid, cfg.vtype)
+                self.drawn_ids.add(vid)
+            self.ids.append(vid)
+            self.mode[vid] = "free"
+            self._routes[vid] = tuple(api.vehicle.getRoute(vid))
+            self._min_gap[vid] = api.vehicle.getMinGap(vid)
+        arrived = set(api.simulation.getArrivedIDList())
+        if arrived:
+            self.ids = [vid for vid in self.ids if vid not in arrived]
+            for vid in arrived:
+                self.mode.pop(vid, None)
+                self._routes.pop(vid, None)
+                self._min_gap.pop(vid, None)
+
+    def read(self) -> dict[str, CavReading]:
+        """Every CAV in the simulation now (those still to be inserted are skipped)."""
+        api, out = self.backend.api, {}
+        vehicle = api.vehicle
+        for vid in self.ids:
+            lane = vehicle.getLaneID(vid)
+            if not lane:  # teleporting or not yet on the road
+                continue
+            ahead, gap = _leader(api, vid, self.lookahead_m)
+            gap += self._min_gap[vid]  # SUMO's distance is from the front plus minGap
+            index = vehicle.getRouteIndex(vid)
+            route = self._routes[vid][max(index, 0) :]
+            seen = Seen(lane, vehicle.getSpeed(vid), ahead, gap, route[: ROUTE_EDGES + 1])
+            out[vid] = CavReading(
+                seen, vehicle.getDistance(vid), vehicle.getAcceleration(vid), vehicle.getLength(vid)
+            )
+        return out
+
+    def front(self, vid: str) -> tuple[float, float, float]:
+        """A vehicle's speed, acceleration and length (a foreign vehicle ahead of a follower)."""
+        vehicle = self.backend.api.vehicle
+        return vehicle.getSpeed(vid), vehicle.getAcceleration(vid), vehicle.getLength(vid)
+
+    def set_modes(self, modes: Iterable[tuple[str, str]]) -> None:
+        """Give each (CAV, mode) pair's CAV its SUMO modes where they changed (module doc)."""
+        vehicle = self.backend.api.vehicle
+        for vid, mode in modes:
+            if self.mode.get(vid) == mode:
+                continue
+            if mode == "controlled":
+                vehicle.setSpeedMode(vid, SPEED_MODE)
+                vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE)
+            else:
+                vehicle.setSpeed(vid, -1.0)  # SUMO drives it again
+                vehicle.setSpeedMode(vid, FREE_SPEED_MODE)
+                lcm = FORMATION_LANE_CHANGE_MODE if mode == "leader" else FREE_LANE_CHANGE_MODE
+                vehicle.setLaneChangeMode(vid, lcm)
+            self.mode[vid] = mode
+
+    def command(self, speeds: Iterable[tuple[str, float]]) -> None:
+        """Command the controlled CAVs' speeds [m/s] for the coming step."""
+        set_speed = self.backend.api.vehicle.setSpeed
+        for vid, speed in speeds:
+            set_speed(vid, speed)
+
+    def colliding(self) -> list[str]:
+        """The CAVs among the vehicles SUMO reports in a collision this step."""
+        mode = self.mode
+        return [v for v in self.backend.api.simulation.getCollidingVehiclesIDList() if v in mode]
