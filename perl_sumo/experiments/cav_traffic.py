@@ -429,8 +429,11 @@ def run_cav_traffic(
     error_name: str = "custom",
     base_dir: Path | str = ".",
     run: SumoRun | None = None,
+    fcd_path: Path | None = None,
 ) -> CavTrafficResult:
-    """Run ``scenario``'s CAV traffic (module doc) with ``controller`` under ``error``."""
+    """Run ``scenario``'s CAV traffic (module doc) with ``controller`` under ``error``;
+    ``sumo.sumocfg`` is relative to ``base_dir``, ``run`` has SUMO's settings (its seed; default
+    ``seed``), ``fcd_path`` an FCD output of every vehicle (none by default)."""
     check_cav_run(scenario, controller, error)
     assert scenario.sumo is not None
     run = run or SumoRun(seed=seed)
@@ -441,7 +444,7 @@ def run_cav_traffic(
     steps = round((scenario.sumo.depart_s + scenario.duration_s) / scenario.dt_s)
     status, message = run_status.OK, ""
     cav = CavTraffic(scenario, controller, error, seed, backend)
-    backend.start(sumo_args(sumocfg, scenario.dt_s, run, None))
+    backend.start(sumo_args(sumocfg, scenario.dt_s, run, fcd_path))
     try:
         for k in range(steps):
             cav.step(round(k * scenario.dt_s, 9))

@@ -112,6 +112,9 @@ class RunSpec:
         }
         if self.controller.startswith("sumo:"):  # not the reference: SUMO's defaults
             out["baseline_params"] = [list(t) for t in self.baseline_params]
+        sumo = out["scenario"]["sumo"]
+        if sumo is not None and sumo["cavs"] is None:  # no CAVs: the hash of before sumo.cavs
+            del sumo["cavs"]
         return out
 
     @property
