@@ -15,9 +15,11 @@ platoon keys (``leader``, ``followers``, ``route``) are not used: the platoons a
   vehicle joins (the gap SUMO reports then, plus its predecessor's length), so that a platoon's
   spacings are SUMO's at the join and the odometers' afterwards (also across a foreign vehicle
   that cuts in, which the MPC then sees as an ``ahead`` row).
-* A join's catch-up is a reference change: the joiner's desired spacing starts at its spacing
-  at the join and closes at :data:`CATCH_UP_MPS` to the platoon's spacing policy; its platoon's
-  MPC allows spacings up to that start (``d_max_m`` raised while someone joins).
+* A join's catch-up is a reference change: over the horizon, the joiner's desired spacing is
+  its spacing now closing at :data:`CATCH_UP_MPS` to the platoon's spacing policy (its speed
+  reference the leader's plus that), so it closes at that speed whatever it lost before; its
+  platoon's MPC allows spacings up to the widest at the join (``d_max_m`` raised while someone
+  joins).
 * Learners are keyed by vehicle id: each controlled CAV's residual learner (one follower's) and
   actuation error (its own noise stream, in the order CAVs are first controlled) keep their
   state when it moves between platoons or is free for a while.
@@ -262,7 +264,7 @@ class CavTraffic:
         control = self._platoon_control(time_s, pid, members, p, v, a)
         state = PlatoonState(time_s, np.array([p[0], v[0], a[0]]), p[1:], v[1:], a[1:])
         state = dataclasses.replace(state, ahead=self._ahead(followers, members, p, readings))
-        ref, lead_p = self._reference(time_s, control, members, state)
+        ref, lead_p = self._reference(control, members, state)
         step = control.mpc.step(state.x, ref, lead_p, predict_ahead(state, dt, control.mpc.N))
         self.counts["mpc_fallbacks"] += step.status == FALLBACK
         out = []
@@ -326,26 +328,28 @@ class CavTraffic:
         return control
 
     def _reference(
-        self, time_s: float, control: PlatoonControl, members: list[str], state: PlatoonState
+        self, control: PlatoonControl, members: list[str], state: PlatoonState
     ) -> tuple[np.ndarray, np.ndarray]:
-        """X*_{k+1..k+N} (N, 3I) from the leader's state at constant acceleration, the
-        joiners' extra spacing closing at :data:`CATCH_UP_MPS`; the leader's positions."""
+        """X*_{k+1..k+N} (N, 3I) from the leader's state at constant acceleration, and its
+        positions (N,); a joiner's desired spacing is its spacing now, closing at
+        :data:`CATCH_UP_MPS` to the policy's (module doc)."""
         N, n = control.mpc.N, len(members) - 1
         t = self.dt_s * np.arange(1, N + 1)
         p0, v0, a0 = state.leader
         lp, lv, la = constant_acceleration(p0, v0, a0, t)
-        offsets = self.scenario.spacing_rule.offsets_m(n, lv)  # (N, I)
+        rule = self.scenario.spacing_rule
+        offsets = rule.offsets_m(n, lv)  # (N, I)
         extra = np.zeros((N, n))
         closing = np.zeros((N, n))
-        for i, vid in enumerate(members[1:]):
-            start = control.catch_up.get(vid)
-            if start is None:
-                continue
-            t_join, extra0 = start
-            left = extra0 - CATCH_UP_MPS * (time_s + t - t_join)
-            extra[:, i] = np.maximum(left, 0.0)
-            closing[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
-        extra, closing = np.cumsum(extra, axis=1), np.cumsum(closing, axis=1)
+        if control.catch_up:
+            desired = np.diff(rule.offsets_m(n, float(v0)), prepend=0.0)
+            spacing = state.spacing
+            for i, vid in enumerate(members[1:]):
+                if vid in control.catch_up:
+                    left = spacing[i] - desired[i] - CATCH_UP_MPS * t
+                    extra[:, i] = np.maximum(left, 0.0)
+                    closing[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
+            extra, closing = np.cumsum(extra, axis=1), np.cumsum(closing, axis=1)
         ones = np.ones(n)
         ref = np.concatenate(
             [lp[:, None] - offsets - extra, lv[:, None] * ones + closing, la[:, None] * ones], 1

@@ -103,8 +103,11 @@ class RunSpec:
     @property
     def resolved(self) -> dict:
         """Everything that determines the run's numbers (what the hash covers)."""
+        scenario = dataclasses.asdict(self.scenario)
+        if scenario["sumo"] is not None and scenario["sumo"]["cavs"] is None:
+            del scenario["sumo"]["cavs"]  # no CAVs: the hash of before sumo.cavs existed
         out = {
-            "scenario": dataclasses.asdict(self.scenario),
+            "scenario": scenario,
             "controller": self.controller,
             "error": dataclasses.asdict(self.error),
             "seed": self.seed,
@@ -112,9 +115,6 @@ class RunSpec:
         }
         if self.controller.startswith("sumo:"):  # not the reference: SUMO's defaults
             out["baseline_params"] = [list(t) for t in self.baseline_params]
-        sumo = out["scenario"]["sumo"]
-        if sumo is not None and sumo["cavs"] is None:  # no CAVs: the hash of before sumo.cavs
-            del sumo["cavs"]
         return out
 
     @property

@@ -18,7 +18,8 @@ this order every step:
    beyond ``catchup_dist_m`` for ``split_time_s`` (``abandon``).
 4. A joining CAV within ``join_gap_m`` of its predecessor is a follower (``joined``).
 5. Tail joins: a free CAV or a platoon's leader (with its followers) whose vehicle directly
-   ahead on the same lane is a CAV within ``catchup_dist_m``, on a compatible route, joins at
+   ahead in its lane (SUMO's leader, which follows the lanes of its route across junctions) is
+   a CAV within ``catchup_dist_m``, on a compatible route, joins at
    the tail if the joined platoon stays within ``max_platoon_size`` (``join``; a free CAV ahead
    forms a new platoon with it, ``form``). The joiner is ``joining`` until step 4. A vehicle
    split off does not join at a tail for ``split_time_s`` (no split-join flicker).
@@ -214,7 +215,7 @@ class PlatoonManager:
                 continue
             s = seen[vid]
             reasons = []
-            if s.ahead != ahead or s.lane != seen[ahead].lane:
+            if s.ahead != ahead:  # a foreign vehicle, or its predecessor on another lane
                 reasons.append("intruder")
             elif vid in self.joining:
                 if s.gap_m > cfg.catchup_dist_m:
@@ -256,8 +257,7 @@ class PlatoonManager:
                 or s.gap_m > cfg.catchup_dist_m
             ):
                 continue
-            front = seen[ahead]
-            if front.lane != s.lane or not routes_agree(s.route, front.route):
+            if not routes_agree(s.route, seen[ahead].route):
                 continue
             pid = self.of.get(ahead)
             if pid is not None and self.platoons[pid][-1] != ahead:

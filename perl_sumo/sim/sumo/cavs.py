@@ -9,9 +9,11 @@ directly ahead within the look-ahead and its gap, its route from its current edg
 under control (a platoon follower or joiner) gets speed mode
 :data:`~perl_sumo.sim.sumo.modes.SPEED_MODE` and lane-change mode
 :data:`~perl_sumo.sim.sumo.modes.LANE_CHANGE_MODE` and is commanded its speed each step; a
-platoon leader keeps SUMO's speed mode and changes lanes only strategically
-(:data:`~perl_sumo.sim.sumo.modes.FORMATION_LANE_CHANGE_MODE`); a free CAV has SUMO's default
-modes (:data:`FREE_SPEED_MODE`, :data:`FREE_LANE_CHANGE_MODE`).
+platoon leader and a free CAV keep SUMO's speed mode (:data:`FREE_SPEED_MODE`) and change
+lanes only strategically (:data:`~perl_sumo.sim.sumo.modes.FORMATION_LANE_CHANGE_MODE`, the
+changes their routes need): a CAV that looks for a platoon keeps its lane, so that the CAVs
+behind it can catch up (with SUMO's default lane changes a free CAV moves away for speed gain
+and the CAVs of one route-file platoon seldom meet on one lane).
 """
 
 from __future__ import annotations
@@ -27,8 +29,6 @@ from perl_sumo.sim.sumo.modes import FORMATION_LANE_CHANGE_MODE, LANE_CHANGE_MOD
 
 FREE_SPEED_MODE = 31
 """SUMO's default speed mode (every check on), given back to a CAV released from control."""
-FREE_LANE_CHANGE_MODE = 1621
-"""SUMO's default lane-change mode, given back to a free CAV."""
 
 
 @dataclass(frozen=True)
@@ -94,6 +94,7 @@ class CavFleet:
                 api.vehicle.setType(vid, cfg.vtype)
                 self.drawn_ids.add(vid)
             self.ids.append(vid)
+            api.vehicle.setLaneChangeMode(vid, FORMATION_LANE_CHANGE_MODE)
             self.mode[vid] = "free"
             self._routes[vid] = tuple(api.vehicle.getRoute(vid))
             self._min_gap[vid] = api.vehicle.getMinGap(vid)
@@ -140,8 +141,7 @@ class CavFleet:
             else:
                 vehicle.setSpeed(vid, -1.0)  # SUMO drives it again
                 vehicle.setSpeedMode(vid, FREE_SPEED_MODE)
-                lcm = FORMATION_LANE_CHANGE_MODE if mode == "leader" else FREE_LANE_CHANGE_MODE
-                vehicle.setLaneChangeMode(vid, lcm)
+                vehicle.setLaneChangeMode(vid, FORMATION_LANE_CHANGE_MODE)
             self.mode[vid] = mode
 
     def command(self, speeds: Iterable[tuple[str, float]]) -> None:

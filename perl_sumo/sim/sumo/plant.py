@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from perl_sumo.errors import PlantError
+from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.platoon.plant import PlantCapabilities, PlantReport
 from perl_sumo.platoon.state import DEFAULT_LENGTH_M, PlatoonState, check_collision
 from perl_sumo.scenario.loop_settings import VehicleLimits
@@ -251,6 +251,11 @@ class SumoPlant:
         profile ``sumo``, else scripted with the profile the runner builds.
         """
         sumo = scenario.sumo
+        if sumo is not None and sumo.cavs is not None:
+            raise ConfigError(
+                f"scenarios.{scenario.name}.sumo.cavs: CAV traffic runs through "
+                f"perl_sumo.experiments.cav_traffic.run_cav_traffic, not the one-platoon plant"
+            )
         if sumocfg is not None:
             sumo = dataclasses.replace(sumo or SumoScenario(sumocfg="-"), sumocfg=str(sumocfg))
         elif sumo is None:
