@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -98,6 +99,20 @@ def test_split_on_a_persistent_gap():
         events += m.update(0.2 + k * DT, column([10.0, 31.0, 10.0]))
     assert kinds(events) == [("c2", "cp1", "split")] and events[0].reason == "gap"
     assert m.platoons == {"cp0": ["c0", "c1"], "cp1": ["c2", "c3"]}
+
+
+def test_a_red_light_between_two_members_splits_the_platoon_at_once():
+    m = PlatoonManager(CavConfig(), DT)
+    m.update(0.0, column([10.0, 10.0, 10.0]))
+    m.update(0.1, column([10.0, 10.0, 10.0]))
+    red = column([10.0, 10.0, 10.0])
+    red["c1"] = dataclasses.replace(red["c1"], red_m=30.0)  # the light is beyond c0: no cut
+    red["c2"] = dataclasses.replace(red["c2"], red_m=8.0)  # between c1 and c2 (gap 10 m)
+    red["c3"] = dataclasses.replace(red["c3"], red_m=18.0)
+    events = m.update(0.2, red)
+    assert kinds(events) == [("c2", "cp1", "split")] and events[0].reason == "red_light"
+    assert m.platoons == {"cp0": ["c0", "c1"], "cp1": ["c2", "c3"]}
+    assert m.role("c2") == "leader"  # SUMO stops it at the light
 
 
 def test_leave_at_an_off_ramp_and_the_rest_goes_on():

@@ -11,7 +11,10 @@ this order every step:
    :data:`ROUTE_EDGES` edges (an off-ramp, a turn) leaves (``leave``, role ``leaving`` until it
    is off its former predecessor's edge or that one is gone); the members behind it go on as a
    platoon of their own (``split``).
-3. A follower with a foreign vehicle (or none) directly ahead instead of its predecessor, for
+3. A follower with a red light between it and its predecessor splits off at once with the
+   members behind it (``split``, reason ``red_light``): as the leader of the part behind, SUMO
+   stops it at the light, and the part rejoins after green by catching up.
+   A follower with a foreign vehicle (or none) directly ahead instead of its predecessor, for
    ``split_time_s`` on end, splits off with the members behind it (``split``, reason
    ``intruder``; a part of one vehicle is free, the event's platoon empty); so does a
    follower whose gap stays above ``split_gap_m`` (``gap``) and a joining CAV that falls back
@@ -66,6 +69,9 @@ class Seen:
     route: tuple[str, ...]
     """Its route's edges from its current edge on (at least :data:`ROUTE_EDGES` where the route
     has them)."""
+    red_m: float = math.inf
+    """Distance from its front to the stop line of the next traffic light on its route when that
+    light is red [m] (``inf``: none, or not red)."""
 
     @property
     def edge(self) -> str:
@@ -86,7 +92,7 @@ class Event:
     kind: str
     """One of :data:`KINDS`."""
     reason: str = ""
-    """Why (``split``: ``intruder``, ``gap``, ``abandon``, ``leave``, ``exit``)."""
+    """Why (``split``: ``intruder``, ``gap``, ``abandon``, ``leave``, ``red_light``)."""
 
 
 def routes_agree(a: Sequence[str], b: Sequence[str], edges: int = ROUTE_EDGES) -> bool:
@@ -214,6 +220,9 @@ class PlatoonManager:
             if not ahead:
                 continue
             s = seen[vid]
+            if s.red_m < s.gap_m:  # a red light between it and its predecessor: cut now
+                self._split(time_s, vid, "red_light")
+                continue
             reasons = []
             if s.ahead != ahead:  # a foreign vehicle, or its predecessor on another lane
                 reasons.append("intruder")
@@ -257,8 +266,8 @@ class PlatoonManager:
                 or s.gap_m > cfg.catchup_dist_m
             ):
                 continue
-            if not routes_agree(s.route, seen[ahead].route):
-                continue
+            if s.red_m < s.gap_m or not routes_agree(s.route, seen[ahead].route):
+                continue  # (no join across a red light)
             pid = self.of.get(ahead)
             if pid is not None and self.platoons[pid][-1] != ahead:
                 continue  # ahead is inside a platoon: no middle joins

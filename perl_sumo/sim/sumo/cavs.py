@@ -5,7 +5,8 @@ they are platoon followers.
 each step it tags the vehicles that departed (:class:`~perl_sumo.platoons.draw.CavDraw`; a
 drawn CAV is switched to the CAV vType with ``vehicle.setType``), forgets those that arrived,
 and reads every CAV (:class:`CavReading`: lane, odometer, speed, acceleration, the vehicle
-directly ahead within the look-ahead and its gap, its route from its current edge). A CAV
+directly ahead within the look-ahead and its gap, its route from its current edge, the distance
+to the next traffic light when it is red). A CAV
 under control (a platoon follower or joiner) gets speed mode
 :data:`~perl_sumo.sim.sumo.modes.SPEED_MODE` and lane-change mode
 :data:`~perl_sumo.sim.sumo.modes.LANE_CHANGE_MODE` and is commanded its speed each step; a
@@ -26,6 +27,7 @@ from perl_sumo.platoons.draw import CavDraw
 from perl_sumo.platoons.manager import ROUTE_EDGES, Seen
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.modes import FORMATION_LANE_CHANGE_MODE, LANE_CHANGE_MODE, SPEED_MODE
+from perl_sumo.sim.sumo.signals import RED
 
 FREE_SPEED_MODE = 31
 """SUMO's default speed mode (every check on), given back to a CAV released from control."""
@@ -118,7 +120,11 @@ class CavFleet:
             gap += self._min_gap[vid]  # SUMO's distance is from the front plus minGap
             index = vehicle.getRouteIndex(vid)
             route = self._routes[vid][max(index, 0) :]
-            seen = Seen(lane, vehicle.getSpeed(vid), ahead, gap, route[: ROUTE_EDGES + 1])
+            upcoming = vehicle.getNextTLS(vid)
+            red = math.inf
+            if upcoming and upcoming[0][3] in RED:
+                red = float(upcoming[0][2])
+            seen = Seen(lane, vehicle.getSpeed(vid), ahead, gap, route[: ROUTE_EDGES + 1], red)
             out[vid] = CavReading(
                 seen, vehicle.getDistance(vid), vehicle.getAcceleration(vid), vehicle.getLength(vid)
             )
