@@ -176,6 +176,9 @@ class CavTraffic:
         self.vehicles: dict[str, VehicleControl] = {}
         self.platoons: dict[str, PlatoonControl] = {}
         self.offset: dict[str, float] = {}
+        """Each platoon member's position offset [m]: ``p = odometer + offset``."""
+        self.home: dict[str, str] = {}
+        """The platoon each member's offset is in."""
         self.rows: dict[str, list] = {c: [] for c in STEP_COLUMNS}
         self.counts = dict.fromkeys(
             ("cav_collisions", "near_miss_steps", "controlled_steps", "mpc_fallbacks"), 0
@@ -224,23 +227,34 @@ class CavTraffic:
 
     def _fix_offsets(self, readings: dict[str, CavReading]) -> None:
         """Offsets of the platoons' members: a leader's ``p`` is its odometer plus its offset
-        (0 when it first leads), a member's fixed at its join (module doc)."""
-        offset, manager = self.offset, self.manager
-        for members in manager.platoons.values():
+        (0 when it first leads), a member's fixed when it comes into its platoon from SUMO's
+        gap to its predecessor then (module doc), or, not seen behind it, moved with the
+        member ahead of it that came in with it (a platoon joining at a tail)."""
+        offset, home, manager = self.offset, self.home, self.manager
+        for pid, members in manager.platoons.items():
             lead = members[0]
-            offset.setdefault(lead, 0.0)
+            if lead not in offset:
+                offset[lead], home[lead] = 0.0, pid
+            home[lead] = pid  # (a leader keeps its coordinate)
+            shift = None
             for ahead, vid in itertools.pairwise(members):
-                if vid in offset:
+                if home.get(vid) == pid:
+                    shift = None
                     continue
                 r, front = readings[vid], readings[ahead]
-                spacing = r.seen.gap_m + front.length_m
-                if not math.isfinite(spacing):  # not seen behind it: keep the odometers' spacing
-                    spacing = front.odometer_m - r.odometer_m
                 p_front = front.odometer_m + offset[ahead]
-                offset[vid] = p_front - spacing - r.odometer_m
+                if r.seen.ahead == ahead and math.isfinite(r.seen.gap_m):
+                    new = p_front - (r.seen.gap_m + front.length_m) - r.odometer_m
+                elif shift is not None and vid in offset:
+                    new = offset[vid] + shift
+                else:  # not seen behind it: the odometers' spacing
+                    new = offset[ahead]
+                shift = new - offset[vid] if vid in offset else None
+                offset[vid], home[vid] = new, pid
         members_now = set(manager.of)
         for vid in [v for v in offset if v not in members_now]:
             del offset[vid]  # free again: a new offset at its next join
+            home.pop(vid, None)
 
     def _control(
         self,

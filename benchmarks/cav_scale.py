@@ -1,0 +1,116 @@
+"""CAV traffic at scale: the control step's cost beside SUMO's own step, and its growth with the
+number of platoons (issue 20's speed targets).
+
+Runs the corridor's CAV traffic (``mpc+q``, no injected error, seed 0) at each share of
+``--shares`` and times, every step and in the same run, the control step (``CavTraffic.step``:
+tag and observe the CAVs, manage the platoons, every platoon's MPC, every vehicle's residual,
+the commands and the step log) and SUMO's step (``simulationStep``). Prints one line per share:
+the mean CAVs and platoons in the simulation, the control step's mean and p99 [ms], SUMO's mean
+[ms] and their ratio; then the least-squares line of the control step's time against the number
+of platoons over the steps of every share (``--json`` writes the rows).
+
+    python benchmarks/cav_scale.py [--shares 0.25 0.5 1.0] [--duration 100] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from perl_sumo.experiments.cav_traffic import CavTraffic
+from perl_sumo.scenario.loader import load_config
+from perl_sumo.scenario.sumo_block import CavConfig
+from perl_sumo.sim.sumo.bridge import SumoBackend
+from perl_sumo.sim.sumo.command import SumoRun, sumo_args
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def timed_run(share: float, duration_s: float, scenario_name: str = "corridor") -> dict:
+    """One CAV-traffic run's per-step control and SUMO times [s] and platoon counts."""
+    cfg = load_config(ROOT / "scenarios.yaml")
+    scenario = cfg.scenarios[scenario_name]
+    assert scenario.sumo is not None
+    sumo = dataclasses.replace(
+        scenario.sumo, sumocfg=str(ROOT / scenario.sumo.sumocfg), cavs=CavConfig(share=share)
+    )
+    scenario = dataclasses.replace(scenario, duration_s=duration_s, sumo=sumo)
+    backend = SumoBackend()
+    cav = CavTraffic(scenario, "mpc+q", cfg.errors["none"], 0, backend)
+    steps = round((sumo.depart_s + duration_s) / scenario.dt_s)
+    control, simulation, platoons, cavs = [], [], [], []
+    clock = time.perf_counter
+    backend.start(sumo_args(Path(sumo.sumocfg), scenario.dt_s, SumoRun(seed=0), None))
+    try:
+        for k in range(steps):
+            t0 = clock()
+            cav.step(round(k * scenario.dt_s, 9))
+            t1 = clock()
+            backend.step()
+            t2 = clock()
+            control.append(t1 - t0)
+            simulation.append(t2 - t1)
+            platoons.append(len(cav.manager.platoons))
+            cavs.append(len(cav.fleet.ids))
+    finally:
+        backend.close()
+    return {
+        "control_s": np.array(control),
+        "sumo_s": np.array(simulation),
+        "platoons": np.array(platoons),
+        "cavs": np.array(cavs),
+        "collisions": cav.counts["cav_collisions"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--shares", type=float, nargs="+", default=[0.25, 0.5, 1.0])
+    parser.add_argument("--duration", type=float, default=100.0, help="after depart_s [s]")
+    parser.add_argument("--scenario", default="corridor")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    rows, all_t, all_n = [], [], []
+    for share in args.shares:
+        r = timed_run(share, args.duration, args.scenario)
+        c, s = 1e3 * r["control_s"], 1e3 * r["sumo_s"]
+        row = {
+            "scenario": args.scenario,
+            "share": share,
+            "steps": int(c.size),
+            "mean_cavs": float(r["cavs"].mean()),
+            "max_cavs": int(r["cavs"].max()),
+            "mean_platoons": float(r["platoons"].mean()),
+            "max_platoons": int(r["platoons"].max()),
+            "control_mean_ms": float(c.mean()),
+            "control_p99_ms": float(np.percentile(c, 99)),
+            "sumo_mean_ms": float(s.mean()),
+            "ratio_mean": float(c.mean() / s.mean()),
+            "cav_collisions": int(r["collisions"]),
+        }
+        rows.append(row)
+        all_t.append(c)
+        all_n.append(r["platoons"])
+        print(
+            f"{args.scenario} share {share:g}: {row['mean_cavs']:.0f} CAVs (max "
+            f"{row['max_cavs']}), {row['mean_platoons']:.1f} platoons (max "
+            f"{row['max_platoons']}); control {row['control_mean_ms']:.2f} ms mean, "
+            f"{row['control_p99_ms']:.2f} ms p99; SUMO {row['sumo_mean_ms']:.2f} ms; "
+            f"ratio {row['ratio_mean']:.2f}",
+            flush=True,
+        )
+    t, n = np.concatenate(all_t), np.concatenate(all_n)
+    slope, intercept = np.polyfit(n, t, 1)
+    fit = {"ms_per_platoon": float(slope), "ms_at_0_platoons": float(intercept)}
+    print(f"control step ~ {intercept:.3f} ms + {slope:.3f} ms x platoons (least squares)")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"rows": rows, "fit": fit}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
