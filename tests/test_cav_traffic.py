@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from perl_sumo.experiments.cav_traffic import CavTraffic, run_cav_traffic
+from perl_sumo.experiments.cav_traffic import CavTraffic, baseline_vtype_file, run_cav_traffic
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.sumo_block import CavConfig
 from perl_sumo.sim.sumo.bridge import SumoBackend
@@ -165,3 +165,29 @@ def test_a_learner_keeps_its_state_across_a_platoon_change(tmp_path):
     assert learner_a == learner_b  # the same learner object, keyed by vehicle
     assert np.any(q_a != 0.0)  # it had learnt in its first platoon ...
     assert np.array_equal(q_b, q_a) or np.any(q_b != 0.0)  # ... and kept it in the second
+
+
+def test_the_cacc_baseline_draws_the_same_cavs_and_drives_them_with_sumos_cacc(tmp_path):
+    scenario = corridor(CavConfig(share=0.5), 0.0, 30.0)
+    sumocfg = Path(scenario.sumo.sumocfg)
+    drawn = {}
+    for controller in ("mpc", "sumo:cacc"):
+        backend = SumoBackend()
+        cav = CavTraffic(scenario, controller, CONFIG.errors["none"], 4, backend)
+        vtype_file = None
+        if cav.baseline is not None:
+            vtype_file = baseline_vtype_file(scenario, cav.baseline, sumocfg, tmp_path)
+        backend.start(sumo_args(sumocfg, 0.1, SumoRun(seed=4), None, vtype_file))
+        try:
+            for k in range(300):
+                cav.step(round(k * 0.1, 9))
+                backend.step()
+            types = {backend.api.vehicle.getTypeID(v) for v in cav.fleet.ids}
+        finally:
+            backend.close()
+        drawn[controller] = (set(cav.fleet.drawn_ids), types, cav.manager.platoons)
+        if controller == "sumo:cacc":
+            assert types == {"perl_CACC"} and cav.manager.events == []
+            assert 'carFollowModel="CACC"' in vtype_file.read_text()
+    assert drawn["mpc"][0] == drawn["sumo:cacc"][0] and len(drawn["mpc"][0]) > 10
+    assert drawn["mpc"][1] == {"cav"}

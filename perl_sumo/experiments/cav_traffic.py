@@ -23,6 +23,10 @@ platoon keys (``leader``, ``followers``, ``route``) are not used: the platoons a
 * Learners are keyed by vehicle id: each controlled CAV's residual learner (one follower's) and
   actuation error (its own noise stream, in the order CAVs are first controlled) keep their
   state when it moves between platoons or is free for a while.
+* Baseline ``sumo:<model>`` (e.g. ``sumo:cacc``, ``sumo:acc``): the CAVs at the same share and
+  seed, each switched to a vType with SUMO's model (``cavs.vtype``'s attributes, its parameters
+  matched to the spacing policy as the one-platoon baselines') and driven by SUMO, without a
+  manager: what a user gets from plain per-vehicle ACC/CACC.
 * Step log: one row per CAV in the simulation and step (``platoon_id``, ``role``); events: the
   manager's, one row each (``events.parquet``).
 * Status: ``collision`` when SUMO reports a CAV in a collision, else ``ok``; every CAV
@@ -35,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -54,9 +59,17 @@ from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.schema import ErrorModel, Scenario
 from perl_sumo.scenario.sumo_block import CavConfig
 from perl_sumo.sim.actuation import ActuationError
+from perl_sumo.sim.sumo.baselines import (
+    default_params,
+    is_baseline,
+    sumo_model,
+    vtype_id,
+    vtype_xml,
+)
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.cavs import CavFleet, CavReading
 from perl_sumo.sim.sumo.command import SumoRun, sumo_args
+from perl_sumo.sim.sumo.files import find_vtype, read_sumocfg
 
 CATCH_UP_MPS = 2.0
 """How fast a joiner's desired spacing closes to the platoon's [m/s]."""
@@ -137,8 +150,10 @@ def check_cav_run(scenario: Scenario, controller: str, error: ErrorModel) -> Cav
     if scenario.sumo is None or scenario.sumo.cavs is None:
         raise ConfigError(f"{where}: CAV traffic needs a sumo block with cavs")
     learner = check_controller(controller)
-    if controller.startswith("sumo:") or learner == "oracle":
-        raise ConfigError(f"{where}: CAV traffic runs mpc, mpc+q or mpc+nn, not {controller!r}")
+    if learner == "oracle":
+        raise ConfigError(
+            f"{where}: CAV traffic runs mpc, mpc+q, mpc+nn or sumo:<model>, not {controller!r}"
+        )
     if not error.constant:
         raise ConfigError(
             f"{where}: CAV traffic takes a constant error (no per_vehicle, schedule or drift)"
@@ -160,11 +175,18 @@ class CavTraffic:
         cfg = check_cav_run(scenario, controller, error)
         self.scenario, self.cfg, self.error = scenario, cfg, error
         self.learner = check_controller(controller)
+        self.baseline = sumo_model(controller) if is_baseline(controller) else None
+        """SUMO's car-following model of a ``sumo:<model>`` baseline: every CAV of that model
+        (vType :func:`~perl_sumo.sim.sumo.baselines.vtype_id`), no manager, no MPC."""
         self.dt_s = dt = scenario.dt_s
         self.model = VehicleModel(dt, scenario.mpc.model)
         assert scenario.sumo is not None  # (checked)
         lookahead = max(cfg.catchup_dist_m, scenario.sumo.lookahead_m)
-        self.fleet = CavFleet(backend, CavDraw(cfg, cav_rng(seed)), lookahead)
+        draw = CavDraw(cfg, cav_rng(seed))
+        if self.baseline is None:
+            self.fleet = CavFleet(backend, draw, lookahead)
+        else:
+            self.fleet = CavFleet(backend, draw, lookahead, vtype_id(self.baseline), True)
         self.manager = PlatoonManager(cfg, dt)
         noise, learn = np.random.SeedSequence(seed).spawn(2)
         self._noise_seq, self._learn_seq = noise, learn
@@ -207,6 +229,9 @@ class CavTraffic:
         fleet.update()
         readings = fleet.read()
         self.counts["cav_collisions"] += len(fleet.colliding())
+        if self.baseline is not None:  # SUMO drives every CAV with the baseline's model
+            self._log(time_s, readings, {})
+            return
         manager.update(time_s, {vid: r.seen for vid, r in readings.items()})
         self._fix_offsets(readings)
         commands: list[tuple[str, float]] = []
@@ -439,6 +464,18 @@ class CavTraffic:
         return set(self.rows["vehicle_id"])
 
 
+def baseline_vtype_file(scenario: Scenario, model: str, sumocfg: Path, folder: Path) -> Path:
+    """The additional file defining the baseline's vType: ``cavs.vtype``'s attributes from the
+    configuration's files with ``model`` as car-following model, its parameters matched to the
+    scenario's spacing policy at the leader's ``speed_mps`` (as the one-platoon baselines')."""
+    assert scenario.sumo is not None and scenario.sumo.cavs is not None
+    base = find_vtype(read_sumocfg(sumocfg), scenario.sumo.cavs.vtype) or {}
+    params = default_params(model, scenario.spacing_rule, scenario.leader.speed_mps)
+    path = folder / f"{vtype_id(model)}.add.xml"
+    path.write_text(vtype_xml(vtype_id(model), base, model, params))
+    return path
+
+
 def run_cav_traffic(
     scenario: Scenario,
     controller: str,
@@ -462,8 +499,12 @@ def run_cav_traffic(
     steps = round((scenario.sumo.depart_s + scenario.duration_s) / scenario.dt_s)
     status, message = run_status.OK, ""
     cav = CavTraffic(scenario, controller, error, seed, backend)
-    backend.start(sumo_args(sumocfg, scenario.dt_s, run, fcd_path))
+    folder = tempfile.TemporaryDirectory(prefix="perl_sumo_cavs_")
+    vtype_file = None
+    if cav.baseline is not None:
+        vtype_file = baseline_vtype_file(scenario, cav.baseline, sumocfg, Path(folder.name))
     try:
+        backend.start(sumo_args(sumocfg, scenario.dt_s, run, fcd_path, vtype_file))
         for k in range(steps):
             cav.step(round(k * scenario.dt_s, 9))
             backend.step()
@@ -476,6 +517,7 @@ def run_cav_traffic(
         status = message = f"aborted: {exc}"
     finally:
         backend.close()
+        folder.cleanup()
     steps_table, events = cav.tables()
     return CavTrafficResult(
         scenario.name,

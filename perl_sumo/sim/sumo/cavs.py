@@ -68,12 +68,24 @@ class CavFleet:
         Which departing vehicles are CAVs.
     lookahead_m
         How far ahead the vehicle directly ahead is looked for [m].
+    vtype
+        The vType a drawn CAV is switched to (default ``cavs.vtype``); with ``retype_named``
+        the CAVs named by their vType too (a baseline's vType).
     """
 
-    def __init__(self, backend: SumoBackend, draw: CavDraw, lookahead_m: float):
+    def __init__(
+        self,
+        backend: SumoBackend,
+        draw: CavDraw,
+        lookahead_m: float,
+        vtype: str | None = None,
+        retype_named: bool = False,
+    ):
         self.backend = backend
         self.draw = draw
         self.lookahead_m = lookahead_m
+        self.vtype = draw.cfg.vtype if vtype is None else vtype
+        self.retype_named = retype_named
         self.ids: list[str] = []
         """The CAVs in the simulation, in departure order."""
         self.drawn_ids: set[str] = set()
@@ -87,13 +99,14 @@ class CavFleet:
 
     def update(self) -> None:
         """Tag the step's departures, forget the arrivals."""
-        api, cfg = self.backend.api, self.draw.cfg
+        api = self.backend.api
         departed = list(api.simulation.getDepartedIDList())
         self.departed += len(departed)
         pairs = [(vid, api.vehicle.getTypeID(vid)) for vid in departed]
         for vid, drawn in self.draw.pick(pairs):
+            if drawn or self.retype_named:
+                api.vehicle.setType(vid, self.vtype)
             if drawn:
-                api.vehicle.setType(vid, cfg.vtype)
                 self.drawn_ids.add(vid)
             self.ids.append(vid)
             api.vehicle.setLaneChangeMode(vid, FORMATION_LANE_CHANGE_MODE)
