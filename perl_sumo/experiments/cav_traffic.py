@@ -19,7 +19,8 @@ platoon keys (``leader``, ``followers``, ``route``) are not used: the platoons a
   its spacing now closing at :data:`CATCH_UP_MPS` to the platoon's spacing policy (its speed
   reference the leader's plus that), so it closes at that speed whatever it lost before; its
   platoon's MPC allows spacings up to the widest at the join (``d_max_m`` raised while someone
-  joins).
+  joins, in steps of :data:`D_MAX_STEP_M`). MPCs are pooled by size and bound and reset when a
+  platoon takes one.
 * Learners are keyed by vehicle id: each controlled CAV's residual learner (one follower's) and
   actuation error (its own noise stream, in the order CAVs are first controlled) keep their
   state when it moves between platoons or is free for a while.
@@ -73,6 +74,8 @@ from perl_sumo.sim.sumo.files import find_vtype, read_sumocfg
 
 CATCH_UP_MPS = 2.0
 """How fast a joiner's desired spacing closes to the platoon's [m/s]."""
+D_MAX_STEP_M = 10.0
+"""A joining platoon's raised ``d_max_m`` is a multiple of this, so that MPCs are reused [m]."""
 NEAR_MISS_GAP_M = 2.0
 """A controlled CAV's bumper gap below this counts as a near miss [m]."""
 STEP_COLUMNS = (
@@ -111,7 +114,7 @@ class CavTrafficResult:
     metrics: dict[str, float] = field(default_factory=dict)
     """``cavs``, ``departed``, ``drawn_share``, ``cav_collisions``, ``near_miss_steps``,
     ``platoons_formed``, ``mean_platoon_size`` (over the steps and platoons), ``max_platoon_size``,
-    ``controlled_steps``, ``mpc_fallbacks``."""
+    ``controlled_steps``, ``mpc_fallbacks``, ``mpc_built`` (MPCs built; the others reused)."""
     message: str = ""
 
     def write(self, folder: Path | str) -> None:
@@ -139,9 +142,10 @@ class PlatoonControl:
     """One platoon's MPC for its current members (rebuilt when they or its joiners change)."""
 
     key: tuple[tuple[str, ...], frozenset[str]]
+    """Its members, leader first, and its joiners."""
     mpc: PlatoonMPC
-    catch_up: dict[str, tuple[float, float]]
-    """Joiner -> (join time [s], extra spacing at the join [m])."""
+    bucket: tuple[int, float]
+    """The MPC's followers and ``d_max_m`` [m] (its key in :attr:`CavTraffic.pool`)."""
 
 
 def check_cav_run(scenario: Scenario, controller: str, error: ErrorModel) -> CavConfig:
@@ -203,8 +207,15 @@ class CavTraffic:
         """The platoon each member's offset is in."""
         self.rows: dict[str, list] = {c: [] for c in STEP_COLUMNS}
         self.counts = dict.fromkeys(
-            ("cav_collisions", "near_miss_steps", "controlled_steps", "mpc_fallbacks"), 0
+            ("cav_collisions", "near_miss_steps", "controlled_steps", "mpc_fallbacks", "mpc_built"),
+            0,
         )
+        self._t = dt * np.arange(1, scenario.mpc.horizon + 1)
+        self._t2 = self._t * self._t
+        self._offsets: dict[int, np.ndarray] = {}  # a constant policy's (N, I) offsets by I
+        self.pool: dict[tuple[int, float], list[PlatoonMPC]] = {}
+        """Idle MPCs by their number of followers and ``d_max_m``, reused (reset) by the next
+        platoon of that size: building one costs milliseconds."""
         self.sizes: list[int] = []
         self.max_size = 0
 
@@ -238,7 +249,8 @@ class CavTraffic:
         logged: dict[str, tuple[float, float, float]] = {}
         for pid, members in manager.platoons.items():
             commands += self._control(time_s, pid, members, readings, logged)
-        self.platoons = {pid: c for pid, c in self.platoons.items() if pid in manager.platoons}
+        for pid in [pid for pid in self.platoons if pid not in manager.platoons]:
+            self._release(self.platoons.pop(pid))
         modes = []
         for vid in readings:
             role = manager.role(vid)
@@ -300,7 +312,7 @@ class CavTraffic:
             if vid not in self._commanded:  # newly controlled: SUMO's acceleration
                 o.a_mps2, o.pending = readings[vid].a_mps2, None
         a = np.array([readings[members[0]].a_mps2] + [o.a_mps2 for o in own])
-        control = self._platoon_control(time_s, pid, members, p, v, a)
+        control = self._platoon_control(pid, members, p, v, a)
         state = PlatoonState(time_s, np.array([p[0], v[0], a[0]]), p[1:], v[1:], a[1:])
         state = dataclasses.replace(state, ahead=self._ahead(followers, members, p, readings))
         ref, lead_p = self._reference(control, members, state)
@@ -330,41 +342,45 @@ class CavTraffic:
 
     def _platoon_control(
         self,
-        time_s: float,
         pid: str,
         members: list[str],
         p: np.ndarray,
         v: np.ndarray,
         a: np.ndarray,
     ) -> PlatoonControl:
-        """The platoon's MPC, rebuilt (and reset at the measured state) when its members or
-        joiners changed; a joiner's catch-up starts at its spacing now."""
+        """The platoon's MPC, chosen again (and reset at the measured state) when its members
+        or joiners changed: one of :attr:`pool` for its size and spacing bound (``d_max_m``
+        raised to the widest spacing while someone joins, in steps of
+        :data:`D_MAX_STEP_M`), built when none is free."""
         joining = frozenset(x for x in members[1:] if x in self.manager.joining)
         key = (tuple(members), joining)
         control = self.platoons.get(pid)
         if control is not None and control.key == key:
             return control
-        scenario, n = self.scenario, len(members) - 1
-        rule = scenario.spacing_rule
-        desired = np.diff(np.concatenate([[0.0], rule.offsets_m(n, float(v[0]))]))
-        spacing = p[:-1] - p[1:]
-        old = control.catch_up if control is not None else {}
-        catch_up = {}
-        for i, vid in enumerate(members[1:]):
-            if vid in joining:
-                catch_up[vid] = old.get(vid, (time_s, max(0.0, spacing[i] - desired[i])))
-        mpc_cfg = scenario.mpc
-        if catch_up:
-            widest = float(np.max(spacing)) + 1.0
-            limits = dataclasses.replace(
-                mpc_cfg.limits, d_max_m=max(mpc_cfg.limits.d_max_m, widest)
-            )
-            mpc_cfg = dataclasses.replace(mpc_cfg, limits=limits)
-        mpc = PlatoonMPC(mpc_cfg, self.dt_s, n, cutin_rows=True)
+        if control is not None:
+            self._release(control)
+        n, limits = len(members) - 1, self.scenario.mpc.limits
+        d_max = limits.d_max_m
+        if joining:
+            widest = float(np.max(p[:-1] - p[1:]))
+            d_max = max(d_max, D_MAX_STEP_M * math.ceil(widest / D_MAX_STEP_M + 1e-9))
+        idle = self.pool.setdefault((n, d_max), [])
+        if idle:
+            mpc = idle.pop()
+        else:
+            cfg = self.scenario.mpc
+            if d_max != limits.d_max_m:
+                cfg = dataclasses.replace(cfg, limits=dataclasses.replace(limits, d_max_m=d_max))
+            mpc = PlatoonMPC(cfg, self.dt_s, n, cutin_rows=True)
+            self.counts["mpc_built"] += 1
         mpc.reset(v[1:] + a[1:] / self.model.gain)
-        control = PlatoonControl(key, mpc, catch_up)
+        control = PlatoonControl(key, mpc, (n, d_max))
         self.platoons[pid] = control
         return control
+
+    def _release(self, control: PlatoonControl) -> None:
+        """``control``'s MPC back into :attr:`pool`."""
+        self.pool.setdefault(control.bucket, []).append(control.mpc)
 
     def _reference(
         self, control: PlatoonControl, members: list[str], state: PlatoonState
@@ -373,18 +389,28 @@ class CavTraffic:
         positions (N,); a joiner's desired spacing is its spacing now, closing at
         :data:`CATCH_UP_MPS` to the policy's (module doc)."""
         N, n = control.mpc.N, len(members) - 1
-        t = self.dt_s * np.arange(1, N + 1)
-        p0, v0, a0 = state.leader
-        lp, lv, la = constant_acceleration(p0, v0, a0, t)
+        t = self._t
+        p0, v0, a0 = (float(x) for x in state.leader)
+        if a0 < 0.0 and v0 + a0 * t[-1] < 0.0:  # it stops within the horizon
+            lead = state.leader[:, None]
+            lp, lv, la = constant_acceleration(lead[0], lead[1], lead[2], t)
+            lp, lv, la = lp[:, 0], lv[:, 0], la[:, 0]
+        else:
+            lp, lv, la = p0 + v0 * t + 0.5 * a0 * self._t2, v0 + a0 * t, np.full(N, a0)
         rule = self.scenario.spacing_rule
-        offsets = rule.offsets_m(n, lv)  # (N, I)
+        if rule.constant:
+            offsets = self._offsets.get(n)
+            if offsets is None:
+                offsets = self._offsets[n] = rule.offsets_m(n, lv)
+        else:
+            offsets = rule.offsets_m(n, lv)  # (N, I)
         extra = np.zeros((N, n))
         closing = np.zeros((N, n))
-        if control.catch_up:
+        if control.key[1]:
             desired = np.diff(rule.offsets_m(n, float(v0)), prepend=0.0)
             spacing = state.spacing
             for i, vid in enumerate(members[1:]):
-                if vid in control.catch_up:
+                if vid in control.key[1]:
                     left = spacing[i] - desired[i] - CATCH_UP_MPS * t
                     extra[:, i] = np.maximum(left, 0.0)
                     closing[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
