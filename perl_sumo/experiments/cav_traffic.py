@@ -30,6 +30,9 @@ platoon keys (``leader``, ``followers``, ``route``) are not used: the platoons a
   manager: what a user gets from plain per-vehicle ACC/CACC.
 * Step log: one row per CAV in the simulation and step (``platoon_id``, ``role``); events: the
   manager's, one row each (``events.parquet``).
+* Speed: a follower's commanded speed is capped at what its lane allows (SUMO's
+  ``getAllowedSpeed``: the limit times its speed factor), counted in ``speed_capped_steps``; so
+  a joiner catches up only behind a leader below the limit.
 * Status: ``collision`` when SUMO reports a CAV in a collision, else ``ok``; every CAV
   collision is counted (``cav_collisions``), and gaps below ``NEAR_MISS_GAP_M`` between a
   controlled CAV and the vehicle ahead are counted as near misses (steps).
@@ -114,7 +117,8 @@ class CavTrafficResult:
     metrics: dict[str, float] = field(default_factory=dict)
     """``cavs``, ``departed``, ``drawn_share``, ``cav_collisions``, ``near_miss_steps``,
     ``platoons_formed``, ``mean_platoon_size`` (over the steps and platoons), ``max_platoon_size``,
-    ``controlled_steps``, ``mpc_fallbacks``, ``mpc_built`` (MPCs built; the others reused)."""
+    ``controlled_steps``, ``mpc_fallbacks``, ``mpc_built`` (MPCs built; the others reused),
+    ``speed_capped_steps`` (a follower's command above its lane's allowed speed, capped)."""
     message: str = ""
 
     def write(self, folder: Path | str) -> None:
@@ -207,7 +211,14 @@ class CavTraffic:
         """The platoon each member's offset is in."""
         self.rows: dict[str, list] = {c: [] for c in STEP_COLUMNS}
         self.counts = dict.fromkeys(
-            ("cav_collisions", "near_miss_steps", "controlled_steps", "mpc_fallbacks", "mpc_built"),
+            (
+                "cav_collisions",
+                "near_miss_steps",
+                "controlled_steps",
+                "mpc_fallbacks",
+                "mpc_built",
+                "speed_capped_steps",
+            ),
             0,
         )
         self._t = dt * np.arange(1, scenario.mpc.horizon + 1)
@@ -331,7 +342,12 @@ class CavTraffic:
             _, v_next, a_next = model.step(p[i + 1 : i + 2], view.v, view.a, u_applied)
             o.a_mps2 = float(a_next[0])
             o.pending = (view, u_mpc, u_cmd)
-            out.append((vid, max(float(v_next[0]), 0.0)))
+            speed = max(float(v_next[0]), 0.0)
+            allowed = readings[vid].allowed_mps
+            if speed > allowed:  # no CAV faster than its lane allows (counted)
+                speed = allowed
+                self.counts["speed_capped_steps"] += 1
+            out.append((vid, speed))
             logged[vid] = (float(u_mpc[0]), float(u_cmd[0]), float(u_applied[0]))
             gap = readings[vid].seen.gap_m
             self.counts["near_miss_steps"] += gap < NEAR_MISS_GAP_M

@@ -23,7 +23,8 @@ this order every step:
 5. Tail joins: a free CAV or a platoon's leader (with its followers) whose vehicle directly
    ahead in its lane (SUMO's leader, which follows the lanes of its route across junctions) is
    a CAV within ``catchup_dist_m``, on a compatible route, joins at
-   the tail if the joined platoon stays within ``max_platoon_size`` (``join``; a free CAV ahead
+   the tail if the joined platoon stays within ``max_platoon_size`` and it is not inside a
+   junction (``join``; a free CAV ahead
    forms a new platoon with it, ``form``). The joiner is ``joining`` until step 4. A vehicle
    split off does not join at a tail for ``split_time_s`` (no split-join flicker).
 
@@ -259,6 +260,8 @@ class PlatoonManager:
                 continue  # only free CAVs and leaders join
             s = seen[vid]
             ahead = s.ahead
+            if s.lane.startswith(":"):
+                continue  # inside a junction (where it may be waiting to turn): no join
             if (
                 not ahead
                 or ahead not in seen

@@ -7,8 +7,8 @@ drawn CAV is switched to the CAV vType with ``vehicle.setType``), forgets those 
 and reads every CAV (:class:`CavReading`: lane, odometer, speed, acceleration, the vehicle
 directly ahead within the look-ahead and its gap, its route from its current edge, the distance
 to the next traffic light when it is red). A CAV
-under control (a platoon follower or joiner) gets speed mode
-:data:`~perl_sumo.sim.sumo.modes.SPEED_MODE` and lane-change mode
+under control (a platoon follower or joiner) gets speed mode :data:`FOLLOWER_SPEED_MODE` and
+lane-change mode
 :data:`~perl_sumo.sim.sumo.modes.LANE_CHANGE_MODE` and is commanded its speed each step; a
 platoon leader and a free CAV keep SUMO's speed mode (:data:`FREE_SPEED_MODE`) and change
 lanes only strategically (:data:`~perl_sumo.sim.sumo.modes.FORMATION_LANE_CHANGE_MODE`, the
@@ -26,9 +26,18 @@ from dataclasses import dataclass
 from perl_sumo.platoons.draw import CavDraw
 from perl_sumo.platoons.manager import ROUTE_EDGES, Seen
 from perl_sumo.sim.sumo.bridge import SumoBackend
-from perl_sumo.sim.sumo.modes import FORMATION_LANE_CHANGE_MODE, LANE_CHANGE_MODE, SPEED_MODE
+from perl_sumo.sim.sumo.modes import FORMATION_LANE_CHANGE_MODE, LANE_CHANGE_MODE
 from perl_sumo.sim.sumo.signals import RED
 
+FOLLOWER_SPEED_MODE = 88
+"""TraCI speed mode of a CAV under control: SUMO applies the commanded speed (no safe-speed,
+acceleration or deceleration checks, bits 0-2 off; speed limit disregarded, bit 6 on: the loop
+caps the command at the lane's allowed speed itself) except
+that it yields where its link has no right of way (bit 3) and brakes for a red light it would
+otherwise pass (bit 4). Unlike the one platoon's followers
+(:data:`~perl_sumo.sim.sumo.modes.SPEED_MODE` 96, which drive on the priority road), CAV
+followers turn across other streams: with mode 96 a left-turning follower of the arterial ran
+into oncoming traffic inside the junction (6 collisions at share 1.0)."""
 FREE_SPEED_MODE = 31
 """SUMO's default speed mode (every check on), given back to a CAV released from control."""
 
@@ -45,6 +54,8 @@ class CavReading:
     """SUMO's acceleration over the last step [m/s^2]."""
     length_m: float
     """Its length [m]."""
+    allowed_mps: float
+    """The speed it may drive on its lane (the lane's limit times its speed factor) [m/s]."""
 
 
 def _leader(api: object, vid: str, dist_m: float) -> tuple[str, float]:
@@ -139,7 +150,11 @@ class CavFleet:
                 red = float(upcoming[0][2])
             seen = Seen(lane, vehicle.getSpeed(vid), ahead, gap, route[: ROUTE_EDGES + 1], red)
             out[vid] = CavReading(
-                seen, vehicle.getDistance(vid), vehicle.getAcceleration(vid), vehicle.getLength(vid)
+                seen,
+                vehicle.getDistance(vid),
+                vehicle.getAcceleration(vid),
+                vehicle.getLength(vid),
+                vehicle.getAllowedSpeed(vid),
             )
         return out
 
@@ -155,7 +170,7 @@ class CavFleet:
             if self.mode.get(vid) == mode:
                 continue
             if mode == "controlled":
-                vehicle.setSpeedMode(vid, SPEED_MODE)
+                vehicle.setSpeedMode(vid, FOLLOWER_SPEED_MODE)
                 vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE)
             else:
                 vehicle.setSpeed(vid, -1.0)  # SUMO drives it again
