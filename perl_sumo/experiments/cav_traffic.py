@@ -31,8 +31,9 @@ platoon keys (``leader``, ``followers``, ``route``) are not used: the platoons a
 * Step log: one row per CAV in the simulation and step (``platoon_id``, ``role``); events: the
   manager's, one row each (``events.parquet``).
 * Speed: a follower's commanded speed is capped at what its lane allows (SUMO's
-  ``getAllowedSpeed``: the limit times its speed factor), counted in ``speed_capped_steps``; so
-  a joiner catches up only behind a leader below the limit.
+  ``getAllowedSpeed``: the limit times its speed factor), a joiner's at that plus
+  :data:`CATCH_UP_MPS` (as simpla's catch-up vType drives faster), counted in
+  ``speed_capped_steps``.
 * Status: ``collision`` when SUMO reports a CAV in a collision, else ``ok``; every CAV
   collision is counted (``cav_collisions``), and gaps below ``NEAR_MISS_GAP_M`` between a
   controlled CAV and the vehicle ahead are counted as near misses (steps).
@@ -344,6 +345,8 @@ class CavTraffic:
             o.pending = (view, u_mpc, u_cmd)
             speed = max(float(v_next[0]), 0.0)
             allowed = readings[vid].allowed_mps
+            if vid in control.key[1]:  # a joiner may catch up (simpla's catch-up speed factor)
+                allowed += CATCH_UP_MPS
             if speed > allowed:  # no CAV faster than its lane allows (counted)
                 speed = allowed
                 self.counts["speed_capped_steps"] += 1
