@@ -191,3 +191,37 @@ def test_the_cacc_baseline_draws_the_same_cavs_and_drives_them_with_sumos_cacc(t
             assert 'carFollowModel="CACC"' in vtype_file.read_text()
     assert drawn["mpc"][0] == drawn["sumo:cacc"][0] and len(drawn["mpc"][0]) > 10
     assert drawn["mpc"][1] == {"cav"}
+
+
+def test_a_member_leaves_at_the_off_ramp_and_the_one_behind_rejoins(tmp_path):
+    """p0 and p2 drive through, p1 between them leaves at the off-ramp (no other traffic)."""
+    vehicles = "\n".join(
+        [
+            '  <route id="exit" edges="main_0 main_accel main_1 main_decel off_ramp"/>',
+            *(
+                f'  <vehicle id="p{i}" type="rf" route="{route}" depart="{20 + i}" '
+                f'departLane="0" departSpeed="25"/>'
+                for i, route in enumerate(("through", "exit", "through"))
+            ),
+        ]
+    )
+    routes = ROUTES.replace(ROUTES[ROUTES.index("  <flow") : ROUTES.index("{vehicles}")], "")
+    sumocfg = route_file(tmp_path, routes.format(vehicles=vehicles))
+    scenario = corridor(CavConfig(vtypes=("rf",), catchup_dist_m=100.0), 20.0, 130.0, sumocfg)
+    result = run_cav_traffic(scenario, "mpc+q", CONFIG.errors["none"], seed=0)
+    assert result.status == "ok" and result.metrics["cav_collisions"] == 0
+    events = result.events
+    leave = events[events.kind == "leave"]
+    assert list(leave.vehicle) == ["p1"]
+    split = events[(events.kind == "split") & (events.time_s == leave.time_s.iloc[0])]
+    assert list(split.vehicle) == ["p2"] and list(split.reason) == ["leave"]
+    after = events[events.time_s > leave.time_s.iloc[0]]
+    rejoin = after[after.kind == "join"]
+    assert list(rejoin.vehicle) == ["p2"]  # behind p0 again, once p1 is off the lane
+    formed = after[(after.kind == "form") & (after.platoon == rejoin.platoon.iloc[0])]
+    assert list(formed.vehicle) == ["p0"]
+    joined = after[(after.kind == "joined") & (after.vehicle == "p2")]
+    assert list(joined.platoon) == list(rejoin.platoon)
+    p1 = result.steps[result.steps.vehicle_id == "p1"]
+    on_ramp = p1[p1.lane.str.startswith("off_ramp")]
+    assert not on_ramp.empty and set(on_ramp.role) <= {"leaving", "free"}
