@@ -165,6 +165,13 @@ def test_a_learner_keeps_its_state_across_a_platoon_change(tmp_path):
     assert learner_a == learner_b  # the same learner object, keyed by vehicle
     assert np.any(q_a != 0.0)  # it had learnt in its first platoon ...
     assert np.array_equal(q_b, q_a) or np.any(q_b != 0.0)  # ... and kept it in the second
+    # the joined platoon's coordinate: every spacing is SUMO's gap plus the predecessor's
+    # length (q0's and q1's offsets were fixed again when they came into p0's platoon)
+    steps, _ = cav.tables()
+    last = steps[steps.time_s == steps.time_s.max()].set_index("vehicle_id")
+    p_m = last.loc[["p0", "p1", "q0", "q1"], "p_m"].to_numpy()
+    gaps = last.loc[["p1", "q0", "q1"], "gap_m"].to_numpy()
+    assert np.allclose(p_m[:-1] - p_m[1:], gaps + 5.0, atol=1e-3)
 
 
 def test_the_cacc_baseline_draws_the_same_cavs_and_drives_them_with_sumos_cacc(tmp_path):
