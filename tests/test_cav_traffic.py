@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from perl_sumo.experiments.cav_traffic import CavTraffic, baseline_vtype_file, run_cav_traffic
+from perl_sumo.experiments.cav_traffic import CavTraffic, run_cav_traffic
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.sumo_block import CavConfig
 from perl_sumo.sim.sumo.bridge import SumoBackend
+from perl_sumo.sim.sumo.cavs import baseline_vtype_file
 from perl_sumo.sim.sumo.command import SumoRun, sumo_args
 
 ROOT = Path(__file__).resolve().parents[1]

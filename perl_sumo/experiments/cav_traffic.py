@@ -45,16 +45,18 @@ import dataclasses
 import itertools
 import math
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from perl_sumo.control.mpc import FALLBACK, PlatoonMPC
-from perl_sumo.control.reference import constant_acceleration, predict_ahead
+from perl_sumo.control.mpc import FALLBACK
+from perl_sumo.control.reference import predict_ahead
 from perl_sumo.control.residual import Residual, make_residual
 from perl_sumo.errors import ConfigError, PlantError
+from perl_sumo.experiments.cav_log import CavStepLog, CavTrafficResult
+from perl_sumo.experiments.cav_platoons import CATCH_UP_MPS, PlatoonMPCs
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.platoons.draw import CavDraw, cav_rng
@@ -65,69 +67,16 @@ from perl_sumo.scenario.schema import ErrorModel, Scenario
 from perl_sumo.scenario.sumo_block import CavConfig
 from perl_sumo.sim.actuation import ActuationError
 from perl_sumo.sim.sumo.baselines import (
-    default_params,
     is_baseline,
     sumo_model,
     vtype_id,
-    vtype_xml,
 )
 from perl_sumo.sim.sumo.bridge import SumoBackend
-from perl_sumo.sim.sumo.cavs import CavFleet, CavReading
+from perl_sumo.sim.sumo.cavs import CavFleet, CavReading, baseline_vtype_file
 from perl_sumo.sim.sumo.command import SumoRun, sumo_args
-from perl_sumo.sim.sumo.files import find_vtype, read_sumocfg
 
-CATCH_UP_MPS = 2.0
-"""How fast a joiner's desired spacing closes to the platoon's [m/s]."""
-D_MAX_STEP_M = 10.0
-"""A joining platoon's raised ``d_max_m`` is a multiple of this, so that MPCs are reused [m]."""
 NEAR_MISS_GAP_M = 2.0
 """A controlled CAV's bumper gap below this counts as a near miss [m]."""
-STEP_COLUMNS = (
-    "time_s",
-    "vehicle_id",
-    "platoon_id",
-    "role",
-    "lane",
-    "p_m",
-    "v_mps",
-    "a_mps2",
-    "gap_m",
-    "u_mpc_mps",
-    "u_cmd_mps",
-    "u_applied_mps",
-)
-"""The step log's columns (``p_m``: the platoon's coordinate, a free CAV's odometer)."""
-EVENT_COLUMNS = ("time_s", "vehicle", "platoon", "kind", "reason")
-"""``events.parquet``'s columns."""
-
-
-@dataclass
-class CavTrafficResult:
-    """What a CAV-traffic run leaves."""
-
-    scenario: str
-    controller: str
-    error: str
-    seed: int
-    status: str
-    """``ok``, ``collision`` or ``aborted: <reason>``."""
-    steps: pd.DataFrame
-    """One row per CAV and step (:data:`STEP_COLUMNS`)."""
-    events: pd.DataFrame
-    """One row per manoeuvre (:data:`EVENT_COLUMNS`)."""
-    metrics: dict[str, float] = field(default_factory=dict)
-    """``cavs``, ``departed``, ``drawn_share``, ``cav_collisions``, ``near_miss_steps``,
-    ``platoons_formed``, ``mean_platoon_size`` (over the steps and platoons), ``max_platoon_size``,
-    ``controlled_steps``, ``mpc_fallbacks``, ``mpc_built`` (MPCs built; the others reused),
-    ``speed_capped_steps`` (a follower's command above its lane's allowed speed, capped)."""
-    message: str = ""
-
-    def write(self, folder: Path | str) -> None:
-        """``steps.parquet`` and ``events.parquet`` into ``folder``."""
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        self.steps.to_parquet(folder / "steps.parquet", index=False)
-        self.events.to_parquet(folder / "events.parquet", index=False)
 
 
 @dataclass
@@ -140,17 +89,6 @@ class VehicleControl:
     """Its lag's acceleration, applied over the coming step [m/s^2]."""
     pending: tuple[PlatoonState, np.ndarray, np.ndarray] | None = None
     """The last step's view, MPC and sent commands, to learn from once the step is seen."""
-
-
-@dataclass
-class PlatoonControl:
-    """One platoon's MPC for its current members (rebuilt when they or its joiners change)."""
-
-    key: tuple[tuple[str, ...], frozenset[str]]
-    """Its members, leader first, and its joiners."""
-    mpc: PlatoonMPC
-    bucket: tuple[int, float]
-    """The MPC's followers and ``d_max_m`` [m] (its key in :attr:`CavTraffic.pool`)."""
 
 
 def check_cav_run(scenario: Scenario, controller: str, error: ErrorModel) -> CavConfig:
@@ -205,29 +143,23 @@ class CavTraffic:
         self._one = dataclasses.replace(scenario, followers=1, vehicles=(), sumo=bare)
         self._commanded: set[str] = set()  # the CAVs commanded at the last step
         self.vehicles: dict[str, VehicleControl] = {}
-        self.platoons: dict[str, PlatoonControl] = {}
+        self.mpcs = PlatoonMPCs(scenario, dt, self.model.gain)
+        """Every platoon's MPC (:mod:`~perl_sumo.experiments.cav_platoons`)."""
+        self.log = CavStepLog()
         self.offset: dict[str, float] = {}
         """Each platoon member's position offset [m]: ``p = odometer + offset``."""
         self.home: dict[str, str] = {}
         """The platoon each member's offset is in."""
-        self.rows: dict[str, list] = {c: [] for c in STEP_COLUMNS}
         self.counts = dict.fromkeys(
             (
                 "cav_collisions",
                 "near_miss_steps",
                 "controlled_steps",
                 "mpc_fallbacks",
-                "mpc_built",
                 "speed_capped_steps",
             ),
             0,
         )
-        self._t = dt * np.arange(1, scenario.mpc.horizon + 1)
-        self._t2 = self._t * self._t
-        self._offsets: dict[int, np.ndarray] = {}  # a constant policy's (N, I) offsets by I
-        self.pool: dict[tuple[int, float], list[PlatoonMPC]] = {}
-        """Idle MPCs by their number of followers and ``d_max_m``, reused (reset) by the next
-        platoon of that size: building one costs milliseconds."""
         self.sizes: list[int] = []
         self.max_size = 0
 
@@ -253,7 +185,7 @@ class CavTraffic:
         readings = fleet.read()
         self.counts["cav_collisions"] += len(fleet.colliding())
         if self.baseline is not None:  # SUMO drives every CAV with the baseline's model
-            self._log(time_s, readings, {})
+            self.log.add(time_s, readings, self.manager, {}, {}, {})
             return
         manager.update(time_s, {vid: r.seen for vid, r in readings.items()})
         self._fix_offsets(readings)
@@ -261,8 +193,7 @@ class CavTraffic:
         logged: dict[str, tuple[float, float, float]] = {}
         for pid, members in manager.platoons.items():
             commands += self._control(time_s, pid, members, readings, logged)
-        for pid in [pid for pid in self.platoons if pid not in manager.platoons]:
-            self._release(self.platoons.pop(pid))
+        self.mpcs.keep(set(manager.platoons))
         modes = []
         for vid in readings:
             role = manager.role(vid)
@@ -272,7 +203,8 @@ class CavTraffic:
         fleet.set_modes((vid, "free" if m == "leaving" else m) for vid, m in modes)
         fleet.command(commands)
         self._commanded = {vid for vid, _ in commands}
-        self._log(time_s, readings, logged)
+        accelerations = {vid: self.vehicles[vid].a_mps2 for vid in logged}
+        self.log.add(time_s, readings, manager, self.offset, accelerations, logged)
 
     def _fix_offsets(self, readings: dict[str, CavReading]) -> None:
         """Offsets of the platoons' members: a leader's ``p`` is its odometer plus its offset
@@ -324,10 +256,10 @@ class CavTraffic:
             if vid not in self._commanded:  # newly controlled: SUMO's acceleration
                 o.a_mps2, o.pending = readings[vid].a_mps2, None
         a = np.array([readings[members[0]].a_mps2] + [o.a_mps2 for o in own])
-        control = self._platoon_control(pid, members, p, v, a)
+        control = self.mpcs.take(pid, members, self.manager.joining, p, v, a)
         state = PlatoonState(time_s, np.array([p[0], v[0], a[0]]), p[1:], v[1:], a[1:])
         state = dataclasses.replace(state, ahead=self._ahead(followers, members, p, readings))
-        ref, lead_p = self._reference(control, members, state)
+        ref, lead_p = self.mpcs.reference(control, members, state)
         step = control.mpc.step(state.x, ref, lead_p, predict_ahead(state, dt, control.mpc.N))
         self.counts["mpc_fallbacks"] += step.status == FALLBACK
         out = []
@@ -359,87 +291,6 @@ class CavTraffic:
         self.max_size = max(self.max_size, len(members))
         return out
 
-    def _platoon_control(
-        self,
-        pid: str,
-        members: list[str],
-        p: np.ndarray,
-        v: np.ndarray,
-        a: np.ndarray,
-    ) -> PlatoonControl:
-        """The platoon's MPC, chosen again (and reset at the measured state) when its members
-        or joiners changed: one of :attr:`pool` for its size and spacing bound (``d_max_m``
-        raised to the widest spacing while someone joins, in steps of
-        :data:`D_MAX_STEP_M`), built when none is free."""
-        joining = frozenset(x for x in members[1:] if x in self.manager.joining)
-        key = (tuple(members), joining)
-        control = self.platoons.get(pid)
-        if control is not None and control.key == key:
-            return control
-        if control is not None:
-            self._release(control)
-        n, limits = len(members) - 1, self.scenario.mpc.limits
-        d_max = limits.d_max_m
-        if joining:
-            widest = float(np.max(p[:-1] - p[1:]))
-            d_max = max(d_max, D_MAX_STEP_M * math.ceil(widest / D_MAX_STEP_M + 1e-9))
-        idle = self.pool.setdefault((n, d_max), [])
-        if idle:
-            mpc = idle.pop()
-        else:
-            cfg = self.scenario.mpc
-            if d_max != limits.d_max_m:
-                cfg = dataclasses.replace(cfg, limits=dataclasses.replace(limits, d_max_m=d_max))
-            mpc = PlatoonMPC(cfg, self.dt_s, n, cutin_rows=True)
-            self.counts["mpc_built"] += 1
-        mpc.reset(v[1:] + a[1:] / self.model.gain)
-        control = PlatoonControl(key, mpc, (n, d_max))
-        self.platoons[pid] = control
-        return control
-
-    def _release(self, control: PlatoonControl) -> None:
-        """``control``'s MPC back into :attr:`pool`."""
-        self.pool.setdefault(control.bucket, []).append(control.mpc)
-
-    def _reference(
-        self, control: PlatoonControl, members: list[str], state: PlatoonState
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """X*_{k+1..k+N} (N, 3I) from the leader's state at constant acceleration, and its
-        positions (N,); a joiner's desired spacing is its spacing now, closing at
-        :data:`CATCH_UP_MPS` to the policy's (module doc)."""
-        N, n = control.mpc.N, len(members) - 1
-        t = self._t
-        p0, v0, a0 = (float(x) for x in state.leader)
-        if a0 < 0.0 and v0 + a0 * t[-1] < 0.0:  # it stops within the horizon
-            lead = state.leader[:, None]
-            lp, lv, la = constant_acceleration(lead[0], lead[1], lead[2], t)
-            lp, lv, la = lp[:, 0], lv[:, 0], la[:, 0]
-        else:
-            lp, lv, la = p0 + v0 * t + 0.5 * a0 * self._t2, v0 + a0 * t, np.full(N, a0)
-        rule = self.scenario.spacing_rule
-        if rule.constant:
-            offsets = self._offsets.get(n)
-            if offsets is None:
-                offsets = self._offsets[n] = rule.offsets_m(n, lv)
-        else:
-            offsets = rule.offsets_m(n, lv)  # (N, I)
-        extra = np.zeros((N, n))
-        closing = np.zeros((N, n))
-        if control.key[1]:
-            desired = np.diff(rule.offsets_m(n, float(v0)), prepend=0.0)
-            spacing = state.spacing
-            for i, vid in enumerate(members[1:]):
-                if vid in control.key[1]:
-                    left = spacing[i] - desired[i] - CATCH_UP_MPS * t
-                    extra[:, i] = np.maximum(left, 0.0)
-                    closing[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
-            extra, closing = np.cumsum(extra, axis=1), np.cumsum(closing, axis=1)
-        ones = np.ones(n)
-        ref = np.concatenate(
-            [lp[:, None] - offsets - extra, lv[:, None] * ones + closing, la[:, None] * ones], 1
-        )
-        return ref, lp
-
     def _ahead(
         self, followers: list[str], members: list[str], p: np.ndarray, readings: dict
     ) -> np.ndarray:
@@ -453,42 +304,11 @@ class CavTraffic:
                 rows[i] = (p[i + 1] + seen.gap_m + length, v, a)
         return rows
 
-    def _log(
-        self,
-        time_s: float,
-        readings: dict[str, CavReading],
-        logged: dict[str, tuple[float, float, float]],
-    ) -> None:
-        rows, manager, offset = self.rows, self.manager, self.offset
-        nan3 = (math.nan, math.nan, math.nan)
-        for vid, r in readings.items():
-            u = logged.get(vid, nan3)
-            own = self.vehicles.get(vid)
-            a = own.a_mps2 if vid in logged and own is not None else r.a_mps2
-            values = (
-                time_s,
-                vid,
-                manager.of.get(vid, ""),
-                manager.role(vid),
-                r.seen.lane,
-                r.odometer_m + offset.get(vid, 0.0),
-                r.seen.speed_mps,
-                a,
-                r.seen.gap_m,
-                *u,
-            )
-            for column, value in zip(STEP_COLUMNS, values, strict=True):
-                rows[column].append(value)
-
     # ------------------------------------------------------------------ results
 
     def tables(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         """The step log and the events."""
-        steps = pd.DataFrame(self.rows)
-        events = pd.DataFrame(
-            [dataclasses.astuple(e) for e in self.manager.events], columns=list(EVENT_COLUMNS)
-        )
-        return steps, events
+        return self.log.tables(self.manager.events)
 
     def metrics(self) -> dict[str, float]:
         fleet = self.fleet
@@ -499,6 +319,7 @@ class CavTraffic:
             "departed": float(fleet.departed),
             "drawn_share": len(fleet.drawn_ids) / drawn if drawn else 0.0,
             **{k: float(v) for k, v in self.counts.items()},
+            "mpc_built": float(self.mpcs.built),
             "platoons_formed": float(formed),
             "mean_platoon_size": float(np.mean(self.sizes)) if self.sizes else 0.0,
             "max_platoon_size": float(self.max_size),
@@ -506,19 +327,8 @@ class CavTraffic:
 
     @property
     def vehicles_seen(self) -> set[str]:
-        return set(self.rows["vehicle_id"])
-
-
-def baseline_vtype_file(scenario: Scenario, model: str, sumocfg: Path, folder: Path) -> Path:
-    """The additional file defining the baseline's vType: ``cavs.vtype``'s attributes from the
-    configuration's files with ``model`` as car-following model, its parameters matched to the
-    scenario's spacing policy at the leader's ``speed_mps`` (as the one-platoon baselines')."""
-    assert scenario.sumo is not None and scenario.sumo.cavs is not None
-    base = find_vtype(read_sumocfg(sumocfg), scenario.sumo.cavs.vtype) or {}
-    params = default_params(model, scenario.spacing_rule, scenario.leader.speed_mps)
-    path = folder / f"{vtype_id(model)}.add.xml"
-    path.write_text(vtype_xml(vtype_id(model), base, model, params))
-    return path
+        """The CAVs logged so far."""
+        return set(self.log.rows["vehicle_id"])
 
 
 def run_cav_traffic(

@@ -22,10 +22,14 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 
 from perl_sumo.platoons.draw import CavDraw
 from perl_sumo.platoons.manager import ROUTE_EDGES, Seen
+from perl_sumo.scenario.schema import Scenario
+from perl_sumo.sim.sumo.baselines import default_params, vtype_id, vtype_xml
 from perl_sumo.sim.sumo.bridge import SumoBackend
+from perl_sumo.sim.sumo.files import find_vtype, read_sumocfg
 from perl_sumo.sim.sumo.modes import FORMATION_LANE_CHANGE_MODE, LANE_CHANGE_MODE
 from perl_sumo.sim.sumo.signals import RED
 
@@ -188,3 +192,15 @@ class CavFleet:
         """The CAVs among the vehicles SUMO reports in a collision this step."""
         mode = self.mode
         return [v for v in self.backend.api.simulation.getCollidingVehiclesIDList() if v in mode]
+
+
+def baseline_vtype_file(scenario: Scenario, model: str, sumocfg: Path, folder: Path) -> Path:
+    """The additional file defining the baseline's vType: ``cavs.vtype``'s attributes from the
+    configuration's files with ``model`` as car-following model, its parameters matched to the
+    scenario's spacing policy at the leader's ``speed_mps`` (as the one-platoon baselines')."""
+    assert scenario.sumo is not None and scenario.sumo.cavs is not None
+    base = find_vtype(read_sumocfg(sumocfg), scenario.sumo.cavs.vtype) or {}
+    params = default_params(model, scenario.spacing_rule, scenario.leader.speed_mps)
+    path = folder / f"{vtype_id(model)}.add.xml"
+    path.write_text(vtype_xml(vtype_id(model), base, model, params))
+    return path

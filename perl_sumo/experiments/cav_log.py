@@ -1,0 +1,108 @@
+"""What a CAV-traffic run leaves (:mod:`perl_sumo.experiments.cav_traffic`): its step log, one
+row per CAV in the simulation and step, and its events, one per manoeuvre (``events.parquet``),
+with its status and metrics."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from perl_sumo.platoons.manager import Event, PlatoonManager
+from perl_sumo.sim.sumo.cavs import CavReading
+
+STEP_COLUMNS = (
+    "time_s",
+    "vehicle_id",
+    "platoon_id",
+    "role",
+    "lane",
+    "p_m",
+    "v_mps",
+    "a_mps2",
+    "gap_m",
+    "u_mpc_mps",
+    "u_cmd_mps",
+    "u_applied_mps",
+)
+"""The step log's columns (``p_m``: the platoon's coordinate, a free CAV's odometer)."""
+EVENT_COLUMNS = ("time_s", "vehicle", "platoon", "kind", "reason")
+"""``events.parquet``'s columns."""
+
+
+@dataclass
+class CavTrafficResult:
+    """What a CAV-traffic run leaves (:func:`~perl_sumo.experiments.cav_traffic.
+    run_cav_traffic`)."""
+
+    scenario: str
+    controller: str
+    error: str
+    seed: int
+    status: str
+    """``ok``, ``collision`` or ``aborted: <reason>``."""
+    steps: pd.DataFrame
+    """One row per CAV and step (:data:`STEP_COLUMNS`)."""
+    events: pd.DataFrame
+    """One row per manoeuvre (:data:`EVENT_COLUMNS`)."""
+    metrics: dict[str, float] = field(default_factory=dict)
+    """``cavs``, ``departed``, ``drawn_share``, ``cav_collisions``, ``near_miss_steps``,
+    ``platoons_formed``, ``mean_platoon_size`` (over the steps and platoons), ``max_platoon_size``,
+    ``controlled_steps``, ``mpc_fallbacks``, ``mpc_built`` (MPCs built; the others reused),
+    ``speed_capped_steps`` (a follower's command above its lane's allowed speed, capped)."""
+    message: str = ""
+
+    def write(self, folder: Path | str) -> None:
+        """``steps.parquet`` and ``events.parquet`` into ``folder``."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        self.steps.to_parquet(folder / "steps.parquet", index=False)
+        self.events.to_parquet(folder / "events.parquet", index=False)
+
+
+class CavStepLog:
+    """The rows of :data:`STEP_COLUMNS`, appended each step."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list] = {c: [] for c in STEP_COLUMNS}
+
+    def add(
+        self,
+        time_s: float,
+        readings: dict[str, CavReading],
+        manager: PlatoonManager,
+        offset: dict[str, float],
+        accelerations: dict[str, float],
+        logged: dict[str, tuple[float, float, float]],
+    ) -> None:
+        """Every CAV of ``readings`` at ``time_s``: its platoon and role (``manager``), its
+        position (odometer plus its ``offset``), the controlled ones' lag accelerations and
+        commands (``accelerations``, ``logged`` [m/s]: MPC, sent, applied)."""
+        rows = self.rows
+        nan3 = (math.nan, math.nan, math.nan)
+        for vid, r in readings.items():
+            u = logged.get(vid, nan3)
+            a = accelerations.get(vid, r.a_mps2)
+            values = (
+                time_s,
+                vid,
+                manager.of.get(vid, ""),
+                manager.role(vid),
+                r.seen.lane,
+                r.odometer_m + offset.get(vid, 0.0),
+                r.seen.speed_mps,
+                a,
+                r.seen.gap_m,
+                *u,
+            )
+            for column, value in zip(STEP_COLUMNS, values, strict=True):
+                rows[column].append(value)
+
+    def tables(self, events: list[Event]) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """The step log and ``events`` as tables."""
+        steps = pd.DataFrame(self.rows)
+        rows = [dataclasses.astuple(e) for e in events]
+        return steps, pd.DataFrame(rows, columns=list(EVENT_COLUMNS))
