@@ -4,9 +4,11 @@ catching up, and a learner kept across platoon changes (SUMO 1.28 through libsum
 from __future__ import annotations
 
 import dataclasses
+import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from perl_sumo.experiments.cav_traffic import CavTraffic, run_cav_traffic
 from perl_sumo.scenario.loader import load_config
@@ -233,3 +235,20 @@ def test_a_member_leaves_at_the_off_ramp_and_the_one_behind_rejoins(tmp_path):
     p1 = result.steps[result.steps.vehicle_id == "p1"]
     on_ramp = p1[p1.lane.str.startswith("off_ramp")]
     assert not on_ramp.empty and set(on_ramp.role) <= {"leaving", "free"}
+
+
+def test_cav_traffic_refuses_what_it_cannot_run_in_one_line(tmp_path):
+    from perl_sumo.errors import ConfigError
+    from perl_sumo.scenario.schema import ErrorModel
+
+    scenario = corridor(CavConfig(share=0.1), 0.0, 1.0)
+    cases = [
+        (scenario, "mpc+oracle", CONFIG.errors["none"], "not 'mpc+oracle'"),
+        (scenario, "mpc", ErrorModel(drift_per_s=(0.0, 0.001, 0.0)), "a constant error"),
+        (CONFIG.scenarios["corridor"], "mpc", CONFIG.errors["none"], "needs a sumo block with"),
+        (corridor(CavConfig(), 0.0, 1.0, tmp_path / "none.sumocfg"), "mpc", None, "not found"),
+    ]
+    for case, controller, error, message in cases:
+        with pytest.raises(ConfigError, match=re.escape(message)) as err:
+            run_cav_traffic(case, controller, error or CONFIG.errors["none"])
+        assert "\n" not in str(err.value) and str(err.value).startswith("scenarios.corridor")
