@@ -8,10 +8,11 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import pandas as pd
 
-from perl_sumo.platoons.manager import Event, PlatoonManager
+from perl_sumo.platoons.manager import Event
 from perl_sumo.sim.sumo.cavs import CavReading
 
 STEP_COLUMNS = (
@@ -63,6 +64,28 @@ class CavTrafficResult:
         self.events.to_parquet(folder / "events.parquet", index=False)
 
 
+class Roles(Protocol):
+    """Who is in which platoon (the platoon manager, or simpla's view of a baseline run)."""
+
+    of: dict[str, str]
+    """Each member's platoon id."""
+
+    def role(self, vid: str) -> str:
+        """``vid``'s role (:data:`~perl_sumo.platoons.manager.ROLES`)."""
+        ...
+
+
+@dataclass
+class FixedRoles:
+    """:class:`Roles` given for one step: each CAV's platoon id (members only) and role."""
+
+    of: dict[str, str]
+    roles: dict[str, str]
+
+    def role(self, vid: str) -> str:
+        return self.roles.get(vid, "free")
+
+
 class CavStepLog:
     """The rows of :data:`STEP_COLUMNS`, appended each step."""
 
@@ -73,7 +96,7 @@ class CavStepLog:
         self,
         time_s: float,
         readings: dict[str, CavReading],
-        manager: PlatoonManager,
+        manager: Roles,
         offset: dict[str, float],
         accelerations: dict[str, float],
         logged: dict[str, tuple[float, float, float]],

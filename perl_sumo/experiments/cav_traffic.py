@@ -28,6 +28,8 @@ platoon keys (``leader``, ``followers``, ``route``) are not used: the platoons a
   seed, each switched to a vType with SUMO's model (``cavs.vtype``'s attributes, its parameters
   matched to the spacing policy as the one-platoon baselines') and driven by SUMO, without a
   manager: what a user gets from plain per-vehicle ACC/CACC.
+* Baseline ``simpla``: the same CAVs under SUMO's simpla and CACC, no MPC, no error
+  (:mod:`~perl_sumo.sim.sumo.simpla`, :mod:`~perl_sumo.experiments.cav_simpla`).
 * Step log: one row per CAV in the simulation and step (``platoon_id``, ``role``); events: the
   manager's, one row each (``events.parquet``).
 * Speed: a follower's commanded speed is capped at what its lane allows (SUMO's
@@ -57,10 +59,11 @@ from perl_sumo.control.residual import Residual, make_residual
 from perl_sumo.errors import ConfigError, PlantError
 from perl_sumo.experiments.cav_log import CavStepLog, CavTrafficResult
 from perl_sumo.experiments.cav_platoons import CATCH_UP_MPS, PlatoonMPCs
+from perl_sumo.experiments.cav_simpla import SimplaPlatoons, simpla_files
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.platoons.draw import CavDraw, cav_rng
-from perl_sumo.platoons.manager import PlatoonManager
+from perl_sumo.platoons.manager import Event, PlatoonManager
 from perl_sumo.records import status as run_status
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.schema import ErrorModel, Scenario
@@ -74,6 +77,7 @@ from perl_sumo.sim.sumo.baselines import (
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.cavs import CavFleet, CavReading, baseline_vtype_file
 from perl_sumo.sim.sumo.command import SumoRun, sumo_args
+from perl_sumo.sim.sumo.simpla import ORIGINAL, SIMPLA, Simpla, isolated, run_isolated
 
 NEAR_MISS_GAP_M = 2.0
 """A controlled CAV's bumper gap below this counts as a near miss [m]."""
@@ -96,10 +100,11 @@ def check_cav_run(scenario: Scenario, controller: str, error: ErrorModel) -> Cav
     where = f"scenarios.{scenario.name}"
     if scenario.sumo is None or scenario.sumo.cavs is None:
         raise ConfigError(f"{where}: CAV traffic needs a sumo block with cavs")
-    learner = check_controller(controller)
+    learner = "none" if controller == SIMPLA else check_controller(controller)
     if learner == "oracle":
         raise ConfigError(
-            f"{where}: CAV traffic runs mpc, mpc+q, mpc+nn or sumo:<model>, not {controller!r}"
+            f"{where}: CAV traffic runs mpc, mpc+q, mpc+nn, sumo:<model> or simpla, "
+            f"not {controller!r}"
         )
     if not error.constant:
         raise ConfigError(
@@ -121,7 +126,7 @@ class CavTraffic:
     ):
         cfg = check_cav_run(scenario, controller, error)
         self.scenario, self.cfg, self.error = scenario, cfg, error
-        self.learner = check_controller(controller)
+        self.learner = "none" if controller == SIMPLA else check_controller(controller)
         self.baseline = sumo_model(controller) if is_baseline(controller) else None
         """SUMO's car-following model of a ``sumo:<model>`` baseline: every CAV of that model
         (vType :func:`~perl_sumo.sim.sumo.baselines.vtype_id`), no manager, no MPC."""
@@ -130,7 +135,11 @@ class CavTraffic:
         assert scenario.sumo is not None  # (checked)
         lookahead = max(cfg.catchup_dist_m, scenario.sumo.lookahead_m)
         draw = CavDraw(cfg, cav_rng(seed))
-        if self.baseline is None:
+        self.simpla: SimplaPlatoons | None = None  # (it tags departures inside SUMO's step)
+        if controller == SIMPLA:
+            self.fleet = CavFleet(backend, draw, lookahead, ORIGINAL, True)
+            self.simpla = SimplaPlatoons(Simpla(self.fleet.update), backend)
+        elif self.baseline is None:
             self.fleet = CavFleet(backend, draw, lookahead)
         else:
             self.fleet = CavFleet(backend, draw, lookahead, vtype_id(self.baseline), True)
@@ -181,9 +190,16 @@ class CavTraffic:
     def step(self, time_s: float) -> None:
         """One control step at SUMO time ``time_s`` (the state after the last SUMO step)."""
         fleet, manager = self.fleet, self.manager
-        fleet.update()
+        if self.simpla is None:  # (simpla's are tagged inside SUMO's step)
+            fleet.update()
         readings = fleet.read()
         self.counts["cav_collisions"] += len(fleet.colliding())
+        if self.simpla is not None:  # SUMO and simpla drive and platoon the CAVs
+            roles, sizes = self.simpla.step(time_s, readings)
+            self.sizes += sizes
+            self.max_size = max([self.max_size, *sizes])
+            self.log.add(time_s, readings, roles, {}, {}, {})
+            return
         if self.baseline is not None:  # SUMO drives every CAV with the baseline's model
             self.log.add(time_s, readings, self.manager, {}, {}, {})
             return
@@ -308,12 +324,12 @@ class CavTraffic:
 
     def tables(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         """The step log and the events."""
-        return self.log.tables(self.manager.events)
+        return self.log.tables(self.events)
 
     def metrics(self) -> dict[str, float]:
         fleet = self.fleet
         drawn = fleet.draw.drawn
-        formed = sum(e.kind in ("form", "split") and bool(e.platoon) for e in self.manager.events)
+        formed = sum(e.kind in ("form", "split") and bool(e.platoon) for e in self.events)
         return {
             "cavs": float(len(self.vehicles_seen)),
             "departed": float(fleet.departed),
@@ -324,6 +340,11 @@ class CavTraffic:
             "mean_platoon_size": float(np.mean(self.sizes)) if self.sizes else 0.0,
             "max_platoon_size": float(self.max_size),
         }
+
+    @property
+    def events(self) -> list[Event]:
+        """The manoeuvres so far (the manager's, or simpla's)."""
+        return (self.simpla or self.manager).events
 
     @property
     def vehicles_seen(self) -> set[str]:
@@ -343,8 +364,12 @@ def run_cav_traffic(
 ) -> CavTrafficResult:
     """Run ``scenario``'s CAV traffic (module doc) with ``controller`` under ``error``;
     ``sumo.sumocfg`` is relative to ``base_dir``, ``run`` has SUMO's settings (its seed; default
-    ``seed``), ``fcd_path`` an FCD output of every vehicle (none by default)."""
+    ``seed``), ``fcd_path`` an FCD output of every vehicle (none by default); ``simpla`` in a
+    process of its own (:func:`~perl_sumo.sim.sumo.simpla.run_isolated`)."""
     check_cav_run(scenario, controller, error)
+    if controller == SIMPLA and not isolated():
+        args = (scenario, controller, error, seed, error_name, base_dir, run, fcd_path)
+        return run_isolated(run_cav_traffic, *args)
     assert scenario.sumo is not None
     run = run or SumoRun(seed=seed)
     sumocfg = Path(base_dir) / scenario.sumo.sumocfg
@@ -358,8 +383,12 @@ def run_cav_traffic(
     vtype_file = None
     if cav.baseline is not None:
         vtype_file = baseline_vtype_file(scenario, cav.baseline, sumocfg, Path(folder.name))
+    elif cav.simpla is not None:
+        vtype_file, simpla_cfg = simpla_files(scenario, sumocfg, Path(folder.name))
     try:
         backend.start(sumo_args(sumocfg, scenario.dt_s, run, fcd_path, vtype_file))
+        if cav.simpla is not None:
+            cav.simpla.simpla.load(simpla_cfg)
         for k in range(steps):
             cav.step(round(k * scenario.dt_s, 9))
             backend.step()
@@ -371,6 +400,8 @@ def run_cav_traffic(
     except PlantError as exc:
         status = message = f"aborted: {exc}"
     finally:
+        if cav.simpla is not None:
+            cav.simpla.simpla.stop()
         backend.close()
         folder.cleanup()
     steps_table, events = cav.tables()

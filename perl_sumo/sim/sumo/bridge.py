@@ -13,7 +13,10 @@ libsumo simulation and refuses to start another until it is closed.
 from __future__ import annotations
 
 import itertools
+import os
+import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from perl_sumo.errors import PlantError
@@ -127,6 +130,34 @@ class SumoBackend:
         finally:
             if _libsumo_owner is self:
                 _libsumo_owner = None
+
+
+def libsumo_as_traci() -> None:
+    """Make ``import traci`` give libsumo in this process (for SUMO's Python tools, such as
+    simpla, that drive ``traci``): the start of a process of its own, before anything imports
+    ``traci`` or libsumo (importing libsumo imports ``traci.step``, i.e. the ``traci`` package,
+    which then copies a half-imported libsumo)."""
+    os.environ["LIBSUMO_AS_TRACI"] = "quiet"
+    import traci  # noqa: F401
+
+
+def traci_as_libsumo() -> Any:
+    """The ``traci`` module, libsumo after :func:`libsumo_as_traci`, with SUMO's ``tools``
+    importable; PlantError if this process imported the socket TraCI as ``traci``."""
+    import sumo  # type: ignore[import-untyped]  # SUMO_HOME (SUMO's tools exit without it)
+
+    tools = str(Path(sumo.SUMO_HOME) / "tools")
+    if tools not in sys.path:
+        sys.path.append(tools)
+    import libsumo
+    import traci
+
+    if getattr(traci, "vehicle", None) is not libsumo.vehicle:
+        raise PlantError(
+            "simpla needs traci as libsumo, but this process imported the socket TraCI "
+            "(run it through run_isolated)"
+        )
+    return traci
 
 
 def _one_line(exc: BaseException) -> str:
