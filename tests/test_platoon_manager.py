@@ -115,6 +115,25 @@ def test_a_red_light_between_two_members_splits_the_platoon_at_once():
     assert m.role("c2") == "leader"  # SUMO stops it at the light
 
 
+def test_no_join_and_a_split_across_a_link_where_the_cav_must_yield():
+    """The arterial's collision (share 0.5, seed 0): a CAV about to turn left on a minor green
+    joined the vehicle ahead of it across the junction, and under control held its catch-up
+    speed into the oncoming traffic. Where it must yield before its predecessor, it stays free
+    (SUMO's junction model drives it); a follower in that place splits off at once."""
+    m = PlatoonManager(CavConfig(), DT)
+    seen = column([19.0])
+    seen["c1"] = dataclasses.replace(seen["c1"], yield_m=8.0)  # its left turn, 8 m ahead
+    assert m.update(0.0, seen) == [] and m.role("c1") == "free"
+    seen["c1"] = dataclasses.replace(seen["c1"], yield_m=25.0)  # beyond c0: c0 yields first
+    assert kinds(m.update(0.1, seen)) == [("c0", "cp0", "form"), ("c1", "cp0", "join")]
+    m.update(0.2, column([10.0, 10.0]))
+    turn = column([10.0, 10.0])
+    turn["c2"] = dataclasses.replace(turn["c2"], yield_m=4.0)  # c1 has crossed, c2 must yield
+    events = m.update(0.3, turn)
+    assert kinds(events) == [("c2", "", "split")] and events[0].reason == "yield"
+    assert m.platoons == {"cp0": ["c0", "c1"]} and m.role("c2") == "free"
+
+
 def test_leave_at_an_off_ramp_and_the_rest_goes_on():
     m = PlatoonManager(CavConfig(), DT)
     m.update(0.0, column([10.0, 10.0, 10.0]))

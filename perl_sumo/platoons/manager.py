@@ -13,7 +13,11 @@ this order every step:
    platoon of their own (``split``).
 3. A follower with a red light between it and its predecessor splits off at once with the
    members behind it (``split``, reason ``red_light``): as the leader of the part behind, SUMO
-   stops it at the light, and the part rejoins after green by catching up.
+   stops it at the light, and the part rejoins after green by catching up. So does a follower
+   with a link without right of way between it and its predecessor (reason ``yield``: a left
+   turn on a minor green, a side street, a ramp's merge): SUMO's junction model takes it
+   across, as a free vehicle or a leader (a speed-commanded CAV that joined a vehicle across
+   the junction held its catch-up speed through the oncoming traffic of a left turn).
    A follower with a foreign vehicle (or none) directly ahead instead of its predecessor, for
    ``split_time_s`` on end, splits off with the members behind it (``split``, reason
    ``intruder``; a part of one vehicle is free, the event's platoon empty); so does a
@@ -23,8 +27,9 @@ this order every step:
 5. Tail joins: a free CAV or a platoon's leader (with its followers) whose vehicle directly
    ahead in its lane (SUMO's leader, which follows the lanes of its route across junctions) is
    a CAV within ``catchup_dist_m``, on a compatible route, joins at
-   the tail if the joined platoon stays within ``max_platoon_size`` and it is not inside a
-   junction (``join``; a free CAV ahead
+   the tail if the joined platoon stays within ``max_platoon_size``, it is not inside a
+   junction and no red light or link without right of way is between them (``join``; a free
+   CAV ahead
    forms a new platoon with it, ``form``). The joiner is ``joining`` until step 4. A vehicle
    split off does not join at a tail for ``split_time_s`` (no split-join flicker).
 
@@ -73,6 +78,10 @@ class Seen:
     red_m: float = math.inf
     """Distance from its front to the stop line of the next traffic light on its route when that
     light is red [m] (``inf``: none, or not red)."""
+    yield_m: float = math.inf
+    """Distance from its front to the end of its lane when the link it takes there has no right
+    of way (SUMO's junction model: it must yield, e.g. a left turn on a minor green, a side
+    street, a merge from a ramp) [m] (``inf``: the link has right of way)."""
 
     @property
     def edge(self) -> str:
@@ -93,7 +102,8 @@ class Event:
     kind: str
     """One of :data:`KINDS`."""
     reason: str = ""
-    """Why (``split``: ``intruder``, ``gap``, ``abandon``, ``leave``, ``red_light``)."""
+    """Why (``split``: ``intruder``, ``gap``, ``abandon``, ``leave``, ``red_light``,
+    ``yield``)."""
 
 
 def routes_agree(a: Sequence[str], b: Sequence[str], edges: int = ROUTE_EDGES) -> bool:
@@ -224,6 +234,9 @@ class PlatoonManager:
             if s.red_m < s.gap_m:  # a red light between it and its predecessor: cut now
                 self._split(time_s, vid, "red_light")
                 continue
+            if s.yield_m < s.gap_m:  # it must yield between it and its predecessor: SUMO's
+                self._split(time_s, vid, "yield")  # junction model takes it across, free
+                continue
             reasons = []
             if s.ahead != ahead:  # a foreign vehicle, or its predecessor on another lane
                 reasons.append("intruder")
@@ -269,8 +282,8 @@ class PlatoonManager:
                 or s.gap_m > cfg.catchup_dist_m
             ):
                 continue
-            if s.red_m < s.gap_m or not routes_agree(s.route, seen[ahead].route):
-                continue  # (no join across a red light)
+            if min(s.red_m, s.yield_m) < s.gap_m or not routes_agree(s.route, seen[ahead].route):
+                continue  # (no join across a red light or a link where it must yield)
             pid = self.of.get(ahead)
             if pid is not None and self.platoons[pid][-1] != ahead:
                 continue  # ahead is inside a platoon: no middle joins

@@ -6,7 +6,8 @@ each step it tags the vehicles that departed (:class:`~perl_sumo.platoons.draw.C
 drawn CAV is switched to the CAV vType with ``vehicle.setType``), forgets those that arrived,
 and reads every CAV (:class:`CavReading`: lane, odometer, speed, acceleration, the vehicle
 directly ahead within the look-ahead and its gap, its route from its current edge, the distance
-to the next traffic light when it is red). A CAV
+to the next traffic light when it is red and to its lane's end when the link there has no right
+of way). A CAV
 under control (a platoon follower or joiner) gets speed mode :data:`FOLLOWER_SPEED_MODE` and
 lane-change mode
 :data:`~perl_sumo.sim.sumo.modes.LANE_CHANGE_MODE` and is commanded its speed each step; a
@@ -111,6 +112,7 @@ class CavFleet:
         """Each CAV's modes: ``controlled``, ``leader`` or ``free``."""
         self._routes: dict[str, tuple[str, ...]] = {}
         self._min_gap: dict[str, float] = {}
+        self._lane_lengths: dict[str, float] = {}
 
     def update(self) -> None:
         """Tag the step's departures, forget the arrivals."""
@@ -152,7 +154,12 @@ class CavFleet:
             red = math.inf
             if upcoming and upcoming[0][3] in RED:
                 red = float(upcoming[0][2])
-            seen = Seen(lane, vehicle.getSpeed(vid), ahead, gap, route[: ROUTE_EDGES + 1], red)
+            links = vehicle.getNextLinks(vid)
+            must_yield = math.inf
+            if links and not links[0][1]:  # the link at its lane's end has no right of way
+                must_yield = self._lane_length(lane) - vehicle.getLanePosition(vid)
+            edges = route[: ROUTE_EDGES + 1]
+            seen = Seen(lane, vehicle.getSpeed(vid), ahead, gap, edges, red, must_yield)
             out[vid] = CavReading(
                 seen,
                 vehicle.getDistance(vid),
@@ -161,6 +168,12 @@ class CavFleet:
                 vehicle.getAllowedSpeed(vid),
             )
         return out
+
+    def _lane_length(self, lane: str) -> float:
+        length = self._lane_lengths.get(lane)
+        if length is None:
+            length = self._lane_lengths[lane] = self.backend.api.lane.getLength(lane)
+        return length
 
     def front(self, vid: str) -> tuple[float, float, float]:
         """A vehicle's speed, acceleration and length (a foreign vehicle ahead of a follower)."""
