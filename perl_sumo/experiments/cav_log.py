@@ -90,7 +90,10 @@ class CavStepLog:
     """The rows of :data:`STEP_COLUMNS`, appended each step."""
 
     def __init__(self) -> None:
-        self.rows: dict[str, list] = {c: [] for c in STEP_COLUMNS}
+        self.rows: list[tuple] = []
+        """One tuple of :data:`STEP_COLUMNS` per row."""
+        self.vehicles: set[str] = set()
+        """The CAVs logged so far."""
 
     def add(
         self,
@@ -104,28 +107,30 @@ class CavStepLog:
         """Every CAV of ``readings`` at ``time_s``: its platoon and role (``manager``), its
         position (odometer plus its ``offset``), the controlled ones' lag accelerations and
         commands (``accelerations``, ``logged`` [m/s]: MPC, sent, applied)."""
-        rows = self.rows
+        append = self.rows.append
         nan3 = (math.nan, math.nan, math.nan)
+        of, role = manager.of, manager.role
         for vid, r in readings.items():
-            u = logged.get(vid, nan3)
-            a = accelerations.get(vid, r.a_mps2)
-            values = (
-                time_s,
-                vid,
-                manager.of.get(vid, ""),
-                manager.role(vid),
-                r.seen.lane,
-                r.odometer_m + offset.get(vid, 0.0),
-                r.seen.speed_mps,
-                a,
-                r.seen.gap_m,
-                *u,
+            seen = r.seen
+            append(
+                (
+                    time_s,
+                    vid,
+                    of.get(vid, ""),
+                    role(vid),
+                    seen.lane,
+                    r.odometer_m + offset.get(vid, 0.0),
+                    seen.speed_mps,
+                    accelerations.get(vid, r.a_mps2),
+                    seen.gap_m,
+                    *logged.get(vid, nan3),
+                )
             )
-            for column, value in zip(STEP_COLUMNS, values, strict=True):
-                rows[column].append(value)
+        self.vehicles.update(readings)
 
     def tables(self, events: list[Event]) -> tuple[pd.DataFrame, pd.DataFrame]:
         """The step log and ``events`` as tables."""
-        steps = pd.DataFrame(self.rows)
+        columns = list(zip(*self.rows, strict=True)) if self.rows else [()] * len(STEP_COLUMNS)
+        steps = pd.DataFrame({c: list(v) for c, v in zip(STEP_COLUMNS, columns, strict=True)})
         rows = [dataclasses.astuple(e) for e in events]
         return steps, pd.DataFrame(rows, columns=list(EVENT_COLUMNS))

@@ -54,6 +54,7 @@ class PlatoonMPCs:
 
     def __init__(self, scenario: Scenario, dt_s: float, gain: float):
         self.scenario = scenario
+        self.rule = scenario.spacing_rule  # (a property that builds it: once)
         self.dt_s = dt_s
         self.gain = gain
         self.platoons: dict[str, PlatoonControl] = {}
@@ -129,7 +130,7 @@ class PlatoonMPCs:
             lp, lv, la = lp[:, 0], lv[:, 0], la[:, 0]
         else:
             lp, lv, la = p0 + v0 * t + 0.5 * a0 * self._t2, v0 + a0 * t, np.full(N, a0)
-        rule = self.scenario.spacing_rule
+        rule = self.rule
         if rule.constant:
             offsets = self._offsets.get(n)
             if offsets is None:

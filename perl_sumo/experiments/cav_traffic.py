@@ -349,7 +349,7 @@ class CavTraffic:
     @property
     def vehicles_seen(self) -> set[str]:
         """The CAVs logged so far."""
-        return set(self.log.rows["vehicle_id"])
+        return self.log.vehicles
 
 
 def run_cav_traffic(
