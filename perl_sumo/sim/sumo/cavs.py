@@ -63,14 +63,25 @@ class CavReading:
     """The speed it may drive on its lane (the lane's limit times its speed factor) [m/s]."""
 
 
-def _leader(api: object, vid: str, dist_m: float) -> tuple[str, float]:
-    """The vehicle directly ahead of ``vid`` within ``dist_m`` and SUMO's distance to it
-    (from ``vid``'s front plus its minGap to the other's rear); ``("", inf)``: none (libsumo
-    gives ``("", -1)``, TraCI ``None``)."""
-    found = api.vehicle.getLeader(vid, dist_m)  # type: ignore[attr-defined]
-    if not found or not found[0]:
-        return "", math.inf
-    return str(found[0]), float(found[1])
+READ_VARS = (
+    "VAR_LANE_ID",
+    "VAR_LEADER",
+    "VAR_ROUTE_INDEX",
+    "VAR_NEXT_LINKS",
+    "VAR_LANEPOSITION",
+    "VAR_SPEED",
+    "VAR_DISTANCE",
+    "VAR_ACCELERATION",
+    "VAR_LENGTH",
+    "VAR_ALLOWED_SPEED",
+    "VAR_ROAD_ID",
+    "VAR_LANE_INDEX",
+)
+"""What :meth:`CavFleet.read` subscribes to for each CAV (TraCI constants' names): the leader
+within the look-ahead (``("", -1)`` or ``None``: none; its distance is from the CAV's front plus
+its minGap to the other's rear) and the rest of :class:`CavReading`; ``VAR_ROAD_ID`` and
+``VAR_LANE_INDEX`` as well because simpla reads its own subscription of a CAV (these, the lane and
+the speed), which ours replaces."""
 
 
 class CavFleet:
@@ -139,35 +150,46 @@ class CavFleet:
                 self._min_gap.pop(vid, None)
 
     def read(self) -> dict[str, CavReading]:
-        """Every CAV in the simulation now (those still to be inserted are skipped)."""
+        """Every CAV in the simulation now (those still to be inserted are skipped), from one
+        subscription per CAV (:data:`READ_VARS`, made at its first read) and its next light."""
         api, out = self.backend.api, {}
-        vehicle = api.vehicle
+        vehicle, tc = api.vehicle, self.backend.tc
+        results = vehicle.getAllSubscriptionResults()
         for vid in self.ids:
-            lane = vehicle.getLaneID(vid)
+            r = results.get(vid)
+            if r is None or tc.VAR_DISTANCE not in r:  # (simpla subscribes a CAV at departure)
+                self.backend.subscribe_vehicle(vid, self._read_vars, self.lookahead_m)
+                r = vehicle.getSubscriptionResults(vid)
+            lane = r[tc.VAR_LANE_ID]
             if not lane:  # teleporting or not yet on the road
                 continue
-            ahead, gap = _leader(api, vid, self.lookahead_m)
+            found = r[tc.VAR_LEADER]
+            ahead, gap = ("", math.inf) if not found or not found[0] else found
             gap += self._min_gap[vid]  # SUMO's distance is from the front plus minGap
-            index = vehicle.getRouteIndex(vid)
-            route = self._routes[vid][max(index, 0) :]
-            upcoming = vehicle.getNextTLS(vid)
+            route = self._routes[vid][max(r[tc.VAR_ROUTE_INDEX], 0) :]
+            upcoming = vehicle.getNextTLS(vid)  # (a subscription gives no tuple of it)
             red = math.inf
             if upcoming and upcoming[0][3] in RED:
                 red = float(upcoming[0][2])
-            links = vehicle.getNextLinks(vid)
+            links = r[tc.VAR_NEXT_LINKS]
             must_yield = math.inf
             if links and not links[0][1]:  # the link at its lane's end has no right of way
-                must_yield = self._lane_length(lane) - vehicle.getLanePosition(vid)
+                must_yield = self._lane_length(lane) - r[tc.VAR_LANEPOSITION]
             edges = route[: ROUTE_EDGES + 1]
-            seen = Seen(lane, vehicle.getSpeed(vid), ahead, gap, edges, red, must_yield)
+            seen = Seen(lane, r[tc.VAR_SPEED], str(ahead), float(gap), edges, red, must_yield)
             out[vid] = CavReading(
                 seen,
-                vehicle.getDistance(vid),
-                vehicle.getAcceleration(vid),
-                vehicle.getLength(vid),
-                vehicle.getAllowedSpeed(vid),
+                r[tc.VAR_DISTANCE],
+                r[tc.VAR_ACCELERATION],
+                r[tc.VAR_LENGTH],
+                r[tc.VAR_ALLOWED_SPEED],
             )
         return out
+
+    @property
+    def _read_vars(self) -> list[int]:
+        tc = self.backend.tc
+        return [getattr(tc, name) for name in READ_VARS]
 
     def _lane_length(self, lane: str) -> float:
         length = self._lane_lengths.get(lane)
