@@ -4,10 +4,13 @@ number of platoons (issue 20's speed targets).
 Runs the corridor's CAV traffic (``mpc+q``, no injected error, seed 0) at each share of
 ``--shares`` and times, every step and in the same run, the control step (``CavTraffic.step``:
 tag and observe the CAVs, manage the platoons, every platoon's MPC, every vehicle's residual,
-the commands and the step log) and SUMO's step (``simulationStep``). Prints one line per share:
-the mean CAVs and platoons in the simulation, the control step's mean and p99 [ms], SUMO's mean
-[ms] and their ratio; then the least-squares line of the control step's time against the number
-of platoons over the steps of every share (``--json`` writes the rows).
+the commands and the step log) and SUMO's step (``simulationStep``), each by the wall clock and
+by this thread's CPU clock (``time.thread_time``: what the step itself costs when the machine's
+other work competes for the cores; the wall clock's ratio moves with that load). Prints one line
+per share: the mean CAVs and platoons in the simulation, the control step's mean and p99 [ms],
+SUMO's mean [ms] and their ratio, by wall and by CPU; then the cost against the number of
+platoons: the mean control step (CPU) of the steps with each number of platoons (the sweep), and
+the least-squares line over the steps of every share (``--json`` writes the rows).
 
     python benchmarks/cav_scale.py [--shares 0.25 0.5 1.0] [--duration 100] [--json FILE]
 """
@@ -44,17 +47,20 @@ def timed_run(share: float, duration_s: float, scenario_name: str = "corridor") 
     cav = CavTraffic(scenario, "mpc+q", cfg.errors["none"], 0, backend)
     steps = round((sumo.depart_s + duration_s) / scenario.dt_s)
     control, simulation, platoons, cavs = [], [], [], []
-    clock = time.perf_counter
+    control_cpu, simulation_cpu = [], []
+    clock, cpu = time.perf_counter, time.thread_time
     backend.start(sumo_args(Path(sumo.sumocfg), scenario.dt_s, SumoRun(seed=0), None))
     try:
         for k in range(steps):
-            t0 = clock()
+            t0, c0 = clock(), cpu()
             cav.step(round(k * scenario.dt_s, 9))
-            t1 = clock()
+            t1, c1 = clock(), cpu()
             backend.step()
-            t2 = clock()
+            t2, c2 = clock(), cpu()
             control.append(t1 - t0)
             simulation.append(t2 - t1)
+            control_cpu.append(c1 - c0)
+            simulation_cpu.append(c2 - c1)
             platoons.append(len(cav.manager.platoons))
             cavs.append(len(cav.fleet.ids))
     finally:
@@ -62,6 +68,8 @@ def timed_run(share: float, duration_s: float, scenario_name: str = "corridor") 
     return {
         "control_s": np.array(control),
         "sumo_s": np.array(simulation),
+        "control_cpu_s": np.array(control_cpu),
+        "sumo_cpu_s": np.array(simulation_cpu),
         "platoons": np.array(platoons),
         "cavs": np.array(cavs),
         "collisions": cav.counts["cav_collisions"],
@@ -79,6 +87,7 @@ def main() -> None:
     for share in args.shares:
         r = timed_run(share, args.duration, args.scenario)
         c, s = 1e3 * r["control_s"], 1e3 * r["sumo_s"]
+        cc, sc = 1e3 * r["control_cpu_s"], 1e3 * r["sumo_cpu_s"]
         row = {
             "scenario": args.scenario,
             "share": share,
@@ -91,25 +100,37 @@ def main() -> None:
             "control_p99_ms": float(np.percentile(c, 99)),
             "sumo_mean_ms": float(s.mean()),
             "ratio_mean": float(c.mean() / s.mean()),
+            "control_cpu_mean_ms": float(cc.mean()),
+            "control_cpu_p99_ms": float(np.percentile(cc, 99)),
+            "sumo_cpu_mean_ms": float(sc.mean()),
+            "ratio_cpu_mean": float(cc.mean() / sc.mean()),
             "cav_collisions": int(r["collisions"]),
         }
         rows.append(row)
-        all_t.append(c)
+        all_t.append(cc)
         all_n.append(r["platoons"])
         print(
             f"{args.scenario} share {share:g}: {row['mean_cavs']:.0f} CAVs (max "
             f"{row['max_cavs']}), {row['mean_platoons']:.1f} platoons (max "
             f"{row['max_platoons']}); control {row['control_mean_ms']:.2f} ms mean, "
             f"{row['control_p99_ms']:.2f} ms p99; SUMO {row['sumo_mean_ms']:.2f} ms; "
-            f"ratio {row['ratio_mean']:.2f}",
+            f"ratio {row['ratio_mean']:.2f}; by CPU: control {row['control_cpu_mean_ms']:.2f} ms "
+            f"mean, {row['control_cpu_p99_ms']:.2f} ms p99, SUMO {row['sumo_cpu_mean_ms']:.2f} ms, "
+            f"ratio {row['ratio_cpu_mean']:.2f}",
             flush=True,
         )
     t, n = np.concatenate(all_t), np.concatenate(all_n)
+    sweep = []
+    for k in np.unique(n):
+        mean, steps = float(t[n == k].mean()), int((n == k).sum())
+        sweep.append({"platoons": int(k), "steps": steps, "control_cpu_mean_ms": mean})
+        print(f"{k:3d} platoons: {steps:5d} steps, control {mean:.2f} ms (CPU)")
     slope, intercept = np.polyfit(n, t, 1)
     fit = {"ms_per_platoon": float(slope), "ms_at_0_platoons": float(intercept)}
-    print(f"control step ~ {intercept:.3f} ms + {slope:.3f} ms x platoons (least squares)")
+    print(f"control step (CPU) ~ {intercept:.3f} ms + {slope:.3f} ms x platoons (least squares)")
     if args.json is not None:
-        args.json.write_text(json.dumps({"rows": rows, "fit": fit}, indent=2) + "\n")
+        out = {"rows": rows, "sweep": sweep, "fit": fit}
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
 
 
 if __name__ == "__main__":
