@@ -278,8 +278,8 @@ class CavTraffic:
         ref, lead_p = self.mpcs.reference(control, members, state)
         step = control.mpc.step(state.x, ref, lead_p, predict_ahead(state, dt, control.mpc.N))
         self.counts["mpc_fallbacks"] += step.status == FALLBACK
-        out = []
-        for i, (vid, o) in enumerate(zip(followers, own, strict=True)):
+        sent, u_applied = [], np.empty(n)  # each follower's (u_mpc, u_cmd), applied [m/s]
+        for i, o in enumerate(own):  # its own learner and actuation error
             j = slice(i + 1, i + 2)
             view = PlatoonState(time_s, state.leader, p[j], v[j], a[j])
             if o.pending is not None:
@@ -287,11 +287,14 @@ class CavTraffic:
                 o.residual.observe(before, u_mpc, u_cmd, view)
             u_mpc = step.u[i : i + 1]
             u_cmd = o.residual.command(u_mpc, view)
-            u_applied = o.actuator.apply(u_cmd, time_s)
-            _, v_next, a_next = model.step(p[i + 1 : i + 2], view.v, view.a, u_applied)
-            o.a_mps2 = float(a_next[0])
+            u_applied[i] = o.actuator.apply(u_cmd, time_s)[0]
             o.pending = (view, u_mpc, u_cmd)
-            speed = max(float(v_next[0]), 0.0)
+            sent.append((float(u_mpc[0]), float(u_cmd[0])))
+        _, v_next, a_next = model.step(p[1:], v[1:], a[1:], u_applied)  # the lag, all at once
+        out = []
+        for i, (vid, o) in enumerate(zip(followers, own, strict=True)):
+            o.a_mps2 = float(a_next[i])
+            speed = max(float(v_next[i]), 0.0)
             allowed = readings[vid].allowed_mps
             if vid in control.key[1]:  # a joiner may catch up (simpla's catch-up speed factor)
                 allowed += CATCH_UP_MPS
@@ -299,9 +302,8 @@ class CavTraffic:
                 speed = allowed
                 self.counts["speed_capped_steps"] += 1
             out.append((vid, speed))
-            logged[vid] = (float(u_mpc[0]), float(u_cmd[0]), float(u_applied[0]))
-            gap = readings[vid].seen.gap_m
-            self.counts["near_miss_steps"] += gap < NEAR_MISS_GAP_M
+            logged[vid] = (*sent[i], float(u_applied[i]))
+            self.counts["near_miss_steps"] += readings[vid].seen.gap_m < NEAR_MISS_GAP_M
         self.counts["controlled_steps"] += n
         self.sizes.append(len(members))
         self.max_size = max(self.max_size, len(members))
