@@ -56,6 +56,7 @@ scenarios:
       depart_s: 60.0
       depart_lane: 0
       kpi_edges: [main_0, main_accel, main_1, main_decel]   # SUMO edgeData: flow, speed, density
+      kpi_sections: [main_1, main_decel]   # section flows [veh/h]: after the merge, before the exit
 
   # A signalised urban arterial in SUMO traffic: 2.6 km, 50 km/h, two lanes per direction, four
   # fixed-time lights (cycle 80 s) with side streets, cars and trucks. The free leader stops at
@@ -72,6 +73,7 @@ scenarios:
       depart_s: 300.0
       depart_lane: 0
       kpi_edges: [east_1, east_2, east_3]   # SUMO edgeData: flow, speed, density
+      kpi_sections: [east_2, east_3]   # section flows [veh/h]
 
   # The two corridors under a time-gap spacing policy (desired spacing s0 + L + h v, here
   # 3 + 5 + 1.0 v m): the MPC's references and the SUMO baselines' vTypes (minGap 3 m) follow
@@ -90,6 +92,7 @@ scenarios:
       depart_s: 60.0
       depart_lane: 0
       kpi_edges: [main_0, main_accel, main_1, main_decel]   # SUMO edgeData: flow, speed, density
+      kpi_sections: [main_1, main_decel]   # section flows [veh/h]: after the merge, before the exit
 
   arterial-tg:
     description: "arterial with a time-gap policy (s0 3 m, h 1 s): 21.9 m at 13.9 m/s, 8 m stopped"
@@ -104,6 +107,7 @@ scenarios:
       depart_s: 300.0
       depart_lane: 0
       kpi_edges: [east_1, east_2, east_3]   # SUMO edgeData: flow, speed, density
+      kpi_sections: [east_2, east_3]   # section flows [veh/h]
 
   # Beyond the paper: a sinusoidal leader, and an MPC whose model lag is mis-calibrated
   # (plant tau 0.7 s, MPC tau 0.5 s).

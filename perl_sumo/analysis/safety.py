@@ -263,15 +263,59 @@ def log_dt_s(steps: pd.DataFrame) -> float:
     return float(np.median(np.diff(t))) if t.size > 1 else np.nan
 
 
+NEAR_MISS_GAP_M = 2.0
+"""Default near-miss gap threshold: a bumper-to-bumper gap below this [m]."""
+NEAR_MISS_TTC_S = 1.5
+"""Default near-miss time-to-collision threshold: a TTC below this [s] (the 1.5 s of
+surrogate safety studies, e.g. FHWA's SSAM)."""
+
+
+def near_misses(
+    steps: pd.DataFrame,
+    vehicle_length_m: float = 5.0,
+    gap_m: float = NEAR_MISS_GAP_M,
+    ttc_s_max: float = NEAR_MISS_TTC_S,
+) -> dict[str, int]:
+    """Near misses of the followers with their platoon predecessors, short of contact.
+
+    A (follower, logged time) sample is a near miss when the vehicles do not touch (gap
+    g_i = s_i - L > 0) and g_i < ``gap_m`` or TTC_i (:func:`ttc_s`) < ``ttc_s_max``.
+    ``near_miss_steps``: such samples; ``near_misses``: their episodes (per follower, runs of
+    consecutive logged times), as :func:`collisions_from_log` counts contacts.
+    """
+    spacing = _followers(_wide(steps, "spacing_m"))
+    gap = spacing - vehicle_length_m
+    ttc = ttc_s(steps, vehicle_length_m)
+    near = (gap > 0) & ((gap < gap_m) | (ttc < ttc_s_max))
+    flags = near.to_numpy(bool)
+    starts = flags & ~np.vstack([np.zeros((1, flags.shape[1]), bool), flags[:-1]])
+    return {"near_miss_steps": int(flags.sum()), "near_misses": int(starts.sum())}
+
+
+def limited_steps(steps: pd.DataFrame) -> int:
+    """(follower, logged time) samples at which a vehicle limit bound the acceleration (the
+    step log's ``limited``); 0 without that column."""
+    if "limited" not in steps.columns:
+        return 0
+    return int(steps.loc[steps["vehicle"] >= 1, "limited"].fillna(False).astype(bool).sum())
+
+
 def extended_metrics(
-    steps: pd.DataFrame, dt: float, vehicle_length_m: float = 5.0
+    steps: pd.DataFrame,
+    dt: float,
+    vehicle_length_m: float = 5.0,
+    near_miss_gap_m: float = NEAR_MISS_GAP_M,
+    near_miss_ttc_s: float = NEAR_MISS_TTC_S,
 ) -> dict[str, float]:
-    """The metrics of this module that need no limits, for one run, keyed by name with unit."""
+    """The metrics of this module that need no limits, for one run, keyed by name with unit
+    (the near-miss thresholds: :func:`near_misses`)."""
     return {
         "min_spacing_m": min_spacing_m(steps),
         "min_time_gap_s": min_time_gap_s(steps, vehicle_length_m),
         "min_ttc_s": min_ttc_s(steps, vehicle_length_m),
         "collisions_log": collisions_from_log(steps, vehicle_length_m),
+        **near_misses(steps, vehicle_length_m, near_miss_gap_m, near_miss_ttc_s),
+        "limited_steps": limited_steps(steps),
         **string_stability(steps),
         "rms_jerk_mps3": rms_jerk_mps3(steps, dt),
         "control_effort_m2ps3": control_effort(steps, dt),

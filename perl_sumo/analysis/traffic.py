@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pandas as pd
 import sumolib
+from scipy import stats
 
 from perl_sumo.errors import ConfigError
 
@@ -262,36 +263,67 @@ def reference_key(rec: Mapping) -> tuple:
     return (rec.get("scenario"), json_key(rec.get("params") or {}), rec.get("seed"))
 
 
+def ci95_half_width(values: pd.Series) -> float:
+    """Half-width of the 95% confidence interval of the mean of ``values`` (Student's t with
+    n - 1 degrees of freedom: t x std / sqrt(n), std with ddof 1); NaN below two values."""
+    n = int(values.count())
+    if n < 2:
+        return math.nan
+    return float(stats.t.ppf(0.975, n - 1) * values.std() / math.sqrt(n))
+
+
+def kpi_section(records: Iterable[Mapping]) -> str:
+    """Which KPIs of ``traffic`` records are compared: ``window`` (the measurement window's,
+    :func:`window_kpis`) when a record has them, else ``all`` (the whole run's tripinfo)."""
+    return "window" if any("window" in (r.get("traffic") or {}) for r in records) else "all"
+
+
 def reference_differences(
-    records: Iterable[Mapping], kpis: tuple[str, ...] = REFERENCE_KPIS
+    records: Iterable[Mapping],
+    kpis: tuple[str, ...] | None = None,
+    *,
+    common_seeds: bool = False,
 ) -> pd.DataFrame:
     """Each controller's traffic KPIs against the reference run of the same scenario, sweep
     values and seed, over seeds: one row per (scenario, error, params, controller, kpi) with
-    ``seeds`` (pairs found), ``mean_difference`` and ``std_difference`` (value - reference, in
-    the KPI's unit; std over seeds, ddof 1, NaN for one seed), ``mean_relative_pct`` and
-    ``std_relative_pct`` (mean and std of 100 x difference / |reference|). Records are
-    ``record.json`` objects; only those with status ``ok`` and ``traffic.all`` count; a run
-    without a reference of its seed is left out."""
+    ``seeds`` (pairs found), ``mean_difference``, ``std_difference`` and ``ci95_difference``
+    (value - reference, in the KPI's unit; std over seeds, ddof 1, and the half-width of the
+    95% confidence interval of the mean paired difference, :func:`ci95_half_width`; NaN for
+    one seed), ``mean_relative_pct`` and ``std_relative_pct`` (mean and std of 100 x difference
+    / |reference|). Records are ``record.json`` objects; only those with status ``ok`` count;
+    their ``traffic.window`` KPIs (:data:`WINDOW_KPIS` by default) when any record has them,
+    else ``traffic.all`` (:data:`REFERENCE_KPIS`); a run without a reference of its seed is
+    left out. With ``common_seeds``, only the seeds in which every controller of the same
+    (scenario, error, params) and the reference ran ``ok`` (like with like: the same seeds
+    behind every controller's mean)."""
     key = reference_key
+    records = list(records)
+    section = kpi_section(records)
+    if kpis is None:
+        kpis = window_kpi_names(records) if section == "window" else REFERENCE_KPIS
 
-    usable = [
-        r
-        for r in records
-        if r.get("status") == "ok" and isinstance((r.get("traffic") or {}).get("all"), Mapping)
-    ]
+    def usable(r: Mapping) -> bool:
+        return isinstance((r.get("traffic") or {}).get(section), Mapping)
+
+    ok = [r for r in records if r.get("status") == "ok" and usable(r)]
     refs = {
-        key(r): r["traffic"]["all"] for r in usable if r.get("controller") == REFERENCE_CONTROLLER
+        key(r): r["traffic"][section] for r in ok if r.get("controller") == REFERENCE_CONTROLLER
     }
+    allowed: set[tuple] | None = None
+    if common_seeds:
+        allowed = common_seed_keys(records, refs)
     pairs: dict[tuple, list[tuple[float, float]]] = {}
-    for rec in usable:
+    for rec in ok:
         ref = refs.get(key(rec))
         if rec.get("controller") == REFERENCE_CONTROLLER or ref is None:
             continue
-        scenario, params, _ = key(rec)
+        scenario, params, seed = key(rec)
+        if allowed is not None and (scenario, rec.get("error"), params, seed) not in allowed:
+            continue
         for kpi in kpis:
             group = (scenario, rec.get("error"), params, rec.get("controller"), kpi)
             pairs.setdefault(group, []).append(
-                (_number(rec["traffic"]["all"].get(kpi)), _number(ref.get(kpi)))
+                (_number(rec["traffic"][section].get(kpi)), _number(ref.get(kpi)))
             )
     rows = []
     for (scenario, error, params, controller, kpi), values in pairs.items():
@@ -309,13 +341,37 @@ def reference_differences(
                 "seeds": len(values),
                 "mean_difference": float(diffs.mean()),
                 "std_difference": float(diffs.std()) if len(diffs) > 1 else math.nan,
+                "ci95_difference": ci95_half_width(diffs),
                 "mean_relative_pct": float(rel.mean()),
                 "std_relative_pct": float(rel.std()) if len(rel) > 1 else math.nan,
             }
         )
     columns = ["scenario", "error", "params", "controller", "kpi", "seeds"]
-    columns += ["mean_difference", "std_difference", "mean_relative_pct", "std_relative_pct"]
+    columns += ["mean_difference", "std_difference", "ci95_difference"]
+    columns += ["mean_relative_pct", "std_relative_pct"]
     return pd.DataFrame(rows, columns=columns)
+
+
+def common_seed_keys(records: list[Mapping], refs: Mapping[tuple, object]) -> set[tuple]:
+    """The (scenario, error, params, seed) in which every controller that ran in that
+    (scenario, error, params) ran ``ok`` and the seed's reference run (``refs``, by
+    :func:`reference_key`) is there."""
+    status: dict[tuple, dict[str, bool]] = {}
+    for rec in records:
+        if rec.get("controller") == REFERENCE_CONTROLLER:
+            continue
+        scenario, params, seed = reference_key(rec)
+        cell = status.setdefault((scenario, rec.get("error"), params, seed), {})
+        cell[str(rec.get("controller"))] = rec.get("status") == "ok"
+    controllers: dict[tuple, set[str]] = {}
+    for (scenario, error, params, _), cell in status.items():
+        controllers.setdefault((scenario, error, params), set()).update(cell)
+    out = set()
+    for (scenario, error, params, seed), cell in status.items():
+        every = controllers[(scenario, error, params)]
+        if set(cell) == every and all(cell.values()) and (scenario, params, seed) in refs:
+            out.add((scenario, error, params, seed))
+    return out
 
 
 def json_key(value: object) -> str:
@@ -323,20 +379,227 @@ def json_key(value: object) -> str:
     return json.dumps(value, sort_keys=True, default=str)
 
 
-def traffic_summary(folder: Path, outputs: dict, platoon_ids: list[str]) -> dict:
-    """The record's ``traffic``: :func:`trip_kpis` of ``all``
-    vehicles and of the ``platoon`` (its SUMO ids; left out when unknown or without tripinfo),
-    and ``edges``, the edgeData rows (one per edge, the whole run) when written. A file SUMO did
-    not finish gives ``error`` instead of a failed run."""
+WINDOW_KPIS = (
+    "time_spent_s",
+    "time_loss_s",
+    "mean_speed_mps",
+    "co2_g",
+)
+"""The measurement window's KPIs compared against the reference run (beside every section
+flow ``flow_<edge>_veh_per_h``): vehicle-seconds spent on the network, their time loss, the
+network's mean speed, CO2."""
+
+WINDOW_TOLERANCE_S = 1e-6
+"""An interval bound this close to the window's bound is on it [s] (SUMO writes times with
+2 decimals)."""
+
+
+def window_kpi_names(records: Iterable[Mapping]) -> tuple[str, ...]:
+    """:data:`WINDOW_KPIS` and every section flow that a record's ``traffic.window`` has."""
+    flows: list[str] = []
+    for rec in records:
+        for name in (rec.get("traffic") or {}).get("window") or {}:
+            if name.startswith("flow_") and name not in flows:
+                flows.append(name)
+    return (*WINDOW_KPIS, *flows)
+
+
+def measurement_window(
+    intervals: pd.DataFrame, start_s: float, length_s: float | None
+) -> tuple[float, float]:
+    """The measurement window on the intervals' grid (``begin_s``, ``end_s`` columns): from the
+    first interval that begins at or after ``start_s`` (control start) to the last one that
+    ends by ``start_s`` + ``length_s`` (None: the last interval written, the run's end)."""
+    begins = intervals["begin_s"].to_numpy(float)
+    ends = intervals["end_s"].to_numpy(float)
+    after = begins[begins >= start_s - WINDOW_TOLERANCE_S]
+    if not after.size:
+        raise ConfigError(f"no edgeData interval begins at or after {start_s:g} s")
+    begin = float(after.min())
+    limit = math.inf if length_s is None else start_s + length_s + WINDOW_TOLERANCE_S
+    inside = ends[(begins >= begin - WINDOW_TOLERANCE_S) & (ends <= limit)]
+    if not inside.size:
+        raise ConfigError(f"no whole edgeData interval in the window from {begin:g} s")
+    return begin, float(inside.max())
+
+
+def _in_window(table: pd.DataFrame, window: tuple[float, float]) -> pd.DataFrame:
+    begin, end = window
+    keep = (table["begin_s"] >= begin - WINDOW_TOLERANCE_S) & (
+        table["end_s"] <= end + WINDOW_TOLERANCE_S
+    )
+    return table[keep]
+
+
+def window_kpis(
+    netdata: Path,
+    window: tuple[float, float],
+    netemissions: Path | None = None,
+    sections: Iterable[str] = (),
+) -> dict[str, float]:
+    """Network KPIs of the measurement window ``window`` [s, SUMO time] (a union of the
+    intervals of SUMO's every-edge edgeData ``netdata`` and emissions edgeData
+    ``netemissions``): every vehicle on the road in it counts, for the time it spent inside,
+    arrived or not. ``time_spent_s``: vehicle-seconds (``sampledSeconds`` summed);
+    ``time_loss_s``: their time loss (``timeLoss`` summed); ``distance_km``: distance driven
+    (speed x sampledSeconds summed: SUMO's ``speed`` is distance over sampledSeconds);
+    ``mean_speed_mps``: distance over time spent; ``co2_g``, ``fuel_g``: ``CO2_abs``,
+    ``fuel_abs`` summed (NaN without ``netemissions``); per section edge ``e`` of ``sections``,
+    ``flow_<e>_veh_per_h``: the vehicles that left ``e`` downstream or ended their trip on it
+    (``left`` + ``arrived``), per hour of the window [veh/h]; plus ``begin_s``, ``end_s``."""
+    begin, end = window
+    data = _in_window(mean_data_table(netdata), window)
+    sampled = data["sampled_s"].fillna(0.0)
+    distance_m = float((data["speed_mps"].fillna(0.0) * sampled).sum())
+    spent = float(sampled.sum())
+    out = {
+        "begin_s": begin,
+        "end_s": end,
+        "time_spent_s": spent,
+        "time_loss_s": float(data["time_loss_s"].fillna(0.0).sum()),
+        "distance_km": distance_m / 1000.0,
+        "mean_speed_mps": distance_m / spent if spent > 0 else math.nan,
+        "co2_g": math.nan,
+        "fuel_g": math.nan,
+    }
+    if netemissions is not None:
+        emis = _in_window(emission_table(netemissions), window)
+        out["co2_g"] = float(emis["co2_g"].sum())
+        out["fuel_g"] = float(emis["fuel_g"].sum())
+    span_h = (end - begin) / 3600.0
+    for edge in sections:
+        rows = data[data["edge"] == edge]
+        passed = float(rows["left"].fillna(0.0).sum() + rows["arrived"].fillna(0.0).sum())
+        out[f"flow_{edge}_veh_per_h"] = passed / span_h if span_h > 0 else math.nan
+    return out
+
+
+def emission_table(path: Path) -> pd.DataFrame:
+    """SUMO's emissions edgeData as one row per interval and edge: ``begin_s``, ``end_s``,
+    ``edge``, ``co2_g`` and ``fuel_g`` (``CO2_abs``, ``fuel_abs``: mg in SUMO)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such emissions edgeData file")
+    rows = []
+    for interval in sumolib.xml.parse(str(path), "interval"):
+        span = {"begin_s": float(interval.begin), "end_s": float(interval.end)}
+        for edge in interval.edge or []:
+            row = span | {"edge": edge.id}
+            row["co2_g"] = _number(edge.getAttributeSecure("CO2_abs")) * 1e-3
+            row["fuel_g"] = _number(edge.getAttributeSecure("fuel_abs")) * 1e-3
+            rows.append(row)
+    return pd.DataFrame(rows, columns=["begin_s", "end_s", "edge", "co2_g", "fuel_g"])
+
+
+def edge_window_rows(edgedata: Path, window: tuple[float, float]) -> list[dict]:
+    """Per edge of an edgeData file, its traffic over the window: ``sampled_s``, ``time_loss_s``,
+    ``entered``, ``left`` (sums over the window's intervals), ``speed_mps`` (distance over
+    sampledSeconds), ``density_veh_per_km`` and ``flow_veh_per_h`` (SUMO's per-interval values
+    averaged over the window, weighted by the intervals' lengths)."""
+    data = _in_window(mean_data_table(edgedata), window)
+    rows = []
+    for edge, group in data.groupby("edge", sort=False):
+        length = group["end_s"] - group["begin_s"]
+        sampled = group["sampled_s"].fillna(0.0)
+        spent = float(sampled.sum())
+        dist = float((group["speed_mps"].fillna(0.0) * sampled).sum())
+        total = float(length.sum())
+
+        rows.append(
+            {
+                "edge": edge,
+                "begin_s": window[0],
+                "end_s": window[1],
+                "sampled_s": spent,
+                "time_loss_s": float(group["time_loss_s"].fillna(0.0).sum()),
+                "entered": float(group["entered"].fillna(0.0).sum()),
+                "left": float(group["left"].fillna(0.0).sum()),
+                "speed_mps": dist / spent if spent > 0 else math.nan,
+                "density_veh_per_km": _weighted(group, "density_veh_per_km", length, total),
+                "flow_veh_per_h": _weighted(group, "flow_veh_per_h", length, total),
+            }
+        )
+    return rows
+
+
+def _weighted(group: pd.DataFrame, col: str, length: pd.Series, total: float) -> float:
+    return float((group[col].fillna(0.0) * length).sum() / total) if total else math.nan
+
+
+def collision_pairs(collisions: Path) -> list[tuple[float, str, str]]:
+    """SUMO's collision output as ``(time, collider, victim)`` triples."""
+    path = Path(collisions)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such collision file")
+    return [
+        (float(c.time), str(c.collider), str(c.victim))
+        for c in sumolib.xml.parse(str(path), "collision")
+    ]
+
+
+def window_trip_ids(table: pd.DataFrame, begin_s: float) -> list[str]:
+    """The tripinfo records of a window from ``begin_s``: the vehicles that departed at or after
+    it and those still driving at the end (SUMO's unfinished trips)."""
+    keep = (table["depart_s"] >= begin_s - WINDOW_TOLERANCE_S) | ~table["finished"]
+    return [str(i) for i in table.index[keep]]
+
+
+def traffic_summary(
+    folder: Path,
+    outputs: dict,
+    platoon_ids: list[str],
+    control_start_s: float | None = None,
+    window_length_s: float | None = None,
+    sections: Iterable[str] = (),
+) -> dict:
+    """The record's ``traffic``: :func:`trip_kpis` of ``all`` vehicles and of the ``platoon``
+    (its SUMO ids; left out when unknown or without tripinfo); with the every-edge edgeData
+    (``netdata``) and a ``control_start_s``, the measurement ``window``
+    (:func:`measurement_window`, :func:`window_kpis` with the ``sections``' flows),
+    ``window_trips`` (:func:`trip_kpis` of :func:`window_trip_ids`) and ``platoon_in_window``
+    (how many of the platoon's vehicles are among those trips; a ``warnings`` entry when not
+    all); ``edges``, the ``kpi_edges``' edgeData over the window (:func:`edge_window_rows`;
+    the whole run without a window); ``background_collisions``, SUMO's collisions between two
+    vehicles of neither the platoon (from ``collisions``). A file SUMO did not finish gives
+    ``error`` instead of a failed run."""
     out: dict = {}
     try:
         tripinfo = folder / outputs["tripinfo"]
+        table = trip_table(tripinfo)
         out["all"] = trip_kpis(tripinfo).as_dict()
         if platoon_ids:
             out["platoon"] = trip_kpis(tripinfo, platoon_ids).as_dict()
+        window: tuple[float, float] | None = None
+        if "netdata" in outputs and control_start_s is not None:
+            netdata = folder / outputs["netdata"]
+            window = measurement_window(
+                mean_data_table(netdata), float(control_start_s), window_length_s
+            )
+            emissions = folder / outputs["netemissions"] if "netemissions" in outputs else None
+            out["window"] = window_kpis(netdata, window, emissions, sections)
+            ids = window_trip_ids(table, window[0])
+            if ids:
+                out["window_trips"] = trip_kpis(tripinfo, ids).as_dict()
+            measured = sum(vid in ids for vid in platoon_ids)
+            out["platoon_in_window"] = measured
+            if platoon_ids and measured < len(platoon_ids):
+                out.setdefault("warnings", []).append(
+                    f"{len(platoon_ids) - measured} of the platoon's {len(platoon_ids)} "
+                    f"vehicles are not among the window's trips (departed before "
+                    f"{window[0]:g} s and arrived by the end); the window's edgeData counts them"
+                )
         if "edgedata" in outputs:
-            table = mean_data_table(folder / outputs["edgedata"])
-            out["edges"] = table.to_dict(orient="records")
+            path = folder / outputs["edgedata"]
+            if window is None:
+                out["edges"] = mean_data_table(path).to_dict(orient="records")
+            else:
+                out["edges"] = edge_window_rows(path, window)
+        if "collisions" in outputs:
+            platoon = set(platoon_ids)
+            pairs = collision_pairs(folder / outputs["collisions"])
+            out["background_collisions"] = sum(
+                c not in platoon and v not in platoon for _, c, v in pairs
+            )
     except Exception as exc:  # the run's numbers stand; the KPIs say why they are missing
         out["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
     return out

@@ -63,6 +63,8 @@ SUMO_OUTPUTS = {
     "collisions.xml": "collisions",
     "tripinfo.xml": "tripinfo",
     "edgedata.xml": "edgedata",
+    "netdata.xml": "netdata",
+    "netemissions.xml": "netemissions",
 }
 """SUMO's output files in a run's folder, and their key in the record's ``outputs``."""
 REFERENCE = "reference"
@@ -261,7 +263,13 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
         counts = dict(plant.report().counts)  # the plant's safety counts
         status = st.with_plant_collisions(st.from_loop(result.status), counts.get("collisions", 0))
         scen = spec.scenario
-        safety = extended_metrics(result.steps, scen.dt_s, scen.vehicle_length_m)
+        thresholds = {}
+        if scen.sumo is not None:
+            thresholds = {
+                "near_miss_gap_m": scen.sumo.near_miss_gap_m,
+                "near_miss_ttc_s": scen.sumo.near_miss_ttc_s,
+            }
+        safety = extended_metrics(result.steps, scen.dt_s, scen.vehicle_length_m, **thresholds)
         metrics = result.metrics | safety | counts
         write_steps(folder / STEPS, result.steps, status)
         record["outputs"]["steps"] = STEPS
@@ -307,7 +315,15 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
     if "tripinfo" in record["outputs"]:
         platoon = [] if plant is None else [str(i) for i in plant.ids]
-        record["traffic"] = traffic_summary(folder, record["outputs"], platoon)
+        sumo = spec.scenario.sumo
+        record["traffic"] = traffic_summary(
+            folder,
+            record["outputs"],
+            platoon,
+            control_start_s=(record.get("placement") or {}).get("t0_sumo_s"),
+            window_length_s=None if sumo is None else sumo.kpi_window_s,
+            sections=() if sumo is None else sumo.kpi_sections,
+        )
     record["wall_time_s"] = time.perf_counter() - t0
     record["peak_rss_mb"] = peak_rss_mb()
     write_record(folder, record)

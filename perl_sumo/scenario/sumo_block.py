@@ -54,8 +54,23 @@ class SumoScenario:
     MPC (its stop line as a standing obstacle) [m]."""
 
     kpi_edges: tuple[str, ...] = ()
-    """Edges whose SUMO edgeData (flow, speed, density over the run) each run writes to
-    ``edgedata.xml``; empty: none (tripinfo with emissions is written in every SUMO run)."""
+    """Edges whose SUMO edgeData (flow, speed, density over the measurement window) each run
+    writes to ``edgedata.xml``; empty: none (tripinfo with emissions, and the every-edge
+    edgeData of the window's KPIs, are written in every SUMO run)."""
+    kpi_sections: tuple[str, ...] = ()
+    """Cross-sections whose flow over the measurement window [veh/h] the record gives: edge
+    ids; a vehicle passes when it leaves the edge downstream or ends its trip on it."""
+    kpi_period_s: float = 1.0
+    """Interval of SUMO's edgeData: the measurement window begins at the first interval
+    boundary at or after control starts [s]."""
+    kpi_window_s: float | None = None
+    """Length of the measurement window from control start [s]; null: to the run's end."""
+    near_miss_gap_m: float = 2.0
+    """A follower's bumper-to-bumper gap to its platoon predecessor below this is a near miss
+    [m]."""
+    near_miss_ttc_s: float = 1.5
+    """A follower's time to collision with its platoon predecessor below this is a near miss
+    [s]."""
 
     def __post_init__(self) -> None:
         if not self.sumocfg:
@@ -80,6 +95,17 @@ class SumoScenario:
             raise ValueError(f"gap_tolerance_m must be >= 0, got {self.gap_tolerance_m}")
         if not self.signal_lookahead_m >= 0:
             raise ValueError(f"signal_lookahead_m must be >= 0, got {self.signal_lookahead_m}")
+        if not self.kpi_period_s > 0:
+            raise ValueError(f"kpi_period_s must be > 0, got {self.kpi_period_s}")
+        if self.kpi_window_s is not None and not self.kpi_window_s > 0:
+            raise ValueError(
+                f"kpi_window_s must be > 0 (or null: to the end), got {self.kpi_window_s}"
+            )
+        if not (self.near_miss_gap_m >= 0 and self.near_miss_ttc_s >= 0):
+            raise ValueError("near_miss_gap_m and near_miss_ttc_s must be >= 0")
+        for edge in self.kpi_sections:
+            if not edge or any(ch.isspace() for ch in edge):
+                raise ValueError(f"kpi_sections: edge id {edge!r} is empty or has a space")
         if sum(map(bool, (self.followers, self.follower_prefix, self.follower_vtype))) > 1:
             raise ValueError("give one of followers, follower_prefix, follower_vtype")
         if (self.followers or self.follower_prefix or self.follower_vtype) and not self.leader:

@@ -60,8 +60,9 @@ def sumo_plant(
     reference: bool = False,
 ) -> SumoPlant:
     """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
-    validated first, writing FCD, collisions, tripinfo (emissions device on) and the
-    ``kpi_edges``' edgeData next to ``out_stem``; for a ``sumo:<model>``
+    validated first, writing FCD, collisions, tripinfo (emissions device on), the every-edge
+    edgeData and emissions edgeData of the measurement window and the ``kpi_edges``' edgeData
+    (all on the grid of ``kpi_period_s``) next to ``out_stem``; for a ``sumo:<model>``
     controller, its followers get that car-following model (:func:`baseline_options`); with
     ``reference`` (the no-platoon reference run), SUMO's default model Krauss, natively, with
     the scenario vType's own parameters (none tuned). In insertion mode route files that define
@@ -93,7 +94,9 @@ def sumo_plant(
     )
     if reference:
         extra = {"follower_model": "Krauss", "follower_native": True}
-    traffic = TrafficOutputs(edges=tuple(scenario.sumo.kpi_edges))
+    traffic = TrafficOutputs(
+        edges=tuple(scenario.sumo.kpi_edges), network=True, period_s=scenario.sumo.kpi_period_s
+    )
     files = traffic_files(out_stem, traffic)
     write_additional(traffic, files)
     run = SumoRun(

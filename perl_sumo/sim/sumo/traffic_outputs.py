@@ -16,6 +16,12 @@ SUMO measures the corridor itself; :mod:`perl_sumo.analysis.traffic` only reads 
   to the chosen edges): per edge (lane) and interval ``flow`` [veh/h], ``speed`` [m/s],
   ``density`` [veh/km], ``laneDensity`` [veh/km/lane], ``occupancy`` [%], ``traveltime`` [s],
   ``timeLoss``, ``waitingTime`` [s], ``entered`` / ``left`` [veh].
+- **network data** (``network``): the same edgeData on every edge of the network, and an
+  emissions edgeData (``type="emissions"``: ``CO2_abs``, ``fuel_abs`` [mg] per edge and
+  interval), both on the grid of ``period_s`` from ``begin_s``: the measurement window of
+  :func:`perl_sumo.analysis.traffic.window_kpis` is a union of their intervals, so every
+  vehicle-second, metre, second of time loss and milligram of CO2 inside it is SUMO's own, the
+  vehicles that arrived and those still driving alike.
 
 :func:`traffic_files` names the files next to a run's file stem, :func:`write_additional`
 writes the meanData definitions, :func:`sumo_options` gives the command-line options.
@@ -33,12 +39,18 @@ from perl_sumo.errors import ConfigError
 TRIPINFO_SUFFIX = ".tripinfo.xml"
 EDGEDATA_SUFFIX = ".edgedata.xml"
 LANEDATA_SUFFIX = ".lanedata.xml"
+NETDATA_SUFFIX = ".netdata.xml"
+NETEMISSIONS_SUFFIX = ".netemissions.xml"
 ADDITIONAL_SUFFIX = ".traffic.add.xml"
 
 EDGEDATA_ID = "perl_sumo_edges"
 """The ``id`` of the edgeData definition (the ``id`` of every ``<interval>`` it writes)."""
 LANEDATA_ID = "perl_sumo_lanes"
 """The ``id`` of the laneData definition."""
+NETDATA_ID = "perl_sumo_network"
+"""The ``id`` of the every-edge edgeData definition."""
+NETEMISSIONS_ID = "perl_sumo_network_emissions"
+"""The ``id`` of the every-edge emissions edgeData definition."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +70,9 @@ class TrafficOutputs:
     """End of the edge/lane data [s, SUMO time]; None: the simulation's end (or the close)."""
     period_s: float | None = None
     """Aggregation interval of the edge/lane data [s]; None: one interval from begin to end."""
+    network: bool = False
+    """Also write edgeData and emissions edgeData of every edge of the network (the
+    measurement window's totals)."""
 
     def __post_init__(self) -> None:
         if isinstance(self.edges, str):
@@ -93,17 +108,23 @@ class TrafficFiles:
     """SUMO's edgeData output of the chosen edges [XML]."""
     lanedata: Path | None
     """SUMO's laneData output of their lanes [XML]."""
+    netdata: Path | None
+    """SUMO's edgeData output of every edge [XML]."""
+    netemissions: Path | None
+    """SUMO's emissions edgeData output of every edge [XML]."""
     additional: Path | None
     """The additional file that defines the edge/lane data (an input of SUMO) [XML]."""
 
     def outputs(self) -> tuple[Path, ...]:
         """The files SUMO writes (not the additional file, which is its input)."""
-        return tuple(p for p in (self.tripinfo, self.edgedata, self.lanedata) if p is not None)
+        files = (self.tripinfo, self.edgedata, self.lanedata, self.netdata, self.netemissions)
+        return tuple(p for p in files if p is not None)
 
 
 def traffic_files(stem: Path, request: TrafficOutputs) -> TrafficFiles:
     """The files ``request`` produces, named ``<stem>.tripinfo.xml``, ``<stem>.edgedata.xml``,
-    ``<stem>.lanedata.xml`` and (the meanData definitions) ``<stem>.traffic.add.xml``."""
+    ``<stem>.lanedata.xml``, ``<stem>.netdata.xml``, ``<stem>.netemissions.xml`` and (the
+    meanData definitions) ``<stem>.traffic.add.xml``."""
     stem = Path(stem)
 
     def beside(suffix: str) -> Path:
@@ -113,12 +134,22 @@ def traffic_files(stem: Path, request: TrafficOutputs) -> TrafficFiles:
         tripinfo=beside(TRIPINFO_SUFFIX) if request.tripinfo else None,
         edgedata=beside(EDGEDATA_SUFFIX) if request.edges else None,
         lanedata=beside(LANEDATA_SUFFIX) if request.lanes else None,
-        additional=beside(ADDITIONAL_SUFFIX) if request.edges else None,
+        netdata=beside(NETDATA_SUFFIX) if request.network else None,
+        netemissions=beside(NETEMISSIONS_SUFFIX) if request.network else None,
+        additional=beside(ADDITIONAL_SUFFIX) if request.edges or request.network else None,
     )
 
 
-def _mean_data(tag: str, data_id: str, out: Path, request: TrafficOutputs) -> str:
-    attrs = {"id": data_id, "file": str(Path(out).resolve()), "edges": " ".join(request.edges)}
+def _mean_data(
+    tag: str, data_id: str, out: Path, request: TrafficOutputs, kind: str | None = None
+) -> str:
+    """One meanData definition: on ``request.edges``, or every edge when ``kind`` is given
+    (``traffic`` or ``emissions``: SUMO's ``type``)."""
+    attrs = {"id": data_id, "file": str(Path(out).resolve())}
+    if kind is None:
+        attrs["edges"] = " ".join(request.edges)
+    elif kind != "traffic":
+        attrs["type"] = kind
     if request.begin_s is not None:
         attrs["begin"] = repr(float(request.begin_s))
     if request.end_s is not None:
@@ -131,7 +162,7 @@ def _mean_data(tag: str, data_id: str, out: Path, request: TrafficOutputs) -> st
 
 def write_additional(request: TrafficOutputs, files: TrafficFiles) -> Path | None:
     """Write the edgeData (and laneData) definitions of ``request`` to ``files.additional`` (output
-    paths absolute, so SUMO's working folder does not matter); None when no edge is chosen."""
+    paths absolute, so SUMO's working folder does not matter); None when there are none."""
     if files.additional is None:
         return None
     body = ""
@@ -139,6 +170,10 @@ def write_additional(request: TrafficOutputs, files: TrafficFiles) -> Path | Non
         body += _mean_data("edgeData", EDGEDATA_ID, files.edgedata, request)
     if files.lanedata is not None:
         body += _mean_data("laneData", LANEDATA_ID, files.lanedata, request)
+    if files.netdata is not None:
+        body += _mean_data("edgeData", NETDATA_ID, files.netdata, request, "traffic")
+    if files.netemissions is not None:
+        body += _mean_data("edgeData", NETEMISSIONS_ID, files.netemissions, request, "emissions")
     files.additional.parent.mkdir(parents=True, exist_ok=True)
     files.additional.write_text(
         f'<?xml version="1.0" encoding="UTF-8"?>\n<additional>\n{body}</additional>\n',
