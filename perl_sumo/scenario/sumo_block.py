@@ -65,6 +65,11 @@ class SumoScenario:
     boundary at or after control starts [s]."""
     kpi_window_s: float | None = None
     """Length of the measurement window from control start [s]; null: to the run's end."""
+    follower_speed_factor: float = 1.2
+    """The followers' vType ``speedFactor`` under every controller, the reference run's
+    included (a copy of ``vtype`` with it): their desired speed, against which SUMO measures
+    their time loss, is this x the lane's speed limit for all, and a SUMO baseline such as IDM
+    can close a gap behind a leader that drives at the limit (the leader keeps ``vtype``'s)."""
     near_miss_gap_m: float = 2.0
     """A follower's bumper-to-bumper gap to its platoon predecessor below this is a near miss
     [m]."""
@@ -95,6 +100,8 @@ class SumoScenario:
             raise ValueError(f"gap_tolerance_m must be >= 0, got {self.gap_tolerance_m}")
         if not self.signal_lookahead_m >= 0:
             raise ValueError(f"signal_lookahead_m must be >= 0, got {self.signal_lookahead_m}")
+        if not self.follower_speed_factor > 0:
+            raise ValueError(f"follower_speed_factor must be > 0, got {self.follower_speed_factor}")
         if not self.kpi_period_s > 0:
             raise ValueError(f"kpi_period_s must be > 0, got {self.kpi_period_s}")
         if self.kpi_window_s is not None and not self.kpi_window_s > 0:

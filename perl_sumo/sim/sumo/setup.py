@@ -13,13 +13,10 @@ from perl_sumo.scenario.schema import Scenario
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
+from perl_sumo.sim.sumo.files import find_vtype, read_sumocfg
 from perl_sumo.sim.sumo.placement import DEPART_MARGIN_M, check_ids_unused
 from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
-
-BASELINE_SPEED_FACTOR = 1.2
-"""Desired speed of SUMO baseline followers relative to the reference speed, so that they can
-close a gap behind a leader that drives at its own desired speed."""
 
 
 def baseline_options(
@@ -31,22 +28,28 @@ def baseline_options(
     :func:`~perl_sumo.sim.sumo.baselines.default_params`); ``overrides`` are
     ``(model, vType attribute, value)`` triples (model names as in ``sumo:<model>``). A
     ``:native`` suffix lets SUMO drive the followers (no injected error, no lag)."""
+    assert scenario.sumo is not None
     model = sumo_model(controller)
     speed = scenario.leader.speed_mps
-    given: dict[str, str | float] = {"speedFactor": BASELINE_SPEED_FACTOR}
+    factor = scenario.sumo.follower_speed_factor
+    given: dict[str, str | float] = {"speedFactor": factor}
     given |= {key: value for name, key, value in overrides if sumo_model(name) == model}
     params = default_params(
-        model,
-        scenario.spacing_rule,
-        speed,
-        desired_speed_mps=BASELINE_SPEED_FACTOR * speed,
-        overrides=given,
+        model, scenario.spacing_rule, speed, desired_speed_mps=factor * speed, overrides=given
     )
     return {
         "follower_model": model,
         "follower_model_params": tuple(sorted(params.items())),
         "follower_native": True if is_native(controller) else None,
     }
+
+
+def _own_model(sumocfg: Path, scenario: Scenario) -> str:
+    """The car-following model of the scenario's platoon vType (SUMO's default Krauss when its
+    files do not set one)."""
+    assert scenario.sumo is not None
+    attrs = find_vtype(read_sumocfg(sumocfg), scenario.sumo.vtype) or {}
+    return attrs.get("carFollowModel", "Krauss")
 
 
 def sumo_plant(
@@ -65,9 +68,11 @@ def sumo_plant(
     (all on the grid of ``kpi_period_s``) next to ``out_stem``; for a ``sumo:<model>``
     controller, its followers get that car-following model (:func:`baseline_options`); with
     ``reference`` (the no-platoon reference run), SUMO's default model Krauss, natively, with
-    the scenario vType's own parameters (none tuned). In insertion mode route files that define
-    a vehicle with a platoon id (``leader``, ``f1``..) are refused
-    (:func:`~perl_sumo.sim.sumo.placement.check_ids_unused`)."""
+    the scenario vType's own parameters (none tuned); under the MPC the vType's own model,
+    speed-commanded. Under every controller the followers' ``speedFactor`` is the scenario's
+    ``follower_speed_factor`` (the same desired speed, the same time-loss measure). In
+    insertion mode route files that define a vehicle with a platoon id (``leader``, ``f1``..)
+    are refused (:func:`~perl_sumo.sim.sumo.placement.check_ids_unused`)."""
 
     assert scenario.sumo is not None
     out_stem.parent.mkdir(parents=True, exist_ok=True)
@@ -92,8 +97,14 @@ def sumo_plant(
     extra = (
         baseline_options(scenario, controller, baseline_params) if is_baseline(controller) else {}
     )
+    factor = {"speedFactor": repr(float(scenario.sumo.follower_speed_factor))}
     if reference:
         extra = {"follower_model": "Krauss", "follower_native": True}
+    if not extra:  # the MPC's followers: the scenario vType's own model, speed-commanded
+        extra = {"follower_model": _own_model(base_dir / scenario.sumo.sumocfg, scenario)}
+        extra["follower_native"] = False
+    if "follower_model_params" not in extra:
+        extra["follower_model_params"] = tuple(factor.items())
     traffic = TrafficOutputs(
         edges=tuple(scenario.sumo.kpi_edges), network=True, period_s=scenario.sumo.kpi_period_s
     )
