@@ -51,6 +51,8 @@ scenarios:
     followers: 4
     spacing_m: 20.0
     leader: {profile: sumo, speed_mps: 33.33}   # the speed the SUMO baselines are matched at
+    # physical followers: the cav vType's accel, decel and emergencyDecel bound the plant
+    vehicle_limits: {enabled: true, a_max_mps2: 3.0, decel_mps2: 5.0, emergency_decel_mps2: 9.0}
     sumo:
       sumocfg: sumo_scenarios/corridor/corridor.sumocfg
       depart_s: 60.0
@@ -68,6 +70,8 @@ scenarios:
     followers: 4
     spacing_m: 20.0
     leader: {profile: sumo, speed_mps: 13.89}   # the speed the SUMO baselines are matched at
+    # physical followers: the cav vType's accel, decel and emergencyDecel bound the plant
+    vehicle_limits: {enabled: true, a_max_mps2: 3.0, decel_mps2: 5.0, emergency_decel_mps2: 9.0}
     sumo:
       sumocfg: sumo_scenarios/arterial/arterial.sumocfg
       depart_s: 300.0
@@ -87,6 +91,8 @@ scenarios:
     spacing_policy: {kind: time_gap, s0_m: 3.0, time_gap_s: 1.0}
     mpc: {limits: {d_min_m: 7.6, d_max_m: 60.0}}
     leader: {profile: sumo, speed_mps: 33.33}
+    # physical followers: the cav vType's accel, decel and emergencyDecel bound the plant
+    vehicle_limits: {enabled: true, a_max_mps2: 3.0, decel_mps2: 5.0, emergency_decel_mps2: 9.0}
     sumo:
       sumocfg: sumo_scenarios/corridor/corridor.sumocfg
       depart_s: 60.0
@@ -102,6 +108,8 @@ scenarios:
     spacing_policy: {kind: time_gap, s0_m: 3.0, time_gap_s: 1.0}
     mpc: {limits: {d_min_m: 7.6, d_max_m: 30.0}}
     leader: {profile: sumo, speed_mps: 13.89}
+    # physical followers: the cav vType's accel, decel and emergencyDecel bound the plant
+    vehicle_limits: {enabled: true, a_max_mps2: 3.0, decel_mps2: 5.0, emergency_decel_mps2: 9.0}
     sumo:
       sumocfg: sumo_scenarios/arterial/arterial.sumocfg
       depart_s: 300.0
