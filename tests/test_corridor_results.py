@@ -6,7 +6,9 @@ import math
 from perl_sumo.analysis import corridor_results as cr
 
 
-def _record(controller, seed, status="ok", tt=100.0, loss=50.0, co2=1000.0, **metrics):
+def _record(
+    controller, seed, status="ok", tt=100.0, loss=50.0, co2=1000.0, flow=1000.0, **metrics
+):
     return {
         "run_id": f"c__{controller}__{seed}",
         "scenario": "c",
@@ -24,7 +26,15 @@ def _record(controller, seed, status="ok", tt=100.0, loss=50.0, co2=1000.0, **me
                 "total_time_loss_s": loss,
                 "throughput_veh_per_h": 1000.0,
                 "co2_g": co2,
-            }
+            },
+            "window": {
+                "time_loss_s": loss,
+                "time_spent_s": 10 * tt,
+                "mean_speed_mps": 20.0,
+                "co2_g": co2,
+                "flow_x_veh_per_h": flow,
+            },
+            "background_collisions": 0,
         },
     }
 
@@ -39,43 +49,67 @@ def _batch(tmp_path, records):
 
 def test_cells_against_hand_computed_values(tmp_path):
     records = [
-        _record("reference", 0, tt=100.0, co2=1000.0),
-        _record("reference", 1, tt=200.0, co2=1000.0),
+        _record("reference", 0, loss=100.0, co2=1000.0),
+        _record("reference", 1, loss=200.0, co2=1000.0),
+        _record("reference", 2, loss=300.0, co2=1000.0),
         _record(
             "mpc",
             0,
-            tt=110.0,
+            loss=110.0,
             co2=900.0,
+            flow=1010.0,
             min_spacing_m=12.0,
             CAE_s_constant=10.0,
             CAE_s_time_gap=30.0,
+            near_misses=2,
+            limited_steps=5,
         ),
         _record(
             "mpc",
             1,
-            tt=200.0,
+            loss=190.0,
             co2=1100.0,
+            flow=1030.0,
             min_spacing_m=9.5,
             CAE_s_constant=20.0,
             CAE_s_time_gap=50.0,
+            limited_steps=7,
         ),
         _record("mpc", 2, status="collision", min_spacing_m=4.0, collisions=2),
         _record("mpc", 3, status="aborted", red_light_violations=0),
+        _record("sumo:idm", 0, loss=150.0, CAE_s_constant=30.0),
+        _record("sumo:idm", 1, loss=252.0, CAE_s_constant=30.0),
+        _record("sumo:idm", 2, loss=999.0, CAE_s_constant=100.0),  # M collided in seed 2
     ]
-    records[-1]["placement"] = {"t0_sumo_s": math.nan}
+    records[3]["traffic"]["background_collisions"] = 1
+    records[6]["placement"] = {"t0_sumo_s": math.nan}
     text = cr.batch_tables(_batch(tmp_path, records))
-    row = next(line for line in text.splitlines() if line.startswith("| affine | M |"))
-    cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[2] == "2 / 1 / 1"  # ok / collision / aborted
-    assert cells[3] == "2"  # SUMO collisions summed
-    assert cells[5] == "-1.00"  # the smallest gap: 4.0 m spacing minus the 5 m length
-    assert cells[6] == "15 ± 7"  # CAE_s constant over the ok runs: mean 15, std (ddof 1) 7.07
-    assert cells[7] == "40 ± 14"
-    # travel time +10% and 0% against the same seed's reference: mean +5.0, std 7.1
-    assert cells[8] == "+5.0 ± 7.1 (2)"
-    assert cells[11] == "+0.0 ± 14.1 (2)"  # CO2 -10% and +10%
+
+    def cells(label):
+        row = next(line for line in text.splitlines() if line.startswith(f"| affine | {label} |"))
+        return [c.strip() for c in row.strip("|").split("|")]
+
+    m = cells("M")
+    assert m[2] == "2 / 1 / 1"  # ok / collision / aborted
+    assert m[3] == "2"  # SUMO collisions summed
+    assert m[4] == "1"  # background collisions
+    assert m[5] == "2 (1)"  # near-miss episodes (runs with one)
+    assert m[6] == "12"  # steps at a limit
+    assert m[8] == "-1.00"  # the smallest gap: 4.0 m spacing minus the 5 m length
+    # CAE_s over the seeds where every controller ran ok (0 and 1): mean 15, std 7.07, 95% CI
+    # half-width t(0.975, 1) x 7.07 / sqrt(2) = 12.706 x 5 = 63.5
+    assert m[9] == "15 ± 64 (2)"
+    assert m[10] == "40 ± 127 (2)"
+    # window time loss against the same seed's reference: +10 and -10 -> 0 ± 127, CI holds 0
+    assert m[11] == "+0 ± 127 (2)" + cr.UNRESOLVED
+    assert m[14] == "+0 ± 1271 (2)" + cr.UNRESOLVED  # CO2 -100 and +100
+    assert m[15] == "+20 ± 127 (2)" + cr.UNRESOLVED  # section flow +10 and +30 veh/h
+    idm = cells("sumo:idm")
+    assert idm[9] == "30 ± 0 (2)"  # its seed 2 is left out: M did not run to the end there
+    assert idm[11] == "+51 ± 13 (2)"  # +50 and +52: the CI (38 to 64) excludes 0
+    assert "x flow [veh/h] vs reference" in text.splitlines()[2]
     formation = text.split("### Platoon formation")[1]
-    assert "| c | 5 / 6 | 1 | 60.0 - 62.0 |" in formation  # the reference runs count too
+    assert "| c | 9 / 10 | 1 | 60.0 - 62.0 |" in formation  # the reference runs count too
 
 
 def test_edge_table_is_each_edge_against_the_same_seed_reference(tmp_path):

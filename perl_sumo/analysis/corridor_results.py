@@ -31,6 +31,9 @@ import pandas as pd
 from perl_sumo.analysis.tables import controller_order
 from perl_sumo.analysis.traffic import (
     REFERENCE_CONTROLLER,
+    ci95_half_width,
+    common_seed_keys,
+    kpi_section,
     reference_differences,
     reference_key,
 )
@@ -41,12 +44,17 @@ from perl_sumo.scenario.controllers import LABELS
 
 log = logging.getLogger(__name__)
 
-KPIS = (
-    ("mean_travel_time_s", "travel time"),
-    ("total_time_loss_s", "time loss"),
-    ("throughput_veh_per_h", "throughput"),
-    ("co2_g", "CO2"),
+WINDOW_KPIS = (
+    ("time_loss_s", "time loss [s]", 0),
+    ("time_spent_s", "time spent [veh s]", 0),
+    ("mean_speed_mps", "mean speed [m/s]", 2),
+    ("co2_g", "CO2 [g]", 0),
 )
+"""The measurement window's KPIs of the tables: name, column label, digits."""
+
+UNRESOLVED = "†"
+"""Marks a paired difference whose 95% confidence interval contains 0 (too few seeds for the
+effect, or none)."""
 
 
 def batch_records(batch_dir: Path) -> list[dict]:
@@ -58,12 +66,14 @@ def batch_records(batch_dir: Path) -> list[dict]:
     return list(found.values())
 
 
-def _mean_std(values: list[float], digits: int = 0) -> str:
-    x = np.array([v for v in values if v is not None and math.isfinite(v)], float)
-    if not x.size:
+def _mean_ci(values: list[float], digits: int = 0) -> str:
+    """``mean ± 95% CI half-width (n)`` of the finite ``values``; ``-`` if none."""
+    x = pd.Series([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    if not len(x):
         return "-"
-    std = f" ± {np.std(x, ddof=1):.{digits}f}" if x.size > 1 else ""
-    return f"{np.mean(x):.{digits}f}{std}"
+    ci = ci95_half_width(x)
+    spread = f" ± {ci:.{digits}f}" if math.isfinite(ci) else ""
+    return f"{x.mean():.{digits}f}{spread} ({len(x)})"
 
 
 def _length(rec: Mapping) -> float:
@@ -71,23 +81,43 @@ def _length(rec: Mapping) -> float:
     return float(scenario.get("vehicle_length_m", VEHICLE_LENGTH_M))
 
 
-def _traffic_cells(diffs: pd.DataFrame, scenario: str, error: str, controller: str) -> list[str]:
-    cells = []
-    for kpi, _ in KPIS:
-        row = diffs[
-            (diffs["scenario"] == scenario)
-            & (diffs["error"] == error)
-            & (diffs["controller"] == controller)
-            & (diffs["kpi"] == kpi)
-        ]
-        if row.empty or not math.isfinite(float(row["mean_relative_pct"].iloc[0])):
-            cells.append("-")
-            continue
-        r = row.iloc[0]
-        std = r["std_relative_pct"]
-        spread = f" ± {std:.1f}" if math.isfinite(std) else ""
-        cells.append(f"{r['mean_relative_pct']:+.1f}{spread} ({int(r['seeds'])})")
-    return cells
+def _diff_cell(
+    diffs: pd.DataFrame, scenario: str, error: str, controller: str, kpi: str, digits: int
+) -> str:
+    row = diffs[
+        (diffs["scenario"] == scenario)
+        & (diffs["error"] == error)
+        & (diffs["controller"] == controller)
+        & (diffs["kpi"] == kpi)
+    ]
+    if row.empty or not math.isfinite(float(row["mean_difference"].iloc[0])):
+        return "-"
+    r = row.iloc[0]
+    mean, ci = float(r["mean_difference"]), float(r["ci95_difference"])
+    unresolved = not (math.isfinite(ci) and abs(mean) > ci)
+    spread = f" ± {ci:.{digits}f}" if math.isfinite(ci) else ""
+    mark = UNRESOLVED if unresolved else ""
+    return f"{mean:+.{digits}f}{spread} ({int(r['seeds'])}){mark}"
+
+
+def _flow_kpis(diffs: pd.DataFrame, scenario: str) -> list[str]:
+    names = diffs.loc[diffs["scenario"] == scenario, "kpi"]
+    return list(dict.fromkeys(k for k in names if str(k).startswith("flow_")))
+
+
+def _common(records: list[dict], scenario: str, error: str) -> set:
+    """The seeds of (scenario, error) in which every controller ran ``ok`` and the reference
+    run is there (:func:`~perl_sumo.analysis.traffic.common_seed_keys`)."""
+    section = kpi_section(records)
+    refs = {
+        reference_key(r): True
+        for r in records
+        if r.get("controller") == REFERENCE_CONTROLLER
+        and r.get("status") == "ok"
+        and section in (r.get("traffic") or {})
+    }
+    keys = common_seed_keys(records, refs)
+    return {seed for (sc, err, _, seed) in keys if sc == scenario and err == error}
 
 
 def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> str:
@@ -96,33 +126,43 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
     for r in records:
         if r.get("scenario") == scenario and r.get("controller") != REFERENCE_CONTROLLER:
             groups[(str(r.get("error")), str(r.get("controller")))].append(r)
+    flows = _flow_kpis(diffs, scenario)
     head = ["error", "controller", "ok / collision / aborted", "SUMO collisions"]
+    head += ["background collisions", "near misses (runs)", "steps at a limit"]
     head += ["red-light violations", "min gap [m]", "CAE_s constant [m]", "CAE_s time gap [m]"]
-    head += [f"{label} vs reference [%]" for _, label in KPIS]
+    head += [f"{label} vs reference" for _, label, _ in WINDOW_KPIS]
+    head += [f"{f[len('flow_') : -len('_veh_per_h')]} flow [veh/h] vs reference" for f in flows]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     errors = list(dict.fromkeys(e for e, _ in groups))
     for error in errors:
+        common = _common(records, scenario, error)
         ctrls = sorted((c for e, c in groups if e == error), key=controller_order)
         for ctrl in ctrls:
             group = groups[(error, ctrl)]
             kinds = st.counts(r.get("status") for r in group)
-            ok = [r for r in group if r.get("status") == "ok"]
+            paired = [r for r in group if r.get("status") == "ok" and r.get("seed") in common]
             metrics = [r.get("metrics") or {} for r in group]
             gaps = [
                 m.get("min_spacing_m", math.nan) - _length(r)
                 for m, r in zip(metrics, group, strict=True)
             ]
             gaps = [g for g in gaps if math.isfinite(g)]
+            background = [(r.get("traffic") or {}).get("background_collisions") for r in group]
+            near = [int(m.get("near_misses", 0) or 0) for m in metrics]
             row = [
                 str(error),
                 LABELS.get(ctrl, ctrl),
                 " / ".join(str(kinds[k]) for k in (st.OK, st.COLLISION, st.ABORTED)),
                 str(int(sum(m.get("collisions", 0) or 0 for m in metrics))),
+                str(sum(int(b) for b in background if b is not None)),
+                f"{sum(near)} ({sum(n > 0 for n in near)})",
+                str(int(sum(m.get("limited_steps", 0) or 0 for m in metrics))),
                 str(int(sum(m.get("red_light_violations", 0) or 0 for m in metrics))),
                 f"{min(gaps):.2f}" if gaps else "-",
-                _mean_std([r["metrics"].get("CAE_s_constant", math.nan) for r in ok]),
-                _mean_std([r["metrics"].get("CAE_s_time_gap", math.nan) for r in ok]),
-                *_traffic_cells(diffs, scenario, error, ctrl),
+                _mean_ci([r["metrics"].get("CAE_s_constant", math.nan) for r in paired]),
+                _mean_ci([r["metrics"].get("CAE_s_time_gap", math.nan) for r in paired]),
+                *(_diff_cell(diffs, scenario, error, ctrl, k, d) for k, _, d in WINDOW_KPIS),
+                *(_diff_cell(diffs, scenario, error, ctrl, f, 0) for f in flows),
             ]
             lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
@@ -191,6 +231,17 @@ def formation_table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+NOTE = (
+    "Every mean is over the seeds in which every controller of the row's error ran to the end "
+    "(ok) and the reference run is there; ± is the 95% confidence interval's half-width "
+    "(Student's t) and (n) the number of seeds; the traffic KPIs are over the measurement "
+    "window (from control start), paired differences run - reference of the same seed. "
+    f"{UNRESOLVED}: the interval contains 0 (too few seeds for the effect). Near misses: "
+    "episodes of a follower's gap or TTC to its predecessor below the scenario's thresholds "
+    "(runs with one); background collisions: SUMO's, between two vehicles of neither platoon."
+)
+
+
 def batch_tables(batch_dir: Path) -> str:
     """Every table of one batch folder, as Markdown."""
     return records_tables(batch_records(batch_dir))
@@ -198,11 +249,11 @@ def batch_tables(batch_dir: Path) -> str:
 
 def records_tables(records: list[dict]) -> str:
     """Every table of these run records (``record.json`` objects), as Markdown."""
-    diffs = reference_differences(records)
+    diffs = reference_differences(records, common_seeds=True)
     scenarios = list(dict.fromkeys(str(r.get("scenario")) for r in records))
     parts = []
     for s in scenarios:
-        parts.append(f"### {s}\n\n{scenario_table(records, s, diffs)}")
+        parts.append(f"### {s}\n\n{scenario_table(records, s, diffs)}\n\n{NOTE}")
         edge = edge_table(records, s)
         if edge:
             parts.append(

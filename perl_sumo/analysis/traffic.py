@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -352,7 +352,7 @@ def reference_differences(
     return pd.DataFrame(rows, columns=columns)
 
 
-def common_seed_keys(records: list[Mapping], refs: Mapping[tuple, object]) -> set[tuple]:
+def common_seed_keys(records: Sequence[Mapping], refs: Mapping[tuple, object]) -> set[tuple]:
     """The (scenario, error, params, seed) in which every controller that ran in that
     (scenario, error, params) ran ``ok`` and the seed's reference run (``refs``, by
     :func:`reference_key`) is there."""

@@ -3,8 +3,14 @@
      through (10 % trucks) and 60 turning right and 60 left at one intersection. Side streets,
      each of the eight approaches: 40 straight across, 50 turning right and 30 left onto the
      arterial (120 veh/h, 960 veh/h in all). Flows use vehsPerHour (equidistant departures) and
-     departLane="best", so insertion is deterministic; driver randomness (sigma, speedDev) is
-     drawn from SUMO's seeded RNG.
+     departLane="best", so insertion is deterministic; driver randomness is each vehicle's
+     desired speed (speedFactor, speedDev 0.1), drawn when SUMO loads it from a stream of its own
+     (SUMO's loading RNG), so the no-platoon reference run and every controlled run of a seed give
+     each background vehicle the same desired speed. Dawdling is off (sigma="0" on every vType):
+     SUMO draws it every step from the RNG of the vehicle's lane, shared by every vehicle on that
+     lane, so a platoon that changes who is on a lane (or that draws differently: IDM draws
+     nothing, Krauss draws every step) changes the draws of every vehicle on it, up to 2 km ahead
+     (measured: results/README.md, common random numbers).
 
      The platoon on platoon_route is inserted from Python on lane 0 (right) of east_0 and drives
      the whole arterial on that lane (through traffic is allowed on lane 0 at every
@@ -16,9 +22,9 @@
      HBEFA4/RT_gt14-20t_Euro-VI_A-C (a rigid 14-20 t truck, SUMO's default for vClass truck is a
      truck under 7.5 t). -->
 <routes xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/routes_file.xsd">
-    <vType id="car" vClass="passenger" carFollowModel="Krauss" sigma="0.5" speedDev="0.1"
+    <vType id="car" vClass="passenger" carFollowModel="Krauss" sigma="0" speedDev="0.1"
            emissionClass="HBEFA4/PC_petrol_Euro-4" color="yellow"/>
-    <vType id="truck" vClass="truck" length="12.00" maxSpeed="25.00" accel="1.00"
+    <vType id="truck" vClass="truck" sigma="0" length="12.00" maxSpeed="25.00" accel="1.00"
            emissionClass="HBEFA4/RT_gt14-20t_Euro-VI_A-C" color="blue"/>
     <vType id="cav" vClass="passenger" length="5.00" minGap="2.50" accel="3.00" decel="5.00"
            emergencyDecel="9.00" sigma="0" speedFactor="1" speedDev="0"

@@ -1,8 +1,14 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- Background traffic for the corridor (0..3600 s). Mainline 3000 veh/h (10 % trucks) of which
      400 veh/h leave at the off-ramp; on-ramp 900 veh/h (10 % trucks). Flows use vehsPerHour
-     (equidistant departures) and departLane="best", so insertion is deterministic; driver
-     randomness (sigma, speedDev) is drawn from SUMO's seeded RNG. The platoon on
+     (equidistant departures) and departLane="best", so insertion is deterministic; driver randomness is each vehicle's
+     desired speed (speedFactor, speedDev 0.1), drawn when SUMO loads it from a stream of its own
+     (SUMO's loading RNG), so the no-platoon reference run and every controlled run of a seed give
+     each background vehicle the same desired speed. Dawdling is off (sigma="0" on every vType):
+     SUMO draws it every step from the RNG of the vehicle's lane, shared by every vehicle on that
+     lane, so a platoon that changes who is on a lane (or that draws differently: IDM draws
+     nothing, Krauss draws every step) changes the draws of every vehicle on it, up to 2 km ahead
+     (measured: results/README.md, common random numbers). The platoon on
      platoon_route is inserted from Python (on lane 0 of main_0: the through lane that the
      on-ramp merges into and that exiting traffic must reach).
 
@@ -15,9 +21,9 @@
      off-ramp. -->
 <routes xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/routes_file.xsd">
     <!-- lcStrategic / lcCooperative left at the LC2013 defaults -->
-    <vType id="car" vClass="passenger" carFollowModel="Krauss" sigma="0.5" speedDev="0.1" color="yellow"/>
-    <vType id="car_merge" vClass="passenger" carFollowModel="Krauss" sigma="0.5" speedDev="0.1" lcAssertive="20" color="magenta"/>
-    <vType id="truck" vClass="truck" length="12.00" maxSpeed="25.00" accel="1.00" color="blue"/>
+    <vType id="car" vClass="passenger" carFollowModel="Krauss" sigma="0" speedDev="0.1" color="yellow"/>
+    <vType id="car_merge" vClass="passenger" carFollowModel="Krauss" sigma="0" speedDev="0.1" lcAssertive="20" color="magenta"/>
+    <vType id="truck" vClass="truck" sigma="0" length="12.00" maxSpeed="25.00" accel="1.00" color="blue"/>
     <vType id="cav" vClass="passenger" length="5.00" minGap="2.50" accel="3.00" decel="5.00"
            emergencyDecel="9.00" sigma="0" speedFactor="1" speedDev="0" color="red"/>
 
