@@ -6,9 +6,7 @@ import math
 from perl_sumo.analysis import corridor_results as cr
 
 
-def _record(
-    controller, seed, status="ok", tt=100.0, loss=50.0, co2=1000.0, flow=1000.0, **metrics
-):
+def _record(controller, seed, status="ok", tt=100.0, loss=50.0, co2=1000.0, flow=1000.0, **metrics):
     return {
         "run_id": f"c__{controller}__{seed}",
         "scenario": "c",
