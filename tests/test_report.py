@@ -381,8 +381,8 @@ def test_report_writes_the_traffic_comparison(tmp_path):
     assert "| mpc+q | mean_travel_time_s | 2 | -4 ± 2.828 |" in text
     frame = pd.read_csv(tmp_path / "report" / "traffic.csv")
     assert set(frame["controller"]) == {"mpc+q", "sumo:idm"}
-    # SUMO runs: the corridor tables too; travel time -2/120 and -6/130 of the reference:
-    # mean -3.14 %, std 2.09 % (ddof 1)
+    # SUMO runs: the corridor tables too, paired over the seeds where every controller ran
+    # ok (IDM collided in seed 1): M+Q's travel time 118 - 120 s in seed 0 alone
     corridor = (tmp_path / "report" / "corridor.md").read_text()
     row = next(line for line in corridor.splitlines() if line.startswith("| affine | M+Q |"))
-    assert row.startswith("| affine | M+Q | 2 / 0 / 0 | 0 | 0 |") and "| -3.1 ± 2.1 (2) |" in row
+    assert row.startswith("| affine | M+Q | 2 / 0 / 0 | 0 | 0 |") and "| -2.0 (1)† |" in row

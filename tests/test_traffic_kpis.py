@@ -5,10 +5,19 @@ import subprocess
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import sumolib
 
-from perl_sumo.analysis.traffic import compare_kpis, mean_data_table, trip_kpis, trip_table
+from perl_sumo.analysis.traffic import (
+    compare_kpis,
+    mean_data_table,
+    measurement_window,
+    trip_kpis,
+    trip_table,
+    window_kpis,
+    window_trip_ids,
+)
 from perl_sumo.errors import ConfigError
 from perl_sumo.sim.sumo.traffic_outputs import (
     TrafficOutputs,
@@ -237,6 +246,12 @@ def test_requests_and_files(tmp_path):
     files = traffic_files(tmp_path / "x", request)
     assert files.tripinfo == tmp_path / "x.tripinfo.xml"
     assert files.outputs() == (files.tripinfo, files.edgedata, files.lanedata)
+    network = TrafficOutputs(network=True, period_s=5.0)
+    net_files = traffic_files(tmp_path / "n", network)
+    assert net_files.outputs() == (net_files.tripinfo, net_files.netdata, net_files.netemissions)
+    defs = ET.parse(write_additional(network, net_files)).getroot().findall("edgeData")
+    assert [d.get("edges") for d in defs] == [None, None]  # every edge
+    assert [d.get("type") for d in defs] == [None, "emissions"]
     options = sumo_options(request, files)
     assert options[options.index("--device.emissions.probability") + 1] == "1"
     assert options[options.index("--tripinfo-output") + 1] == str(files.tripinfo)
@@ -303,10 +318,23 @@ def test_a_run_writes_tripinfo_and_edgedata_and_records_their_kpis(tmp_path):
     assert traffic["all"]["total_time_loss_s"] == pytest.approx(loss_s, abs=1e-9)
     # 5 vehicles at about 15 m/s for 15 s (the leader starts 4 x 20 m ahead): ~1.1 km in all
     assert km == pytest.approx(traffic["all"]["distance_km"]) and 0.9 < km < 1.3
-    edges = ET.parse(out / "edgedata.xml").getroot().findall("interval/edge")
-    assert [e.get("id") for e in edges] == ["road"]
+    # edgeData on the 1 s grid; the record's row: the window's intervals (from the first
+    # boundary at or after control start), SUMO's flow weighted by the intervals' lengths
+    window = traffic["window"]
+    assert record["placement"]["t0_sumo_s"] <= window["begin_s"]
+    assert window["begin_s"] < record["placement"]["t0_sumo_s"] + 1.0
+    flow_s = span_s = 0.0
+    for interval in ET.parse(out / "edgedata.xml").getroot().findall("interval"):
+        begin, end = float(interval.get("begin")), float(interval.get("end"))
+        if begin >= window["begin_s"] - 1e-9 and end <= window["end_s"] + 1e-9:
+            (edge,) = interval.findall("edge")
+            assert edge.get("id") == "road"
+            flow_s += float(edge.get("flow", 0.0)) * (end - begin)
+            span_s += end - begin
+    assert span_s == pytest.approx(window["end_s"] - window["begin_s"])
     assert traffic["edges"][0]["edge"] == "road"
-    assert traffic["edges"][0]["flow_veh_per_h"] == pytest.approx(float(edges[0].get("flow")))
+    assert traffic["edges"][0]["flow_veh_per_h"] == pytest.approx(flow_s / span_s)
+    assert traffic["platoon_in_window"] == 5 and traffic["background_collisions"] == 0
 
 
 @pytest.mark.sumo
@@ -333,10 +361,82 @@ experiments:
     assert sorted(r["seed"] for r in refs) == [0, 1] and len(records) == 4
     for ref in refs:
         assert ref["status"] == "ok" and ref["error"] == "none"
-        assert ref["baseline_vtype"] == {"carFollowModel": "Krauss"}  # SUMO's defaults
+        # SUMO's defaults, with the followers' speedFactor of every controller
+        assert ref["baseline_vtype"] == {"carFollowModel": "Krauss", "speedFactor": "1.2"}
         trips = ET.parse(out / "runs" / ref["run_id"] / "tripinfo.xml").getroot()
         vtypes = {t.get("id"): t.get("vType") for t in trips.findall("tripinfo")}
         assert len(vtypes) == 5 and sum(v == "perl_Krauss" for v in vtypes.values()) == 4
         assert ref["traffic"]["all"]["vehicles"] == 5
     assert main(["report", str(out)]) == 0
     assert (out / "report" / "traffic.md").exists()
+
+
+# The measurement window (from control start): every-edge edgeData, hand-computed values.
+
+PERIOD_S = 5.0
+CONTROL_START_S = 24.0  # the window begins at the next 5 s boundary: 25 s
+WINDOW_S = 91.0  # and ends at the last boundary by 24 + 91 = 115 s
+
+
+@pytest.fixture(scope="module")
+def window_run(tmp_path_factory):
+    """The ten cars of test_traffic_kpis (one every 10 s from 0 s, 50 s on the road each at
+    20 m/s) and a car departing at 280 s, still driving at the end (300 s)."""
+    folder = tmp_path_factory.mktemp("window")
+    net = _straight_road(folder)
+    routes = folder / "road.rou.xml"
+    routes.write_text(
+        '<routes><vType id="ideal" sigma="0" speedFactor="1" speedDev="0"/>'
+        '<route id="r" edges="road"/>'
+        f'<flow id="f" type="ideal" route="r" begin="0" period="{HEADWAY_S}" number="{N_FLOW}"'
+        ' departPos="0" departSpeed="max"/>'
+        '<vehicle id="late" type="ideal" route="r" depart="280" departPos="0"'
+        ' departSpeed="max"/></routes>'
+    )
+    request = TrafficOutputs(network=True, period_s=PERIOD_S)
+    emissions = folder / "emissions.xml"
+    files = _run(folder, net, routes, request, 300.0, "--emission-output", str(emissions))
+    return files, emissions
+
+
+def test_window_kpis_against_hand_values(window_run):
+    files, emission_output = window_run
+    window = measurement_window(mean_data_table(files.netdata), CONTROL_START_S, WINDOW_S)
+    assert window == (25.0, 115.0)
+    kpis = window_kpis(files.netdata, window, files.netemissions, sections=["road"])
+    # car k is on the road during [10k, 10k + 50] s: its time inside [25, 115] is
+    # 25, 35, 45, 50, 50, 50, 50, 45, 35, 25 s for k = 0..9: 410 vehicle-seconds
+    assert kpis["time_spent_s"] == pytest.approx(410.0, abs=N_FLOW * DT_S)
+    assert kpis["distance_km"] == pytest.approx(410.0 * SPEED_MPS / 1000.0, rel=2e-3)
+    assert kpis["mean_speed_mps"] == pytest.approx(SPEED_MPS, rel=1e-3)
+    assert kpis["time_loss_s"] < N_FLOW * DT_S  # the empty road loses no time
+    # cars 0..6 reach the road's end at 50, 60, ..., 110 s: 7 in 90 s = 280 veh/h
+    assert kpis["flow_road_veh_per_h"] == pytest.approx(7 / 90.0 * 3600.0)
+    # CO2: SUMO's per-step emission output [mg/s] summed over the window's steps
+    co2_mg = 0.0
+    for step in ET.parse(emission_output).getroot().iter("timestep"):
+        if window[0] <= float(step.get("time")) < window[1]:
+            co2_mg += sum(float(v.get("CO2")) for v in step.iter("vehicle")) * DT_S
+    assert kpis["co2_g"] == pytest.approx(co2_mg / 1000.0, rel=1e-2)
+    # the window's trips: departed at or after 25 s (cars 3..9) or still driving (late)
+    ids = window_trip_ids(trip_table(files.tripinfo), window[0])
+    assert sorted(ids) == sorted([f"f.{k}" for k in range(3, N_FLOW)] + ["late"])
+
+
+def test_whole_run_window_ends_at_the_last_interval(window_run):
+    files, _ = window_run
+    table = mean_data_table(files.netdata)
+    assert measurement_window(table, 0.0, None) == (0.0, 300.0)
+    kpis = window_kpis(files.netdata, (0.0, 300.0))
+    # every car's whole trip: ten of 50 s and the late car's 20 s
+    assert kpis["time_spent_s"] == pytest.approx(10 * LENGTH_M / SPEED_MPS + 20.0, abs=1.2)
+
+
+def test_window_on_a_grid_by_hand():
+    grid = pd.DataFrame({"begin_s": [0.0, 1.0, 2.0, 3.0], "end_s": [1.0, 2.0, 3.0, 3.4]})
+    assert measurement_window(grid, 0.5, None) == (1.0, 3.4)  # to the close's partial interval
+    assert measurement_window(grid, 1.0, 1.5) == (1.0, 2.0)
+    with pytest.raises(ConfigError, match=r"at or after 3\.5 s"):
+        measurement_window(grid, 3.5, None)
+    with pytest.raises(ConfigError, match="no whole edgeData interval"):
+        measurement_window(grid, 0.5, 0.2)

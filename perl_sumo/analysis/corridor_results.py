@@ -52,6 +52,14 @@ WINDOW_KPIS = (
 )
 """The measurement window's KPIs of the tables: name, column label, digits."""
 
+TRIP_KPIS = (
+    ("mean_travel_time_s", "travel time [s]", 1),
+    ("total_time_loss_s", "time loss [s]", 0),
+    ("throughput_veh_per_h", "throughput [veh/h]", 0),
+    ("co2_g", "CO2 [g]", 0),
+)
+"""The whole run's tripinfo KPIs, for records without a measurement window (older runs)."""
+
 UNRESOLVED = "†"
 """Marks a paired difference whose 95% confidence interval contains 0 (too few seeds for the
 effect, or none)."""
@@ -127,10 +135,11 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
         if r.get("scenario") == scenario and r.get("controller") != REFERENCE_CONTROLLER:
             groups[(str(r.get("error")), str(r.get("controller")))].append(r)
     flows = _flow_kpis(diffs, scenario)
+    kpis = WINDOW_KPIS if kpi_section(records) == "window" else TRIP_KPIS
     head = ["error", "controller", "ok / collision / aborted", "SUMO collisions"]
     head += ["background collisions", "near misses (runs)", "steps at a limit"]
     head += ["red-light violations", "min gap [m]", "CAE_s constant [m]", "CAE_s time gap [m]"]
-    head += [f"{label} vs reference" for _, label, _ in WINDOW_KPIS]
+    head += [f"{label} vs reference" for _, label, _ in kpis]
     head += [f"{f[len('flow_') : -len('_veh_per_h')]} flow [veh/h] vs reference" for f in flows]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     errors = list(dict.fromkeys(e for e, _ in groups))
@@ -161,7 +170,7 @@ def scenario_table(records: list[dict], scenario: str, diffs: pd.DataFrame) -> s
                 f"{min(gaps):.2f}" if gaps else "-",
                 _mean_ci([r["metrics"].get("CAE_s_constant", math.nan) for r in paired]),
                 _mean_ci([r["metrics"].get("CAE_s_time_gap", math.nan) for r in paired]),
-                *(_diff_cell(diffs, scenario, error, ctrl, k, d) for k, _, d in WINDOW_KPIS),
+                *(_diff_cell(diffs, scenario, error, ctrl, k, d) for k, _, d in kpis),
                 *(_diff_cell(diffs, scenario, error, ctrl, f, 0) for f in flows),
             ]
             lines.append("| " + " | ".join(row) + " |")
