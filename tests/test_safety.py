@@ -234,6 +234,9 @@ def test_extended_metrics(log_a):
         "min_time_gap_s": pytest.approx(1.0),
         "min_ttc_s": pytest.approx(1.4),
         "collisions_log": 0,
+        "near_miss_steps": 1,  # the default 1.5 s TTC: follower 3 at t3 (1.4 s)
+        "near_misses": 1,
+        "limited_steps": 0,
         "string_gain_l2": pytest.approx(math.sqrt(7.25)),
         "string_gain_linf": pytest.approx(3.0),
         "string_gain_l2_head_tail": pytest.approx(0.5),
@@ -274,3 +277,32 @@ def test_spacing_violations():
         s=[[NAN, 20], [NAN, 14.9], [NAN, 30 + 2e-10], [NAN, 31], [NAN, NAN]],
     )
     assert safety.spacing_violations(log, 15.0, 30.0) == 2
+
+
+def test_near_misses_by_hand(log_a):
+    # gaps s - L: follower 1: 15, 13, 17, 15; 2: 15, 14, 11, 20; 3: 15, 16, 15, 14 m.
+    # TTC while closing in: f1 at t1 13 / 2 = 6.5 s, f2 at t1 7 s and t2 11 s, f3 at t2 15 s
+    # and t3 14 / 10 = 1.4 s
+    assert safety.near_misses(log_a, L, gap_m=12.0, ttc_s_max=1.5) == {
+        "near_miss_steps": 2,  # f2 at t2 (gap 11 m), f3 at t3 (TTC 1.4 s)
+        "near_misses": 2,
+    }
+    # gap below 14.5 m only: f1 at t1; f2 at t1 and t2 (one episode); f3 at t3
+    assert safety.near_misses(log_a, L, gap_m=14.5, ttc_s_max=0.0) == {
+        "near_miss_steps": 4,
+        "near_misses": 3,
+    }
+    assert safety.near_misses(log_a, L, gap_m=0.0, ttc_s_max=0.0)["near_miss_steps"] == 0
+
+
+def test_contact_is_a_collision_not_a_near_miss(log_a):
+    touching = log_a.copy()
+    touching.loc[(touching["vehicle"] == 1) & (touching["time_s"] == 0.5), "spacing_m"] = L
+    counts = safety.near_misses(touching, L, gap_m=14.5, ttc_s_max=0.0)
+    assert counts["near_miss_steps"] == 3  # f1's contact at t1 is no longer a near miss
+
+
+def test_limited_steps_counts_the_followers_samples(log_a):
+    assert safety.limited_steps(log_a) == 0  # no column: no limits applied
+    limited = log_a.assign(limited=(log_a["vehicle"] == 2) | (log_a["vehicle"] == 0))
+    assert safety.limited_steps(limited) == 4  # follower 2 at its 4 logged times, not the leader
