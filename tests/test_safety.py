@@ -236,7 +236,6 @@ def test_extended_metrics(log_a):
         "collisions_log": 0,
         "near_miss_steps": 1,  # the default 1.5 s TTC: follower 3 at t3 (1.4 s)
         "near_misses": 1,
-        "limited_steps": 0,
         "string_gain_l2": pytest.approx(math.sqrt(7.25)),
         "string_gain_linf": pytest.approx(3.0),
         "string_gain_l2_head_tail": pytest.approx(0.5),
@@ -300,9 +299,3 @@ def test_contact_is_a_collision_not_a_near_miss(log_a):
     touching.loc[(touching["vehicle"] == 1) & (touching["time_s"] == 0.5), "spacing_m"] = L
     counts = safety.near_misses(touching, L, gap_m=14.5, ttc_s_max=0.0)
     assert counts["near_miss_steps"] == 3  # f1's contact at t1 is no longer a near miss
-
-
-def test_limited_steps_counts_the_followers_samples(log_a):
-    assert safety.limited_steps(log_a) == 0  # no column: no limits applied
-    limited = log_a.assign(limited=(log_a["vehicle"] == 2) | (log_a["vehicle"] == 0))
-    assert safety.limited_steps(limited) == 4  # follower 2 at its 4 logged times, not the leader

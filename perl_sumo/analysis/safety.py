@@ -292,14 +292,6 @@ def near_misses(
     return {"near_miss_steps": int(flags.sum()), "near_misses": int(starts.sum())}
 
 
-def limited_steps(steps: pd.DataFrame) -> int:
-    """(follower, logged time) samples at which a vehicle limit bound the acceleration (the
-    step log's ``limited``); 0 without that column."""
-    if "limited" not in steps.columns:
-        return 0
-    return int(steps.loc[steps["vehicle"] >= 1, "limited"].fillna(False).astype(bool).sum())
-
-
 def extended_metrics(
     steps: pd.DataFrame,
     dt: float,
@@ -315,7 +307,6 @@ def extended_metrics(
         "min_ttc_s": min_ttc_s(steps, vehicle_length_m),
         "collisions_log": collisions_from_log(steps, vehicle_length_m),
         **near_misses(steps, vehicle_length_m, near_miss_gap_m, near_miss_ttc_s),
-        "limited_steps": limited_steps(steps),
         **string_stability(steps),
         "rms_jerk_mps3": rms_jerk_mps3(steps, dt),
         "control_effort_m2ps3": control_effort(steps, dt),
