@@ -58,6 +58,8 @@ def test_run_writes_fcd_steps_and_summary(tmp_path, capsys):
         "fcd": "fcd.xml.gz",
         "collisions": "collisions.xml",
         "tripinfo": "tripinfo.xml",
+        "netdata": "netdata.xml",
+        "netemissions": "netemissions.xml",
     }
     assert record["timing"]["run"]["steps"] == 150 == record["timing"]["plant"]["steps"]
     assert record["wall_time_s"] > 0 and record["peak_rss_mb"] > 0

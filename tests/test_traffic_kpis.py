@@ -9,15 +9,8 @@ import pandas as pd
 import pytest
 import sumolib
 
-from perl_sumo.analysis.traffic import (
-    compare_kpis,
-    mean_data_table,
-    measurement_window,
-    trip_kpis,
-    trip_table,
-    window_kpis,
-    window_trip_ids,
-)
+from perl_sumo.analysis.traffic import compare_kpis, mean_data_table, trip_kpis, trip_table
+from perl_sumo.analysis.traffic_window import measurement_window, window_kpis, window_trip_ids
 from perl_sumo.errors import ConfigError
 from perl_sumo.sim.sumo.traffic_outputs import (
     TrafficOutputs,

@@ -17,7 +17,7 @@ so every run leaves the same files, whichever command started it:
   under the key ``status`` of the file's metadata;
 - in SUMO, SUMO's own ``fcd.xml[.gz]``, ``collisions.xml``, ``tripinfo.xml`` (emissions device
   on every vehicle) and, for a scenario's ``kpi_edges``, ``edgedata.xml``; the record's
-  ``traffic`` holds their KPIs (:func:`perl_sumo.analysis.traffic.traffic_summary`).
+  ``traffic`` holds their KPIs (:func:`perl_sumo.analysis.traffic_window.traffic_summary`).
 
 :func:`execute` runs into ``runs/.<id>.partial`` and renames it to ``runs/<id>`` when the run
 has ended, so an interrupted run never leaves a half-written result;
@@ -42,7 +42,7 @@ from pathlib import Path
 
 from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
-from perl_sumo.analysis.traffic import traffic_summary
+from perl_sumo.analysis.traffic_window import traffic_summary
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.run_files import write_steps
 from perl_sumo.experiments.runner import run
