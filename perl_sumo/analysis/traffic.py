@@ -354,9 +354,10 @@ def reference_differences(
 
 
 def common_seed_keys(records: Sequence[Mapping], refs: Mapping[tuple, object]) -> set[tuple]:
-    """The (scenario, error, params, seed) in which every controller that ran in that
-    (scenario, error, params) ran ``ok`` and the seed's reference run (``refs``, by
-    :func:`reference_key`) is there."""
+    """The (scenario, error, params, seed) in which every controller that ran ``ok`` in any
+    seed of that (scenario, error, params) ran ``ok`` and the seed's reference run (``refs``,
+    by :func:`reference_key`) is there. A controller that never ran to the end (e.g. collided
+    in every seed) is left out of the pairing: its runs are counted by status, not averaged."""
     status: dict[tuple, dict[str, bool]] = {}
     for rec in records:
         if rec.get("controller") == REFERENCE_CONTROLLER:
@@ -366,11 +367,12 @@ def common_seed_keys(records: Sequence[Mapping], refs: Mapping[tuple, object]) -
         cell[str(rec.get("controller"))] = rec.get("status") == "ok"
     controllers: dict[tuple, set[str]] = {}
     for (scenario, error, params, _), cell in status.items():
-        controllers.setdefault((scenario, error, params), set()).update(cell)
+        finished = {name for name, ok in cell.items() if ok}
+        controllers.setdefault((scenario, error, params), set()).update(finished)
     out = set()
     for (scenario, error, params, seed), cell in status.items():
         every = controllers[(scenario, error, params)]
-        if set(cell) == every and all(cell.values()) and (scenario, params, seed) in refs:
+        if all(cell.get(name, False) for name in every) and (scenario, params, seed) in refs:
             out.add((scenario, error, params, seed))
     return out
 
