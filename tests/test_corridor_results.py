@@ -149,3 +149,16 @@ def test_aborted_runs_are_counted_whatever_their_reason(tmp_path):
     text = cr.batch_tables(_batch(tmp_path, records))
     assert "| affine | M | 1 / 0 / 2 |" in text
     assert "| c | 5 / 6 | 1 | 60.0 - 62.0 |" in text
+
+
+def test_a_controller_that_never_finished_is_left_out_of_the_pairing(tmp_path):
+    records = [_record("reference", s, loss=100.0) for s in (0, 1)]
+    records += [_record("mpc", 0, loss=110.0), _record("mpc", 1, loss=130.0)]
+    records += [_record("sumo:acc", s, status="collision") for s in (0, 1)]
+    text = cr.batch_tables(_batch(tmp_path, records))
+    row = next(line for line in text.splitlines() if line.startswith("| affine | M |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    # ACC collided in both seeds: M's +10 and +30 s still pair, over both seeds
+    assert cells[11].startswith("+20 ± ") and cells[11].endswith("(2)" + cr.UNRESOLVED)
+    acc = next(line for line in text.splitlines() if line.startswith("| affine | sumo:acc |"))
+    assert "| 0 / 2 / 0 |" in acc

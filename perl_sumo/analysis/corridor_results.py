@@ -241,11 +241,12 @@ def formation_table(records: list[dict]) -> str:
 
 
 NOTE = (
-    "Every mean is over the seeds in which every controller of the row's error that ran to the "
-    "end (ok) in some seed ran to the end, and the reference run is there (a controller that "
-    "collided in every seed is counted in the status columns only); ± is the 95% confidence "
-    "interval's half-width (Student's t) and (n) the number of seeds; the traffic KPIs are over "
-    "the measurement window (from control start), paired differences run - reference of the same seed. "
+    "Every mean is over the seeds in which every controller of the row's error that ran to "
+    "the end (ok) in some seed ran to the end, and the reference run is there (a controller "
+    "that collided in every seed is counted in the status columns only); ± is the 95% "
+    "confidence interval's half-width (Student's t) and (n) the number of seeds; the traffic "
+    "KPIs are over the measurement window (from control start), paired differences run - "
+    "reference of the same seed. "
     f"{UNRESOLVED}: the interval contains 0 (too few seeds for the effect). Near misses: "
     "episodes of a follower's gap or TTC to its predecessor below the scenario's thresholds "
     "(runs with one); background collisions: SUMO's, between two vehicles of neither platoon."
