@@ -4,8 +4,9 @@ Nothing here re-computes what SUMO measured: travel time is tripinfo's ``duratio
 ``timeLoss``, emissions its ``<emissions>`` (the emissions device), flow, speed and density the
 edgeData's; this module selects, sums, averages and converts units. The files are those
 requested by :mod:`perl_sumo.sim.sumo.traffic_outputs`; every function is a pure function of
-files (read with :func:`sumolib.xml.parse`). :func:`traffic_summary` is a run record's
-``traffic``; :func:`reference_differences` compares runs with their no-platoon reference run.
+files (read with :func:`sumolib.xml.parse`). :func:`reference_differences` compares runs with
+their no-platoon reference run; the measurement window and a run record's ``traffic`` are
+:mod:`perl_sumo.analysis.traffic_window`'s.
 
 Units: times [s], distances [m] (``distance_km`` [km]), CO2 and fuel [g] (SUMO writes mg; fuel
 as mass, SUMO's default since 1.14, not with ``--emissions.volumetric-fuel``), electricity [Wh],
@@ -16,12 +17,13 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import pandas as pd
 import sumolib
+from scipy import stats
 
 from perl_sumo.errors import ConfigError
 
@@ -101,7 +103,7 @@ class TripKPIs:
         return out
 
 
-def _number(value: str | None) -> float:
+def number(value: str | None) -> float:
     return math.nan if value is None or value == "" else float(value)
 
 
@@ -116,11 +118,11 @@ def trip_table(tripinfo: Path) -> pd.DataFrame:
     rows, ids = [], []
     for trip in sumolib.xml.parse(str(path), "tripinfo"):
         row = {"vtype": trip.vType}
-        row |= {col: _number(trip.getAttributeSecure(attr)) for attr, col in TRIP_COLUMNS.items()}
+        row |= {col: number(trip.getAttributeSecure(attr)) for attr, col in TRIP_COLUMNS.items()}
         emissions = trip.emissions[0] if trip.hasChild("emissions") else None
         for attr, (col, factor) in EMISSION_COLUMNS.items():
             value = None if emissions is None else emissions.getAttributeSecure(attr)
-            row[col] = _number(value) * factor
+            row[col] = number(value) * factor
         row["finished"] = row["arrival_s"] >= 0
         if not row["finished"]:
             row["arrival_s"] = math.nan
@@ -203,7 +205,7 @@ def mean_data_table(path: Path) -> pd.DataFrame:
                 source = edge if lane is None else lane
                 row = span | {"edge": edge.id, "lane": None if lane is None else lane.id}
                 for attr, col in MEAN_DATA_COLUMNS.items():
-                    row[col] = _number(source.getAttributeSecure(attr))
+                    row[col] = number(source.getAttributeSecure(attr))
                 rows.append(row)
     columns = ["begin_s", "end_s", "edge", "lane", *MEAN_DATA_COLUMNS.values()]
     table = pd.DataFrame(rows, columns=columns)
@@ -262,36 +264,67 @@ def reference_key(rec: Mapping) -> tuple:
     return (rec.get("scenario"), json_key(rec.get("params") or {}), rec.get("seed"))
 
 
+def ci95_half_width(values: pd.Series) -> float:
+    """Half-width of the 95% confidence interval of the mean of ``values`` (Student's t with
+    n - 1 degrees of freedom: t x std / sqrt(n), std with ddof 1); NaN below two values."""
+    n = int(values.count())
+    if n < 2:
+        return math.nan
+    return float(stats.t.ppf(0.975, n - 1) * values.std() / math.sqrt(n))
+
+
+def kpi_section(records: Iterable[Mapping]) -> str:
+    """Which KPIs of ``traffic`` records are compared: ``window`` (the measurement window's,
+    :func:`window_kpis`) when a record has them, else ``all`` (the whole run's tripinfo)."""
+    return "window" if any("window" in (r.get("traffic") or {}) for r in records) else "all"
+
+
 def reference_differences(
-    records: Iterable[Mapping], kpis: tuple[str, ...] = REFERENCE_KPIS
+    records: Iterable[Mapping],
+    kpis: tuple[str, ...] | None = None,
+    *,
+    common_seeds: bool = False,
 ) -> pd.DataFrame:
     """Each controller's traffic KPIs against the reference run of the same scenario, sweep
     values and seed, over seeds: one row per (scenario, error, params, controller, kpi) with
-    ``seeds`` (pairs found), ``mean_difference`` and ``std_difference`` (value - reference, in
-    the KPI's unit; std over seeds, ddof 1, NaN for one seed), ``mean_relative_pct`` and
-    ``std_relative_pct`` (mean and std of 100 x difference / |reference|). Records are
-    ``record.json`` objects; only those with status ``ok`` and ``traffic.all`` count; a run
-    without a reference of its seed is left out."""
+    ``seeds`` (pairs found), ``mean_difference``, ``std_difference`` and ``ci95_difference``
+    (value - reference, in the KPI's unit; std over seeds, ddof 1, and the half-width of the
+    95% confidence interval of the mean paired difference, :func:`ci95_half_width`; NaN for
+    one seed), ``mean_relative_pct`` and ``std_relative_pct`` (mean and std of 100 x difference
+    / |reference|). Records are ``record.json`` objects; only those with status ``ok`` count;
+    their ``traffic.window`` KPIs (:data:`WINDOW_KPIS` by default) when any record has them,
+    else ``traffic.all`` (:data:`REFERENCE_KPIS`); a run without a reference of its seed is
+    left out. With ``common_seeds``, only the seeds in which every controller of the same
+    (scenario, error, params) and the reference ran ``ok`` (like with like: the same seeds
+    behind every controller's mean)."""
     key = reference_key
+    records = list(records)
+    section = kpi_section(records)
+    if kpis is None:
+        kpis = window_kpi_names(records) if section == "window" else REFERENCE_KPIS
 
-    usable = [
-        r
-        for r in records
-        if r.get("status") == "ok" and isinstance((r.get("traffic") or {}).get("all"), Mapping)
-    ]
+    def usable(r: Mapping) -> bool:
+        return isinstance((r.get("traffic") or {}).get(section), Mapping)
+
+    ok = [r for r in records if r.get("status") == "ok" and usable(r)]
     refs = {
-        key(r): r["traffic"]["all"] for r in usable if r.get("controller") == REFERENCE_CONTROLLER
+        key(r): r["traffic"][section] for r in ok if r.get("controller") == REFERENCE_CONTROLLER
     }
+    allowed: set[tuple] | None = None
+    if common_seeds:
+        allowed = common_seed_keys(records, refs)
     pairs: dict[tuple, list[tuple[float, float]]] = {}
-    for rec in usable:
+    for rec in ok:
         ref = refs.get(key(rec))
         if rec.get("controller") == REFERENCE_CONTROLLER or ref is None:
             continue
-        scenario, params, _ = key(rec)
+        scenario, params, seed = key(rec)
+        if allowed is not None and (scenario, rec.get("error"), params, seed) not in allowed:
+            continue
         for kpi in kpis:
             group = (scenario, rec.get("error"), params, rec.get("controller"), kpi)
             pairs.setdefault(group, []).append(
-                (_number(rec["traffic"]["all"].get(kpi)), _number(ref.get(kpi)))
+                (number(rec["traffic"][section].get(kpi)), number(ref.get(kpi)))
             )
     rows = []
     for (scenario, error, params, controller, kpi), values in pairs.items():
@@ -309,13 +342,39 @@ def reference_differences(
                 "seeds": len(values),
                 "mean_difference": float(diffs.mean()),
                 "std_difference": float(diffs.std()) if len(diffs) > 1 else math.nan,
+                "ci95_difference": ci95_half_width(diffs),
                 "mean_relative_pct": float(rel.mean()),
                 "std_relative_pct": float(rel.std()) if len(rel) > 1 else math.nan,
             }
         )
     columns = ["scenario", "error", "params", "controller", "kpi", "seeds"]
-    columns += ["mean_difference", "std_difference", "mean_relative_pct", "std_relative_pct"]
+    columns += ["mean_difference", "std_difference", "ci95_difference"]
+    columns += ["mean_relative_pct", "std_relative_pct"]
     return pd.DataFrame(rows, columns=columns)
+
+
+def common_seed_keys(records: Sequence[Mapping], refs: Mapping[tuple, object]) -> set[tuple]:
+    """The (scenario, error, params, seed) in which every controller that ran ``ok`` in any
+    seed of that (scenario, error, params) ran ``ok`` and the seed's reference run (``refs``,
+    by :func:`reference_key`) is there. A controller that never ran to the end (e.g. collided
+    in every seed) is left out of the pairing: its runs are counted by status, not averaged."""
+    status: dict[tuple, dict[str, bool]] = {}
+    for rec in records:
+        if rec.get("controller") == REFERENCE_CONTROLLER:
+            continue
+        scenario, params, seed = reference_key(rec)
+        cell = status.setdefault((scenario, rec.get("error"), params, seed), {})
+        cell[str(rec.get("controller"))] = rec.get("status") == "ok"
+    controllers: dict[tuple, set[str]] = {}
+    for (scenario, error, params, _), cell in status.items():
+        finished = {name for name, ok in cell.items() if ok}
+        controllers.setdefault((scenario, error, params), set()).update(finished)
+    out = set()
+    for (scenario, error, params, seed), cell in status.items():
+        every = controllers[(scenario, error, params)]
+        if all(cell.get(name, False) for name in every) and (scenario, params, seed) in refs:
+            out.add((scenario, error, params, seed))
+    return out
 
 
 def json_key(value: object) -> str:
@@ -323,20 +382,22 @@ def json_key(value: object) -> str:
     return json.dumps(value, sort_keys=True, default=str)
 
 
-def traffic_summary(folder: Path, outputs: dict, platoon_ids: list[str]) -> dict:
-    """The record's ``traffic``: :func:`trip_kpis` of ``all``
-    vehicles and of the ``platoon`` (its SUMO ids; left out when unknown or without tripinfo),
-    and ``edges``, the edgeData rows (one per edge, the whole run) when written. A file SUMO did
-    not finish gives ``error`` instead of a failed run."""
-    out: dict = {}
-    try:
-        tripinfo = folder / outputs["tripinfo"]
-        out["all"] = trip_kpis(tripinfo).as_dict()
-        if platoon_ids:
-            out["platoon"] = trip_kpis(tripinfo, platoon_ids).as_dict()
-        if "edgedata" in outputs:
-            table = mean_data_table(folder / outputs["edgedata"])
-            out["edges"] = table.to_dict(orient="records")
-    except Exception as exc:  # the run's numbers stand; the KPIs say why they are missing
-        out["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
-    return out
+WINDOW_KPIS = (
+    "time_spent_s",
+    "time_loss_s",
+    "mean_speed_mps",
+    "co2_g",
+)
+"""The measurement window's KPIs compared against the reference run (beside every section
+flow ``flow_<edge>_veh_per_h``): vehicle-seconds spent on the network, their time loss, the
+network's mean speed, CO2."""
+
+
+def window_kpi_names(records: Iterable[Mapping]) -> tuple[str, ...]:
+    """:data:`WINDOW_KPIS` and every section flow that a record's ``traffic.window`` has."""
+    flows: list[str] = []
+    for rec in records:
+        for name in (rec.get("traffic") or {}).get("window") or {}:
+            if name.startswith("flow_") and name not in flows:
+                flows.append(name)
+    return (*WINDOW_KPIS, *flows)

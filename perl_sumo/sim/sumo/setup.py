@@ -14,13 +14,10 @@ from perl_sumo.scenario.schema import Scenario
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
+from perl_sumo.sim.sumo.files import find_vtype, read_sumocfg
 from perl_sumo.sim.sumo.placement import DEPART_MARGIN_M, check_ids_unused
 from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
-
-BASELINE_SPEED_FACTOR = 1.2
-"""Desired speed of SUMO baseline followers relative to the reference speed, so that they can
-close a gap behind a leader that drives at its own desired speed."""
 
 
 def baseline_options(
@@ -32,16 +29,14 @@ def baseline_options(
     :func:`~perl_sumo.sim.sumo.baselines.default_params`); ``overrides`` are
     ``(model, vType attribute, value)`` triples (model names as in ``sumo:<model>``). A
     ``:native`` suffix lets SUMO drive the followers (no injected error, no lag)."""
+    assert scenario.sumo is not None
     model = sumo_model(controller)
     speed = scenario.leader.speed_mps
-    given: dict[str, str | float] = {"speedFactor": BASELINE_SPEED_FACTOR}
+    factor = scenario.sumo.follower_speed_factor
+    given: dict[str, str | float] = {"speedFactor": factor}
     given |= {key: value for name, key, value in overrides if sumo_model(name) == model}
     params = default_params(
-        model,
-        scenario.spacing_rule,
-        speed,
-        desired_speed_mps=BASELINE_SPEED_FACTOR * speed,
-        overrides=given,
+        model, scenario.spacing_rule, speed, desired_speed_mps=factor * speed, overrides=given
     )
     return {
         "follower_model": model,
@@ -60,6 +55,14 @@ def clear_outputs(*paths: Path) -> None:
         path.unlink(missing_ok=True)  # a link itself, never its target
 
 
+def _own_model(sumocfg: Path, scenario: Scenario) -> str:
+    """The car-following model of the scenario's platoon vType (SUMO's default Krauss when its
+    files do not set one)."""
+    assert scenario.sumo is not None
+    attrs = find_vtype(read_sumocfg(sumocfg), scenario.sumo.vtype) or {}
+    return attrs.get("carFollowModel", "Krauss")
+
+
 def sumo_plant(
     scenario: Scenario,
     config_path: Path,
@@ -71,13 +74,16 @@ def sumo_plant(
     reference: bool = False,
 ) -> SumoPlant:
     """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
-    validated first, writing FCD, collisions, tripinfo (emissions device on) and the
-    ``kpi_edges``' edgeData next to ``out_stem``; for a ``sumo:<model>``
+    validated first, writing FCD, collisions, tripinfo (emissions device on), the every-edge
+    edgeData and emissions edgeData of the measurement window and the ``kpi_edges``' edgeData
+    (all on the grid of ``kpi_period_s``) next to ``out_stem``; for a ``sumo:<model>``
     controller, its followers get that car-following model (:func:`baseline_options`); with
     ``reference`` (the no-platoon reference run), SUMO's default model Krauss, natively, with
-    the scenario vType's own parameters (none tuned). In insertion mode route files that define
-    a vehicle with a platoon id (``leader``, ``f1``..) are refused
-    (:func:`~perl_sumo.sim.sumo.placement.check_ids_unused`)."""
+    the scenario vType's own parameters (none tuned); under the MPC the vType's own model,
+    speed-commanded. Under every controller the followers' ``speedFactor`` is the scenario's
+    ``follower_speed_factor`` (the same desired speed, the same time-loss measure). In
+    insertion mode route files that define a vehicle with a platoon id (``leader``, ``f1``..)
+    are refused (:func:`~perl_sumo.sim.sumo.placement.check_ids_unused`)."""
 
     assert scenario.sumo is not None
     out_stem.parent.mkdir(parents=True, exist_ok=True)
@@ -102,9 +108,17 @@ def sumo_plant(
     extra = (
         baseline_options(scenario, controller, baseline_params) if is_baseline(controller) else {}
     )
+    factor = {"speedFactor": repr(float(scenario.sumo.follower_speed_factor))}
     if reference:
         extra = {"follower_model": "Krauss", "follower_native": True}
-    traffic = TrafficOutputs(edges=tuple(scenario.sumo.kpi_edges))
+    if not extra:  # the MPC's followers: the scenario vType's own model, speed-commanded
+        extra = {"follower_model": _own_model(base_dir / scenario.sumo.sumocfg, scenario)}
+        extra["follower_native"] = False
+    if "follower_model_params" not in extra:
+        extra["follower_model_params"] = tuple(factor.items())
+    traffic = TrafficOutputs(
+        edges=tuple(scenario.sumo.kpi_edges), network=True, period_s=scenario.sumo.kpi_period_s
+    )
     files = traffic_files(out_stem, traffic)
     collisions = out_stem.with_name(out_stem.name + ".collisions.xml")
     clear_outputs(fcd, collisions, *files.outputs(), *filter(None, [files.additional]))
