@@ -105,6 +105,38 @@ scenarios:
       depart_lane: 0
       kpi_edges: [east_1, east_2, east_3]   # SUMO edgeData: flow, speed, density
 
+  # CAV traffic (sumo.cavs): a share of the background demand are CAVs that form platoons, each
+  # platoon under its own MPC and every CAV's own residual learner; SUMO runs from its begin for
+  # depart_s + duration_s, every vehicle's FCD is written (the report's time-space diagram).
+  # The penetration experiment sweeps the share and the demand (sumo.demand_scale).
+  corridor-cavs:
+    description: "corridor: the background demand's CAVs platoon (share swept)"
+    duration_s: 100.0
+    followers: 4
+    spacing_m: 20.0
+    leader: {profile: sumo, speed_mps: 33.33}   # the speed the SUMO baselines are matched at
+    sumo:
+      sumocfg: sumo_scenarios/corridor/corridor.sumocfg
+      depart_s: 60.0
+      fcd: all
+      fcd_gzip: true
+      kpi_edges: [main_0, main_accel, main_1, main_decel]
+      cavs: {share: 0.0}
+
+  arterial-cavs:
+    description: "arterial: the background demand's CAVs platoon (share swept)"
+    duration_s: 240.0
+    followers: 4
+    spacing_m: 20.0
+    leader: {profile: sumo, speed_mps: 13.89}
+    sumo:
+      sumocfg: sumo_scenarios/arterial/arterial.sumocfg
+      depart_s: 300.0
+      fcd: all
+      fcd_gzip: true
+      kpi_edges: [east_1, east_2, east_3]
+      cavs: {share: 0.0}
+
   # Beyond the paper: a sinusoidal leader, and an MPC whose model lag is mis-calibrated
   # (plant tau 0.7 s, MPC tau 0.5 s).
   sinusoid:
@@ -268,6 +300,18 @@ experiments:
     errors: [quadratic]
     seeds: [0, 1, 2, 3, 4]
     plant: pointmass
+
+  # Platooning at a penetration rate (results/penetration/): CAV share 0..1 x two demand levels
+  # (SUMO's --scale) x seeds on both corridors; share 0 is the reference run (no CAV: SUMO
+  # alone), run once per demand and seed. The baselines drive the same CAVs with SUMO's CACC or
+  # ACC, per vehicle, without a platoon manager and without the injected error.
+  penetration:
+    scenarios: [corridor-cavs, arterial-cavs]
+    controllers: [mpc, mpc+q, sumo:cacc, sumo:acc]
+    errors: [affine]
+    seeds: [0, 1, 2]
+    sweep: [["sumo.demand_scale", [0.7, 1.0]],
+            ["sumo.cavs.share", [0.0, 0.1, 0.25, 0.5, 0.75, 1.0]]]
 
 # Table 1: `perl-sumo paper --out DIR`.
 paper:

@@ -38,6 +38,14 @@ import pandas as pd
 from perl_sumo import io
 from perl_sumo.errors import ConfigError, did_you_mean, show
 from perl_sumo.experiments import dask_executor, lock
+from perl_sumo.experiments.cav_run import (
+    REFERENCE,
+    SHARE,
+    check_cav_spec,
+    is_cav,
+    is_reference_point,
+    reference_scenario,
+)
 from perl_sumo.experiments.execute import (
     RunSpec,
     choose_plant,
@@ -53,7 +61,7 @@ from perl_sumo.records import status as st
 from perl_sumo.records.files import read_record
 from perl_sumo.records.schema import STATUS
 from perl_sumo.scenario.loader import resolve_sweep
-from perl_sumo.scenario.schema import Config, Experiment
+from perl_sumo.scenario.schema import ERROR_PRESETS, Config, Experiment, Scenario
 
 
 def expand(cfg: Config, name: str) -> list[RunSpec]:
@@ -77,6 +85,9 @@ def expand(cfg: Config, name: str) -> list[RunSpec]:
                 )
             plant = choose_plant(scenario, exp.plant or None)
             params = tuple(zip(keys, combo, strict=True))
+            if is_cav(scenario):
+                specs += _cav_specs(cfg, name, exp, scenario, plant, params)
+                continue
             if exp.reference_run:
                 if plant != "sumo":
                     raise ConfigError(
@@ -103,6 +114,42 @@ def expand(cfg: Config, name: str) -> list[RunSpec]:
                                 exp.baseline_params,
                             )
                         )
+    return specs
+
+
+def _cav_specs(
+    cfg: Config,
+    name: str,
+    exp: Experiment,
+    scenario: Scenario,
+    plant: str,
+    params: tuple[tuple[str, float], ...],
+) -> list[RunSpec]:
+    """The runs of a CAV-traffic scenario (:mod:`perl_sumo.experiments.cav_run`), each checked
+    (one line for what cannot run): its controllers x errors x seeds, except where it has no CAV
+    at all (share 0, no CAV vTypes), which is the reference run, once per seed; with
+    ``reference_run``, that reference run (share 0) for every sweep point (the same run, its
+    id shared, run once)."""
+    check_cav_spec(scenario, REFERENCE, ERROR_PRESETS["none"], plant, Path(cfg.path))
+    for err in exp.errors:
+        for ctrl in exp.controllers:
+            check_cav_spec(scenario, ctrl, cfg.error(err), plant)
+    specs = []
+    if exp.reference_run or is_reference_point(scenario):
+        ref = reference_scenario(scenario)
+        ref_params = tuple((k, 0.0 if k == SHARE else v) for k, v in params)
+        for seed in exp.seeds:
+            specs.append(reference_spec(name, ref, seed, ref_params, cfg.path))
+    if is_reference_point(scenario):
+        return specs
+    for err in exp.errors:
+        for ctrl in exp.controllers:
+            for seed in exp.seeds:
+                specs.append(
+                    RunSpec(
+                        name, scenario, ctrl, err, cfg.error(err), seed, plant, params, cfg.path
+                    )
+                )
     return specs
 
 

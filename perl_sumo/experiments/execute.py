@@ -44,6 +44,7 @@ from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.analysis.traffic import traffic_summary
 from perl_sumo.errors import ConfigError
+from perl_sumo.experiments.cav_run import EVENTS, is_cav, run_cav_folder
 from perl_sumo.experiments.run_files import write_steps
 from perl_sumo.experiments.runner import RunResult, run
 from perl_sumo.platoon.plant import Plant
@@ -106,6 +107,8 @@ class RunSpec:
         scenario = dataclasses.asdict(self.scenario)
         if scenario["sumo"] is not None and scenario["sumo"]["cavs"] is None:
             del scenario["sumo"]["cavs"]  # no CAVs: the hash of before sumo.cavs existed
+        if scenario["sumo"] is not None and scenario["sumo"]["demand_scale"] == 1.0:
+            del scenario["sumo"]["demand_scale"]  # the files' demand: the hash of before the key
         out = {
             "scenario": scenario,
             "controller": self.controller,
@@ -254,10 +257,17 @@ def run_into_result(spec: RunSpec, folder: Path) -> tuple[dict, RunResult | None
     the record written in every case."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    for name in (RECORD, STEPS, *SUMO_OUTPUTS):  # an earlier run's outputs would mislead
+    for name in (RECORD, STEPS, EVENTS, *SUMO_OUTPUTS):  # an earlier run's outputs mislead
         (folder / name).unlink(missing_ok=True)
     record = base_record(spec)
     t0 = time.perf_counter()
+    if is_cav(spec.scenario):  # CAV traffic: many platoons (cav_run), not the one-platoon plant
+        args = (spec.controller, spec.error, spec.error_name, spec.seed, Path(spec.config_path))
+        failure = run_cav_folder(spec.scenario, *args, folder, record, SUMO_OUTPUTS)
+        record["wall_time_s"] = time.perf_counter() - t0
+        record["peak_rss_mb"] = peak_rss_mb()
+        write_record(folder, record)
+        return record, None, failure
     plant: Plant | None = None
     sim: SumoPlant | None = None  # the same plant, when it is SUMO's
     result: RunResult | None = None

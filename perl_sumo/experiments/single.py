@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 
 from perl_sumo.errors import ConfigError, did_you_mean, show
+from perl_sumo.experiments.cav_run import check_cav_spec, is_cav
 from perl_sumo.experiments.execute import RunSpec, choose_plant, run_into, run_into_result
 from perl_sumo.experiments.runner import RunResult
 from perl_sumo.experiments.runner import run as runner_run
@@ -36,17 +37,11 @@ def run_spec(
     scenario = cfg.scenario(scenario_name)
     if gui:
         check_display()
+    error, chosen = cfg.error(error_name), choose_plant(scenario, plant)
+    if is_cav(scenario):  # what CAV traffic cannot run: refused before anything is written
+        check_cav_spec(scenario, controller, error, chosen, Path(cfg.path), gui)
     return RunSpec(
-        "run",
-        scenario,
-        controller,
-        error_name,
-        cfg.error(error_name),
-        seed,
-        choose_plant(scenario, plant),
-        (),
-        cfg.path,
-        gui=gui,
+        "run", scenario, controller, error_name, error, seed, chosen, (), cfg.path, gui=gui
     )
 
 
@@ -136,6 +131,11 @@ def run(
                 f"unknown error {show(error_name)}{did_you_mean(error_name, presets)}"
             )
         error = presets[error_name]
+    if is_cav(scenario):
+        raise ConfigError(
+            f"scenarios.{scenario.name}.sumo.cavs: CAV traffic gives no RunResult: run it with "
+            "perl-sumo run or run_batch (a run folder), or run_cav_traffic"
+        )
     if plant is not None and not isinstance(plant, str):  # a plant object, as runner.run takes
         return runner_run(scenario, controller, error, seed, error_name, plant=plant)
     base = Path(config_path) if config_path is not None else Path.cwd() / "scenarios.yaml"

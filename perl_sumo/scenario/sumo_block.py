@@ -3,6 +3,7 @@ part of the typed configuration of :mod:`perl_sumo.scenario.schema`)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -110,12 +111,17 @@ class SumoScenario:
     kpi_edges: tuple[str, ...] = ()
     """Edges whose SUMO edgeData (flow, speed, density over the run) each run writes to
     ``edgedata.xml``; empty: none (tripinfo with emissions is written in every SUMO run)."""
+    demand_scale: float = 1.0
+    """Scale of the route files' demand (SUMO's ``--scale``: 2 inserts every vehicle twice, 0.5
+    half of them); 1: the files' demand."""
 
     def __post_init__(self) -> None:
         if not self.sumocfg:
             raise ValueError("sumocfg is required in a sumo block")
         if self.depart_s < 0:
             raise ValueError(f"depart_s must be >= 0, got {self.depart_s}")
+        if not (math.isfinite(self.demand_scale) and self.demand_scale > 0):
+            raise ValueError(f"demand_scale must be > 0 and finite, got {self.demand_scale}")
         if self.depart_lane < 0:
             raise ValueError(f"depart_lane must be >= 0, got {self.depart_lane}")
         if self.depart_pos_m is not None and self.depart_pos_m < 0:

@@ -96,7 +96,9 @@ def sumo_plant(
     traffic = TrafficOutputs(edges=tuple(scenario.sumo.kpi_edges))
     files = traffic_files(out_stem, traffic)
     write_additional(traffic, files)
+    scale = scenario.sumo.demand_scale
     run = SumoRun(
+        extra_args=() if scale == 1.0 else ("--scale", repr(float(scale))),
         traffic=traffic,
         traffic_files=files,
         fcd_output=fcd,
