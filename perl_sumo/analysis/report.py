@@ -53,6 +53,8 @@ import pandas as pd
 
 from perl_sumo import io
 from perl_sumo.analysis.corridor_results import records_tables
+from perl_sumo.analysis.penetration import is_cav_record
+from perl_sumo.analysis.penetration_report import write_penetration
 from perl_sumo.analysis.saved_runs import SavedRun, has_runs, load_runs, no_runs
 from perl_sumo.analysis.tables import (
     TEST,
@@ -289,10 +291,17 @@ def write_report(
     runs, skipped = load_runs(batch_dir, vehicle_length_m)
     if not runs:
         raise ConfigError(f"{batch_dir}: no readable run record ({len(skipped)} unreadable)")
+    bases = tuple(dict.fromkeys((Path.cwd(), batch_dir.resolve(), *batch_dir.resolve().parents)))
+    cav_runs = [run for run in runs if is_cav_record(run.record)]
+    if cav_runs:  # CAV traffic: the penetration study's tables and figures, not Table 1's
+        written = write_penetration(cav_runs, out, bases, figures)
+        runs = [run for run in runs if not is_cav_record(run.record)]
+        if not runs:
+            return written
     summary = summary_frame(runs)
     table = table1_stats(summary)
     controllers = controllers_frame(summary)
-    written = [
+    written = ([] if not cav_runs else written) + [
         io.write_csv(out / "summary.csv", summary),
         io.write_text(out / "summary.md", summary_markdown(summary, runs, skipped, batch_dir)),
         io.write_csv(out / "table1.csv", table),
@@ -312,9 +321,6 @@ def write_report(
         )
         written.append(io.write_text(out / "corridor.md", head + records_tables(sumo_records)))
     if figures:
-        bases = tuple(
-            dict.fromkeys((Path.cwd(), batch_dir.resolve(), *batch_dir.resolve().parents))
-        )
         written += write_figures(runs, out / "figures", bases)
     return written
 
@@ -353,11 +359,6 @@ def report_main(batch_dir: Path | str) -> int:
     batch_dir = Path(batch_dir)
     written = write_report(batch_dir)
     pngs = sum(p.suffix == ".png" for p in written)
-    print(
-        f"wrote {batch_dir / 'report'}/: summary.csv, summary.md, table1.md, table1.csv, "
-        f"controllers.md, controllers.csv"
-        + (", traffic.md, traffic.csv" if any(p.name == "traffic.md" for p in written) else "")
-        + (", corridor.md" if any(p.name == "corridor.md" for p in written) else "")
-        + f" and {pngs} figures"
-    )
+    tables = ", ".join(p.name for p in written if p.suffix != ".png")
+    print(f"wrote {batch_dir / 'report'}/: {tables} and {pngs} figures")
     return 0

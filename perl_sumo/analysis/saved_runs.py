@@ -17,6 +17,7 @@ from typing import Any
 import pandas as pd
 
 from perl_sumo.analysis import safety
+from perl_sumo.analysis.penetration import is_cav_record
 from perl_sumo.analysis.tables import controller_order
 from perl_sumo.errors import ConfigError
 from perl_sumo.records.files import read_records, run_folders
@@ -117,7 +118,7 @@ def load_runs(
     for folder, record in found.items():
         run = SavedRun(folder, record, flatten(record.get(PARAMS) or {}))
         run.metrics.update(numbers(record.get(METRICS)))
-        if run.steps_path.exists():
+        if run.steps_path.exists() and not is_cav_record(record):  # CAVs: not one platoon's
             try:
                 steps = pd.read_parquet(run.steps_path)
                 extended = safety.extended_metrics(steps, safety.log_dt_s(steps), vehicle_length_m)

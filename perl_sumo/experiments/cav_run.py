@@ -175,6 +175,7 @@ def run_cav_into(
     if message:
         record["message"] = message
     record["metrics"] = metrics
+    assert scenario.sumo is not None
     simulated_s = (
         round((scenario.sumo.depart_s + scenario.duration_s) / scenario.dt_s) * scenario.dt_s
     )

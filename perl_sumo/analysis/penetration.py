@@ -1,0 +1,248 @@
+"""The numbers of a penetration study (CAV traffic at a share of the demand): one row per run, and
+each KPI against the share with its 95% confidence interval over seeds.
+
+A run is a CAV-traffic run (:mod:`perl_sumo.experiments.cav_run`): its record's ``traffic``
+(SUMO's tripinfo of every vehicle and of the CAVs, the ``kpi_edges``' edgeData), its metrics
+(collisions, near misses, platoons formed) and its step log (one row per CAV and step,
+``platoon_id``, ``role``). :func:`run_row` reads one run; :func:`share_table` groups the rows by
+scenario, demand, controller and share. The reference run (no CAV: share 0, controller
+``reference``) is the share-0 point of every controller.
+
+Energy with the air-drag reduction of a platoon position (SUMO does not model it; its emission
+model, HBEFA, sees only speed and acceleration): every CAV's tractive energy at the wheels,
+``E = sum max(0, m a v + m g c_r v + rho/2 c_d A (1 - r) v^3) dt``, with ``r`` the air-drag
+reduction of its position in its platoon (:class:`DragModel`: the leader of a platoon of two or
+more, the first, second and later followers; joining, leaving and free CAVs 0), beside the
+same sum with ``r = 0``; their difference is the saving the platoon's slipstream gives. The
+default factors are illustrative values of the order reported for passenger cars at gaps below
+one car length; give your own (:func:`run_row`'s ``drag``) for another vehicle or spacing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from perl_sumo.records.schema import STEPS
+
+SHARE = "sumo.cavs.share"
+DEMAND = "sumo.demand_scale"
+REFERENCE = "reference"
+GRAVITY_MPS2 = 9.81
+"""Standard gravity [m/s^2]."""
+PLATOON_ROLES = ("leader", "follower")
+"""The roles of a CAV in a platoon (not joining, leaving or free)."""
+
+KPIS = {
+    "mean_travel_time_s": "mean travel time [s]",
+    "mean_time_loss_s": "mean delay (time loss) [s]",
+    "section_flow_veh_per_h": "section flow [veh/h]",
+    "co2_g_per_vehicle": "CO2 per vehicle [g]",
+    "co2_g_per_km": "CO2 per vehicle-km [g/km]",
+    "energy_kj_per_km": "CAV wheel energy [kJ/km]",
+    "drag_saving_pct": "CAV energy saved by air drag [%]",
+    "platoon_time_share": "share of CAV time in a platoon",
+    "platoons_formed": "platoons formed",
+    "collisions": "collisions (SUMO)",
+    "near_miss_steps": "near-miss steps",
+}
+"""The KPIs of :func:`share_table` and their labels."""
+
+
+@dataclass(frozen=True)
+class DragModel:
+    """A CAV's longitudinal resistance and the air-drag reduction of its platoon position."""
+
+    mass_kg: float = 1500.0
+    """Vehicle mass [kg]."""
+    rolling_resistance: float = 0.01
+    """Rolling resistance coefficient c_r [-]."""
+    drag_coefficient: float = 0.3
+    """Air-drag coefficient c_d of a vehicle driving alone [-]."""
+    frontal_area_m2: float = 2.2
+    """Frontal area A [m^2]."""
+    air_density_kgpm3: float = 1.2
+    """Air density rho [kg/m^3]."""
+    leader_reduction: float = 0.05
+    """Air-drag reduction of a platoon's leader (the follower's wake behind it) [-]."""
+    follower_reductions: tuple[float, ...] = (0.3, 0.35, 0.4)
+    """Air-drag reduction of the first, second, ... follower; the last holds for those behind
+    [-]."""
+
+    def __post_init__(self) -> None:
+        for key in ("mass_kg", "drag_coefficient", "frontal_area_m2", "air_density_kgpm3"):
+            if not getattr(self, key) > 0:
+                raise ValueError(f"DragModel.{key} must be > 0, got {getattr(self, key)}")
+        if not self.rolling_resistance >= 0:
+            raise ValueError(
+                f"DragModel.rolling_resistance must be >= 0, got {self.rolling_resistance}"
+            )
+        if not self.follower_reductions:
+            raise ValueError("DragModel.follower_reductions: give at least one factor")
+        for r in (self.leader_reduction, *self.follower_reductions):
+            if not 0 <= r < 1:
+                raise ValueError(f"DragModel: a reduction must be within [0, 1), got {r}")
+
+    def reduction(self, position: np.ndarray) -> np.ndarray:
+        """The reduction at platoon ``position`` (-1 not in a platoon, 0 leader, i follower i)."""
+        position = np.asarray(position, int)
+        table = np.array([0.0, self.leader_reduction, *self.follower_reductions])
+        return table[np.clip(position + 1, 0, len(table) - 1)]
+
+    def energy_j(self, v: np.ndarray, a: np.ndarray, r: np.ndarray, dt_s: float) -> float:
+        """The tractive energy at the wheels of speeds ``v`` [m/s], accelerations ``a``
+        [m/s^2] and reductions ``r`` over steps of ``dt_s`` [J]; braking recovers nothing."""
+        m = self.mass_kg
+        drag = 0.5 * self.air_density_kgpm3 * self.drag_coefficient * self.frontal_area_m2
+        power = m * a * v + m * GRAVITY_MPS2 * self.rolling_resistance * v + drag * (1 - r) * v**3
+        return float(np.clip(power, 0.0, None).sum() * dt_s)
+
+
+def is_cav_record(record: Mapping[str, Any]) -> bool:
+    """Whether a saved run is CAV traffic (its scenario has ``sumo.cavs``)."""
+    sumo = (record.get("config") or {}).get("scenario", {}).get("sumo") or {}
+    return bool(sumo.get("cavs"))
+
+
+def platoon_positions(steps: pd.DataFrame) -> np.ndarray:
+    """Each row's position in its platoon: -1 (joining, leaving, free), 0 the leader, i the
+    i-th follower (by the platoon's coordinate ``p_m``, front first) of a platoon of two or
+    more in that step."""
+    out = np.full(len(steps), -1, dtype=int)
+    member = steps["role"].isin(PLATOON_ROLES).to_numpy() & (steps["platoon_id"] != "").to_numpy()
+    if not member.any():
+        return out
+    part = steps.loc[member, ["time_s", "platoon_id", "p_m"]]
+    rank = part.groupby(["time_s", "platoon_id"], sort=False)["p_m"].rank(
+        ascending=False, method="first"
+    )
+    size = part.groupby(["time_s", "platoon_id"], sort=False)["p_m"].transform("size")
+    pos = (rank.to_numpy() - 1).astype(int)
+    pos[size.to_numpy() < 2] = -1
+    out[np.flatnonzero(member)] = pos
+    return out
+
+
+def section_flow(traffic: Mapping[str, Any]) -> float:
+    """The flow of the last ``kpi_edges`` edge (SUMO's edgeData ``flow``) [veh/h]; NaN without."""
+    edges = traffic.get("edges") or []
+    if not edges:
+        return math.nan
+    value = edges[-1].get("flow_veh_per_h", math.nan)
+    return float(value) if value is not None else math.nan
+
+
+def run_row(run_dir: Path, record: Mapping[str, Any], drag: DragModel | None = None) -> dict:
+    """One run's identity and KPIs (module doc): trip KPIs of every vehicle, the section flow,
+    CO2 per vehicle, the CAVs' energy with and without the air-drag reduction, platoons."""
+    drag = drag or DragModel()
+    params = record.get("params") or {}
+    traffic = record.get("traffic") or {}
+    every = traffic.get("all") or {}
+    metrics = record.get("metrics") or {}
+    vehicles = float(every.get("vehicles", math.nan) or math.nan)
+    row = {
+        "scenario": record["scenario"],
+        "controller": record["controller"],
+        "error": record["error"],
+        "seed": int(record["seed"]),
+        "demand": float(params.get(DEMAND, 1.0)),
+        "share": float(params.get(SHARE, math.nan)),
+        "status": str(record["status"]),
+        "mean_travel_time_s": float(every.get("mean_travel_time_s", math.nan)),
+        "mean_time_loss_s": float(every.get("mean_time_loss_s", math.nan)),
+        "section_flow_veh_per_h": section_flow(traffic),
+        "co2_g_per_vehicle": float(every.get("co2_g", math.nan)) / vehicles,
+        "co2_g_per_km": float(every.get("co2_g", math.nan))
+        / float(every.get("distance_km", math.nan) or math.nan),
+        "vehicles": vehicles,
+    }
+    for key in ("collisions", "cav_collisions", "background_collisions", "near_miss_steps"):
+        row[key] = float(metrics.get(key, math.nan))
+    row["platoons_formed"] = float(metrics.get("platoons_formed", math.nan))
+    row["mean_platoon_size"] = float(metrics.get("mean_platoon_size", math.nan))
+    row |= _step_numbers(Path(run_dir) / STEPS, drag)
+    return row
+
+
+def _step_numbers(path: Path, drag: DragModel) -> dict[str, float]:
+    """The CAVs' energy (with and without the reduction) and time in a platoon, from the log."""
+    nan = math.nan
+    empty = {"cavs": 0.0, "energy_kj_per_km": nan, "energy_kj_per_km_no_reduction": nan}
+    empty |= {"drag_saving_pct": nan, "platoon_time_share": nan}
+    if not path.is_file():
+        return empty
+    steps = pd.read_parquet(
+        path, columns=["time_s", "vehicle_id", "platoon_id", "role", "p_m", "v_mps", "a_mps2"]
+    )
+    if steps.empty:
+        return empty
+    times = np.unique(steps["time_s"].to_numpy())
+    dt = float(np.median(np.diff(times))) if len(times) > 1 else nan
+    v = steps["v_mps"].to_numpy(float)
+    a = np.nan_to_num(steps["a_mps2"].to_numpy(float))
+    pos = platoon_positions(steps)
+    cavs = float(steps["vehicle_id"].nunique())
+    km = float(v.sum() * dt) / 1e3  # the CAVs' distance in the log
+    with_r = drag.energy_j(v, a, drag.reduction(pos), dt)
+    alone = drag.energy_j(v, a, np.zeros(len(v)), dt)
+    return {
+        "cavs": cavs,
+        "energy_kj_per_km": with_r / km / 1e3 if km > 0 else nan,
+        "energy_kj_per_km_no_reduction": alone / km / 1e3 if km > 0 else nan,
+        "drag_saving_pct": 100.0 * (alone - with_r) / alone if alone > 0 else nan,
+        "platoon_time_share": float((pos >= 0).mean()),
+    }
+
+
+def ci95(values: Iterable[float]) -> tuple[float, float, int]:
+    """Mean, half-width of the 95% confidence interval (Student's t over the values) and the
+    number of values, NaN left out; the half-width is NaN for fewer than two."""
+    x = np.array([v for v in values if not math.isnan(v)], float)
+    n = len(x)
+    if n == 0:
+        return math.nan, math.nan, 0
+    if n == 1:
+        return float(x[0]), math.nan, 1
+    half = float(stats.t.ppf(0.975, n - 1) * x.std(ddof=1) / math.sqrt(n))
+    return float(x.mean()), half, n
+
+
+def share_table(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario, demand, controller and share: every KPI of :data:`KPIS` as mean, 95% CI
+    half-width (``<kpi>_ci``) and seeds (``n``) over the runs that ended ``ok`` or
+    ``collision`` (a collision is counted, its run's KPIs kept); ``runs`` and ``collision_runs``
+    over all. The reference runs (share 0) are the share-0 row of every controller."""
+    if rows.empty:
+        return pd.DataFrame()
+    refs = rows[rows["controller"] == REFERENCE]
+    out = []
+    controllers = [c for c in dict.fromkeys(rows["controller"]) if c != REFERENCE]
+    for (scen, demand), group in rows.groupby(["scenario", "demand"], sort=True):
+        ref = refs[(refs["scenario"] == scen) & (refs["demand"] == demand)]
+        for ctrl in controllers:
+            own = group[group["controller"] == ctrl]
+            for share, runs in pd.concat([ref.assign(share=0.0), own]).groupby("share"):
+                used = runs[runs["status"].isin(("ok", "collision"))]
+                entry: dict[str, Any] = {
+                    "scenario": scen,
+                    "demand": demand,
+                    "controller": ctrl,
+                    "share": share,
+                    "runs": len(runs),
+                    "collision_runs": int((runs["status"] == "collision").sum()),
+                    "formed_runs": int((runs["platoons_formed"] > 0).sum()),
+                }
+                entry["n"] = len(used)
+                for kpi in KPIS:
+                    mean, half, _ = ci95(used[kpi])
+                    entry[kpi], entry[f"{kpi}_ci"] = mean, half
+                out.append(entry)
+    return pd.DataFrame(out)
