@@ -130,13 +130,13 @@ def platoon_positions(steps: pd.DataFrame) -> np.ndarray:
     return out
 
 
-def section_flow(traffic: Mapping[str, Any]) -> float:
-    """The flow of the last ``kpi_edges`` edge (SUMO's edgeData ``flow``) [veh/h]; NaN without."""
-    edges = traffic.get("edges") or []
-    if not edges:
-        return math.nan
-    value = edges[-1].get("flow_veh_per_h", math.nan)
-    return float(value) if value is not None else math.nan
+def section_flow(traffic: Mapping[str, Any], edge: str) -> float:
+    """SUMO's edgeData ``flow`` of ``edge`` (the scenario's last ``kpi_edges`` edge) [veh/h];
+    NaN where it was not written."""
+    for row in traffic.get("edges") or []:
+        if row.get("edge") == edge and row.get("flow_veh_per_h") is not None:
+            return float(row["flow_veh_per_h"])
+    return math.nan
 
 
 def run_row(run_dir: Path, record: Mapping[str, Any], drag: DragModel | None = None) -> dict:
@@ -158,7 +158,7 @@ def run_row(run_dir: Path, record: Mapping[str, Any], drag: DragModel | None = N
         "status": str(record["status"]),
         "mean_travel_time_s": float(every.get("mean_travel_time_s", math.nan)),
         "mean_time_loss_s": float(every.get("mean_time_loss_s", math.nan)),
-        "section_flow_veh_per_h": section_flow(traffic),
+        "section_flow_veh_per_h": section_flow(traffic, _last_kpi_edge(record)),
         "co2_g_per_vehicle": float(every.get("co2_g", math.nan)) / vehicles,
         "co2_g_per_km": float(every.get("co2_g", math.nan))
         / float(every.get("distance_km", math.nan) or math.nan),
@@ -170,6 +170,12 @@ def run_row(run_dir: Path, record: Mapping[str, Any], drag: DragModel | None = N
     row["mean_platoon_size"] = float(metrics.get("mean_platoon_size", math.nan))
     row |= _step_numbers(Path(run_dir) / STEPS, drag)
     return row
+
+
+def _last_kpi_edge(record: Mapping[str, Any]) -> str:
+    sumo = (record.get("config") or {}).get("scenario", {}).get("sumo") or {}
+    edges = sumo.get("kpi_edges") or []
+    return str(edges[-1]) if edges else ""
 
 
 def _step_numbers(path: Path, drag: DragModel) -> dict[str, float]:
