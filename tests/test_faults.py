@@ -17,7 +17,6 @@ import pyarrow.parquet as pq
 import pytest
 
 from perl_sumo import load_config
-from perl_sumo.cli import main
 from perl_sumo.experiments.batch import expand, run_batch
 from perl_sumo.records import status as st
 
@@ -339,23 +338,7 @@ def _limited(limit_bytes):
     return pre
 
 
-@pytest.mark.parametrize("command", ["run", "batch"])
-def test_a_file_size_limit_is_one_line_naming_the_file(tmp_path, command):
-    cfg, out = _file(tmp_path, BASE.replace("duration_s: 1.0", "duration_s: 10.0")), tmp_path / "o"
-    argv = (
-        ["run", cfg, "--scenario", "s", "--controller", "mpc", "--out", out]
-        if command == "run"
-        else ["batch", cfg, "--out", out]
-    )
-    proc = _cli(*argv, env={"PYTHONDONTWRITEBYTECODE": "1"}, preexec_fn=_limited(2000))
-    assert proc.returncode in (2, 3), proc.stderr
-    if proc.returncode == 2:
-        _one_line(proc.stderr, r"file too large|record\.json|steps\.parquet")
-    else:  # the batch recorded its runs as failed (a record fits, its step log does not)
-        assert re.search(r"\d+ failed", proc.stdout) and "Traceback" not in proc.stderr
-    assert {p.name for p in tmp_path.iterdir()} == {"f.yaml", "o"}
-    for rec_path in _records(out) if out.is_dir() else []:
-        assert json.loads(rec_path.read_text())["status"] != "ok"  # never a false ok
+# A file-size limit: test_faults_escapes.py (our own files and SUMO's, run and batch).
 
 
 @pytest.mark.parametrize("command", ["run", "batch", "paper"])
@@ -377,17 +360,19 @@ def test_out_that_is_a_file_is_one_line(tmp_path, command):
     ]
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
 def test_a_read_only_out_is_one_line(tmp_path):
     out = tmp_path / "ro"
     out.mkdir()
     out.chmod(0o555)
+    if os.access(out, os.W_OK):  # root writes into read-only folders, not into sysfs
+        out = Path("/sys/perl_sumo_read_only_out")
     try:
         proc = _cli("batch", _file(tmp_path), "--out", out)
     finally:
-        out.chmod(0o755)
+        (tmp_path / "ro").chmod(0o755)
     assert proc.returncode == 2
-    _one_line(proc.stderr, r"Permission denied")
+    line = _one_line(proc.stderr, r"Permission denied|Operation not permitted|Read-only file")
+    assert str(out) in line and not out.exists()
 
 
 def test_files_get_the_users_umask(tmp_path):
@@ -453,12 +438,12 @@ def test_an_output_path_outside_out_is_refused(tmp_path):
     ],
     ids=["seed-minus-1", "paper-seed-minus-1", "jobs-0", "jobs-minus-3"],
 )
-def test_bad_options_are_one_line(tmp_path, capsys, argv, culprit):
+def test_bad_options_are_one_line(tmp_path, argv, culprit):
     out = tmp_path / "o"
     cfg = _file(tmp_path, BASE + "paper: {scenarios: [s], errors: [none], controllers: [mpc]}\n")
-    code = main([a.format(cfg=cfg, out=out) for a in argv])
-    assert code == 2
-    _one_line(capsys.readouterr().err, culprit)
+    proc = _cli(*[a.format(cfg=cfg, out=out) for a in argv])  # what a user sees, logging too
+    assert proc.returncode == 2 and proc.stdout == ""
+    _one_line(proc.stderr, culprit)
     assert not out.exists()
 
 

@@ -287,7 +287,7 @@ def write_report(
     batch_dir = Path(batch_dir)
     if not has_runs(batch_dir):
         raise ConfigError(no_runs(batch_dir))
-    out = batch_dir / "report"
+    out = io.inside(batch_dir, "report")  # a link to elsewhere is refused, never followed
     runs, skipped = load_runs(batch_dir, vehicle_length_m)
     if not runs:
         raise ConfigError(f"{batch_dir}: no readable run record ({len(skipped)} unreadable)")
@@ -321,7 +321,7 @@ def write_report(
         )
         written.append(io.write_text(out / "corridor.md", head + records_tables(sumo_records)))
     if figures:
-        written += write_figures(runs, out / "figures", bases)
+        written += write_figures(runs, io.inside(out, "figures"), bases)
     return written
 
 

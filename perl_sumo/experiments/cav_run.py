@@ -32,10 +32,16 @@ from pathlib import Path
 
 import sumolib
 
+from perl_sumo import io
 from perl_sumo.analysis.traffic import traffic_summary
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.cav_traffic import check_cav_run, run_cav_traffic
-from perl_sumo.experiments.run_files import write_steps
+from perl_sumo.experiments.run_files import (
+    SUMO_OUTPUTS,
+    clear_run,
+    publish_sumo_outputs,
+    write_steps,
+)
 from perl_sumo.records import status as st
 from perl_sumo.records.schema import STEPS
 from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, Scenario
@@ -195,25 +201,40 @@ def run_cav_folder(
     config_path: Path,
     folder: Path,
     record: dict,
-    sumo_outputs: dict[str, str],
+    strict: bool = False,
 ) -> Exception | None:
-    """:func:`run_cav_into`, SUMO's outputs then renamed from ``run.<name>`` to their names
-    (``sumo_outputs``: name -> the record's output key) and listed, the record's ``traffic``
-    read from them; returns the exception that failed the run (recorded ``failed`` with its
-    traceback), or None. The record is the caller's to write."""
+    """:func:`run_cav_into` into ``folder`` (an earlier run's outputs removed first), SUMO's
+    outputs then published whole (:func:`~perl_sumo.experiments.run_files.
+    publish_sumo_outputs`) and the record's ``traffic`` read from them; returns the exception
+    that failed the run (recorded ``failed`` with its traceback), or None. With ``strict``, bad
+    input (:class:`ConfigError`) is raised, as is an output folder without room, and the
+    folder cleared: no record. The record is the caller's to write."""
     problem: Exception | None = None
     cav_ids: list[str] = []
+    clear_run(folder)
+    (folder / EVENTS).unlink(missing_ok=True)
+    stop: Exception | None = None
     try:
         args = (controller, error, error_name, seed, config_path)
         cav_ids = run_cav_into(scenario, *args, folder, record)
     except Exception as exc:  # recorded, and the other runs go on
         problem = exc
+        if (strict and isinstance(exc, ConfigError)) or io.no_room(exc):
+            stop = exc
         record["status"] = st.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
         record["message"] = traceback.format_exc()
-    for name, key in sumo_outputs.items():
-        if (folder / f"run.{name}").exists():
-            (folder / f"run.{name}").rename(folder / name)
-            record["outputs"][key] = name
+    if stop is None:
+        stop = publish_sumo_outputs(folder, record)
+    if stop is not None:  # the user's to fix (input, or room): no record, no outputs
+        clear_run(folder)
+        (folder / EVENTS).unlink(missing_ok=True)
+        for name in SUMO_OUTPUTS:
+            (folder / f"run.{name}").unlink(missing_ok=True)
+        (folder / "run.traffic.add.xml").unlink(missing_ok=True)
+        raise stop
+    if "steps" not in record["outputs"]:  # cut short or failed: no events without the log
+        (folder / EVENTS).unlink(missing_ok=True)
+        record["outputs"].pop("events", None)
     (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
     if "tripinfo" in record["outputs"]:
         record["traffic"] = cav_traffic(folder, record["outputs"], cav_ids)

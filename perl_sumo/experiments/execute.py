@@ -36,6 +36,7 @@ import shutil
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -44,8 +45,13 @@ from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.analysis.traffic import traffic_summary
 from perl_sumo.errors import ConfigError
-from perl_sumo.experiments.cav_run import EVENTS, is_cav, run_cav_folder
-from perl_sumo.experiments.run_files import write_steps
+from perl_sumo.experiments.cav_run import is_cav, run_cav_folder
+from perl_sumo.experiments.run_files import (
+    SUMO_OUTPUTS,
+    clear_run,
+    publish_sumo_outputs,
+    write_steps,
+)
 from perl_sumo.experiments.runner import RunResult, run
 from perl_sumo.platoon.plant import Plant
 from perl_sumo.records import schema
@@ -58,14 +64,6 @@ from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.setup import sumo_plant
 
 PLANTS = ("sumo", "pointmass")
-SUMO_OUTPUTS = {
-    "fcd.xml": "fcd",
-    "fcd.xml.gz": "fcd",
-    "collisions.xml": "collisions",
-    "tripinfo.xml": "tripinfo",
-    "edgedata.xml": "edgedata",
-}
-"""SUMO's output files in a run's folder, and their key in the record's ``outputs``."""
 REFERENCE = "reference"
 """The controller name of the no-platoon reference run (:func:`reference_spec`)."""
 REFERENCE_LOOP = "sumo:krauss:native"
@@ -241,29 +239,27 @@ def run_into(spec: RunSpec, folder: Path, strict: bool = False) -> dict:
     Writes ``steps.parquet``, in SUMO ``fcd.xml[.gz]`` and ``collisions.xml`` and, last,
     ``record.json``. An exception inside the run is recorded as ``failed`` (status and
     traceback), not raised; with ``strict``, a :class:`ConfigError` (bad input, e.g. a SUMO
-    file that does not validate) is raised again once the record is written. The SUMO plant
+    file that does not validate) is raised again and no record is written (bad input found
+    before the plant is built leaves an earlier run in ``folder`` untouched). The SUMO plant
     is closed whatever happens, so that another run can start in the same process (``paper``,
     a reused batch worker and a dask worker run many runs in sequence).
     """
-    record, _, problem = run_into_result(spec, folder)
-    if strict and isinstance(problem, ConfigError):
-        raise problem
-    return record
+    return run_into_result(spec, folder, strict)[0]
 
 
-def run_into_result(spec: RunSpec, folder: Path) -> tuple[dict, RunResult | None, Exception | None]:
+def run_into_result(
+    spec: RunSpec, folder: Path, strict: bool = False
+) -> tuple[dict, RunResult | None, Exception | None]:
     """:func:`run_into` for the Python API: the record, the loop's :class:`RunResult` (``None``
     when the run failed before it ended) and the exception that failed it (``None`` if none),
-    the record written in every case."""
+    the record written unless :func:`run_into` would raise."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    for name in (RECORD, STEPS, EVENTS, *SUMO_OUTPUTS):  # an earlier run's outputs mislead
-        (folder / name).unlink(missing_ok=True)
     record = base_record(spec)
     t0 = time.perf_counter()
     if is_cav(spec.scenario):  # CAV traffic: many platoons (cav_run), not the one-platoon plant
         args = (spec.controller, spec.error, spec.error_name, spec.seed, Path(spec.config_path))
-        failure = run_cav_folder(spec.scenario, *args, folder, record, SUMO_OUTPUTS)
+        failure = run_cav_folder(spec.scenario, *args, folder, record, strict)
         record["wall_time_s"] = time.perf_counter() - t0
         record["peak_rss_mb"] = peak_rss_mb()
         write_record(folder, record)
@@ -271,7 +267,9 @@ def run_into_result(spec: RunSpec, folder: Path) -> tuple[dict, RunResult | None
     plant: Plant | None = None
     sim: SumoPlant | None = None  # the same plant, when it is SUMO's
     result: RunResult | None = None
-    problem: Exception | None = None
+    problem: Exception | None = None  # what failed the run (recorded)
+    stop: Exception | None = None  # bad input (strict), or an output folder without room
+    cleared = False  # whether an earlier run's outputs have been removed
     try:
         reference = spec.controller == REFERENCE
         controller = REFERENCE_LOOP if reference else spec.controller
@@ -279,6 +277,8 @@ def run_into_result(spec: RunSpec, folder: Path) -> tuple[dict, RunResult | None
             raise ConfigError("the reference run needs the SUMO plant (a sumo block)")
         sim = _sumo_plant(spec, folder, controller, reference) if spec.plant == "sumo" else None
         plant = sim if sim is not None else PointMassPlant.from_scenario(spec.scenario)
+        # only now: bad input found above leaves an earlier run in the folder as it was
+        cleared = clear_run(folder)
         t_loop = time.perf_counter()
         result = run(spec.scenario, controller, spec.error, spec.seed, spec.error_name, plant=plant)
         loop_wall_s = time.perf_counter() - t_loop - result.timing.get("finish", 0.0)
@@ -318,15 +318,24 @@ def run_into_result(spec: RunSpec, folder: Path) -> tuple[dict, RunResult | None
         record["realtime_factor"] = simulated_s / control_wall_s if control_wall_s > 0 else math.nan
     except Exception as exc:  # recorded, and the other runs go on
         problem = exc
+        if (strict and isinstance(exc, ConfigError)) or io.no_room(exc):
+            stop = exc
+        if stop is None or cleared:  # bad input found before the plant: the folder as it was
+            cleared = clear_run(folder)
         record["status"] = st.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
         record["message"] = traceback.format_exc()
     finally:
         if plant is not None:  # runner.run closes it too; this covers a failure before that
             plant.close()
-    for name, key in SUMO_OUTPUTS.items():
-        if (folder / f"run.{name}").exists():
-            (folder / f"run.{name}").rename(folder / name)
-            record["outputs"][key] = name
+    if stop is None:
+        stop = publish_sumo_outputs(folder, record)
+    if stop is not None:  # the user's to fix (input, or room): no record, no outputs
+        if cleared:
+            clear_run(folder)
+        for name in SUMO_OUTPUTS:
+            (folder / f"run.{name}").unlink(missing_ok=True)
+        (folder / "run.traffic.add.xml").unlink(missing_ok=True)
+        raise stop
     (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
     if "tripinfo" in record["outputs"]:
         platoon = [] if plant is None else [str(i) for i in plant.ids]
@@ -354,8 +363,10 @@ def publish(runs_dir: Path, spec: RunSpec, partial: Path) -> None:
     partial.rename(final)
 
 
-def execute(spec: RunSpec, runs_dir: Path) -> dict:
-    """Run ``spec`` into ``runs_dir/.<id>.partial`` and move it to ``runs_dir/<id>`` when done.
+def execute(spec: RunSpec, runs_dir: Path, publishing: Callable[[], bool] = lambda: True) -> dict:
+    """Run ``spec`` into ``runs_dir/.<id>.partial`` and move it to ``runs_dir/<id>`` when done,
+    if ``publishing()`` still says so then (else the partial folder is removed and
+    :class:`Unpublished` raised: a local worker whose batch process died).
 
     Returns the record; an exception is recorded as ``failed``.
     """
@@ -363,8 +374,15 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
     record = run_into(spec, partial)
+    if not publishing():
+        shutil.rmtree(partial, ignore_errors=True)
+        raise Unpublished(f"{spec.run_id}: not published (its batch process is gone)")
     publish(runs_dir, spec, partial)
     return record
+
+
+class Unpublished(RuntimeError):
+    """A finished run that was not published (:func:`execute`'s ``publishing`` said no)."""
 
 
 def write_run(runs_dir: Path, spec: RunSpec, files: dict[str, bytes]) -> None:

@@ -7,12 +7,14 @@ The folder looks like one batch run folder (:mod:`perl_sumo.experiments.execute`
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import tempfile
 from pathlib import Path
 
 from perl_sumo.errors import ConfigError, did_you_mean, show
+from perl_sumo.experiments import lock
 from perl_sumo.experiments.cav_run import check_cav_spec, is_cav
 from perl_sumo.experiments.execute import RunSpec, choose_plant, run_into, run_into_result
 from perl_sumo.experiments.runner import RunResult
@@ -67,10 +69,22 @@ def run_one(
     """Run one configuration into the folder ``out``; return its record.
 
     Bad input (an unknown scenario, error, controller or plant, a SUMO file that does not
-    validate) raises :class:`ConfigError`; any other failure is in the record.
+    validate) raises :class:`ConfigError` and writes no record; any other failure is in the
+    record. ``out`` is locked while the run writes it
+    (:mod:`perl_sumo.experiments.lock`): a second run into it is refused with a
+    :class:`ConfigError` naming the holder.
     """
     spec = run_spec(cfg, scenario_name, controller, error_name, seed, plant, gui)
-    return run_into(spec, Path(out), strict=True)
+    out = Path(out)
+    created = not out.exists()
+    try:
+        with lock.holding(out, remove=True):  # a second run into it is refused, not lost
+            return run_into(spec, out, strict=True)
+    except (ConfigError, OSError):
+        if created:  # bad input (or no room to write) leaves no folder behind
+            with contextlib.suppress(OSError):
+                out.rmdir()
+        raise
 
 
 def run(
@@ -151,7 +165,8 @@ def run(
         str(base),
     )
     if out is not None:
-        return _run_folder(spec, Path(out))
+        with lock.holding(Path(out), remove=True):  # as perl-sumo run: a second run is refused
+            return _run_folder(spec, Path(out))
     with tempfile.TemporaryDirectory(prefix="perl-sumo-") as tmp:  # removed with the outputs
         return _run_folder(spec, Path(tmp))
 
@@ -159,7 +174,7 @@ def run(
 def _run_folder(spec: RunSpec, folder: Path) -> RunResult:
     """Run ``spec`` into ``folder`` (:func:`run_into_result`); the result with its record's
     status, metrics and traffic KPIs."""
-    record, result, problem = run_into_result(spec, folder)
+    record, result, problem = run_into_result(spec, folder, strict=True)
     if problem is not None:
         raise problem
     assert result is not None  # no exception: the loop ended
