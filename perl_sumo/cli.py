@@ -116,6 +116,11 @@ def _run(args: argparse.Namespace) -> int:
         if "CAE_p" in m
         else ""
     )
+    if "platoons_formed" in m:  # CAV traffic
+        numbers = (
+            f": {m['cavs']:.0f} CAVs, {m['platoons_formed']:.0f} platoons formed, "
+            f"{m['collisions']:.0f} collisions in SUMO, {m['near_miss_steps']:.0f} near-miss steps"
+        )
     print(f"{clip(record['status'], 200)}{numbers}; wrote {args.out}/record.json and its run")
     return st.exit_code([record["status"]])
 

@@ -77,7 +77,8 @@ def test_run_writes_the_folder_of_a_cav_traffic_run(tmp_path, capsys):
     trips = list(sumolib.xml.parse(str(out / "tripinfo.xml"), "tripinfo"))
     assert record["traffic"]["all"]["vehicles"] == len(trips)
     assert {e["edge"] for e in record["traffic"]["edges"]} == {"main_0", "main_accel"}
-    assert "wrote" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert f"{len(cavs)} CAVs" in printed and "platoons formed" in printed
 
 
 @pytest.mark.parametrize(
