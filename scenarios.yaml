@@ -51,11 +51,14 @@ scenarios:
     followers: 4
     spacing_m: 20.0
     leader: {profile: sumo, speed_mps: 33.33}   # the speed the SUMO baselines are matched at
+    # physical followers: the cav vType's accel, decel and emergencyDecel bound the plant
+    vehicle_limits: {enabled: true, a_max_mps2: 3.0, decel_mps2: 5.0, emergency_decel_mps2: 9.0}
     sumo:
       sumocfg: sumo_scenarios/corridor/corridor.sumocfg
       depart_s: 60.0
       depart_lane: 0
       kpi_edges: [main_0, main_accel, main_1, main_decel]   # SUMO edgeData: flow, speed, density
+      kpi_sections: [main_1, main_decel]   # section flows [veh/h]: after the merge, before the exit
 
   # A signalised urban arterial in SUMO traffic: 2.6 km, 50 km/h, two lanes per direction, four
   # fixed-time lights (cycle 80 s) with side streets, cars and trucks. The free leader stops at
@@ -67,11 +70,14 @@ scenarios:
     followers: 4
     spacing_m: 20.0
     leader: {profile: sumo, speed_mps: 13.89}   # the speed the SUMO baselines are matched at
+    # physical followers: the cav vType's accel, decel and emergencyDecel bound the plant
+    vehicle_limits: {enabled: true, a_max_mps2: 3.0, decel_mps2: 5.0, emergency_decel_mps2: 9.0}
     sumo:
       sumocfg: sumo_scenarios/arterial/arterial.sumocfg
       depart_s: 300.0
       depart_lane: 0
       kpi_edges: [east_1, east_2, east_3]   # SUMO edgeData: flow, speed, density
+      kpi_sections: [east_2, east_3]   # section flows [veh/h]
 
   # The two corridors under a time-gap spacing policy (desired spacing s0 + L + h v, here
   # 3 + 5 + 1.0 v m): the MPC's references and the SUMO baselines' vTypes (minGap 3 m) follow
@@ -85,11 +91,14 @@ scenarios:
     spacing_policy: {kind: time_gap, s0_m: 3.0, time_gap_s: 1.0}
     mpc: {limits: {d_min_m: 7.6, d_max_m: 60.0}}
     leader: {profile: sumo, speed_mps: 33.33}
+    # physical followers: the cav vType's accel, decel and emergencyDecel bound the plant
+    vehicle_limits: {enabled: true, a_max_mps2: 3.0, decel_mps2: 5.0, emergency_decel_mps2: 9.0}
     sumo:
       sumocfg: sumo_scenarios/corridor/corridor.sumocfg
       depart_s: 60.0
       depart_lane: 0
       kpi_edges: [main_0, main_accel, main_1, main_decel]   # SUMO edgeData: flow, speed, density
+      kpi_sections: [main_1, main_decel]   # section flows [veh/h]: after the merge, before the exit
 
   arterial-tg:
     description: "arterial with a time-gap policy (s0 3 m, h 1 s): 21.9 m at 13.9 m/s, 8 m stopped"
@@ -99,11 +108,14 @@ scenarios:
     spacing_policy: {kind: time_gap, s0_m: 3.0, time_gap_s: 1.0}
     mpc: {limits: {d_min_m: 7.6, d_max_m: 30.0}}
     leader: {profile: sumo, speed_mps: 13.89}
+    # physical followers: the cav vType's accel, decel and emergencyDecel bound the plant
+    vehicle_limits: {enabled: true, a_max_mps2: 3.0, decel_mps2: 5.0, emergency_decel_mps2: 9.0}
     sumo:
       sumocfg: sumo_scenarios/arterial/arterial.sumocfg
       depart_s: 300.0
       depart_lane: 0
       kpi_edges: [east_1, east_2, east_3]   # SUMO edgeData: flow, speed, density
+      kpi_sections: [east_2, east_3]   # section flows [veh/h]
 
   # CAV traffic (sumo.cavs): a share of the background demand are CAVs that form platoons, each
   # platoon under its own MPC and every CAV's own residual learner; SUMO runs from its begin for

@@ -65,6 +65,8 @@ def test_run_writes_the_folder_of_a_cav_traffic_run(tmp_path, capsys):
         "collisions": "collisions.xml",
         "tripinfo": "tripinfo.xml",
         "edgedata": "edgedata.xml",
+        "netdata": "netdata.xml",
+        "netemissions": "netemissions.xml",
     }
     steps = pd.read_parquet(out / "steps.parquet")
     events = pd.read_parquet(out / "events.parquet")
@@ -77,6 +79,8 @@ def test_run_writes_the_folder_of_a_cav_traffic_run(tmp_path, capsys):
     trips = list(sumolib.xml.parse(str(out / "tripinfo.xml"), "tripinfo"))
     assert record["traffic"]["all"]["vehicles"] == len(trips)
     assert {e["edge"] for e in record["traffic"]["edges"]} == {"main_0", "main_accel"}
+    # the measurement window starts at depart_s (40 s): the warm-up is left out
+    assert record["traffic"]["window"]["begin_s"] == 40.0
     printed = capsys.readouterr().out
     assert f"{len(cavs)} CAVs" in printed and "platoons formed" in printed
 

@@ -33,7 +33,7 @@ from pathlib import Path
 import sumolib
 
 from perl_sumo import io
-from perl_sumo.analysis.traffic import traffic_summary
+from perl_sumo.analysis.traffic_window import traffic_summary
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.cav_traffic import check_cav_run, run_cav_traffic
 from perl_sumo.experiments.run_files import (
@@ -119,7 +119,9 @@ def _sumo_run(scenario: Scenario, folder: Path, seed: int) -> tuple[SumoRun, Pat
     """SUMO's settings of the run: its outputs next to ``folder / "run"``, the demand scale."""
     assert scenario.sumo is not None
     stem = folder / "run"
-    traffic = TrafficOutputs(edges=tuple(scenario.sumo.kpi_edges))
+    traffic = TrafficOutputs(
+        edges=tuple(scenario.sumo.kpi_edges), network=True, period_s=scenario.sumo.kpi_period_s
+    )
     files = traffic_files(stem, traffic)
     write_additional(traffic, files)
     extra: tuple[str, ...] = ()
@@ -237,14 +239,25 @@ def run_cav_folder(
         record["outputs"].pop("events", None)
     (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
     if "tripinfo" in record["outputs"]:
-        record["traffic"] = cav_traffic(folder, record["outputs"], cav_ids)
+        record["traffic"] = cav_traffic(scenario, folder, record["outputs"], cav_ids)
     return problem
 
 
-def cav_traffic(folder: Path, outputs: dict, cav_ids: list[str]) -> dict:
-    """The record's ``traffic`` of a CAV-traffic run: every vehicle's (``all``), the CAVs'
-    (``cavs``; none at share 0) and the ``kpi_edges``' (``edges``)."""
-    out = traffic_summary(folder, outputs, cav_ids)
+def cav_traffic(scenario: Scenario, folder: Path, outputs: dict, cav_ids: list[str]) -> dict:
+    """The record's ``traffic`` of a CAV-traffic run
+    (:func:`~perl_sumo.analysis.traffic_window.traffic_summary`): every vehicle's (``all``), the
+    CAVs' (``cavs``; none at share 0), the ``kpi_edges``' (``edges``) and the measurement
+    ``window`` from ``sumo.depart_s`` (the warm-up before it left out; ``kpi_window_s`` long,
+    ``kpi_sections``' flows)."""
+    assert scenario.sumo is not None
+    out = traffic_summary(
+        folder,
+        outputs,
+        cav_ids,
+        control_start_s=scenario.sumo.depart_s,
+        window_length_s=scenario.sumo.kpi_window_s,
+        sections=scenario.sumo.kpi_sections,
+    )
     if "platoon" in out:
         out["cavs"] = out.pop("platoon")
     return out

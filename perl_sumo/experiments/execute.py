@@ -17,7 +17,7 @@ so every run leaves the same files, whichever command started it:
   under the key ``status`` of the file's metadata;
 - in SUMO, SUMO's own ``fcd.xml[.gz]``, ``collisions.xml``, ``tripinfo.xml`` (emissions device
   on every vehicle) and, for a scenario's ``kpi_edges``, ``edgedata.xml``; the record's
-  ``traffic`` holds their KPIs (:func:`perl_sumo.analysis.traffic.traffic_summary`).
+  ``traffic`` holds their KPIs (:func:`perl_sumo.analysis.traffic_window.traffic_summary`).
 
 :func:`execute` runs into ``runs/.<id>.partial`` and renames it to ``runs/<id>`` when the run
 has ended, so an interrupted run never leaves a half-written result;
@@ -43,7 +43,7 @@ from pathlib import Path
 
 from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
-from perl_sumo.analysis.traffic import traffic_summary
+from perl_sumo.analysis.traffic_window import traffic_summary
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.cav_run import is_cav, run_cav_folder
 from perl_sumo.experiments.run_files import (
@@ -285,7 +285,13 @@ def run_into_result(
         counts = dict(plant.report().counts)  # the plant's safety counts
         status = st.with_plant_collisions(st.from_loop(result.status), counts.get("collisions", 0))
         scen = spec.scenario
-        safety = extended_metrics(result.steps, scen.dt_s, scen.vehicle_length_m)
+        thresholds = {}
+        if scen.sumo is not None:
+            thresholds = {
+                "near_miss_gap_m": scen.sumo.near_miss_gap_m,
+                "near_miss_ttc_s": scen.sumo.near_miss_ttc_s,
+            }
+        safety = extended_metrics(result.steps, scen.dt_s, scen.vehicle_length_m, **thresholds)
         metrics = result.metrics | safety | counts
         write_steps(folder / STEPS, result.steps, status)
         record["outputs"]["steps"] = STEPS
@@ -339,7 +345,15 @@ def run_into_result(
     (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
     if "tripinfo" in record["outputs"]:
         platoon = [] if plant is None else [str(i) for i in plant.ids]
-        record["traffic"] = traffic_summary(folder, record["outputs"], platoon)
+        sumo = spec.scenario.sumo
+        record["traffic"] = traffic_summary(
+            folder,
+            record["outputs"],
+            platoon,
+            control_start_s=(record.get("placement") or {}).get("t0_sumo_s"),
+            window_length_s=None if sumo is None else sumo.kpi_window_s,
+            sections=() if sumo is None else sumo.kpi_sections,
+        )
     record["wall_time_s"] = time.perf_counter() - t0
     record["peak_rss_mb"] = peak_rss_mb()
     write_record(folder, record)

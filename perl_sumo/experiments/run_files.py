@@ -22,6 +22,8 @@ SUMO_OUTPUTS = {
     "collisions.xml": "collisions",
     "tripinfo.xml": "tripinfo",
     "edgedata.xml": "edgedata",
+    "netdata.xml": "netdata",
+    "netemissions.xml": "netemissions",
 }
 """SUMO's output files in a run's folder, and their key in the record's ``outputs``."""
 
