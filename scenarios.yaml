@@ -319,7 +319,7 @@ experiments:
   # ACC, per vehicle, without a platoon manager and without the injected error.
   penetration:
     scenarios: [corridor-cavs, arterial-cavs]
-    controllers: [mpc, mpc+q, sumo:cacc, sumo:acc]
+    controllers: [mpc, mpc+q, sumo:cacc, sumo:acc, simpla]
     errors: [affine]
     seeds: [0, 1, 2]
     sweep: [["sumo.demand_scale", [0.7, 1.0]],

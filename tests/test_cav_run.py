@@ -170,3 +170,24 @@ def test_demand_scale_1_keeps_every_run_id():
     cfg = load_config(ROOT / "scenarios.yaml")
     spec = expand(cfg, "corridor-perl")[0]
     assert "demand_scale" not in spec.resolved["scenario"]["sumo"]
+
+
+def test_the_simpla_baseline_runs_from_the_cli_and_only_on_cav_traffic(tmp_path, capsys):
+    code, out = _run(tmp_path, "--controller", "simpla", "--error", "none")
+    record = json.loads((out / "record.json").read_text())
+    assert code in (0, 1) and record["controller"] == "simpla"
+    steps = pd.read_parquet(out / "steps.parquet")
+    assert steps["platoon_id"].str.startswith("simpla:").any() or steps["platoon_id"].eq("").all()
+    # a batch of a scenario without sumo.cavs refuses it in one line, before any run
+    path = tmp_path / "plain.yaml"
+    path.write_text(f"""scenarios:
+  p:
+    duration_s: 5.0
+    sumo: {{sumocfg: {CORRIDOR}, depart_s: 10.0}}
+experiments:
+  e: {{scenarios: [p], controllers: [simpla], errors: [none], seeds: [0]}}
+""")
+    capsys.readouterr()
+    assert main(["batch", str(path), "--experiment", "e", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert "simpla runs CAV traffic only" in err and not (tmp_path / "b").exists()

@@ -90,6 +90,11 @@ def expand(cfg: Config, name: str) -> list[RunSpec]:
             if is_cav(scenario):
                 specs += _cav_specs(cfg, name, exp, scenario, plant, params)
                 continue
+            if "simpla" in exp.controllers:
+                raise ConfigError(
+                    f"{cfg.path}: experiments.{name}.controllers: simpla runs CAV traffic only; "
+                    f"scenario {show(scen_name)} has no sumo.cavs"
+                )
             if exp.reference_run:
                 if plant != "sumo":
                     raise ConfigError(

@@ -22,6 +22,7 @@ from perl_sumo.experiments.runner import run as runner_run
 from perl_sumo.platoon.plant import Plant
 from perl_sumo.scenario.controllers import check_controller
 from perl_sumo.scenario.schema import ERROR_PRESETS, Config, ErrorModel, Scenario
+from perl_sumo.sim.sumo.simpla import SIMPLA
 
 
 def run_spec(
@@ -35,8 +36,9 @@ def run_spec(
 ) -> RunSpec:
     """The resolved run of ``perl-sumo run`` (experiment ``run``, no sweep). With ``gui``, a
     display must be there (``DISPLAY`` or ``WAYLAND_DISPLAY``): checked before SUMO starts."""
-    check_controller(controller, "--controller")
     scenario = cfg.scenario(scenario_name)
+    if not (is_cav(scenario) and controller == SIMPLA):  # simpla: CAV traffic's baseline only
+        check_controller(controller, "--controller")
     if gui:
         check_display()
     error, chosen = cfg.error(error_name), choose_plant(scenario, plant)

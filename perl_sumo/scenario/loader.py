@@ -61,7 +61,8 @@ def _check_controllers(names: typing.Iterable[str], where: str) -> None:
     for name in names:
         if len(name) > SHOW_CHARS or not name.isprintable():
             raise ConfigError(f"{where}: unknown controller {show(name)}")
-        check_controller(name, where)
+        if name != "simpla":  # CAV traffic's simpla baseline: checked per scenario (batch)
+            check_controller(name, where)
 
 
 def resolve_sweep(scenario: Scenario, key: str, where: str, value: typing.Any = None) -> Scenario:
