@@ -45,6 +45,7 @@ from perl_sumo import io
 from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.analysis.traffic_window import traffic_summary
 from perl_sumo.errors import ConfigError
+from perl_sumo.experiments.cav_run import is_cav, run_cav_folder
 from perl_sumo.experiments.run_files import (
     SUMO_OUTPUTS,
     clear_run,
@@ -104,6 +105,8 @@ class RunSpec:
         scenario = dataclasses.asdict(self.scenario)
         if scenario["sumo"] is not None and scenario["sumo"]["cavs"] is None:
             del scenario["sumo"]["cavs"]  # no CAVs: the hash of before sumo.cavs existed
+        if scenario["sumo"] is not None and scenario["sumo"]["demand_scale"] == 1.0:
+            del scenario["sumo"]["demand_scale"]  # the files' demand: the hash of before the key
         out = {
             "scenario": scenario,
             "controller": self.controller,
@@ -254,6 +257,13 @@ def run_into_result(
     folder.mkdir(parents=True, exist_ok=True)
     record = base_record(spec)
     t0 = time.perf_counter()
+    if is_cav(spec.scenario):  # CAV traffic: many platoons (cav_run), not the one-platoon plant
+        args = (spec.controller, spec.error, spec.error_name, spec.seed, Path(spec.config_path))
+        failure = run_cav_folder(spec.scenario, *args, folder, record, strict)
+        record["wall_time_s"] = time.perf_counter() - t0
+        record["peak_rss_mb"] = peak_rss_mb()
+        write_record(folder, record)
+        return record, None, failure
     plant: Plant | None = None
     sim: SumoPlant | None = None  # the same plant, when it is SUMO's
     result: RunResult | None = None

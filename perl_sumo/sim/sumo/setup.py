@@ -123,7 +123,9 @@ def sumo_plant(
     collisions = out_stem.with_name(out_stem.name + ".collisions.xml")
     clear_outputs(fcd, collisions, *files.outputs(), *filter(None, [files.additional]))
     write_additional(traffic, files)
+    scale = scenario.sumo.demand_scale
     run = SumoRun(
+        extra_args=() if scale == 1.0 else ("--scale", repr(float(scale))),
         traffic=traffic,
         traffic_files=files,
         fcd_output=fcd,
