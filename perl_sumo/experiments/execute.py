@@ -33,12 +33,10 @@ import hashlib
 import json
 import math
 import shutil
-import sys
 import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 
 from perl_sumo import io
@@ -46,6 +44,7 @@ from perl_sumo.analysis.safety import extended_metrics
 from perl_sumo.analysis.traffic_window import traffic_summary
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.cav_run import is_cav, run_cav_folder
+from perl_sumo.experiments.provenance import peak_rss_mb, versions
 from perl_sumo.experiments.run_files import (
     SUMO_OUTPUTS,
     clear_run,
@@ -68,7 +67,6 @@ REFERENCE = "reference"
 """The controller name of the no-platoon reference run (:func:`reference_spec`)."""
 REFERENCE_LOOP = "sumo:krauss:native"
 """What the loop runs for it: SUMO drives the followers natively with its default model."""
-VERSIONS = ("perl-sumo", "eclipse-sumo", "libsumo", "numpy", "osqp")
 
 
 @dataclass(frozen=True)
@@ -169,33 +167,6 @@ def choose_plant(scenario: Scenario, plant: str | None) -> str:
             f"(a .sumocfg) in the scenario"
         )
     return plant
-
-
-@functools.cache  # read once per process: a reused batch worker pays it once
-def _installed_versions() -> tuple[tuple[str, str], ...]:
-    out = []
-    for pkg in VERSIONS:
-        try:
-            out.append((pkg, metadata.version(pkg)))
-        except metadata.PackageNotFoundError:
-            out.append((pkg, "not installed"))
-    return tuple(out)
-
-
-def versions() -> dict[str, str]:
-    """Installed versions of perl-sumo and the packages that shape its numbers."""
-    return dict(_installed_versions())
-
-
-def peak_rss_mb() -> float:
-    """Peak resident memory of this process so far [MiB] (``getrusage``'s ``ru_maxrss``);
-    NaN where the ``resource`` module is missing (Windows)."""
-    try:
-        import resource  # POSIX only: an optional module, imported where used
-    except ImportError:
-        return float("nan")
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return peak / 1024**2 if sys.platform == "darwin" else peak / 1024  # bytes / KiB
 
 
 def base_record(spec: RunSpec) -> dict:
