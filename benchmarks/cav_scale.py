@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from perl_sumo.experiments.cav_traffic import CavTraffic
+from perl_sumo.experiments.cav_control import CavTraffic
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.sumo_block import CavConfig
 from perl_sumo.sim.sumo.bridge import SumoBackend

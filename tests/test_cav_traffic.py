@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from perl_sumo.experiments.cav_traffic import CavTraffic, run_cav_traffic
+from perl_sumo.experiments.cav_control import CavTraffic
+from perl_sumo.experiments.cav_traffic import run_cav_traffic
 from perl_sumo.scenario.loader import load_config
 from perl_sumo.scenario.sumo_block import CavConfig
 from perl_sumo.sim.sumo.bridge import SumoBackend

@@ -35,7 +35,8 @@ import sumolib
 from perl_sumo import io
 from perl_sumo.analysis.traffic_window import traffic_summary
 from perl_sumo.errors import ConfigError
-from perl_sumo.experiments.cav_traffic import check_cav_run, run_cav_traffic
+from perl_sumo.experiments.cav_control import check_cav_run
+from perl_sumo.experiments.cav_traffic import run_cav_traffic
 from perl_sumo.experiments.run_files import (
     SUMO_OUTPUTS,
     clear_run,
