@@ -35,9 +35,23 @@ def _check_seed(seed: int, option: str = "--seed") -> None:
         raise ConfigError(f"{option} {seed}: a seed must be >= 0")
 
 
+SUMO_PATH_SEPARATORS = ",:"
+"""Characters SUMO reads in an output option's value as a list separator (``,``) or a
+``host:port`` socket (``:``): an output folder whose path holds one is refused."""
+
+
 def _check_out(out: Path | None) -> None:
-    if out is not None and out.exists() and not out.is_dir():
+    if out is None:
+        return
+    if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: is a file, not a folder")
+    bad = sorted({c for c in str(out.absolute()) if c in SUMO_PATH_SEPARATORS})
+    if bad:
+        raise ConfigError(
+            f"--out {out}: its path holds {' and '.join(repr(c) for c in bad)}, which SUMO "
+            "reads in an output file's name as a list separator (',') or host:port (':'); "
+            "choose a folder without them"
+        )
 
 
 def _overridden(cfg: Config, scenarios: Iterable[str], args: argparse.Namespace) -> Config:
@@ -150,6 +164,7 @@ def _batch(args: argparse.Namespace) -> int:
     cfg = with_seeds(cfg, name, args.seeds)
     cfg = _overridden(cfg, experiment(cfg, name).scenarios, args)
     out = args.out or Path("results") / name
+    _check_out(out)
     summary = run_batch(
         cfg,
         name,

@@ -146,3 +146,18 @@ def test_delays_and_lengths_that_make_no_sense_are_one_line(tmp_path, extra, cul
 def test_a_delay_rounds_half_up_to_whole_steps_whatever_the_float_quotient(delay_s, steps):
     # 0.15 / 0.1 = 1.4999999999999998 and 0.35 / 0.1 = 3.4999999999999996 in floating point
     assert LinkConfig(delay_s=delay_s).delay(0.1) == steps
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("name, shown", [("a:b", "':'"), ("a,b", "','")])
+def test_an_out_folder_sumo_cannot_name_is_refused_before_anything_is_written(
+    tmp_path, name, shown
+):
+    # SUMO reads "a:b" in an output option as host:port and "a,b" as a list of two files:
+    # on main this ran into "Output device ... has not been created" or a failed record.
+    cfg = _scenario_file(tmp_path, sumo=f"{{sumocfg: {STRAIGHT / 'straight.sumocfg'}}}")
+    out = tmp_path / name
+    proc = _run(cfg, out)
+    assert proc.returncode == 2 and proc.stdout == ""
+    _one_line(proc.stderr, rf"--out .*{name}: its path holds {shown}")
+    assert not out.exists()
