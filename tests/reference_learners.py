@@ -61,17 +61,23 @@ class VectorisedFuzzyQ:
         if self.stale is not None:
             inc = np.where(self.stale, 0.0, inc)
         b = self.cfg.max_residual_mps
-        self.residual = np.minimum(np.maximum(self.residual + inc, -b), b)
+        new = np.minimum(np.maximum(self.residual + inc, -b), b)
+        floor = (np.asarray(u_mpc, dtype=float) + new < 0.0) & (inc < 0.0)  # no wind-up at 0
+        self.residual = np.where(floor, self.residual, new)
         self.pending = (alpha, chosen, self.stale)
         return np.maximum(np.asarray(u_mpc, dtype=float) + self.residual, 0.0)
 
-    def observe(self, state, u_mpc, u_cmd, next_state, executed=None, measured=None):
+    def observe(
+        self, state, u_mpc, u_cmd, next_state, executed=None, measured=None, limited=None
+    ):
         realised = self.model.realised_command(state.v, next_state.a)
         alpha, chosen, stale = self.pending
         if executed is not None:
             realised = realised + (u_cmd - executed)
         error = u_mpc - realised
         fresh = np.ones(error.shape, bool) if measured is None else measured
+        held = (u_cmd <= 0.0) & (error < 0.0)  # below a command at the speed floor
+        fresh = fresh & ~(held if limited is None else held | limited)
         keep = fresh if stale is None else fresh & ~stale
         self.batch.append(
             (alpha[keep], chosen[keep], -np.abs(error[keep]), self.alpha(error[keep]))

@@ -249,6 +249,48 @@ def test_q_learner_holds_where_the_transition_was_predicted_not_measured():
     assert [len(row[2]) for row in learner._batch] == [1]  # one measured transition kept
 
 
+def test_q_learner_does_not_wind_up_while_the_command_is_at_the_speed_floor():
+    # A follower stands at a red light while the MPC asks for -2 m/s (a speed no vehicle can
+    # take): realised 0, error -2 every step. Learning from that would wind the residual down
+    # by a_min dt = 0.5 m/s a step to -5 m/s, and the first 1.5 m/s of the green would be sent
+    # as 0: the follower would stay put while its leader drives off.
+    learner = _q_learner(n=1)
+    stopped = _state(np.zeros(1), np.zeros(1))
+    for k in range(20):
+        sent = learner.command(np.array([-2.0]), stopped)
+        assert sent[0] == 0.0
+        learner.observe(stopped, np.array([-2.0]), sent, _state(np.zeros(1), np.zeros(1), k))
+    assert learner.residual == [0.0]
+    assert learner.command(np.array([1.5]), stopped)[0] == 1.5
+    # An error above the floor is learned: a residual of -2 that holds a green's 1.5 m/s at 0
+    # (realised 0, error +1.5) is lifted.
+    learner.residual = [-2.0]
+    sent = learner.command(np.array([1.5]), stopped)
+    assert sent[0] == 0.0
+    learner.observe(stopped, np.array([1.5]), sent, _state(np.zeros(1), np.zeros(1), 21))
+    learner.command(np.array([1.5]), stopped)
+    assert learner.residual[0] > -2.0
+
+
+def test_q_learner_holds_where_the_vehicle_limits_clipped_the_acceleration():
+    # Follower 1's acceleration was clipped by its limits (it realised 11 of a sent 12 m/s
+    # because it could not accelerate harder, not because of its actuator): neither its
+    # residual nor the learner's data move; follower 2's error of 1 is learned as usual.
+    learner = _q_learner()
+    u = np.full(2, 12.0)
+    learner.command(u, _state(np.full(2, 10.0), np.zeros(2)))
+    learner.observe(
+        _state(np.full(2, 10.0), np.zeros(2)),
+        u,
+        u,
+        _state(np.full(2, 10.0), np.full(2, 2.0), 0.1),  # realised 11 each
+        limited=np.array([True, False]),
+    )
+    np.testing.assert_allclose(learner.error, [0.0, 1.0], atol=1e-12)
+    learner.command(u, _state(np.full(2, 10.0), np.zeros(2), 0.1))
+    np.testing.assert_allclose(learner.residual, [0.0, 0.3], atol=1e-12)
+
+
 def test_mlp_leaves_out_the_steps_the_vehicle_limits_clipped():
     # Two followers, one step: follower 1 was clipped by its limits, follower 2 was not and
     # was not measured either: no pair to learn from; then follower 2 alone gives one pair.

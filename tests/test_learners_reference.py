@@ -75,8 +75,9 @@ def test_fuzzy_q_is_the_vectorised_rule(link, nan_at, greedy_prob):
             executed = np.where(data.random(n) < 0.2, data.uniform(0.0, 30.0, n), out)
             measured = data.random(n) < 0.7
             measured[1] |= k == nan_at  # the NaN is measured
-            lib.observe(state, u, out, nxt, executed=executed, measured=measured)
-            ref.observe(state, u, out, nxt, executed=executed, measured=measured)
+            limited = data.random(n) < 0.05  # clipped by the vehicle's limits
+            lib.observe(state, u, out, nxt, executed=executed, measured=measured, limited=limited)
+            ref.observe(state, u, out, nxt, executed=executed, measured=measured, limited=limited)
         else:
             lib.observe(state, u, out, nxt)
             ref.observe(state, u, out, nxt)

@@ -194,8 +194,12 @@ class FuzzyQResidual:
                 x = x if x < hi or x != x else hi  # np.minimum(x, hi)
             r = residual[i] + x
             r = r if r > -bound or r != r else -bound
-            residual[i] = r = r if r < bound or r != r else bound
+            r = r if r < bound or r != r else bound
             y = out[i] + r
+            if y < 0.0 and x < 0.0:  # at the speed floor: no wind-up further below it
+                r = residual[i]
+                y = out[i] + r
+            residual[i] = r
             out[i] = y if y > 0.0 or y != y else 0.0  # np.maximum(y, 0.0)
         self._pending = (mem, chosen, stale)
         return np.array(out)
@@ -235,16 +239,24 @@ class FuzzyQResidual:
         realised = self.model.realised_command(state.v, next_state.a)
         mem, chosen, stale = self._pending
         centres, width, scale = self._centres_list, self._width, self.cfg.error_scale_mps
-        if executed is None and measured is None:  # the ideal loop
-            err = np.asarray(u_mpc, dtype=float) - realised
+        if executed is not None:  # what u_cmd would have realised, the slope taken as 1
+            realised = realised + (np.asarray(u_cmd, float) - np.asarray(executed, float))
+        err = np.asarray(u_mpc, dtype=float) - realised
+        # Not the actuator's doing, so neither learned nor integrated: an acceleration clipped
+        # by the vehicle's limits, or an error below a command held at the speed floor (no
+        # vehicle realises a speed below 0; an error above it still lifts the command).
+        held = (np.asarray(u_cmd, dtype=float) <= 0.0) & (err < 0.0)
+        if limited is not None:
+            held |= np.asarray(limited, dtype=bool)
+        if held.any():
+            fresh_in = np.ones(held.size, bool) if measured is None else np.asarray(measured, bool)
+            measured = fresh_in & ~held
+        if executed is None and measured is None and stale is None:  # the ideal loop
             error = err.tolist()
             mem_next = _rows(np.tanh(err / scale).tolist(), centres, width)
             self._batch.append((mem, chosen, [-abs(e) for e in error], mem_next))
             self._mem = mem_next
         else:
-            if executed is not None:  # what u_cmd would have realised, the slope taken as 1
-                realised = realised + (np.asarray(u_cmd, float) - np.asarray(executed, float))
-            err = np.asarray(u_mpc, dtype=float) - realised
             new = err.tolist()
             mem_new = _rows(np.tanh(err / scale).tolist(), centres, width)
             fresh = [True] * len(new) if measured is None else np.asarray(measured, bool).tolist()
