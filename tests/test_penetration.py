@@ -33,6 +33,13 @@ def test_platoon_positions_rank_members_front_first_and_leave_others_out():
     assert platoon_positions(steps).tolist() == [0, 2, 1, -1, -1, -1]
 
 
+def test_default_drag_reductions_are_the_measured_ones_at_20_m():
+    # Zabat et al. 1995 (PATH) at 20 m spacing: 0, 2, 6, 7 % for the first to fourth car
+    assert DragModel().reduction(np.array([-1, 0, 1, 2, 3, 9])).tolist() == pytest.approx(
+        [0.0, 0.0, 0.02, 0.06, 0.07, 0.07]
+    )
+
+
 def test_drag_reduction_by_position():
     drag = DragModel(leader_reduction=0.1, follower_reductions=(0.3, 0.4))
     assert drag.reduction(np.array([-1, 0, 1, 2, 5])).tolist() == [0.0, 0.1, 0.3, 0.4, 0.4]
@@ -43,7 +50,7 @@ def test_energy_at_constant_speed_is_rolling_plus_air_drag():
     v = np.full(10, 20.0)
     a = np.zeros(10)
     rolling = drag.mass_kg * GRAVITY_MPS2 * drag.rolling_resistance * 20.0
-    air = 0.5 * 1.2 * 0.3 * 2.2 * 20.0**3
+    air = 0.5 * 1.2 * 0.35 * 2.6 * 20.0**3  # SUMO's Energy model's c_d and A
     alone = drag.energy_j(v, a, np.zeros(10), 0.1)
     assert alone == pytest.approx((rolling + air) * 1.0)
     follower = drag.energy_j(v, a, np.full(10, 0.3), 0.1)

@@ -13,9 +13,16 @@ model, HBEFA, sees only speed and acceleration): every CAV's tractive energy at 
 ``E = sum max(0, m a v + m g c_r v + rho/2 c_d A (1 - r) v^3) dt``, with ``r`` the air-drag
 reduction of its position in its platoon (:class:`DragModel`: the leader of a platoon of two or
 more, the first, second and later followers; joining, leaving and free CAVs 0), beside the
-same sum with ``r = 0``; their difference is the saving the platoon's slipstream gives. The
-default factors are illustrative values of the order reported for passenger cars at gaps below
-one car length; give your own (:func:`run_row`'s ``drag``) for another vehicle or spacing.
+same sum with ``r = 0``; their difference is the saving the platoon's slipstream gives.
+
+The default factors are measured ones, for passenger cars at the 20 m spacing the CAV
+scenarios drive at: 0, 2, 6 and 7 % for the first to fourth car of a platoon (wind-tunnel data
+of Zabat et al., "The aerodynamic performance of platoons: a final report", California PATH,
+1995, read at 20 m from its curves in "Study of the platooning fuel efficiency under ETSI
+ITS-G5 communications" and quoted in SUMO's issue #11601). c_d 0.35 and A 2.6 m^2
+are SUMO's Energy model defaults. For close platoons give your own (:func:`run_row`'s
+``drag``): PlaFoSim, after Bruneau et al. 2017, uses 12 % (leader), 27 % (middle) and 23 %
+(last) for 5 m cars at 5 m gaps.
 """
 
 from __future__ import annotations
@@ -64,17 +71,18 @@ class DragModel:
     """Vehicle mass [kg]."""
     rolling_resistance: float = 0.01
     """Rolling resistance coefficient c_r [-]."""
-    drag_coefficient: float = 0.3
-    """Air-drag coefficient c_d of a vehicle driving alone [-]."""
-    frontal_area_m2: float = 2.2
-    """Frontal area A [m^2]."""
+    drag_coefficient: float = 0.35
+    """Air-drag coefficient c_d of a vehicle driving alone [-] (SUMO's Energy model's)."""
+    frontal_area_m2: float = 2.6
+    """Frontal area A [m^2] (SUMO's Energy model's)."""
     air_density_kgpm3: float = 1.2
     """Air density rho [kg/m^3]."""
-    leader_reduction: float = 0.05
-    """Air-drag reduction of a platoon's leader (the follower's wake behind it) [-]."""
-    follower_reductions: tuple[float, ...] = (0.3, 0.35, 0.4)
+    leader_reduction: float = 0.0
+    """Air-drag reduction of a platoon's leader (the follower's wake behind it) [-]; 0 at 20 m
+    spacing (module docstring)."""
+    follower_reductions: tuple[float, ...] = (0.02, 0.06, 0.07)
     """Air-drag reduction of the first, second, ... follower; the last holds for those behind
-    [-]."""
+    [-]; 2, 6, 7 % at 20 m spacing (module docstring)."""
 
     def __post_init__(self) -> None:
         for key in ("mass_kg", "drag_coefficient", "frontal_area_m2", "air_density_kgpm3"):
