@@ -67,9 +67,7 @@ class VectorisedFuzzyQ:
         self.pending = (alpha, chosen, self.stale)
         return np.maximum(np.asarray(u_mpc, dtype=float) + self.residual, 0.0)
 
-    def observe(
-        self, state, u_mpc, u_cmd, next_state, executed=None, measured=None, limited=None
-    ):
+    def observe(self, state, u_mpc, u_cmd, next_state, executed=None, measured=None, limited=None):
         realised = self.model.realised_command(state.v, next_state.a)
         alpha, chosen, stale = self.pending
         if executed is not None:
