@@ -17,7 +17,7 @@ from perl_sumo.control.mpc import FALLBACK
 from perl_sumo.control.reference import predict_ahead
 from perl_sumo.control.residual import Residual, make_residual
 from perl_sumo.errors import ConfigError
-from perl_sumo.experiments.cav_log import CavStepLog
+from perl_sumo.experiments.cav_log import CavStepLog, FixedRoles
 from perl_sumo.experiments.cav_platoons import CATCH_UP_MPS, PlatoonMPCs
 from perl_sumo.experiments.cav_simpla import SimplaPlatoons
 from perl_sumo.platoon.model import VehicleModel
@@ -36,6 +36,11 @@ from perl_sumo.sim.sumo.baselines import (
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.cavs import CavFleet, CavReading
 from perl_sumo.sim.sumo.simpla import ORIGINAL, SIMPLA, Simpla
+
+
+MODE_OF = {"follower": "controlled", "joining": "controlled", "leaving": "free"}
+"""A CAV's SUMO modes (:meth:`~perl_sumo.sim.sumo.cavs.CavFleet.set_modes`) by its role (any
+other role: the role's name)."""
 
 
 @dataclass
@@ -165,17 +170,18 @@ class CavTraffic:
         for pid, members in manager.platoons.items():
             commands += self._control(time_s, pid, members, readings, logged)
         self.mpcs.keep(set(manager.platoons))
-        modes = []
-        for vid in readings:
-            role = manager.role(vid)
-            modes.append((vid, {"follower": "controlled", "joining": "controlled"}.get(role, role)))
-            if role not in ("follower", "joining") and vid in self.vehicles:
-                self.vehicles[vid].pending = None  # no transition to learn from
-        fleet.set_modes((vid, "free" if m == "leaving" else m) for vid, m in modes)
+        roles = {vid: manager.role(vid) for vid in readings}  # (once: the modes and the log)
+        vehicles = self.vehicles
+        for vid, role in roles.items():
+            if role not in ("follower", "joining") and vid in vehicles:
+                vehicles[vid].pending = None  # no transition to learn from
+        fleet.set_modes((vid, MODE_OF.get(role, role)) for vid, role in roles.items())
         fleet.command(commands)
         self._commanded = {vid for vid, _ in commands}
-        accelerations = {vid: self.vehicles[vid].a_mps2 for vid in logged}
-        self.log.add(time_s, readings, manager, self.offset, accelerations, logged)
+        accelerations = {vid: vehicles[vid].a_mps2 for vid in logged}
+        self.log.add(
+            time_s, readings, FixedRoles(manager.of, roles), self.offset, accelerations, logged
+        )
 
     def _fix_offsets(self, readings: dict[str, CavReading]) -> None:
         """Offsets of the platoons' members: a leader's ``p`` is its odometer plus its offset
@@ -220,16 +226,17 @@ class CavTraffic:
         dt, offset, model = self.dt_s, self.offset, self.model
         followers = members[1:]
         n = len(followers)
-        p = np.array([readings[v].odometer_m + offset[v] for v in members])
-        v = np.array([readings[x].seen.speed_mps for x in members])
+        rows = [readings[x] for x in members]
+        p = np.array([r.odometer_m + offset[x] for x, r in zip(members, rows, strict=True)])
+        v = np.array([r.seen.speed_mps for r in rows])
         own = [self._vehicle(x) for x in followers]
-        for vid, o in zip(followers, own, strict=True):
+        for vid, o, r in zip(followers, own, rows[1:], strict=True):
             if vid not in self._commanded:  # newly controlled: SUMO's acceleration
-                o.a_mps2, o.pending = readings[vid].a_mps2, None
-        a = np.array([readings[members[0]].a_mps2] + [o.a_mps2 for o in own])
+                o.a_mps2, o.pending = r.a_mps2, None
+        a = np.array([rows[0].a_mps2] + [o.a_mps2 for o in own])
         control = self.mpcs.take(pid, members, self.manager.joining, p, v, a)
-        state = PlatoonState(time_s, np.array([p[0], v[0], a[0]]), p[1:], v[1:], a[1:])
-        state = dataclasses.replace(state, ahead=self._ahead(followers, members, p, readings))
+        ahead = self._ahead(followers, members, p, readings)
+        state = PlatoonState(time_s, np.array([p[0], v[0], a[0]]), p[1:], v[1:], a[1:], ahead)
         ref, lead_p = self.mpcs.reference(control, members, state)
         step = control.mpc.step(state.x, ref, lead_p, predict_ahead(state, dt, control.mpc.N))
         self.counts["mpc_fallbacks"] += step.status == FALLBACK

@@ -123,7 +123,7 @@ class PlatoonMPCs:
         :data:`CATCH_UP_MPS` to the policy's (module doc)."""
         N, n = control.mpc.N, len(members) - 1
         t = self._t
-        p0, v0, a0 = (float(x) for x in state.leader)
+        p0, v0, a0 = state.leader.tolist()
         if a0 < 0.0 and v0 + a0 * t[-1] < 0.0:  # it stops within the horizon
             lead = state.leader[:, None]
             lp, lv, la = constant_acceleration(lead[0], lead[1], lead[2], t)
@@ -137,19 +137,20 @@ class PlatoonMPCs:
                 offsets = self._offsets[n] = rule.offsets_m(n, lv)
         else:
             offsets = rule.offsets_m(n, lv)  # (N, I)
-        extra = np.zeros((N, n))
-        closing = np.zeros((N, n))
+        extra: np.ndarray | float = 0.0  # (no joiner: nothing added, elementwise as zeros)
+        closing: np.ndarray | float = 0.0
         if control.key[1]:
+            more, faster = np.zeros((N, n)), np.zeros((N, n))
             desired = np.diff(rule.offsets_m(n, float(v0)), prepend=0.0)
             spacing = state.spacing
             for i, vid in enumerate(members[1:]):
                 if vid in control.key[1]:
                     left = spacing[i] - desired[i] - CATCH_UP_MPS * t
-                    extra[:, i] = np.maximum(left, 0.0)
-                    closing[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
-            extra, closing = np.cumsum(extra, axis=1), np.cumsum(closing, axis=1)
-        ones = np.ones(n)
-        ref = np.concatenate(
-            [lp[:, None] - offsets - extra, lv[:, None] * ones + closing, la[:, None] * ones], 1
-        )
+                    more[:, i] = np.maximum(left, 0.0)
+                    faster[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
+            extra, closing = np.cumsum(more, axis=1), np.cumsum(faster, axis=1)
+        ref = np.empty((N, 3 * n))
+        ref[:, :n] = lp[:, None] - offsets - extra
+        ref[:, n : 2 * n] = lv[:, None] + closing  # (lv * 1 + closing)
+        ref[:, 2 * n :] = la[:, None]
         return ref, lp

@@ -60,9 +60,10 @@ KINDS = ("form", "join", "joined", "split", "leave", "exit", "dissolve")
 """The manager's event kinds."""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Seen:
-    """One CAV as observed at a step."""
+    """One CAV as observed at a step (read only; not ``frozen``: one is made for every CAV at
+    every step, and a frozen dataclass's ``__init__`` costs ten times a plain one's)."""
 
     lane: str
     """Its SUMO lane."""

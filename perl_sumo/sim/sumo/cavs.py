@@ -47,9 +47,10 @@ FREE_SPEED_MODE = 31
 """SUMO's default speed mode (every check on), given back to a CAV released from control."""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class CavReading:
-    """One CAV at one step, as SUMO reports it."""
+    """One CAV at one step, as SUMO reports it (read only; not ``frozen``, as
+    :class:`~perl_sumo.platoons.manager.Seen`)."""
 
     seen: Seen
     """What the platoon manager needs (lane, speed, vehicle ahead and gap, route)."""
@@ -155,35 +156,38 @@ class CavFleet:
         api, out = self.backend.api, {}
         vehicle, tc = api.vehicle, self.backend.tc
         results = vehicle.getAllSubscriptionResults()
+        next_tls, routes, min_gap = vehicle.getNextTLS, self._routes, self._min_gap
+        lane_id, leader, index, next_links = (
+            tc.VAR_LANE_ID,
+            tc.VAR_LEADER,
+            tc.VAR_ROUTE_INDEX,
+            tc.VAR_NEXT_LINKS,
+        )
+        position, speed, distance = tc.VAR_LANEPOSITION, tc.VAR_SPEED, tc.VAR_DISTANCE
+        acceleration, length, allowed = tc.VAR_ACCELERATION, tc.VAR_LENGTH, tc.VAR_ALLOWED_SPEED
         for vid in self.ids:
             r = results.get(vid)
-            if r is None or tc.VAR_DISTANCE not in r:  # (simpla subscribes a CAV at departure)
+            if r is None or distance not in r:  # (simpla subscribes a CAV at departure)
                 self.backend.subscribe_vehicle(vid, self._read_vars, self.lookahead_m)
                 r = vehicle.getSubscriptionResults(vid)
-            lane = r[tc.VAR_LANE_ID]
+            lane = r[lane_id]
             if not lane:  # teleporting or not yet on the road
                 continue
-            found = r[tc.VAR_LEADER]
+            found = r[leader]
             ahead, gap = ("", math.inf) if not found or not found[0] else found
-            gap += self._min_gap[vid]  # SUMO's distance is from the front plus minGap
-            route = self._routes[vid][max(r[tc.VAR_ROUTE_INDEX], 0) :]
-            upcoming = vehicle.getNextTLS(vid)  # (a subscription gives no tuple of it)
+            gap += min_gap[vid]  # SUMO's distance is from the front plus minGap
+            at = max(r[index], 0)
+            upcoming = next_tls(vid)  # (a subscription gives no tuple of it)
             red = math.inf
             if upcoming and upcoming[0][3] in RED:
                 red = float(upcoming[0][2])
-            links = r[tc.VAR_NEXT_LINKS]
+            links = r[next_links]
             must_yield = math.inf
             if links and not links[0][1]:  # the link at its lane's end has no right of way
-                must_yield = self._lane_length(lane) - r[tc.VAR_LANEPOSITION]
-            edges = route[: ROUTE_EDGES + 1]
-            seen = Seen(lane, r[tc.VAR_SPEED], str(ahead), float(gap), edges, red, must_yield)
-            out[vid] = CavReading(
-                seen,
-                r[tc.VAR_DISTANCE],
-                r[tc.VAR_ACCELERATION],
-                r[tc.VAR_LENGTH],
-                r[tc.VAR_ALLOWED_SPEED],
-            )
+                must_yield = self._lane_length(lane) - r[position]
+            edges = routes[vid][at : at + ROUTE_EDGES + 1]
+            seen = Seen(lane, r[speed], str(ahead), float(gap), edges, red, must_yield)
+            out[vid] = CavReading(seen, r[distance], r[acceleration], r[length], r[allowed])
         return out
 
     @property
