@@ -37,7 +37,6 @@ from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.cavs import CavFleet, CavReading
 from perl_sumo.sim.sumo.simpla import ORIGINAL, SIMPLA, Simpla
 
-
 MODE_OF = {"follower": "controlled", "joining": "controlled", "leaving": "free"}
 """A CAV's SUMO modes (:meth:`~perl_sumo.sim.sumo.cavs.CavFleet.set_modes`) by its role (any
 other role: the role's name)."""
@@ -111,6 +110,7 @@ class CavTraffic:
         )
         self._one = dataclasses.replace(scenario, followers=1, vehicles=(), sumo=bare)
         self._commanded: set[str] = set()  # the CAVs commanded at the last step
+        self._nan_ahead: dict[tuple[int, int], np.ndarray] = {}  # (_no_cut_in)
         self.vehicles: dict[str, VehicleControl] = {}
         self.mpcs = PlatoonMPCs(scenario, dt, self.model.gain)
         """Every platoon's MPC (:mod:`~perl_sumo.experiments.cav_platoons`)."""
@@ -223,27 +223,36 @@ class CavTraffic:
         logged: dict[str, tuple[float, float, float]],
     ) -> list[tuple[str, float]]:
         """The followers' speed commands of platoon ``pid`` for the coming step."""
-        dt, offset, model = self.dt_s, self.offset, self.model
+        offset, model = self.offset, self.model
         followers = members[1:]
         n = len(followers)
         rows = [readings[x] for x in members]
-        p = np.array([r.odometer_m + offset[x] for x, r in zip(members, rows, strict=True)])
-        v = np.array([r.seen.speed_mps for r in rows])
         own = [self._vehicle(x) for x in followers]
+        commanded = self._commanded
         for vid, o, r in zip(followers, own, rows[1:], strict=True):
-            if vid not in self._commanded:  # newly controlled: SUMO's acceleration
+            if vid not in commanded:  # newly controlled: SUMO's acceleration
                 o.a_mps2, o.pending = r.a_mps2, None
-        a = np.array([rows[0].a_mps2] + [o.a_mps2 for o in own])
+        pva = np.array(  # (3, 1 + I): p, v, a of the leader and the followers
+            [
+                [r.odometer_m + offset[x] for x, r in zip(members, rows, strict=True)],
+                [r.seen.speed_mps for r in rows],
+                [rows[0].a_mps2] + [o.a_mps2 for o in own],
+            ]
+        )
+        p, v, a = pva
         control = self.mpcs.take(pid, members, self.manager.joining, p, v, a)
-        ahead = self._ahead(followers, members, p, readings)
-        state = PlatoonState(time_s, np.array([p[0], v[0], a[0]]), p[1:], v[1:], a[1:], ahead)
+        ahead, cut_in = self._ahead(followers, members, p, readings)
+        leader = pva[:, 0].copy()
+        state = PlatoonState(time_s, leader, p[1:], v[1:], a[1:], ahead)
         ref, lead_p = self.mpcs.reference(control, members, state)
-        step = control.mpc.step(state.x, ref, lead_p, predict_ahead(state, dt, control.mpc.N))
+        N = control.mpc.N
+        ahead_p = predict_ahead(state, self.dt_s, N) if cut_in else self._no_cut_in(N, n)
+        step = control.mpc.step(pva[:, 1:].reshape(-1), ref, lead_p, ahead_p)
         self.counts["mpc_fallbacks"] += step.status == FALLBACK
         sent, u_applied = [], np.empty(n)  # each follower's (u_mpc, u_cmd), applied [m/s]
         for i, o in enumerate(own):  # its own learner and actuation error
             j = slice(i + 1, i + 2)
-            view = PlatoonState(time_s, state.leader, p[j], v[j], a[j])
+            view = PlatoonState(time_s, leader, p[j], v[j], a[j])
             if o.pending is not None:
                 before, u_mpc, u_cmd = o.pending
                 o.residual.observe(before, u_mpc, u_cmd, view)
@@ -253,19 +262,23 @@ class CavTraffic:
             o.pending = (view, u_mpc, u_cmd)
             sent.append((float(u_mpc[0]), float(u_cmd[0])))
         _, v_next, a_next = model.step(p[1:], v[1:], a[1:], u_applied)  # the lag, all at once
-        out = []
-        for i, (vid, o) in enumerate(zip(followers, own, strict=True)):
-            o.a_mps2 = float(a_next[i])
-            speed = max(float(v_next[i]), 0.0)
-            allowed = readings[vid].allowed_mps
-            if vid in control.key[1]:  # a joiner may catch up (simpla's catch-up speed factor)
+        out, joining, counts = [], control.key[1], self.counts
+        applied = u_applied.tolist()
+        for i, (vid, o, speed, a_i) in enumerate(
+            zip(followers, own, v_next.tolist(), a_next.tolist(), strict=True)
+        ):
+            o.a_mps2 = a_i
+            speed = max(speed, 0.0)
+            r = rows[i + 1]
+            allowed = r.allowed_mps
+            if vid in joining:  # a joiner may catch up (simpla's catch-up speed factor)
                 allowed += CATCH_UP_MPS
             if speed > allowed:  # no CAV faster than its lane allows (counted)
                 speed = allowed
-                self.counts["speed_capped_steps"] += 1
+                counts["speed_capped_steps"] += 1
             out.append((vid, speed))
-            logged[vid] = (*sent[i], float(u_applied[i]))
-            self.counts["near_miss_steps"] += readings[vid].seen.gap_m < NEAR_MISS_GAP_M
+            logged[vid] = (*sent[i], applied[i])
+            counts["near_miss_steps"] += r.seen.gap_m < NEAR_MISS_GAP_M
         self.counts["controlled_steps"] += n
         self.sizes.append(len(members))
         self.max_size = max(self.max_size, len(members))
@@ -273,16 +286,27 @@ class CavTraffic:
 
     def _ahead(
         self, followers: list[str], members: list[str], p: np.ndarray, readings: dict
-    ) -> np.ndarray:
+    ) -> tuple[np.ndarray, bool]:
         """Rows [p front, v, a] of foreign vehicles directly ahead of a follower (NaN: its
-        predecessor is ahead)."""
+        predecessor is ahead), and whether there is one."""
         rows = np.full((len(followers), 3), np.nan)
+        found = False
         for i, vid in enumerate(followers):
             seen = readings[vid].seen
             if seen.ahead and seen.ahead != members[i] and math.isfinite(seen.gap_m):
                 v, a, length = self.fleet.front(seen.ahead)
                 rows[i] = (p[i + 1] + seen.gap_m + length, v, a)
-        return rows
+                found = True
+        return rows, found
+
+    def _no_cut_in(self, horizon: int, n: int) -> np.ndarray:
+        """:func:`~perl_sumo.control.reference.predict_ahead` of no cut-in: NaN (N, I), made
+        once per size (read only)."""
+        nan = self._nan_ahead.get((horizon, n))
+        if nan is None:
+            nan = self._nan_ahead[(horizon, n)] = np.full((horizon, n), np.nan)
+            nan.flags.writeable = False
+        return nan
 
     # ------------------------------------------------------------------ results
 

@@ -27,6 +27,9 @@ CATCH_UP_MPS = 2.0
 D_MAX_STEP_M = 10.0
 """A joining platoon's raised ``d_max_m`` is a multiple of this, so that MPCs are reused [m]."""
 
+NOBODY: frozenset[str] = frozenset()
+"""No joiner (the usual step: no frozenset built)."""
+
 
 @dataclass
 class PlatoonControl:
@@ -85,7 +88,7 @@ class PlatoonMPCs:
         or joiners changed: one of :attr:`pool` for its size and spacing bound (``d_max_m``
         raised to the widest spacing while someone of ``joining_now`` joins, in steps of
         :data:`D_MAX_STEP_M`), built when none is free."""
-        joining = frozenset(x for x in members[1:] if x in joining_now)
+        joining = frozenset(x for x in members[1:] if x in joining_now) if joining_now else NOBODY
         key = (tuple(members), joining)
         control = self.platoons.get(pid)
         if control is not None and control.key == key:
