@@ -173,6 +173,8 @@ def main() -> None:
             f"{target['wall']['control_p99_ms']:.2f} ms); target ratio <= {TARGET_RATIO}, p99 <= "
             f"{TARGET_P99_MS} ms: {'met' if target['met'] else 'not met'}"
         )
+    else:
+        print(f"no step with >= {TARGET_CAVS} CAVs: the scale target not measured")
     load = {"before": list(load_before), "after": list(os.getloadavg())}
     print(f"load average (1, 5, 15 min): before {load_before}, after {tuple(load['after'])}")
     if args.json is not None:

@@ -150,3 +150,39 @@ def test_benchmark_env_section_reports_the_environments_cost_per_step(tmp_path):
     for stat in ("median", "mean"):
         assert 0 < row[f"loop_{stat}_us"] and 0 < row[f"env_{stat}_us"]
         assert row[f"overhead_{stat}_us"] == row[f"env_{stat}_us"] - row[f"loop_{stat}_us"]
+
+
+@pytest.mark.slow
+def test_the_cav_scale_benchmark_reports_its_sweep_and_target(tmp_path):
+    # corridor share 1.0 for 10 s after the CAVs depart: every step in one row of the sweep
+    out = tmp_path / "cav.json"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "cav_scale.py"),
+            "--shares",
+            "1.0",
+            "--duration",
+            "10",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "share 1:" in proc.stdout and "least squares" in proc.stdout
+    assert "load average" in proc.stdout
+    data = json.loads(out.read_text())
+    (row,) = data["rows"]
+    assert row["steps"] == 700 and row["cav_collisions"] == 0  # (60 s + 10 s at 0.1 s)
+    assert row["max_platoons"] >= 5 and row["sumo_mean_ms"] > 0 and row["sumo_cpu_mean_ms"] > 0
+    sweep = data["sweep"]
+    assert sum(r["steps"] for r in sweep) == 700
+    assert [r["platoons"] for r in sweep] == sorted({r["platoons"] for r in sweep})
+    assert sweep[-1]["platoons"] == row["max_platoons"]
+    for r in sweep:
+        assert 0 < r["control_mean_ms"] and r["ratio_mean"] > 0 and r["over_fit"] > 0
+    assert data["target"]["cavs_at_least"] == 100 and "met" not in data["target"]  # (< 100)
+    assert "no step with >= 100 CAVs" in proc.stdout

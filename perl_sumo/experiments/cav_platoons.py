@@ -152,8 +152,10 @@ class PlatoonMPCs:
                     more[:, i] = np.maximum(left, 0.0)
                     faster[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
             extra, closing = np.cumsum(more, axis=1), np.cumsum(faster, axis=1)
-        ref = np.empty((N, 3 * n))
-        ref[:, :n] = lp[:, None] - offsets - extra
-        ref[:, n : 2 * n] = lv[:, None] + closing  # (lv * 1 + closing)
+        ref = np.empty((N, 3 * n))  # (each block written in place: a few small arrays less)
+        np.subtract(lp[:, None], offsets, out=ref[:, :n])
+        if control.key[1]:
+            ref[:, :n] -= extra  # (p - offsets - extra; x - 0.0 is x, so none without joiners)
+        np.add(lv[:, None], closing, out=ref[:, n : 2 * n])  # (lv * 1 + closing)
         ref[:, 2 * n :] = la[:, None]
         return ref, lp
