@@ -170,17 +170,17 @@ class CavTraffic:
         for pid, members in manager.platoons.items():
             commands += self._control(time_s, pid, members, readings, logged)
         self.mpcs.keep(set(manager.platoons))
-        roles = {vid: manager.role(vid) for vid in readings}  # (once: the modes and the log)
+        role_of = {vid: manager.role(vid) for vid in readings}  # (once: the modes and the log)
         vehicles = self.vehicles
-        for vid, role in roles.items():
+        for vid, role in role_of.items():
             if role not in ("follower", "joining") and vid in vehicles:
                 vehicles[vid].pending = None  # no transition to learn from
-        fleet.set_modes((vid, MODE_OF.get(role, role)) for vid, role in roles.items())
+        fleet.set_modes((vid, MODE_OF.get(role, role)) for vid, role in role_of.items())
         fleet.command(commands)
         self._commanded = {vid for vid, _ in commands}
         accelerations = {vid: vehicles[vid].a_mps2 for vid in logged}
         self.log.add(
-            time_s, readings, FixedRoles(manager.of, roles), self.offset, accelerations, logged
+            time_s, readings, FixedRoles(manager.of, role_of), self.offset, accelerations, logged
         )
 
     def _fix_offsets(self, readings: dict[str, CavReading]) -> None:
