@@ -440,3 +440,33 @@ def test_the_active_set_shortcut_solves_the_soft_qp_exactly_from_the_last_step()
         p, v, a = mpc.model.step(x[:N_F], x[N_F : 2 * N_F], x[2 * N_F :], step.u)
         x = np.concatenate([p, v, a])
     assert shortcut_steps >= 2
+
+
+def test_mpcs_sharing_one_qp_step_as_if_each_had_its_own():
+    # two platoons on one QP, stepped in turn: one cruising on its reference (the shortcut's
+    # steps), one whose reference asks for 12 m inside d_min 15 m (the solver's); each MPC's
+    # commands are those of an MPC with a QP of its own stepped alone
+    limits = Limits(d_min_m=15.0, d_max_m=30.0)
+    form = ("condensed", True)  # (with the shortcut)
+    lone = [_mpc(form, limits=limits), _mpc(form, limits=limits)]
+    first = _mpc(form, limits=limits)
+    shared = [first, PlatoonMPC(first.cfg, 0.1, N_F, qp=first.qp)]
+    assert shared[1].qp is first.qp and shared[1].solver is not first.solver
+    spacing = (20.0, 12.0)
+    xs = [
+        np.concatenate([-s0 * np.arange(1, N_F + 1), np.full(N_F, 15.0), np.zeros(N_F)])
+        for s0 in (20.0, 16.0)
+    ]
+    for mpc in lone + shared:
+        mpc.reset(np.full(N_F, 15.0))
+    statuses = set()
+    for k in range(30):
+        for i in (0, 1):
+            ref, lead = _refs(lone[i], spacing=spacing[i], t0=0.1 * k)
+            x = xs[i] + np.concatenate([np.full(N_F, 1.5 * k), np.zeros(2 * N_F)])
+            alone, together = lone[i].step(x, ref, lead), shared[i].step(x, ref, lead)
+            np.testing.assert_allclose(together.u, alone.u, rtol=0.0, atol=1e-12)
+            statuses.add((i, alone.iterations > 0))
+    assert {(0, False), (1, True)} <= statuses  # both paths were taken
+    with pytest.raises(ValueError, match="qp: built for other"):
+        PlatoonMPC(first.cfg, 0.1, N_F + 1, qp=first.qp)

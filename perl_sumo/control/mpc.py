@@ -115,6 +115,9 @@ class PlatoonMPC:
     ``dynamics`` (one per follower, e.g. ``Scenario.mpc_dynamics()``) is the MPC's model of each
     follower; by default every follower is ``cfg.model`` (the homogeneous platoon, unchanged).
     ``per_vehicle`` forces the per-vehicle prediction even for equal models (tests, benchmarks).
+    ``qp``: the :attr:`qp` of an MPC built with the same arguments, shared instead of built
+    again (its matrices are read only after construction; building them is most of an MPC's
+    cost). Each MPC keeps its own solver, shortcut and plan.
     """
 
     def __init__(
@@ -127,15 +130,20 @@ class PlatoonMPC:
         record: list | None = None,
         dynamics: Sequence[Dynamics] | None = None,
         per_vehicle: bool | None = None,
+        qp: PlatoonQP | None = None,
     ):
         self.cfg = cfg
         self.n = n_followers
         self.N = cfg.horizon
         self.model = VehicleModel(dt_s, cfg.model)
         models = None if dynamics is None else [VehicleModel(dt_s, d) for d in dynamics]
-        self.qp = PlatoonQP(
-            cfg, self.model, n_followers, cutin_rows, formulation, models, per_vehicle
-        )
+        if qp is None:
+            qp = PlatoonQP(
+                cfg, self.model, n_followers, cutin_rows, formulation, models, per_vehicle
+            )
+        elif (qp.cfg, qp.n, qp.model) != (cfg, n_followers, self.model):
+            raise ValueError("qp: built for other settings, followers or step")
+        self.qp = qp
         self.formulation = self.qp.formulation
         self.solver_name = (
             choose_solver(n_followers, cfg.horizon) if cfg.solver == "auto" else cfg.solver

@@ -3,7 +3,8 @@ chosen for its members, pooled, and its references with a joiner's catch-up.
 
 A platoon keeps its MPC while its members and joiners stay the same; when they change it takes
 another from the pool (by number of followers and spacing bound), reset at the measured state:
-building an MPC costs milliseconds, resetting one does not. While a member joins, the MPC's
+building an MPC costs milliseconds, resetting one does not (and the MPCs of one size and bound
+share one QP, its matrices built once: most of a build). While a member joins, the MPC's
 ``d_max_m`` is raised to the platoon's widest spacing (in steps of :data:`D_MAX_STEP_M`) and
 the joiner's desired spacing over the horizon is its spacing now closing at
 :data:`CATCH_UP_MPS` to the spacing policy's (its speed reference the leader's plus that).
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perl_sumo.control.mpc import PlatoonMPC
+from perl_sumo.control.qp import PlatoonQP
 from perl_sumo.control.reference import constant_acceleration
 from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.schema import Scenario
@@ -66,6 +68,7 @@ class PlatoonMPCs:
         """Idle MPCs by their number of followers and ``d_max_m``."""
         self.built = 0
         """MPCs built so far (the others were reused)."""
+        self._qps: dict[tuple[int, float], PlatoonQP] = {}  # each bucket's QP, shared by its MPCs
         self._t = dt_s * np.arange(1, scenario.mpc.horizon + 1)
         self._t2 = self._t * self._t
         self._offsets: dict[int, np.ndarray] = {}  # a constant policy's (N, I) offsets by I
@@ -107,7 +110,9 @@ class PlatoonMPCs:
             cfg = self.scenario.mpc
             if d_max != limits.d_max_m:
                 cfg = dataclasses.replace(cfg, limits=dataclasses.replace(limits, d_max_m=d_max))
-            mpc = PlatoonMPC(cfg, self.dt_s, n, cutin_rows=True)
+            shared = self._qps.get((n, d_max))
+            mpc = PlatoonMPC(cfg, self.dt_s, n, cutin_rows=True, qp=shared)
+            self._qps.setdefault((n, d_max), mpc.qp)
             self.built += 1
         mpc.reset(v[1:] + a[1:] / self.gain)
         control = PlatoonControl(key, mpc, (n, d_max))
