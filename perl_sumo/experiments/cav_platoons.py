@@ -3,7 +3,8 @@ chosen for its members, pooled, and its references with a joiner's catch-up.
 
 A platoon keeps its MPC while its members and joiners stay the same; when they change it takes
 another from the pool (by number of followers and spacing bound), reset at the measured state:
-building an MPC costs milliseconds, resetting one does not. While a member joins, the MPC's
+building an MPC costs milliseconds, resetting one does not (and the MPCs of one size and bound
+share one QP, its matrices built once: most of a build). While a member joins, the MPC's
 ``d_max_m`` is raised to the platoon's widest spacing (in steps of :data:`D_MAX_STEP_M`) and
 the joiner's desired spacing over the horizon is its spacing now closing at
 :data:`CATCH_UP_MPS` to the spacing policy's (its speed reference the leader's plus that).
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perl_sumo.control.mpc import PlatoonMPC
+from perl_sumo.control.qp import PlatoonQP
 from perl_sumo.control.reference import constant_acceleration
 from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.scenario.schema import Scenario
@@ -26,6 +28,9 @@ CATCH_UP_MPS = 2.0
 """How fast a joiner's desired spacing closes to the platoon's [m/s]."""
 D_MAX_STEP_M = 10.0
 """A joining platoon's raised ``d_max_m`` is a multiple of this, so that MPCs are reused [m]."""
+
+NOBODY: frozenset[str] = frozenset()
+"""No joiner (the usual step: no frozenset built)."""
 
 
 @dataclass
@@ -63,6 +68,7 @@ class PlatoonMPCs:
         """Idle MPCs by their number of followers and ``d_max_m``."""
         self.built = 0
         """MPCs built so far (the others were reused)."""
+        self._qps: dict[tuple[int, float], PlatoonQP] = {}  # each bucket's QP, shared by its MPCs
         self._t = dt_s * np.arange(1, scenario.mpc.horizon + 1)
         self._t2 = self._t * self._t
         self._offsets: dict[int, np.ndarray] = {}  # a constant policy's (N, I) offsets by I
@@ -85,7 +91,7 @@ class PlatoonMPCs:
         or joiners changed: one of :attr:`pool` for its size and spacing bound (``d_max_m``
         raised to the widest spacing while someone of ``joining_now`` joins, in steps of
         :data:`D_MAX_STEP_M`), built when none is free."""
-        joining = frozenset(x for x in members[1:] if x in joining_now)
+        joining = frozenset(x for x in members[1:] if x in joining_now) if joining_now else NOBODY
         key = (tuple(members), joining)
         control = self.platoons.get(pid)
         if control is not None and control.key == key:
@@ -104,7 +110,9 @@ class PlatoonMPCs:
             cfg = self.scenario.mpc
             if d_max != limits.d_max_m:
                 cfg = dataclasses.replace(cfg, limits=dataclasses.replace(limits, d_max_m=d_max))
-            mpc = PlatoonMPC(cfg, self.dt_s, n, cutin_rows=True)
+            shared = self._qps.get((n, d_max))
+            mpc = PlatoonMPC(cfg, self.dt_s, n, cutin_rows=True, qp=shared)
+            self._qps.setdefault((n, d_max), mpc.qp)
             self.built += 1
         mpc.reset(v[1:] + a[1:] / self.gain)
         control = PlatoonControl(key, mpc, (n, d_max))
@@ -123,7 +131,7 @@ class PlatoonMPCs:
         :data:`CATCH_UP_MPS` to the policy's (module doc)."""
         N, n = control.mpc.N, len(members) - 1
         t = self._t
-        p0, v0, a0 = (float(x) for x in state.leader)
+        p0, v0, a0 = state.leader.tolist()
         if a0 < 0.0 and v0 + a0 * t[-1] < 0.0:  # it stops within the horizon
             lead = state.leader[:, None]
             lp, lv, la = constant_acceleration(lead[0], lead[1], lead[2], t)
@@ -137,19 +145,22 @@ class PlatoonMPCs:
                 offsets = self._offsets[n] = rule.offsets_m(n, lv)
         else:
             offsets = rule.offsets_m(n, lv)  # (N, I)
-        extra = np.zeros((N, n))
-        closing = np.zeros((N, n))
+        extra: np.ndarray | float = 0.0  # (no joiner: nothing added, elementwise as zeros)
+        closing: np.ndarray | float = 0.0
         if control.key[1]:
+            more, faster = np.zeros((N, n)), np.zeros((N, n))
             desired = np.diff(rule.offsets_m(n, float(v0)), prepend=0.0)
             spacing = state.spacing
             for i, vid in enumerate(members[1:]):
                 if vid in control.key[1]:
                     left = spacing[i] - desired[i] - CATCH_UP_MPS * t
-                    extra[:, i] = np.maximum(left, 0.0)
-                    closing[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
-            extra, closing = np.cumsum(extra, axis=1), np.cumsum(closing, axis=1)
-        ones = np.ones(n)
-        ref = np.concatenate(
-            [lp[:, None] - offsets - extra, lv[:, None] * ones + closing, la[:, None] * ones], 1
-        )
+                    more[:, i] = np.maximum(left, 0.0)
+                    faster[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
+            extra, closing = np.cumsum(more, axis=1), np.cumsum(faster, axis=1)
+        ref = np.empty((N, 3 * n))  # (each block written in place: a few small arrays less)
+        np.subtract(lp[:, None], offsets, out=ref[:, :n])
+        if control.key[1]:
+            ref[:, :n] -= extra  # (p - offsets - extra; x - 0.0 is x, so none without joiners)
+        np.add(lv[:, None], closing, out=ref[:, n : 2 * n])  # (lv * 1 + closing)
+        ref[:, 2 * n :] = la[:, None]
         return ref, lp
