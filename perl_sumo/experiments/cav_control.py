@@ -126,6 +126,9 @@ class CavTraffic:
         )
         self.sizes: list[int] = []
         self.max_size = 0
+        self.collided: set[str] = set()
+        """The CAVs that were in a collision (``cav_collisions`` counts the collisions)."""
+        self._colliding: set[tuple[str, str]] = set()  # the pairs SUMO reported last step
 
     # ------------------------------------------------------------------ per vehicle
 
@@ -148,7 +151,7 @@ class CavTraffic:
         if self.simpla is None:  # (simpla's are tagged inside SUMO's step)
             fleet.update()
         readings = fleet.read()
-        self.counts["cav_collisions"] += len(fleet.colliding())
+        self.count_collisions()
         if self.simpla is not None:  # SUMO and simpla drive and platoon the CAVs
             roles, sizes = self.simpla.step(time_s, readings)
             self.sizes += sizes
@@ -176,6 +179,17 @@ class CavTraffic:
         self._commanded = {vid for vid, _ in commands}
         accelerations = {vid: self.vehicles[vid].a_mps2 for vid in logged}
         self.log.add(time_s, readings, manager, self.offset, accelerations, logged)
+
+    def count_collisions(self) -> None:
+        """Count the new collisions of SUMO's last step that have a CAV in them
+        (``cav_collisions``) and keep their CAVs (:attr:`collided`). SUMO reports a pair at
+        every step its vehicles overlap; its collision output (and this count) has the pair
+        once, when they meet."""
+        now = set(self.fleet.collisions())
+        for pair in sorted(now - self._colliding):
+            self.counts["cav_collisions"] += 1
+            self.collided.update(v for v in pair if v in self.fleet.mode)
+        self._colliding = now
 
     def _fix_offsets(self, readings: dict[str, CavReading]) -> None:
         """Offsets of the platoons' members: a leader's ``p`` is its odometer plus its offset
@@ -292,6 +306,7 @@ class CavTraffic:
             "departed": float(fleet.departed),
             "drawn_share": len(fleet.drawn_ids) / drawn if drawn else 0.0,
             **{k: float(v) for k, v in self.counts.items()},
+            "cav_collided_vehicles": float(len(self.collided)),
             "mpc_built": float(self.mpcs.built),
             "platoons_formed": float(formed),
             "mean_platoon_size": float(np.mean(self.sizes)) if self.sizes else 0.0,

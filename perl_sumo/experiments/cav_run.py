@@ -9,7 +9,9 @@ folder and fills the record the caller writes:
 - ``status``: ``collision`` when SUMO reports any collision (a CAV's or between two background
   vehicles: its collision output), else the run's own (``ok``, ``aborted: ...``);
 - ``metrics``: the run's (:class:`~perl_sumo.experiments.cav_log.CavTrafficResult`) plus
-  ``collisions`` and ``background_collisions`` (SUMO's collision output);
+  ``collisions`` and ``background_collisions`` (SUMO's collision output), ``cav_collisions``
+  (its collisions with a CAV in them: collisions, not vehicles) and ``cav_collided_vehicles``
+  (the CAVs in them); ``collided_vehicles``: every vehicle in a collision (ids);
 - ``traffic``: :func:`~perl_sumo.analysis.traffic.traffic_summary` of every vehicle (``all``),
   of the CAVs (``cavs``) and the ``kpi_edges``' edgeData;
 - ``steps.parquet`` (one row per CAV and step, ``platoon_id`` and ``role``; the status in its
@@ -174,6 +176,10 @@ def run_cav_into(
     background = sum(a not in cav_ids and b not in cav_ids for a, b in collided)
     metrics["collisions"] = float(len(collided))
     metrics["background_collisions"] = float(background)
+    metrics["cav_collisions"] = float(len(collided) - background)  # (the output's, every step)
+    in_them = {v for pair in collided for v in pair}
+    metrics["cav_collided_vehicles"] = float(len(in_them & cav_ids))
+    record["collided_vehicles"] = sorted(in_them)
     if collided and st.kind(status) == st.OK:
         status = st.COLLISION
         message = f"collision: {len(collided)} collision(s) in SUMO, {background} without a CAV"

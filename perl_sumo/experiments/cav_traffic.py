@@ -36,8 +36,9 @@ platoon keys (``leader``, ``followers``, ``route``) are not used: the platoons a
   ``getAllowedSpeed``: the limit times its speed factor), a joiner's at that plus
   :data:`CATCH_UP_MPS` (as simpla's catch-up vType drives faster), counted in
   ``speed_capped_steps``.
-* Status: ``collision`` when SUMO reports a CAV in a collision, else ``ok``; every CAV
-  collision is counted (``cav_collisions``), and gaps below ``NEAR_MISS_GAP_M`` between a
+* Status: ``collision`` when SUMO reports a CAV in a collision, else ``ok``; SUMO's collisions
+  with a CAV in them are counted (``cav_collisions``: collisions, not vehicles; the CAVs in
+  them ``cav_collided_vehicles``), and gaps below ``NEAR_MISS_GAP_M`` between a
   controlled CAV and the vehicle ahead are counted as near misses (steps).
 """
 
@@ -98,9 +99,13 @@ def run_cav_traffic(
         for k in range(steps):
             cav.step(round(k * scenario.dt_s, 9))
             backend.step()
+        cav.count_collisions()  # (the last step's)
         if cav.counts["cav_collisions"]:
             status = run_status.COLLISION
-            message = f"collision: {cav.counts['cav_collisions']} CAV collisions"
+            message = (
+                f"collision: {cav.counts['cav_collisions']} CAV collision(s), "
+                f"{len(cav.collided)} CAV(s) in them ({', '.join(sorted(cav.collided))})"
+            )
     except backend.errors as exc:
         status = message = f"aborted: SUMO refused a command ({' '.join(str(exc).split())})"
     except PlantError as exc:

@@ -45,6 +45,7 @@ PEAK_RSS_MB = "peak_rss_mb"
 BASELINE_VTYPE = "baseline_vtype"
 PLACEMENT = "placement"
 TRAFFIC = "traffic"
+COLLIDED_VEHICLES = "collided_vehicles"
 
 IDENTITY = (RUN_ID, EXPERIMENT, SCENARIO, CONTROLLER, ERROR, SEED, PLANT)
 """What names a run, first in every record and every summary."""
@@ -98,6 +99,7 @@ FIELDS = (
     Field(BASELINE_VTYPE, "a SUMO baseline's follower vType", always=False),
     Field(PLACEMENT, "SUMO: when control started, its waits, SUMO's own counts", always=False),
     Field(TRAFFIC, "SUMO: the KPIs of its tripinfo and edgeData outputs", always=False),
+    Field(COLLIDED_VEHICLES, "CAV traffic: every vehicle in SUMO's collisions", always=False),
 )
 """Every key of ``record.json``, in the order written."""
 KEYS = tuple(f.key for f in FIELDS)

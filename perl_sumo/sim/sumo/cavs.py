@@ -223,10 +223,15 @@ class CavFleet:
         for vid, speed in speeds:
             set_speed(vid, speed)
 
-    def colliding(self) -> list[str]:
-        """The CAVs among the vehicles SUMO reports in a collision this step."""
+    def collisions(self) -> list[tuple[str, str]]:
+        """``(collider, victim)`` of each collision SUMO reports this step with a CAV in it
+        (``simulation.getCollisions``: the entries of its collision output)."""
         mode = self.mode
-        return [v for v in self.backend.api.simulation.getCollidingVehiclesIDList() if v in mode]
+        return [
+            (c.collider, c.victim)
+            for c in self.backend.api.simulation.getCollisions()
+            if c.collider in mode or c.victim in mode
+        ]
 
 
 def baseline_vtype_file(scenario: Scenario, model: str, sumocfg: Path, folder: Path) -> Path:
