@@ -3,8 +3,6 @@ libsumo): a leader stopped dead in front of its follower gives one collision of 
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from perl_sumo.experiments.cav_control import CavTraffic
 from perl_sumo.experiments.cav_run import collisions
 from perl_sumo.scenario.sumo_block import CavConfig
