@@ -98,7 +98,8 @@ class CavTraffic:
             self.fleet = CavFleet(backend, draw, lookahead)
         else:
             self.fleet = CavFleet(backend, draw, lookahead, vtype_id(self.baseline), True)
-        self.manager = PlatoonManager(cfg, dt)
+        rule, d_min = scenario.spacing_rule, scenario.mpc.limits.d_min_m
+        self.manager = PlatoonManager(cfg, dt, lambda v: float(rule.offsets_m(1, v)[0]), d_min)
         noise, learn = np.random.SeedSequence(seed).spawn(2)
         self._noise_seq, self._learn_seq = noise, learn
         bare = dataclasses.replace(
@@ -161,7 +162,9 @@ class CavTraffic:
         if self.baseline is not None:  # SUMO drives every CAV with the baseline's model
             self.log.add(time_s, readings, self.manager, {}, {}, {})
             return
-        manager.update(time_s, {vid: r.seen for vid, r in readings.items()})
+        seen = {vid: r.seen for vid, r in readings.items()}
+        free = fleet.target_gaps_free(manager.lane_targets(seen), manager.claims)
+        manager.update(time_s, seen, free)
         self._fix_offsets(readings)
         commands: list[tuple[str, float]] = []
         logged: dict[str, tuple[float, float, float]] = {}
@@ -170,12 +173,14 @@ class CavTraffic:
         self.mpcs.keep(set(manager.platoons))
         modes = []
         for vid in readings:
-            role = manager.role(vid)
+            role = "merging" if vid in manager.side.merging else manager.role(vid)
             modes.append((vid, {"follower": "controlled", "joining": "controlled"}.get(role, role)))
             if role not in ("follower", "joining") and vid in self.vehicles:
                 self.vehicles[vid].pending = None  # no transition to learn from
         fleet.set_modes((vid, "free" if m == "leaving" else m) for vid, m in modes)
         fleet.command(commands)
+        fleet.command(manager.side.speeds(seen))  # side joiners: SUMO's safe speed checks on
+        fleet.change_lanes(manager.lane_commands)
         self._commanded = {vid for vid, _ in commands}
         accelerations = {vid: self.vehicles[vid].a_mps2 for vid in logged}
         self.log.add(time_s, readings, manager, self.offset, accelerations, logged)
@@ -241,7 +246,9 @@ class CavTraffic:
             if vid not in self._commanded:  # newly controlled: SUMO's acceleration
                 o.a_mps2, o.pending = readings[vid].a_mps2, None
         a = np.array([readings[members[0]].a_mps2] + [o.a_mps2 for o in own])
-        control = self.mpcs.take(pid, members, self.manager.joining, p, v, a)
+        control = self.mpcs.take(
+            pid, members, self.manager.joining, p, v, a, self.manager.side.opening
+        )
         state = PlatoonState(time_s, np.array([p[0], v[0], a[0]]), p[1:], v[1:], a[1:])
         state = dataclasses.replace(state, ahead=self._ahead(followers, members, p, readings))
         ref, lead_p = self.mpcs.reference(control, members, state)

@@ -7,12 +7,16 @@ building an MPC costs milliseconds, resetting one does not. While a member joins
 ``d_max_m`` is raised to the platoon's widest spacing (in steps of :data:`D_MAX_STEP_M`) and
 the joiner's desired spacing over the horizon is its spacing now closing at
 :data:`CATCH_UP_MPS` to the spacing policy's (its speed reference the leader's plus that).
+A follower opening the gap for a middle join (:mod:`~perl_sumo.platoons.joins`) has its desired
+spacing raised by the gap it opens, growing at :data:`~perl_sumo.platoons.joins.OPEN_MPS` from
+its spacing now (its speed reference the leader's less that), and ``d_max_m`` raised to hold it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +24,7 @@ import numpy as np
 from perl_sumo.control.mpc import PlatoonMPC
 from perl_sumo.control.reference import constant_acceleration
 from perl_sumo.platoon.state import PlatoonState
+from perl_sumo.platoons.joins import OPEN_MPS
 from perl_sumo.scenario.schema import Scenario
 
 CATCH_UP_MPS = 2.0
@@ -32,8 +37,9 @@ D_MAX_STEP_M = 10.0
 class PlatoonControl:
     """One platoon's MPC for its current members (rebuilt when they or its joiners change)."""
 
-    key: tuple[tuple[str, ...], frozenset[str]]
-    """Its members, leader first, and its joiners."""
+    key: tuple[tuple[str, ...], frozenset[str], tuple[tuple[str, float], ...]]
+    """Its members, leader first, its joiners, and its followers opening a gap with the extra
+    spacing they open [m]."""
     mpc: PlatoonMPC
     bucket: tuple[int, float]
     """The MPC's followers and ``d_max_m`` [m] (its key in :attr:`PlatoonMPCs.pool`)."""
@@ -80,13 +86,17 @@ class PlatoonMPCs:
         p: np.ndarray,
         v: np.ndarray,
         a: np.ndarray,
+        opening: Mapping[str, float] | None = None,
     ) -> PlatoonControl:
         """The platoon's MPC, chosen again (and reset at the measured state) when its members
         or joiners changed: one of :attr:`pool` for its size and spacing bound (``d_max_m``
         raised to the widest spacing while someone of ``joining_now`` joins, in steps of
-        :data:`D_MAX_STEP_M`), built when none is free."""
+        :data:`D_MAX_STEP_M`; and to hold the gaps of ``opening``: follower -> the extra
+        spacing it opens [m]), built when none is free."""
         joining = frozenset(x for x in members[1:] if x in joining_now)
-        key = (tuple(members), joining)
+        opening = opening or {}
+        opens = tuple((x, opening[x]) for x in members[1:] if x in opening)
+        key = (tuple(members), joining, opens)
         control = self.platoons.get(pid)
         if control is not None and control.key == key:
             return control
@@ -94,8 +104,13 @@ class PlatoonMPCs:
             self.release(control)
         n, limits = len(members) - 1, self.scenario.mpc.limits
         d_max = limits.d_max_m
-        if joining:
+        if joining or opens:
             widest = float(np.max(p[:-1] - p[1:]))
+            if opens:  # the policy's spacing plus the gap opened, and a step to spare
+                desired = np.diff(self.rule.offsets_m(n, float(v[0])), prepend=0.0)
+                extra = dict(opens)
+                wider = [desired[i] + extra[x] for i, x in enumerate(members[1:]) if x in extra]
+                widest = max(widest, *wider) + D_MAX_STEP_M
             d_max = max(d_max, D_MAX_STEP_M * math.ceil(widest / D_MAX_STEP_M + 1e-9))
         idle = self.pool.setdefault((n, d_max), [])
         if idle:
@@ -120,7 +135,9 @@ class PlatoonMPCs:
     ) -> tuple[np.ndarray, np.ndarray]:
         """X*_{k+1..k+N} (N, 3I) from the leader's state at constant acceleration, and its
         positions (N,); a joiner's desired spacing is its spacing now, closing at
-        :data:`CATCH_UP_MPS` to the policy's (module doc)."""
+        :data:`CATCH_UP_MPS` to the policy's, an opening follower's its spacing now, growing at
+        :data:`~perl_sumo.platoons.joins.OPEN_MPS` to the policy's plus its gap (module
+        doc)."""
         N, n = control.mpc.N, len(members) - 1
         t = self._t
         p0, v0, a0 = (float(x) for x in state.leader)
@@ -139,14 +156,18 @@ class PlatoonMPCs:
             offsets = rule.offsets_m(n, lv)  # (N, I)
         extra = np.zeros((N, n))
         closing = np.zeros((N, n))
-        if control.key[1]:
+        if control.key[1] or control.key[2]:
             desired = np.diff(rule.offsets_m(n, float(v0)), prepend=0.0)
-            spacing = state.spacing
+            spacing, opens = state.spacing, dict(control.key[2])
             for i, vid in enumerate(members[1:]):
                 if vid in control.key[1]:
                     left = spacing[i] - desired[i] - CATCH_UP_MPS * t
                     extra[:, i] = np.maximum(left, 0.0)
                     closing[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
+                elif vid in opens:  # the gap it opens, growing from its spacing now
+                    wide = max(spacing[i] - desired[i], 0.0) + OPEN_MPS * t
+                    extra[:, i] = np.minimum(wide, opens[vid])
+                    closing[:, i] = np.where(wide < opens[vid], -OPEN_MPS, 0.0)
             extra, closing = np.cumsum(extra, axis=1), np.cumsum(closing, axis=1)
         ones = np.ones(n)
         ref = np.concatenate(

@@ -11,6 +11,8 @@ this order every step:
    :data:`ROUTE_EDGES` edges (an off-ramp, a turn) leaves (``leave``, role ``leaving`` until it
    is off its former predecessor's edge or that one is gone); the members behind it go on as a
    platoon of their own (``split``).
+   Side joins under way (middle and front joins, :mod:`~perl_sumo.platoons.joins`) renumber
+   their platoons or are given up.
 3. A follower with a red light between it and its predecessor splits off at once with the
    members behind it (``split``, reason ``red_light``): as the leader of the part behind, SUMO
    stops it at the light, and the part rejoins after green by catching up. So does a follower
@@ -22,7 +24,10 @@ this order every step:
    ``split_time_s`` on end, splits off with the members behind it (``split``, reason
    ``intruder``; a part of one vehicle is free, the event's platoon empty); so does a
    follower whose gap stays above ``split_gap_m`` (``gap``) and a joining CAV that falls back
-   beyond ``catchup_dist_m`` for ``split_time_s`` (``abandon``).
+   beyond ``catchup_dist_m`` for ``split_time_s`` (``abandon``). A platoon whose followers are
+   on another lane than its leader changes lanes as a unit, waits or splits
+   (:mod:`~perl_sumo.platoons.lanes`; its followers are not split otherwise meanwhile, nor is a
+   follower opening a gap for a middle join for its gap); side joiners in place change lanes.
 4. A joining CAV within ``join_gap_m`` of its predecessor is a follower (``joined``).
 5. Tail joins: a free CAV or a platoon's leader (with its followers) whose vehicle directly
    ahead in its lane (SUMO's leader, which follows the lanes of its route across junctions) is
@@ -31,7 +36,8 @@ this order every step:
    junction and no red light or link without right of way is between them (``join``; a free
    CAV ahead
    forms a new platoon with it, ``form``). The joiner is ``joining`` until step 4. A vehicle
-   split off does not join at a tail for ``split_time_s`` (no split-join flicker).
+   split off does not join at a tail for ``split_time_s`` (no split-join flicker). Then the
+   free CAVs beside a platoon start their middle and front joins (the ``cavs.joins`` options).
 
 A platoon of one vehicle is dissolved (``dissolve``): the vehicle is free. Vehicles are taken in
 their id order, so the decisions do not depend on the order SUMO lists them in.
@@ -44,49 +50,36 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+from perl_sumo.platoons.joins import SideJoins
+from perl_sumo.platoons.lanes import LaneChanges, lane_targets
+from perl_sumo.platoons.seen import ROUTE_EDGES, Seen, routes_agree
 from perl_sumo.scenario.sumo_block import CavConfig
 
-ROUTE_EDGES = 3
-"""How many edges of two vehicles' routes (from their current edges on) must agree for them to
-platoon [-]."""
+__all__ = ["ROUTE_EDGES", "Event", "PlatoonManager", "Seen", "routes_agree"]
+
 TIME_EPS_S = 1e-9
 """Times within this are the same [s] (the steps are whole milliseconds)."""
 ROLES = ("leader", "follower", "joining", "leaving", "free")
 """A CAV's role at a step (the step log's ``role``)."""
-KINDS = ("form", "join", "joined", "split", "leave", "exit", "dissolve")
+KINDS = (
+    "form",
+    "join",
+    "joined",
+    "split",
+    "leave",
+    "exit",
+    "dissolve",
+    "lane_change",
+    "lane_change_wait",
+    "open_gap",
+    "join_middle",
+    "join_front",
+    "join_abandon",
+)
 """The manager's event kinds."""
-
-
-@dataclass(frozen=True)
-class Seen:
-    """One CAV as observed at a step."""
-
-    lane: str
-    """Its SUMO lane."""
-    speed_mps: float
-    """Its speed [m/s]."""
-    ahead: str
-    """The vehicle directly ahead on its lane (any vehicle); empty: none within range."""
-    gap_m: float
-    """Bumper gap to ``ahead`` [m] (``inf``: none)."""
-    route: tuple[str, ...]
-    """Its route's edges from its current edge on (at least :data:`ROUTE_EDGES` where the route
-    has them)."""
-    red_m: float = math.inf
-    """Distance from its front to the stop line of the next traffic light on its route when that
-    light is red [m] (``inf``: none, or not red)."""
-    yield_m: float = math.inf
-    """Distance from its front to the end of its lane when the link it takes there has no right
-    of way (SUMO's junction model: it must yield, e.g. a left turn on a minor green, a side
-    street, a merge from a ramp) [m] (``inf``: the link has right of way)."""
-
-    @property
-    def edge(self) -> str:
-        """Its current edge (SUMO's lane id without the index)."""
-        return self.lane.rpartition("_")[0]
 
 
 @dataclass(frozen=True)
@@ -103,28 +96,7 @@ class Event:
     """One of :data:`KINDS`."""
     reason: str = ""
     """Why (``split``: ``intruder``, ``gap``, ``abandon``, ``leave``, ``red_light``,
-    ``yield``)."""
-
-
-def routes_agree(a: Sequence[str], b: Sequence[str], edges: int = ROUTE_EDGES) -> bool:
-    """Whether routes ``a`` (the follower's, from its current edge) and ``b`` (its
-    predecessor's) agree over the next ``edges`` edges: ``a``'s first edges, from the first one
-    on ``b``, are ``b``'s, up to the end of the shorter route."""
-    if not a or not b:
-        return False
-    try:
-        start = b.index(a[0])  # the follower may still be an edge behind its predecessor
-    except ValueError:
-        try:
-            start = -a.index(b[0])
-        except ValueError:
-            return False
-    if start >= 0:
-        a_part, b_part = a[:edges], b[start : start + edges]
-    else:
-        a_part, b_part = a[-start : -start + edges], b[:edges]
-    m = min(len(a_part), len(b_part))
-    return m > 0 and a_part[:m] == b_part[:m]
+    ``yield``, ``lane_change``)."""
 
 
 class PlatoonManager:
@@ -139,7 +111,15 @@ class PlatoonManager:
         The step [s] (timers count steps).
     """
 
-    def __init__(self, cfg: CavConfig, dt_s: float):
+    def __init__(
+        self,
+        cfg: CavConfig,
+        dt_s: float,
+        spacing: Callable[[float], float] | None = None,
+        d_min_m: float = 0.0,
+    ):
+        if spacing is None and set(cfg.joins) - {"tail"}:
+            raise ValueError("middle and front joins need the desired spacing")
         self.cfg = cfg
         self.dt_s = dt_s
         self.platoons: dict[str, list[str]] = {}
@@ -156,6 +136,13 @@ class PlatoonManager:
         self._timers: dict[tuple[str, str], int] = {}
         self._persist = max(1, math.ceil(cfg.split_time_s / dt_s - 1e-9))
         self._barred: dict[str, float] = {}  # split off: the time from which it may join
+        self.lanes = LaneChanges(cfg.lane_change_wait_s, dt_s)
+        """The platoons waiting to change lanes (:mod:`~perl_sumo.platoons.lanes`)."""
+        self.lane_commands: list[tuple[str, int]] = []
+        """The step's lane changes to command: (follower, lane index on its edge)."""
+        self._changing: set[str] = set()  # followers of platoons changing lanes this step
+        self.side = SideJoins(self, spacing or (lambda v: math.nan), d_min_m)
+        """The middle and front joins under way (:mod:`~perl_sumo.platoons.joins`)."""
 
     # ------------------------------------------------------------------ reading
 
@@ -163,7 +150,9 @@ class PlatoonManager:
         """``vid``'s role (:data:`ROLES`)."""
         pid = self.of.get(vid)
         if pid is None:
-            return "leaving" if vid in self.leaving else "free"
+            if vid in self.leaving:
+                return "leaving"
+            return "joining" if vid in self.side.merging else "free"
         if self.platoons[pid][0] == vid:
             return "leader"
         return "joining" if vid in self.joining else "follower"
@@ -179,20 +168,52 @@ class PlatoonManager:
 
     # ------------------------------------------------------------------ the step
 
-    def update(self, time_s: float, seen: Mapping[str, Seen]) -> list[Event]:
+    def lane_targets(self, seen: Mapping[str, Seen]) -> dict[str, int]:
+        """Follower -> the lane index it is to change to, to follow its leader
+        (:func:`~perl_sumo.platoons.lanes.lane_targets`): whose target gaps the caller checks
+        for :meth:`update`."""
+        return {**lane_targets(self.platoons, seen), **self.side.targets(seen)}
+
+    @property
+    def claims(self) -> dict[str, str]:
+        """CAV -> the platoon it is in or joins from the side (whose members' gaps to it a lane
+        change check takes as its own platoon's)."""
+        return {**self.of, **{vid: m.pid for vid, m in self.side.merging.items()}}
+
+    def may_join(self, time_s: float, vid: str) -> bool:
+        """Whether free CAV ``vid`` may join (not leaving, not split off within
+        ``split_time_s``)."""
+        return vid not in self.leaving and self._barred.get(vid, -math.inf) <= time_s
+
+    def bar(self, time_s: float, vid: str) -> None:
+        """``vid`` may not join for ``split_time_s``."""
+        self._barred[vid] = time_s + self.cfg.split_time_s - TIME_EPS_S
+
+    def update(
+        self, time_s: float, seen: Mapping[str, Seen], free: Mapping[str, bool] | None = None
+    ) -> list[Event]:
         """Apply a step's observations ``seen`` (every CAV in the simulation) at ``time_s``;
-        the step's events (module doc)."""
+        ``free``: whether each of :meth:`lane_targets`' followers has its target gap free
+        (none given: none free); the step's events (module doc). The lane changes to command
+        are then in :attr:`lane_commands`."""
         start = len(self.events)
         self._exits(time_s, seen)
         self._leaves(time_s, seen)
+        self.side.progress(time_s, seen)
+        targets = lane_targets(self.platoons, seen)
+        busy = {pid for pid, members in self.platoons.items() if targets.keys() & members}
+        self._changing = {vid for pid in busy for vid in self.platoons[pid]}
         self._splits(time_s, seen)
+        self._lane_changes(time_s, seen, free or {})
+        self.lane_commands += self.side.lane_commands(time_s, seen, free or {})
         self._joined(time_s, seen)
         self._tail_joins(time_s, seen)
+        self.side.start(time_s, seen, busy)
         live = set(self.of) | set(self.leaving)
         self._timers = {key: n for key, n in self._timers.items() if key[0] in live}
         return self.events[start:]
 
-    def _event(self, time_s: float, vid: str, pid: str, kind: str, reason: str = "") -> None:
+    def record(self, time_s: float, vid: str, pid: str, kind: str, reason: str = "") -> None:
         self.events.append(Event(time_s, vid, pid, kind, reason))
 
     def _exits(self, time_s: float, seen: Mapping[str, Seen]) -> None:
@@ -200,7 +221,7 @@ class PlatoonManager:
             del self.leaving[vid]
         for vid, pid in sorted(self.of.items()):
             if vid not in seen:
-                self._event(time_s, vid, pid, "exit")
+                self.record(time_s, vid, pid, "exit")
                 self._remove(time_s, vid)
         for vid, before in sorted(self.leaving.items()):
             if before not in seen or seen[before].edge != seen[vid].edge:
@@ -218,14 +239,14 @@ class PlatoonManager:
                 back = members[i + 1 :]
                 del members[i:]
                 self.joining.discard(vid)
-                self._event(time_s, vid, pid, "leave")
+                self.record(time_s, vid, pid, "leave")
                 self.leaving[vid] = ahead
                 if back:  # the members behind go on as a platoon of their own
                     self._cut(time_s, back, "leave")
                 self._dissolve_if_alone(time_s, pid)
 
     def _splits(self, time_s: float, seen: Mapping[str, Seen]) -> None:
-        cfg = self.cfg
+        cfg, opening = self.cfg, self.side.opening  # (a gap opened: no gap split)
         for vid in sorted(self.of):
             ahead = self.predecessor(vid)
             if not ahead:
@@ -238,12 +259,14 @@ class PlatoonManager:
                 self._split(time_s, vid, "yield")  # junction model takes it across, free
                 continue
             reasons = []
-            if s.ahead != ahead:  # a foreign vehicle, or its predecessor on another lane
+            if vid in self._changing:
+                pass  # its platoon changes lanes: it waits for its gap (step 3b), not split here
+            elif s.ahead != ahead:  # a foreign vehicle, or its predecessor on another lane
                 reasons.append("intruder")
             elif vid in self.joining:
                 if s.gap_m > cfg.catchup_dist_m:
                     reasons.append("abandon")
-            elif s.gap_m > cfg.split_gap_m:
+            elif s.gap_m > cfg.split_gap_m and vid not in opening:
                 reasons.append("gap")
             for reason in ("intruder", "gap", "abandon"):
                 key = (vid, reason)
@@ -255,11 +278,36 @@ class PlatoonManager:
             if due:
                 self._split(time_s, vid, due[0])
 
+    def _lane_changes(
+        self, time_s: float, seen: Mapping[str, Seen], free: Mapping[str, bool]
+    ) -> None:
+        """Each platoon follows its leader's lane change as a unit, waits, or splits
+        (:mod:`~perl_sumo.platoons.lanes`)."""
+        before, self.lane_commands = set(self.lane_commands), []
+        targets = lane_targets(self.platoons, seen)
+        for pid in sorted(self.platoons):
+            members = self.platoons.get(pid)
+            if members is None:
+                continue
+            what, vid = self.lanes.decide(members, targets, free, pid)
+            if what == "change":
+                for follower in members[1:]:
+                    if follower in targets:
+                        command = (follower, targets[follower])
+                        self.lane_commands.append(command)
+                        if command not in before:  # (not yet carried out: no second event)
+                            self.record(time_s, follower, pid, "lane_change")
+            elif what == "wait_start":
+                self.record(time_s, vid, pid, "lane_change_wait")
+            elif what == "split":
+                self._split(time_s, vid, "lane_change")
+        self.lanes.keep(set(self.platoons))
+
     def _joined(self, time_s: float, seen: Mapping[str, Seen]) -> None:
         for vid in sorted(self.joining):
             if seen[vid].gap_m <= self.cfg.join_gap_m and seen[vid].ahead == self.predecessor(vid):
                 self.joining.discard(vid)
-                self._event(time_s, vid, self.of[vid], "joined")
+                self.record(time_s, vid, self.of[vid], "joined")
 
     def _tail_joins(self, time_s: float, seen: Mapping[str, Seen]) -> None:
         cfg = self.cfg
@@ -268,6 +316,7 @@ class PlatoonManager:
             if (
                 vid in self._barred
                 or vid in self.leaving
+                or vid in self.side.merging
                 or (vid in self.of and self.platoons[self.of[vid]][0] != vid)
             ):
                 continue  # only free CAVs and leaders join
@@ -279,6 +328,7 @@ class PlatoonManager:
                 not ahead
                 or ahead not in seen
                 or ahead in self.leaving
+                or ahead in self.side.merging
                 or s.gap_m > cfg.catchup_dist_m
             ):
                 continue
@@ -292,8 +342,8 @@ class PlatoonManager:
             if size > cfg.max_platoon_size or (pid is not None and pid == self.of.get(vid)):
                 continue
             if pid is None:
-                pid = self._new([ahead])
-                self._event(time_s, ahead, pid, "form")
+                pid = self.new_platoon([ahead])
+                self.record(time_s, ahead, pid, "form")
             old = self.of.get(vid)
             if old is not None:
                 del self.platoons[old]
@@ -301,13 +351,13 @@ class PlatoonManager:
                 self.of[member] = pid
             self.platoons[pid].extend(own)
             self.joining.add(vid)
-            self._event(time_s, vid, pid, "join")
+            self.record(time_s, vid, pid, "join")
             for key in [key for key in self._timers if key[0] in own]:
                 del self._timers[key]
 
     # ------------------------------------------------------------------ membership
 
-    def _new(self, members: list[str]) -> str:
+    def new_platoon(self, members: list[str]) -> str:
         pid = f"cp{next(self._ids)}"
         self.platoons[pid] = members
         for vid in members:
@@ -329,12 +379,12 @@ class PlatoonManager:
         and may not join at a tail for ``split_time_s``."""
         head = back[0]
         self.joining.discard(head)
-        self._barred[head] = time_s + self.cfg.split_time_s - TIME_EPS_S
+        self.bar(time_s, head)
         if len(back) == 1:
             self.of.pop(head, None)
-            self._event(time_s, head, "", "split", reason)
+            self.record(time_s, head, "", "split", reason)
             return
-        self._event(time_s, head, self._new(back), "split", reason)
+        self.record(time_s, head, self.new_platoon(back), "split", reason)
 
     def _drop_leader(self, time_s: float, vid: str) -> None:
         """Take ``vid`` (a leader or, dissolved, free) out of its platoon."""
@@ -360,5 +410,5 @@ class PlatoonManager:
             for vid in members:
                 self.of.pop(vid, None)
                 self.joining.discard(vid)
-                self._event(time_s, vid, pid, "dissolve")
+                self.record(time_s, vid, pid, "dissolve")
             del self.platoons[pid]

@@ -35,6 +35,13 @@ class CavConfig:
     """How long a gap above ``split_gap_m``, a foreign vehicle inside the platoon, or a joining
     CAV not yet within ``join_gap_m`` must last before the platoon splits (simpla's
     ``platoonSplitTime``) [s]."""
+    joins: tuple[str, ...] = ("tail",)
+    """How CAVs join platoons: ``tail`` (at the tail of the platoon ahead on their lane),
+    ``middle`` (from the lane beside, between two members: the one behind opens the gap) and
+    ``front`` (from the lane beside, ahead of the leader); tail joins are always on."""
+    lane_change_wait_s: float = 5.0
+    """How long a platoon whose leader changed lanes waits for every follower's gap in the
+    target lane to be free before it splits ahead of the first blocked follower [s]."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.share <= 1.0:
@@ -43,7 +50,11 @@ class CavConfig:
             raise ValueError("vtype must name the CAV vType")
         if self.max_platoon_size < 2:
             raise ValueError(f"max_platoon_size must be >= 2, got {self.max_platoon_size}")
-        for key in ("catchup_dist_m", "join_gap_m", "split_gap_m", "split_time_s"):
+        unknown = set(self.joins) - {"tail", "middle", "front"}
+        if unknown:
+            raise ValueError(f"joins must be of tail, middle, front, got {sorted(unknown)}")
+        keys = ("catchup_dist_m", "join_gap_m", "split_gap_m", "split_time_s")
+        for key in (*keys, "lane_change_wait_s"):
             if not getattr(self, key) > 0:
                 raise ValueError(f"{key} must be > 0, got {getattr(self, key)}")
         if self.join_gap_m > self.catchup_dist_m:

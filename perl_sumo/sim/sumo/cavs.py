@@ -21,7 +21,7 @@ and the CAVs of one route-file platoon seldom meet on one lane).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +43,14 @@ otherwise pass (bit 4). Unlike the one platoon's followers
 (:data:`~perl_sumo.sim.sumo.modes.SPEED_MODE` 96, which drive on the priority road), CAV
 followers turn across other streams: with mode 96 a left-turning follower of the arterial ran
 into oncoming traffic inside the junction (6 collisions at share 1.0)."""
+LANE_CHANGE_HEADWAY_S = 1.0
+"""A CAV changes into a gap only when a foreign vehicle ahead of it in the target lane is at
+least this times its speed away, and one behind it this times that one's speed [s]."""
+MEMBER_GAP_M = 2.5
+"""... and a vehicle of its own platoon (under the same MPC) this far [m] (both beyond the rear
+vehicle's minGap: SUMO's neighbour distance)."""
+LANE_CHANGE_HOLD_S = 0.5
+"""How long SUMO holds a commanded lane change [s]."""
 FREE_SPEED_MODE = 31
 """SUMO's default speed mode (every check on), given back to a CAV released from control."""
 
@@ -176,7 +184,17 @@ class CavFleet:
             if links and not links[0][1]:  # the link at its lane's end has no right of way
                 must_yield = self._lane_length(lane) - r[tc.VAR_LANEPOSITION]
             edges = route[: ROUTE_EDGES + 1]
-            seen = Seen(lane, r[tc.VAR_SPEED], str(ahead), float(gap), edges, red, must_yield)
+            seen = Seen(
+                lane,
+                r[tc.VAR_SPEED],
+                str(ahead),
+                float(gap),
+                edges,
+                red,
+                must_yield,
+                r[tc.VAR_LANEPOSITION],
+                r[tc.VAR_LENGTH],
+            )
             out[vid] = CavReading(
                 seen,
                 r[tc.VAR_DISTANCE],
@@ -222,6 +240,38 @@ class CavFleet:
         set_speed = self.backend.api.vehicle.setSpeed
         for vid, speed in speeds:
             set_speed(vid, speed)
+
+    def target_gaps_free(
+        self, targets: Mapping[str, int], platoon_of: Mapping[str, str]
+    ) -> dict[str, bool]:
+        """Whether each CAV of ``targets`` (CAV -> lane index on its edge, an adjacent lane) has
+        its gap there free: the vehicles ahead and behind it in that lane (SUMO's
+        ``getNeighbors``) at least :data:`MEMBER_GAP_M` away when they are of its own platoon
+        (``platoon_of``), else :data:`LANE_CHANGE_HEADWAY_S` times the rear one's speed (beyond
+        the rear one's minGap)."""
+        vehicle, out = self.backend.api.vehicle, {}
+        for vid, index in targets.items():
+            right = index < vehicle.getLaneIndex(vid)
+            own, speed = platoon_of.get(vid), vehicle.getSpeed(vid)
+            free = True
+            for leaders in (True, False):
+                mode = int(right) | (2 if leaders else 0)
+                for other, dist in vehicle.getNeighbors(vid, mode):
+                    if own is not None and platoon_of.get(other) == own:
+                        need = MEMBER_GAP_M
+                    else:
+                        rear = speed if leaders else vehicle.getSpeed(other)
+                        need = LANE_CHANGE_HEADWAY_S * rear
+                    free = free and dist >= need
+            out[vid] = free
+        return out
+
+    def change_lanes(self, commands: Iterable[tuple[str, int]]) -> None:
+        """Command each (CAV, lane index) pair's lane change (SUMO carries it out at its next
+        step: lane-change mode 0 does not check the gaps, :meth:`target_gaps_free` did)."""
+        change = self.backend.api.vehicle.changeLane
+        for vid, index in commands:
+            change(vid, index, LANE_CHANGE_HOLD_S)
 
     def collisions(self) -> list[tuple[str, str]]:
         """``(collider, victim)`` of each collision SUMO reports this step with a CAV in it
