@@ -19,10 +19,12 @@ on, at the speed :meth:`SideJoins.speeds` commands: its front one desired spacin
 lane is free (the caller's check, as for a lane change as a unit) it is commanded to change
 lanes (``lane_change``); once it is on the platoon's lane, directly behind P (ahead of L), the
 platoon renumbers (``joined``): J is a member between P and F, or leads the platoon (a new
-platoon id, L its first follower). A join that has not come this far within
-:data:`MERGE_TIMEOUT_S`, or whose J, P, F or L left the platoon, the simulation or the lanes
-beside each other, is given up (``join_abandon``: J is free again and may not join for
-``split_time_s``; F closes its gap).
+platoon id, L its first follower). A join is given up (``join_abandon``: J is free again and
+may not join for ``split_time_s``; F closes its gap) when it has not come this far within
+:data:`MERGE_TIMEOUT_S`, when J, P, F or L is gone or no longer where the join needs it (P and
+F consecutive members, L the leader), when J's route no longer agrees, when its platoon grew to
+``max_platoon_size`` or changes lanes, and when J changed to the platoon's lane elsewhere than
+its slot.
 """
 
 from __future__ import annotations
@@ -207,8 +209,10 @@ class SideJoins:
         return out
 
     def start(self, time_s: float, seen: Mapping[str, Seen], busy: set[str]) -> None:
-        """Start the side joins of the free CAVs beside a platoon (module doc); ``busy``: the
-        platoons changing lanes."""
+        """Start the side joins of the free CAVs beside a platoon (module doc), and give up
+        those into a platoon that changes lanes; ``busy``: the platoons changing lanes."""
+        for vid in sorted(v for v, m in self.merging.items() if m.pid in busy):
+            self._abandon(time_s, vid)
         if not self.kinds:
             return
         mgr = self.manager
