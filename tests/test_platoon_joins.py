@@ -72,7 +72,7 @@ def test_a_side_joiner_not_in_place_waits_and_gives_up_after_the_timeout():
     for k in range(1, steps):
         assert m.update(0.2 + k * DT, seen, {"j": True}) == []  # never in place: no command
     (event,) = m.update(0.2 + (steps + 1) * DT, seen)
-    assert (event.vehicle, event.kind) == ("j", "join_abandon")
+    assert (event.vehicle, event.kind, event.reason) == ("j", "join_abandon", "timeout")
     assert m.role("j") == "free" and m.side.opening == {}
     assert not m.may_join(0.2 + (steps + 1) * DT, "j")  # barred for split_time_s
 

@@ -20,11 +20,12 @@ lane is free (the caller's check, as for a lane change as a unit) it is commande
 lanes (``lane_change``); once it is on the platoon's lane, directly behind P (ahead of L), the
 platoon renumbers (``joined``): J is a member between P and F, or leads the platoon (a new
 platoon id, L its first follower). A join is given up (``join_abandon``: J is free again and
-may not join for ``split_time_s``; F closes its gap) when it has not come this far within
-:data:`MERGE_TIMEOUT_S`, when J, P, F or L is gone or no longer where the join needs it (P and
-F consecutive members, L the leader), when J's route no longer agrees, when its platoon grew to
-``max_platoon_size`` or changes lanes, and when J changed to the platoon's lane elsewhere than
-its slot.
+may not join for ``split_time_s``; F closes its gap), the event's reason saying why, when J, P,
+F or L is gone (``gone``) or no longer where the join needs it (``moved``: P and F consecutive
+members, L the leader), J changed to the platoon's lane elsewhere than its slot
+(``elsewhere``), it has not come this far within :data:`MERGE_TIMEOUT_S` (``timeout``), the
+platoon grew to ``max_platoon_size`` (``size``), J's route no longer agrees (``route``) or the
+platoon changes lanes (``lane_change``).
 """
 
 from __future__ import annotations
@@ -136,26 +137,25 @@ class SideJoins:
             members = mgr.platoons.get(m.pid, [])
             s = seen.get(vid)
             if s is None or m.behind not in members or (m.ahead and m.ahead not in members):
-                self._abandon(time_s, vid)
+                self._abandon(time_s, vid, "gone")
                 continue
             i = members.index(m.behind)
             if (members[i - 1] != m.ahead or i == 0) if m.ahead else i != 0:
-                self._abandon(time_s, vid)
+                self._abandon(time_s, vid, "moved")
                 continue
             ref = seen[m.ahead or m.behind]
             if not s.lane.startswith(":") and s.lane == ref.lane:  # it changed lanes
                 if (s.ahead == m.ahead) if m.ahead else (seen[m.behind].ahead == vid):
                     self._renumber(time_s, vid, m, i)
                 else:
-                    self._abandon(time_s, vid)
+                    self._abandon(time_s, vid, "elsewhere")
                 continue
-            late = time_s - m.since_s > MERGE_TIMEOUT_S
-            if (
-                late
-                or len(members) >= mgr.cfg.max_platoon_size
-                or not routes_agree(s.route, ref.route)
-            ):
-                self._abandon(time_s, vid)
+            if time_s - m.since_s > MERGE_TIMEOUT_S:
+                self._abandon(time_s, vid, "timeout")
+            elif len(members) >= mgr.cfg.max_platoon_size:
+                self._abandon(time_s, vid, "size")
+            elif not routes_agree(s.route, ref.route):
+                self._abandon(time_s, vid, "route")
 
     def _renumber(self, time_s: float, vid: str, m: Merge, i: int) -> None:
         mgr = self.manager
@@ -170,9 +170,9 @@ class SideJoins:
         pid = mgr.new_platoon([vid, *members])
         mgr.record(time_s, vid, pid, "joined")
 
-    def _abandon(self, time_s: float, vid: str) -> None:
+    def _abandon(self, time_s: float, vid: str, reason: str) -> None:
         m = self.merging.pop(vid)
-        self.manager.record(time_s, vid, m.pid, "join_abandon")
+        self.manager.record(time_s, vid, m.pid, "join_abandon", reason)
         self.manager.bar(time_s, vid)
 
     def targets(self, seen: Mapping[str, Seen]) -> dict[str, int]:
@@ -212,7 +212,7 @@ class SideJoins:
         """Start the side joins of the free CAVs beside a platoon (module doc), and give up
         those into a platoon that changes lanes; ``busy``: the platoons changing lanes."""
         for vid in sorted(v for v, m in self.merging.items() if m.pid in busy):
-            self._abandon(time_s, vid)
+            self._abandon(time_s, vid, "lane_change")
         if not self.kinds:
             return
         mgr = self.manager

@@ -9,7 +9,7 @@ changes of their own) follow it as a unit:
   each towards the adjacent lane on the leader's side (one lane at a time); a follower not yet on
   its leader's edge (or inside a junction) waits until it is.
 * When every target's gap in its target lane is free (the caller's check:
-  :meth:`~perl_sumo.sim.sumo.cavs.CavFleet.target_gap_free`) they are commanded to change at
+  :meth:`~perl_sumo.sim.sumo.cavs.CavFleet.target_gaps_free`) they are commanded to change at
   once (``lane_change``, one event per follower).
 * Otherwise the platoon waits (``lane_change_wait``, once, naming the first blocked follower)
   with its followers in their places under the MPC (a follower whose predecessor changed lanes is

@@ -96,7 +96,7 @@ class Event:
     """One of :data:`KINDS`."""
     reason: str = ""
     """Why (``split``: ``intruder``, ``gap``, ``abandon``, ``leave``, ``red_light``,
-    ``yield``, ``lane_change``)."""
+    ``yield``, ``lane_change``; ``join_abandon``: :mod:`~perl_sumo.platoons.joins`)."""
 
 
 class PlatoonManager:
