@@ -39,8 +39,6 @@ from perl_sumo.platoons.lanes import lane_index
 from perl_sumo.platoons.seen import Seen, routes_agree
 from perl_sumo.scenario.sumo_block import CavConfig
 
-JOINS = ("tail", "middle", "front")
-"""The join options of ``cavs.joins``."""
 OPEN_MPS = 2.0
 """How fast the gap for a middle join opens (F's desired spacing grows) [m/s]."""
 ALIGN_GAIN_PER_S = 0.5
