@@ -1,5 +1,5 @@
 """Middle and front joins from the lane beside a platoon (``cavs.joins`` options ``middle`` and
-``front``; steps 2b, 3c and 5b of :class:`~perl_sumo.platoons.manager.PlatoonManager`).
+``front``; in steps 2, 3 and 5 of :class:`~perl_sumo.platoons.manager.PlatoonManager`).
 
 A free CAV J on the lane beside a platoon (the same edge, the adjacent lane, a route that agrees
 with the platoon's over :data:`~perl_sumo.platoons.seen.ROUTE_EDGES` edges, the platoon below
