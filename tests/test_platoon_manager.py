@@ -201,6 +201,8 @@ def test_share_0_draws_nothing_and_a_named_vtype_is_always_a_cav():
         ("{split_gap_m: 10.0}", "sumo.cavs: split_gap_m (10) must be >= join_gap_m (15)"),
         ("{catchup_dist_m: 0}", "sumo.cavs: catchup_dist_m must be > 0"),
         ("{shares: 0.1}", "sumo.cavs: unknown key 'shares' (did you mean 'share'?)"),
+        ("{joins: [tail, side]}", "sumo.cavs: joins must be of tail, middle, front, got ['side']"),
+        ("{lane_change_wait_s: -1}", "sumo.cavs: lane_change_wait_s must be > 0"),
     ],
 )
 def test_cavs_keys_are_validated(tmp_path, body, message):
