@@ -163,7 +163,8 @@ class CavTraffic:
             self.log.add(time_s, readings, self.manager, {}, {}, {})
             return
         seen = {vid: r.seen for vid, r in readings.items()}
-        free = fleet.target_gaps_free(manager.lane_targets(seen), manager.claims)
+        targets = manager.lane_targets(seen)
+        free = fleet.target_gaps_free(targets, manager.claims) if targets else {}
         manager.update(time_s, seen, free)
         self._fix_offsets(readings)
         commands: list[tuple[str, float]] = []
