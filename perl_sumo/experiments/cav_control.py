@@ -102,7 +102,8 @@ class CavTraffic:
             self.fleet = CavFleet(backend, draw, lookahead)
         else:
             self.fleet = CavFleet(backend, draw, lookahead, vtype_id(self.baseline), True)
-        self.manager = PlatoonManager(cfg, dt)
+        rule, d_min = scenario.spacing_rule, scenario.mpc.limits.d_min_m
+        self.manager = PlatoonManager(cfg, dt, lambda v: float(rule.offsets_m(1, v)[0]), d_min)
         noise, learn = np.random.SeedSequence(seed).spawn(2)
         self._noise_seq, self._learn_seq = noise, learn
         bare = dataclasses.replace(
@@ -131,6 +132,9 @@ class CavTraffic:
         )
         self.sizes: list[int] = []
         self.max_size = 0
+        self.collided: set[str] = set()
+        """The CAVs that were in a collision (``cav_collisions`` counts the collisions)."""
+        self._colliding: set[tuple[str, str]] = set()  # the pairs SUMO reported last step
 
     # ------------------------------------------------------------------ per vehicle
 
@@ -153,7 +157,7 @@ class CavTraffic:
         if self.simpla is None:  # (simpla's are tagged inside SUMO's step)
             fleet.update()
         readings = fleet.read()
-        self.counts["cav_collisions"] += len(fleet.colliding())
+        self.count_collisions()
         if self.simpla is not None:  # SUMO and simpla drive and platoon the CAVs
             roles, sizes = self.simpla.step(time_s, readings)
             self.sizes += sizes
@@ -163,7 +167,10 @@ class CavTraffic:
         if self.baseline is not None:  # SUMO drives every CAV with the baseline's model
             self.log.add(time_s, readings, self.manager, {}, {}, {})
             return
-        manager.update(time_s, {vid: r.seen for vid, r in readings.items()})
+        seen = {vid: r.seen for vid, r in readings.items()}
+        targets = manager.lane_targets(seen)
+        free = fleet.target_gaps_free(targets, manager.claims) if targets else {}
+        manager.update(time_s, seen, free)
         self._fix_offsets(readings)
         commands: list[tuple[str, float]] = []
         logged: dict[str, tuple[float, float, float]] = {}
@@ -171,17 +178,33 @@ class CavTraffic:
             commands += self._control(time_s, pid, members, readings, logged)
         self.mpcs.keep(set(manager.platoons))
         role_of = {vid: manager.role(vid) for vid in readings}  # (once: the modes and the log)
-        vehicles = self.vehicles
+        vehicles, merging = self.vehicles, manager.side.merging
         for vid, role in role_of.items():
             if role not in ("follower", "joining") and vid in vehicles:
                 vehicles[vid].pending = None  # no transition to learn from
-        fleet.set_modes((vid, MODE_OF.get(role, role)) for vid, role in role_of.items())
+        fleet.set_modes(
+            (vid, "merging" if vid in merging else MODE_OF.get(role, role))
+            for vid, role in role_of.items()
+        )
         fleet.command(commands)
+        fleet.command(manager.side.speeds(seen))  # side joiners: SUMO's safe speed checks on
+        fleet.change_lanes(manager.lane_commands)
         self._commanded = {vid for vid, _ in commands}
         accelerations = {vid: vehicles[vid].a_mps2 for vid in logged}
         self.log.add(
             time_s, readings, FixedRoles(manager.of, role_of), self.offset, accelerations, logged
         )
+
+    def count_collisions(self) -> None:
+        """Count the new collisions of SUMO's last step that have a CAV in them
+        (``cav_collisions``) and keep their CAVs (:attr:`collided`). SUMO reports a pair at
+        every step its vehicles overlap; its collision output (and this count) has the pair
+        once, when they meet."""
+        now = set(self.fleet.collisions())
+        for pair in sorted(now - self._colliding):
+            self.counts["cav_collisions"] += 1
+            self.collided.update(v for v in pair if v in self.fleet.mode)
+        self._colliding = now
 
     def _fix_offsets(self, readings: dict[str, CavReading]) -> None:
         """Offsets of the platoons' members: a leader's ``p`` is its odometer plus its offset
@@ -240,7 +263,9 @@ class CavTraffic:
             ]
         )
         p, v, a = pva
-        control = self.mpcs.take(pid, members, self.manager.joining, p, v, a)
+        control = self.mpcs.take(
+            pid, members, self.manager.joining, p, v, a, self.manager.side.opening
+        )
         ahead, cut_in = self._ahead(followers, members, p, readings)
         leader = pva[:, 0].copy()
         state = PlatoonState(time_s, leader, p[1:], v[1:], a[1:], ahead)
@@ -323,6 +348,7 @@ class CavTraffic:
             "departed": float(fleet.departed),
             "drawn_share": len(fleet.drawn_ids) / drawn if drawn else 0.0,
             **{k: float(v) for k, v in self.counts.items()},
+            "cav_collided_vehicles": float(len(self.collided)),
             "mpc_built": float(self.mpcs.built),
             "platoons_formed": float(formed),
             "mean_platoon_size": float(np.mean(self.sizes)) if self.sizes else 0.0,

@@ -21,12 +21,12 @@ and the CAVs of one route-file platoon seldom meet on one lane).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from perl_sumo.platoons.draw import CavDraw
-from perl_sumo.platoons.manager import ROUTE_EDGES, Seen
+from perl_sumo.platoons.seen import ROUTE_EDGES, Seen
 from perl_sumo.scenario.schema import Scenario
 from perl_sumo.sim.sumo.baselines import default_params, vtype_id, vtype_xml
 from perl_sumo.sim.sumo.bridge import SumoBackend
@@ -43,6 +43,14 @@ otherwise pass (bit 4). Unlike the one platoon's followers
 (:data:`~perl_sumo.sim.sumo.modes.SPEED_MODE` 96, which drive on the priority road), CAV
 followers turn across other streams: with mode 96 a left-turning follower of the arterial ran
 into oncoming traffic inside the junction (6 collisions at share 1.0)."""
+LANE_CHANGE_HEADWAY_S = 1.0
+"""A CAV changes into a gap only when a foreign vehicle ahead of it in the target lane is at
+least this times its speed away, and one behind it this times that one's speed [s]."""
+MEMBER_GAP_M = 2.5
+"""... and a vehicle of its own platoon (under the same MPC) this far [m] (both beyond the rear
+vehicle's minGap: SUMO's neighbour distance)."""
+LANE_CHANGE_HOLD_S = 0.5
+"""How long SUMO holds a commanded lane change [s]."""
 FREE_SPEED_MODE = 31
 """SUMO's default speed mode (every check on), given back to a CAV released from control."""
 
@@ -186,7 +194,17 @@ class CavFleet:
             if links and not links[0][1]:  # the link at its lane's end has no right of way
                 must_yield = self._lane_length(lane) - r[position]
             edges = routes[vid][at : at + ROUTE_EDGES + 1]
-            seen = Seen(lane, r[speed], str(ahead), float(gap), edges, red, must_yield)
+            seen = Seen(
+                lane,
+                r[speed],
+                str(ahead),
+                float(gap),
+                edges,
+                red,
+                must_yield,
+                r[position],
+                r[length],
+            )
             out[vid] = CavReading(seen, r[distance], r[acceleration], r[length], r[allowed])
         return out
 
@@ -227,10 +245,47 @@ class CavFleet:
         for vid, speed in speeds:
             set_speed(vid, speed)
 
-    def colliding(self) -> list[str]:
-        """The CAVs among the vehicles SUMO reports in a collision this step."""
+    def target_gaps_free(
+        self, targets: Mapping[str, int], platoon_of: Mapping[str, str]
+    ) -> dict[str, bool]:
+        """Whether each CAV of ``targets`` (CAV -> lane index on its edge, an adjacent lane) has
+        its gap there free: the vehicles ahead and behind it in that lane (SUMO's
+        ``getNeighbors``) at least :data:`MEMBER_GAP_M` away when they are of its own platoon
+        (``platoon_of``), else :data:`LANE_CHANGE_HEADWAY_S` times the rear one's speed (beyond
+        the rear one's minGap)."""
+        vehicle, out = self.backend.api.vehicle, {}
+        for vid, index in targets.items():
+            right = index < vehicle.getLaneIndex(vid)
+            own, speed = platoon_of.get(vid), vehicle.getSpeed(vid)
+            free = True
+            for leaders in (True, False):
+                mode = int(right) | (2 if leaders else 0)
+                for other, dist in vehicle.getNeighbors(vid, mode):
+                    if own is not None and platoon_of.get(other) == own:
+                        need = MEMBER_GAP_M
+                    else:
+                        rear = speed if leaders else vehicle.getSpeed(other)
+                        need = LANE_CHANGE_HEADWAY_S * rear
+                    free = free and dist >= need
+            out[vid] = free
+        return out
+
+    def change_lanes(self, commands: Iterable[tuple[str, int]]) -> None:
+        """Command each (CAV, lane index) pair's lane change (SUMO carries it out at its next
+        step: lane-change mode 0 does not check the gaps, :meth:`target_gaps_free` did)."""
+        change = self.backend.api.vehicle.changeLane
+        for vid, index in commands:
+            change(vid, index, LANE_CHANGE_HOLD_S)
+
+    def collisions(self) -> list[tuple[str, str]]:
+        """``(collider, victim)`` of each collision SUMO reports this step with a CAV in it
+        (``simulation.getCollisions``: the entries of its collision output)."""
         mode = self.mode
-        return [v for v in self.backend.api.simulation.getCollidingVehiclesIDList() if v in mode]
+        return [
+            (c.collider, c.victim)
+            for c in self.backend.api.simulation.getCollisions()
+            if c.collider in mode or c.victim in mode
+        ]
 
 
 def baseline_vtype_file(scenario: Scenario, model: str, sumocfg: Path, folder: Path) -> Path:
