@@ -43,6 +43,7 @@ from perl_sumo.control.solver import Solution
 from perl_sumo.control.solvers import DAQP_MAX_VARIABLES, choose_solver, make_solver  # noqa: F401
 from perl_sumo.control.step_qp import StepQP
 from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.scenario.mpc_bounds import FollowerBounds
 from perl_sumo.scenario.settings import Dynamics, MPCConfig
 
 SOLVED, SOFT, FALLBACK = "solved", "soft", "fallback"
@@ -115,6 +116,9 @@ class PlatoonMPC:
     ``dynamics`` (one per follower, e.g. ``Scenario.mpc_dynamics()``) is the MPC's model of each
     follower; by default every follower is ``cfg.model`` (the homogeneous platoon, unchanged).
     ``per_vehicle`` forces the per-vehicle prediction even for equal models (tests, benchmarks).
+    ``bounds`` (e.g. ``mpc_bounds(scenario)``): each follower's acceleration bounds and the
+    spacing's braking margin on a plant with vehicle limits
+    (:mod:`perl_sumo.scenario.mpc_bounds`); None: ``cfg.limits`` for all, the paper's.
     """
 
     def __init__(
@@ -127,6 +131,7 @@ class PlatoonMPC:
         record: list | None = None,
         dynamics: Sequence[Dynamics] | None = None,
         per_vehicle: bool | None = None,
+        bounds: FollowerBounds | None = None,
     ):
         self.cfg = cfg
         self.n = n_followers
@@ -134,7 +139,7 @@ class PlatoonMPC:
         self.model = VehicleModel(dt_s, cfg.model)
         models = None if dynamics is None else [VehicleModel(dt_s, d) for d in dynamics]
         self.qp = PlatoonQP(
-            cfg, self.model, n_followers, cutin_rows, formulation, models, per_vehicle
+            cfg, self.model, n_followers, cutin_rows, formulation, models, per_vehicle, bounds
         )
         self.formulation = self.qp.formulation
         self.solver_name = (

@@ -32,6 +32,7 @@ from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.control.prediction import Homogeneous, make_prediction
 from perl_sumo.control.qp_rows import INF, SOFT_TOL, QPRows  # noqa: F401 (re-exported)
 from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.scenario.mpc_bounds import FollowerBounds
 from perl_sumo.scenario.settings import MPCConfig
 
 SPARSITY_CUT = 1e-14
@@ -65,7 +66,9 @@ class PlatoonQP(QPRows):
 
     ``models`` (one per follower) gives each follower the MPC's own model of it; by default all
     are ``model``. When they are all equal the QP is the homogeneous one, arithmetic and all,
-    unless ``per_vehicle`` is True (:func:`~perl_sumo.control.prediction.make_prediction`)."""
+    unless ``per_vehicle`` is True (:func:`~perl_sumo.control.prediction.make_prediction`).
+    ``bounds``: each follower's acceleration bounds and braking margin on a plant with vehicle
+    limits (:mod:`perl_sumo.scenario.mpc_bounds`); None: ``cfg.limits`` for all."""
 
     def __init__(
         self,
@@ -76,6 +79,7 @@ class PlatoonQP(QPRows):
         formulation: str | None = None,
         models: Sequence[VehicleModel] | None = None,
         per_vehicle: bool | None = None,
+        bounds: FollowerBounds | None = None,
     ):
         self.cfg = cfg
         self.n = n = n_followers
@@ -96,7 +100,7 @@ class PlatoonQP(QPRows):
             self.H1 = pred.H1
             """Per-vehicle condensed Hessian of a homogeneous platoon: H = H_1 (x) E_I."""
         self._step_model = pred.step_model()
-        self._layout(cfg, pred.reach(), n, N, cutin_rows)
+        self._layout(cfg, pred.reach(), n, N, cutin_rows, bounds)
         kind, keep, m = self.row_kind, self._keep, self._n_kinds * n
         # The QP's constraint matrix over its variables: first n_eq dynamics rows (sparse only),
         # then the inequality rows (QPRows).

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from perl_sumo.control.active_set import ActiveSet
+from perl_sumo.scenario.mpc_bounds import FollowerBounds
 from perl_sumo.scenario.settings import MPCConfig
 
 _all = np.logical_and.reduce  # ndarray.all without its Python wrapper
@@ -36,9 +37,20 @@ class QPRows:
     KINDS = ("spacing", "speed", "accel", "cutin")
     cfg: MPCConfig
 
-    def _layout(self, cfg: MPCConfig, reach: np.ndarray, n: int, N: int, cutin_rows: bool) -> None:
+    def _layout(
+        self,
+        cfg: MPCConfig,
+        reach: np.ndarray,
+        n: int,
+        N: int,
+        cutin_rows: bool,
+        bounds: FollowerBounds | None = None,
+    ) -> None:
         """Lay the rows out for ``n`` followers over ``N`` steps; ``reach`` (N, 3): whether
-        the state at step n depends on some dU (the prediction's ``reach()``)."""
+        the state at step n depends on some dU (the prediction's ``reach()``). ``bounds``: each
+        follower's acceleration bounds and braking margin (a plant with vehicle limits,
+        :func:`~perl_sumo.scenario.mpc_bounds.mpc_bounds`); None: ``cfg.limits`` for all, the
+        paper's (20)-(22)."""
         kinds = self.KINDS if cutin_rows else self.KINDS[:3]
         self._n_kinds = len(kinds)
         state_of = {"spacing": 0, "speed": 1, "accel": 2, "cutin": 0}
@@ -78,8 +90,6 @@ class QPRows:
         self.row_kind = kind
         """Which inequality each QP row is: ``spacing``, ``speed``, ``accel`` or ``cutin``."""
         self.is_soft = kind != "accel"
-        self.emergency_mps2 = cfg.limits.a_emergency_mps2 - cfg.limits.a_min_mps2
-        """How much further the soft QP may brake than a_min (to the emergency deceleration)."""
         self.accel_in = np.flatnonzero(kind == "accel")
         self.row_follower = np.tile(np.arange(n), len(kinds) * N)[keep]
         """The follower (0-based) each QP row constrains."""
@@ -87,8 +97,22 @@ class QPRows:
         """The horizon step n (0-based: X_{k+1+n}) of each QP row."""
         lim = cfg.limits
         ones = np.ones(n)
-        lo = [lim.d_min_m * ones, lim.v_min_mps * ones, lim.a_min_mps2 * ones]
-        hi = [lim.d_max_m * ones, lim.v_max_mps * ones, lim.a_max_mps2 * ones]
+        a_min, a_max, a_em = (
+            (lim.a_min_mps2 * ones, lim.a_max_mps2 * ones, lim.a_emergency_mps2 * ones)
+            if bounds is None
+            else (bounds.a_min_mps2, bounds.a_max_mps2, bounds.a_emergency_mps2)
+        )
+        self.emergency_mps2 = (a_em - a_min)[self.row_follower]
+        """How much further the soft QP may brake than a_min (to the emergency deceleration),
+        per row (its follower's; meaningful on the acceleration rows)."""
+        self.margin = bounds if bounds is not None and bounds.has_margin else None
+        """The braking margin moving the spacing rows' lower bounds with the reference speed
+        (:meth:`bounds_for`), or None (the paper's fixed ``d_min_m``)."""
+        self._spacing = np.flatnonzero(kind == "spacing")
+        self._spacing_at = self.row_step[self._spacing] * n + self.row_follower[self._spacing]
+        self._spacing_hi = self._spacing + self._keep_idx.size  # their upper bounds in (2, m)
+        lo = [lim.d_min_m * ones, lim.v_min_mps * ones, a_min]
+        hi = [lim.d_max_m * ones, lim.v_max_mps * ones, a_max]
         if cutin_rows:  # inactive until a vehicle cuts in
             lo.append(-INF * ones)
             hi.append(INF * ones)
@@ -154,20 +178,38 @@ class QPRows:
         self._lifted_at = m + self._cutin_spacing  # their upper bounds in the stacked (2, m)
         self._lifted_follower = self.row_follower[self._cutin_spacing]
 
-    def bounds_at(self, leader_p: np.ndarray, ahead_p: np.ndarray | None) -> np.ndarray:
+    def bounds_at(
+        self, leader_p: np.ndarray, ahead_p: np.ndarray | None, ref: np.ndarray | None = None
+    ) -> np.ndarray:
         """Bounds on the inequality rows' expressions (spacing without the leader's term, v, a,
         -p of the predicted states), stacked (2, m): row 0 the lower bounds, row 1 the upper
         ones (``lo, hi = qp.bounds_at(...)``). The limits, the leader's predicted positions
-        ``leader_p`` (N,) moved in, and the cut-in rows set from ``ahead_p`` (N, I)."""
-        return self.bounds_for(leader_p, ahead_p, self.cut_in(ahead_p))
+        ``leader_p`` (N,) moved in, and the cut-in rows set from ``ahead_p`` (N, I). With a
+        braking :attr:`margin`, the spacing rows' lower bounds are raised by it at the
+        followers' references ``ref`` (N, 3, I), which it then needs
+        (:meth:`~perl_sumo.scenario.mpc_bounds.FollowerBounds.spacing_lift_m`; d_max lifted
+        to a lower bound above it)."""
+        return self.bounds_for(leader_p, ahead_p, self.cut_in(ahead_p), ref)
 
     def bounds_for(
-        self, leader_p: np.ndarray, ahead_p: np.ndarray | None, cut: np.ndarray | None
+        self,
+        leader_p: np.ndarray,
+        ahead_p: np.ndarray | None,
+        cut: np.ndarray | None,
+        ref: np.ndarray | None = None,
     ) -> np.ndarray:
         """:meth:`bounds_at` given ``cut`` = :meth:`cut_in` (``ahead_p``)."""
         bounds = self._limits.copy()
         flat = bounds.reshape(-1)  # a view
         flat[self._lead_at] = self._lead_limits - leader_p.take(self._lead_steps2)
+        if self.margin is not None:
+            if ref is None:
+                raise ValueError("bounds_for: a braking margin needs the references ref")
+            lift = self.margin.spacing_lift_m(ref, leader_p, self._d_min)
+            lo = flat.take(self._spacing) + lift.take(self._spacing_at)
+            flat[self._spacing] = lo
+            # a safe spacing above d_max lifts d_max (lo > hi: no QP, DAQP returns garbage)
+            flat[self._spacing_hi] = np.maximum(flat.take(self._spacing_hi), lo)
         if cut is None or ahead_p is None:  # its rows keep their limits (none), d_max holds
             return bounds
         # d_min to the vehicle ahead where there is one (fmax: NaN, none, gives -INF)
@@ -196,7 +238,10 @@ class QPRows:
         default those of :meth:`bounds_at` (``leader_p``, None) without building them (the
         leader's rows first in a buffer laid out once, the other bounds fixed). Each row value
         is the one :meth:`rows` computes (x - y is x + (-y)), or its exact negative for the
-        upper tests, up to the sign of a zero (which no comparison sees)."""
+        upper tests, up to the sign of a zero (which no comparison sees). With a braking
+        :attr:`margin` the bounds move with the reference speeds: ``bounds`` is then needed."""
+        if bounds is None and self.margin is not None:
+            raise ValueError("within: a braking margin needs the step's bounds")
         np.add(response, F, out=self._values_R)
         v = self._values.take(self._within_a)
         v -= self._values.take(self._within_b)  # r, or -r for the upper tests

@@ -53,7 +53,8 @@ class FreeFlow(NoShortcut):
 
     def hard(self, step: StepQP) -> np.ndarray | None:
         du, response = step.unconstrained
-        bounds = None if step.cut_in is None else step.bounds  # else within builds none
+        fixed = step.cut_in is None and self.qp.margin is None
+        bounds = None if fixed else step.bounds  # else within builds none
         return du if self.qp.within(response, step.F, step.leader_p, bounds) else None
 
 

@@ -119,7 +119,8 @@ class StepQP:
     def bounds(self) -> np.ndarray:
         """The rows' bounds (2, m): lower, upper (:meth:`PlatoonQP.bounds_at`)."""
         if self._bounds is None:
-            self._bounds = self.qp.bounds_for(self.leader_p, self.ahead_p, self.cut_in)
+            ref = self.ref if self.qp.margin is not None else None
+            self._bounds = self.qp.bounds_for(self.leader_p, self.ahead_p, self.cut_in, ref)
         return self._bounds
 
     def _condensed(self) -> np.ndarray:

@@ -36,6 +36,7 @@ import pandas as pd
 from perl_sumo.analysis.metrics import run_metrics
 from perl_sumo.analysis.spacing import common_rules, policy_metrics
 from perl_sumo.control.mpc import PlatoonMPC
+from perl_sumo.scenario.mpc_bounds import mpc_bounds
 from perl_sumo.control.reference import make_reference
 from perl_sumo.control.residual import Residual, make_residual
 from perl_sumo.errors import ConfigError
@@ -62,6 +63,7 @@ from perl_sumo.sim.sumo.baselines import is_baseline
 
 MPCFactory = Callable[..., PlatoonMPC]
 """Builds a platoon's MPC as ``factory(cfg, dt_s, n_followers, cutin_rows=..., dynamics=...)``
+(and ``bounds=...`` on a plant with vehicle limits)
 (:class:`~perl_sumo.control.mpc.PlatoonMPC`'s own arguments): e.g. one that records its QPs,
 ``functools.partial(PlatoonMPC, record=qps)``."""
 STREAMS = 6
@@ -206,7 +208,10 @@ def _platoon(
         chosen = CarFollowingController(plant.follow_speeds, dt, model.gain)
     else:
         make = PlatoonMPC if mpc_factory is None else mpc_factory
-        mpc = make(scenario.mpc, dt, n, cutin_rows=caps.traffic, dynamics=scenario.mpc_dynamics())
+        bounds = {"bounds": b} if (b := mpc_bounds(scenario)) is not None else {}
+        mpc = make(
+            scenario.mpc, dt, n, cutin_rows=caps.traffic, dynamics=scenario.mpc_dynamics(), **bounds
+        )
         chosen = MPCController(mpc, reference, dt, model.gain)
     if residual is None:
         residual = make_residual(learner_name, scenario, actuator, learner_rng)

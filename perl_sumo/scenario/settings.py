@@ -48,6 +48,11 @@ class Limits:
     a_emergency_mps2: float = -9.0
     """Strongest braking the fallback (soft) QP may use when the hard QP is infeasible, i.e.
     when a spacing or speed limit is at stake (SUMO's passenger emergencyDecel) [m/s^2]."""
+    braking_margin: bool = True
+    """With ``vehicle_limits`` on: each follower's lower spacing bound is ``d_min_m`` plus the
+    braking margin v t_r + v^2/2 max(0, 1/b_i - 1/b_{i-1}) at its reference speed v (b: the
+    vehicles' emergency decelerations; ``perl_sumo.scenario.mpc_bounds``). No effect with the
+    limits off (the paper's (20)-(22))."""
 
     def __post_init__(self) -> None:
         for lo, hi in (
