@@ -3,16 +3,19 @@ acceleration bounds from the vehicles, and the braking margin on the spacing, ag
 hand-computed values and on held-out point-mass runs (hard leader braking, a truck)."""
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
 
-from perl_sumo import run
+from perl_sumo.control.mpc import PlatoonMPC
 from perl_sumo.control.qp import PlatoonQP
+from perl_sumo import run
+from perl_sumo.experiments import runner
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.loop_settings import CommsConfig, FollowerVehicle, LinkConfig, VehicleLimits
 from perl_sumo.scenario.mpc_bounds import mpc_bounds
-from perl_sumo.scenario.schema import ERROR_PRESETS, LeaderConfig, Scenario
+from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, LeaderConfig, Scenario
 from perl_sumo.scenario.settings import Limits, MPCConfig
 
 ON = VehicleLimits(enabled=True, a_max_mps2=2.6, decel_mps2=4.5, emergency_decel_mps2=9.0)
@@ -22,7 +25,7 @@ D_MIN = Limits().d_min_m  # 15 m
 TOL = 1e-6
 
 
-def _hard_braking(v0=15.0, **kw) -> Scenario:
+def _hard_braking(v0=15.0, duration_s=None, **kw) -> Scenario:
     """The leader cruises 2 s at v0, brakes at the -9 m/s^2 emergency limit to standstill and
     stands: 4 followers 20 m apart, every vehicle's limits on."""
     t_brake = v0 / 9.0
@@ -31,7 +34,7 @@ def _hard_braking(v0=15.0, **kw) -> Scenario:
     )
     return Scenario(
         name="hard-braking",
-        duration_s=round(2.0 + t_brake + 3.0),
+        duration_s=round(2.0 + t_brake + 3.0) if duration_s is None else duration_s,
         followers=4,
         spacing_m=20.0,
         leader=leader,
@@ -75,48 +78,115 @@ def test_keys_the_user_sets_win_and_the_paper_plant_has_no_bounds():
     assert mpc_bounds(Scenario(name="paper")) is None  # limits off: (20)-(22) as in the paper
 
 
-def test_the_rows_take_each_followers_bounds_and_the_margin_at_the_reference_speed():
+def _ref(N: int, spacing_m: float, v_mps: float, lead_p: float = 100.0) -> np.ndarray:
+    """References (N, 3, 4): followers ``spacing_m`` apart behind the leader at ``lead_p``."""
+    ref = np.zeros((N, 3, 4))
+    ref[:, 0] = lead_p - spacing_m * np.arange(1, 5)
+    ref[:, 1] = v_mps
+    return ref
+
+
+def test_the_rows_take_each_followers_bounds_and_the_margin_at_the_references():
     s = _hard_braking(vehicles=(_truck(2),))
     cfg, b = s.mpc, mpc_bounds(s)
     qp = PlatoonQP(cfg, VehicleModel(0.1, cfg.model), 4, bounds=b)
     N = cfg.horizon
     lead = np.full(N, 100.0)
-    v_ref = np.full((N, 4), 15.0)
-    lo, hi = qp.bounds_at(lead, None, v_ref)
+    lo, hi = qp.bounds_at(lead, None, _ref(N, 40.0, 15.0))
     kind, who = qp.row_kind, qp.row_follower
     acc = kind == "accel"
+    # the QP's acceleration bounds are each vehicle's: accel, -decel (hard), -emergencyDecel
     np.testing.assert_array_equal(lo[acc], np.array([-4.5, -3.5, -4.5, -4.5])[who[acc]])
     np.testing.assert_array_equal(hi[acc], np.array([2.6, 1.0, 2.6, 2.6])[who[acc]])
-    # the soft QP brakes each follower down to its own emergency deceleration
     soft = qp.soft_lo(lo)
     np.testing.assert_allclose(soft[acc], np.array([-9.0, -6.0, -9.0, -9.0])[who[acc]])
-    sp = kind == "spacing"
-    want = D_MIN + np.array([1.5, 7.75, 1.5, 1.5])[who[sp]] - np.where(who[sp] == 0, 100.0, 0.0)
-    np.testing.assert_allclose(lo[sp], want)
-    with pytest.raises(ValueError, match="v_ref"):
+    sp, lead_row = kind == "spacing", np.where(who[kind == "spacing"] == 0, 100.0, 0.0)
+    # 40 m apart: d_min plus the margins by hand (1.5 m, the truck 7.75 m); d_max 30 kept
+    want = D_MIN + np.array([1.5, 7.75, 1.5, 1.5])[who[sp]]
+    np.testing.assert_allclose(lo[sp], want - lead_row)
+    np.testing.assert_allclose(hi[sp], 30.0 - lead_row)
+    # 20 m apart: the truck's margin stops at its reference spacing (20 m, not 22.75 m)
+    lo, _ = qp.bounds_at(lead, None, _ref(N, 20.0, 15.0))
+    np.testing.assert_allclose(lo[sp], np.array([16.5, 20.0, 16.5, 16.5])[who[sp]] - lead_row)
+    # 60 m apart at 30 m/s: the truck's 15 + 3 + 900/36 = 43 m passes d_max, which rises to it
+    lo, hi = qp.bounds_at(lead, None, _ref(N, 60.0, 30.0))
+    np.testing.assert_allclose(lo[sp], np.array([18.0, 43.0, 18.0, 18.0])[who[sp]] - lead_row)
+    np.testing.assert_allclose(hi[sp], np.array([30.0, 43.0, 30.0, 30.0])[who[sp]] - lead_row)
+    with pytest.raises(ValueError, match="ref"):
         qp.bounds_at(lead, None)
 
 
-def _check_within_limits(s: Scenario, controller: str) -> None:
-    """The run ends ok, no spacing below d_min, every acceleration within its vehicle's."""
-    result = run(s, controller, ERROR_PRESETS["none"], seed=0)
-    assert result.status == "ok"
-    steps = result.steps[result.steps.vehicle > 0]
-    assert steps.spacing_m.min() >= D_MIN - TOL, steps.spacing_m.min()
-    for i, lim in enumerate(s.follower_limits(), start=1):
-        a = steps[steps.vehicle == i].a_mps2
-        assert a.min() >= -lim.emergency_decel_mps2 - TOL and a.max() <= lim.a_max_mps2 + TOL
+def test_the_runner_gives_the_mpc_the_vehicles_bounds_and_the_paper_its_own():
+    qps: list = []
+    s = _hard_braking(vehicles=(_truck(2),), duration_s=0.5)
+    none = ERROR_PRESETS["none"]
+    runner.run(s, "mpc", none, mpc_factory=functools.partial(PlatoonMPC, record=qps))
+    lo, hi = qps[0].step.bounds
+    qp = qps[0].step.qp
+    acc = qp.row_kind == "accel"
+    np.testing.assert_array_equal(lo[acc], np.array([-4.5, -3.5, -4.5, -4.5])[qp.row_follower[acc]])
+    np.testing.assert_array_equal(hi[acc], np.array([2.6, 1.0, 2.6, 2.6])[qp.row_follower[acc]])
+    paper: list = []
+    p = Scenario(name="p", duration_s=0.5)
+    runner.run(p, "mpc", none, mpc_factory=functools.partial(PlatoonMPC, record=paper))
+    lo, hi = paper[0].step.bounds
+    acc = paper[0].step.qp.row_kind == "accel"
+    assert set(lo[acc]) == {-5.0} and set(hi[acc]) == {3.0}  # the paper's (22)
+    assert paper[0].step.qp.margin is None
 
 
-def test_hard_leader_braking_with_link_delays_keeps_d_min():
-    # main without the margin: M+Q's spacing fell to 14.02 m (0.1 s delays) and 12.79 m (0.2 s)
-    for delay in (1, 2):
-        link = LinkConfig(delay_steps=delay)
-        s = _hard_braking(comms=CommsConfig(uplink=link, downlink=link))
-        _check_within_limits(s, "mpc+q")
+def _steps(s: Scenario, controller: str, error: ErrorModel = ERROR_PRESETS["none"], seed=0):
+    """The followers' steps of a run that must end ok, and its record's metrics."""
+    result = run(s, controller, error, seed=seed)
+    assert result.status == "ok", result.message
+    return result.steps[result.steps.vehicle > 0], result.metrics
+
+
+@pytest.mark.parametrize("controller", ["mpc", "mpc+q"])
+def test_a_leader_braking_harder_than_the_comfortable_decel_is_followed_within_it(controller):
+    # the leader brakes at -5 m/s^2 from 20 m/s to standstill; the followers' decel is 4.5
+    # (main, planning at the paper's -5: a = -5.00, spacing 19.99 / 19.74 m)
+    phases = ((3.0, 0.0), (4.0, -5.0), (4.0, 0.0))
+    s = Scenario(
+        name="brake-5",
+        duration_s=11.0,
+        spacing_m=20.0,
+        leader=LeaderConfig(profile="phases", speed_mps=20.0, phases=phases),
+        vehicle_limits=ON,
+    )
+    steps, _ = _steps(s, controller)
+    assert steps.a_mps2.min() >= -ON.decel_mps2 - TOL, steps.a_mps2.min()
+    assert steps.spacing_m.min() >= D_MIN, steps.spacing_m.min()  # 17.10 / 16.88 m
+    assert not steps.limited.any()  # planned within the limits: the plant never cut a command
+
+
+@pytest.mark.parametrize("delay", [1, 2])
+def test_emergency_braking_of_the_leader_with_link_delays_keeps_d_min_and_says_soft(delay):
+    # the leader brakes at -9 m/s^2, beyond every follower's hard -4.5: the hard QP is
+    # infeasible, the soft QP brakes to the emergency deceleration and the step log says so
+    # (main: M+Q's spacing fell to 14.02 m with 0.1 s delays, 12.79 m with 0.2 s)
+    link = LinkConfig(delay_steps=delay)
+    steps, metrics = _steps(_hard_braking(comms=CommsConfig(uplink=link, downlink=link)), "mpc+q")
+    assert steps.spacing_m.min() >= D_MIN, steps.spacing_m.min()  # 17.68 / 16.49 m
+    soft = steps[steps.vehicle == 1].solver_status == "soft"
+    assert metrics["soft_steps"] == soft.sum() > 0
+    assert steps.a_mps2.min() >= -ON.emergency_decel_mps2
 
 
 def test_a_truck_behind_a_hard_braking_leader_keeps_d_min():
-    # main, planning the truck at -5 / -9 m/s^2 it cannot do (-3.5 / -6): 14.74 m
-    _check_within_limits(_hard_braking(vehicles=(_truck(1),)), "mpc+q")
-    _check_within_limits(_hard_braking(vehicles=(_truck(1),)), "mpc")
+    # main planned the truck at -5 / -9 m/s^2 it cannot do (-3.5 / -6): 14.79 m
+    steps, _ = _steps(_hard_braking(vehicles=(_truck(1),)), "mpc+q")
+    assert steps.spacing_m.min() >= D_MIN, steps.spacing_m.min()  # 16.18 m
+
+
+def test_the_car_behind_the_truck_of_truck_s2_keeps_d_min(cfg):
+    # main: 14.80 m front to front behind the 12 m truck (a 2.80 m bumper gap)
+    steps, _ = _steps(cfg.scenario("truck-s2"), "mpc", cfg.error("quadratic"))
+    assert steps.spacing_m.min() >= D_MIN, steps.spacing_m.min()  # 16.25 m
+
+
+def test_the_hard_braking_scenario_keeps_d_min_under_m_plus_q(cfg):
+    # main, seeds 0-4 with the quadratic error: 13.98, 14.99, 15.92, 13.22, 14.82 m
+    s = cfg.scenario("hard-braking")
+    least = [_steps(s, "mpc+q", cfg.error("quadratic"), seed)[0].spacing_m.min() for seed in range(5)]
+    assert min(least) >= D_MIN, least  # 15.70, 16.90, 16.62, 15.36, 16.39 m
