@@ -8,9 +8,9 @@ import functools
 import numpy as np
 import pytest
 
+from perl_sumo import run
 from perl_sumo.control.mpc import PlatoonMPC
 from perl_sumo.control.qp import PlatoonQP
-from perl_sumo import run
 from perl_sumo.experiments import runner
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.scenario.loop_settings import CommsConfig, FollowerVehicle, LinkConfig, VehicleLimits
@@ -72,6 +72,13 @@ def test_keys_the_user_sets_win_and_the_paper_plant_has_no_bounds():
     assert b is not None
     np.testing.assert_array_equal(b.a_min_mps2, [-3.0] * 4)
     np.testing.assert_array_equal(b.a_max_mps2, [2.6, 1.0, 2.6, 2.6])  # left to the vehicles
+    # a value beyond a vehicle's physics is planned at its physics
+    mpc = MPCConfig(limits=Limits(a_max_mps2=5.0, a_min_mps2=-8.0, a_emergency_mps2=-12.0))
+    b = mpc_bounds(dataclasses.replace(_hard_braking(vehicles=(_truck(2),)), mpc=mpc))
+    assert b is not None
+    np.testing.assert_array_equal(b.a_max_mps2, [2.6, 1.0, 2.6, 2.6])
+    np.testing.assert_array_equal(b.a_min_mps2, [-8.0, -6.0, -8.0, -8.0])
+    np.testing.assert_array_equal(b.a_emergency_mps2, [-9.0, -6.0, -9.0, -9.0])
     off = MPCConfig(limits=Limits(braking_margin=False))
     b = mpc_bounds(dataclasses.replace(_hard_braking(), mpc=off))
     assert b is not None and not b.has_margin
@@ -188,5 +195,7 @@ def test_the_car_behind_the_truck_of_truck_s2_keeps_d_min(cfg):
 def test_the_hard_braking_scenario_keeps_d_min_under_m_plus_q(cfg):
     # main, seeds 0-4 with the quadratic error: 13.98, 14.99, 15.92, 13.22, 14.82 m
     s = cfg.scenario("hard-braking")
-    least = [_steps(s, "mpc+q", cfg.error("quadratic"), seed)[0].spacing_m.min() for seed in range(5)]
+    least = [
+        _steps(s, "mpc+q", cfg.error("quadratic"), seed)[0].spacing_m.min() for seed in range(5)
+    ]
     assert min(least) >= D_MIN, least  # 15.70, 16.90, 16.62, 15.36, 16.39 m

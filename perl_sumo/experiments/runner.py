@@ -36,7 +36,6 @@ import pandas as pd
 from perl_sumo.analysis.metrics import run_metrics
 from perl_sumo.analysis.spacing import common_rules, policy_metrics
 from perl_sumo.control.mpc import PlatoonMPC
-from perl_sumo.scenario.mpc_bounds import mpc_bounds
 from perl_sumo.control.reference import make_reference
 from perl_sumo.control.residual import Residual, make_residual
 from perl_sumo.errors import ConfigError
@@ -54,6 +53,7 @@ from perl_sumo.platoon.model import platoon_model
 from perl_sumo.platoon.plant import Plant
 from perl_sumo.records import status as run_status
 from perl_sumo.scenario.controllers import check_controller
+from perl_sumo.scenario.mpc_bounds import mpc_bounds
 from perl_sumo.scenario.schema import ErrorModel, Scenario
 from perl_sumo.sim.actuation import ActuationError
 from perl_sumo.sim.comms import Network
@@ -62,10 +62,9 @@ from perl_sumo.sim.sensing import Sensor
 from perl_sumo.sim.sumo.baselines import is_baseline
 
 MPCFactory = Callable[..., PlatoonMPC]
-"""Builds a platoon's MPC as ``factory(cfg, dt_s, n_followers, cutin_rows=..., dynamics=...)``
-(and ``bounds=...`` on a plant with vehicle limits)
-(:class:`~perl_sumo.control.mpc.PlatoonMPC`'s own arguments): e.g. one that records its QPs,
-``functools.partial(PlatoonMPC, record=qps)``."""
+"""Builds a platoon's MPC as ``factory(cfg, dt_s, n_followers, cutin_rows=..., dynamics=...,
+bounds=...)`` (:class:`~perl_sumo.control.mpc.PlatoonMPC`'s own arguments): e.g. one that
+records its QPs, ``functools.partial(PlatoonMPC, record=qps)``."""
 STREAMS = 6
 """Independent random streams of a run's seed: actuation noise, learner, sensors, uplink,
 downlink, radars (the first two as they always were)."""
@@ -208,9 +207,13 @@ def _platoon(
         chosen = CarFollowingController(plant.follow_speeds, dt, model.gain)
     else:
         make = PlatoonMPC if mpc_factory is None else mpc_factory
-        bounds = {"bounds": b} if (b := mpc_bounds(scenario)) is not None else {}
         mpc = make(
-            scenario.mpc, dt, n, cutin_rows=caps.traffic, dynamics=scenario.mpc_dynamics(), **bounds
+            scenario.mpc,
+            dt,
+            n,
+            cutin_rows=caps.traffic,
+            dynamics=scenario.mpc_dynamics(),
+            bounds=mpc_bounds(scenario),
         )
         chosen = MPCController(mpc, reference, dt, model.gain)
     if residual is None:

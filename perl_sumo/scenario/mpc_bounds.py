@@ -11,6 +11,8 @@ follower i (its own limits in a heterogeneous platoon, ``vehicles``):
   ``mpc.limits``): ``a_max_mps2`` = the vehicle's ``a_max_mps2`` (SUMO ``accel``), ``a_min_mps2``
   (the hard QP's strongest braking) = -``decel_mps2`` (SUMO ``decel``, comfortable), and
   ``a_emergency_mps2`` (the soft QP's) = -``emergency_decel_mps2`` (SUMO ``emergencyDecel``).
+  A value the user set is kept within the vehicle's physics: never above its ``a_max_mps2``,
+  never below minus its ``emergency_decel_mps2`` (the plant could not follow such a plan).
 * **Braking margin** (``mpc.limits.braking_margin``, on by default; it needs the limits): the
   lower spacing bound of follower i at horizon step n is ``d_min + m_i(v)`` instead of the
   paper's ``d_min`` (20), with ``v`` the follower's reference speed at that step (the leader's,
@@ -114,12 +116,12 @@ def mpc_bounds(scenario: Scenario) -> FollowerBounds | None:
         given = getattr(lim, key)
         return np.full(len(each), given) if given != getattr(default, key) else np.array(values)
 
-    a_max = own("a_max_mps2", [v.a_max_mps2 for v in each])
-    a_min = own("a_min_mps2", [-v.decel_mps2 for v in each])
-    a_em = np.minimum(own("a_emergency_mps2", [-v.emergency_decel_mps2 for v in each]), a_min)
-    b = np.array(
-        [scenario.vehicle_limits.emergency_decel_mps2] + [v.emergency_decel_mps2 for v in each]
-    )
+    top = np.array([v.a_max_mps2 for v in each])
+    floor = -np.array([v.emergency_decel_mps2 for v in each])  # physics: never planned beyond
+    a_max = np.minimum(own("a_max_mps2", list(top)), top)
+    a_min = np.maximum(own("a_min_mps2", [-v.decel_mps2 for v in each]), floor)
+    a_em = np.minimum(np.maximum(own("a_emergency_mps2", list(floor)), floor), a_min)
+    b = np.concatenate(([scenario.vehicle_limits.emergency_decel_mps2], -floor))
     reaction, c = 0.0, np.zeros(len(each))
     if lim.braking_margin:
         reaction = scenario.dt_s * (1 + _delay_steps(scenario))

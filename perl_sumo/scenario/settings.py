@@ -42,17 +42,22 @@ class Limits:
     v_max_mps: float = 40.0
     """Maximum speed [m/s]."""
     a_min_mps2: float = -5.0
-    """Minimum acceleration (strongest braking) [m/s^2]."""
+    """Minimum acceleration (strongest braking) [m/s^2]. With ``vehicle_limits`` on and this
+    left at its default: each follower's -``decel_mps2`` (``perl_sumo.scenario.mpc_bounds``)."""
     a_max_mps2: float = 3.0
-    """Maximum acceleration [m/s^2]."""
+    """Maximum acceleration [m/s^2]. With ``vehicle_limits`` on and this left at its default:
+    each follower's ``a_max_mps2``; never above it."""
     a_emergency_mps2: float = -9.0
     """Strongest braking the fallback (soft) QP may use when the hard QP is infeasible, i.e.
-    when a spacing or speed limit is at stake (SUMO's passenger emergencyDecel) [m/s^2]."""
+    when a spacing or speed limit is at stake (SUMO's passenger emergencyDecel) [m/s^2]. With
+    ``vehicle_limits`` on and this left at its default: each follower's
+    -``emergency_decel_mps2``; never below it."""
     braking_margin: bool = True
     """With ``vehicle_limits`` on: each follower's lower spacing bound is ``d_min_m`` plus the
-    braking margin v t_r + v^2/2 max(0, 1/b_i - 1/b_{i-1}) at its reference speed v (b: the
-    vehicles' emergency decelerations; ``perl_sumo.scenario.mpc_bounds``). No effect with the
-    limits off (the paper's (20)-(22))."""
+    braking margin v t_r + v^2/2 max(0, 1/b_i - 1/b_{i-1}) at its reference speed v (t_r: one
+    step plus the sensing and link delays; b: the vehicles' emergency decelerations), at most
+    its reference spacing (``perl_sumo.scenario.mpc_bounds``). No effect with the limits off
+    (the paper's (20)-(22))."""
 
     def __post_init__(self) -> None:
         for lo, hi in (
