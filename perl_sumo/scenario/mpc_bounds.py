@@ -29,8 +29,8 @@ follower i (its own limits in a heterogeneous platoon, ``vehicles``):
   scripted leader the MPC foresees its braking over the horizon, and it commands every
   follower at once; the v t_r term is then a cushion for what it does not foresee: the
   actuation error, the noise and the delays. Measured on the ``hard-braking`` scenario with
-  the quadratic error, M+Q's least spacing over seeds 0-4 is 13.2 m without it, 13.7 m with
-  the reaction term on the first follower behind a free leader only, and 15.4 m with it.)
+  the quadratic error, M+Q's least spacing over seeds 0-4 is 13.2 m with the paper's bounds,
+  13.7 m with the vehicles' bounds but no v t_r term, and 15.4 m with it.)
   The bound is on the reference (data, not a decision variable), so the rows and the QP's
   structure are the paper's; only their bounds move, as the first follower's already do with
   the leader's position. Two safe fallbacks keep the QP sound: the bound never rises above
