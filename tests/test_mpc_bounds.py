@@ -59,7 +59,9 @@ def test_the_mpc_bounds_come_from_each_vehicle_and_the_margin_by_hand():
     assert b.reaction_s == pytest.approx(0.1)
     np.testing.assert_allclose(b.braking_s2pm, [0.0, 1.0 / 36.0, 0.0, 0.0])
     # at 15 m/s: 1.5 m for every follower, plus 225/36 = 6.25 m for the truck
-    np.testing.assert_allclose(b.margin_m(np.full((1, 4), 15.0)), [[1.5, 7.75, 1.5, 1.5]])
+    np.testing.assert_allclose(
+        b.margin_m(np.full((1, 4), 15.0), np.arange(4)), [[1.5, 7.75, 1.5, 1.5]]
+    )
     # delays add to t_r: 0.2 s on each link is 2 + 2 steps more
     link = LinkConfig(delay_s=0.2)
     delayed = mpc_bounds(_hard_braking(comms=CommsConfig(uplink=link, downlink=link)))

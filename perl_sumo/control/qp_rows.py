@@ -108,9 +108,13 @@ class QPRows:
         self.margin = bounds if bounds is not None and bounds.has_margin else None
         """The braking margin moving the spacing rows' lower bounds with the reference speed
         (:meth:`bounds_for`), or None (the paper's fixed ``d_min_m``)."""
-        self._spacing = np.flatnonzero(kind == "spacing")
-        self._spacing_at = self.row_step[self._spacing] * n + self.row_follower[self._spacing]
-        self._spacing_hi = self._spacing + self._keep_idx.size  # their upper bounds in (2, m)
+        self._spacing = sp = np.flatnonzero(kind == "spacing")
+        self._spacing_hi = sp + self._keep_idx.size  # their upper bounds in the stacked (2, m)
+        # each spacing row's entries in [references (N, 3, I) flattened, leader positions (N,)]:
+        # its follower's reference position and speed, its predecessor's reference position
+        at, who = self.row_step[sp] * 3 * n, self.row_follower[sp]
+        self._margin_p, self._margin_v, self._margin_follower = at + who, at + n + who, who
+        self._margin_pred = np.where(who > 0, at + who - 1, N * 3 * n + self.row_step[sp])
         lo = [lim.d_min_m * ones, lim.v_min_mps * ones, a_min]
         hi = [lim.d_max_m * ones, lim.v_max_mps * ones, a_max]
         if cutin_rows:  # inactive until a vehicle cuts in
@@ -186,9 +190,9 @@ class QPRows:
         ones (``lo, hi = qp.bounds_at(...)``). The limits, the leader's predicted positions
         ``leader_p`` (N,) moved in, and the cut-in rows set from ``ahead_p`` (N, I). With a
         braking :attr:`margin`, the spacing rows' lower bounds are raised by it at the
-        followers' references ``ref`` (N, 3, I), which it then needs
-        (:meth:`~perl_sumo.scenario.mpc_bounds.FollowerBounds.spacing_lift_m`; d_max lifted
-        to a lower bound above it)."""
+        followers' references ``ref`` (N, 3, I), which it then needs: ``d_min`` plus the margin
+        at the reference speed, at most the reference spacing (never below ``d_min``); d_max
+        lifted to a lower bound above it (:mod:`perl_sumo.scenario.mpc_bounds`)."""
         return self.bounds_for(leader_p, ahead_p, self.cut_in(ahead_p), ref)
 
     def bounds_for(
@@ -205,11 +209,19 @@ class QPRows:
         if self.margin is not None:
             if ref is None:
                 raise ValueError("bounds_for: a braking margin needs the references ref")
-            lift = self.margin.spacing_lift_m(ref, leader_p, self._d_min)
-            lo = flat.take(self._spacing) + lift.take(self._spacing_at)
-            flat[self._spacing] = lo
+            refs = np.concatenate((ref.reshape(-1), leader_p))
+            lift = self.margin.margin_m(refs.take(self._margin_v), self._margin_follower)
+            room = refs.take(self._margin_pred)
+            room -= refs.take(self._margin_p)
+            room -= self._d_min
+            np.minimum(lift, room, out=lift)  # at most the reference spacing ...
+            np.maximum(lift, 0.0, out=lift)  # ... and never below d_min
+            lo = flat.take(self._spacing)
+            lo += lift
+            flat.put(self._spacing, lo)
             # a safe spacing above d_max lifts d_max (lo > hi: no QP, DAQP returns garbage)
-            flat[self._spacing_hi] = np.maximum(flat.take(self._spacing_hi), lo)
+            hi = flat.take(self._spacing_hi)
+            flat.put(self._spacing_hi, np.maximum(hi, lo, out=hi))
         if cut is None or ahead_p is None:  # its rows keep their limits (none), d_max holds
             return bounds
         # d_min to the vehicle ahead where there is one (fmax: NaN, none, gives -INF)

@@ -75,20 +75,14 @@ class FollowerBounds:
     braking_s2pm: np.ndarray
     """max(0, 1/b_i - 1/b_{i-1}) / 2 of the braking margin [s^2/m]."""
 
-    def margin_m(self, v_ref: np.ndarray) -> np.ndarray:
-        """m_i(v) at reference speeds ``v_ref`` (N, I) [m]: v t_r + c_i v^2."""
-        v = np.maximum(v_ref, 0.0)
-        return v * self.reaction_s + self.braking_s2pm * v * v
-
-    def spacing_lift_m(self, ref: np.ndarray, leader_p: np.ndarray, d_min_m: float) -> np.ndarray:
-        """How far each spacing row's lower bound rises above ``d_min_m`` (N, I) [m]: m_i(v)
-        at the references ``ref`` (N, 3, I; positions, speeds, accelerations), at most the
-        reference spacing less ``d_min_m`` (``leader_p`` (N,): the leader's positions), and
-        never negative (the module docstring)."""
-        p = ref[:, 0]
-        spacing = np.concatenate((leader_p[:, None], p[:, :-1]), axis=1) - p
-        room = np.maximum(spacing - d_min_m, 0.0)
-        return np.minimum(self.margin_m(ref[:, 1]), room)
+    def margin_m(self, v_mps: np.ndarray, follower: np.ndarray) -> np.ndarray:
+        """m_i(v) [m] at reference speeds ``v_mps`` of the followers ``follower`` (0-based
+        indices, broadcast with ``v_mps``): v t_r + c_i v^2 (a speed below 0 counts as 0)."""
+        v = np.maximum(v_mps, 0.0)
+        m = self.braking_s2pm.take(follower) * v  # (in place from here: a step's hot path)
+        m += self.reaction_s
+        m *= v
+        return m
 
     @property
     def has_margin(self) -> bool:
