@@ -4,6 +4,7 @@ hand-computed values and on held-out point-mass runs (hard leader braking, a tru
 
 import dataclasses
 import functools
+import json
 
 import numpy as np
 import pytest
@@ -201,3 +202,18 @@ def test_the_hard_braking_scenario_keeps_d_min_under_m_plus_q(cfg):
         _steps(s, "mpc+q", cfg.error("quadratic"), seed)[0].spacing_m.min() for seed in range(5)
     ]
     assert min(least) >= D_MIN, least  # 15.70, 16.90, 16.62, 15.36, 16.39 m
+
+
+def test_the_record_states_the_bounds_the_mpc_planned_with(tmp_path):
+    s = _hard_braking(vehicles=(_truck(2),), duration_s=0.5)
+    run(s, "mpc+q", ERROR_PRESETS["none"], out=tmp_path / "limits")
+    record = json.loads((tmp_path / "limits" / "record.json").read_text())
+    assert record["mpc_bounds"] == {
+        "a_max_mps2": [2.6, 1.0, 2.6, 2.6],
+        "a_min_mps2": [-4.5, -3.5, -4.5, -4.5],
+        "a_emergency_mps2": [-9.0, -6.0, -9.0, -9.0],
+        "reaction_s": 0.1,
+        "braking_s2pm": [0.0, pytest.approx(1.0 / 36.0), 0.0, 0.0],
+    }
+    run(Scenario(name="p", duration_s=0.5), "mpc", ERROR_PRESETS["none"], out=tmp_path / "paper")
+    assert "mpc_bounds" not in json.loads((tmp_path / "paper" / "record.json").read_text())

@@ -57,6 +57,8 @@ from perl_sumo.records import schema
 from perl_sumo.records import status as st
 from perl_sumo.records.files import write_record
 from perl_sumo.records.schema import RECORD, STEPS
+from perl_sumo.scenario.controllers import CONTROLLERS
+from perl_sumo.scenario.mpc_bounds import mpc_bounds
 from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, Scenario
 from perl_sumo.sim.pointmass import PointMassPlant
 from perl_sumo.sim.sumo.plant import SumoPlant
@@ -273,6 +275,9 @@ def run_into_result(
             record["message"] = (
                 f"the plant counted {counts['collisions']} collision(s) of a platoon vehicle"
             )
+        bounds = mpc_bounds(scen) if spec.controller in CONTROLLERS else None
+        if bounds is not None:  # what the MPC planned with, not mpc.limits' defaults
+            record["mpc_bounds"] = bounds.as_record()
         if sim is not None and sim.run.follower_model is not None:
             record["baseline_vtype"] = {
                 "carFollowModel": sim.run.follower_model,

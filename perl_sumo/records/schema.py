@@ -42,6 +42,7 @@ LOOP_WALL_S = "loop_wall_s"
 STARTUP_S = "startup_s"
 REALTIME_FACTOR = "realtime_factor"
 PEAK_RSS_MB = "peak_rss_mb"
+MPC_BOUNDS = "mpc_bounds"
 BASELINE_VTYPE = "baseline_vtype"
 PLACEMENT = "placement"
 TRAFFIC = "traffic"
@@ -95,6 +96,12 @@ FIELDS = (
     Field(STARTUP_S, "wall time before the first control step [s]", _nan),
     Field(REALTIME_FACTOR, "simulated seconds per wall second of the control loop", _nan),
     Field(PEAK_RSS_MB, "peak resident memory of the process that ran it [MiB]", _nan),
+    Field(
+        MPC_BOUNDS,
+        "the MPC's own bounds on a plant with vehicle limits: per follower, its acceleration "
+        "bounds and braking margin (:mod:`perl_sumo.scenario.mpc_bounds`)",
+        always=False,
+    ),
     Field(BASELINE_VTYPE, "a SUMO baseline's follower vType", always=False),
     Field(PLACEMENT, "SUMO: when control started, its waits, SUMO's own counts", always=False),
     Field(TRAFFIC, "SUMO: the KPIs of its tripinfo and edgeData outputs", always=False),

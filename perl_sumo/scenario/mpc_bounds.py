@@ -84,6 +84,17 @@ class FollowerBounds:
         m *= v
         return m
 
+    def as_record(self) -> dict[str, list[float] | float]:
+        """The bounds as a run's record states them (``mpc_bounds``): lists, follower 1
+        first."""
+        return {
+            "a_max_mps2": self.a_max_mps2.tolist(),
+            "a_min_mps2": self.a_min_mps2.tolist(),
+            "a_emergency_mps2": self.a_emergency_mps2.tolist(),
+            "reaction_s": self.reaction_s,
+            "braking_s2pm": self.braking_s2pm.tolist(),
+        }
+
     @property
     def has_margin(self) -> bool:
         """Whether the spacing rows' lower bounds move with the reference speed."""
