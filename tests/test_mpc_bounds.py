@@ -177,7 +177,7 @@ def test_emergency_braking_of_the_leader_with_link_delays_keeps_d_min_and_says_s
     # (main: M+Q's spacing fell to 14.02 m with 0.1 s delays, 12.79 m with 0.2 s)
     link = LinkConfig(delay_steps=delay)
     steps, metrics = _steps(_hard_braking(comms=CommsConfig(uplink=link, downlink=link)), "mpc+q")
-    assert steps.spacing_m.min() >= D_MIN, steps.spacing_m.min()  # 17.68 / 16.49 m
+    assert steps.spacing_m.min() >= D_MIN, steps.spacing_m.min()  # 17.68 / 16.50 m
     soft = steps[steps.vehicle == 1].solver_status == "soft"
     assert metrics["soft_steps"] == soft.sum() > 0
     assert steps.a_mps2.min() >= -ON.emergency_decel_mps2
@@ -196,12 +196,12 @@ def test_the_car_behind_the_truck_of_truck_s2_keeps_d_min(cfg):
 
 
 def test_the_hard_braking_scenario_keeps_d_min_under_m_plus_q(cfg):
-    # main, seeds 0-4 with the quadratic error: 13.98, 14.99, 15.92, 13.22, 14.82 m
+    # main (d2971af), seeds 0-4 with the quadratic error: 13.37, 14.05, 13.09, 13.10, 13.25 m
     s = cfg.scenario("hard-braking")
     least = [
         _steps(s, "mpc+q", cfg.error("quadratic"), seed)[0].spacing_m.min() for seed in range(5)
     ]
-    assert min(least) >= D_MIN, least  # 15.70, 16.90, 16.62, 15.36, 16.39 m
+    assert min(least) >= D_MIN, least  # 15.70, 15.71, 15.45, 15.34, 16.38 m
 
 
 def test_the_record_states_the_bounds_the_mpc_planned_with(tmp_path):
