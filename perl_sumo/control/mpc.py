@@ -43,6 +43,7 @@ from perl_sumo.control.solver import Solution
 from perl_sumo.control.solvers import DAQP_MAX_VARIABLES, choose_solver, make_solver  # noqa: F401
 from perl_sumo.control.step_qp import StepQP
 from perl_sumo.platoon.model import VehicleModel
+from perl_sumo.scenario.mpc_bounds import FollowerBounds
 from perl_sumo.scenario.settings import Dynamics, MPCConfig
 
 SOLVED, SOFT, FALLBACK = "solved", "soft", "fallback"
@@ -118,6 +119,9 @@ class PlatoonMPC:
     ``qp``: the :attr:`qp` of an MPC built with the same arguments, shared instead of built
     again (its matrices are read only after construction; building them is most of an MPC's
     cost). Each MPC keeps its own solver, shortcut and plan.
+    ``bounds`` (e.g. ``mpc_bounds(scenario)``): each follower's acceleration bounds and the
+    spacing's braking margin on a plant with vehicle limits
+    (:mod:`perl_sumo.scenario.mpc_bounds`); None: ``cfg.limits`` for all, the paper's.
     """
 
     def __init__(
@@ -131,6 +135,7 @@ class PlatoonMPC:
         dynamics: Sequence[Dynamics] | None = None,
         per_vehicle: bool | None = None,
         qp: PlatoonQP | None = None,
+        bounds: FollowerBounds | None = None,
     ):
         self.cfg = cfg
         self.n = n_followers
@@ -139,10 +144,10 @@ class PlatoonMPC:
         models = None if dynamics is None else [VehicleModel(dt_s, d) for d in dynamics]
         if qp is None:
             qp = PlatoonQP(
-                cfg, self.model, n_followers, cutin_rows, formulation, models, per_vehicle
+                cfg, self.model, n_followers, cutin_rows, formulation, models, per_vehicle, bounds
             )
-        elif (qp.cfg, qp.n, qp.model) != (cfg, n_followers, self.model):
-            raise ValueError("qp: built for other settings, followers or step")
+        elif (qp.cfg, qp.n, qp.model) != (cfg, n_followers, self.model) or qp.bounds is not bounds:
+            raise ValueError("qp: built for other settings, followers, step or bounds")
         self.qp = qp
         self.formulation = self.qp.formulation
         self.solver_name = (

@@ -53,6 +53,7 @@ from perl_sumo.platoon.model import platoon_model
 from perl_sumo.platoon.plant import Plant
 from perl_sumo.records import status as run_status
 from perl_sumo.scenario.controllers import check_controller
+from perl_sumo.scenario.mpc_bounds import mpc_bounds
 from perl_sumo.scenario.schema import ErrorModel, Scenario
 from perl_sumo.sim.actuation import ActuationError
 from perl_sumo.sim.comms import Network
@@ -61,9 +62,9 @@ from perl_sumo.sim.sensing import Sensor
 from perl_sumo.sim.sumo.baselines import is_baseline
 
 MPCFactory = Callable[..., PlatoonMPC]
-"""Builds a platoon's MPC as ``factory(cfg, dt_s, n_followers, cutin_rows=..., dynamics=...)``
-(:class:`~perl_sumo.control.mpc.PlatoonMPC`'s own arguments): e.g. one that records its QPs,
-``functools.partial(PlatoonMPC, record=qps)``."""
+"""Builds a platoon's MPC as ``factory(cfg, dt_s, n_followers, cutin_rows=..., dynamics=...,
+bounds=...)`` (:class:`~perl_sumo.control.mpc.PlatoonMPC`'s own arguments): e.g. one that
+records its QPs, ``functools.partial(PlatoonMPC, record=qps)``."""
 STREAMS = 6
 """Independent random streams of a run's seed: actuation noise, learner, sensors, uplink,
 downlink, radars (the first two as they always were)."""
@@ -206,7 +207,14 @@ def _platoon(
         chosen = CarFollowingController(plant.follow_speeds, dt, model.gain)
     else:
         make = PlatoonMPC if mpc_factory is None else mpc_factory
-        mpc = make(scenario.mpc, dt, n, cutin_rows=caps.traffic, dynamics=scenario.mpc_dynamics())
+        mpc = make(
+            scenario.mpc,
+            dt,
+            n,
+            cutin_rows=caps.traffic,
+            dynamics=scenario.mpc_dynamics(),
+            bounds=mpc_bounds(scenario),
+        )
         chosen = MPCController(mpc, reference, dt, model.gain)
     if residual is None:
         residual = make_residual(learner_name, scenario, actuator, learner_rng)
