@@ -75,7 +75,7 @@ class VectorisedFuzzyQ:
         error = u_mpc - realised
         fresh = np.ones(error.shape, bool) if measured is None else measured
         held = (u_cmd <= 0.0) & (error < 0.0)  # below a command at the speed floor
-        fresh = fresh & ~(held if limited is None else held | limited)
+        fresh = fresh & ~held
         keep = fresh if stale is None else fresh & ~stale
         self.batch.append(
             (alpha[keep], chosen[keep], -np.abs(error[keep]), self.alpha(error[keep]))

@@ -272,10 +272,10 @@ def test_q_learner_does_not_wind_up_while_the_command_is_at_the_speed_floor():
     assert learner.residual[0] > -2.0
 
 
-def test_q_learner_holds_where_the_vehicle_limits_clipped_the_acceleration():
-    # Follower 1's acceleration was clipped by its limits (it realised 11 of a sent 12 m/s
-    # because it could not accelerate harder, not because of its actuator): neither its
-    # residual nor the learner's data move; follower 2's error of 1 is learned as usual.
+def test_q_learner_learns_where_the_vehicle_limits_clipped_the_acceleration():
+    # Both followers realised 11 of a sent 12 m/s; follower 1's acceleration was clipped by its
+    # limits. The clip is most often the actuation error's own doing, so unlike the MLP the
+    # fuzzy-Q learner learns it: both errors of 1 are measured and both residuals move.
     learner = _q_learner()
     u = np.full(2, 12.0)
     learner.command(u, _state(np.full(2, 10.0), np.zeros(2)))
@@ -286,9 +286,9 @@ def test_q_learner_holds_where_the_vehicle_limits_clipped_the_acceleration():
         _state(np.full(2, 10.0), np.full(2, 2.0), 0.1),  # realised 11 each
         limited=np.array([True, False]),
     )
-    np.testing.assert_allclose(learner.error, [0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(learner.error, [1.0, 1.0], atol=1e-12)
     learner.command(u, _state(np.full(2, 10.0), np.zeros(2), 0.1))
-    np.testing.assert_allclose(learner.residual, [0.0, 0.3], atol=1e-12)
+    np.testing.assert_allclose(learner.residual, [0.3, 0.3], atol=1e-12)
 
 
 def test_mlp_leaves_out_the_steps_the_vehicle_limits_clipped():

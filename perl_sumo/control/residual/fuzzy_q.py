@@ -242,12 +242,12 @@ class FuzzyQResidual:
         if executed is not None:  # what u_cmd would have realised, the slope taken as 1
             realised = realised + (np.asarray(u_cmd, float) - np.asarray(executed, float))
         err = np.asarray(u_mpc, dtype=float) - realised
-        # Not the actuator's doing, so neither learned nor integrated: an acceleration clipped
-        # by the vehicle's limits, or an error below a command held at the speed floor (no
-        # vehicle realises a speed below 0; an error above it still lifts the command).
+        # Not the actuator's doing, so neither learned nor integrated: an error below a command
+        # held at the speed floor (no vehicle realises a speed below 0; an error above it still
+        # lifts the command). Steps the vehicle's limits clipped (``limited``) are learned: the
+        # clip is most often the actuation error's own doing (holding them cost the corridor's
+        # affine runs 24-80% of CAE_p), unlike the MLP, which leaves them out of its regression.
         held = (np.asarray(u_cmd, dtype=float) <= 0.0) & (err < 0.0)
-        if limited is not None:
-            held |= np.asarray(limited, dtype=bool)
         if held.any():
             fresh_in = np.ones(held.size, bool) if measured is None else np.asarray(measured, bool)
             measured = fresh_in & ~held
