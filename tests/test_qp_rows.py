@@ -196,3 +196,33 @@ def test_a_soft_solution_leaves_the_hard_qp_when_it_brakes_beyond_a_min():
     violated = inside.copy()
     violated[spacing[0]] = lo[spacing[0]] - 0.1  # a spacing row beyond d_min
     assert qp.leaves_hard(violated, lo_soft, hi)
+
+
+def test_a_soft_solution_needs_the_soft_qps_relief_only_at_its_own_limits():
+    """The MPC's next-step guess: a soft solution is at the soft QP's own limits where a soft
+    row is beyond its bound (below or above) or a follower brakes at the emergency deceleration;
+    braking between a_min and the emergency deceleration leaves the hard QP (status ``soft``)
+    but is not at those limits."""
+    qp = _qp(2, cutin_rows=False)
+    lim = qp.cfg.limits
+    lo, hi = qp.bounds_at(np.full(qp.N, 100.0), None)
+    lo_soft = qp.soft_lo(lo)
+    accel = np.flatnonzero(qp.row_kind == "accel")
+    speed = np.flatnonzero(qp.row_kind == "speed")
+    inside = np.clip(0.5 * (lo + hi), -1e3, 1e3)
+    inside[accel] = 0.0
+    assert qp.soft_outcome(inside, lo_soft, hi) == (False, False)
+    between = inside.copy()
+    between[accel[3]] = 0.5 * (lim.a_min_mps2 + lim.a_emergency_mps2)
+    assert qp.soft_outcome(between, lo_soft, hi) == (True, False)
+    assert not qp.at_soft_limit(between, lo_soft, hi)
+    at_emergency = inside.copy()
+    at_emergency[accel[3]] = lim.a_emergency_mps2
+    assert qp.soft_outcome(at_emergency, lo_soft, hi) == (True, True)
+    above = inside.copy()
+    above[speed[1]] = lim.v_max_mps + 0.1  # a speed row above v_max
+    assert qp.soft_outcome(above, lo_soft, hi) == (True, True)
+    assert qp.leaves_hard(above, lo_soft, hi) and qp.at_soft_limit(above, lo_soft, hi)
+    below = inside.copy()
+    below[speed[1]] = lim.v_min_mps - 0.1
+    assert qp.soft_outcome(below, lo_soft, hi) == (True, True)

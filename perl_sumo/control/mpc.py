@@ -218,6 +218,7 @@ class PlatoonMPC:
         if found is not None:
             dU, active = found
             self._last_soft = self.qp.active_at_soft_limit(active)
+            leaves = step.leaves_hard(dU)
         else:
             solved = self._use(self.solver.soft(step))
             if solved is None:
@@ -225,8 +226,8 @@ class PlatoonMPC:
                 return None
             dU = solved
             self.shortcut.solved(step, dU, soft=True)
-            self._last_soft = step.at_soft_limit(dU)
-        return dU, SOFT if step.leaves_hard(dU) else SOLVED
+            leaves, self._last_soft = step.soft_outcome(dU)
+        return dU, SOFT if leaves else SOLVED
 
     def _use(self, solution: Solution) -> np.ndarray | None:
         """A solver's answer: its time and iterations counted into the step's."""

@@ -18,8 +18,17 @@ import numpy as np
 from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.scenario.settings import MPCConfig
 
-_all = np.logical_and.reduce  # ndarray.all without its Python wrapper
-_any = np.logical_or.reduce  # ndarray.any without its Python wrapper
+
+def _all(b: np.ndarray) -> bool:
+    """Whether every entry of the boolean array ``b`` (1-D, not empty) is True: the entry at
+    its first False (``argmin``, a far cheaper call than a ufunc reduction)."""
+    return bool(b[b.argmin()])
+
+
+def _any(b: np.ndarray) -> bool:
+    """Whether some entry of the boolean array ``b`` (1-D, not empty) is True."""
+    return bool(b[b.argmax()])
+
 
 INF = 1e30
 """OSQP's infinity (``OSQP_INFTY``): bounds at or beyond it are absent [the row's unit]."""
@@ -123,8 +132,12 @@ class QPRows:
         a = np.where(neg, pred[order], state)  # r = a - b, the sign's -1 as a subtraction
         b = np.where(neg, state, M)
         lead, rest = slice(None, L), slice(L, None)
-        self._within_a = np.concatenate([a[lead], b[lead], a[rest], b[rest]])
-        self._within_b = np.concatenate([b[lead], a[lead], b[rest], a[rest]])
+        self._within_ab = np.stack(  # (2, tests): a above b, both read in one take
+            [
+                np.concatenate([a[lead], b[lead], a[rest], b[rest]]),
+                np.concatenate([b[lead], a[lead], b[rest], a[rest]]),
+            ]
+        )
         self._within_bound = np.concatenate(
             [np.zeros(2 * L), self._lo[order[rest]], -self._hi[order[rest]]]
         )
@@ -136,6 +149,13 @@ class QPRows:
         self._within_sign = np.repeat([1.0, -1.0, 1.0, -1.0], [L, L, m - L, m - L])
         self._values = np.zeros(M + 1)  # [R, 0]
         self._values_R = self._values[:M].reshape(N, 3, n)  # a view: R lands in place
+        # rows() on the same differences, in row order, on a buffer of its own
+        every_neg = self._row_sign < 0
+        self._rows_ab = np.stack(
+            [np.where(every_neg, pred, self._row_state), np.where(every_neg, self._row_state, M)]
+        )
+        self._rows_values = np.zeros(M + 1)  # [X, 0]
+        self._rows_X = self._rows_values[:M].reshape(N, 3, n)
         self._limits = np.stack([self._lo, self._hi])  # (2, m): the bounds at rest
         soft = self.is_soft
         # below the hard QP's lower bound by more than SOFT_TOL: lo - tol on soft rows, a_min
@@ -181,8 +201,10 @@ class QPRows:
         rows: then ``ahead_p`` moves no bound."""
         if ahead_p is None or self._cutin.size == 0:
             return None
-        cut = _any(np.isfinite(ahead_p), axis=0)
-        return cut if _any(cut) else None
+        finite = np.isfinite(ahead_p)
+        if not _any(finite.reshape(-1)):  # no vehicle ahead of any follower: the common case
+            return None
+        return np.logical_or.reduce(finite, axis=0)
 
     def within(
         self,
@@ -198,8 +220,8 @@ class QPRows:
         is the one :meth:`rows` computes (x - y is x + (-y)), or its exact negative for the
         upper tests, up to the sign of a zero (which no comparison sees)."""
         np.add(response, F, out=self._values_R)
-        v = self._values.take(self._within_a)
-        v -= self._values.take(self._within_b)  # r, or -r for the upper tests
+        a, b = self._values.take(self._within_ab)
+        v = np.subtract(a, b)  # r, or -r for the upper tests
         if bounds is None:
             lead = leader_p.take(self._lead_steps)
             np.subtract(self._lo_lead, lead, out=self._within_lo)  # lo - lead, as bounds_at
@@ -212,12 +234,11 @@ class QPRows:
     def rows(self, X: np.ndarray) -> np.ndarray:
         """The inequality rows' expressions of predicted states X (N, 3, I), in row order:
         each row's state (``-p_i`` for spacing and cut-in rows), plus ``p_{i-1}`` in the
-        spacing rows of followers i >= 2."""
-        flat = X.reshape(-1)
-        r = flat.take(self._row_state)
-        r *= self._row_sign
-        r[self._pred_rows] += flat.take(self._pred_state)
-        return r
+        spacing rows of followers i >= 2; as :meth:`within`, each a difference a - b of two
+        entries of [X, 0] (``p_{i-1} - p_i``, ``0 - p_1``, ``v - 0``)."""
+        np.copyto(self._rows_X, X)
+        a, b = self._rows_values.take(self._rows_ab)
+        return np.subtract(a, b)
 
     def soft_lo(self, lo: np.ndarray) -> np.ndarray:
         """Lower bounds of the soft QP: braking allowed down to the emergency deceleration
@@ -229,7 +250,7 @@ class QPRows:
         ``hi`` (any form, e.g. condensed), leaves the hard QP: a soft row beyond its bound, or
         an acceleration row braking harder than ``a_min_mps2`` (into the soft QP's emergency
         allowance), by more than :data:`SOFT_TOL`."""
-        return bool(_any(r < lo_soft + self._leave_lo) or _any(r > hi + self._leave_hi))
+        return self.soft_outcome(r, lo_soft, hi)[0]
 
     def at_soft_limit(self, r: np.ndarray, lo_soft: np.ndarray, hi: np.ndarray) -> bool:
         """Whether a soft solution (rows ``r`` as in :meth:`leaves_hard`) needs the soft QP's
@@ -237,7 +258,14 @@ class QPRows:
         (to :data:`SOFT_TOL`). The hard QP is then likely infeasible on the next step too, and
         the MPC tries the soft QP first there; a solution that only brakes between a_min and
         the emergency deceleration leaves the hard QP but does not count."""
-        return bool(_any(r < lo_soft + self._limit_lo) or _any(r > hi + self._leave_hi))
+        return self.soft_outcome(r, lo_soft, hi)[1]
+
+    def soft_outcome(self, r: np.ndarray, lo_soft: np.ndarray, hi: np.ndarray) -> tuple[bool, bool]:
+        """:meth:`leaves_hard` and :meth:`at_soft_limit` of the same rows, their common test
+        (a soft row above its upper bound) made once."""
+        if _any(r > hi + self._leave_hi):
+            return True, True
+        return _any(r < lo_soft + self._leave_lo), _any(r < lo_soft + self._limit_lo)
 
     def active_at_soft_limit(self, active: ActiveSet) -> bool:
         """:meth:`at_soft_limit` of an exact solution by its active set ``active``: a soft row

@@ -57,7 +57,7 @@ class StepQP:
         plan: np.ndarray | None = None,
     ):
         n, N = qp.n, qp.N
-        data = np.concatenate((x, u_prev, ref.reshape(-1), leader_p))  # one copy of all four
+        data = np.concatenate((x, u_prev, ref, leader_p), axis=None)  # one copy of all four
         self.finite = math.isfinite(_sum(data))
         """Whether every entry of the four inputs is finite (a NaN or inf makes the sum so)."""
         self.qp = qp
@@ -99,10 +99,11 @@ class StepQP:
         (:meth:`QPRows.leaves_hard`, on the condensed rows)."""
         return self.qp.leaves_hard(self.qp.condensed_rows(dU), self.lo_soft, self.hi)
 
-    def at_soft_limit(self, dU: np.ndarray) -> bool:
-        """Whether a solver's soft solution ``dU`` needs the soft QP's own relief
-        (:meth:`QPRows.at_soft_limit`, on the condensed rows)."""
-        return self.qp.at_soft_limit(self.qp.condensed_rows(dU), self.lo_soft, self.hi)
+    def soft_outcome(self, dU: np.ndarray) -> tuple[bool, bool]:
+        """Whether a solver's soft solution ``dU`` leaves the hard QP, and whether it needs the
+        soft QP's own relief (:meth:`QPRows.leaves_hard`, :meth:`QPRows.at_soft_limit`), from
+        one product of the condensed rows."""
+        return self.qp.soft_outcome(self.qp.condensed_rows(dU), self.lo_soft, self.hi)
 
     def active_from(self, dU: np.ndarray, soft: bool, tol: float = ACTIVE_TOL) -> ActiveSet:
         """The active set of a solver's solution ``dU`` (:meth:`PlatoonQP.active_from`)."""
