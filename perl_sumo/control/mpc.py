@@ -17,7 +17,12 @@ Each step, in order (:meth:`PlatoonMPC.step`):
    if the last step that needed the solver ended at the soft QP's own limits (a soft row
    violated, or braking held at the emergency deceleration: :meth:`QPRows.at_soft_limit`), it
    goes straight to 4 (the QP is likely infeasible again; steps the shortcut solved in between
-   do not count);
+   do not count). This is a hysteresis, not only a saving: the soft QP lets braking reach the
+   emergency deceleration unpenalised, so a step that goes straight to it may brake beyond
+   a_min (status ``soft``) where the hard QP would have been feasible (24 of the 199 soft steps
+   of the corridor, affine, M, seed 0). Trying the hard QP first on every step was measured
+   less safe: under a leader's emergency braking with 0.1 / 0.2 s link delays, the least
+   spacing fell to 14.1 / 12.9 m (d_min 15 m) against 17.7 / 16.5 m with the hysteresis;
 4. if the hard QP is infeasible: the soft QP (spacing, speed and cut-in rows relaxed by slacks
    s >= 0 with the exact penalty rho s + rho s^2, rho = ``slack_weight``; acceleration rows
    hard, braking allowed down to ``a_emergency_mps2``), by the shortcut, then the solver, solved
