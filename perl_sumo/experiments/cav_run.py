@@ -38,9 +38,9 @@ from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.cav_control import check_cav_run
 from perl_sumo.experiments.cav_traffic import run_cav_traffic
 from perl_sumo.experiments.run_files import (
-    SUMO_OUTPUTS,
     clear_run,
     publish_sumo_outputs,
+    remove_unpublished,
     write_steps,
 )
 from perl_sumo.records import status as st
@@ -48,7 +48,9 @@ from perl_sumo.records.schema import STEPS
 from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, Scenario
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
+from perl_sumo.sim.sumo.setup import fcd_suffix
 from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
+from perl_sumo.sim.sumo.user_options import run_settings
 
 EVENTS = "events.parquet"
 """A CAV-traffic run's manoeuvres, one row each."""
@@ -116,28 +118,34 @@ def check_cav_files(scenario: Scenario, config_path: Path) -> None:
     check_sumo_scenario(sumo, Path(config_path).parent, 0, where, depart_lane=None)
 
 
-def _sumo_run(scenario: Scenario, folder: Path, seed: int) -> tuple[SumoRun, Path | None]:
-    """SUMO's settings of the run: its outputs next to ``folder / "run"``, the demand scale."""
+def _sumo_run(
+    scenario: Scenario, folder: Path, seed: int, config_path: Path
+) -> tuple[SumoRun, Path | None]:
+    """SUMO's settings of the run: its outputs next to ``folder / "run"`` (the user's too:
+    :func:`~perl_sumo.sim.sumo.user_options.run_settings`), the demand scale."""
     assert scenario.sumo is not None
+    base_dir = Path(config_path).parent
     stem = folder / "run"
     traffic = TrafficOutputs(
         edges=tuple(scenario.sumo.kpi_edges), network=True, period_s=scenario.sumo.kpi_period_s
     )
     files = traffic_files(stem, traffic)
     write_additional(traffic, files)
-    extra: tuple[str, ...] = ()
+    where = f"{config_path}: scenarios.{scenario.name}.sumo"
+    user = run_settings(base_dir / scenario.sumo.sumocfg, scenario.sumo.extra_args, folder, where)
     if scenario.sumo.demand_scale != 1.0:
-        extra = ("--scale", repr(float(scenario.sumo.demand_scale)))
+        scale = ("--scale", repr(float(scenario.sumo.demand_scale)))
+        user["extra_args"] = scale + user["extra_args"]
     run = SumoRun(
         traffic=traffic,
         traffic_files=files,
         collision_output=stem.with_name("run.collisions.xml"),
         seed=seed,
-        extra_args=extra,
+        **user,
     )
     fcd = None
     if scenario.sumo.fcd == "all":
-        fcd = stem.with_name("run.fcd.xml" + (".gz" if scenario.sumo.fcd_gzip else ""))
+        fcd = stem.with_name("run" + fcd_suffix(scenario.sumo))
     return run, fcd
 
 
@@ -163,7 +171,7 @@ def run_cav_into(
     base_dir = Path(config_path).parent
     if controller == REFERENCE:
         scenario, controller, error = reference_scenario(scenario), "mpc", ERROR_PRESETS["none"]
-    run, fcd = _sumo_run(scenario, folder, seed)
+    run, fcd = _sumo_run(scenario, folder, seed, config_path)
     t0 = time.perf_counter()
     result = run_cav_traffic(scenario, controller, error, seed, error_name, base_dir, run, fcd)
     wall_s = time.perf_counter() - t0
@@ -231,9 +239,7 @@ def run_cav_folder(
     if stop is not None:  # the user's to fix (input, or room): no record, no outputs
         clear_run(folder)
         (folder / EVENTS).unlink(missing_ok=True)
-        for name in SUMO_OUTPUTS:
-            (folder / f"run.{name}").unlink(missing_ok=True)
-        (folder / "run.traffic.add.xml").unlink(missing_ok=True)
+        remove_unpublished(folder)
         raise stop
     if "steps" not in record["outputs"]:  # cut short or failed: no events without the log
         (folder / EVENTS).unlink(missing_ok=True)

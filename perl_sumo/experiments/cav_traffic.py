@@ -56,6 +56,7 @@ from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.cavs import baseline_vtype_file
 from perl_sumo.sim.sumo.command import SumoRun, sumo_args
 from perl_sumo.sim.sumo.simpla import SIMPLA, isolated, run_isolated
+from perl_sumo.sim.sumo.user_options import add_log_notes
 
 
 def run_cav_traffic(
@@ -109,6 +110,7 @@ def run_cav_traffic(
         if cav.simpla is not None:
             cav.simpla.simpla.stop()
         backend.close()
+        add_log_notes(run.log_file, run.log_notes)
         folder.cleanup()
     steps_table, events = cav.tables()
     return CavTrafficResult(

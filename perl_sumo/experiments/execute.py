@@ -46,9 +46,9 @@ from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.cav_run import is_cav, run_cav_folder
 from perl_sumo.experiments.provenance import peak_rss_mb, versions
 from perl_sumo.experiments.run_files import (
-    SUMO_OUTPUTS,
     clear_run,
     publish_sumo_outputs,
+    remove_unpublished,
     write_steps,
 )
 from perl_sumo.experiments.runner import RunResult, run
@@ -309,9 +309,7 @@ def run_into_result(
     if stop is not None:  # the user's to fix (input, or room): no record, no outputs
         if cleared:
             clear_run(folder)
-        for name in SUMO_OUTPUTS:
-            (folder / f"run.{name}").unlink(missing_ok=True)
-        (folder / "run.traffic.add.xml").unlink(missing_ok=True)
+        remove_unpublished(folder)
         raise stop
     (folder / "run.traffic.add.xml").unlink(missing_ok=True)  # an input of SUMO, ours
     if "tripinfo" in record["outputs"]:

@@ -24,8 +24,18 @@ SUMO_OUTPUTS = {
     "edgedata.xml": "edgedata",
     "netdata.xml": "netdata",
     "netemissions.xml": "netemissions",
+    "fcd.parquet": "fcd",
+    "sumo.log": "sumo_log",
 }
-"""SUMO's output files in a run's folder, and their key in the record's ``outputs``."""
+"""perl-sumo's own SUMO output files in a run's folder, and their key in the record's
+``outputs``; the outputs the user asks for (:mod:`perl_sumo.sim.sumo.user_options`) are listed
+under their file name's stem (``summary.xml``: ``summary``)."""
+
+SUMO_INPUTS = frozenset({"run.traffic.add.xml"})
+"""Files of a run folder named ``run.*`` that are SUMO's inputs (ours), not its outputs."""
+
+NO_END_MARK = (".log", ".txt", ".csv", ".csv.gz")
+"""Outputs without a closing tag (a text log, CSV): whole when they exist (and gunzip)."""
 
 TAIL_BYTES = 256
 """How much of an output's end is read to see that it closes (SUMO's closing tag)."""
@@ -63,6 +73,8 @@ def output_whole(path: Path) -> bool:
             with path.open("rb") as f:
                 f.seek(max(0, path.stat().st_size - TAIL_BYTES))
                 tail = f.read()
+        if path.name.endswith(NO_END_MARK):
+            return True
         return tail.rstrip().endswith(b">") and b"</" in tail
     except (OSError, ValueError, EOFError, pa.ArrowException):
         return False
@@ -91,11 +103,14 @@ def publish_sumo_outputs(folder: Path, record: dict) -> OSError | None:
     """Rename SUMO's outputs ``run.<name>`` to ``<name>`` and list each that is whole in
     ``record["outputs"]``. One cut short (SUMO does not report a failed write) is not listed
     and makes the run ``failed``, never ``ok``; when a file-size limit or a full disk cut it,
-    that error is returned instead (the output folder's problem: no record is written)."""
-    for name, key in SUMO_OUTPUTS.items():
-        path = folder / f"run.{name}"
-        if not path.exists():
+    that error is returned instead (the output folder's problem: no record is written). Every
+    ``run.*`` file but SUMO's inputs is an output: perl-sumo's own (:data:`SUMO_OUTPUTS`) and
+    those the user asked for."""
+    for path in sorted(folder.glob("run.*")):
+        if path.name in SUMO_INPUTS or not path.is_file():
             continue
+        name = path.name.removeprefix("run.")
+        key = SUMO_OUTPUTS.get(name, name.split(".")[0])
         if not output_whole(path):
             cut = io.why_cut(path)
             if cut is not None:
@@ -112,7 +127,22 @@ def publish_sumo_outputs(folder: Path, record: dict) -> OSError | None:
 
 
 def clear_run(folder: Path) -> bool:
-    """Remove an earlier run's outputs from ``folder`` (they would mislead); ``True``."""
-    for name in (RECORD, STEPS, *SUMO_OUTPUTS):
-        (folder / name).unlink(missing_ok=True)
+    """Remove an earlier run's outputs from ``folder`` (they would mislead: perl-sumo's own and
+    those its record lists); ``True``."""
+    listed: list[str] = []
+    try:
+        outputs = read_record(folder).get(OUTPUTS)
+        if isinstance(outputs, dict):
+            listed = [n for n in outputs.values() if isinstance(n, str)]
+    except RecordError:
+        pass
+    for name in (RECORD, STEPS, *SUMO_OUTPUTS, *listed):
+        io.child(folder, name).unlink(missing_ok=True)
     return True
+
+
+def remove_unpublished(folder: Path) -> None:
+    """Remove SUMO's outputs (``run.*``) and inputs that were not published from ``folder``."""
+    for path in folder.glob("run.*"):
+        if path.is_file() or path.is_symlink():
+            path.unlink(missing_ok=True)

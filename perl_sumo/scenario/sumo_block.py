@@ -131,6 +131,18 @@ class SumoScenario:
     near_miss_ttc_s: float = 1.5
     """A follower's time to collision with its platoon predecessor below this is a near miss
     [s]."""
+    extra_args: tuple[str, ...] = ()
+    """More SUMO options for every run, as on SUMO's command line (``["--time-to-teleport",
+    "300", "--lateral-resolution", "0.8"]``); an output option (``--summary-output s.xml``)
+    writes into the run folder (a file name only). Refused in one line: an option SUMO does
+    not know, those perl-sumo sets (``--seed``, ``--step-length``, ``--fcd-output``,
+    ``--scale`` (``demand_scale``), ``--error-log``, ``--step-method.ballistic``, ...), the
+    scenario's inputs (``--net-file``, ``--route-files``, ``--additional-files``: in the
+    ``.sumocfg``) and those that would end SUMO early or write outside the run folder
+    (``--end``, ``--save-configuration``, ``--output-prefix``, ``--save-state.*``, ...)."""
+    fcd_format: str = "xml"
+    """Format of SUMO's FCD output: ``xml`` (``fcd.xml``) or ``parquet`` (``fcd.parquet``,
+    SUMO's native Parquet writer; needs a SUMO built with Parquet, as ``eclipse-sumo`` 1.29)."""
     demand_scale: float = 1.0
     """Scale of the route files' demand (SUMO's ``--scale``: 2 inserts every vehicle twice, 0.5
     half of them); 1: the files' demand."""
@@ -170,6 +182,12 @@ class SumoScenario:
             )
         if not (self.near_miss_gap_m >= 0 and self.near_miss_ttc_s >= 0):
             raise ValueError("near_miss_gap_m and near_miss_ttc_s must be >= 0")
+        if isinstance(self.extra_args, str) or not all(isinstance(a, str) for a in self.extra_args):
+            raise ValueError(f"extra_args must be a list of strings, got {self.extra_args!r}")
+        if self.fcd_format not in ("xml", "parquet"):
+            raise ValueError(f"fcd_format must be 'xml' or 'parquet', got {self.fcd_format!r}")
+        if self.fcd_format == "parquet" and self.fcd_gzip:
+            raise ValueError("fcd_gzip needs fcd_format 'xml' (Parquet is compressed already)")
         for edge in self.kpi_sections:
             if not edge or any(ch.isspace() for ch in edge):
                 raise ValueError(f"kpi_sections: edge id {edge!r} is empty or has a space")

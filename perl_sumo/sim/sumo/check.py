@@ -10,7 +10,9 @@ What is checked
 Files: the ``.sumocfg`` (relative to ``base_dir`` unless absolute) exists and is XML; it names a
 ``net-file`` that exists; every ``route-files`` and ``additional-files`` entry (comma- or
 space-separated, relative to the ``.sumocfg``'s folder) exists and is XML. ``depart_s`` lies in
-the configuration's ``[begin, end)``.
+the configuration's ``[begin, end)``. ``extra_args`` and the ``.sumocfg``'s outputs pass
+:mod:`perl_sumo.sim.sumo.user_options` (no option perl-sumo sets, nothing written outside the
+run folder).
 
 Insertion mode (no ``leader``): ``route`` is a ``<route>`` (or ``<routeDistribution>``) and
 ``vtype`` a ``<vType>`` (or ``<vTypeDistribution>``, or one of SUMO's default types) of those
@@ -63,6 +65,7 @@ from perl_sumo.sim.sumo.files import (
 )
 from perl_sumo.sim.sumo.network import check_edges, check_lanes, read_net
 from perl_sumo.sim.sumo.takeover import check_takeover
+from perl_sumo.sim.sumo.user_options import check_extra_args, sumocfg_outputs
 
 
 @dataclass(frozen=True)
@@ -145,6 +148,8 @@ def check_sumo_scenario(
             f"{where}.depart_s: {fmt_s(sumo.depart_s)} s is outside the time range "
             f"{span} s of {cfg_path}"
         )
+    sumocfg_outputs(cfg_path, key)  # refuses output-prefix, save-state.*
+    check_extra_args(sumo.extra_args, f"{where}.extra_args")
 
     demand = Demand()
     for path in config.inputs:  # SUMO loads additional files first

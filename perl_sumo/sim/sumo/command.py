@@ -49,6 +49,17 @@ class SumoRun:
     them speed-commanded (see :meth:`~perl_sumo.sim.sumo.plant.SumoPlant.follow_speeds`);
     ``None``: native unless the model is in :data:`perl_sumo.sim.sumo.baselines.INTERCEPTED`."""
 
+    user_outputs: tuple[tuple[str, str], ...] = ()
+    """The outputs the user asks for (the ``.sumocfg``'s own and ``sumo.extra_args``'), as
+    ``(long option name, file)`` pairs: each written to that file (in the run folder: see
+    :mod:`perl_sumo.sim.sumo.user_options`)."""
+    log_file: Path | None = None
+    """SUMO's warnings and errors go to this file (``--error-log``; ``--no-warnings`` keeps
+    them off the terminal); ``None``: SUMO's warnings are not kept."""
+    log_notes: tuple[str, ...] = ()
+    """perl-sumo's own warnings about the SUMO settings (a ``.sumocfg`` without the ballistic
+    step method), written at the head of ``log_file`` when SUMO closes."""
+
     traffic: TrafficOutputs | None = None
     """SUMO's traffic-level outputs to request (tripinfo with the emissions device, edge/lane
     data: :mod:`perl_sumo.sim.sumo.traffic_outputs`); ``None``: none."""
@@ -63,6 +74,9 @@ class SumoRun:
         pairs = params.items() if isinstance(params, Mapping) else params
         object.__setattr__(self, "follower_model_params", tuple((str(k), str(v)) for k, v in pairs))
         object.__setattr__(self, "extra_args", tuple(self.extra_args))
+        outs = tuple((str(k), str(v)) for k, v in self.user_outputs)
+        object.__setattr__(self, "user_outputs", outs)
+        object.__setattr__(self, "log_notes", tuple(self.log_notes))
         if self.follower_model is not None:
             model = sumo_model(self.follower_model, "SumoRun.follower_model")
             object.__setattr__(self, "follower_model", model)
@@ -94,7 +108,9 @@ def sumo_args(
     additional files, or appended to an ``--additional-files`` / ``-a`` of ``extra_args``.
     ``fcd_vehicles``: the FCD output holds only these vehicles (SUMO's fcd device given to
     them alone, ``--device.fcd.explicit``); ``None``: every vehicle. ``run.traffic``'s options
-    (tripinfo, emissions device) are added, its additional file after the vType file."""
+    (tripinfo, emissions device) are added, its additional file after the vType file. SUMO's
+    ballistic step method is always set; ``run.log_file`` keeps SUMO's warnings and errors;
+    ``run.user_outputs`` go where they say."""
     ours = [
         ("-c", str(sumocfg)),
         ("--step-length", repr(float(step_length_s))),
@@ -109,7 +125,12 @@ def sumo_args(
         ("--no-step-log", "true"),
         ("--no-warnings", "true"),
         ("--duration-log.disable", "true"),
+        # the plant's equivalence with the paper's model rests on the ballistic update
+        ("--step-method.ballistic", "true"),
     ]
+    if run.log_file is not None:
+        ours.append(("--error-log", str(run.log_file)))
+    ours += [(f"--{name}", path) for name, path in run.user_outputs]
     if fcd_path is not None:
         ours += [("--fcd-output", str(fcd_path)), ("--fcd-output.acceleration", "true")]
         if fcd_vehicles is not None:

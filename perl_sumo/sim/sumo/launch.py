@@ -27,6 +27,7 @@ from perl_sumo.sim.sumo import baselines
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.command import SumoRun, sumo_args
 from perl_sumo.sim.sumo.files import defines_signals, defines_traffic, find_vtype, read_sumocfg
+from perl_sumo.sim.sumo.user_options import add_log_notes
 
 
 class Launch:
@@ -66,6 +67,7 @@ class Launch:
         ``follower_model``."""
         self._vtype_dir: tempfile.TemporaryDirectory[str] | None = None
         self._traffic: bool | None = None
+        self._started = False
 
     @property
     def follower_vtype_id(self) -> str:
@@ -105,17 +107,22 @@ class Launch:
         """The FCD file SUMO writes (with ``.gz`` when gzipped), or ``None``."""
         fcd = self.run.fcd_output
         gzip = self.sumo.fcd_gzip if self.run.fcd_gzip is None else self.run.fcd_gzip
-        if fcd is None or not gzip or str(fcd).endswith(".gz"):
+        if fcd is None or not gzip or str(fcd).endswith((".gz", ".parquet")):
             return fcd
         return Path(f"{fcd}.gz")
 
     def start(self, backend: SumoBackend) -> None:
         """Write the baseline's vType file (if any) and start SUMO on ``backend``."""
         self._write_follower_vtype()
+        self._started = True
         backend.start(self.sumo_args())
 
     def cleanup(self) -> None:
-        """Remove the baseline's vType file (safe to call more than once)."""
+        """Remove the baseline's vType file and write perl-sumo's notes at the head of SUMO's
+        log (``SumoRun.log_notes``; SUMO closed first); safe to call more than once."""
+        if self._started:
+            self._started = False
+            add_log_notes(self.run.log_file, self.run.log_notes)
         if self._vtype_dir is not None:
             self._vtype_dir.cleanup()
             self._vtype_dir = None

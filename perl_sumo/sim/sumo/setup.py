@@ -7,10 +7,12 @@ stem.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.schema import Scenario
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
@@ -18,6 +20,17 @@ from perl_sumo.sim.sumo.files import find_vtype, read_sumocfg
 from perl_sumo.sim.sumo.placement import DEPART_MARGIN_M, check_ids_unused
 from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
+from perl_sumo.sim.sumo.user_options import run_settings
+
+log = logging.getLogger(__name__)
+
+
+def fcd_suffix(sumo: SumoScenario) -> str:
+    """The FCD file's suffix: ``.fcd.xml``, ``.fcd.xml.gz`` (``fcd_gzip``) or ``.fcd.parquet``
+    (``fcd_format: parquet``)."""
+    if sumo.fcd_format == "parquet":
+        return ".fcd.parquet"
+    return ".fcd.xml" + (".gz" if sumo.fcd_gzip else "")
 
 
 def baseline_options(
@@ -104,7 +117,12 @@ def sumo_plant(
             scenario.followers,
             f"{config_path}: scenarios.{scenario.name}.sumo",
         )
-    fcd = out_stem.with_name(out_stem.name + ".fcd.xml" + (".gz" if scenario.sumo.fcd_gzip else ""))
+    fcd = out_stem.with_name(out_stem.name + fcd_suffix(scenario.sumo))
+    where = f"{config_path}: scenarios.{scenario.name}.sumo"
+    sumocfg = base_dir / scenario.sumo.sumocfg
+    user = run_settings(sumocfg, scenario.sumo.extra_args, out_stem.parent, where)
+    for note in user["log_notes"]:
+        log.warning("%s", note)
     extra = (
         baseline_options(scenario, controller, baseline_params) if is_baseline(controller) else {}
     )
@@ -121,11 +139,15 @@ def sumo_plant(
     )
     files = traffic_files(out_stem, traffic)
     collisions = out_stem.with_name(out_stem.name + ".collisions.xml")
-    clear_outputs(fcd, collisions, *files.outputs(), *filter(None, [files.additional]))
+    outputs = [Path(p) for _, p in user["user_outputs"]] + [user["log_file"]]
+    clear_outputs(fcd, collisions, *files.outputs(), *filter(None, [files.additional]), *outputs)
     write_additional(traffic, files)
     scale = scenario.sumo.demand_scale
+    user["extra_args"] = (() if scale == 1.0 else ("--scale", repr(float(scale)))) + user[
+        "extra_args"
+    ]
     run = SumoRun(
-        extra_args=() if scale == 1.0 else ("--scale", repr(float(scale))),
+        **user,
         traffic=traffic,
         traffic_files=files,
         fcd_output=fcd,
