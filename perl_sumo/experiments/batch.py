@@ -64,6 +64,7 @@ from perl_sumo.records.files import read_record
 from perl_sumo.records.schema import STATUS
 from perl_sumo.scenario.loader import resolve_sweep
 from perl_sumo.scenario.schema import ERROR_PRESETS, Config, Experiment, Scenario
+from perl_sumo.sim.sumo.user_options import check_extra_args
 
 
 def expand(cfg: Config, name: str) -> list[RunSpec]:
@@ -87,6 +88,9 @@ def expand(cfg: Config, name: str) -> list[RunSpec]:
                 )
             plant = choose_plant(scenario, exp.plant or None)
             params = tuple(zip(keys, combo, strict=True))
+            if plant == "sumo" and scenario.sumo is not None:  # one line before any run
+                where = f"{cfg.path}: scenarios.{scen_name}.sumo.extra_args"
+                check_extra_args(scenario.sumo.extra_args, where)
             if is_cav(scenario):
                 specs += _cav_specs(cfg, name, exp, scenario, plant, params)
                 continue
