@@ -121,6 +121,8 @@ def _run(args: argparse.Namespace) -> int:
             f": {m['cavs']:.0f} CAVs, {m['platoons_formed']:.0f} platoons formed, "
             f"{m['collisions']:.0f} collisions in SUMO, {m['near_miss_steps']:.0f} near-miss steps"
         )
+    if record["status"] == st.OK and record.get("message"):  # ended before its duration
+        numbers += f" ({clip(record['message'], 120)})"
     print(f"{clip(record['status'], 200)}{numbers}; wrote {args.out}/record.json and its run")
     return st.exit_code([record["status"]])
 

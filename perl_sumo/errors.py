@@ -27,6 +27,11 @@ class PlantError(PerlSumoError):
     """The plant cannot go on (for example a platoon vehicle left the simulation)."""
 
 
+class RouteEnd(PlantError):
+    """The platoon's leader arrived at the end of its route: the run ends there normally
+    (status ``ok``, its end time in the record), not ``aborted``."""
+
+
 def show(value: object, limit: int = SHOW_CHARS) -> str:
     """``value`` quoted for a message: its repr on one line, at most ``limit`` characters.
 

@@ -74,7 +74,7 @@ def test_sumo_writes_parquet_fcd_that_reads_as_the_xml_one(both, monkeypatch):
     assert np.abs(x["road_pos_m"].to_numpy() - y["road_pos_m"].to_numpy()).max() <= 0.0051
     assert np.abs(x["speed_mps"].to_numpy() - y["speed_mps"].to_numpy()).max() <= 0.0051
     # the report's time-space figure reads it: the same background traffic
-    roads, background, _ = report_figures.runs_on_road(
+    _, background, _ = report_figures.runs_on_road(
         {"x": (xml_dir, xml_rec, steps), "p": (pq_dir, pq_rec, steps)}, [ROOT]
     )
     assert len(background["p"]) == len(background["x"]) > 1000

@@ -9,10 +9,12 @@ the loop, so that a loop can hold several whose membership changes between steps
 move one platoon today, so a loop holds exactly one (:meth:`RunLoop.plant_commands`,
 :meth:`RunLoop.platoon_states` are where a plant of several would split and join them).
 
-A run ends early (status ``aborted: ...``, the log kept up to that step) when the plant raises
-:class:`~perl_sumo.errors.PlantError` or a follower's speed exceeds :data:`DIVERGED_FACTOR` x
-``v_max`` (the platoon diverged); a collision (a gap to the predecessor's rear below 0) ends it
-with status ``collision``, the colliding state logged.
+A run ends before t_K normally (status ``ok``, :attr:`RunLoop.ended` saying why) when the plant
+raises :class:`~perl_sumo.errors.RouteEnd` (the leader arrived at the end of its route). It
+ends early (status ``aborted: ...``, the log kept up to that step) when the plant raises
+another :class:`~perl_sumo.errors.PlantError` or a follower's speed exceeds
+:data:`DIVERGED_FACTOR` x ``v_max`` (the platoon diverged); a collision (a gap to the
+predecessor's rear below 0) ends it with status ``collision``, the colliding state logged.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from perl_sumo.errors import PlantError
+from perl_sumo.errors import PlantError, RouteEnd
 from perl_sumo.experiments.platoon_control import ControlledPlatoon
 from perl_sumo.experiments.step_timing import Stamps
 from perl_sumo.platoon.plant import Plant
@@ -71,6 +73,8 @@ class RunLoop:
         """The current step: the platoons' states are at t_k."""
         self.status = run_status.OK
         """``ok``, or the loop's words for what ended the run early."""
+        self.ended = ""
+        """Why an ``ok`` run ended before t_K (the plant's :class:`RouteEnd`); empty if not."""
         self.stamps: list[Stamps] = []
         """The clock stamps of each completed control step."""
         self.started_s = self.closed_s = 0.0
@@ -99,9 +103,13 @@ class RunLoop:
     def guarded(self, phase: Callable[[], None]) -> bool:
         """Run ``phase`` (:meth:`start`, :meth:`step`, :meth:`decide` or :meth:`advance`);
         ``False`` if the run ended in it: a collision (:attr:`status` ``collision: ...``, the
-        state that collided logged) or the plant's :class:`PlantError` (``aborted: ...``)."""
+        state that collided logged) or the plant's :class:`PlantError` (``aborted: ...``), or
+        the leader's route ended (:class:`RouteEnd`: status ``ok``, :attr:`ended` says so)."""
         try:
             phase()
+        except RouteEnd as exc:
+            self.ended = str(exc)
+            return False
         except Collision as exc:
             self.status = str(exc)  # "collision: follower i ... at t=..."
             if exc.state is not None:  # log the state that collided

@@ -106,7 +106,8 @@ class RunResult:
     ``finish`` (the step log's DataFrame and the metrics, once)."""
     message: str = ""
     """What ended the run early, in the loop's words (where and when it collided, which vehicle
-    left); empty for ``ok``."""
+    left), or why an ``ok`` run ended before its duration (the leader arrived at the end of its
+    route); empty for an ``ok`` run that reached its duration."""
     step_timing: dict[str, np.ndarray] = field(default_factory=dict)
     """The parts of :attr:`timing` per control step [s], arrays of length ``steps``:
     ``reference``, ``mpc``, ``residual``, ``actuation``, ``log``, ``plant`` and ``other`` (the
@@ -262,7 +263,7 @@ def loop_result(
         steps,
         metrics,
         timing,
-        message="" if loop.status == run_status.OK else loop.status,
+        message=loop.ended if loop.status == run_status.OK else loop.status,
         step_timing=step_timing,
         plant_info=dict(report.info),
     )

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from perl_sumo.errors import PlantError
+from perl_sumo.errors import PlantError, RouteEnd
 from perl_sumo.sim.sumo.bridge import SumoBackend
 from perl_sumo.sim.sumo.files import one_line
 from perl_sumo.sim.sumo.signals import SignalWatch
@@ -133,6 +133,10 @@ class Observation:
         for vid, r in zip(self.ids, rows, strict=True):
             if r is None:
                 arrived = vid in self.backend.api.simulation.getArrivedIDList()
+                if arrived and vid == self.ids[0]:  # the platoon's drive is over: not a fault
+                    raise RouteEnd(
+                        f"the leader '{vid}' arrived at the end of its route at t={t:.2f} s"
+                    )
                 raise PlantError(
                     f"vehicle '{vid}' left the simulation at t={t:.2f} s"
                     + (" (arrived at the end of its route)" if arrived else "")

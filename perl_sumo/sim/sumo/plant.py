@@ -28,8 +28,10 @@ Design points (checked against SUMO 1.28 by ``tests/test_sumo_plant.py`` and
   is piecewise linear on the step grid (constant, phases) SUMO's leader position equals the
   profile's; otherwise (sinusoid) it is the trapezoidal integral of the profile's speed, O(dt^2)
   off the closed form. A taken-over scripted leader jumps to the profile's speed at ``t_1``.
-* A platoon vehicle that leaves the simulation (removed, arrived at the end of its route,
-  teleported) ends the run with :class:`~perl_sumo.errors.PlantError`.
+* The leader arriving at the end of its route ends the run normally
+  (:class:`~perl_sumo.errors.RouteEnd`: status ``ok``, ``placement.end_sumo_s`` the SUMO time
+  of its last state); any other platoon vehicle that leaves the simulation (removed, arrived,
+  teleported) ends it with :class:`~perl_sumo.errors.PlantError`.
 """
 
 from __future__ import annotations

@@ -244,8 +244,9 @@ class SumoPlatoon:
         """What the record should say about the placement and SUMO's own counts:
         ``t0_sumo_s`` (SUMO time at which control started), ``start_wait_s`` (its wait after
         ``depart_s``), ``formation_wait_s`` (take-over: from every member driving to the
-        platoon formed; 0 when inserted), ``insert_retries``, ``sumo_collisions`` and
-        ``red_light_violations``; NaN before it is placed."""
+        platoon formed; 0 when inserted), ``insert_retries``, ``sumo_collisions``,
+        ``red_light_violations`` and ``end_sumo_s`` (SUMO time of the platoon's last state:
+        where the run ended); NaN before it is placed."""
         t0 = self.t0_sumo_s
         return {
             "t0_sumo_s": t0,
@@ -254,6 +255,7 @@ class SumoPlatoon:
             "insert_retries": self.placement.insert_retries,
             "sumo_collisions": self.counters.collisions,
             "red_light_violations": self.observation.red_light_violations,
+            "end_sumo_s": round(t0 + self.k * self.dt_s, 9),
         }
 
     def report(self) -> PlantReport:
