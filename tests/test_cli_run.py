@@ -87,8 +87,9 @@ def test_run_writes_fcd_steps_and_summary(tmp_path, capsys):
 
 
 @pytest.mark.sumo
-def test_vehicle_leaving_mid_run_keeps_the_outputs(tmp_path, capsys):
-    # Inserted 60 m before the end of the 3 km road: the leader arrives after about 4 s.
+def test_leader_arriving_mid_run_ends_it_ok_with_the_outputs(tmp_path, capsys):
+    # Inserted 60 m before the end of the 3 km road: the leader arrives after about 4 s, which
+    # ends the run normally (tests/test_sumo_run_end.py; a follower that leaves aborts it).
     out = tmp_path / "out"
     code = main(
         [
@@ -102,9 +103,10 @@ def test_vehicle_leaving_mid_run_keeps_the_outputs(tmp_path, capsys):
             str(out),
         ]
     )
-    assert code == 1
+    assert code == 0
     record = json.loads((out / "record.json").read_text())
-    assert record["status"].startswith("aborted: vehicle 'leader' left the simulation")
+    assert record["status"] == "ok"
+    assert record["message"].startswith("the leader 'leader' arrived at the end of its route")
     steps = pd.read_parquet(out / "steps.parquet")
     assert 2.0 < steps["time_s"].max() < 6.0  # the rows up to the departure are kept
     assert (out / "fcd.xml.gz").stat().st_size > 1000

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from sumo_helpers import sumo_plant_at
 
-from perl_sumo.errors import PlantError
+from perl_sumo.errors import PlantError, RouteEnd
 from perl_sumo.experiments.runner import run
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.platoon.state import Collision
@@ -223,10 +223,10 @@ def test_removed_vehicle_aborts_run():
     assert result.steps["p_m"].notna().all()
 
 
-def test_arrival_at_road_end_raises_plant_error(plant):
+def test_the_leaders_arrival_at_road_end_raises_route_end(plant):
     sumo = plant(depart_pos_m=2990.0)  # 10 m before the end of the 3000 m road
     s = sumo.reset()
-    with pytest.raises(PlantError, match=r"'leader' left the simulation at .* \(arrived at"):
+    with pytest.raises(RouteEnd, match=r"^the leader 'leader' arrived at the end of its route at"):
         for _ in range(20):
             s = sumo.step(s.v)
 
