@@ -7,7 +7,9 @@ from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.command import SumoRun
 from perl_sumo.sim.sumo.plant import SumoPlant
 
-SCENARIO_FIELDS = frozenset(f.name for f in dataclasses.fields(SumoScenario))
+SCENARIO_FIELDS = frozenset(f.name for f in dataclasses.fields(SumoScenario)) - {"extra_args"}
+"""The scenario's fields (``extra_args`` goes to the SumoRun: the plant reads SUMO's options from
+it, ``perl_sumo.sim.sumo.setup`` turns the scenario's into the run's)."""
 
 
 def sumo_plant_at(sumocfg, profile, n, spacing_m, dt_s, dynamics, cls=SumoPlant, **fields):

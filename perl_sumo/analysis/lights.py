@@ -6,6 +6,10 @@ rightmost) under the light's program in the network: SUMO starts a ``static`` pr
 ``t = offset`` (mod the cycle), so at SUMO time ``t`` the light is in the phase holding
 ``(t - offset) mod cycle``. Lights whose program is not ``static``, that have several programs,
 or that an additional file redefines, get no schedule (their state depends on the run).
+
+The figures draw the states SUMO recorded during the run (``signals.xml``:
+:mod:`perl_sumo.analysis.signal_states`, actuated lights included); this schedule is their
+fallback for runs saved without that output (before it was written).
 """
 
 from __future__ import annotations
@@ -54,13 +58,14 @@ def redefined_lights(config: SumoConfig, key: str = "sumocfg") -> frozenset[str]
     )
 
 
-def route_signals(
-    net: Any, road: Road, lanes_used: dict[str, int], skip: Collection[str] = ()
-) -> tuple[Signal, ...]:
-    """The :class:`Signal` of each traffic light on ``road`` in ``net`` (read with its
-    programs: :func:`perl_sumo.analysis.road.read_network`), ``skip`` (e.g.
-    :func:`redefined_lights`) and lights without a fixed-time program left out."""
-    signals = []
+def route_links(
+    net: Any, road: Road, lanes_used: dict[str, int]
+) -> tuple[tuple[float, str, int], ...]:
+    """``(stop line's road position [m], light id, link index)`` of the route's connection at
+    each traffic light of ``road`` in ``net``: the connection from the lane the leader drove
+    (``lanes_used``: edge -> lane index), else the rightmost; lights whose connection has no
+    link index are left out."""
+    links = []
     for mark in road.marks:
         if mark.kind != "traffic light":
             continue
@@ -71,15 +76,26 @@ def route_signals(
         conns.sort(key=lambda c: c.getFromLane().getIndex())
         used = [c for c in conns if c.getFromLane().getIndex() == lanes_used.get(mark.edge)]
         conn = (used or conns)[0]
-        tls = conn.getTLSID()
+        if conn.getTLLinkIndex() >= 0:
+            links.append((mark.road_pos_m, conn.getTLSID(), conn.getTLLinkIndex()))
+    return tuple(links)
+
+
+def route_signals(
+    net: Any, road: Road, lanes_used: dict[str, int], skip: Collection[str] = ()
+) -> tuple[Signal, ...]:
+    """The :class:`Signal` of each traffic light on ``road`` in ``net`` (read with its
+    programs: :func:`perl_sumo.analysis.road.read_network`; :func:`route_links`), ``skip``
+    (e.g. :func:`redefined_lights`) and lights without a fixed-time program left out."""
+    signals = []
+    for road_pos_m, tls, link in route_links(net, road, lanes_used):
         programs = list(net.getTLS(tls).getPrograms().values()) if tls not in skip else []
         if len(programs) != 1 or programs[0].getType() != "static":
             continue
-        link = conn.getTLLinkIndex()
-        if link < 0 or any(len(p.state) <= link for p in programs[0].getPhases()):
+        if any(len(p.state) <= link for p in programs[0].getPhases()):
             continue
         phases = tuple((float(p.duration), p.state[link]) for p in programs[0].getPhases())
         if not phases or sum(d for d, _ in phases) <= 0:
             continue
-        signals.append(Signal(mark.road_pos_m, tls, link, float(programs[0].getOffset()), phases))
+        signals.append(Signal(road_pos_m, tls, link, float(programs[0].getOffset()), phases))
     return tuple(signals)

@@ -29,10 +29,12 @@ into ``DIR/report/``:
   and for a test run in SUMO ``figures/<test>__road_time_space.png``: road position along the
   leader's route against SUMO time, the background traffic of the runs' FCD output (recorded
   with ``fcd: all``) in grey, the platoon coloured, the road's marks (on-/off-ramps, lane drops
-  and gains, traffic lights; :mod:`perl_sumo.analysis.road`), fixed-time lights in their state
-  over time (:mod:`perl_sumo.analysis.lights`). The runs' ``sumo.sumocfg`` is
-  looked for as recorded: absolute, or relative to the working folder, the batch folder or one
-  of its parents; a test whose configuration is not found gets no road figure (a warning).
+  and gains, traffic lights; :mod:`perl_sumo.analysis.road`), the lights in the states SUMO
+  switched them to during the run (its ``signals.xml``,
+  :mod:`perl_sumo.analysis.signal_states`; runs saved without it: the fixed-time schedule,
+  :mod:`perl_sumo.analysis.lights`). The runs' ``sumo.sumocfg`` is looked for as recorded:
+  absolute, or relative to the working folder, the batch folder or one of its parents; a test
+  whose configuration is not found gets no road figure (a warning).
 
 Swept parameters: a key of the runs' ``params`` (nested keys joined with '.') whose value differs
 between runs of the same scenario, error and controller (seed aside) labels the test, for

@@ -33,7 +33,8 @@ from perl_sumo.analysis.plot_style import (
     vehicle_color,
     vehicle_label,
 )
-from perl_sumo.analysis.road import Road, leader_edges, run_files, run_road
+from perl_sumo.analysis.road import Road, RunFiles, leader_edges, run_files, run_road
+from perl_sumo.analysis.signal_states import RecordedSignal, recorded_signals
 
 GAP_FACTOR = 1.5
 """Consecutive FCD records of a vehicle further apart than this many periods are not joined
@@ -178,11 +179,14 @@ def _draw_marks(ax: plt.Axes, road: Road, lo: float, hi: float, labels: bool = T
         )
 
 
+Lights = Signal | RecordedSignal
+"""A signal drawn on its stop line: recorded in the run, or a fixed-time schedule (older runs)."""
+
 STATE_COLORS = {"G": "tab:green", "g": "tab:green", "y": "gold", "Y": "gold", "u": "gold"}
 """Colour of a signal's state character (the others, red and off: red / grey)."""
 
 
-def _draw_signals(ax: plt.Axes, signals: Sequence[Signal], t0: float, t1: float) -> None:
+def _draw_signals(ax: plt.Axes, signals: Sequence[Lights], t0: float, t1: float) -> None:
     """Each signal's state over [t0, t1] as a thick line on its stop line."""
     times = np.linspace(t0, t1, max(int((t1 - t0) / 0.1) + 1, 2))
     for signal in signals:
@@ -199,7 +203,7 @@ def road_time_space(
     background: Mapping[str, pd.DataFrame | None],
     title: str,
     path: Path,
-    signals: Mapping[str, Sequence[Signal]] | None = None,
+    signals: Mapping[str, Sequence[Lights]] | None = None,
 ) -> Path:
     """:func:`road_time_space_figure` into the PNG file ``path``."""
     _save(road_time_space_figure(logs, roads, background, title, signals), path)
@@ -211,15 +215,16 @@ def road_time_space_figure(
     roads: Mapping[str, Road],
     background: Mapping[str, pd.DataFrame | None],
     title: str,
-    signals: Mapping[str, Sequence[Signal]] | None = None,
+    signals: Mapping[str, Sequence[Lights]] | None = None,
 ) -> plt.Figure:
     """Road position (:mod:`perl_sumo.analysis.road`) against SUMO time, one panel per
     controller: the background vehicles of ``background[ctrl]`` (FCD records on the road,
     :func:`perl_sumo.analysis.fcd.fcd_on_road`; ``None`` or no row: not recorded) as thin grey
     lines, the platoon of the step log ``logs[ctrl]`` coloured and labelled by SUMO id, the
     marks of ``roads[ctrl]`` as dashed horizontal lines and, on the stop lines of
-    ``signals[ctrl]`` (fixed-time lights, :mod:`perl_sumo.analysis.lights`), the light's state
-    over time (green, yellow, red), the marks' labels outside the last panel; below each, the
+    ``signals[ctrl]`` (as the run recorded them, :mod:`perl_sumo.analysis.signal_states`, or
+    fixed-time schedules, :mod:`perl_sumo.analysis.lights`), the light's state over time
+    (green, yellow, red), the marks' labels outside the last panel; below each, the
     platoon zoomed: positions relative to the leader, the background vehicles near it and the
     cut-ins marked (:mod:`perl_sumo.analysis.platoon_zoom`)."""
     signals = signals or {}
@@ -285,15 +290,15 @@ def road_time_space_figure(
 
 def runs_on_road(
     runs: Mapping[str, tuple[Path, dict, pd.DataFrame]], bases: Sequence[Path]
-) -> tuple[dict[str, Road], dict[str, pd.DataFrame | None], dict[str, tuple[Signal, ...]]]:
-    """Each saved SUMO run's road, background traffic and fixed-time signals:
+) -> tuple[dict[str, Road], dict[str, pd.DataFrame | None], dict[str, tuple[Lights, ...]]]:
+    """Each saved SUMO run's road, background traffic and signals:
     ``runs[ctrl] = (run_dir, record, steps)``; the road from the run's configuration found under
     ``bases`` (:func:`perl_sumo.analysis.road.run_road`), the FCD records on it over the step
-    log's SUMO times (``None``: no FCD output), the platoon's among them, the signals of
-    :func:`perl_sumo.analysis.lights.route_signals`. A road not known to be on the plant's count
-    (a leader taken over) is shifted by the median difference between the leader's step-log
-    ``road_pos_m`` and its FCD records. ConfigError if a run's configuration or network is not
-    found."""
+    log's SUMO times (``None``: no FCD output), the platoon's among them, the signals on the
+    route in the states the run recorded (:func:`_run_signals`). A road not known to be on
+    the plant's count (a leader taken over) is shifted by the median difference between the
+    leader's step-log ``road_pos_m`` and its FCD records. ConfigError if a run's configuration
+    or network is not found."""
     roads, background, signals = {}, {}, {}
     for ctrl, (run_dir, record, steps) in runs.items():
         files = run_files(record, bases)
@@ -312,10 +317,24 @@ def runs_on_road(
                 shift = float(np.median(both["road_pos_m_x"] - both["road_pos_m_y"]))
                 road = road.shifted(shift)
                 frame = frame.assign(road_pos_m=frame["road_pos_m"] + shift)
-        skip = redefined_lights(files.config, f"run {record.get('run_id')}: sumo.sumocfg")
-        signals[ctrl] = route_signals(files.net, road, leader_edges(steps)[1], skip)
+        signals[ctrl] = _run_signals(run_dir, record, files, road, leader_edges(steps)[1])
         roads[ctrl], background[ctrl] = road, frame
     return roads, background, signals
+
+
+def _run_signals(
+    run_dir: Path, record: dict, files: RunFiles, road: Road, lanes_used: dict[str, int]
+) -> tuple[Lights, ...]:
+    """The run's signals on ``road``: as SUMO recorded them (its ``signals.xml``,
+    :mod:`perl_sumo.analysis.signal_states`), else (a run saved without it) the fixed-time
+    lights' schedule (:func:`perl_sumo.analysis.lights.route_signals`)."""
+    where = f"run {record.get('run_id')}"
+    named = (record.get("outputs") or {}).get("signals")
+    if named and (Path(run_dir) / named).is_file():
+        path = Path(run_dir) / named
+        return recorded_signals(files.net, road, lanes_used, path, f"{where}: signals")
+    skip = redefined_lights(files.config, f"{where}: sumo.sumocfg")
+    return route_signals(files.net, road, lanes_used, skip)
 
 
 def road_time_space_of_runs(

@@ -48,6 +48,7 @@ from perl_sumo.records.schema import STEPS
 from perl_sumo.scenario.schema import ERROR_PRESETS, ErrorModel, Scenario
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
+from perl_sumo.sim.sumo.files import defines_signals, read_sumocfg
 from perl_sumo.sim.sumo.setup import fcd_suffix
 from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
 from perl_sumo.sim.sumo.user_options import run_settings
@@ -126,12 +127,15 @@ def _sumo_run(
     assert scenario.sumo is not None
     base_dir = Path(config_path).parent
     stem = folder / "run"
+    where = f"{config_path}: scenarios.{scenario.name}.sumo"
     traffic = TrafficOutputs(
-        edges=tuple(scenario.sumo.kpi_edges), network=True, period_s=scenario.sumo.kpi_period_s
+        edges=tuple(scenario.sumo.kpi_edges),
+        network=True,
+        period_s=scenario.sumo.kpi_period_s,
+        signals=defines_signals(read_sumocfg(base_dir / scenario.sumo.sumocfg, where)),
     )
     files = traffic_files(stem, traffic)
     write_additional(traffic, files)
-    where = f"{config_path}: scenarios.{scenario.name}.sumo"
     user = run_settings(base_dir / scenario.sumo.sumocfg, scenario.sumo.extra_args, folder, where)
     if scenario.sumo.demand_scale != 1.0:
         scale = ("--scale", repr(float(scenario.sumo.demand_scale)))

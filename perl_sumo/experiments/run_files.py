@@ -25,6 +25,7 @@ SUMO_OUTPUTS = {
     "netdata.xml": "netdata",
     "netemissions.xml": "netemissions",
     "fcd.parquet": "fcd",
+    "signals.xml": "signals",
     "sumo.log": "sumo_log",
 }
 """perl-sumo's own SUMO output files in a run's folder, and their key in the record's

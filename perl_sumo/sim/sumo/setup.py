@@ -16,7 +16,7 @@ from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
-from perl_sumo.sim.sumo.files import find_vtype, read_sumocfg
+from perl_sumo.sim.sumo.files import defines_signals, find_vtype, read_sumocfg
 from perl_sumo.sim.sumo.placement import DEPART_MARGIN_M, check_ids_unused
 from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
@@ -89,7 +89,8 @@ def sumo_plant(
     """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
     validated first, writing FCD, collisions, tripinfo (emissions device on), the every-edge
     edgeData and emissions edgeData of the measurement window and the ``kpi_edges``' edgeData
-    (all on the grid of ``kpi_period_s``) next to ``out_stem``; for a ``sumo:<model>``
+    (all on the grid of ``kpi_period_s``) and, where the network has traffic lights, their
+    states as SUMO switches them, next to ``out_stem``; for a ``sumo:<model>``
     controller, its followers get that car-following model (:func:`baseline_options`); with
     ``reference`` (the no-platoon reference run), SUMO's default model Krauss, natively, with
     the scenario vType's own parameters (none tuned); under the MPC the vType's own model,
@@ -135,7 +136,10 @@ def sumo_plant(
     if "follower_model_params" not in extra:
         extra["follower_model_params"] = tuple(factor.items())
     traffic = TrafficOutputs(
-        edges=tuple(scenario.sumo.kpi_edges), network=True, period_s=scenario.sumo.kpi_period_s
+        edges=tuple(scenario.sumo.kpi_edges),
+        network=True,
+        period_s=scenario.sumo.kpi_period_s,
+        signals=defines_signals(read_sumocfg(sumocfg, where)),
     )
     files = traffic_files(out_stem, traffic)
     collisions = out_stem.with_name(out_stem.name + ".collisions.xml")

@@ -22,6 +22,11 @@ SUMO measures the corridor itself; :mod:`perl_sumo.analysis.traffic` only reads 
   :func:`perl_sumo.analysis.traffic.window_kpis` is a union of their intervals, so every
   vehicle-second, metre, second of time loss and milligram of CO2 inside it is SUMO's own, the
   vehicles that arrived and those still driving alike.
+- **signal states** (``signals``: a ``<timedEvent type="SaveTLSSwitchStates">`` in the
+  additional file): SUMO writes every traffic light's state string each time it changes
+  (``<tlsState time id programID phase state/>``, the first at the simulation's begin), as the
+  run drove it: actuated and re-programmed lights included
+  (:mod:`perl_sumo.analysis.signal_states` reads it).
 
 :func:`traffic_files` names the files next to a run's file stem, :func:`write_additional`
 writes the meanData definitions, :func:`sumo_options` gives the command-line options.
@@ -41,6 +46,7 @@ EDGEDATA_SUFFIX = ".edgedata.xml"
 LANEDATA_SUFFIX = ".lanedata.xml"
 NETDATA_SUFFIX = ".netdata.xml"
 NETEMISSIONS_SUFFIX = ".netemissions.xml"
+SIGNALS_SUFFIX = ".signals.xml"
 ADDITIONAL_SUFFIX = ".traffic.add.xml"
 
 EDGEDATA_ID = "perl_sumo_edges"
@@ -73,6 +79,8 @@ class TrafficOutputs:
     network: bool = False
     """Also write edgeData and emissions edgeData of every edge of the network (the
     measurement window's totals)."""
+    signals: bool = False
+    """Also write every traffic light's states as SUMO switches them (SaveTLSSwitchStates)."""
 
     def __post_init__(self) -> None:
         if isinstance(self.edges, str):
@@ -112,19 +120,22 @@ class TrafficFiles:
     """SUMO's edgeData output of every edge [XML]."""
     netemissions: Path | None
     """SUMO's emissions edgeData output of every edge [XML]."""
+    signals: Path | None
+    """SUMO's traffic-light switch states (``<tlsStates>``) [XML]."""
     additional: Path | None
     """The additional file that defines the edge/lane data (an input of SUMO) [XML]."""
 
     def outputs(self) -> tuple[Path, ...]:
         """The files SUMO writes (not the additional file, which is its input)."""
         files = (self.tripinfo, self.edgedata, self.lanedata, self.netdata, self.netemissions)
+        files += (self.signals,)
         return tuple(p for p in files if p is not None)
 
 
 def traffic_files(stem: Path, request: TrafficOutputs) -> TrafficFiles:
     """The files ``request`` produces, named ``<stem>.tripinfo.xml``, ``<stem>.edgedata.xml``,
-    ``<stem>.lanedata.xml``, ``<stem>.netdata.xml``, ``<stem>.netemissions.xml`` and (the
-    meanData definitions) ``<stem>.traffic.add.xml``."""
+    ``<stem>.lanedata.xml``, ``<stem>.netdata.xml``, ``<stem>.netemissions.xml``,
+    ``<stem>.signals.xml`` and (their definitions) ``<stem>.traffic.add.xml``."""
     stem = Path(stem)
 
     def beside(suffix: str) -> Path:
@@ -136,7 +147,12 @@ def traffic_files(stem: Path, request: TrafficOutputs) -> TrafficFiles:
         lanedata=beside(LANEDATA_SUFFIX) if request.lanes else None,
         netdata=beside(NETDATA_SUFFIX) if request.network else None,
         netemissions=beside(NETEMISSIONS_SUFFIX) if request.network else None,
-        additional=beside(ADDITIONAL_SUFFIX) if request.edges or request.network else None,
+        signals=beside(SIGNALS_SUFFIX) if request.signals else None,
+        additional=(
+            beside(ADDITIONAL_SUFFIX)
+            if request.edges or request.network or request.signals
+            else None
+        ),
     )
 
 
@@ -161,8 +177,9 @@ def _mean_data(
 
 
 def write_additional(request: TrafficOutputs, files: TrafficFiles) -> Path | None:
-    """Write the edgeData (and laneData) definitions of ``request`` to ``files.additional`` (output
-    paths absolute, so SUMO's working folder does not matter); None when there are none."""
+    """Write the edgeData (and laneData) definitions and the signal-state event of ``request`` to
+    ``files.additional`` (output paths absolute, so SUMO's working folder does not matter);
+    None when there are none."""
     if files.additional is None:
         return None
     body = ""
@@ -174,6 +191,9 @@ def write_additional(request: TrafficOutputs, files: TrafficFiles) -> Path | Non
         body += _mean_data("edgeData", NETDATA_ID, files.netdata, request, "traffic")
     if files.netemissions is not None:
         body += _mean_data("edgeData", NETEMISSIONS_ID, files.netemissions, request, "emissions")
+    if files.signals is not None:  # every light (no source): their states as SUMO switches them
+        dest = quoteattr(str(Path(files.signals).resolve()))
+        body += f'    <timedEvent type="SaveTLSSwitchStates" dest={dest}/>\n'
     files.additional.parent.mkdir(parents=True, exist_ok=True)
     files.additional.write_text(
         f'<?xml version="1.0" encoding="UTF-8"?>\n<additional>\n{body}</additional>\n',

@@ -99,7 +99,18 @@ KEEP_SUFFIXES = (".csv.gz", ".xml.gz", ".parquet", ".csv", ".gz", ".txt", ".log"
 name; ``.gz`` gzips)."""
 
 OUR_FILES = frozenset(
-    {"fcd", "collisions", "tripinfo", "edgedata", "netdata", "netemissions", "sumo", "steps"}
+    {
+        "fcd",
+        "collisions",
+        "tripinfo",
+        "edgedata",
+        "lanedata",
+        "netdata",
+        "netemissions",
+        "signals",
+        "sumo",
+        "steps",
+    }
 )
 """Names perl-sumo's own outputs use in a run folder (a user output that would take one is
 named after its whole option instead, e.g. ``edgedata-output.xml``)."""
