@@ -60,7 +60,9 @@ def test_run_writes_fcd_steps_and_summary(tmp_path, capsys):
         "tripinfo": "tripinfo.xml",
         "netdata": "netdata.xml",
         "netemissions": "netemissions.xml",
+        "sumo_log": "sumo.log",  # SUMO's warnings (none here: an empty log)
     }
+    assert (out / "sumo.log").read_text() == ""
     assert record["timing"]["run"]["steps"] == 150 == record["timing"]["plant"]["steps"]
     assert record["wall_time_s"] > 0 and record["peak_rss_mb"] > 0
     # the real-time factor of the control loop alone: SUMO's start-up and the insertion before
