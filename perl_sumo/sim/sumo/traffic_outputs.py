@@ -127,8 +127,14 @@ class TrafficFiles:
 
     def outputs(self) -> tuple[Path, ...]:
         """The files SUMO writes (not the additional file, which is its input)."""
-        files = (self.tripinfo, self.edgedata, self.lanedata, self.netdata, self.netemissions)
-        files += (self.signals,)
+        files = (
+            self.tripinfo,
+            self.edgedata,
+            self.lanedata,
+            self.netdata,
+            self.netemissions,
+            self.signals,
+        )
         return tuple(p for p in files if p is not None)
 
 
