@@ -67,6 +67,7 @@ def test_run_writes_the_folder_of_a_cav_traffic_run(tmp_path, capsys):
         "edgedata": "edgedata.xml",
         "netdata": "netdata.xml",
         "netemissions": "netemissions.xml",
+        "sumo_log": "sumo.log",  # SUMO's warnings and errors
     }
     steps = pd.read_parquet(out / "steps.parquet")
     events = pd.read_parquet(out / "events.parquet")
