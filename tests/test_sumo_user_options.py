@@ -16,7 +16,10 @@ import pytest
 
 from perl_sumo.cli import main
 from perl_sumo.errors import ConfigError
-from perl_sumo.sim.sumo.user_options import check_extra_args
+from perl_sumo.scenario.settings import Dynamics
+from perl_sumo.scenario.sumo_block import SumoScenario
+from perl_sumo.sim.sumo.plant import SumoPlant
+from perl_sumo.sim.sumo.user_options import check_extra_args, sumocfg_outputs
 
 pytestmark = pytest.mark.sumo
 
@@ -120,12 +123,30 @@ def test_extra_args_are_checked_against_sumos_options(args, match):
 
 def test_extra_args_name_their_outputs_and_keep_booleans():
     outs = check_extra_args(
-        ["--summary-output", "s.csv", "--lanechange-output=lc.xml", "--ignore-route-errors"],
+        [
+            "--summary-output", "s.csv", "--lanechange-output=lc.xml", "--ignore-route-errors",
+            "--device.ssm.file", "conflicts.xml", "--edgedata-output", "e.xml.gz",
+        ],
         "k",
-    )
+    )  # fmt: skip
     assert [(o.option, o.name) for o in outs] == [
         ("summary-output", "summary.csv"),  # SUMO writes CSV for a .csv name: kept
         ("lanechange-output", "lanechange.xml"),
+        ("device.ssm.file", "ssm.xml"),
+        ("edgedata-output", "edgedata-output.xml.gz"),  # edgedata.xml is perl-sumo's own
+    ]
+
+
+def test_a_sumocfg_naming_files_outside_the_run_folder_is_refused(tmp_path):
+    cfg = tmp_path / "x.sumocfg"
+    cfg.write_text('<configuration><output><output-prefix value="TIME_"/></output></configuration>')
+    with pytest.raises(ConfigError, match=r"^k: .*x\.sumocfg sets output-prefix: its files"):
+        sumocfg_outputs(cfg, "k")
+    cfg.write_text(
+        '<configuration><output><queue-output value="../q.xml"/></output></configuration>'
+    )
+    assert [(o.option, o.name) for o in sumocfg_outputs(cfg, "k")] == [
+        ("queue-output", "queue.xml")
     ]
 
 
@@ -135,3 +156,9 @@ def test_a_refused_extra_arg_is_one_line_from_the_cli(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "extra_args: --seed is set by perl-sumo" in err[0]
     assert not (tmp_path / "out" / "runs").exists() or not list((tmp_path / "out").glob("runs/*"))
+
+
+def test_a_plant_made_directly_does_not_drop_extra_args():
+    block = SumoScenario(sumocfg=str(STRAIGHT / "straight.sumocfg"), extra_args=("--scale", "2"))
+    with pytest.raises(ConfigError, match=r"^sumo\.extra_args: .*SumoRun\(extra_args=\.\.\.\)"):
+        SumoPlant(block, None, 1, 20.0, 0.1, Dynamics())

@@ -141,6 +141,11 @@ class SumoPlant:
             raise ValueError(
                 f"sumo.followers lists {len(sumo.followers)} vehicles for {n_followers} followers"
             )
+        if run is None and sumo.extra_args:  # not dropped silently
+            raise ConfigError(
+                "sumo.extra_args: perl-sumo's runs apply them (ps.run, the CLI); a SumoPlant "
+                "made directly takes SUMO options as SumoRun(extra_args=...)"
+            )
         self.sumo = sumo
         self.run = run = run or SumoRun()
         actuators = FollowerActuators(dt_s, dynamics, limits, n_followers)
