@@ -165,6 +165,9 @@ class _CutIn(SumoPlant):
     def step(self, u):
         api = self.backend.api
         if self.platoon.k == self.at:
+            # SUMO's ballistic update (always on) moves x by (v_x + v_f2') dt / 2 and f2 by
+            # (v_f2 + v_f2') dt / 2 in the step: their gap changes by (v_x - v_f2) dt / 2
+            self.closing_m = (api.vehicle.getSpeed("x") - api.vehicle.getSpeed("f2")) * DT / 2
             lane, f1 = api.vehicle.getLaneID("f1"), api.vehicle.getLanePosition("f1")
             api.vehicle.moveTo("x", lane, f1 - 10.0)  # front 10 m behind f1's, 10 m ahead of f2
             api.vehicle.setSpeedMode("x", SPEED_MODE)
@@ -200,8 +203,9 @@ def test_cut_in_fills_ahead_until_it_leaves(tmp_path):
                 np.testing.assert_allclose(
                     s.ahead[1], [front, api.vehicle.getSpeed("x"), api.vehicle.getAcceleration("x")]
                 )
-                # SUMO's gap (f2's front + minGap to x's rear) + f2's minGap + x's length
-                assert s.ahead[1, 0] == pytest.approx(s.p[1] + 10.0, abs=1e-9)
+                # moved 10 m ahead of f2's front (f2's minGap + SUMO's gap + x's length), then
+                # one ballistic step of both
+                assert s.ahead[1, 0] == pytest.approx(s.p[1] + 10.0 + plant.closing_m, abs=1e-9)
         assert seen[: plant.at] == [[False] * N] * plant.at
         assert seen[plant.at : plant.until] == [[False, True, False, False]] * (
             plant.until - plant.at
