@@ -7,17 +7,30 @@ stem.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from perl_sumo.errors import ConfigError
 from perl_sumo.scenario.schema import Scenario
+from perl_sumo.scenario.sumo_block import SumoScenario
 from perl_sumo.sim.sumo.baselines import default_params, is_baseline, is_native, sumo_model
 from perl_sumo.sim.sumo.check import check_sumo_scenario
 from perl_sumo.sim.sumo.command import SumoRun
-from perl_sumo.sim.sumo.files import find_vtype, read_sumocfg
+from perl_sumo.sim.sumo.files import defines_signals, find_vtype, read_sumocfg
 from perl_sumo.sim.sumo.placement import DEPART_MARGIN_M, check_ids_unused
 from perl_sumo.sim.sumo.plant import SumoPlant
 from perl_sumo.sim.sumo.traffic_outputs import TrafficOutputs, traffic_files, write_additional
+from perl_sumo.sim.sumo.user_options import run_settings
+
+log = logging.getLogger(__name__)
+
+
+def fcd_suffix(sumo: SumoScenario) -> str:
+    """The FCD file's suffix: ``.fcd.xml``, ``.fcd.xml.gz`` (``fcd_gzip``) or ``.fcd.parquet``
+    (``fcd_format: parquet``)."""
+    if sumo.fcd_format == "parquet":
+        return ".fcd.parquet"
+    return ".fcd.xml" + (".gz" if sumo.fcd_gzip else "")
 
 
 def baseline_options(
@@ -76,7 +89,8 @@ def sumo_plant(
     """The SUMO plant of ``scenario`` (paths relative to ``config_path``'s folder), its files
     validated first, writing FCD, collisions, tripinfo (emissions device on), the every-edge
     edgeData and emissions edgeData of the measurement window and the ``kpi_edges``' edgeData
-    (all on the grid of ``kpi_period_s``) next to ``out_stem``; for a ``sumo:<model>``
+    (all on the grid of ``kpi_period_s``) and, where the network has traffic lights, their
+    states as SUMO switches them, next to ``out_stem``; for a ``sumo:<model>``
     controller, its followers get that car-following model (:func:`baseline_options`); with
     ``reference`` (the no-platoon reference run), SUMO's default model Krauss, natively, with
     the scenario vType's own parameters (none tuned); under the MPC the vType's own model,
@@ -104,7 +118,12 @@ def sumo_plant(
             scenario.followers,
             f"{config_path}: scenarios.{scenario.name}.sumo",
         )
-    fcd = out_stem.with_name(out_stem.name + ".fcd.xml" + (".gz" if scenario.sumo.fcd_gzip else ""))
+    fcd = out_stem.with_name(out_stem.name + fcd_suffix(scenario.sumo))
+    where = f"{config_path}: scenarios.{scenario.name}.sumo"
+    sumocfg = base_dir / scenario.sumo.sumocfg
+    user = run_settings(sumocfg, scenario.sumo.extra_args, out_stem.parent, where)
+    for note in user["log_notes"]:
+        log.warning("%s", note)
     extra = (
         baseline_options(scenario, controller, baseline_params) if is_baseline(controller) else {}
     )
@@ -117,15 +136,22 @@ def sumo_plant(
     if "follower_model_params" not in extra:
         extra["follower_model_params"] = tuple(factor.items())
     traffic = TrafficOutputs(
-        edges=tuple(scenario.sumo.kpi_edges), network=True, period_s=scenario.sumo.kpi_period_s
+        edges=tuple(scenario.sumo.kpi_edges),
+        network=True,
+        period_s=scenario.sumo.kpi_period_s,
+        signals=defines_signals(read_sumocfg(sumocfg, where)),
     )
     files = traffic_files(out_stem, traffic)
     collisions = out_stem.with_name(out_stem.name + ".collisions.xml")
-    clear_outputs(fcd, collisions, *files.outputs(), *filter(None, [files.additional]))
+    outputs = [Path(p) for _, p in user["user_outputs"]] + [user["log_file"]]
+    clear_outputs(fcd, collisions, *files.outputs(), *filter(None, [files.additional]), *outputs)
     write_additional(traffic, files)
     scale = scenario.sumo.demand_scale
+    user["extra_args"] = (() if scale == 1.0 else ("--scale", repr(float(scale)))) + user[
+        "extra_args"
+    ]
     run = SumoRun(
-        extra_args=() if scale == 1.0 else ("--scale", repr(float(scale))),
+        **user,
         traffic=traffic,
         traffic_files=files,
         fcd_output=fcd,
