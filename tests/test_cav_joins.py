@@ -94,6 +94,10 @@ def test_a_middle_join_opens_the_gap_before_the_joiner_changes_lanes(tmp_path):
     joined = events[(events.vehicle == "j") & (events.kind == "joined")]
     assert len(joined) == 1 and t_change < joined.time_s.iloc[0] <= t_change + 1.0
     assert cav.manager.platoons == {"cp0": ["p0", "p1", "j", "p2"]}
+    # the joiner's step-log rows name the platoon it joins while it is joining
+    steps, _ = cav.tables()
+    joining = steps[(steps.vehicle_id == "j") & (steps.role == "joining")]
+    assert len(joining) > 0 and set(joining.platoon_id) == {"cp0"}
     last = trace[-1][1]
     assert all(lane.endswith("_1") for lane, _ in last.values())
     assert last["p0"][1] > last["p1"][1] > last["j"][1] > last["p2"][1]

@@ -192,7 +192,12 @@ class CavTraffic:
         self._commanded = {vid for vid, _ in commands}
         accelerations = {vid: vehicles[vid].a_mps2 for vid in logged}
         self.log.add(
-            time_s, readings, FixedRoles(manager.of, role_of), self.offset, accelerations, logged
+            time_s,
+            readings,
+            FixedRoles(manager.claims, role_of),
+            self.offset,
+            accelerations,
+            logged,
         )
 
     def count_collisions(self) -> None:

@@ -77,7 +77,8 @@ class Roles(Protocol):
 
 @dataclass
 class FixedRoles:
-    """:class:`Roles` given for one step: each CAV's platoon id (members only) and role."""
+    """:class:`Roles` given for one step: each CAV's platoon id (members, and side joiners the
+    platoon they join) and role."""
 
     of: dict[str, str]
     roles: dict[str, str]
