@@ -123,17 +123,16 @@ def test_the_row_test_answers_as_the_constraints_away_from_their_bounds(n, cutin
     answers = []
     for _ in range(400):
         X, lead = _states(qp, rng)
-        F = rng.normal(0.0, 1.0, X.shape)  # R given as response + F, as the shortcut has it
         want = _meets(qp, X, lead)
-        assert qp.within(X - F, F, lead) is want
-        assert qp.within(X - F, F, lead, qp.bounds_at(lead, None)) is want
+        assert qp.within(X, lead) is want
+        assert qp.within(X, lead, qp.bounds_at(lead, None)) is want
         answers.append(want)
         if cutin_rows:  # a vehicle cut in ahead of one follower, some metres ahead
             ahead = np.full((qp.N, n), np.nan)
             i = rng.integers(n)
             ahead[:, i] = X[:, 0, i] + rng.choice([10.5, 20.5])
             want = _meets(qp, X, lead, ahead)
-            assert qp.within(X - F, F, lead, qp.bounds_at(lead, ahead)) is want
+            assert qp.within(X, lead, qp.bounds_at(lead, ahead)) is want
     assert 0.2 < np.mean(answers) < 0.8  # both answers, often
 
 
@@ -145,15 +144,23 @@ def test_the_condensed_prediction_is_its_plain_products(per_vehicle):
     H2 = pred.hessian2_dense()
     w = np.repeat(np.tile([1.0, 1.0, 0.1], N), n)  # the default Q, per state row
     rng = np.random.default_rng(5)
-    for _ in range(50):
+    for _ in range(50):  # a step's products from its inputs: F, the minimiser's states, dU, q
+        x, u_prev = rng.normal(0.0, 100.0, 3 * n), rng.normal(0.0, 20.0, n)
+        F = qp.free(x, u_prev)
         E = rng.normal(0.0, rng.choice([1e-3, 1.0, 30.0]), size=(3 * N, n))
-        du, response, grad = pred.unconstrained(E)
+        R = F.reshape(3 * N, n) - E
+        Y = pred.step_products(np.concatenate([x, u_prev, R.ravel()]).reshape(-1, n))
+        du, X, grad = Y[6 * N : 7 * N].ravel(), Y[3 * N : 6 * N], Y[7 * N : 8 * N].ravel()
         q = 2.0 * Gamma.T @ (w * E.ravel())  # q = 2 Gamma' Q (F - R)
         scale = 1.0 + np.abs(q).max()
-        np.testing.assert_allclose(grad, q, rtol=0, atol=1e-12 * scale)
-        np.testing.assert_allclose(du, -np.linalg.solve(H2, q), rtol=0, atol=1e-10 * scale)
+        big = 1.0 + np.abs(F).max()  # the inputs' size: what their rounding scales with
+        np.testing.assert_allclose(Y[: 3 * N].ravel(), F.ravel(), rtol=0, atol=1e-12 * big)
+        np.testing.assert_allclose(grad, q, rtol=0, atol=1e-12 * (scale + big))
         np.testing.assert_allclose(
-            response.ravel(), Gamma @ du, rtol=0, atol=1e-10 * (1 + np.abs(Gamma @ du).max())
+            du, -np.linalg.solve(H2, q), rtol=0, atol=1e-10 * (scale + big)
+        )
+        np.testing.assert_allclose(
+            X.ravel() - F.ravel(), Gamma @ du, rtol=0, atol=1e-10 * (1 + big)
         )
     for _ in range(20):
         x, u_prev = rng.normal(0.0, 100.0, 3 * n), rng.normal(0.0, 20.0, n)

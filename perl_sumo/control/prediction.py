@@ -7,7 +7,7 @@ map W and (2H)^-1. :class:`Homogeneous` (every follower the same model) stores t
 vehicle's matrices once, Gamma = Gamma_1 (x) E_I, exactly the arithmetic of the homogeneous MPC;
 :class:`PerVehicle` stores a stack of them, one per follower, applied by batched products.
 Both offer the same operations on the stacked quantities (dU ordered step-major, dU[j I + i];
-states (N, 3, I); E = F - R as (3N, I)).
+states (N, 3, I)), and a step's products from its inputs in one (:func:`_step_matrix`).
 """
 
 from __future__ import annotations
@@ -72,6 +72,26 @@ def _per_vehicle(
     return Phi, lam, Gamma, H, W, K, M, Gamma @ M
 
 
+def _step_matrix(
+    free: np.ndarray, M: np.ndarray, L: np.ndarray, W: np.ndarray
+) -> np.ndarray:
+    """One vehicle's map (8N + 1, 4 + 3N) from a step's inputs [X_k (3); U_{k-1}; R (3N)] to, in
+    rows: F = [Phi | lam] [X_k; U_{k-1}] (3N), the unconstrained minimiser's predicted states
+    F + L E (3N), that minimiser dU = M E (N) and the condensed QP's linear term q = W E (N),
+    with E = F - R: one product straight from the inputs (``free`` = [Phi | lam] (3N, 4),
+    M = -(2H)^-1 W, L = Gamma M, W = 2 Gamma' Omega), and a last row of zeros."""
+    n3 = free.shape[0]
+    return np.vstack(
+        [
+            np.hstack([free, np.zeros((n3, n3))]),
+            np.hstack([free + L @ free, -L]),
+            np.hstack([M @ free, -M]),
+            np.hstack([W @ free, -W]),
+            np.zeros((1, n3 + 4)),  # a row of zeros: the 0 the rows' differences read
+        ]
+    )
+
+
 def _z_matrices(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
     """Az, Bz of z_{k+1} = Az z_k + Bz dU_k with z = [p, v, a, U_{k-1}] (sparse formulation)."""
     Az = np.zeros((4, 4))
@@ -88,30 +108,27 @@ class Homogeneous:
         self.Phi1, self.lam1, self.Gamma1, self.H1 = Phi1, lam1, Gamma1, H1
         self.W1, self.K, self.M1, self.L1 = W1, K2, M1, L1
         """``K`` = (2 H_1)^-1 (N x N): (2H)^-1 = K (x) E_I."""
-        self._MLW1 = np.vstack([M1, L1, W1])
-        """M_1, L_1 and W_1 stacked: the three products of :meth:`unconstrained` in one."""
+        self._free1 = np.hstack([Phi1, lam1.reshape(-1, 1)])
+        """[Phi_1 | lam_1] (3N, 4): F = [Phi_1 | lam_1] [X_k; U_{k-1}] per follower."""
+        self._step1 = np.asfortranarray(_step_matrix(self._free1, M1, L1, W1))
+        """:func:`_step_matrix` of the single vehicle (column-major: BLAS's faster product)."""
         self._Az1, self._Bz1 = _z_matrices(model)
-        self._lam1_col = lam1.reshape(-1, 1)
-        """lam_1 as a column (3N, 1): lam_1 U_{k-1}' as a one-term product (each entry one
-        rounded product, as lam_1 * U_{k-1} broadcast), a cheaper call."""
 
     def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """F = Phi X_k + lam U_{k-1} as (N, 3, I)."""
         n = self.n
-        F = np.dot(self.Phi1, x.reshape(3, n))  # np.dot: @'s BLAS product, a cheaper call
-        F += np.dot(self._lam1_col, u_prev.reshape(1, n))  # in place: one array fewer
-        return F.reshape(self.N, 3, n)
+        Z = np.concatenate((x, u_prev)).reshape(4, n)  # [X_k; U_{k-1}] per follower
+        return np.dot(self._free1, Z).reshape(self.N, 3, n)
+
+    def step_products(self, inputs: np.ndarray) -> np.ndarray:
+        """The step's products from its ``inputs`` (4 + 3N, I) = [X_k (3, I); U_{k-1}; R (3N,
+        I)] (:func:`_step_matrix`): F, the unconstrained minimiser's states, dU and q, rows
+        (8N, I), and a row of zeros."""
+        return np.dot(self._step1, inputs)
 
     def response(self, dU: np.ndarray) -> np.ndarray:
         """Gamma dU as (N, 3, I)."""
         return (self.Gamma1 @ dU.reshape(self.N, self.n)).reshape(self.N, 3, self.n)
-
-    def unconstrained(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """From E = F - R (3N, I): the unconstrained minimiser dU (I N,), its response
-        Gamma dU (N, 3, I) and the gradient q = 2 Gamma' Omega E (I N,) of the condensed QP."""
-        N = self.N
-        Y = np.dot(self._MLW1, E)  # np.dot: @'s BLAS product, a cheaper call
-        return Y[:N].ravel(), Y[N : 4 * N].reshape(N, 3, self.n), Y[4 * N :].ravel()
 
     def reach(self) -> np.ndarray:
         """(N, 3): whether the state at step n depends on some dU."""
@@ -155,6 +172,10 @@ class PerVehicle:
         self.Phi, self.lam, self.Gamma, self.H = Phi, lam[:, :, 0], Gamma, H
         self.W, self.K, self.M, self.L = W, K, M, L
         """``K`` = (2 H_i)^-1 per follower, (I, N, N)."""
+        self._step = np.stack(
+            [_step_matrix(np.hstack([P, l]), m, g, w) for P, l, m, g, w in zip(Phi, lam, M, L, W)]
+        )
+        """:func:`_step_matrix` per follower, (I, 8N + 1, 4 + 3N)."""
         z = [_z_matrices(m) for m in models]
         self._Az = np.stack([a for a, _ in z])
         self._Bz = np.stack([b[:, 0] for _, b in z])
@@ -168,10 +189,8 @@ class PerVehicle:
         G = np.einsum("irj,ji->ri", self.Gamma, dU.reshape(self.N, self.n))
         return G.reshape(self.N, 3, self.n)
 
-    def unconstrained(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        du = np.einsum("ijr,ri->ji", self.M, E).ravel()
-        response = np.einsum("isr,ri->si", self.L, E).reshape(self.N, 3, self.n)
-        return du, response, np.einsum("ijr,ri->ji", self.W, E).ravel()
+    def step_products(self, inputs: np.ndarray) -> np.ndarray:
+        return np.einsum("irc,ci->ri", self._step, inputs)
 
     def reach(self) -> np.ndarray:
         return np.abs(self.Gamma).max(axis=(0, 2)).reshape(self.N, 3) > REACH_TOL

@@ -102,6 +102,8 @@ class PlatoonQP(QPRows):
             self.H1 = pred.H1
             """Per-vehicle condensed Hessian of a homogeneous platoon: H = H_1 (x) E_I."""
         self._step_model = pred.step_model()
+        self.ones_of_inputs = np.ones(4 * n + 3 * n * N + N)
+        """Ones over a step's inputs [X_k, U_{k-1}, R, leader_p]: their sum as one product."""
         self._layout(cfg, pred.reach(), n, N, cutin_rows, bounds)
         kind, keep, m = self.row_kind, self._keep, self._n_kinds * n
         # The QP's constraint matrix over its variables: first n_eq dynamics rows (sparse only),
@@ -193,14 +195,6 @@ class PlatoonQP(QPRows):
         eq[: 4 * n] = self.pred.z_next(np.vstack([x.reshape(3, n), u_prev]))
         lo, hi = bounds
         return q, np.concatenate([eq, lo]), np.concatenate([eq, hi])
-
-    def condense(self, F: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The condensed QP's bounds (lo <= A_dU dU <= hi, whatever the formulation) from the
-        free response ``F`` (N, 3, I) and the rows' ``bounds`` (:meth:`bounds_at`): [lo, hi]
-        (2, m) with the rows' free part moved in, and that free part (m,). (Its linear term q
-        comes with the unconstrained minimiser, :meth:`Homogeneous.unconstrained`.)"""
-        free = self.rows(F)
-        return bounds - free, free
 
     def condensed_rows(self, dU: np.ndarray) -> np.ndarray:
         """A_dU dU (m,): the condensed rows at ``dU`` (without their free part)."""

@@ -117,13 +117,7 @@ class QPRows:
         self.margin = bounds if bounds is not None and bounds.has_margin else None
         """The braking margin moving the spacing rows' lower bounds with the reference speed
         (:meth:`bounds_for`), or None (the paper's fixed ``d_min_m``)."""
-        self._spacing = sp = np.flatnonzero(kind == "spacing")
-        self._spacing_hi = sp + self._keep_idx.size  # their upper bounds in the stacked (2, m)
-        # each spacing row's entries in [references (N, 3, I) flattened, leader positions (N,)]:
-        # its follower's reference position and speed, its predecessor's reference position
-        at, who = self.row_step[sp] * 3 * n, self.row_follower[sp]
-        self._margin_p, self._margin_v, self._margin_follower = at + who, at + n + who, who
-        self._margin_pred = np.where(who > 0, at + who - 1, N * 3 * n + self.row_step[sp])
+        sp = np.flatnonzero(kind == "spacing")
         lo = [lim.d_min_m * ones, lim.v_min_mps * ones, a_min]
         hi = [lim.d_max_m * ones, lim.v_max_mps * ones, a_max]
         if cutin_rows:  # inactive until a vehicle cuts in
@@ -132,58 +126,57 @@ class QPRows:
         self._lo = np.tile(np.concatenate(lo), N)[keep]
         self._hi = np.tile(np.concatenate(hi), N)[keep]
         self._lead_rows = np.flatnonzero((kind == "spacing") & (self.row_follower == 0))
-        self._lo_lead, self._hi_lead = self._lo[self._lead_rows], self._hi[self._lead_rows]
+        # Each row's entries in a step's references extended (:meth:`refs_of`): [R (N, 3, I)
+        # flattened, leader positions (N,), 0, INF]. The leader's position its bounds move by
+        # (the first follower's spacing rows; else the 0), and for the braking margin, per
+        # spacing row, its follower's reference speed, its predecessor's reference position (or
+        # the leader's) and its own (else 0, INF, 0: no margin, no reference spacing).
+        M = N * 3 * n
+        zero, inf = M + N, M + N + 1
+        self._refs_tail = np.array([0.0, INF])
+        self._no_refs = np.zeros(M)  # bounds_at without references (no margin: not read)
+        shift = np.full(kind.size, zero)
+        shift[self._lead_rows] = M + self.row_step[self._lead_rows]
+        at, who = self.row_step[sp] * 3 * n, self.row_follower[sp]
+        speed, ahead, own = (np.full(kind.size, i) for i in (zero, inf, zero))
+        speed[sp], own[sp] = at + n + who, at + who
+        ahead[sp] = np.where(who > 0, at + who - 1, M + self.row_step[sp])
+        self._shift_at = shift
+        self._margin_at = np.stack([speed, ahead, own, shift])
         # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
         # (-p_1, the intruder in its bound) are the same expression: twins.
         self.twin = np.arange(kind.size)
         cut_1 = np.flatnonzero((kind == "cutin") & (self.row_follower == 0))
         by_step = dict(zip(self.row_step[self._lead_rows], self._lead_rows, strict=True))
         self.twin[cut_1] = [by_step[k] for k in self.row_step[cut_1]]
-        self._lead_steps = self.row_step[self._lead_rows]
         self._cutin = np.flatnonzero(kind == "cutin")
         self._cutin_spacing = np.flatnonzero(kind == "spacing")
         self._layout_within(n, N)
 
     def _layout_within(self, n: int, N: int) -> None:
-        """Lay out :meth:`within`'s one comparison of the predicted states R: each row as a
-        difference a - b of two entries of [R, 0] (``p_{i-1} - p_i``, ``0 - p_1``, ``v - 0``),
-        its lower test a - b >= lo, then its upper one b - a >= -hi; the leader's rows first,
-        as theirs are the only bounds that move without a cut-in. Also the bounds at rest
-        (the limits) stacked as :meth:`bounds_at` returns them, and where the leader moves
-        them."""
-        m, L, M = self._keep_idx.size, self._lead_rows.size, N * 3 * n
-        rest_rows = np.setdiff1d(np.arange(m), self._lead_rows)
-        order = np.concatenate([self._lead_rows, rest_rows])
-        pred = np.full(m, M)  # M: the zero
+        """Lay out the rows' expressions as differences a - b of two entries of [X, 0]
+        (``p_{i-1} - p_i``, ``0 - p_1``, ``v - 0``): for :meth:`rows`, and for a step's products
+        (:meth:`step_rows`: the rows of F and, signed, of the unconstrained minimiser's
+        states, read in one take)."""
+        M = N * 3 * n
+        self.m = self._keep_idx.size
+        """The number of inequality rows."""
+        pred = np.full(self.m, M)  # M: the zero
         pred[self._pred_rows] = self._pred_state
-        state, neg = self._row_state[order], self._row_sign[order] < 0
-        a = np.where(neg, pred[order], state)  # r = a - b, the sign's -1 as a subtraction
-        b = np.where(neg, state, M)
-        lead, rest = slice(None, L), slice(L, None)
-        self._within_ab = np.stack(  # (2, tests): a above b, both read in one take
-            [
-                np.concatenate([a[lead], b[lead], a[rest], b[rest]]),
-                np.concatenate([b[lead], a[lead], b[rest], a[rest]]),
-            ]
-        )
-        self._within_bound = np.concatenate(
-            [np.zeros(2 * L), self._lo[order[rest]], -self._hi[order[rest]]]
-        )
-        self._within_lo, self._within_hi = self._within_bound[:L], self._within_bound[L : 2 * L]
-        # where each test's bound sits in the stacked bounds (2, m) of bounds_at, and its sign
-        self._within_at = np.concatenate(
-            [self._lead_rows, m + self._lead_rows, rest_rows, m + rest_rows]
-        )
-        self._within_sign = np.repeat([1.0, -1.0, 1.0, -1.0], [L, L, m - L, m - L])
-        self._values = np.zeros(M + 1)  # [R, 0]
-        self._values_R = self._values[:M].reshape(N, 3, n)  # a view: R lands in place
-        # rows() on the same differences, in row order, on a buffer of its own
-        every_neg = self._row_sign < 0
-        self._rows_ab = np.stack(
-            [np.where(every_neg, pred, self._row_state), np.where(every_neg, self._row_state, M)]
-        )
+        neg = self._row_sign < 0
+        a = np.where(neg, pred, self._row_state)
+        b = np.where(neg, self._row_state, M)
+        self._rows_ab = np.stack([a, b])
         self._rows_values = np.zeros(M + 1)  # [X, 0]
         self._rows_X = self._rows_values[:M].reshape(N, 3, n)
+        # in a step's products (8N + 1, I) flattened: F at 0, X at M, the zero row at 8N I
+        zero = 8 * N * n
+        a, b = (np.where(i == M, zero, i) for i in (a, b))
+        self._step_ab = np.stack(
+            [np.concatenate([a, a + M * (a < zero), b + M * (b < zero)]),
+             np.concatenate([b, b + M * (b < zero), a + M * (a < zero)])]
+        )
+        self._bound_sign = np.array([[1.0], [-1.0]])  # [lo; -hi] against [r; -r]
         self._limits = np.stack([self._lo, self._hi])  # (2, m): the bounds at rest
         soft = self.is_soft
         # below the hard QP's lower bound by more than SOFT_TOL: lo - tol on soft rows, a_min
@@ -193,13 +186,10 @@ class QPRows:
         self._is_accel = ~soft
         self._leave_hi = np.where(soft, SOFT_TOL, INF)  # above hi + tol (soft rows only)
         self._emergency = np.where(soft, 0.0, self.emergency_mps2)  # soft_lo's offsets
-        self._lead_at = np.concatenate([self._lead_rows, m + self._lead_rows])
-        self._lead_limits = self._limits.ravel()[self._lead_at]
-        self._lead_steps2 = np.tile(self._lead_steps, 2)
         # cut-in rows: where each reads ahead_p (flattened), and the spacing rows it lifts
         self._cutin_at = self.row_step[self._cutin] * n + self.row_follower[self._cutin]
         self._d_min = self.cfg.limits.d_min_m
-        self._lifted_at = m + self._cutin_spacing  # their upper bounds in the stacked (2, m)
+        self._lifted_at = self.m + self._cutin_spacing  # their upper bounds in the stacked (2, m)
         self._lifted_follower = self.row_follower[self._cutin_spacing]
 
     def bounds_at(
@@ -213,37 +203,39 @@ class QPRows:
         followers' references ``ref`` (N, 3, I), which it then needs: ``d_min`` plus the margin
         at the reference speed, at most the reference spacing (never below ``d_min``); d_max
         lifted to a lower bound above it (:mod:`perl_sumo.scenario.mpc_bounds`)."""
-        return self.bounds_for(leader_p, ahead_p, self.cut_in(ahead_p), ref)
+        if ref is None:
+            if self.margin is not None:
+                raise ValueError("bounds_at: a braking margin needs the references ref")
+            ref = self._no_refs
+        refs = np.concatenate((np.reshape(ref, -1), leader_p, self._refs_tail))
+        return self.bounds_for(refs, ahead_p, self.cut_in(ahead_p))
+
+    def refs_of(self, data: np.ndarray) -> np.ndarray:
+        """The references extended as :meth:`bounds_for` reads them from [R (N, 3, I)
+        flattened, leader positions (N,)] (``data``): with 0 and INF appended."""
+        return np.concatenate((data, self._refs_tail))
 
     def bounds_for(
-        self,
-        leader_p: np.ndarray,
-        ahead_p: np.ndarray | None,
-        cut: np.ndarray | None,
-        ref: np.ndarray | None = None,
+        self, refs: np.ndarray, ahead_p: np.ndarray | None, cut: np.ndarray | None
     ) -> np.ndarray:
-        """:meth:`bounds_at` given ``cut`` = :meth:`cut_in` (``ahead_p``)."""
-        bounds = self._limits.copy()
-        flat = bounds.reshape(-1)  # a view
-        flat[self._lead_at] = self._lead_limits - leader_p.take(self._lead_steps2)
-        if self.margin is not None:
-            if ref is None:
-                raise ValueError("bounds_for: a braking margin needs the references ref")
-            refs = np.concatenate((ref.reshape(-1), leader_p))
-            lift = self.margin.margin_m(refs.take(self._margin_v), self._margin_follower)
-            room = refs.take(self._margin_pred)
-            room -= refs.take(self._margin_p)
-            room -= self._d_min
-            np.minimum(lift, room, out=lift)  # at most the reference spacing ...
-            np.maximum(lift, 0.0, out=lift)  # ... and never below d_min
-            lo = flat.take(self._spacing)
-            lo += lift
-            flat.put(self._spacing, lo)
-            # a safe spacing above d_max lifts d_max (lo > hi: no QP, DAQP returns garbage)
-            hi = flat.take(self._spacing_hi)
-            flat.put(self._spacing_hi, np.maximum(hi, lo, out=hi))
+        """:meth:`bounds_at` from the references extended ``refs`` (:meth:`refs_of`) and
+        ``cut`` = :meth:`cut_in` (``ahead_p``)."""
+        if self.margin is None:
+            bounds = self._limits - refs.take(self._shift_at)
+        else:  # every row at once: the margin (0 but on spacing rows) and the reference spacing
+            speed, ahead, own, shift = refs.take(self._margin_at)
+            bounds = np.empty_like(self._limits)
+            lo, hi = bounds  # views
+            np.add(self.margin.margin_m(speed, self.row_follower), self._lo, out=lo)
+            np.minimum(lo, np.subtract(ahead, own), out=lo)  # at most the reference spacing ...
+            np.maximum(lo, self._lo, out=lo)  # ... and never below d_min
+            lo -= shift
+            # a safe spacing above d_max lifts d_max (lo > hi: no QP, DAQP returns garbage);
+            # on the other rows the limits' lo < hi (checked by the settings) stays
+            np.maximum(np.subtract(self._hi, shift, out=hi), lo, out=hi)
         if cut is None or ahead_p is None:  # its rows keep their limits (none), d_max holds
             return bounds
+        flat = bounds.reshape(-1)  # a view
         # d_min to the vehicle ahead where there is one (fmax: NaN, none, gives -INF)
         flat.put(self._cutin, np.fmax(self._d_min - ahead_p.take(self._cutin_at), -INF))
         flat.put(self._lifted_at[cut.take(self._lifted_follower)], INF)  # d_max lifted
@@ -260,33 +252,29 @@ class QPRows:
             return None
         return np.logical_or.reduce(finite, axis=0)
 
+    def step_rows(self, Y: np.ndarray) -> np.ndarray:
+        """From a step's products ``Y`` (:meth:`Homogeneous.step_products`, with its zero row):
+        the rows of F (m,), then those of the unconstrained minimiser's states and their
+        negatives (2m,), as :meth:`rows` computes them (x - y, or exactly y - x), (3m,)."""
+        a, b = Y.reshape(-1).take(self._step_ab)
+        return np.subtract(a, b)
+
+    def meets(self, signed: np.ndarray, bounds: np.ndarray) -> bool:
+        """The row test: whether rows r, given ``signed`` = [r; -r] (2m,), meet ``bounds``
+        (:meth:`bounds_at`'s (2, m)): lo <= r and -hi <= -r, in one comparison."""
+        return _all(signed >= np.multiply(bounds, self._bound_sign).reshape(-1))
+
     def within(
-        self,
-        response: np.ndarray,
-        F: np.ndarray,
-        leader_p: np.ndarray,
-        bounds: np.ndarray | None = None,
+        self, X: np.ndarray, leader_p: np.ndarray, bounds: np.ndarray | None = None
     ) -> bool:
-        """Whether the predicted states R = ``response`` + ``F`` (N, 3, I) meet every row's
-        bounds: lo <= rows(R) <= hi, with ``bounds`` (:meth:`bounds_at`'s (2, m)), or by
-        default those of :meth:`bounds_at` (``leader_p``, None) without building them (the
-        leader's rows first in a buffer laid out once, the other bounds fixed). Each row value
-        is the one :meth:`rows` computes (x - y is x + (-y)), or its exact negative for the
-        upper tests, up to the sign of a zero (which no comparison sees). With a braking
-        :attr:`margin` the bounds move with the reference speeds: ``bounds`` is then needed."""
-        if bounds is None and self.margin is not None:
-            raise ValueError("within: a braking margin needs the step's bounds")
-        np.add(response, F, out=self._values_R)
-        a, b = self._values.take(self._within_ab)
-        v = np.subtract(a, b)  # r, or -r for the upper tests
+        """Whether the predicted states ``X`` (N, 3, I) meet every row's bounds: :meth:`meets`
+        on :meth:`rows` (``X``) with ``bounds``, by default :meth:`bounds_at` (``leader_p``,
+        None) (with a braking :attr:`margin` they move with the reference speeds: ``bounds``
+        is then needed)."""
         if bounds is None:
-            lead = leader_p.take(self._lead_steps)
-            np.subtract(self._lo_lead, lead, out=self._within_lo)  # lo - lead, as bounds_at
-            np.subtract(lead, self._hi_lead, out=self._within_hi)  # -(hi - lead)
-            return bool(_all(v >= self._within_bound))
-        bound = bounds.take(self._within_at)
-        bound *= self._within_sign  # -hi for the upper tests
-        return bool(_all(v >= bound))
+            bounds = self.bounds_at(leader_p, None)
+        r = self.rows(X)
+        return self.meets(np.concatenate((r, -r)), bounds)
 
     def rows(self, X: np.ndarray) -> np.ndarray:
         """The inequality rows' expressions of predicted states X (N, 3, I), in row order:

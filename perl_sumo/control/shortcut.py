@@ -1,8 +1,8 @@
 """The MPC's shortcut, a pre-step before the solver: the QP's exact minimiser without it.
 
 * :class:`FreeFlow` (with a solver that warm-starts its own active set, DAQP): the
-  unconstrained minimiser, if it meets every row (:meth:`QPRows.within`; most steps in free
-  flow). Its bounds are built only on a step with a cut-in.
+  unconstrained minimiser, if it meets every row (:meth:`StepQP.unconstrained_meets`; most
+  steps in free flow).
 * :class:`LastActiveSet` (with OSQP): the last step's active set, moved one step, solved as a
   linear (KKT) system and kept only if the KKT conditions prove it optimal
   (:mod:`perl_sumo.control.active_set`), for the hard and, after the hard QP failed, the soft
@@ -52,10 +52,7 @@ class FreeFlow(NoShortcut):
         self.qp = qp
 
     def hard(self, step: StepQP) -> np.ndarray | None:
-        du, response = step.unconstrained
-        fixed = step.cut_in is None and self.qp.margin is None
-        bounds = None if fixed else step.bounds  # else within builds none
-        return du if self.qp.within(response, step.F, step.leader_p, bounds) else None
+        return step.unconstrained[0] if step.unconstrained_meets() else None
 
 
 class LastActiveSet(NoShortcut):
@@ -90,10 +87,10 @@ class LastActiveSet(NoShortcut):
         violated rows), or None."""
         qp = self.qp
         guess = self.active.moved(qp.shift_dst, keep_violated=soft, extend=qp.extend)
-        du_unc, response = step.unconstrained
+        du_unc = step.unconstrained[0]
         lo, hi = step.bounds
         if not soft and guess.rows.size == 0:  # the common case, kept cheap
-            if qp.within(response, step.F, step.leader_p, step.bounds):
+            if step.unconstrained_meets():
                 return du_unc, guess
         pred, F = qp.pred, step.F
 

@@ -17,9 +17,6 @@ import numpy as np
 from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.control.qp import ACTIVE_TOL, PlatoonQP
 
-_sum = np.add.reduce  # ndarray.sum without its Python wrapper (the same reduction)
-
-
 class StepQP:
     """The QP of ``qp`` at one step: measured state ``x`` (3I,), U_{k-1} ``u_prev`` (I,),
     references ``ref`` (N, 3I) of X_{k+1..k+N}, the leader's predicted positions ``leader_p``
@@ -28,18 +25,21 @@ class StepQP:
     plan dU (I N,) for warm starts (None: none)."""
 
     __slots__ = (
-        "E",
         "F",
+        "Y",
         "_bounds",
         "_cond",
         "_free",
         "_lo_soft",
+        "_refs",
+        "_rows",
         "_unconstrained",
         "ahead_p",
         "cut_in",
         "finite",
         "leader_p",
         "plan",
+        "q",
         "qp",
         "ref",
         "u_prev",
@@ -57,9 +57,12 @@ class StepQP:
         plan: np.ndarray | None = None,
     ):
         n, N = qp.n, qp.N
-        data = np.concatenate((x, u_prev, ref, leader_p), axis=None)  # one copy of all four
-        self.finite = math.isfinite(_sum(data))
-        """Whether every entry of the four inputs is finite (a NaN or inf makes the sum so)."""
+        data = qp.refs_of(np.concatenate((x, u_prev, ref, leader_p), axis=None))  # one copy
+        self._refs = data[4 * n :]
+        """[R, leader_p, 0, INF]: the references as the bounds read them
+        (:meth:`QPRows.refs_of`)."""
+        self.finite = math.isfinite(np.dot(data[:-2], qp.ones_of_inputs))  # a cheap sum
+        """Whether every entry of the four inputs is finite (a NaN or inf makes their sum so)."""
         self.qp = qp
         self.x = data[: 3 * n]
         """X_k (3I,): positions, speeds, accelerations."""
@@ -67,22 +70,25 @@ class StepQP:
         """U_{k-1} (I,)."""
         self.ref = data[4 * n : 4 * n + 3 * n * N].reshape(N, 3, n)
         """The references of X_{k+1..k+N} as (N, 3, I)."""
-        self.leader_p = data[4 * n + 3 * n * N :]
+        self.leader_p = data[4 * n + 3 * n * N : -2]
         """The leader's predicted positions at t_{k+1..k+N} (N,)."""
         self.ahead_p = ahead_p
         self.plan = plan
         self.cut_in = qp.cut_in(ahead_p)
         """The followers a vehicle cut in ahead of (its bounds move), or None."""
-        self._unconstrained: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._bounds: np.ndarray | None = None
         self._cond: np.ndarray | None = None
         self._free: np.ndarray | None = None
         self._lo_soft: np.ndarray | None = None
+        self._rows: np.ndarray | None = None
         if self.finite:
-            self.F = qp.free(self.x, self.u_prev)
+            self.Y = Y = qp.pred.step_products(data[: 4 * n + 3 * n * N].reshape(4 + 3 * N, n))
+            """The step's products (:meth:`Homogeneous.step_products`)."""
+            self.F = Y[: 3 * N].reshape(N, 3, n)
             """The free response Phi X_k + lam U_{k-1} as (N, 3, I)."""
-            self.E = np.subtract(self.F, self.ref).reshape(3 * N, n)
-            """F - R as (3N, I): the tracking error without a command change."""
+            self._unconstrained = (Y[6 * N : 7 * N].ravel(), Y[3 * N : 6 * N].reshape(N, 3, n))
+            self.q = Y[7 * N : 8 * N].ravel()
+            """The condensed QP's linear term q (I N,) of 1/2 dU' 2H dU + q' dU."""
 
     def inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """The step's inputs as :meth:`PlatoonMPC.step` takes them: x, ref (N, 3I), leader_p,
@@ -111,30 +117,34 @@ class StepQP:
 
     @property
     def unconstrained(self) -> tuple[np.ndarray, np.ndarray]:
-        """The unconstrained minimiser dU (I N,) and its response Gamma dU (N, 3, I)."""
-        if self._unconstrained is None:
-            self._unconstrained = self.qp.pred.unconstrained(self.E)
-        return self._unconstrained[:2]
+        """The unconstrained minimiser dU (I N,) and its predicted states F + Gamma dU
+        (N, 3, I)."""
+        return self._unconstrained
 
     @property
     def bounds(self) -> np.ndarray:
         """The rows' bounds (2, m): lower, upper (:meth:`PlatoonQP.bounds_at`)."""
         if self._bounds is None:
-            ref = self.ref if self.qp.margin is not None else None
-            self._bounds = self.qp.bounds_for(self.leader_p, self.ahead_p, self.cut_in, ref)
+            self._bounds = self.qp.bounds_for(self._refs, self.ahead_p, self.cut_in)
         return self._bounds
+
+    def _step_rows(self) -> np.ndarray:
+        """:meth:`QPRows.step_rows`: the rows of F (m,), of the unconstrained minimiser's
+        states and their negatives (2m,)."""
+        if self._rows is None:
+            self._rows = self.qp.step_rows(self.Y)
+        return self._rows
+
+    def unconstrained_meets(self) -> bool:
+        """Whether the unconstrained minimiser meets every row (:meth:`QPRows.meets`): then it
+        is the QP's solution."""
+        return self.qp.meets(self._step_rows()[self.qp.m :], self.bounds)
 
     def _condensed(self) -> np.ndarray:
         if self._cond is None:
-            self._cond, self._free = self.qp.condense(self.F, self.bounds)
+            self._free = free = self._step_rows()[: self.qp.m]
+            self._cond = self.bounds - free  # the rows' free part moved into the bounds
         return self._cond
-
-    @property
-    def q(self) -> np.ndarray:
-        """The condensed QP's linear term q (I N,) of 1/2 dU' 2H dU + q' dU."""
-        if self._unconstrained is None:
-            self._unconstrained = self.qp.pred.unconstrained(self.E)
-        return self._unconstrained[2]
 
     @property
     def lo(self) -> np.ndarray:
