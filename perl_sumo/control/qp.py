@@ -104,6 +104,8 @@ class PlatoonQP(QPRows):
         self._step_model = pred.step_model()
         self.ones_of_inputs = np.ones(4 * n + 3 * n * N + N)
         """Ones over a step's inputs [X_k, U_{k-1}, R, leader_p]: their sum as one product."""
+        self.step_inputs = 4 * n + 3 * n * N
+        """The inputs [X_k, U_{k-1}, R] of a step's products (:meth:`Homogeneous.step_products`)."""
         self._layout(cfg, pred.reach(), n, N, cutin_rows, bounds)
         kind, keep, m = self.row_kind, self._keep, self._n_kinds * n
         # The QP's constraint matrix over its variables: first n_eq dynamics rows (sparse only),

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from perl_sumo.control.active_set import ActiveSet
-from perl_sumo.scenario.mpc_bounds import FollowerBounds
+from perl_sumo.scenario.mpc_bounds import FollowerBounds, braking_margin
 from perl_sumo.scenario.settings import MPCConfig
 
 
@@ -126,14 +126,15 @@ class QPRows:
         self._lo = np.tile(np.concatenate(lo), N)[keep]
         self._hi = np.tile(np.concatenate(hi), N)[keep]
         self._lead_rows = np.flatnonzero((kind == "spacing") & (self.row_follower == 0))
-        # Each row's entries in a step's references extended (:meth:`refs_of`): [R (N, 3, I)
+        # Each row's entries in a step's references extended (:meth:`bounds_for`): [R (N, 3, I)
         # flattened, leader positions (N,), 0, INF]. The leader's position its bounds move by
         # (the first follower's spacing rows; else the 0), and for the braking margin, per
         # spacing row, its follower's reference speed, its predecessor's reference position (or
         # the leader's) and its own (else 0, INF, 0: no margin, no reference spacing).
         M = N * 3 * n
         zero, inf = M + N, M + N + 1
-        self._refs_tail = np.array([0.0, INF])
+        self.refs_tail = np.array([0.0, INF])
+        """The references extended's tail (:meth:`bounds_for`): the 0 and INF rows read."""
         self._no_refs = np.zeros(M)  # bounds_at without references (no margin: not read)
         shift = np.full(kind.size, zero)
         shift[self._lead_rows] = M + self.row_step[self._lead_rows]
@@ -142,6 +143,9 @@ class QPRows:
         speed[sp], own[sp] = at + n + who, at + who
         ahead[sp] = np.where(who > 0, at + who - 1, M + self.row_step[sp])
         self._shift_at = shift
+        self._margin_c = (
+            None if self.margin is None else self.margin.braking_s2pm.take(self.row_follower)
+        )
         self._margin_at = np.stack([speed, ahead, own, shift])
         # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
         # (-p_1, the intruder in its bound) are the same expression: twins.
@@ -207,32 +211,30 @@ class QPRows:
             if self.margin is not None:
                 raise ValueError("bounds_at: a braking margin needs the references ref")
             ref = self._no_refs
-        refs = np.concatenate((np.reshape(ref, -1), leader_p, self._refs_tail))
+        refs = np.concatenate((np.reshape(ref, -1), leader_p, self.refs_tail))
         return self.bounds_for(refs, ahead_p, self.cut_in(ahead_p))
-
-    def refs_of(self, data: np.ndarray) -> np.ndarray:
-        """The references extended as :meth:`bounds_for` reads them from [R (N, 3, I)
-        flattened, leader positions (N,)] (``data``): with 0 and INF appended."""
-        return np.concatenate((data, self._refs_tail))
 
     def bounds_for(
         self, refs: np.ndarray, ahead_p: np.ndarray | None, cut: np.ndarray | None
     ) -> np.ndarray:
-        """:meth:`bounds_at` from the references extended ``refs`` (:meth:`refs_of`) and
+        """:meth:`bounds_at` from the references extended ``refs`` = [R (N, 3, I) flattened,
+        leader positions (N,), 0, INF] (:attr:`refs_tail`) and
         ``cut`` = :meth:`cut_in` (``ahead_p``)."""
         if self.margin is None:
             bounds = self._limits - refs.take(self._shift_at)
         else:  # every row at once: the margin (0 but on spacing rows) and the reference spacing
-            speed, ahead, own, shift = refs.take(self._margin_at)
-            bounds = np.empty_like(self._limits)
-            lo, hi = bounds  # views
-            np.add(self.margin.margin_m(speed, self.row_follower), self._lo, out=lo)
-            np.minimum(lo, np.subtract(ahead, own), out=lo)  # at most the reference spacing ...
+            T = refs.take(self._margin_at)  # speed, ahead, own, shift (its own array)
+            gap = np.subtract(T[1], T[2], out=T[1])
+            lo = braking_margin(T[0], self._margin_c, self.margin.reaction_s, out=T[2])
+            lo += self._lo
+            np.minimum(lo, gap, out=lo)  # at most the reference spacing ...
             np.maximum(lo, self._lo, out=lo)  # ... and never below d_min
-            lo -= shift
+            lo -= T[3]
             # a safe spacing above d_max lifts d_max (lo > hi: no QP, DAQP returns garbage);
             # on the other rows the limits' lo < hi (checked by the settings) stays
-            np.maximum(np.subtract(self._hi, shift, out=hi), lo, out=hi)
+            hi = np.subtract(self._hi, T[3], out=T[3])
+            np.maximum(hi, lo, out=hi)
+            bounds = T[2:]  # lo, hi
         if cut is None or ahead_p is None:  # its rows keep their limits (none), d_max holds
             return bounds
         flat = bounds.reshape(-1)  # a view

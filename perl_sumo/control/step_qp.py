@@ -25,25 +25,18 @@ class StepQP:
     plan dU (I N,) for warm starts (None: none)."""
 
     __slots__ = (
-        "F",
         "Y",
         "_bounds",
         "_cond",
         "_free",
         "_lo_soft",
-        "_refs",
         "_rows",
-        "_unconstrained",
         "ahead_p",
         "cut_in",
+        "data",
         "finite",
-        "leader_p",
         "plan",
-        "q",
         "qp",
-        "ref",
-        "u_prev",
-        "x",
     )
 
     def __init__(
@@ -56,22 +49,12 @@ class StepQP:
         ahead_p: np.ndarray | None = None,
         plan: np.ndarray | None = None,
     ):
-        n, N = qp.n, qp.N
-        data = qp.refs_of(np.concatenate((x, u_prev, ref, leader_p), axis=None))  # one copy
-        self._refs = data[4 * n :]
-        """[R, leader_p, 0, INF]: the references as the bounds read them
-        (:meth:`QPRows.refs_of`)."""
+        self.data = data = np.concatenate((x, u_prev, ref, leader_p, qp.refs_tail), axis=None)
+        """The inputs in one copy, [X_k, U_{k-1}, R, leader_p], then 0 and INF
+        (:meth:`QPRows.bounds_for`'s references extended)."""
         self.finite = math.isfinite(np.dot(data[:-2], qp.ones_of_inputs))  # a cheap sum
         """Whether every entry of the four inputs is finite (a NaN or inf makes their sum so)."""
         self.qp = qp
-        self.x = data[: 3 * n]
-        """X_k (3I,): positions, speeds, accelerations."""
-        self.u_prev = data[3 * n : 4 * n]
-        """U_{k-1} (I,)."""
-        self.ref = data[4 * n : 4 * n + 3 * n * N].reshape(N, 3, n)
-        """The references of X_{k+1..k+N} as (N, 3, I)."""
-        self.leader_p = data[4 * n + 3 * n * N : -2]
-        """The leader's predicted positions at t_{k+1..k+N} (N,)."""
         self.ahead_p = ahead_p
         self.plan = plan
         self.cut_in = qp.cut_in(ahead_p)
@@ -82,13 +65,43 @@ class StepQP:
         self._lo_soft: np.ndarray | None = None
         self._rows: np.ndarray | None = None
         if self.finite:
-            self.Y = Y = qp.pred.step_products(data[: 4 * n + 3 * n * N].reshape(4 + 3 * N, n))
-            """The step's products (:meth:`Homogeneous.step_products`)."""
-            self.F = Y[: 3 * N].reshape(N, 3, n)
-            """The free response Phi X_k + lam U_{k-1} as (N, 3, I)."""
-            self._unconstrained = (Y[6 * N : 7 * N].ravel(), Y[3 * N : 6 * N].reshape(N, 3, n))
-            self.q = Y[7 * N : 8 * N].ravel()
-            """The condensed QP's linear term q (I N,) of 1/2 dU' 2H dU + q' dU."""
+            self.Y = qp.pred.step_products(data[: qp.step_inputs].reshape(-1, qp.n))
+            """The step's products (:meth:`Homogeneous.step_products`): F, the unconstrained
+            minimiser's states, dU and q, rows (8N + 1, I)."""
+
+    @property
+    def x(self) -> np.ndarray:
+        """X_k (3I,): positions, speeds, accelerations."""
+        return self.data[: 3 * self.qp.n]
+
+    @property
+    def u_prev(self) -> np.ndarray:
+        """U_{k-1} (I,)."""
+        n = self.qp.n
+        return self.data[3 * n : 4 * n]
+
+    @property
+    def ref(self) -> np.ndarray:
+        """The references of X_{k+1..k+N} as (N, 3, I)."""
+        n, N = self.qp.n, self.qp.N
+        return self.data[4 * n : 4 * n + 3 * n * N].reshape(N, 3, n)
+
+    @property
+    def leader_p(self) -> np.ndarray:
+        """The leader's predicted positions at t_{k+1..k+N} (N,)."""
+        return self.data[self.qp.step_inputs : -2]
+
+    @property
+    def F(self) -> np.ndarray:
+        """The free response Phi X_k + lam U_{k-1} as (N, 3, I)."""
+        n, N = self.qp.n, self.qp.N
+        return self.Y[: 3 * N].reshape(N, 3, n)
+
+    @property
+    def q(self) -> np.ndarray:
+        """The condensed QP's linear term q (I N,) of 1/2 dU' 2H dU + q' dU."""
+        N = self.qp.N
+        return self.Y[7 * N : 8 * N].reshape(-1)
 
     def inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """The step's inputs as :meth:`PlatoonMPC.step` takes them: x, ref (N, 3I), leader_p,
@@ -119,13 +132,15 @@ class StepQP:
     def unconstrained(self) -> tuple[np.ndarray, np.ndarray]:
         """The unconstrained minimiser dU (I N,) and its predicted states F + Gamma dU
         (N, 3, I)."""
-        return self._unconstrained
+        n, N = self.qp.n, self.qp.N
+        return self.Y[6 * N : 7 * N].reshape(-1), self.Y[3 * N : 6 * N].reshape(N, 3, n)
 
     @property
     def bounds(self) -> np.ndarray:
         """The rows' bounds (2, m): lower, upper (:meth:`PlatoonQP.bounds_at`)."""
         if self._bounds is None:
-            self._bounds = self.qp.bounds_for(self._refs, self.ahead_p, self.cut_in)
+            refs = self.data[4 * self.qp.n :]
+            self._bounds = self.qp.bounds_for(refs, self.ahead_p, self.cut_in)
         return self._bounds
 
     def _step_rows(self) -> np.ndarray:

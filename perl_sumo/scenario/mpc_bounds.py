@@ -78,11 +78,7 @@ class FollowerBounds:
     def margin_m(self, v_mps: np.ndarray, follower: np.ndarray) -> np.ndarray:
         """m_i(v) [m] at reference speeds ``v_mps`` of the followers ``follower`` (0-based
         indices, broadcast with ``v_mps``): v t_r + c_i v^2 (a speed below 0 counts as 0)."""
-        v = np.maximum(v_mps, 0.0)
-        m = self.braking_s2pm.take(follower) * v  # (in place from here: a step's hot path)
-        m += self.reaction_s
-        m *= v
-        return m
+        return braking_margin(v_mps, self.braking_s2pm.take(follower), self.reaction_s)
 
     def as_record(self) -> dict[str, list[float] | float]:
         """The bounds as a run's record states them (``mpc_bounds``): lists, follower 1
@@ -99,6 +95,19 @@ class FollowerBounds:
     def has_margin(self) -> bool:
         """Whether the spacing rows' lower bounds move with the reference speed."""
         return self.reaction_s > 0 or bool(np.any(self.braking_s2pm > 0))
+
+
+def braking_margin(
+    v_mps: np.ndarray, braking_s2pm: np.ndarray, reaction_s: float, out: np.ndarray | None = None
+) -> np.ndarray:
+    """The braking margin v t_r + c v^2 [m] at speeds ``v_mps`` (below 0 counting as 0) with
+    c = ``braking_s2pm`` (broadcast with them) and t_r = ``reaction_s``; into ``out`` if given
+    (the module docstring; :meth:`FollowerBounds.margin_m`)."""
+    v = np.maximum(v_mps, 0.0)
+    m = np.multiply(braking_s2pm, v, out=out)  # (in place from here: a step's hot path)
+    m += reaction_s
+    m *= v
+    return m
 
 
 def _delay_steps(scenario: Scenario) -> int:
