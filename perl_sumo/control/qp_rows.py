@@ -143,9 +143,9 @@ class QPRows:
         speed[sp], own[sp] = at + n + who, at + who
         ahead[sp] = np.where(who > 0, at + who - 1, M + self.row_step[sp])
         self._shift_at = shift
-        self._margin_c = (
-            None if self.margin is None else self.margin.braking_s2pm.take(self.row_follower)
-        )
+        if self.margin is not None:  # per row (arrays: cheaper calls than with a scalar)
+            self._margin_c = self.margin.braking_s2pm.take(self.row_follower)
+            self._margin_t = np.full(kind.size, self.margin.reaction_s)
         self._margin_at = np.stack([speed, ahead, own, shift])
         # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
         # (-p_1, the intruder in its bound) are the same expression: twins.
@@ -180,7 +180,7 @@ class QPRows:
             [np.concatenate([a, a + M * (a < zero), b + M * (b < zero)]),
              np.concatenate([b, b + M * (b < zero), a + M * (a < zero)])]
         )
-        self._bound_sign = np.array([[1.0], [-1.0]])  # [lo; -hi] against [r; -r]
+        self._bound_sign = np.repeat([[1.0], [-1.0]], self.m, axis=1)  # [lo; -hi] vs [r; -r]
         self._limits = np.stack([self._lo, self._hi])  # (2, m): the bounds at rest
         soft = self.is_soft
         # below the hard QP's lower bound by more than SOFT_TOL: lo - tol on soft rows, a_min
@@ -225,7 +225,7 @@ class QPRows:
         else:  # every row at once: the margin (0 but on spacing rows) and the reference spacing
             T = refs.take(self._margin_at)  # speed, ahead, own, shift (its own array)
             gap = np.subtract(T[1], T[2], out=T[1])
-            lo = braking_margin(T[0], self._margin_c, self.margin.reaction_s, out=T[2])
+            lo = braking_margin(T[0], self._margin_c, self._margin_t, out=T[2])
             lo += self._lo
             np.minimum(lo, gap, out=lo)  # at most the reference spacing ...
             np.maximum(lo, self._lo, out=lo)  # ... and never below d_min

@@ -1,11 +1,12 @@
 """One step's QP: the MPC's data at step k and what the shortcut and the solvers read of it.
 
 A :class:`StepQP` is made once per control step from the measured state, U_{k-1}, the
-references and the leader's (and intruders') predicted positions. Every piece derived from
-them (the unconstrained minimiser, the rows' bounds, the condensed vectors, the soft QP's
-bounds) is computed the first time it is asked for, and kept: a step the shortcut solves never
-builds its bounds. Its arrays are its own (the inputs are copied in), so a recorded step stays
-as it was.
+references and the leader's (and intruders') predicted positions, copied into one array. One
+product maps them to the free response F, the unconstrained minimiser and its predicted states,
+and the condensed QP's linear term q (:meth:`Homogeneous.step_products`); the rows of F and of
+those states are read from it in one take (:meth:`QPRows.step_rows`). The rest (the rows'
+bounds, the condensed bounds, the soft QP's) is computed the first time it is asked for, and
+kept. Its arrays are its own, so a recorded step stays as it was.
 """
 
 from __future__ import annotations
@@ -28,7 +29,6 @@ class StepQP:
         "Y",
         "_bounds",
         "_cond",
-        "_free",
         "_lo_soft",
         "_rows",
         "ahead_p",
@@ -61,7 +61,6 @@ class StepQP:
         """The followers a vehicle cut in ahead of (its bounds move), or None."""
         self._bounds: np.ndarray | None = None
         self._cond: np.ndarray | None = None
-        self._free: np.ndarray | None = None
         self._lo_soft: np.ndarray | None = None
         self._rows: np.ndarray | None = None
         if self.finite:
@@ -157,7 +156,7 @@ class StepQP:
 
     def _condensed(self) -> np.ndarray:
         if self._cond is None:
-            self._free = free = self._step_rows()[: self.qp.m]
+            free = self._step_rows()[: self.qp.m]
             self._cond = self.bounds - free  # the rows' free part moved into the bounds
         return self._cond
 
@@ -175,8 +174,7 @@ class StepQP:
     def lo_soft(self) -> np.ndarray:
         """Lower bounds of the condensed soft QP's rows (m,): emergency braking allowed."""
         if self._lo_soft is None:
-            self._condensed()
-            self._lo_soft = self.qp.soft_lo(self.bounds[0]) - self._free
+            self._lo_soft = self.qp.soft_lo(self.lo)  # (the rows' free part is in lo)
         return self._lo_soft
 
 

@@ -98,11 +98,14 @@ class FollowerBounds:
 
 
 def braking_margin(
-    v_mps: np.ndarray, braking_s2pm: np.ndarray, reaction_s: float, out: np.ndarray | None = None
+    v_mps: np.ndarray,
+    braking_s2pm: np.ndarray,
+    reaction_s: float | np.ndarray,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """The braking margin v t_r + c v^2 [m] at speeds ``v_mps`` (below 0 counting as 0) with
-    c = ``braking_s2pm`` (broadcast with them) and t_r = ``reaction_s``; into ``out`` if given
-    (the module docstring; :meth:`FollowerBounds.margin_m`)."""
+    c = ``braking_s2pm`` and t_r = ``reaction_s`` (both broadcast with them); into ``out`` if
+    given (the module docstring; :meth:`FollowerBounds.margin_m`)."""
     v = np.maximum(v_mps, 0.0)
     m = np.multiply(braking_s2pm, v, out=out)  # (in place from here: a step's hot path)
     m += reaction_s
