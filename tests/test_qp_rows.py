@@ -156,9 +156,7 @@ def test_the_condensed_prediction_is_its_plain_products(per_vehicle):
         big = 1.0 + np.abs(F).max()  # the inputs' size: what their rounding scales with
         np.testing.assert_allclose(Y[: 3 * N].ravel(), F.ravel(), rtol=0, atol=1e-12 * big)
         np.testing.assert_allclose(grad, q, rtol=0, atol=1e-12 * (scale + big))
-        np.testing.assert_allclose(
-            du, -np.linalg.solve(H2, q), rtol=0, atol=1e-10 * (scale + big)
-        )
+        np.testing.assert_allclose(du, -np.linalg.solve(H2, q), rtol=0, atol=1e-10 * (scale + big))
         np.testing.assert_allclose(
             X.ravel() - F.ravel(), Gamma @ du, rtol=0, atol=1e-10 * (1 + big)
         )

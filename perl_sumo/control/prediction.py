@@ -72,9 +72,7 @@ def _per_vehicle(
     return Phi, lam, Gamma, H, W, K, M, Gamma @ M
 
 
-def _step_matrix(
-    free: np.ndarray, M: np.ndarray, L: np.ndarray, W: np.ndarray
-) -> np.ndarray:
+def _step_matrix(free: np.ndarray, M: np.ndarray, L: np.ndarray, W: np.ndarray) -> np.ndarray:
     """One vehicle's map (8N + 1, 4 + 3N) from a step's inputs [X_k (3); U_{k-1}; R (3N)] to, in
     rows: F = [Phi | lam] [X_k; U_{k-1}] (3N), the unconstrained minimiser's predicted states
     F + L E (3N), that minimiser dU = M E (N) and the condensed QP's linear term q = W E (N),
@@ -172,8 +170,9 @@ class PerVehicle:
         self.Phi, self.lam, self.Gamma, self.H = Phi, lam[:, :, 0], Gamma, H
         self.W, self.K, self.M, self.L = W, K, M, L
         """``K`` = (2 H_i)^-1 per follower, (I, N, N)."""
+        blocks = zip(Phi, lam, M, L, W, strict=True)
         self._step = np.stack(
-            [_step_matrix(np.hstack([P, l]), m, g, w) for P, l, m, g, w in zip(Phi, lam, M, L, W)]
+            [_step_matrix(np.hstack([P, u]), m, g, w) for P, u, m, g, w in blocks]
         )
         """:func:`_step_matrix` per follower, (I, 8N + 1, 4 + 3N)."""
         z = [_z_matrices(m) for m in models]

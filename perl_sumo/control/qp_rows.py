@@ -177,8 +177,10 @@ class QPRows:
         zero = 8 * N * n
         a, b = (np.where(i == M, zero, i) for i in (a, b))
         self._step_ab = np.stack(
-            [np.concatenate([a, a + M * (a < zero), b + M * (b < zero)]),
-             np.concatenate([b, b + M * (b < zero), a + M * (a < zero)])]
+            [
+                np.concatenate([a, a + M * (a < zero), b + M * (b < zero)]),
+                np.concatenate([b, b + M * (b < zero), a + M * (a < zero)]),
+            ]
         )
         self._bound_sign = np.repeat([[1.0], [-1.0]], self.m, axis=1)  # [lo; -hi] vs [r; -r]
         self._limits = np.stack([self._lo, self._hi])  # (2, m): the bounds at rest
@@ -266,9 +268,7 @@ class QPRows:
         (:meth:`bounds_at`'s (2, m)): lo <= r and -hi <= -r, in one comparison."""
         return _all(signed >= np.multiply(bounds, self._bound_sign).reshape(-1))
 
-    def within(
-        self, X: np.ndarray, leader_p: np.ndarray, bounds: np.ndarray | None = None
-    ) -> bool:
+    def within(self, X: np.ndarray, leader_p: np.ndarray, bounds: np.ndarray | None = None) -> bool:
         """Whether the predicted states ``X`` (N, 3, I) meet every row's bounds: :meth:`meets`
         on :meth:`rows` (``X``) with ``bounds``, by default :meth:`bounds_at` (``leader_p``,
         None) (with a braking :attr:`margin` they move with the reference speeds: ``bounds``

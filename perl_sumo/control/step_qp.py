@@ -18,6 +18,7 @@ import numpy as np
 from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.control.qp import ACTIVE_TOL, PlatoonQP
 
+
 class StepQP:
     """The QP of ``qp`` at one step: measured state ``x`` (3I,), U_{k-1} ``u_prev`` (I,),
     references ``ref`` (N, 3I) of X_{k+1..k+N}, the leader's predicted positions ``leader_p``
