@@ -5,10 +5,11 @@ follower's against the leader's predicted position), speed, acceleration and, wi
 distance to a vehicle that cut in ahead. A row no command can reach (its state at that step does
 not depend on any dU) is left out. :class:`QPRows` lays them out once (which rows, their kind,
 follower and step, limits, how a row moves one step on, the twin rows that are one expression)
-and, per step, gives their bounds (:meth:`QPRows.bounds_at`) and their expressions of predicted
-states (:meth:`QPRows.rows`), and tests predicted states against the bounds in one comparison
-(:meth:`QPRows.within`: the one row test of the package). :class:`perl_sumo.control.qp.PlatoonQP`
-builds the QP on them.
+and, per step, gives their bounds (:meth:`QPRows.bounds_at`, every row in the same few
+elementwise operations) and their expressions of predicted states (:meth:`QPRows.rows`; of a
+step's products in one take, :meth:`QPRows.step_rows`), and tests rows against the bounds in one
+comparison (:meth:`QPRows.meets`: the one row test of the package).
+:class:`perl_sumo.control.qp.PlatoonQP` builds the QP on them.
 """
 
 from __future__ import annotations
@@ -281,7 +282,7 @@ class QPRows:
     def rows(self, X: np.ndarray) -> np.ndarray:
         """The inequality rows' expressions of predicted states X (N, 3, I), in row order:
         each row's state (``-p_i`` for spacing and cut-in rows), plus ``p_{i-1}`` in the
-        spacing rows of followers i >= 2; as :meth:`within`, each a difference a - b of two
+        spacing rows of followers i >= 2; as :meth:`step_rows`, each a difference a - b of two
         entries of [X, 0] (``p_{i-1} - p_i``, ``0 - p_1``, ``v - 0``)."""
         np.copyto(self._rows_X, X)
         a, b = self._rows_values.take(self._rows_ab)
