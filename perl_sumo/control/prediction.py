@@ -189,7 +189,8 @@ class PerVehicle:
         return G.reshape(self.N, 3, self.n)
 
     def step_products(self, inputs: np.ndarray) -> np.ndarray:
-        return np.einsum("irc,ci->ri", self._step, inputs)
+        Y = np.matmul(self._step, inputs.T[:, :, None])  # (I, 8N + 1, 1): one product each
+        return np.ascontiguousarray(Y[:, :, 0].T)
 
     def reach(self) -> np.ndarray:
         return np.abs(self.Gamma).max(axis=(0, 2)).reshape(self.N, 3) > REACH_TOL
