@@ -1,11 +1,12 @@
 """One step's QP: the MPC's data at step k and what the shortcut and the solvers read of it.
 
 A :class:`StepQP` is made once per control step from the measured state, U_{k-1}, the
-references and the leader's (and intruders') predicted positions. Every piece derived from
-them (the unconstrained minimiser, the rows' bounds, the condensed vectors, the soft QP's
-bounds) is computed the first time it is asked for, and kept: a step the shortcut solves never
-builds its bounds. Its arrays are its own (the inputs are copied in), so a recorded step stays
-as it was.
+references and the leader's (and intruders') predicted positions, copied into one array. One
+product maps them to the free response F, the unconstrained minimiser and its predicted states,
+and the condensed QP's linear term q (:meth:`Homogeneous.step_products`); the rows of F and of
+those states are read from it in one take (:meth:`QPRows.step_rows`). The rest (the rows'
+bounds, the condensed bounds, the soft QP's) is computed the first time it is asked for, and
+kept. Its arrays are its own, so a recorded step stays as it was.
 """
 
 from __future__ import annotations
@@ -17,8 +18,6 @@ import numpy as np
 from perl_sumo.control.active_set import ActiveSet
 from perl_sumo.control.qp import ACTIVE_TOL, PlatoonQP
 
-_sum = np.add.reduce  # ndarray.sum without its Python wrapper (the same reduction)
-
 
 class StepQP:
     """The QP of ``qp`` at one step: measured state ``x`` (3I,), U_{k-1} ``u_prev`` (I,),
@@ -28,22 +27,17 @@ class StepQP:
     plan dU (I N,) for warm starts (None: none)."""
 
     __slots__ = (
-        "E",
-        "F",
+        "Y",
         "_bounds",
         "_cond",
-        "_free",
         "_lo_soft",
-        "_unconstrained",
+        "_rows",
         "ahead_p",
         "cut_in",
+        "data",
         "finite",
-        "leader_p",
         "plan",
         "qp",
-        "ref",
-        "u_prev",
-        "x",
     )
 
     def __init__(
@@ -56,33 +50,58 @@ class StepQP:
         ahead_p: np.ndarray | None = None,
         plan: np.ndarray | None = None,
     ):
-        n, N = qp.n, qp.N
-        data = np.concatenate((x, u_prev, ref, leader_p), axis=None)  # one copy of all four
-        self.finite = math.isfinite(_sum(data))
-        """Whether every entry of the four inputs is finite (a NaN or inf makes the sum so)."""
+        self.data = data = np.concatenate((x, u_prev, ref, leader_p, qp.refs_tail), axis=None)
+        """The inputs in one copy, [X_k, U_{k-1}, R, leader_p], then 0 and INF
+        (:meth:`QPRows.bounds_for`'s references extended)."""
+        self.finite = math.isfinite(np.dot(data[:-2], qp.ones_of_inputs))  # a cheap sum
+        """Whether every entry of the four inputs is finite (a NaN or inf makes their sum so)."""
         self.qp = qp
-        self.x = data[: 3 * n]
-        """X_k (3I,): positions, speeds, accelerations."""
-        self.u_prev = data[3 * n : 4 * n]
-        """U_{k-1} (I,)."""
-        self.ref = data[4 * n : 4 * n + 3 * n * N].reshape(N, 3, n)
-        """The references of X_{k+1..k+N} as (N, 3, I)."""
-        self.leader_p = data[4 * n + 3 * n * N :]
-        """The leader's predicted positions at t_{k+1..k+N} (N,)."""
         self.ahead_p = ahead_p
         self.plan = plan
         self.cut_in = qp.cut_in(ahead_p)
         """The followers a vehicle cut in ahead of (its bounds move), or None."""
-        self._unconstrained: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._bounds: np.ndarray | None = None
         self._cond: np.ndarray | None = None
-        self._free: np.ndarray | None = None
         self._lo_soft: np.ndarray | None = None
+        self._rows: np.ndarray | None = None
         if self.finite:
-            self.F = qp.free(self.x, self.u_prev)
-            """The free response Phi X_k + lam U_{k-1} as (N, 3, I)."""
-            self.E = np.subtract(self.F, self.ref).reshape(3 * N, n)
-            """F - R as (3N, I): the tracking error without a command change."""
+            self.Y = qp.pred.step_products(data[: qp.step_inputs].reshape(-1, qp.n))
+            """The step's products (:meth:`Homogeneous.step_products`): F, the unconstrained
+            minimiser's states, dU and q, rows (8N + 1, I)."""
+
+    @property
+    def x(self) -> np.ndarray:
+        """X_k (3I,): positions, speeds, accelerations."""
+        return self.data[: 3 * self.qp.n]
+
+    @property
+    def u_prev(self) -> np.ndarray:
+        """U_{k-1} (I,)."""
+        n = self.qp.n
+        return self.data[3 * n : 4 * n]
+
+    @property
+    def ref(self) -> np.ndarray:
+        """The references of X_{k+1..k+N} as (N, 3, I)."""
+        n, N = self.qp.n, self.qp.N
+        return self.data[4 * n : 4 * n + 3 * n * N].reshape(N, 3, n)
+
+    @property
+    def leader_p(self) -> np.ndarray:
+        """The leader's predicted positions at t_{k+1..k+N} (N,)."""
+        return self.data[self.qp.step_inputs : -2]
+
+    @property
+    def F(self) -> np.ndarray:
+        """The free response Phi X_k + lam U_{k-1} as (N, 3, I)."""
+        n, N = self.qp.n, self.qp.N
+        return self.Y[: 3 * N].reshape(N, 3, n)
+
+    @property
+    def q(self) -> np.ndarray:
+        """The condensed QP's linear term q (I N,) of 1/2 dU' 2H dU + q' dU."""
+        N = self.qp.N
+        return self.Y[7 * N : 8 * N].reshape(-1)
 
     def inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """The step's inputs as :meth:`PlatoonMPC.step` takes them: x, ref (N, 3I), leader_p,
@@ -111,30 +130,36 @@ class StepQP:
 
     @property
     def unconstrained(self) -> tuple[np.ndarray, np.ndarray]:
-        """The unconstrained minimiser dU (I N,) and its response Gamma dU (N, 3, I)."""
-        if self._unconstrained is None:
-            self._unconstrained = self.qp.pred.unconstrained(self.E)
-        return self._unconstrained[:2]
+        """The unconstrained minimiser dU (I N,) and its predicted states F + Gamma dU
+        (N, 3, I)."""
+        n, N = self.qp.n, self.qp.N
+        return self.Y[6 * N : 7 * N].reshape(-1), self.Y[3 * N : 6 * N].reshape(N, 3, n)
 
     @property
     def bounds(self) -> np.ndarray:
         """The rows' bounds (2, m): lower, upper (:meth:`PlatoonQP.bounds_at`)."""
         if self._bounds is None:
-            ref = self.ref if self.qp.margin is not None else None
-            self._bounds = self.qp.bounds_for(self.leader_p, self.ahead_p, self.cut_in, ref)
+            refs = self.data[4 * self.qp.n :]
+            self._bounds = self.qp.bounds_for(refs, self.ahead_p, self.cut_in)
         return self._bounds
+
+    def _step_rows(self) -> np.ndarray:
+        """:meth:`QPRows.step_rows`: the rows of F (m,), of the unconstrained minimiser's
+        states and their negatives (2m,)."""
+        if self._rows is None:
+            self._rows = self.qp.step_rows(self.Y)
+        return self._rows
+
+    def unconstrained_meets(self) -> bool:
+        """Whether the unconstrained minimiser meets every row (:meth:`QPRows.meets`): then it
+        is the QP's solution."""
+        return self.qp.meets(self._step_rows()[self.qp.m :], self.bounds)
 
     def _condensed(self) -> np.ndarray:
         if self._cond is None:
-            self._cond, self._free = self.qp.condense(self.F, self.bounds)
+            free = self._step_rows()[: self.qp.m]
+            self._cond = self.bounds - free  # the rows' free part moved into the bounds
         return self._cond
-
-    @property
-    def q(self) -> np.ndarray:
-        """The condensed QP's linear term q (I N,) of 1/2 dU' 2H dU + q' dU."""
-        if self._unconstrained is None:
-            self._unconstrained = self.qp.pred.unconstrained(self.E)
-        return self._unconstrained[2]
 
     @property
     def lo(self) -> np.ndarray:
@@ -150,8 +175,7 @@ class StepQP:
     def lo_soft(self) -> np.ndarray:
         """Lower bounds of the condensed soft QP's rows (m,): emergency braking allowed."""
         if self._lo_soft is None:
-            self._condensed()
-            self._lo_soft = self.qp.soft_lo(self.bounds[0]) - self._free
+            self._lo_soft = self.qp.soft_lo(self.lo)  # (the rows' free part is in lo)
         return self._lo_soft
 
 
