@@ -16,18 +16,24 @@ ROOT = Path(__file__).resolve().parents[1]
 STRAIGHT = ROOT / "sumo_scenarios" / "straight" / "straight.sumocfg"  # one 3000 m lane
 
 
-def test_the_leader_arriving_at_its_routes_end_ends_the_run_ok(tmp_path, capsys):
-    # the leader's front at 2905 m at 20 m/s: at 2999 m at t = 4.7 s, past 3000 m (arrived,
-    # gone) at t = 4.8 s; the run of 20 s ends with the state at 4.7 s
+def run_road(tmp_path: Path, duration_s: float, sumo: str) -> int:
+    """``perl-sumo run`` of a leader at 20 m/s on the straight road (``sumo``: the sumo
+    block's other keys) into ``tmp_path / "o"``; its exit code."""
     yaml = tmp_path / "s.yaml"
     yaml.write_text(f"""scenarios:
   road:
-    duration_s: 20.0
+    duration_s: {duration_s}
     leader: {{profile: constant, speed_mps: 20.0}}
-    sumo: {{sumocfg: {STRAIGHT}, depart_pos_m: 2905.0}}
+    sumo: {{sumocfg: {STRAIGHT}, {sumo}}}
 """)
     args = ["run", str(yaml), "--scenario", "road", "--controller", "mpc", "--error", "none"]
-    assert main([*args, "--out", str(tmp_path / "o")]) == 0  # main: aborted, exit 1
+    return main([*args, "--out", str(tmp_path / "o")])
+
+
+def test_the_leader_arriving_at_its_routes_end_ends_the_run_ok(tmp_path, capsys):
+    # the leader's front at 2905 m at 20 m/s: at 2999 m at t = 4.7 s, past 3000 m (arrived,
+    # gone) at t = 4.8 s; the run of 20 s ends with the state at 4.7 s
+    assert run_road(tmp_path, 20.0, "depart_pos_m: 2905.0") == 0  # main: aborted, exit 1
     assert "arrived at the end of its route" in capsys.readouterr().out
     record = json.loads((tmp_path / "o" / "record.json").read_text())
     assert record["status"] == "ok"
@@ -42,15 +48,7 @@ def test_the_leader_arriving_at_its_routes_end_ends_the_run_ok(tmp_path, capsys)
 
 
 def test_a_run_to_its_duration_records_its_end_time(tmp_path):
-    yaml = tmp_path / "s.yaml"
-    yaml.write_text(f"""scenarios:
-  road:
-    duration_s: 3.0
-    leader: {{profile: constant, speed_mps: 20.0}}
-    sumo: {{sumocfg: {STRAIGHT}, depart_s: 2.0}}
-""")
-    args = ["run", str(yaml), "--scenario", "road", "--controller", "mpc", "--error", "none"]
-    assert main([*args, "--out", str(tmp_path / "o")]) == 0
+    assert run_road(tmp_path, 3.0, "depart_s: 2.0") == 0
     record = json.loads((tmp_path / "o" / "record.json").read_text())
     assert record["status"] == "ok" and record["message"] == ""
     placement = record["placement"]

@@ -178,7 +178,10 @@ class PlatoonManager:
     def claims(self) -> dict[str, str]:
         """CAV -> the platoon it is in or joins from the side (whose members' gaps to it a lane
         change check takes as its own platoon's)."""
-        return {**self.of, **{vid: m.pid for vid, m in self.side.merging.items()}}
+        merging = self.side.merging
+        if not merging:  # (every step's log asks: no copy then; read only)
+            return self.of
+        return {**self.of, **{vid: m.pid for vid, m in merging.items()}}
 
     def may_join(self, time_s: float, vid: str) -> bool:
         """Whether free CAV ``vid`` may join (not leaving, not split off within

@@ -58,7 +58,7 @@ FREE_SPEED_MODE = 31
 @dataclass(slots=True)
 class CavReading:
     """One CAV at one step, as SUMO reports it (read only; not ``frozen``, as
-    :class:`~perl_sumo.platoons.manager.Seen`)."""
+    :class:`~perl_sumo.platoons.seen.Seen`)."""
 
     seen: Seen
     """What the platoon manager needs (lane, speed, vehicle ahead and gap, route)."""
