@@ -16,9 +16,9 @@ into ``DIR/report/``:
 - ``controllers.md``, ``controllers.csv``: per controller over all tests: runs by status,
   collisions, solver failures and the mean of every metric over its ok runs;
 - ``traffic.md``, ``traffic.csv`` (when the batch has reference runs, ``reference_run: true``):
-  each controller's corridor KPIs (travel time, delay, throughput, CO2 of all vehicles, from
-  SUMO's tripinfo) minus those of the no-platoon reference run of the same seed, mean and std
-  over seeds (:func:`perl_sumo.analysis.traffic.reference_differences`);
+  each controller's corridor KPIs of all vehicles (the measurement window's where the records
+  have them, else tripinfo's) minus those of the no-platoon reference run of the same seed,
+  mean and std over seeds (:func:`perl_sumo.analysis.traffic.reference_differences`);
 - ``corridor.md`` (when the batch has SUMO runs): per scenario and (error, controller) the
   runs by status, SUMO's collisions and red-light violations, the smallest gap, the spacing
   error under the constant and under the time-gap policy side by side (every controller
@@ -332,11 +332,15 @@ def traffic_markdown(frame: pd.DataFrame, batch_dir: Path) -> str:
     lines = [
         f"# Corridor KPIs against the no-platoon reference: {batch_dir.name}",
         "",
-        "Each controller's KPI of all vehicles (SUMO's tripinfo) minus the reference run's "
-        "(the platoon's vehicles driven by SUMO's default model, same seed), mean ± std over "
-        "seeds, and the mean relative difference [%]. Negative travel time, delay, CO2: better "
-        "than the reference; positive throughput: better.",
+        "Each controller's KPI of all vehicles minus the reference run's (the platoon's "
+        "vehicles driven by SUMO's default model, same seed): the measurement window's KPIs "
+        "(SUMO's edgeData from control start; section flows at `sumo.kpi_sections`) where the "
+        "records have them, else tripinfo's over the whole run. Mean ± std over every seed in "
+        "which both ran ok, and the mean relative difference [%]; corridor.md pairs the "
+        "controllers over their common seeds with 95% confidence intervals. Negative time, "
+        "time loss, CO2: better than the reference; positive speed, flow: better.",
     ]
+    frame = frame[frame["mean_difference"].notna()]  # a section of another scenario
     for (scen, err, params), group in frame.groupby(["scenario", "error", "params"], sort=False):
         label = "" if params == "{}" else f", {params}"
         lines += ["", f"## {scen}, error {err}{label}", ""]
