@@ -149,12 +149,13 @@ def test_the_condensed_prediction_is_its_plain_products(per_vehicle):
         F = qp.free(x, u_prev)
         E = rng.normal(0.0, rng.choice([1e-3, 1.0, 30.0]), size=(3 * N, n))
         R = F.reshape(3 * N, n) - E
-        Y = pred.step_products(np.concatenate([x, u_prev, R.ravel()]).reshape(-1, n))
-        du, X, grad = Y[6 * N : 7 * N].ravel(), Y[3 * N : 6 * N], Y[7 * N : 8 * N].ravel()
+        inputs = np.concatenate([x, u_prev, R.ravel()]).reshape(-1, n)
+        Y, Yf = pred.step_products(inputs), pred.free_products(inputs)
+        du, X, grad = Y[3 * N : 4 * N].ravel(), Y[: 3 * N], Yf[3 * N : 4 * N].ravel()
         q = 2.0 * Gamma.T @ (w * E.ravel())  # q = 2 Gamma' Q (F - R)
         scale = 1.0 + np.abs(q).max()
         big = 1.0 + np.abs(F).max()  # the inputs' size: what their rounding scales with
-        np.testing.assert_allclose(Y[: 3 * N].ravel(), F.ravel(), rtol=0, atol=1e-12 * big)
+        np.testing.assert_allclose(Yf[: 3 * N].ravel(), F.ravel(), rtol=0, atol=1e-12 * big)
         np.testing.assert_allclose(grad, q, rtol=0, atol=1e-12 * (scale + big))
         np.testing.assert_allclose(du, -np.linalg.solve(H2, q), rtol=0, atol=1e-10 * (scale + big))
         np.testing.assert_allclose(

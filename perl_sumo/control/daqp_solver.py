@@ -1,12 +1,16 @@
 """DAQP (a dual active-set solver for small dense QPs) on the MPC's condensed hard and soft QPs.
 
-Both QPs are set up once in the constructor (their Hessians and rows are constant; building the
-soft one on its first use would put its set-up inside that step's solve); each step updates
-only the linear term and the bounds, and DAQP starts from its last working set (its own warm
-start). The soft QP is DAQP's own soft constraints on the spacing, speed and cut-in rows,
-weighted to the same exact penalty rho s + rho s^2 (``mpc.slack_weight``) as the explicit
-slacks of :class:`~perl_sumo.control.soft_qp.SoftQP`; the acceleration rows stay hard, their
-lower bounds down to the emergency deceleration.
+DAQP is given each step's QP in z = dU - dU_unc, the command changes less the unconstrained
+minimiser (:attr:`StepQP.margins <perl_sumo.control.step_qp.StepQP.margins>`): the same QP,
+whose linear term is zero and whose bounds are the rows' margins over that minimiser, which the
+MPC's shortcut computes anyway. Its Hessian and rows are constant, so both QPs are set up once in
+the constructor without a linear term (DAQP then skips its per-update product of the rows with
+the transformed linear term, most of an update's cost), and each step updates only the bounds;
+DAQP starts from its last working set (its own warm start). The soft QP is DAQP's own soft
+constraints on the spacing, speed and cut-in rows, weighted to the same exact penalty
+rho s + rho s^2 (``mpc.slack_weight``) as the explicit slacks of
+:class:`~perl_sumo.control.soft_qp.SoftQP` (a row's violation is the same in z as in dU); the
+acceleration rows stay hard, their lower bounds down to the emergency deceleration.
 """
 
 from __future__ import annotations
@@ -46,7 +50,8 @@ class DaqpSolver:
     def _setup(H: np.ndarray, A: np.ndarray, sense: np.ndarray) -> daqp.Model:
         m = A.shape[0]
         model = daqp.Model()
-        flag, _ = model.setup(H, np.zeros(H.shape[0]), A, np.full(m, INF), np.full(m, -INF), sense)
+        # no linear term (f None): the QP in z has none, and DAQP keeps no transformed one
+        flag, _ = model.setup(H, None, A, np.full(m, INF), np.full(m, -INF), sense)
         if flag < 0:
             raise RuntimeError(f"DAQP set-up failed (exit flag {flag})")
         return model
@@ -55,13 +60,15 @@ class DaqpSolver:
         """Nothing to forget: DAQP's working set is only its warm start."""
 
     def hard(self, step: StepQP) -> Solution:
-        return self._solve(self._hard, step.q, step.lo, step.hi)
+        lo, hi = step.margins
+        return self._solve(self._hard, step, lo, hi)
 
     def soft(self, step: StepQP) -> Solution:
-        return self._solve(self._soft, step.q, step.lo_soft, step.hi)
+        return self._solve(self._soft, step, step.margins_soft_lo, step.margins[1])
 
     @staticmethod
-    def _solve(model: daqp.Model, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Solution:
-        model.update(f=q, bupper=hi, blower=lo)
-        x, _, flag, info = model.solve()
-        return Solution(x if flag in OPTIMAL else None, info["solve_time"], int(info["iterations"]))
+    def _solve(model: daqp.Model, step: StepQP, lo: np.ndarray, hi: np.ndarray) -> Solution:
+        model.update(bupper=hi, blower=lo)
+        z, _, flag, info = model.solve()
+        du = step.unconstrained_du + z if flag in OPTIMAL else None
+        return Solution(du, info["solve_time"], int(info["iterations"]))

@@ -7,7 +7,7 @@ map W and (2H)^-1. :class:`Homogeneous` (every follower the same model) stores t
 vehicle's matrices once, Gamma = Gamma_1 (x) E_I, exactly the arithmetic of the homogeneous MPC;
 :class:`PerVehicle` stores a stack of them, one per follower, applied by batched products.
 Both offer the same operations on the stacked quantities (dU ordered step-major, dU[j I + i];
-states (N, 3, I)), and a step's products from its inputs in one (:func:`_step_matrix`).
+states (N, 3, I)), and a step's products from its inputs (:func:`_step_matrices`).
 """
 
 from __future__ import annotations
@@ -72,22 +72,21 @@ def _per_vehicle(
     return Phi, lam, Gamma, H, W, K, M, Gamma @ M
 
 
-def _step_matrix(free: np.ndarray, M: np.ndarray, L: np.ndarray, W: np.ndarray) -> np.ndarray:
-    """One vehicle's map (8N + 1, 4 + 3N) from a step's inputs [X_k (3); U_{k-1}; R (3N)] to, in
-    rows: F = [Phi | lam] [X_k; U_{k-1}] (3N), the unconstrained minimiser's predicted states
-    F + L E (3N), that minimiser dU = M E (N) and the condensed QP's linear term q = W E (N),
-    with E = F - R: one product straight from the inputs (``free`` = [Phi | lam] (3N, 4),
-    M = -(2H)^-1 W, L = Gamma M, W = 2 Gamma' Omega), and a last row of zeros."""
+def _step_matrices(
+    free: np.ndarray, M: np.ndarray, L: np.ndarray, W: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """One vehicle's two maps (4N + 1, 4 + 3N) from a step's inputs [X_k (3); U_{k-1}; R (3N)]:
+    the unconstrained minimiser's predicted states F + L E (3N rows) and that minimiser
+    dU = M E (N), and the free response F = [Phi | lam] [X_k; U_{k-1}] (3N) and the condensed
+    QP's linear term q = W E (N), with E = F - R: each one product straight from the inputs
+    (``free`` = [Phi | lam] (3N, 4), M = -(2H)^-1 W, L = Gamma M, W = 2 Gamma' Omega), and a
+    last row of zeros (the 0 the rows' differences read). The states come first in both, so
+    the rows read them at the same places."""
     n3 = free.shape[0]
-    return np.vstack(
-        [
-            np.hstack([free, np.zeros((n3, n3))]),
-            np.hstack([free + L @ free, -L]),
-            np.hstack([M @ free, -M]),
-            np.hstack([W @ free, -W]),
-            np.zeros((1, n3 + 4)),  # a row of zeros: the 0 the rows' differences read
-        ]
-    )
+    zero = np.zeros((1, n3 + 4))
+    unconstrained = np.vstack([np.hstack([free + L @ free, -L]), np.hstack([M @ free, -M]), zero])
+    response = np.vstack([np.hstack([free, np.zeros((n3, n3))]), np.hstack([W @ free, -W]), zero])
+    return unconstrained, response
 
 
 def _z_matrices(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
@@ -108,8 +107,10 @@ class Homogeneous:
         """``K`` = (2 H_1)^-1 (N x N): (2H)^-1 = K (x) E_I."""
         self._free1 = np.hstack([Phi1, lam1.reshape(-1, 1)])
         """[Phi_1 | lam_1] (3N, 4): F = [Phi_1 | lam_1] [X_k; U_{k-1}] per follower."""
-        self._step1 = np.asfortranarray(_step_matrix(self._free1, M1, L1, W1))
-        """:func:`_step_matrix` of the single vehicle (column-major: BLAS's faster product)."""
+        self._unc1, self._resp1 = (
+            np.asfortranarray(S) for S in _step_matrices(self._free1, M1, L1, W1)
+        )
+        """:func:`_step_matrices` of the single vehicle (column-major: BLAS's faster product)."""
         self._Az1, self._Bz1 = _z_matrices(model)
 
     def free(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
@@ -120,9 +121,14 @@ class Homogeneous:
 
     def step_products(self, inputs: np.ndarray) -> np.ndarray:
         """The step's products from its ``inputs`` (4 + 3N, I) = [X_k (3, I); U_{k-1}; R (3N,
-        I)] (:func:`_step_matrix`): F, the unconstrained minimiser's states, dU and q, rows
-        (8N, I), and a row of zeros."""
-        return np.dot(self._step1, inputs)
+        I)] (:func:`_step_matrices`): the unconstrained minimiser's predicted states and dU,
+        rows (4N, I), and a row of zeros."""
+        return np.dot(self._unc1, inputs)
+
+    def free_products(self, inputs: np.ndarray) -> np.ndarray:
+        """The free response F and the condensed QP's q from the same ``inputs``
+        (:func:`_step_matrices`), rows (4N, I), and a row of zeros."""
+        return np.dot(self._resp1, inputs)
 
     def response(self, dU: np.ndarray) -> np.ndarray:
         """Gamma dU as (N, 3, I)."""
@@ -171,10 +177,9 @@ class PerVehicle:
         self.W, self.K, self.M, self.L = W, K, M, L
         """``K`` = (2 H_i)^-1 per follower, (I, N, N)."""
         blocks = zip(Phi, lam, M, L, W, strict=True)
-        self._step = np.stack(
-            [_step_matrix(np.hstack([P, u]), m, g, w) for P, u, m, g, w in blocks]
-        )
-        """:func:`_step_matrix` per follower, (I, 8N + 1, 4 + 3N)."""
+        pairs = [_step_matrices(np.hstack([P, u]), m, g, w) for P, u, m, g, w in blocks]
+        self._unc, self._resp = (np.stack(S) for S in zip(*pairs, strict=True))
+        """:func:`_step_matrices` per follower, (I, 4N + 1, 4 + 3N) each."""
         z = [_z_matrices(m) for m in models]
         self._Az = np.stack([a for a, _ in z])
         self._Bz = np.stack([b[:, 0] for _, b in z])
@@ -189,7 +194,14 @@ class PerVehicle:
         return G.reshape(self.N, 3, self.n)
 
     def step_products(self, inputs: np.ndarray) -> np.ndarray:
-        Y = np.matmul(self._step, inputs.T[:, :, None])  # (I, 8N + 1, 1): one product each
+        return self._products(self._unc, inputs)
+
+    def free_products(self, inputs: np.ndarray) -> np.ndarray:
+        return self._products(self._resp, inputs)
+
+    @staticmethod
+    def _products(S: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        Y = np.matmul(S, inputs.T[:, :, None])  # (I, 4N + 1, 1): one product each
         return np.ascontiguousarray(Y[:, :, 0].T)
 
     def reach(self) -> np.ndarray:

@@ -21,12 +21,6 @@ from perl_sumo.scenario.mpc_bounds import FollowerBounds, braking_margin
 from perl_sumo.scenario.settings import MPCConfig
 
 
-def _all(b: np.ndarray) -> bool:
-    """Whether every entry of the boolean array ``b`` (1-D, not empty) is True: the entry at
-    its first False (``argmin``, a far cheaper call than a ufunc reduction)."""
-    return bool(b[b.argmin()])
-
-
 def _any(b: np.ndarray) -> bool:
     """Whether some entry of the boolean array ``b`` (1-D, not empty) is True."""
     return bool(b[b.argmax()])
@@ -161,8 +155,8 @@ class QPRows:
     def _layout_within(self, n: int, N: int) -> None:
         """Lay out the rows' expressions as differences a - b of two entries of [X, 0]
         (``p_{i-1} - p_i``, ``0 - p_1``, ``v - 0``): for :meth:`rows`, and for a step's products
-        (:meth:`step_rows`: the rows of F and, signed, of the unconstrained minimiser's
-        states, read in one take)."""
+        (:meth:`step_rows`: the rows of the unconstrained minimiser's states, or of F, read in
+        one take)."""
         M = N * 3 * n
         self.m = self._keep_idx.size
         """The number of inequality rows."""
@@ -174,16 +168,8 @@ class QPRows:
         self._rows_ab = np.stack([a, b])
         self._rows_values = np.zeros(M + 1)  # [X, 0]
         self._rows_X = self._rows_values[:M].reshape(N, 3, n)
-        # in a step's products (8N + 1, I) flattened: F at 0, X at M, the zero row at 8N I
-        zero = 8 * N * n
-        a, b = (np.where(i == M, zero, i) for i in (a, b))
-        self._step_ab = np.stack(
-            [
-                np.concatenate([a, a + M * (a < zero), b + M * (b < zero)]),
-                np.concatenate([b, b + M * (b < zero), a + M * (a < zero)]),
-            ]
-        )
-        self._bound_sign = np.repeat([[1.0], [-1.0]], self.m, axis=1)  # [lo; -hi] vs [r; -r]
+        # in a step's products (4N + 1, I) flattened: the states at 0, the zero row at 4N I
+        self._step_ab = np.where(self._rows_ab == M, 4 * N * n, self._rows_ab)
         self._limits = np.stack([self._lo, self._hi])  # (2, m): the bounds at rest
         soft = self.is_soft
         # below the hard QP's lower bound by more than SOFT_TOL: lo - tol on soft rows, a_min
@@ -258,16 +244,19 @@ class QPRows:
         return np.logical_or.reduce(finite, axis=0)
 
     def step_rows(self, Y: np.ndarray) -> np.ndarray:
-        """From a step's products ``Y`` (:meth:`Homogeneous.step_products`, with its zero row):
-        the rows of F (m,), then those of the unconstrained minimiser's states and their
-        negatives (2m,), as :meth:`rows` computes them (x - y, or exactly y - x), (3m,)."""
+        """From a step's products ``Y`` (:meth:`Homogeneous.step_products` or
+        :meth:`~Homogeneous.free_products`, with its zero row): the rows (m,) of their predicted
+        states (the unconstrained minimiser's, or the free response F), as :meth:`rows`
+        computes them (each a difference x - y)."""
         a, b = Y.reshape(-1).take(self._step_ab)
-        return np.subtract(a, b)
+        return a - b
 
-    def meets(self, signed: np.ndarray, bounds: np.ndarray) -> bool:
-        """The row test: whether rows r, given ``signed`` = [r; -r] (2m,), meet ``bounds``
-        (:meth:`bounds_at`'s (2, m)): lo <= r and -hi <= -r, in one comparison."""
-        return _all(signed >= np.multiply(bounds, self._bound_sign).reshape(-1))
+    def meets(self, margins: np.ndarray) -> bool:
+        """The row test: whether rows r meet their bounds, given ``margins`` = bounds - r
+        (:meth:`bounds_at`'s (2, m) less r): lo - r <= 0 <= hi - r (each the sign of an exact
+        difference: lo <= r <= hi)."""
+        lo, hi = margins
+        return bool(lo[lo.argmax()] <= 0.0) and bool(hi[hi.argmin()] >= 0.0)
 
     def within(self, X: np.ndarray, leader_p: np.ndarray, bounds: np.ndarray | None = None) -> bool:
         """Whether the predicted states ``X`` (N, 3, I) meet every row's bounds: :meth:`meets`
@@ -276,8 +265,7 @@ class QPRows:
         is then needed)."""
         if bounds is None:
             bounds = self.bounds_at(leader_p, None)
-        r = self.rows(X)
-        return self.meets(np.concatenate((r, -r)), bounds)
+        return self.meets(bounds - self.rows(X))
 
     def rows(self, X: np.ndarray) -> np.ndarray:
         """The inequality rows' expressions of predicted states X (N, 3, I), in row order:

@@ -2,11 +2,12 @@
 
 A :class:`StepQP` is made once per control step from the measured state, U_{k-1}, the
 references and the leader's (and intruders') predicted positions, copied into one array. One
-product maps them to the free response F, the unconstrained minimiser and its predicted states,
-and the condensed QP's linear term q (:meth:`Homogeneous.step_products`); the rows of F and of
-those states are read from it in one take (:meth:`QPRows.step_rows`). The rest (the rows'
-bounds, the condensed bounds, the soft QP's) is computed the first time it is asked for, and
-kept. Its arrays are its own, so a recorded step stays as it was.
+product maps them to the unconstrained minimiser and its predicted states
+(:meth:`Homogeneous.step_products`), whose rows are read from it in one take
+(:meth:`QPRows.step_rows`). The rest (the rows' bounds, their margins over those rows: the row
+test's data and DAQP's; the free response F and the condensed QP's q, another product of the
+same inputs; the condensed bounds, the soft QP's) is computed the first time it is asked for,
+and kept. Its arrays are its own, so a recorded step stays as it was.
 """
 
 from __future__ import annotations
@@ -30,8 +31,10 @@ class StepQP:
         "Y",
         "_bounds",
         "_cond",
+        "_free",
         "_lo_soft",
-        "_rows",
+        "_margins",
+        "_margins_soft_lo",
         "ahead_p",
         "cut_in",
         "data",
@@ -63,11 +66,13 @@ class StepQP:
         self._bounds: np.ndarray | None = None
         self._cond: np.ndarray | None = None
         self._lo_soft: np.ndarray | None = None
-        self._rows: np.ndarray | None = None
+        self._margins: np.ndarray | None = None
+        self._margins_soft_lo: np.ndarray | None = None
+        self._free: np.ndarray | None = None
         if self.finite:
             self.Y = qp.pred.step_products(data[: qp.step_inputs].reshape(-1, qp.n))
-            """The step's products (:meth:`Homogeneous.step_products`): F, the unconstrained
-            minimiser's states, dU and q, rows (8N + 1, I)."""
+            """The step's products (:meth:`Homogeneous.step_products`): the unconstrained
+            minimiser's states and dU, rows (4N + 1, I)."""
 
     @property
     def x(self) -> np.ndarray:
@@ -91,17 +96,25 @@ class StepQP:
         """The leader's predicted positions at t_{k+1..k+N} (N,)."""
         return self.data[self.qp.step_inputs : -2]
 
+    def _free_products(self) -> np.ndarray:
+        """The free response F and q, rows (4N + 1, I) (:meth:`Homogeneous.free_products`):
+        what only the condensed vectors and the active-set shortcut read."""
+        if self._free is None:
+            qp = self.qp
+            self._free = qp.pred.free_products(self.data[: qp.step_inputs].reshape(-1, qp.n))
+        return self._free
+
     @property
     def F(self) -> np.ndarray:
         """The free response Phi X_k + lam U_{k-1} as (N, 3, I)."""
         n, N = self.qp.n, self.qp.N
-        return self.Y[: 3 * N].reshape(N, 3, n)
+        return self._free_products()[: 3 * N].reshape(N, 3, n)
 
     @property
     def q(self) -> np.ndarray:
         """The condensed QP's linear term q (I N,) of 1/2 dU' 2H dU + q' dU."""
         N = self.qp.N
-        return self.Y[7 * N : 8 * N].reshape(-1)
+        return self._free_products()[3 * N : 4 * N].reshape(-1)
 
     def inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """The step's inputs as :meth:`PlatoonMPC.step` takes them: x, ref (N, 3I), leader_p,
@@ -115,14 +128,17 @@ class StepQP:
 
     def leaves_hard(self, dU: np.ndarray) -> bool:
         """Whether a solver's soft solution ``dU`` leaves the hard QP
-        (:meth:`QPRows.leaves_hard`, on the condensed rows)."""
-        return self.qp.leaves_hard(self.qp.condensed_rows(dU), self.lo_soft, self.hi)
+        (:meth:`QPRows.leaves_hard`, on the condensed rows of dU less the unconstrained
+        minimiser, against the :attr:`margins`)."""
+        return self.soft_outcome(dU)[0]
 
     def soft_outcome(self, dU: np.ndarray) -> tuple[bool, bool]:
         """Whether a solver's soft solution ``dU`` leaves the hard QP, and whether it needs the
         soft QP's own relief (:meth:`QPRows.leaves_hard`, :meth:`QPRows.at_soft_limit`), from
-        one product of the condensed rows."""
-        return self.qp.soft_outcome(self.qp.condensed_rows(dU), self.lo_soft, self.hi)
+        one product of the condensed rows: A_dU (dU - dU_unc) against the :attr:`margins` (the
+        same rows as A_dU dU against the condensed bounds, each moved by A_dU dU_unc)."""
+        r = self.qp.condensed_rows(dU - self.unconstrained_du)
+        return self.qp.soft_outcome(r, self.margins_soft_lo, self.margins[1])
 
     def active_from(self, dU: np.ndarray, soft: bool, tol: float = ACTIVE_TOL) -> ActiveSet:
         """The active set of a solver's solution ``dU`` (:meth:`PlatoonQP.active_from`)."""
@@ -133,7 +149,13 @@ class StepQP:
         """The unconstrained minimiser dU (I N,) and its predicted states F + Gamma dU
         (N, 3, I)."""
         n, N = self.qp.n, self.qp.N
-        return self.Y[6 * N : 7 * N].reshape(-1), self.Y[3 * N : 6 * N].reshape(N, 3, n)
+        return self.Y[3 * N : 4 * N].reshape(-1), self.Y[: 3 * N].reshape(N, 3, n)
+
+    @property
+    def unconstrained_du(self) -> np.ndarray:
+        """The unconstrained minimiser dU_unc (I N,) (:attr:`unconstrained`'s first)."""
+        N = self.qp.N
+        return self.Y[3 * N : 4 * N].reshape(-1)
 
     @property
     def bounds(self) -> np.ndarray:
@@ -143,21 +165,33 @@ class StepQP:
             self._bounds = self.qp.bounds_for(refs, self.ahead_p, self.cut_in)
         return self._bounds
 
-    def _step_rows(self) -> np.ndarray:
-        """:meth:`QPRows.step_rows`: the rows of F (m,), of the unconstrained minimiser's
-        states and their negatives (2m,)."""
-        if self._rows is None:
-            self._rows = self.qp.step_rows(self.Y)
-        return self._rows
+    @property
+    def margins(self) -> np.ndarray:
+        """The rows' bounds less the rows of the unconstrained minimiser's states (2, m):
+        lo - r, hi - r. The row test's data (:meth:`QPRows.meets`), and the bounds of the QP
+        in z = dU - dU_unc, lo - r <= A_dU z <= hi - r, whose linear term is zero (the same QP:
+        1/2 dU' 2H dU + q' dU is 1/2 z' 2H z plus a constant, as 2H dU_unc = -q): DAQP's
+        data (:mod:`perl_sumo.control.daqp_solver`)."""
+        if self._margins is None:
+            self._margins = self.bounds - self.qp.step_rows(self.Y)
+        return self._margins
+
+    @property
+    def margins_soft_lo(self) -> np.ndarray:
+        """The soft QP's lower bounds in z (m,): :attr:`margins`' lower ones with braking
+        allowed down to the emergency deceleration (:meth:`QPRows.soft_lo`)."""
+        if self._margins_soft_lo is None:
+            self._margins_soft_lo = self.qp.soft_lo(self.margins[0])
+        return self._margins_soft_lo
 
     def unconstrained_meets(self) -> bool:
-        """Whether the unconstrained minimiser meets every row (:meth:`QPRows.meets`): then it
-        is the QP's solution."""
-        return self.qp.meets(self._step_rows()[self.qp.m :], self.bounds)
+        """Whether the unconstrained minimiser meets every row (:meth:`QPRows.meets` on the
+        :attr:`margins`): then it is the QP's solution."""
+        return self.qp.meets(self.margins)
 
     def _condensed(self) -> np.ndarray:
         if self._cond is None:
-            free = self._step_rows()[: self.qp.m]
+            free = self.qp.step_rows(self._free_products())
             self._cond = self.bounds - free  # the rows' free part moved into the bounds
         return self._cond
 
