@@ -19,9 +19,14 @@ hard QP is infeasible on about half of the steps, in long stretches); and ``pape
   plant's stepping, a cold cache, the recording's clock and copies); its ``cpu_*`` keys: the
   same steps' CPU time, the wall time less any wait for a core;
 * ``osqp``, ``daqp``: the library's adapters (:mod:`perl_sumo.control.solvers`, the ones the MPC
-  uses) alone on the condensed QP, set up once: OSQP warm-started as in the MPC (from the last
-  plan shifted and its own multipliers), DAQP from its own last working set, soft rows through
-  its built-in soft constraints weighted to the same exact penalty;
+  uses) alone on the recorded steps, set up once: OSQP on the condensed QP, warm-started as in
+  the MPC (from the last plan shifted and its own multipliers); DAQP as the MPC hands it the QP,
+  in z = dU - dU_unc (no linear term, the rows' margins over the unconstrained minimiser as
+  bounds: :mod:`perl_sumo.control.daqp_solver`), from its own last working set, soft rows
+  through its built-in soft constraints weighted to the same exact penalty;
+* ``daqp-qp``: DAQP alone on the condensed QP as recorded, handed its finished vectors q, lo, hi
+  (the linear term updated each step, otherwise as ``daqp``): the solver given the QP and
+  nothing else, the reference of ``med/daqp-qp`` and ``p99/daqp-qp``;
 * ``piqp``: PIQP's dense interface (interior point), set up once, data updated; explicit slacks
   (:class:`~perl_sumo.control.soft_qp.SoftQP`); on 50 steps spread evenly over the case (10
   with ``--quick``);
@@ -33,7 +38,8 @@ speed and cut-in rows relaxed by slacks with the penalty rho s + rho s^2, accele
 down to the emergency deceleration); the MPC's own order is :mod:`perl_sumo.control.mpc`'s.
 ``agree`` is the largest deviation of the first move dU_{k|k} from a high-accuracy reference
 (Clarabel, tolerance 1e-10, on the same condensed QP) over the sampled steps; ``med/daqp`` and
-``p99/daqp`` are a row's median and p99 over DAQP's, in the same run. DAQP runs up to I N = 1280
+``p99/daqp`` are a row's median and p99 over the ``daqp`` adapter's, ``med/daqp-qp`` and
+``p99/daqp-qp`` over ``daqp-qp``'s, in the same run. DAQP runs up to I N = 1280
 only, PIQP (dense) up to 640 (at 1280 it takes seconds a solve), SLSQP up to 320.
 
 The QPs are recorded by handing the run loop a recording MPC (``runner.run``'s
@@ -50,6 +56,7 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse as sp
 
+from perl_sumo.control.daqp_solver import OPTIMAL, workspaces
 from perl_sumo.control.mpc import PlatoonMPC, RecordedQP
 from perl_sumo.control.qp import PlatoonQP
 from perl_sumo.control.soft_qp import SoftQP
@@ -192,6 +199,32 @@ def _inf(b: np.ndarray) -> np.ndarray:
     return np.where(b >= 1e29, np.inf, np.where(b <= -1e29, -np.inf, b))
 
 
+class DaqpQP:
+    """DAQP on the condensed QP (q, lo, hi) as recorded: its linear term and bounds updated each
+    step, hard then soft (DAQP's soft constraints, as the library adapter's:
+    :func:`~perl_sumo.control.daqp_solver.workspaces`)."""
+
+    own_active_set = True
+
+    def __init__(self, qp: PlatoonQP):
+        self.models = workspaces(qp, linear=True)
+
+    def reset(self) -> None:
+        pass
+
+    def hard(self, step: StepQP) -> Solution:
+        return self._solve(self.models[0], step.q, step.lo, step.hi)
+
+    def soft(self, step: StepQP) -> Solution:
+        return self._solve(self.models[1], step.q, step.lo_soft, step.hi)
+
+    @staticmethod
+    def _solve(model, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Solution:
+        model.update(f=q, bupper=hi, blower=lo)
+        x, _, flag, info = model.solve()
+        return Solution(x if flag in OPTIMAL else None, info["solve_time"], info["iterations"])
+
+
 class Piqp(Dense):
     """PIQP's dense interface (interior point): set up on the first solve, data updated."""
 
@@ -306,9 +339,10 @@ class Clarabel(Dense):
 
 CANDIDATES = SOLVERS.copy()
 """The library's solvers and the benchmark's own candidates, by name."""
+CANDIDATES["daqp-qp"] = DaqpQP
 CANDIDATES["piqp"] = Piqp
 CANDIDATES["slsqp"] = Slsqp
-LIMITS = {"daqp": DENSE_MAX, "piqp": PIQP_MAX, "slsqp": SLSQP_MAX}
+LIMITS = {"daqp": DENSE_MAX, "daqp-qp": DENSE_MAX, "piqp": PIQP_MAX, "slsqp": SLSQP_MAX}
 """The largest I N each candidate is run on."""
 
 
@@ -393,9 +427,8 @@ def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> lis
             solver = cls(qp)
         except ImportError:
             continue
-        idx = (
-            range(len(recs)) if name in SOLVERS else sample[: slsqp_n if name == "slsqp" else None]
-        )
+        every = name in SOLVERS or name == "daqp-qp"
+        idx = range(len(recs)) if every else sample[: slsqp_n if name == "slsqp" else None]
         times, moves, failed = [], {}, 0
         clock = time.perf_counter
         for k in idx:
@@ -406,10 +439,11 @@ def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> lis
             failed += x is None
             moves[int(k)] = None if x is None else np.array(x[:n])
         row(name, times, moves, failed, len(times))
-    daqp = next((r for r in rows if r["solver"] == "daqp"), None)
-    for r in rows if daqp is not None else []:
-        r["median_over_daqp"] = r["median_us"] / daqp["median_us"]
-        r["p99_over_daqp"] = r["p99_us"] / daqp["p99_us"]
+    for ref, key in (("daqp", "daqp"), ("daqp-qp", "daqp_qp")):
+        base = next((r for r in rows if r["solver"] == ref), None)
+        for r in rows if base is not None else []:
+            r[f"median_over_{key}"] = r["median_us"] / base["median_us"]
+            r[f"p99_over_{key}"] = r["p99_us"] / base["p99_us"]
     return rows
 
 
@@ -432,6 +466,8 @@ QP_COLS = [
     ("soft_p99_us", "soft p99 us", ".1f"),
     ("median_over_daqp", "med/daqp", ".2f"),
     ("p99_over_daqp", "p99/daqp", ".2f"),
+    ("median_over_daqp_qp", "med/daqp-qp", ".2f"),
+    ("p99_over_daqp_qp", "p99/daqp-qp", ".2f"),
     ("failed", "failed", "d"),
     ("replay_differs", "replay differs", "d"),
     ("agree_max", "first move vs ref", ".1e"),

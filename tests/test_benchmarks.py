@@ -64,13 +64,16 @@ def test_recorded_qps_are_solved_alike_by_every_solver(cfg):
     assert len(recs) == s.steps and recs[0].q.shape == (4 * 5,)
     case = qp_bench.Case("s2", make, [recs])
     rows = {r["solver"]: r for r in qp_bench.solve_case(case, 10, print)}
-    assert set(rows) == {"mpc", "mpc-loop", "osqp", "daqp", "piqp", "slsqp"}
+    assert set(rows) == {"mpc", "mpc-loop", "osqp", "daqp", "daqp-qp", "piqp", "slsqp"}
+    exact = ("mpc", "mpc-loop", "daqp", "daqp-qp")
     for name, r in rows.items():
         assert r["failed"] == 0 and r["median_us"] <= r["p95_us"] <= r["p99_us"] <= r["max_us"]
         # exact active-set answers to 1e-8; OSQP, PIQP and SLSQP to their tolerances
-        assert r["agree_max"] < (1e-8 if name in ("mpc", "mpc-loop", "daqp") else 1e-4), name
+        assert r["agree_max"] < (1e-8 if name in exact else 1e-4), name
         assert r["median_over_daqp"] > 0 and r["p99_over_daqp"] > 0
+        assert r["median_over_daqp_qp"] > 0 and r["p99_over_daqp_qp"] > 0
     assert rows["slsqp"]["steps"] == 10 and rows["daqp"]["steps"] == s.steps
+    assert rows["daqp-qp"]["steps"] == s.steps
     assert rows["mpc"]["replay_differs"] == 0  # the replay takes the recorded path
 
 

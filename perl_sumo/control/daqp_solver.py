@@ -28,33 +28,41 @@ OPTIMAL = (1, 2)
 """DAQP's exit flags of an optimal solution (2: optimal with soft constraints violated)."""
 
 
+def workspaces(qp: PlatoonQP, linear: bool = False) -> tuple[daqp.Model, daqp.Model]:
+    """DAQP's workspaces of the condensed hard and soft QPs of ``qp`` (the soft one's rows
+    weighted as the module docstring says), set up without a linear term unless ``linear``
+    (then each update must give one: the QP in dU, as the benchmark hands DAQP the recorded
+    condensed QP)."""
+    rho = qp.cfg.slack_weight
+    H, A = qp.pred.hessian2_dense(), qp.A_dU.toarray()
+    m = A.shape[0]
+    f = np.zeros(H.shape[0]) if linear else None  # None: DAQP keeps no transformed one
+    hard = _setup(H, f, A, np.zeros(m, dtype=np.int32))
+    soft = _setup(H, f, A, np.where(qp.is_soft, SOFT, 0).astype(np.int32))
+    # DAQP's penalty of a violation s is w s + s^2 / (2 rho_soft): w = rho, rho_soft = 1/(2 rho)
+    inv, w = np.full(m, 0.5 / rho), np.full(m, rho)
+    soft.soft_weights(rho_l=inv, rho_u=inv, w_l=w, w_u=w)
+    return hard, soft
+
+
+def _setup(H: np.ndarray, f: np.ndarray | None, A: np.ndarray, sense: np.ndarray) -> daqp.Model:
+    m = A.shape[0]
+    model = daqp.Model()
+    flag, _ = model.setup(H, f, A, np.full(m, INF), np.full(m, -INF), sense)
+    if flag < 0:
+        raise RuntimeError(f"DAQP set-up failed (exit flag {flag})")
+    return model
+
+
 class DaqpSolver:
-    """DAQP's workspaces of the condensed hard and soft QPs of ``qp``
+    """DAQP's workspaces of the condensed hard and soft QPs of ``qp`` in z
     (:mod:`perl_sumo.control.solver`'s interface)."""
 
     own_active_set = True
 
     def __init__(self, qp: PlatoonQP):
         self.qp = qp
-        self.rho = rho = qp.cfg.slack_weight
-        H, A = qp.pred.hessian2_dense(), qp.A_dU.toarray()
-        nu, m = H.shape[0], A.shape[0]
-        self._hard = self._setup(H, A, np.zeros(m, dtype=np.int32))
-        self._soft = self._setup(H, A, np.where(qp.is_soft, SOFT, 0).astype(np.int32))
-        # DAQP's penalty of a violation s is w s + s^2 / (2 rho_soft): w = rho, rho_soft = 1/(2 rho)
-        inv, w = np.full(m, 0.5 / rho), np.full(m, rho)
-        self._soft.soft_weights(rho_l=inv, rho_u=inv, w_l=w, w_u=w)
-        self.nu = nu
-
-    @staticmethod
-    def _setup(H: np.ndarray, A: np.ndarray, sense: np.ndarray) -> daqp.Model:
-        m = A.shape[0]
-        model = daqp.Model()
-        # no linear term (f None): the QP in z has none, and DAQP keeps no transformed one
-        flag, _ = model.setup(H, None, A, np.full(m, INF), np.full(m, -INF), sense)
-        if flag < 0:
-            raise RuntimeError(f"DAQP set-up failed (exit flag {flag})")
-        return model
+        self._hard, self._soft = workspaces(qp)
 
     def reset(self) -> None:
         """Nothing to forget: DAQP's working set is only its warm start."""

@@ -212,16 +212,17 @@ class QPRows:
         if self.margin is None:
             bounds = self._limits - refs.take(self._shift_at)
         else:  # every row at once: the margin (0 but on spacing rows) and the reference spacing
-            T = refs.take(self._margin_at)  # speed, ahead, own, shift (its own array)
-            gap = np.subtract(T[1], T[2], out=T[1])
-            lo = braking_margin(T[0], self._margin_c, self._margin_t, out=T[2])
+            T = refs.take(self._margin_at)  # its own array, computed in place
+            speed, ahead, own, shift = T
+            gap = np.subtract(ahead, own, out=ahead)
+            lo = braking_margin(speed, self._margin_c, self._margin_t, out=own)
             lo += self._lo
             np.minimum(lo, gap, out=lo)  # at most the reference spacing ...
             np.maximum(lo, self._lo, out=lo)  # ... and never below d_min
-            lo -= T[3]
+            lo -= shift
             # a safe spacing above d_max lifts d_max (lo > hi: no QP, DAQP returns garbage);
             # on the other rows the limits' lo < hi (checked by the settings) stays
-            hi = np.subtract(self._hi, T[3], out=T[3])
+            hi = np.subtract(self._hi, shift, out=shift)
             np.maximum(hi, lo, out=hi)
             bounds = T[2:]  # lo, hi
         if cut is None or ahead_p is None:  # its rows keep their limits (none), d_max holds

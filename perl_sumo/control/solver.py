@@ -25,9 +25,9 @@ import numpy as np
 from perl_sumo.control.step_qp import StepQP
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Solution:
-    """One solve's answer."""
+    """One solve's answer (made on every solve: not frozen, whose assignments are slower)."""
 
     du: np.ndarray | None
     """The minimiser dU_{k..k+N-1} (I N,) [m/s], None if infeasible or not converged."""
