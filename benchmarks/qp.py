@@ -33,9 +33,11 @@ hard QP is infeasible on about half of the steps, in long stretches); and ``pape
 * ``slsqp``: ``scipy.optimize.minimize(method="SLSQP")``, the solver of the paper authors' code,
   started from the last solution; explicit slacks; on 20 of those steps (10): it is slow.
 
-Every solver alone tries the hard QP and, if it reports it infeasible, the soft QP (spacing,
-speed and cut-in rows relaxed by slacks with the penalty rho s + rho s^2, acceleration rows hard
-down to the emergency deceleration); the MPC's own order is :mod:`perl_sumo.control.mpc`'s.
+The MPC's replay and the two DAQP rows run :data:`REPLAYS` times, each step timed as the least
+of them; the other candidates once. Every solver alone tries the hard QP and, if it reports it
+infeasible, the soft QP (spacing, speed and cut-in rows relaxed by slacks with the penalty rho s
++ rho s^2, acceleration rows hard down to the emergency deceleration); the MPC's own order is
+:mod:`perl_sumo.control.mpc`'s.
 ``agree`` is the largest deviation of the first move dU_{k|k} from a high-accuracy reference
 (Clarabel, tolerance 1e-10, on the same condensed QP) over the sampled steps; ``med/daqp`` and
 ``p99/daqp`` are a row's median and p99 over the ``daqp`` adapter's, ``med/daqp-qp`` and
@@ -66,6 +68,9 @@ from perl_sumo.control.step_qp import StepQP
 from perl_sumo.experiments import runner
 
 DENSE_MAX, PIQP_MAX, SLSQP_MAX = 1280, 640, 320
+REPLAYS = 3
+"""The MPC's replay and DAQP (both forms) run this many times over a case; each step's time is
+the least of them (a shared machine's load spikes filtered; OSQP, PIQP and SLSQP run once)."""
 
 
 @dataclasses.dataclass
@@ -381,6 +386,21 @@ def replay(case: Case) -> tuple[list[float], list[np.ndarray], int]:
     return times, plans, differs
 
 
+def _solve_all(solver, recs: list[RecordedQP], idx, n: int) -> tuple[np.ndarray, dict, int]:
+    """``solver`` on the recorded steps ``idx`` in order, each timed: (times [s], first moves
+    by step, failures)."""
+    times, moves, failed = [], {}, 0
+    clock = time.perf_counter
+    for k in idx:
+        step = recs[k].step
+        t0 = clock()
+        x = solve(solver, step).du
+        times.append(clock() - t0)
+        failed += x is None
+        moves[int(k)] = None if x is None else np.array(x[:n])
+    return np.array(times), moves, failed
+
+
 def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> list[dict]:
     """The MPC (replayed, and as it ran) and every candidate on the recorded QPs of ``case``,
     timed: the MPC, OSQP and DAQP on all of them in order (their warm starts), PIQP on
@@ -414,8 +434,11 @@ def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> lis
         )
 
     times, plans, differs = replay(case)
+    best = np.asarray(times)
+    for _ in range(REPLAYS - 1):  # each step's least time over the replays
+        best = np.minimum(best, replay(case)[0])
     moves = {int(k): plans[k][:n] for k in sample}
-    row("mpc", times, moves, 0, len(recs), replay_differs=differs)
+    row("mpc", best, moves, 0, len(recs), replay_differs=differs)
     loop_moves = {int(k): recs[k].du[:n] for k in sample}
     row("mpc-loop", [r.solve_time_s for r in recs], loop_moves, 0, len(recs))
     cpu = _stats(np.array([r.cpu_time_s for r in recs]))  # the same steps' CPU time
@@ -424,20 +447,15 @@ def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> lis
         if qp.n * qp.N > LIMITS.get(name, qp.n * qp.N):
             continue
         try:
-            solver = cls(qp)
+            cls(qp)
         except ImportError:
             continue
         every = name in SOLVERS or name == "daqp-qp"
         idx = range(len(recs)) if every else sample[: slsqp_n if name == "slsqp" else None]
-        times, moves, failed = [], {}, 0
-        clock = time.perf_counter
-        for k in idx:
-            step = recs[k].step
-            t0 = clock()
-            x = solve(solver, step).du
-            times.append(clock() - t0)
-            failed += x is None
-            moves[int(k)] = None if x is None else np.array(x[:n])
+        times = None
+        for _ in range(REPLAYS if name.startswith("daqp") else 1):  # each step's least time
+            these, moves, failed = _solve_all(cls(qp), recs, idx, n)
+            times = these if times is None else np.minimum(times, these)
         row(name, times, moves, failed, len(times))
     for ref, key in (("daqp", "daqp"), ("daqp-qp", "daqp_qp")):
         base = next((r for r in rows if r["solver"] == ref), None)
