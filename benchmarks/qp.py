@@ -33,16 +33,16 @@ hard QP is infeasible on about half of the steps, in long stretches); and ``pape
 * ``slsqp``: ``scipy.optimize.minimize(method="SLSQP")``, the solver of the paper authors' code,
   started from the last solution; explicit slacks; on 20 of those steps (10): it is slow.
 
-The MPC's replay and the two DAQP rows run :data:`REPLAYS` times, each step timed as the least
-of them; the other candidates once. Every solver alone tries the hard QP and, if it reports it
-infeasible, the soft QP (spacing, speed and cut-in rows relaxed by slacks with the penalty rho s
-+ rho s^2, acceleration rows hard down to the emergency deceleration); the MPC's own order is
-:mod:`perl_sumo.control.mpc`'s.
-``agree`` is the largest deviation of the first move dU_{k|k} from a high-accuracy reference
-(Clarabel, tolerance 1e-10, on the same condensed QP) over the sampled steps; ``med/daqp`` and
-``p99/daqp`` are a row's median and p99 over the ``daqp`` adapter's, ``med/daqp-qp`` and
-``p99/daqp-qp`` over ``daqp-qp``'s, in the same run. DAQP runs up to I N = 1280
-only, PIQP (dense) up to 640 (at 1280 it takes seconds a solve), SLSQP up to 320.
+The MPC's replay and the two DAQP rows run in turn, :data:`REPLAYS` times, each step timed as
+the least of them; the other candidates once. Every solver alone tries the hard QP and, if it
+reports it infeasible, the soft QP (spacing, speed and cut-in rows relaxed by slacks with the
+penalty rho s + rho s^2, acceleration rows hard down to the emergency deceleration); the MPC's
+own order is :mod:`perl_sumo.control.mpc`'s. ``agree`` is the largest deviation of the first
+move dU_{k|k} from a high-accuracy reference (Clarabel, tolerance 1e-10, on the same condensed
+QP) over the sampled steps; ``med/daqp`` and ``p99/daqp`` are a row's median and p99 over the
+``daqp`` adapter's, ``med/daqp-qp`` and ``p99/daqp-qp`` over ``daqp-qp``'s, in the same run.
+DAQP runs up to I N = 1280 only, PIQP (dense) up to 640 (at 1280 it takes seconds a solve),
+SLSQP up to 320.
 
 The QPs are recorded by handing the run loop a recording MPC (``runner.run``'s
 ``mpc_factory``, see :func:`record`).
@@ -401,6 +401,15 @@ def _solve_all(solver, recs: list[RecordedQP], idx, n: int) -> tuple[np.ndarray,
     return np.array(times), moves, failed
 
 
+def _available(cls, qp: PlatoonQP) -> bool:
+    """Whether the candidate ``cls`` can be set up here (its package installed)."""
+    try:
+        cls(qp)
+    except ImportError:
+        return False
+    return True
+
+
 def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> list[dict]:
     """The MPC (replayed, and as it ran) and every candidate on the recorded QPs of ``case``,
     timed: the MPC, OSQP and DAQP on all of them in order (their warm starts), PIQP on
@@ -433,29 +442,35 @@ def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> lis
             f" us, max {out['max_us']:.0f} us"
         )
 
-    times, plans, differs = replay(case)
-    best = np.asarray(times)
-    for _ in range(REPLAYS - 1):  # each step's least time over the replays
-        best = np.minimum(best, replay(case)[0])
+    fits = {
+        name: cls
+        for name, cls in CANDIDATES.items()
+        if qp.n * qp.N <= LIMITS.get(name, qp.n * qp.N) and _available(cls, qp)
+    }
+    dense = [name for name in fits if name.startswith("daqp")]
+    # the MPC's replay and DAQP's rows in turn, REPLAYS times: each step's least time of them
+    best: dict[str, np.ndarray] = {}
+    answers: dict[str, tuple[dict, int]] = {}  # each DAQP row's first moves and failures
+    for _ in range(REPLAYS):
+        times, plans, differs = replay(case)
+        best["mpc"] = np.minimum(best.get("mpc", np.inf), times)
+        for name in dense:
+            these, *answers[name] = _solve_all(fits[name](qp), recs, range(len(recs)), n)
+            best[name] = np.minimum(best.get(name, np.inf), these)
     moves = {int(k): plans[k][:n] for k in sample}
-    row("mpc", best, moves, 0, len(recs), replay_differs=differs)
+    row("mpc", best["mpc"], moves, 0, len(recs), replay_differs=differs)
     loop_moves = {int(k): recs[k].du[:n] for k in sample}
     row("mpc-loop", [r.solve_time_s for r in recs], loop_moves, 0, len(recs))
     cpu = _stats(np.array([r.cpu_time_s for r in recs]))  # the same steps' CPU time
     rows[-1] |= {f"cpu_{k}": v for k, v in cpu.items()}
-    for name, cls in CANDIDATES.items():
-        if qp.n * qp.N > LIMITS.get(name, qp.n * qp.N):
+    for name, cls in fits.items():
+        if name in dense:
+            row(name, best[name], *answers[name], len(recs))
             continue
-        try:
-            cls(qp)
-        except ImportError:
-            continue
-        every = name in SOLVERS or name == "daqp-qp"
-        idx = range(len(recs)) if every else sample[: slsqp_n if name == "slsqp" else None]
-        times = None
-        for _ in range(REPLAYS if name.startswith("daqp") else 1):  # each step's least time
-            these, moves, failed = _solve_all(cls(qp), recs, idx, n)
-            times = these if times is None else np.minimum(times, these)
+        few = sample[: slsqp_n if name == "slsqp" else None]
+        times, moves, failed = _solve_all(
+            cls(qp), recs, range(len(recs)) if name in SOLVERS else few, n
+        )
         row(name, times, moves, failed, len(times))
     for ref, key in (("daqp", "daqp"), ("daqp-qp", "daqp_qp")):
         base = next((r for r in rows if r["solver"] == ref), None)

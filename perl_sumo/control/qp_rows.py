@@ -181,7 +181,8 @@ class QPRows:
         self._emergency = np.where(soft, 0.0, self.emergency_mps2)  # soft_lo's offsets
         # cut-in rows: where each reads ahead_p (flattened), and the spacing rows it lifts
         self._cutin_at = self.row_step[self._cutin] * n + self.row_follower[self._cutin]
-        self._d_min = self.cfg.limits.d_min_m
+        self._cutin_d_min = np.full(self._cutin.size, self.cfg.limits.d_min_m)
+        self._cutin_none = np.full(self._cutin.size, -INF)  # (arrays: cheaper than scalars)
         self._lifted_at = self.m + self._cutin_spacing  # their upper bounds in the stacked (2, m)
         self._lifted_follower = self.row_follower[self._cutin_spacing]
 
@@ -229,7 +230,9 @@ class QPRows:
             return bounds
         flat = bounds.reshape(-1)  # a view
         # d_min to the vehicle ahead where there is one (fmax: NaN, none, gives -INF)
-        flat.put(self._cutin, np.fmax(self._d_min - ahead_p.take(self._cutin_at), -INF))
+        lo = ahead_p.take(self._cutin_at)
+        np.subtract(self._cutin_d_min, lo, out=lo)
+        flat.put(self._cutin, np.fmax(lo, self._cutin_none, out=lo))
         flat.put(self._lifted_at[cut.take(self._lifted_follower)], INF)  # d_max lifted
         return bounds
 

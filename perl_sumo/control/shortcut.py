@@ -52,7 +52,7 @@ class FreeFlow(NoShortcut):
         self.qp = qp
 
     def hard(self, step: StepQP) -> np.ndarray | None:
-        return step.unconstrained[0] if step.unconstrained_meets() else None
+        return step.unconstrained_du if step.unconstrained_meets() else None
 
 
 class LastActiveSet(NoShortcut):
