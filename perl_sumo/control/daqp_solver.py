@@ -68,8 +68,8 @@ class DaqpSolver:
         """Nothing to forget: DAQP's working set is only its warm start."""
 
     def hard(self, step: StepQP) -> Solution:
-        lo, hi = step.margins
-        return self._solve(self._hard, step, lo, hi)
+        margins = step.margins
+        return self._solve(self._hard, step, margins[0], margins[1])
 
     def soft(self, step: StepQP) -> Solution:
         return self._solve(self._soft, step, step.margins_soft_lo, step.margins[1])
@@ -77,6 +77,6 @@ class DaqpSolver:
     @staticmethod
     def _solve(model: daqp.Model, step: StepQP, lo: np.ndarray, hi: np.ndarray) -> Solution:
         model.update(bupper=hi, blower=lo)
-        z, _, flag, info = model.solve()
-        du = step.unconstrained_du + z if flag in OPTIMAL else None
+        z, _, flag, info = model.solve()  # z: DAQP's own copy
+        du = np.add(z, step.unconstrained_du, out=z) if flag in OPTIMAL else None
         return Solution(du, info["solve_time"], int(info["iterations"]))

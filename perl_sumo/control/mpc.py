@@ -56,9 +56,9 @@ SOLVED, SOFT, FALLBACK = "solved", "soft", "fallback"
 hard QP, :meth:`QPRows.leaves_hard`)."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class MPCStep:
-    """One MPC solve."""
+    """One MPC solve (made every step: not frozen, whose assignments are slower)."""
 
     u: np.ndarray
     """Speed command of each follower, U_{k-1} + dU*_{k|k} [m/s], shape ``(I,)``."""

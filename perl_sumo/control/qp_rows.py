@@ -137,11 +137,12 @@ class QPRows:
         speed, ahead, own = (np.full(kind.size, i) for i in (zero, inf, zero))
         speed[sp], own[sp] = at + n + who, at + who
         ahead[sp] = np.where(who > 0, at + who - 1, M + self.row_step[sp])
-        self._shift_at = shift
+        self._shift_at = np.stack([shift, shift])  # for lo and hi: no broadcast
         if self.margin is not None:  # per row (arrays: cheaper calls than with a scalar)
             self._margin_c = self.margin.braking_s2pm.take(self.row_follower)
             self._margin_t = np.full(kind.size, self.margin.reaction_s)
-        self._margin_at = np.stack([speed, ahead, own, shift])
+        # speed, ahead, own (then lo), a spare row (then hi), the shift twice
+        self._margin_at = np.stack([speed, ahead, own, own, shift, shift])
         # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
         # (-p_1, the intruder in its bound) are the same expression: twins.
         self.twin = np.arange(kind.size)
@@ -168,8 +169,10 @@ class QPRows:
         self._rows_ab = np.stack([a, b])
         self._rows_values = np.zeros(M + 1)  # [X, 0]
         self._rows_X = self._rows_values[:M].reshape(N, 3, n)
-        # in a step's products (4N + 1, I) flattened: the states at 0, the zero row at 4N I
-        self._step_ab = np.where(self._rows_ab == M, 4 * N * n, self._rows_ab)
+        # in a step's products (4N + 1, I) flattened: the states at 0, the zero row at 4N I; each
+        # row twice (its two bounds' margins then subtract arrays of one shape: no broadcast)
+        ab = np.where(self._rows_ab == M, 4 * N * n, self._rows_ab)
+        self._step_ab = np.stack([ab, ab], axis=1)  # (2, 2, m): a a; b b
         self._limits = np.stack([self._lo, self._hi])  # (2, m): the bounds at rest
         soft = self.is_soft
         # below the hard QP's lower bound by more than SOFT_TOL: lo - tol on soft rows, a_min
@@ -213,19 +216,18 @@ class QPRows:
         if self.margin is None:
             bounds = self._limits - refs.take(self._shift_at)
         else:  # every row at once: the margin (0 but on spacing rows) and the reference spacing
-            T = refs.take(self._margin_at)  # its own array, computed in place
-            speed, ahead, own, shift = T
-            gap = np.subtract(ahead, own, out=ahead)
-            lo = braking_margin(speed, self._margin_c, self._margin_t, out=own)
+            T = refs.take(self._margin_at)  # its own array, computed in place (rows indexed:
+            gap = np.subtract(T[1], T[2], out=T[1])  # unpacking a 2-D array is slower)
+            lo = braking_margin(T[0], self._margin_c, self._margin_t, out=T[2])
             lo += self._lo
             np.minimum(lo, gap, out=lo)  # at most the reference spacing ...
             np.maximum(lo, self._lo, out=lo)  # ... and never below d_min
-            lo -= shift
             # a safe spacing above d_max lifts d_max (lo > hi: no QP, DAQP returns garbage);
-            # on the other rows the limits' lo < hi (checked by the settings) stays
-            hi = np.subtract(self._hi, shift, out=shift)
-            np.maximum(hi, lo, out=hi)
-            bounds = T[2:]  # lo, hi
+            # on the other rows the limits' lo < hi (checked by the settings) stays; the shift
+            # moves both alike: max(d_max, lo) - s is max(d_max - s, lo - s), rounding and all
+            np.maximum(self._hi, lo, out=T[3])
+            bounds = T[2:4]  # lo, hi
+            bounds -= T[4:]  # the shift, twice
         if cut is None or ahead_p is None:  # its rows keep their limits (none), d_max holds
             return bounds
         flat = bounds.reshape(-1)  # a view
@@ -249,18 +251,22 @@ class QPRows:
 
     def step_rows(self, Y: np.ndarray) -> np.ndarray:
         """From a step's products ``Y`` (:meth:`Homogeneous.step_products` or
-        :meth:`~Homogeneous.free_products`, with its zero row): the rows (m,) of their predicted
-        states (the unconstrained minimiser's, or the free response F), as :meth:`rows`
-        computes them (each a difference x - y)."""
-        a, b = Y.reshape(-1).take(self._step_ab)
-        return a - b
+        :meth:`~Homogeneous.free_products`, with its zero row): the rows r (m,) of their
+        predicted states (the unconstrained minimiser's, or the free response F), as
+        :meth:`rows` computes them (each a difference x - y), twice: [r; r] (2, m), the shape
+        of the bounds (:meth:`bounds_at`)."""
+        T = Y.reshape(-1).take(self._step_ab)
+        return np.subtract(T[0], T[1], out=T[0])
 
     def meets(self, margins: np.ndarray) -> bool:
         """The row test: whether rows r meet their bounds, given ``margins`` = bounds - r
         (:meth:`bounds_at`'s (2, m) less r): lo - r <= 0 <= hi - r (each the sign of an exact
         difference: lo <= r <= hi)."""
-        lo, hi = margins
-        return bool(lo[lo.argmax()] <= 0.0) and bool(hi[hi.argmin()] >= 0.0)
+        lo = margins[0]  # (indexed: unpacking a 2-D array is the slower call)
+        if lo[lo.argmax()] > 0.0:
+            return False
+        hi = margins[1]
+        return bool(hi[hi.argmin()] >= 0.0)
 
     def within(self, X: np.ndarray, leader_p: np.ndarray, bounds: np.ndarray | None = None) -> bool:
         """Whether the predicted states ``X`` (N, 3, I) meet every row's bounds: :meth:`meets`

@@ -173,7 +173,7 @@ class StepQP:
         1/2 dU' 2H dU + q' dU is 1/2 z' 2H z plus a constant, as 2H dU_unc = -q): DAQP's
         data (:mod:`perl_sumo.control.daqp_solver`)."""
         if self._margins is None:
-            self._margins = self.bounds - self.qp.step_rows(self.Y)
+            self._margins = self.bounds - self.qp.step_rows(self.Y)  # [lo - r; hi - r]
         return self._margins
 
     @property
