@@ -174,3 +174,33 @@ def test_the_shortcuts_are_exact_or_decline(case):
     else:  # it breaks a row: declined
         assert free is None
     # (the last-active-set shortcut from a solver's last step: tests/test_mpc.py)
+
+
+def test_daqp_set_up_without_a_linear_term_solves_the_qp_in_z_to_its_closed_form():
+    # DAQP's workspaces of the QP in z = dU - dU_unc have no linear term (DAQP keeps none): with
+    # one row's lower bound raised above the origin and every other row loose, the minimiser of
+    # 1/2 z' 2H z subject to a' z >= b is b (2H)^-1 a / (a' (2H)^-1 a); the soft one, with the
+    # exact penalty rho s + rho s^2 on that row's violation s, stops short of it (b > rho / k
+    # with k = 1 / (a' (2H)^-1 a) the row's stiffness: s = (k b - rho) / (k + 2 rho))
+    from perl_sumo.control.daqp_solver import OPTIMAL, workspaces
+
+    qp = _qp()
+    hard, soft = workspaces(qp)
+    H2, A = qp.pred.hessian2_dense(), qp.A_dU.toarray()
+    m = A.shape[0]
+    row = int(np.flatnonzero(qp.row_kind == "spacing")[3])  # a soft row
+    a, rho = A[row], qp.cfg.slack_weight
+    w = np.linalg.solve(H2, a)
+    k = 1.0 / (a @ w)
+    b = 10.0 * rho / k
+    lo, hi = np.full(m, -1e30), np.full(m, 1e30)
+    lo[row] = b
+    hard.update(bupper=hi, blower=lo)
+    z, _, flag, _ = hard.solve()
+    assert flag in OPTIMAL
+    np.testing.assert_allclose(z, b * k * w, rtol=1e-9, atol=1e-12)
+    soft.update(bupper=hi, blower=lo)
+    z, _, flag, _ = soft.solve()
+    s = (k * b - rho) / (k + 2.0 * rho)
+    assert flag in OPTIMAL
+    np.testing.assert_allclose(a @ z, b - s, rtol=1e-9)

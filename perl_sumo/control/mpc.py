@@ -13,7 +13,9 @@ Each step, in order (:meth:`PlatoonMPC.step`):
    without the solver, the unconstrained one (with DAQP) or the last active set moved a step
    (with OSQP);
 3. the hard QP through the step's solver (``mpc.solver``, :mod:`perl_sumo.control.solvers`):
-   DAQP on the condensed QP for small platoons, OSQP on the ``formulation``'s QP for large ones;
+   DAQP on the condensed QP for small platoons (in z = dU - dU_unc, the changes less the
+   unconstrained minimiser: :mod:`perl_sumo.control.daqp_solver`), OSQP on the
+   ``formulation``'s QP for large ones;
    if the last step that needed the solver ended at the soft QP's own limits (a soft row
    violated, or braking held at the emergency deceleration: :meth:`QPRows.at_soft_limit`), it
    goes straight to 4 (the QP is likely infeasible again; steps the shortcut solved in between
