@@ -19,22 +19,30 @@ hard QP is infeasible on about half of the steps, in long stretches); and ``pape
   plant's stepping, a cold cache, the recording's clock and copies); its ``cpu_*`` keys: the
   same steps' CPU time, the wall time less any wait for a core;
 * ``osqp``, ``daqp``: the library's adapters (:mod:`perl_sumo.control.solvers`, the ones the MPC
-  uses) alone on the condensed QP, set up once: OSQP warm-started as in the MPC (from the last
-  plan shifted and its own multipliers), DAQP from its own last working set, soft rows through
-  its built-in soft constraints weighted to the same exact penalty;
+  uses) alone on the recorded steps, set up once: OSQP on the condensed QP, warm-started as in
+  the MPC (from the last plan shifted and its own multipliers); DAQP as the MPC hands it the QP,
+  in z = dU - dU_unc (no linear term, the rows' margins over the unconstrained minimiser as
+  bounds: :mod:`perl_sumo.control.daqp_solver`), from its own last working set, soft rows
+  through its built-in soft constraints weighted to the same exact penalty;
+* ``daqp-qp``: DAQP alone on the condensed QP as recorded, handed its finished vectors q, lo, hi
+  (the linear term updated each step, otherwise as ``daqp``): the solver given the QP and
+  nothing else, the reference of ``med/daqp-qp`` and ``p99/daqp-qp``;
 * ``piqp``: PIQP's dense interface (interior point), set up once, data updated; explicit slacks
   (:class:`~perl_sumo.control.soft_qp.SoftQP`); on 50 steps spread evenly over the case (10
   with ``--quick``);
 * ``slsqp``: ``scipy.optimize.minimize(method="SLSQP")``, the solver of the paper authors' code,
   started from the last solution; explicit slacks; on 20 of those steps (10): it is slow.
 
-Every solver alone tries the hard QP and, if it reports it infeasible, the soft QP (spacing,
-speed and cut-in rows relaxed by slacks with the penalty rho s + rho s^2, acceleration rows hard
-down to the emergency deceleration); the MPC's own order is :mod:`perl_sumo.control.mpc`'s.
-``agree`` is the largest deviation of the first move dU_{k|k} from a high-accuracy reference
-(Clarabel, tolerance 1e-10, on the same condensed QP) over the sampled steps; ``med/daqp`` and
-``p99/daqp`` are a row's median and p99 over DAQP's, in the same run. DAQP runs up to I N = 1280
-only, PIQP (dense) up to 640 (at 1280 it takes seconds a solve), SLSQP up to 320.
+The MPC's replay and the two DAQP rows run in turn, :data:`REPLAYS` times, each step timed as
+the least of them; the other candidates once. Every solver alone tries the hard QP and, if it
+reports it infeasible, the soft QP (spacing, speed and cut-in rows relaxed by slacks with the
+penalty rho s + rho s^2, acceleration rows hard down to the emergency deceleration); the MPC's
+own order is :mod:`perl_sumo.control.mpc`'s. ``agree`` is the largest deviation of the first
+move dU_{k|k} from a high-accuracy reference (Clarabel, tolerance 1e-10, on the same condensed
+QP) over the sampled steps; ``med/daqp`` and ``p99/daqp`` are a row's median and p99 over the
+``daqp`` adapter's, ``med/daqp-qp`` and ``p99/daqp-qp`` over ``daqp-qp``'s, in the same run.
+DAQP runs up to I N = 1280 only, PIQP (dense) up to 640 (at 1280 it takes seconds a solve),
+SLSQP up to 320.
 
 The QPs are recorded by handing the run loop a recording MPC (``runner.run``'s
 ``mpc_factory``, see :func:`record`).
@@ -50,6 +58,7 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse as sp
 
+from perl_sumo.control.daqp_solver import OPTIMAL, workspaces
 from perl_sumo.control.mpc import PlatoonMPC, RecordedQP
 from perl_sumo.control.qp import PlatoonQP
 from perl_sumo.control.soft_qp import SoftQP
@@ -59,6 +68,9 @@ from perl_sumo.control.step_qp import StepQP
 from perl_sumo.experiments import runner
 
 DENSE_MAX, PIQP_MAX, SLSQP_MAX = 1280, 640, 320
+REPLAYS = 3
+"""The MPC's replay and DAQP (both forms) run this many times over a case; each step's time is
+the least of them (a shared machine's load spikes filtered; OSQP, PIQP and SLSQP run once)."""
 
 
 @dataclasses.dataclass
@@ -192,6 +204,32 @@ def _inf(b: np.ndarray) -> np.ndarray:
     return np.where(b >= 1e29, np.inf, np.where(b <= -1e29, -np.inf, b))
 
 
+class DaqpQP:
+    """DAQP on the condensed QP (q, lo, hi) as recorded: its linear term and bounds updated each
+    step, hard then soft (DAQP's soft constraints, as the library adapter's:
+    :func:`~perl_sumo.control.daqp_solver.workspaces`)."""
+
+    own_active_set = True
+
+    def __init__(self, qp: PlatoonQP):
+        self.models = workspaces(qp, linear=True)
+
+    def reset(self) -> None:
+        pass
+
+    def hard(self, step: StepQP) -> Solution:
+        return self._solve(self.models[0], step.q, step.lo, step.hi)
+
+    def soft(self, step: StepQP) -> Solution:
+        return self._solve(self.models[1], step.q, step.lo_soft, step.hi)
+
+    @staticmethod
+    def _solve(model, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Solution:
+        model.update(f=q, bupper=hi, blower=lo)
+        x, _, flag, info = model.solve()
+        return Solution(x if flag in OPTIMAL else None, info["solve_time"], info["iterations"])
+
+
 class Piqp(Dense):
     """PIQP's dense interface (interior point): set up on the first solve, data updated."""
 
@@ -306,9 +344,10 @@ class Clarabel(Dense):
 
 CANDIDATES = SOLVERS.copy()
 """The library's solvers and the benchmark's own candidates, by name."""
+CANDIDATES["daqp-qp"] = DaqpQP
 CANDIDATES["piqp"] = Piqp
 CANDIDATES["slsqp"] = Slsqp
-LIMITS = {"daqp": DENSE_MAX, "piqp": PIQP_MAX, "slsqp": SLSQP_MAX}
+LIMITS = {"daqp": DENSE_MAX, "daqp-qp": DENSE_MAX, "piqp": PIQP_MAX, "slsqp": SLSQP_MAX}
 """The largest I N each candidate is run on."""
 
 
@@ -347,6 +386,30 @@ def replay(case: Case) -> tuple[list[float], list[np.ndarray], int]:
     return times, plans, differs
 
 
+def _solve_all(solver, recs: list[RecordedQP], idx, n: int) -> tuple[np.ndarray, dict, int]:
+    """``solver`` on the recorded steps ``idx`` in order, each timed: (times [s], first moves
+    by step, failures)."""
+    times, moves, failed = [], {}, 0
+    clock = time.perf_counter
+    for k in idx:
+        step = recs[k].step
+        t0 = clock()
+        x = solve(solver, step).du
+        times.append(clock() - t0)
+        failed += x is None
+        moves[int(k)] = None if x is None else np.array(x[:n])
+    return np.array(times), moves, failed
+
+
+def _available(cls, qp: PlatoonQP) -> bool:
+    """Whether the candidate ``cls`` can be set up here (its package installed)."""
+    try:
+        cls(qp)
+    except ImportError:
+        return False
+    return True
+
+
 def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> list[dict]:
     """The MPC (replayed, and as it ran) and every candidate on the recorded QPs of ``case``,
     timed: the MPC, OSQP and DAQP on all of them in order (their warm starts), PIQP on
@@ -379,37 +442,41 @@ def solve_case(case: Case, samples: int, log, slsqp_n: int | None = None) -> lis
             f" us, max {out['max_us']:.0f} us"
         )
 
-    times, plans, differs = replay(case)
+    fits = {
+        name: cls
+        for name, cls in CANDIDATES.items()
+        if qp.n * qp.N <= LIMITS.get(name, qp.n * qp.N) and _available(cls, qp)
+    }
+    dense = [name for name in fits if name.startswith("daqp")]
+    # the MPC's replay and DAQP's rows in turn, REPLAYS times: each step's least time of them
+    best: dict[str, np.ndarray] = {}
+    answers: dict[str, tuple[dict, int]] = {}  # each DAQP row's first moves and failures
+    for _ in range(REPLAYS):
+        times, plans, differs = replay(case)
+        best["mpc"] = np.minimum(best.get("mpc", np.inf), times)
+        for name in dense:
+            these, *answers[name] = _solve_all(fits[name](qp), recs, range(len(recs)), n)
+            best[name] = np.minimum(best.get(name, np.inf), these)
     moves = {int(k): plans[k][:n] for k in sample}
-    row("mpc", times, moves, 0, len(recs), replay_differs=differs)
+    row("mpc", best["mpc"], moves, 0, len(recs), replay_differs=differs)
     loop_moves = {int(k): recs[k].du[:n] for k in sample}
     row("mpc-loop", [r.solve_time_s for r in recs], loop_moves, 0, len(recs))
     cpu = _stats(np.array([r.cpu_time_s for r in recs]))  # the same steps' CPU time
     rows[-1] |= {f"cpu_{k}": v for k, v in cpu.items()}
-    for name, cls in CANDIDATES.items():
-        if qp.n * qp.N > LIMITS.get(name, qp.n * qp.N):
+    for name, cls in fits.items():
+        if name in dense:
+            row(name, best[name], *answers[name], len(recs))
             continue
-        try:
-            solver = cls(qp)
-        except ImportError:
-            continue
-        idx = (
-            range(len(recs)) if name in SOLVERS else sample[: slsqp_n if name == "slsqp" else None]
+        few = sample[: slsqp_n if name == "slsqp" else None]
+        times, moves, failed = _solve_all(
+            cls(qp), recs, range(len(recs)) if name in SOLVERS else few, n
         )
-        times, moves, failed = [], {}, 0
-        clock = time.perf_counter
-        for k in idx:
-            step = recs[k].step
-            t0 = clock()
-            x = solve(solver, step).du
-            times.append(clock() - t0)
-            failed += x is None
-            moves[int(k)] = None if x is None else np.array(x[:n])
         row(name, times, moves, failed, len(times))
-    daqp = next((r for r in rows if r["solver"] == "daqp"), None)
-    for r in rows if daqp is not None else []:
-        r["median_over_daqp"] = r["median_us"] / daqp["median_us"]
-        r["p99_over_daqp"] = r["p99_us"] / daqp["p99_us"]
+    for ref, key in (("daqp", "daqp"), ("daqp-qp", "daqp_qp")):
+        base = next((r for r in rows if r["solver"] == ref), None)
+        for r in rows if base is not None else []:
+            r[f"median_over_{key}"] = r["median_us"] / base["median_us"]
+            r[f"p99_over_{key}"] = r["p99_us"] / base["p99_us"]
     return rows
 
 
@@ -432,6 +499,8 @@ QP_COLS = [
     ("soft_p99_us", "soft p99 us", ".1f"),
     ("median_over_daqp", "med/daqp", ".2f"),
     ("p99_over_daqp", "p99/daqp", ".2f"),
+    ("median_over_daqp_qp", "med/daqp-qp", ".2f"),
+    ("p99_over_daqp_qp", "p99/daqp-qp", ".2f"),
     ("failed", "failed", "d"),
     ("replay_differs", "replay differs", "d"),
     ("agree_max", "first move vs ref", ".1e"),

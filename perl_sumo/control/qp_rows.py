@@ -21,12 +21,6 @@ from perl_sumo.scenario.mpc_bounds import FollowerBounds, braking_margin
 from perl_sumo.scenario.settings import MPCConfig
 
 
-def _all(b: np.ndarray) -> bool:
-    """Whether every entry of the boolean array ``b`` (1-D, not empty) is True: the entry at
-    its first False (``argmin``, a far cheaper call than a ufunc reduction)."""
-    return bool(b[b.argmin()])
-
-
 def _any(b: np.ndarray) -> bool:
     """Whether some entry of the boolean array ``b`` (1-D, not empty) is True."""
     return bool(b[b.argmax()])
@@ -143,11 +137,12 @@ class QPRows:
         speed, ahead, own = (np.full(kind.size, i) for i in (zero, inf, zero))
         speed[sp], own[sp] = at + n + who, at + who
         ahead[sp] = np.where(who > 0, at + who - 1, M + self.row_step[sp])
-        self._shift_at = shift
+        self._shift_at = np.stack([shift, shift])  # for lo and hi: no broadcast
         if self.margin is not None:  # per row (arrays: cheaper calls than with a scalar)
             self._margin_c = self.margin.braking_s2pm.take(self.row_follower)
             self._margin_t = np.full(kind.size, self.margin.reaction_s)
-        self._margin_at = np.stack([speed, ahead, own, shift])
+        # speed, ahead, own (then lo), a spare row (then hi), the shift twice
+        self._margin_at = np.stack([speed, ahead, own, own, shift, shift])
         # The first follower's spacing row (-p_1, the leader in its bound) and its cut-in row
         # (-p_1, the intruder in its bound) are the same expression: twins.
         self.twin = np.arange(kind.size)
@@ -161,8 +156,8 @@ class QPRows:
     def _layout_within(self, n: int, N: int) -> None:
         """Lay out the rows' expressions as differences a - b of two entries of [X, 0]
         (``p_{i-1} - p_i``, ``0 - p_1``, ``v - 0``): for :meth:`rows`, and for a step's products
-        (:meth:`step_rows`: the rows of F and, signed, of the unconstrained minimiser's
-        states, read in one take)."""
+        (:meth:`step_rows`: the rows of the unconstrained minimiser's states, or of F, read in
+        one take)."""
         M = N * 3 * n
         self.m = self._keep_idx.size
         """The number of inequality rows."""
@@ -174,16 +169,10 @@ class QPRows:
         self._rows_ab = np.stack([a, b])
         self._rows_values = np.zeros(M + 1)  # [X, 0]
         self._rows_X = self._rows_values[:M].reshape(N, 3, n)
-        # in a step's products (8N + 1, I) flattened: F at 0, X at M, the zero row at 8N I
-        zero = 8 * N * n
-        a, b = (np.where(i == M, zero, i) for i in (a, b))
-        self._step_ab = np.stack(
-            [
-                np.concatenate([a, a + M * (a < zero), b + M * (b < zero)]),
-                np.concatenate([b, b + M * (b < zero), a + M * (a < zero)]),
-            ]
-        )
-        self._bound_sign = np.repeat([[1.0], [-1.0]], self.m, axis=1)  # [lo; -hi] vs [r; -r]
+        # in a step's products (4N + 1, I) flattened: the states at 0, the zero row at 4N I; each
+        # row twice (its two bounds' margins then subtract arrays of one shape: no broadcast)
+        ab = np.where(self._rows_ab == M, 4 * N * n, self._rows_ab)
+        self._step_ab = np.stack([ab, ab], axis=1)  # (2, 2, m): a a; b b
         self._limits = np.stack([self._lo, self._hi])  # (2, m): the bounds at rest
         soft = self.is_soft
         # below the hard QP's lower bound by more than SOFT_TOL: lo - tol on soft rows, a_min
@@ -195,7 +184,8 @@ class QPRows:
         self._emergency = np.where(soft, 0.0, self.emergency_mps2)  # soft_lo's offsets
         # cut-in rows: where each reads ahead_p (flattened), and the spacing rows it lifts
         self._cutin_at = self.row_step[self._cutin] * n + self.row_follower[self._cutin]
-        self._d_min = self.cfg.limits.d_min_m
+        self._cutin_d_min = np.full(self._cutin.size, self.cfg.limits.d_min_m)
+        self._cutin_none = np.full(self._cutin.size, -INF)  # (arrays: cheaper than scalars)
         self._lifted_at = self.m + self._cutin_spacing  # their upper bounds in the stacked (2, m)
         self._lifted_follower = self.row_follower[self._cutin_spacing]
 
@@ -226,23 +216,25 @@ class QPRows:
         if self.margin is None:
             bounds = self._limits - refs.take(self._shift_at)
         else:  # every row at once: the margin (0 but on spacing rows) and the reference spacing
-            T = refs.take(self._margin_at)  # speed, ahead, own, shift (its own array)
-            gap = np.subtract(T[1], T[2], out=T[1])
+            T = refs.take(self._margin_at)  # its own array, computed in place (rows indexed:
+            gap = np.subtract(T[1], T[2], out=T[1])  # unpacking a 2-D array is slower)
             lo = braking_margin(T[0], self._margin_c, self._margin_t, out=T[2])
             lo += self._lo
             np.minimum(lo, gap, out=lo)  # at most the reference spacing ...
             np.maximum(lo, self._lo, out=lo)  # ... and never below d_min
-            lo -= T[3]
             # a safe spacing above d_max lifts d_max (lo > hi: no QP, DAQP returns garbage);
-            # on the other rows the limits' lo < hi (checked by the settings) stays
-            hi = np.subtract(self._hi, T[3], out=T[3])
-            np.maximum(hi, lo, out=hi)
-            bounds = T[2:]  # lo, hi
+            # on the other rows the limits' lo < hi (checked by the settings) stays; the shift
+            # moves both alike: max(d_max, lo) - s is max(d_max - s, lo - s), rounding and all
+            np.maximum(self._hi, lo, out=T[3])
+            bounds = T[2:4]  # lo, hi
+            bounds -= T[4:]  # the shift, twice
         if cut is None or ahead_p is None:  # its rows keep their limits (none), d_max holds
             return bounds
         flat = bounds.reshape(-1)  # a view
         # d_min to the vehicle ahead where there is one (fmax: NaN, none, gives -INF)
-        flat.put(self._cutin, np.fmax(self._d_min - ahead_p.take(self._cutin_at), -INF))
+        lo = ahead_p.take(self._cutin_at)
+        np.subtract(self._cutin_d_min, lo, out=lo)
+        flat.put(self._cutin, np.fmax(lo, self._cutin_none, out=lo))
         flat.put(self._lifted_at[cut.take(self._lifted_follower)], INF)  # d_max lifted
         return bounds
 
@@ -258,16 +250,23 @@ class QPRows:
         return np.logical_or.reduce(finite, axis=0)
 
     def step_rows(self, Y: np.ndarray) -> np.ndarray:
-        """From a step's products ``Y`` (:meth:`Homogeneous.step_products`, with its zero row):
-        the rows of F (m,), then those of the unconstrained minimiser's states and their
-        negatives (2m,), as :meth:`rows` computes them (x - y, or exactly y - x), (3m,)."""
-        a, b = Y.reshape(-1).take(self._step_ab)
-        return np.subtract(a, b)
+        """From a step's products ``Y`` (:meth:`Homogeneous.step_products` or
+        :meth:`~Homogeneous.free_products`, with its zero row): the rows r (m,) of their
+        predicted states (the unconstrained minimiser's, or the free response F), as
+        :meth:`rows` computes them (each a difference x - y), twice: [r; r] (2, m), the shape
+        of the bounds (:meth:`bounds_at`)."""
+        T = Y.reshape(-1).take(self._step_ab)
+        return np.subtract(T[0], T[1], out=T[0])
 
-    def meets(self, signed: np.ndarray, bounds: np.ndarray) -> bool:
-        """The row test: whether rows r, given ``signed`` = [r; -r] (2m,), meet ``bounds``
-        (:meth:`bounds_at`'s (2, m)): lo <= r and -hi <= -r, in one comparison."""
-        return _all(signed >= np.multiply(bounds, self._bound_sign).reshape(-1))
+    def meets(self, margins: np.ndarray) -> bool:
+        """The row test: whether rows r meet their bounds, given ``margins`` = bounds - r
+        (:meth:`bounds_at`'s (2, m) less r): lo - r <= 0 <= hi - r (each the sign of an exact
+        difference: lo <= r <= hi)."""
+        lo = margins[0]  # (indexed: unpacking a 2-D array is the slower call)
+        if lo[lo.argmax()] > 0.0:
+            return False
+        hi = margins[1]
+        return bool(hi[hi.argmin()] >= 0.0)
 
     def within(self, X: np.ndarray, leader_p: np.ndarray, bounds: np.ndarray | None = None) -> bool:
         """Whether the predicted states ``X`` (N, 3, I) meet every row's bounds: :meth:`meets`
@@ -276,8 +275,7 @@ class QPRows:
         is then needed)."""
         if bounds is None:
             bounds = self.bounds_at(leader_p, None)
-        r = self.rows(X)
-        return self.meets(np.concatenate((r, -r)), bounds)
+        return self.meets(bounds - self.rows(X))
 
     def rows(self, X: np.ndarray) -> np.ndarray:
         """The inequality rows' expressions of predicted states X (N, 3, I), in row order:
