@@ -8,6 +8,7 @@ import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -18,7 +19,7 @@ from perl_sumo.control.reference import predict_ahead
 from perl_sumo.control.residual import Residual, make_residual
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.cav_log import CavStepLog, FixedRoles
-from perl_sumo.experiments.cav_platoons import CATCH_UP_MPS, PlatoonMPCs
+from perl_sumo.experiments.cav_platoons import CATCH_UP_MPS, PlatoonControl, PlatoonMPCs
 from perl_sumo.experiments.cav_simpla import SimplaPlatoons
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.platoon.state import PlatoonState
@@ -52,6 +53,25 @@ class VehicleControl:
     """Its lag's acceleration, applied over the coming step [m/s^2]."""
     pending: tuple[PlatoonState, np.ndarray, np.ndarray] | None = None
     """The last step's view, MPC and sent commands, to learn from once the step is seen."""
+
+
+class PlatoonView(NamedTuple):
+    """One platoon at one step as its MPC and learners see it (:meth:`CavTraffic._view`)."""
+
+    members: list[str]
+    """Leader first."""
+    rows: list[CavReading]
+    """The members' readings."""
+    own: list[VehicleControl]
+    """The followers' own parts."""
+    pva: np.ndarray
+    """(3, 1 + I): p, v, a of the leader and the followers (the members' coordinate)."""
+    control: PlatoonControl
+    """Its MPC for these members."""
+    state: PlatoonState
+    """The measured state, with the foreign vehicles directly ahead of the followers."""
+    cut_in: bool
+    """Whether one is (a follower's ``ahead`` row not NaN)."""
 
 
 def check_cav_run(scenario: Scenario, controller: str, error: ErrorModel) -> CavConfig:
@@ -174,8 +194,12 @@ class CavTraffic:
         self._fix_offsets(readings)
         commands: list[tuple[str, float]] = []
         logged: dict[str, tuple[float, float, float]] = {}
-        for pid, members in manager.platoons.items():
-            commands += self._control(time_s, pid, members, readings, logged)
+        views = [
+            self._view(time_s, pid, members, readings) for pid, members in manager.platoons.items()
+        ]
+        refs = self.mpcs.references([(view.control, view.members, view.state) for view in views])
+        for view, (ref, lead_p) in zip(views, refs, strict=True):
+            commands += self._control(time_s, view, ref, lead_p, logged)
         self.mpcs.keep(set(manager.platoons))
         role_of = {vid: manager.role(vid) for vid in readings}  # (once: the modes and the log)
         vehicles, merging = self.vehicles, manager.side.merging
@@ -242,18 +266,13 @@ class CavTraffic:
             del offset[vid]  # free again: a new offset at its next join
             home.pop(vid, None)
 
-    def _control(
-        self,
-        time_s: float,
-        pid: str,
-        members: list[str],
-        readings: dict[str, CavReading],
-        logged: dict[str, tuple[float, float, float]],
-    ) -> list[tuple[str, float]]:
-        """The followers' speed commands of platoon ``pid`` for the coming step."""
-        offset, model = self.offset, self.model
+    def _view(
+        self, time_s: float, pid: str, members: list[str], readings: dict[str, CavReading]
+    ) -> PlatoonView:
+        """Platoon ``pid`` as its MPC and learners see it this step (its followers' own parts
+        made the first time they are controlled)."""
+        offset = self.offset
         followers = members[1:]
-        n = len(followers)
         rows = [readings[x] for x in members]
         own = [self._vehicle(x) for x in followers]
         commanded = self._commanded
@@ -272,9 +291,24 @@ class CavTraffic:
             pid, members, self.manager.joining, p, v, a, self.manager.side.opening
         )
         ahead, cut_in = self._ahead(followers, members, p, readings)
-        leader = pva[:, 0].copy()
-        state = PlatoonState(time_s, leader, p[1:], v[1:], a[1:], ahead)
-        ref, lead_p = self.mpcs.reference(control, members, state)
+        state = PlatoonState(time_s, pva[:, 0].copy(), p[1:], v[1:], a[1:], ahead)
+        return PlatoonView(members, rows, own, pva, control, state, cut_in)
+
+    def _control(
+        self,
+        time_s: float,
+        platoon: PlatoonView,
+        ref: np.ndarray,
+        lead_p: np.ndarray,
+        logged: dict[str, tuple[float, float, float]],
+    ) -> list[tuple[str, float]]:
+        """The followers' speed commands of ``platoon`` for the coming step, from its references
+        ``ref`` and its leader's predicted positions ``lead_p``."""
+        members, rows, own, pva, control, state, cut_in = platoon
+        model, followers = self.model, members[1:]
+        n = len(followers)
+        p, v, a = pva
+        leader = state.leader
         N = control.mpc.N
         ahead_p = predict_ahead(state, self.dt_s, N) if cut_in else self._no_cut_in(N, n)
         step = control.mpc.step(pva[:, 1:].reshape(-1), ref, lead_p, ahead_p)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,6 +48,18 @@ class PlatoonControl:
     mpc: PlatoonMPC
     bucket: tuple[int, float]
     """The MPC's followers and ``d_max_m`` [m] (its key in :attr:`PlatoonMPCs.pool`)."""
+    joiners: list[int] = field(init=False)
+    """The joiners' indices among the followers (0: the first)."""
+    openers: list[int] = field(init=False)
+    """The indices of the followers opening a gap (not joining themselves)."""
+    gaps: np.ndarray = field(init=False)
+    """The extra spacing each of :attr:`openers` opens [m]."""
+
+    def __post_init__(self) -> None:
+        followers, joining, extra = self.key[0][1:], self.key[1], dict(self.key[2])
+        self.joiners = [i for i, x in enumerate(followers) if x in joining]
+        self.openers = [i for i, x in enumerate(followers) if x in extra and x not in joining]
+        self.gaps = np.array([extra[followers[i]] for i in self.openers])
 
 
 class PlatoonMPCs:
@@ -78,6 +90,7 @@ class PlatoonMPCs:
         self._t = dt_s * np.arange(1, scenario.mpc.horizon + 1)
         self._t2 = self._t * self._t
         self._offsets: dict[int, np.ndarray] = {}  # a constant policy's (N, I) offsets by I
+        self._spacings: dict[int, np.ndarray] = {}  # and its (I,) spacings
 
     def keep(self, live: set[str]) -> None:
         """Release the MPCs of platoons not in ``live`` into the pool."""
@@ -112,7 +125,7 @@ class PlatoonMPCs:
         if joining or opens:
             widest = float(np.max(p[:-1] - p[1:]))
             if opens:  # the policy's spacing plus the gap opened, and a step to spare
-                desired = np.diff(self.rule.offsets_m(n, float(v[0])), prepend=0.0)
+                desired = self._desired(n, float(v[0]))
                 extra = dict(opens)
                 wider = [desired[i] + extra[x] for i, x in enumerate(members[1:]) if x in extra]
                 widest = max(widest, *wider) + D_MAX_STEP_M
@@ -137,51 +150,86 @@ class PlatoonMPCs:
         """``control``'s MPC back into :attr:`pool`."""
         self.pool.setdefault(control.bucket, []).append(control.mpc)
 
-    def reference(
-        self, control: PlatoonControl, members: list[str], state: PlatoonState
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """X*_{k+1..k+N} (N, 3I) from the leader's state at constant acceleration, and its
-        positions (N,); a joiner's desired spacing is its spacing now, closing at
-        :data:`CATCH_UP_MPS` to the policy's, an opening follower's its spacing now, growing at
-        :data:`~perl_sumo.platoons.joins.OPEN_MPS` to the policy's plus its gap (module
-        doc)."""
-        N, n = control.mpc.N, len(members) - 1
+    def references(
+        self, batch: list[tuple[PlatoonControl, list[str], PlatoonState]]
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Each platoon's X*_{k+1..k+N} (N, 3I) from its leader's state at constant acceleration,
+        and its leader's positions (N,), for the (control, members, state) of every platoon of
+        ``batch`` at once (one array operation per platoon size, not per platoon); a joiner's
+        desired spacing is its spacing now, closing at :data:`CATCH_UP_MPS` to the policy's, an
+        opening follower's its spacing now, growing at
+        :data:`~perl_sumo.platoons.joins.OPEN_MPS` to the policy's plus its gap (module doc)."""
+        if not batch:
+            return []
         t = self._t
-        p0, v0, a0 = state.leader.tolist()
-        if a0 < 0.0 and v0 + a0 * t[-1] < 0.0:  # it stops within the horizon
-            lead = state.leader[:, None]
-            lp, lv, la = constant_acceleration(lead[0], lead[1], lead[2], t)
-            lp, lv, la = lp[:, 0], lv[:, 0], la[:, 0]
-        else:
-            lp, lv, la = p0 + v0 * t + 0.5 * a0 * self._t2, v0 + a0 * t, np.full(N, a0)
-        rule = self.rule
-        if rule.constant:
-            offsets = self._offsets.get(n)
-            if offsets is None:
-                offsets = self._offsets[n] = rule.offsets_m(n, lv)
-        else:
-            offsets = rule.offsets_m(n, lv)  # (N, I)
-        extra: np.ndarray | float = 0.0  # (no joiner: nothing added, elementwise as zeros)
-        closing: np.ndarray | float = 0.0
-        adjusted = bool(control.key[1] or control.key[2])
-        if adjusted:
-            more, faster = np.zeros((N, n)), np.zeros((N, n))
-            desired = np.diff(rule.offsets_m(n, float(v0)), prepend=0.0)
-            spacing, opens = state.spacing, dict(control.key[2])
-            for i, vid in enumerate(members[1:]):
-                if vid in control.key[1]:
-                    left = spacing[i] - desired[i] - CATCH_UP_MPS * t
-                    more[:, i] = np.maximum(left, 0.0)
-                    faster[:, i] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
-                elif vid in opens:  # the gap it opens, growing from its spacing now
-                    wide = max(spacing[i] - desired[i], 0.0) + OPEN_MPS * t
-                    more[:, i] = np.minimum(wide, opens[vid])
-                    faster[:, i] = np.where(wide < opens[vid], -OPEN_MPS, 0.0)
-            extra, closing = np.cumsum(more, axis=1), np.cumsum(faster, axis=1)
-        ref = np.empty((N, 3 * n))  # (each block written in place: a few small arrays less)
-        np.subtract(lp[:, None], offsets, out=ref[:, :n])
-        if adjusted:
-            ref[:, :n] -= extra  # (p - offsets - extra; none without joiners or openers)
-        np.add(lv[:, None], closing, out=ref[:, n : 2 * n])  # (lv * 1 + closing)
+        lead = np.array([state.leader for _, _, state in batch])  # (M, 3)
+        p0, v0, a0 = lead[:, 0:1], lead[:, 1:2], lead[:, 2:3]
+        lp, lv = p0 + v0 * t + 0.5 * a0 * self._t2, v0 + a0 * t  # (M, N)
+        la = np.repeat(a0, t.size, axis=1)
+        stops = (a0[:, 0] < 0.0) & (v0[:, 0] + a0[:, 0] * t[-1] < 0.0)
+        for m in np.flatnonzero(stops).tolist():  # it stops within the horizon
+            lp[m], lv[m], la[m] = (x[:, 0] for x in constant_acceleration(*lead[m, :, None], t))
+        out: list = [None] * len(batch)
+        plain: dict[int, list[int]] = {}  # the platoons without joiners or openers, by size
+        for m, (control, members, state) in enumerate(batch):
+            if control.key[1] or control.key[2]:
+                out[m] = self._adjusted(control, members, state, lp[m], lv[m], la[m]), lp[m]
+            else:
+                plain.setdefault(len(members) - 1, []).append(m)
+        for n, at in plain.items():
+            ref = np.empty((len(at), t.size, 3 * n))  # (each block written in place)
+            np.subtract(lp[at][:, :, None], self._policy(n, lv[at]), out=ref[:, :, :n])
+            ref[:, :, n : 2 * n] = lv[at][:, :, None]
+            ref[:, :, 2 * n :] = la[at][:, :, None]
+            for j, m in enumerate(at):
+                out[m] = ref[j], lp[m]
+        return out
+
+    def _policy(self, n: int, lv: np.ndarray) -> np.ndarray:
+        """The spacing policy's offsets (..., N, n) at the leader's speeds ``lv`` (..., N) (a
+        constant policy's (N, n) for any speeds, made once per size)."""
+        if not self.rule.constant:
+            return self.rule.offsets_m(n, lv)
+        offsets = self._offsets.get(n)
+        if offsets is None:
+            offsets = self._offsets[n] = self.rule.offsets_m(n, np.zeros(self._t.size))
+        return offsets
+
+    def _desired(self, n: int, v0: float) -> np.ndarray:
+        """The policy's spacings (n,) of followers 1..n at the leader's speed ``v0`` (a constant
+        policy's made once per size)."""
+        if not self.rule.constant:
+            return np.diff(self.rule.offsets_m(n, v0), prepend=0.0)
+        desired = self._spacings.get(n)
+        if desired is None:
+            desired = self._spacings[n] = np.diff(self.rule.offsets_m(n, 0.0), prepend=0.0)
+        return desired
+
+    def _adjusted(
+        self,
+        control: PlatoonControl,
+        members: list[str],
+        state: PlatoonState,
+        lp: np.ndarray,
+        lv: np.ndarray,
+        la: np.ndarray,
+    ) -> np.ndarray:
+        """:meth:`references`' X* of a platoon with a joiner or an opening follower."""
+        N, n, t = control.mpc.N, len(members) - 1, self._t[:, None]
+        more, faster = np.zeros((N, n)), np.zeros((N, n))
+        gap = state.spacing - self._desired(n, float(state.leader[1]))  # beyond the policy's
+        if control.joiners:  # closing at CATCH_UP_MPS
+            left = gap[control.joiners] - CATCH_UP_MPS * t
+            more[:, control.joiners] = np.maximum(left, 0.0)
+            faster[:, control.joiners] = np.where(left > 0.0, CATCH_UP_MPS, 0.0)
+        if control.openers:  # the gap it opens, growing from its spacing now
+            wide = np.maximum(gap[control.openers], 0.0) + OPEN_MPS * t
+            more[:, control.openers] = np.minimum(wide, control.gaps)
+            faster[:, control.openers] = np.where(wide < control.gaps, -OPEN_MPS, 0.0)
+        extra, closing = np.cumsum(more, axis=1), np.cumsum(faster, axis=1)
+        ref = np.empty((N, 3 * n))
+        np.subtract(lp[:, None], self._policy(n, lv), out=ref[:, :n])
+        ref[:, :n] -= extra
+        np.add(lv[:, None], closing, out=ref[:, n : 2 * n])
         ref[:, 2 * n :] = la[:, None]
-        return ref, lp
+        return ref
