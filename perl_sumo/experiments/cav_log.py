@@ -88,11 +88,11 @@ class FixedRoles:
 
 
 class CavStepLog:
-    """The rows of :data:`STEP_COLUMNS`, appended each step."""
+    """The columns of :data:`STEP_COLUMNS`, extended each step."""
 
     def __init__(self) -> None:
-        self.rows: list[tuple] = []
-        """One tuple of :data:`STEP_COLUMNS` per row."""
+        self.columns: tuple[list, ...] = tuple([] for _ in STEP_COLUMNS)
+        """One list per column of :data:`STEP_COLUMNS`, a value per row."""
         self.vehicles: set[str] = set()
         """The CAVs logged so far."""
 
@@ -108,30 +108,28 @@ class CavStepLog:
         """Every CAV of ``readings`` at ``time_s``: its platoon and role (``manager``), its
         position (odometer plus its ``offset``), the controlled ones' lag accelerations and
         commands (``accelerations``, ``logged`` [m/s]: MPC, sent, applied)."""
-        append = self.rows.append
+        vids, rows = list(readings), list(readings.values())
+        seen = [r.seen for r in rows]
+        of, role, at = manager.of.get, manager.role, offset.get
+        lag = accelerations.get
+        t, vid, pid, roles, lane, p, v, a, gap, *sent = self.columns
+        t += [time_s] * len(vids)
+        vid += vids
+        pid += [of(x, "") for x in vids]
+        roles += [role(x) for x in vids]
+        lane += [s.lane for s in seen]
+        p += [r.odometer_m + at(x, 0.0) for x, r in zip(vids, rows, strict=True)]
+        v += [s.speed_mps for s in seen]
+        a += [lag(x, r.a_mps2) for x, r in zip(vids, rows, strict=True)]
+        gap += [s.gap_m for s in seen]
         nan3 = (math.nan, math.nan, math.nan)
-        of, role = manager.of, manager.role
-        for vid, r in readings.items():
-            seen = r.seen
-            append(
-                (
-                    time_s,
-                    vid,
-                    of.get(vid, ""),
-                    role(vid),
-                    seen.lane,
-                    r.odometer_m + offset.get(vid, 0.0),
-                    seen.speed_mps,
-                    accelerations.get(vid, r.a_mps2),
-                    seen.gap_m,
-                    *logged.get(vid, nan3),
-                )
-            )
-        self.vehicles.update(readings)
+        commands = [logged.get(x, nan3) for x in vids]
+        for k, column in enumerate(sent):  # MPC, sent, applied
+            column += [c[k] for c in commands]
+        self.vehicles.update(vids)
 
     def tables(self, events: list[Event]) -> tuple[pd.DataFrame, pd.DataFrame]:
         """The step log and ``events`` as tables."""
-        columns = list(zip(*self.rows, strict=True)) if self.rows else [()] * len(STEP_COLUMNS)
-        steps = pd.DataFrame({c: list(v) for c, v in zip(STEP_COLUMNS, columns, strict=True)})
+        steps = pd.DataFrame({c: list(v) for c, v in zip(STEP_COLUMNS, self.columns, strict=True)})
         rows = [dataclasses.astuple(e) for e in events]
         return steps, pd.DataFrame(rows, columns=list(EVENT_COLUMNS))

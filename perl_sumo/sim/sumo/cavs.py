@@ -133,6 +133,7 @@ class CavFleet:
         self._routes: dict[str, tuple[str, ...]] = {}
         self._min_gap: dict[str, float] = {}
         self._lane_lengths: dict[str, float] = {}
+        self._signals: bool | None = None  # whether the network has traffic lights
 
     def update(self) -> None:
         """Tag the step's departures, forget the arrivals."""
@@ -160,11 +161,15 @@ class CavFleet:
 
     def read(self) -> dict[str, CavReading]:
         """Every CAV in the simulation now (those still to be inserted are skipped), from one
-        subscription per CAV (:data:`READ_VARS`, made at its first read) and its next light."""
+        subscription per CAV (:data:`READ_VARS`, made at its first read) and its next light
+        (not asked on a network without traffic lights)."""
         api, out = self.backend.api, {}
         vehicle, tc = api.vehicle, self.backend.tc
         results = vehicle.getAllSubscriptionResults()
-        next_tls, routes, min_gap = vehicle.getNextTLS, self._routes, self._min_gap
+        if self._signals is None:  # (a network without traffic lights has no next one)
+            self._signals = api.trafficlight.getIDCount() > 0
+        next_tls, signals = vehicle.getNextTLS, self._signals
+        routes, min_gap = self._routes, self._min_gap
         lane_id, leader, index, next_links = (
             tc.VAR_LANE_ID,
             tc.VAR_LEADER,
@@ -185,7 +190,7 @@ class CavFleet:
             ahead, gap = ("", math.inf) if not found or not found[0] else found
             gap += min_gap[vid]  # SUMO's distance is from the front plus minGap
             at = max(r[index], 0)
-            upcoming = next_tls(vid)  # (a subscription gives no tuple of it)
+            upcoming = next_tls(vid) if signals else ()  # (no subscription gives its tuple)
             red = math.inf
             if upcoming and upcoming[0][3] in RED:
                 red = float(upcoming[0][2])
