@@ -5,6 +5,7 @@ with its status and metrics."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -88,11 +89,12 @@ class FixedRoles:
 
 
 class CavStepLog:
-    """The columns of :data:`STEP_COLUMNS`, extended each step."""
+    """The columns of :data:`STEP_COLUMNS`, a chunk each step (a list per column: no column
+    grows long, so no step copies one; joined by :meth:`tables`)."""
 
     def __init__(self) -> None:
-        self.columns: tuple[list, ...] = tuple([] for _ in STEP_COLUMNS)
-        """One list per column of :data:`STEP_COLUMNS`, a value per row."""
+        self.chunks: list[tuple[list, ...]] = []
+        """Each step's rows: one list per column of :data:`STEP_COLUMNS`."""
         self.vehicles: set[str] = set()
         """The CAVs logged so far."""
 
@@ -110,26 +112,33 @@ class CavStepLog:
         commands (``accelerations``, ``logged`` [m/s]: MPC, sent, applied)."""
         vids, rows = list(readings), list(readings.values())
         seen = [r.seen for r in rows]
-        of, role, at = manager.of.get, manager.role, offset.get
-        lag = accelerations.get
-        t, vid, pid, roles, lane, p, v, a, gap, *sent = self.columns
-        t += [time_s] * len(vids)
-        vid += vids
-        pid += [of(x, "") for x in vids]
-        roles += [role(x) for x in vids]
-        lane += [s.lane for s in seen]
-        p += [r.odometer_m + at(x, 0.0) for x, r in zip(vids, rows, strict=True)]
-        v += [s.speed_mps for s in seen]
-        a += [lag(x, r.a_mps2) for x, r in zip(vids, rows, strict=True)]
-        gap += [s.gap_m for s in seen]
+        of, role, at, lag = manager.of.get, manager.role, offset.get, accelerations.get
         nan3 = (math.nan, math.nan, math.nan)
         commands = [logged.get(x, nan3) for x in vids]
-        for k, column in enumerate(sent):  # MPC, sent, applied
-            column += [c[k] for c in commands]
+        self.chunks.append(
+            (
+                [time_s] * len(vids),
+                vids,
+                [of(x, "") for x in vids],
+                [role(x) for x in vids],
+                [s.lane for s in seen],
+                [r.odometer_m + at(x, 0.0) for x, r in zip(vids, rows, strict=True)],
+                [s.speed_mps for s in seen],
+                [lag(x, r.a_mps2) for x, r in zip(vids, rows, strict=True)],
+                [s.gap_m for s in seen],
+                *([c[k] for c in commands] for k in range(3)),  # MPC, sent, applied
+            )
+        )
         self.vehicles.update(vids)
 
     def tables(self, events: list[Event]) -> tuple[pd.DataFrame, pd.DataFrame]:
         """The step log and ``events`` as tables."""
-        steps = pd.DataFrame({c: list(v) for c, v in zip(STEP_COLUMNS, self.columns, strict=True)})
+        chunks = self.chunks
+        steps = pd.DataFrame(
+            {
+                c: list(itertools.chain.from_iterable(chunk[k] for chunk in chunks))
+                for k, c in enumerate(STEP_COLUMNS)
+            }
+        )
         rows = [dataclasses.astuple(e) for e in events]
         return steps, pd.DataFrame(rows, columns=list(EVENT_COLUMNS))
