@@ -1,14 +1,14 @@
 """The per-step control of CAV traffic (:mod:`perl_sumo.experiments.cav_traffic`, whose module
 doc describes it): :class:`CavTraffic`, each platoon under its own MPC and each CAV's own
-learner and actuation error (:class:`VehicleControl`), stepped once per SUMO step."""
+learner and actuation error (:class:`~perl_sumo.experiments.cav_view.VehicleControl`), stepped
+once per SUMO step: every platoon viewed, all references at once, each platoon's MPC and its
+followers' learners, the lag model once for every follower, the commands."""
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
 import math
-from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -16,11 +16,12 @@ import pandas as pd
 from perl_sumo.analysis.safety import NEAR_MISS_GAP_M
 from perl_sumo.control.mpc import FALLBACK
 from perl_sumo.control.reference import predict_ahead
-from perl_sumo.control.residual import Residual, make_residual
+from perl_sumo.control.residual import make_residual
 from perl_sumo.errors import ConfigError
 from perl_sumo.experiments.cav_log import CavStepLog, FixedRoles
-from perl_sumo.experiments.cav_platoons import CATCH_UP_MPS, PlatoonControl, PlatoonMPCs
+from perl_sumo.experiments.cav_platoons import CATCH_UP_MPS, PlatoonMPCs
 from perl_sumo.experiments.cav_simpla import SimplaPlatoons
+from perl_sumo.experiments.cav_view import PlatoonView, VehicleControl
 from perl_sumo.platoon.model import VehicleModel
 from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.platoons.draw import CavDraw, cav_rng
@@ -41,37 +42,6 @@ from perl_sumo.sim.sumo.simpla import ORIGINAL, SIMPLA, Simpla
 MODE_OF = {"follower": "controlled", "joining": "controlled", "leaving": "free"}
 """A CAV's SUMO modes (:meth:`~perl_sumo.sim.sumo.cavs.CavFleet.set_modes`) by its role (any
 other role: the role's name)."""
-
-
-@dataclass
-class VehicleControl:
-    """One CAV's own controller parts, kept while it is in the simulation (keyed by its id)."""
-
-    residual: Residual
-    actuator: ActuationError
-    a_mps2: float = 0.0
-    """Its lag's acceleration, applied over the coming step [m/s^2]."""
-    pending: tuple[PlatoonState, np.ndarray, np.ndarray] | None = None
-    """The last step's view, MPC and sent commands, to learn from once the step is seen."""
-
-
-class PlatoonView(NamedTuple):
-    """One platoon at one step as its MPC and learners see it (:meth:`CavTraffic._view`)."""
-
-    members: list[str]
-    """Leader first."""
-    rows: list[CavReading]
-    """The members' readings."""
-    own: list[VehicleControl]
-    """The followers' own parts."""
-    pva: np.ndarray
-    """(3, 1 + I): p, v, a of the leader and the followers (the members' coordinate)."""
-    control: PlatoonControl
-    """Its MPC for these members."""
-    state: PlatoonState
-    """The measured state, with the foreign vehicles directly ahead of the followers."""
-    cut_in: bool
-    """Whether one is (a follower's ``ahead`` row not NaN)."""
 
 
 def check_cav_run(scenario: Scenario, controller: str, error: ErrorModel) -> CavConfig:
@@ -192,14 +162,16 @@ class CavTraffic:
         free = fleet.target_gaps_free(targets, manager.claims) if targets else {}
         manager.update(time_s, seen, free)
         self._fix_offsets(readings)
-        commands: list[tuple[str, float]] = []
         logged: dict[str, tuple[float, float, float]] = {}
         views = [
             self._view(time_s, pid, members, readings) for pid, members in manager.platoons.items()
         ]
         refs = self.mpcs.references([(view.control, view.members, view.state) for view in views])
-        for view, (ref, lead_p) in zip(views, refs, strict=True):
-            commands += self._control(time_s, view, ref, lead_p, logged)
+        applied = [
+            self._control(time_s, view, ref, lead_p)
+            for view, (ref, lead_p) in zip(views, refs, strict=True)
+        ]
+        commands = self._commands(views, applied, logged)
         self.mpcs.keep(set(manager.platoons))
         role_of = {vid: manager.role(vid) for vid in readings}  # (once: the modes and the log)
         vehicles, merging = self.vehicles, manager.side.merging
@@ -295,18 +267,13 @@ class CavTraffic:
         return PlatoonView(members, rows, own, pva, control, state, cut_in)
 
     def _control(
-        self,
-        time_s: float,
-        platoon: PlatoonView,
-        ref: np.ndarray,
-        lead_p: np.ndarray,
-        logged: dict[str, tuple[float, float, float]],
-    ) -> list[tuple[str, float]]:
-        """The followers' speed commands of ``platoon`` for the coming step, from its references
-        ``ref`` and its leader's predicted positions ``lead_p``."""
-        members, rows, own, pva, control, state, cut_in = platoon
-        model, followers = self.model, members[1:]
-        n = len(followers)
+        self, time_s: float, platoon: PlatoonView, ref: np.ndarray, lead_p: np.ndarray
+    ) -> tuple[np.ndarray, list[tuple[float, float]]]:
+        """The MPC step of ``platoon`` from its references ``ref`` and its leader's predicted
+        positions ``lead_p``, each follower's learner and actuation error: the commands its
+        followers' actuators apply [m/s] and their (u_mpc, u_cmd) [m/s]."""
+        members, _, own, pva, control, state, cut_in = platoon
+        n = len(members) - 1
         p, v, a = pva
         leader = state.leader
         N = control.mpc.N
@@ -325,27 +292,44 @@ class CavTraffic:
             u_applied[i] = o.actuator.apply(u_cmd, time_s)[0]
             o.pending = (view, u_mpc, u_cmd)
             sent.append((float(u_mpc[0]), float(u_cmd[0])))
-        _, v_next, a_next = model.step(p[1:], v[1:], a[1:], u_applied)  # the lag, all at once
-        out, joining, counts = [], control.key[1], self.counts
-        applied = u_applied.tolist()
-        for i, (vid, o, speed, a_i) in enumerate(
-            zip(followers, own, v_next.tolist(), a_next.tolist(), strict=True)
-        ):
-            o.a_mps2 = a_i
-            speed = max(speed, 0.0)
-            r = rows[i + 1]
-            allowed = r.allowed_mps
-            if vid in joining:  # a joiner may catch up (simpla's catch-up speed factor)
-                allowed += CATCH_UP_MPS
-            if speed > allowed:  # no CAV faster than its lane allows (counted)
-                speed = allowed
-                counts["speed_capped_steps"] += 1
-            out.append((vid, speed))
-            logged[vid] = (*sent[i], applied[i])
-            counts["near_miss_steps"] += r.seen.gap_m < NEAR_MISS_GAP_M
         self.counts["controlled_steps"] += n
         self.sizes.append(len(members))
         self.max_size = max(self.max_size, len(members))
+        return u_applied, sent
+
+    def _commands(
+        self,
+        platoons: list[PlatoonView],
+        applied: list[tuple[np.ndarray, list[tuple[float, float]]]],
+        logged: dict[str, tuple[float, float, float]],
+    ) -> list[tuple[str, float]]:
+        """Every follower's speed command for the coming step: the lag model's speed under the
+        command its actuator applies (``applied``: :meth:`_control`'s of each of ``platoons``),
+        one step of it for all followers at once, capped at what its lane allows; its lag
+        acceleration kept, its commands into ``logged`` (MPC, sent, applied) [m/s]."""
+        if not platoons:
+            return []
+        p, v, a = np.concatenate([platoon.pva[:, 1:] for platoon in platoons], axis=1)
+        u = np.concatenate([u for u, _ in applied])
+        _, v_next, a_next = self.model.step(p, v, a, u)
+        speeds, accelerations, u_applied = v_next.tolist(), a_next.tolist(), u.tolist()
+        out, counts, k = [], self.counts, 0
+        for platoon, (_, sent) in zip(platoons, applied, strict=True):
+            joining = platoon.control.key[1]
+            followers = zip(platoon.members[1:], platoon.own, platoon.rows[1:], sent, strict=True)
+            for vid, o, r, commands in followers:
+                o.a_mps2 = accelerations[k]
+                speed = max(speeds[k], 0.0)
+                allowed = r.allowed_mps
+                if vid in joining:  # a joiner may catch up (simpla's catch-up speed factor)
+                    allowed += CATCH_UP_MPS
+                if speed > allowed:  # no CAV faster than its lane allows (counted)
+                    speed = allowed
+                    counts["speed_capped_steps"] += 1
+                out.append((vid, speed))
+                logged[vid] = (*commands, u_applied[k])
+                counts["near_miss_steps"] += r.seen.gap_m < NEAR_MISS_GAP_M
+                k += 1
         return out
 
     def _ahead(

@@ -168,7 +168,8 @@ class PlatoonMPCs:
         la = np.repeat(a0, t.size, axis=1)
         stops = (a0[:, 0] < 0.0) & (v0[:, 0] + a0[:, 0] * t[-1] < 0.0)
         for m in np.flatnonzero(stops).tolist():  # it stops within the horizon
-            lp[m], lv[m], la[m] = (x[:, 0] for x in constant_acceleration(*lead[m, :, None], t))
+            p, v, a = lead[m, :, None]
+            lp[m], lv[m], la[m] = (x[:, 0] for x in constant_acceleration(p, v, a, t))
         out: list = [None] * len(batch)
         plain: dict[int, list[int]] = {}  # the platoons without joiners or openers, by size
         for m, (control, members, state) in enumerate(batch):
