@@ -89,12 +89,14 @@ class FixedRoles:
 
 
 class CavStepLog:
-    """The columns of :data:`STEP_COLUMNS`, a chunk each step (a list per column: no column
-    grows long, so no step copies one; joined by :meth:`tables`)."""
+    """The columns of :data:`STEP_COLUMNS`, a chunk each step, joined by :meth:`tables`: a tuple
+    per column (no column grows long, so no step copies one; a tuple of numbers and strings is
+    untracked by Python's garbage collector at its first collection, a list is walked at every
+    collection of its generation: 5 ms per collection of the older generations)."""
 
     def __init__(self) -> None:
-        self.chunks: list[tuple[list, ...]] = []
-        """Each step's rows: one list per column of :data:`STEP_COLUMNS`."""
+        self.chunks: list[tuple[tuple, ...]] = []
+        """Each step's rows: one tuple per column of :data:`STEP_COLUMNS`."""
         self.vehicles: set[str] = set()
         """The CAVs logged so far."""
 
@@ -115,20 +117,19 @@ class CavStepLog:
         of, role, at, lag = manager.of.get, manager.role, offset.get, accelerations.get
         nan3 = (math.nan, math.nan, math.nan)
         commands = [logged.get(x, nan3) for x in vids]
-        self.chunks.append(
-            (
-                [time_s] * len(vids),
-                vids,
-                [of(x, "") for x in vids],
-                [role(x) for x in vids],
-                [s.lane for s in seen],
-                [r.odometer_m + at(x, 0.0) for x, r in zip(vids, rows, strict=True)],
-                [s.speed_mps for s in seen],
-                [lag(x, r.a_mps2) for x, r in zip(vids, rows, strict=True)],
-                [s.gap_m for s in seen],
-                *([c[k] for c in commands] for k in range(3)),  # MPC, sent, applied
-            )
+        columns = (
+            [time_s] * len(vids),
+            vids,
+            [of(x, "") for x in vids],
+            [role(x) for x in vids],
+            [s.lane for s in seen],
+            [r.odometer_m + at(x, 0.0) for x, r in zip(vids, rows, strict=True)],
+            [s.speed_mps for s in seen],
+            [lag(x, r.a_mps2) for x, r in zip(vids, rows, strict=True)],
+            [s.gap_m for s in seen],
+            *([c[k] for c in commands] for k in range(3)),  # MPC, sent, applied
         )
+        self.chunks.append(tuple(map(tuple, columns)))
         self.vehicles.update(vids)
 
     def tables(self, events: list[Event]) -> tuple[pd.DataFrame, pd.DataFrame]:
