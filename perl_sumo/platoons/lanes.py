@@ -38,12 +38,16 @@ def lane_targets(platoons: Mapping[str, list[str]], seen: Mapping[str, Seen]) ->
         lead = seen.get(members[0])
         if lead is None or lead.lane.startswith(":"):
             continue  # (gone: out of its platoon at the next update)
-        want = lane_index(lead.lane)
+        edge, _, index = lead.lane.rpartition("_")  # (lane_index and Seen.edge at once)
+        want = int(index)
         for vid in members[1:]:
             s = seen.get(vid)
-            if s is None or s.lane.startswith(":") or s.edge != lead.edge:
+            if s is None or s.lane.startswith(":"):
                 continue
-            own = lane_index(s.lane)
+            on, _, index = s.lane.rpartition("_")
+            if on != edge:
+                continue
+            own = int(index)
             if own != want:
                 out[vid] = own + (1 if want > own else -1)
     return out
