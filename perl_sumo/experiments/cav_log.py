@@ -92,7 +92,7 @@ class CavStepLog:
     """The columns of :data:`STEP_COLUMNS`, a chunk each step, joined by :meth:`tables`: a tuple
     per column (no column grows long, so no step copies one; a tuple of numbers and strings is
     untracked by Python's garbage collector at its first collection, a list is walked at every
-    collection of its generation: 5 ms per collection of the older generations)."""
+    collection of its generation: 4 ms per middle-generation collection at share 1)."""
 
     def __init__(self) -> None:
         self.chunks: list[tuple[tuple, ...]] = []
@@ -117,7 +117,7 @@ class CavStepLog:
         of, role, at, lag = manager.of.get, manager.role, offset.get, accelerations.get
         nan3 = (math.nan, math.nan, math.nan)
         commands = [logged.get(x, nan3) for x in vids]
-        columns = (
+        columns: tuple[list, ...] = (
             [time_s] * len(vids),
             vids,
             [of(x, "") for x in vids],
@@ -129,7 +129,7 @@ class CavStepLog:
             [s.gap_m for s in seen],
             *([c[k] for c in commands] for k in range(3)),  # MPC, sent, applied
         )
-        self.chunks.append(tuple(map(tuple, columns)))
+        self.chunks.append(tuple(tuple(column) for column in columns))
         self.vehicles.update(vids)
 
     def tables(self, events: list[Event]) -> tuple[pd.DataFrame, pd.DataFrame]:
