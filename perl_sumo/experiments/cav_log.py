@@ -5,6 +5,7 @@ with its status and metrics."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -88,11 +89,14 @@ class FixedRoles:
 
 
 class CavStepLog:
-    """The rows of :data:`STEP_COLUMNS`, appended each step."""
+    """The columns of :data:`STEP_COLUMNS`, a chunk each step, joined by :meth:`tables`: a tuple
+    per column (no column grows long, so no step copies one; a tuple of numbers and strings is
+    untracked by Python's garbage collector at its first collection, a list is walked at every
+    collection of its generation: 4 ms per middle-generation collection at share 1)."""
 
     def __init__(self) -> None:
-        self.rows: list[tuple] = []
-        """One tuple of :data:`STEP_COLUMNS` per row."""
+        self.chunks: list[tuple[tuple, ...]] = []
+        """Each step's rows: one tuple per column of :data:`STEP_COLUMNS`."""
         self.vehicles: set[str] = set()
         """The CAVs logged so far."""
 
@@ -108,30 +112,34 @@ class CavStepLog:
         """Every CAV of ``readings`` at ``time_s``: its platoon and role (``manager``), its
         position (odometer plus its ``offset``), the controlled ones' lag accelerations and
         commands (``accelerations``, ``logged`` [m/s]: MPC, sent, applied)."""
-        append = self.rows.append
+        vids, rows = list(readings), list(readings.values())
+        seen = [r.seen for r in rows]
+        of, role, at, lag = manager.of.get, manager.role, offset.get, accelerations.get
         nan3 = (math.nan, math.nan, math.nan)
-        of, role = manager.of, manager.role
-        for vid, r in readings.items():
-            seen = r.seen
-            append(
-                (
-                    time_s,
-                    vid,
-                    of.get(vid, ""),
-                    role(vid),
-                    seen.lane,
-                    r.odometer_m + offset.get(vid, 0.0),
-                    seen.speed_mps,
-                    accelerations.get(vid, r.a_mps2),
-                    seen.gap_m,
-                    *logged.get(vid, nan3),
-                )
-            )
-        self.vehicles.update(readings)
+        commands = [logged.get(x, nan3) for x in vids]
+        columns: tuple[list, ...] = (
+            [time_s] * len(vids),
+            vids,
+            [of(x, "") for x in vids],
+            [role(x) for x in vids],
+            [s.lane for s in seen],
+            [r.odometer_m + at(x, 0.0) for x, r in zip(vids, rows, strict=True)],
+            [s.speed_mps for s in seen],
+            [lag(x, r.a_mps2) for x, r in zip(vids, rows, strict=True)],
+            [s.gap_m for s in seen],
+            *([c[k] for c in commands] for k in range(3)),  # MPC, sent, applied
+        )
+        self.chunks.append(tuple(tuple(column) for column in columns))
+        self.vehicles.update(vids)
 
     def tables(self, events: list[Event]) -> tuple[pd.DataFrame, pd.DataFrame]:
         """The step log and ``events`` as tables."""
-        columns = list(zip(*self.rows, strict=True)) if self.rows else [()] * len(STEP_COLUMNS)
-        steps = pd.DataFrame({c: list(v) for c, v in zip(STEP_COLUMNS, columns, strict=True)})
+        chunks = self.chunks
+        steps = pd.DataFrame(
+            {
+                c: list(itertools.chain.from_iterable(chunk[k] for chunk in chunks))
+                for k, c in enumerate(STEP_COLUMNS)
+            }
+        )
         rows = [dataclasses.astuple(e) for e in events]
         return steps, pd.DataFrame(rows, columns=list(EVENT_COLUMNS))
