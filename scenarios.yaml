@@ -321,7 +321,7 @@ experiments:
     scenarios: [corridor-cavs, arterial-cavs]
     controllers: [mpc, mpc+q, sumo:cacc, sumo:acc, simpla]
     errors: [affine]
-    seeds: [0, 1, 2]
+    seeds: [0, 1, 2, 3, 4]
     sweep: [["sumo.demand_scale", [0.7, 1.0]],
             ["sumo.cavs.share", [0.0, 0.1, 0.25, 0.5, 0.75, 1.0]]]
 
