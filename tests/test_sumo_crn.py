@@ -82,7 +82,7 @@ def test_the_window_kpis_see_a_crawling_platoon(batch):
     crawl = batch[("crawl", "mpc")][1]["traffic"]
     # the window's: five vehicles at 5 m/s for 40 s instead of ~33 m/s (desired 33.3 m/s for
     # the leader, 40 m/s for the followers: speedFactor 1.2) lose about 34 + 4 x 35 = 174 s
-    # instead of about 30 s themselves (measured: +158 s in all)
+    # instead of about 30 s themselves (measured: +154 s in all, 2026-12-25)
     assert crawl["window"]["time_loss_s"] - free["window"]["time_loss_s"] > 100.0
     assert crawl["window"]["mean_speed_mps"] < free["window"]["mean_speed_mps"] - 1.0
     assert free["platoon_in_window"] == 5 and "warnings" not in free
