@@ -83,10 +83,9 @@ def test_the_reference_run_is_every_controllers_share_0_point():
     base = {"scenario": "s", "demand": 1.0, "error": "affine", "status": "ok"}
     kpis = dict.fromkeys(
         (
-            "mean_travel_time_s",
-            "mean_time_loss_s",
+            "time_loss_s_per_km",
+            "mean_speed_mps",
             "section_flow_veh_per_h",
-            "co2_g_per_vehicle",
             "co2_g_per_km",
             "energy_kj_per_km",
             "drag_saving_pct",
@@ -105,7 +104,7 @@ def test_the_reference_run_is_every_controllers_share_0_point():
                 "share": 0.0,
                 "seed": 0,
                 "platoons_formed": 0,
-                "mean_travel_time_s": 100.0,
+                "time_loss_s_per_km": 100.0,
             },
             base
             | kpis
@@ -114,7 +113,7 @@ def test_the_reference_run_is_every_controllers_share_0_point():
                 "share": 0.0,
                 "seed": 1,
                 "platoons_formed": 0,
-                "mean_travel_time_s": 110.0,
+                "time_loss_s_per_km": 110.0,
             },
             base
             | kpis
@@ -123,7 +122,7 @@ def test_the_reference_run_is_every_controllers_share_0_point():
                 "share": 0.5,
                 "seed": 0,
                 "platoons_formed": 3,
-                "mean_travel_time_s": 90.0,
+                "time_loss_s_per_km": 90.0,
             },
             base
             | kpis
@@ -132,7 +131,7 @@ def test_the_reference_run_is_every_controllers_share_0_point():
                 "share": 0.5,
                 "seed": 1,
                 "platoons_formed": 0,
-                "mean_travel_time_s": 96.0,
+                "time_loss_s_per_km": 96.0,
                 "status": "collision",
             },
             base
@@ -142,17 +141,57 @@ def test_the_reference_run_is_every_controllers_share_0_point():
                 "share": 0.5,
                 "seed": 0,
                 "platoons_formed": 0,
-                "mean_travel_time_s": 99.0,
+                "time_loss_s_per_km": 99.0,
             },
         ]
     )
     table = share_table(rows).set_index(["controller", "share"])
-    assert table.loc[("mpc", 0.0), "mean_travel_time_s"] == 105.0
-    assert table.loc[("sumo:acc", 0.0), "mean_travel_time_s"] == 105.0
+    assert table.loc[("mpc", 0.0), "time_loss_s_per_km"] == 105.0
+    assert table.loc[("sumo:acc", 0.0), "time_loss_s_per_km"] == 105.0
     mpc = table.loc[("mpc", 0.5)]
     # a collision run is counted and its KPIs kept
     assert (mpc["runs"], mpc["collision_runs"], mpc["formed_runs"], mpc["n"]) == (2, 1, 1, 2)
-    assert mpc["mean_travel_time_s"] == 93.0
-    assert mpc["mean_travel_time_s_ci"] == pytest.approx(
+    assert mpc["time_loss_s_per_km"] == 93.0
+    assert mpc["time_loss_s_per_km_ci"] == pytest.approx(
         12.706205 * 3.0, rel=1e-6
     )  # sd 3 sqrt(2), n 2
+    # paired with the same seed's reference: 90 - 100 and 96 - 110 -> -10, -14: mean -12, sd
+    # 2 sqrt(2), n 2; the share-0 row pairs the reference with itself (0)
+    assert (mpc["n_vs_ref"], mpc["time_loss_s_per_km_vs_ref"]) == (2, -12.0)
+    assert mpc["time_loss_s_per_km_vs_ref_ci"] == pytest.approx(12.706205 * 2.0, rel=1e-6)
+    acc = table.loc[("sumo:acc", 0.5)]
+    assert (acc["n_vs_ref"], acc["time_loss_s_per_km_vs_ref"]) == (1, -1.0)
+    assert math.isnan(acc["time_loss_s_per_km_vs_ref_ci"])
+
+
+def test_run_row_reads_the_measurement_window(tmp_path):
+    from perl_sumo.analysis.penetration import run_row
+
+    record = {
+        "scenario": "s",
+        "controller": "mpc+q",
+        "error": "affine",
+        "seed": 3,
+        "status": "ok",
+        "params": {"sumo.demand_scale": 0.7, "sumo.cavs.share": 0.25},
+        "config": {"scenario": {"sumo": {"kpi_edges": ["a", "b"]}}},
+        "traffic": {
+            # tripinfo's arrivals over the whole run: not what the study reads
+            "all": {"vehicles": 9, "mean_travel_time_s": 1.0, "co2_g": 1.0, "distance_km": 1.0},
+            "window": {
+                "time_loss_s": 300.0,
+                "distance_km": 120.0,
+                "mean_speed_mps": 25.0,
+                "co2_g": 24000.0,
+            },
+            "edges": [{"edge": "b", "flow_veh_per_h": 1800.0}],
+        },
+        "metrics": {"platoons_formed": 2, "collisions": 0},
+    }
+    row = run_row(tmp_path, record)
+    assert row["time_loss_s_per_km"] == 2.5  # 300 s over 120 vehicle-km
+    assert row["co2_g_per_km"] == 200.0 and row["mean_speed_mps"] == 25.0
+    assert row["section_flow_veh_per_h"] == 1800.0  # the last kpi edge
+    assert (row["demand"], row["share"], row["seed"]) == (0.7, 0.25, 3)
+    old = run_row(tmp_path, record | {"traffic": {"all": record["traffic"]["all"]}})
+    assert math.isnan(old["time_loss_s_per_km"]) and math.isnan(old["co2_g_per_km"])

@@ -2,11 +2,16 @@
 each KPI against the share with its 95% confidence interval over seeds.
 
 A run is a CAV-traffic run (:mod:`perl_sumo.experiments.cav_run`): its record's ``traffic``
-(SUMO's tripinfo of every vehicle and of the CAVs, the ``kpi_edges``' edgeData), its metrics
+(the measurement window's KPIs of every vehicle from SUMO's edgeData, from control start,
+``sumo.depart_s``, to the run's end: :func:`perl_sumo.analysis.traffic_window.window_kpis`; the
+``kpi_edges``' edgeData over the same window), its metrics
 (collisions, near misses, platoons formed) and its step log (one row per CAV and step,
 ``platoon_id``, ``role``). :func:`run_row` reads one run; :func:`share_table` groups the rows by
-scenario, demand, controller and share. The reference run (no CAV: share 0, controller
-``reference``) is the share-0 point of every controller.
+scenario, demand, controller and share, with each traffic KPI's paired difference against the
+reference run of the same seed (:data:`PAIRED`: the background traffic draws the same random
+numbers in both). The reference run (no CAV: share 0, controller ``reference``) is the share-0
+point of every controller. Tripinfo's trips are not used: the vehicles that arrive within a run
+departed mostly before control started, so their travel times are blind to the CAVs.
 
 Energy with the air-drag reduction of a platoon position (SUMO does not model it; its emission
 model, HBEFA, sees only speed and acceleration): every CAV's tractive energy at the wheels,
@@ -48,10 +53,9 @@ PLATOON_ROLES = ("leader", "follower")
 """The roles of a CAV in a platoon (not joining, leaving or free)."""
 
 KPIS = {
-    "mean_travel_time_s": "mean travel time [s]",
-    "mean_time_loss_s": "mean delay (time loss) [s]",
+    "time_loss_s_per_km": "time loss per vehicle-km [s/km]",
+    "mean_speed_mps": "mean speed [m/s]",
     "section_flow_veh_per_h": "section flow [veh/h]",
-    "co2_g_per_vehicle": "CO2 per vehicle [g]",
     "co2_g_per_km": "CO2 per vehicle-km [g/km]",
     "energy_kj_per_km": "CAV wheel energy [kJ/km]",
     "drag_saving_pct": "CAV energy saved by air drag [%]",
@@ -60,7 +64,11 @@ KPIS = {
     "collisions": "collisions (SUMO)",
     "near_miss_steps": "near-miss steps",
 }
-"""The KPIs of :func:`share_table` and their labels."""
+"""The KPIs of :func:`share_table` and their labels (the first four over the measurement
+window, every vehicle in it)."""
+PAIRED = ("time_loss_s_per_km", "mean_speed_mps", "section_flow_veh_per_h", "co2_g_per_km")
+"""The traffic KPIs of :func:`share_table`'s paired differences against the reference run of
+the same scenario, demand and seed (``<kpi>_vs_ref``, ``<kpi>_vs_ref_ci``, ``n_vs_ref``)."""
 
 
 @dataclass(frozen=True)
@@ -139,8 +147,8 @@ def platoon_positions(steps: pd.DataFrame) -> np.ndarray:
 
 
 def section_flow(traffic: Mapping[str, Any], edge: str) -> float:
-    """SUMO's edgeData ``flow`` of ``edge`` (the scenario's last ``kpi_edges`` edge) [veh/h];
-    NaN where it was not written."""
+    """SUMO's edgeData ``flow`` of ``edge`` (the scenario's last ``kpi_edges`` edge) [veh/h]
+    over the record's edge interval (the measurement window); NaN where it was not written."""
     for row in traffic.get("edges") or []:
         if row.get("edge") == edge and row.get("flow_veh_per_h") is not None:
             return float(row["flow_veh_per_h"])
@@ -148,14 +156,16 @@ def section_flow(traffic: Mapping[str, Any], edge: str) -> float:
 
 
 def run_row(run_dir: Path, record: Mapping[str, Any], drag: DragModel | None = None) -> dict:
-    """One run's identity and KPIs (module doc): trip KPIs of every vehicle, the section flow,
-    CO2 per vehicle, the CAVs' energy with and without the air-drag reduction, platoons."""
+    """One run's identity and KPIs (module doc): the measurement window's time loss per
+    vehicle-km, mean speed and CO2 per vehicle-km of every vehicle, the section flow, the CAVs'
+    energy with and without the air-drag reduction, platoons. A record without a window (made
+    before it existed) gives NaN for those."""
     drag = drag or DragModel()
     params = record.get("params") or {}
     traffic = record.get("traffic") or {}
-    every = traffic.get("all") or {}
+    window = traffic.get("window") or {}
     metrics = record.get("metrics") or {}
-    vehicles = float(every.get("vehicles", math.nan) or math.nan)
+    km = float(window.get("distance_km", math.nan) or math.nan)
     row = {
         "scenario": record["scenario"],
         "controller": record["controller"],
@@ -164,13 +174,12 @@ def run_row(run_dir: Path, record: Mapping[str, Any], drag: DragModel | None = N
         "demand": float(params.get(DEMAND, 1.0)),
         "share": float(params.get(SHARE, math.nan)),
         "status": str(record["status"]),
-        "mean_travel_time_s": float(every.get("mean_travel_time_s", math.nan)),
-        "mean_time_loss_s": float(every.get("mean_time_loss_s", math.nan)),
+        "time_loss_s_per_km": float(window.get("time_loss_s", math.nan)) / km,
+        "mean_speed_mps": float(window.get("mean_speed_mps", math.nan)),
         "section_flow_veh_per_h": section_flow(traffic, _last_kpi_edge(record)),
-        "co2_g_per_vehicle": float(every.get("co2_g", math.nan)) / vehicles,
-        "co2_g_per_km": float(every.get("co2_g", math.nan))
-        / float(every.get("distance_km", math.nan) or math.nan),
-        "vehicles": vehicles,
+        "co2_g_per_km": float(window.get("co2_g", math.nan)) / km,
+        "window_time_loss_s": float(window.get("time_loss_s", math.nan)),
+        "window_vehicle_km": km,
     }
     for key in ("collisions", "cav_collisions", "background_collisions", "near_miss_steps"):
         row[key] = float(metrics.get(key, math.nan))
@@ -233,7 +242,9 @@ def share_table(rows: pd.DataFrame) -> pd.DataFrame:
     """Per scenario, demand, controller and share: every KPI of :data:`KPIS` as mean, 95% CI
     half-width (``<kpi>_ci``) and seeds (``n``) over the runs that ended ``ok`` or
     ``collision`` (a collision is counted, its run's KPIs kept); ``runs`` and ``collision_runs``
-    over all. The reference runs (share 0) are the share-0 row of every controller."""
+    over all; for :data:`PAIRED`, the mean and 95% CI of the run minus the reference run of the
+    same seed over the seeds that have both (``n_vs_ref``; 0 at share 0). The reference runs
+    (share 0) are the share-0 row of every controller."""
     if rows.empty:
         return pd.DataFrame()
     refs = rows[rows["controller"] == REFERENCE]
@@ -258,5 +269,20 @@ def share_table(rows: pd.DataFrame) -> pd.DataFrame:
                 for kpi in KPIS:
                     mean, half, _ = ci95(used[kpi])
                     entry[kpi], entry[f"{kpi}_ci"] = mean, half
+                entry |= _paired(used, ref)
                 out.append(entry)
     return pd.DataFrame(out)
+
+
+def _paired(runs: pd.DataFrame, ref: pd.DataFrame) -> dict[str, float]:
+    """:data:`PAIRED`'s differences of ``runs`` against the reference runs ``ref`` of the same
+    seed (:func:`share_table`)."""
+    base = ref[ref["status"] == "ok"].set_index("seed")
+    own = runs[runs["controller"] != REFERENCE].set_index("seed")
+    seeds = own.index.intersection(base.index)
+    out: dict[str, float] = {"n_vs_ref": float(len(seeds))}
+    for kpi in PAIRED:
+        diff = own.loc[seeds, kpi] - base.loc[seeds, kpi] if len(seeds) else []
+        mean, half, _ = ci95(diff)
+        out[f"{kpi}_vs_ref"], out[f"{kpi}_vs_ref_ci"] = mean, half
+    return out

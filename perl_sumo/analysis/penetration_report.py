@@ -32,16 +32,18 @@ log = logging.getLogger(__name__)
 SHOWN = ("mpc+q", "mpc")
 """The controller of the platoon figures: the first of these the study has."""
 TABLE_KPIS = (
-    "mean_travel_time_s",
-    "mean_time_loss_s",
+    "time_loss_s_per_km",
+    "mean_speed_mps",
     "section_flow_veh_per_h",
-    "co2_g_per_vehicle",
     "co2_g_per_km",
     "energy_kj_per_km",
     "drag_saving_pct",
     "platoon_time_share",
 )
 """The KPIs of ``penetration.md``'s tables (every one of :data:`KPIS` is in the csv)."""
+VS_REF = ("time_loss_s_per_km", "co2_g_per_km")
+"""The KPIs whose paired difference against the reference run ``penetration.md`` shows (every
+one of :data:`~perl_sumo.analysis.penetration.PAIRED` is in the csv)."""
 
 
 def write_penetration(
@@ -136,8 +138,11 @@ def penetration_markdown(table: pd.DataFrame, drag: DragModel) -> str:
         "",
         "Mean ± half-width of the 95% confidence interval (Student's t) over the seeds that "
         "ended ok or in a collision; share 0 is the reference run (no CAV, SUMO alone). "
-        "Section flow: SUMO's edgeData flow on the last kpi edge. CO2: SUMO's emission model "
-        "(HBEFA) over every vehicle. CAV wheel energy: the step log's speeds and "
+        "Traffic KPIs over the measurement window (control start to the run's end), every "
+        "vehicle in it, from SUMO's edgeData: time loss and CO2 (SUMO's emission model, HBEFA) "
+        "per vehicle-km, mean speed, and the section flow on the last kpi edge; `vs ref`: the "
+        "paired difference against the reference run of the same seed (mean ± 95% CI over "
+        "the seeds with both). CAV wheel energy: the step log's speeds and "
         f"accelerations, m {drag.mass_kg:g} kg, c_r {drag.rolling_resistance:g}, c_d "
         f"{drag.drag_coefficient:g}, A {drag.frontal_area_m2:g} m^2, with the air-drag "
         f"reduction of the platoon position (leader {drag.leader_reduction:g}, followers "
@@ -154,6 +159,7 @@ def penetration_markdown(table: pd.DataFrame, drag: DragModel) -> str:
                 "collision runs": group["collision_runs"],
                 "formed": group["formed_runs"],
                 **{KPIS[k]: _with_ci(group, k) for k in TABLE_KPIS},
+                **{f"{KPIS[k]} vs ref": _with_ci(group, f"{k}_vs_ref") for k in VS_REF},
                 "near-miss steps": group["near_miss_steps"].map(md_value),
             }
         )
