@@ -24,7 +24,7 @@ import numpy as np
 
 from perl_sumo.control.mpc import PlatoonMPC
 from perl_sumo.control.qp import PlatoonQP
-from perl_sumo.control.reference import constant_acceleration
+from perl_sumo.control.reference import constant_acceleration, followers_behind
 from perl_sumo.platoon.state import PlatoonState
 from perl_sumo.platoons.joins import OPEN_MPS
 from perl_sumo.scenario.schema import Scenario
@@ -178,10 +178,7 @@ class PlatoonMPCs:
             else:
                 plain.setdefault(len(members) - 1, []).append(m)
         for n, at in plain.items():
-            ref = np.empty((len(at), t.size, 3 * n))  # (each block written in place)
-            np.subtract(lp[at][:, :, None], self._policy(n, lv[at]), out=ref[:, :, :n])
-            ref[:, :, n : 2 * n] = lv[at][:, :, None]
-            ref[:, :, 2 * n :] = la[at][:, :, None]
+            ref = followers_behind(self.rule, n, lp[at], lv[at], la[at])  # (len(at), N, 3n)
             for j, m in enumerate(at):
                 out[m] = ref[j], lp[m]
         return out
